@@ -1,0 +1,59 @@
+"""Command line interface ``rotorfdi-bench``.
+
+Each group of subcommands lives in its own module with a ``register(subparsers)``
+function that adds its parsers and sets ``func`` (called with the parsed args,
+returns an exit code). This keeps the CLI one entry point without one big file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["main", "build_parser"]
+
+#: Modules contributing subcommands, in help order.
+COMMAND_MODULES = (
+    "rotorfdi_bench.cli_model",  # model
+    "rotorfdi_bench.cli_data",  # generate
+    "rotorfdi_bench.cli_detectors",  # design, reproduce
+    "rotorfdi_bench.cli_bench",  # run, leaderboard, report
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="rotorfdi-bench",
+        description="Fault detection benchmark for gyroscopic rotor systems.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name == name:  # subcommand group not built yet
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as exc:  # bad user input: one clear line, no traceback
+        print(f"rotorfdi-bench {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,631 @@
+"""Rotor description (shaft, discs, bearings, actuators, sensors) and FE assembly.
+
+A :class:`RotorConfig` is a plain, hashable description of a rotor in SI units.
+:meth:`RotorConfig.build` meshes it (nodes at every component position, then
+uniform subdivision to ``max_element_length_m``) and assembles the global
+second-order model
+
+.. math::
+
+    M \\ddot q + (D + \\Omega G) \\dot q + K q = B_q u + f,
+
+returned as a :class:`RotorModel`. See :mod:`rotorfdi_bench.fe` for the DOF
+convention.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+from .fe import (
+    DOF_PER_NODE,
+    STEEL,
+    Material,
+    hermite_shape_functions,
+    rigid_disc_matrices,
+    timoshenko_element,
+)
+
+__all__ = [
+    "ShaftSection",
+    "Disc",
+    "Bearing",
+    "ActiveBearing",
+    "Sensor",
+    "Unbalance",
+    "RotorConfig",
+    "RotorModel",
+    "DIRECTIONS",
+]
+
+#: Allowed sensor / actuator directions.
+DIRECTIONS = ("x", "y")
+_DIR_INDEX = {"x": 0, "y": 1}
+
+
+def _check_positive(name: str, value: float, unit: str) -> None:
+    if not np.isfinite(value) or value <= 0.0:
+        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
+
+
+def _check_nonnegative(name: str, value: float, unit: str) -> None:
+    if not np.isfinite(value) or value < 0.0:
+        raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {value!r}")
+
+
+def _check_direction(name: str, value: str) -> None:
+    if value not in DIRECTIONS:
+        raise ValueError(f"{name} must be one of {DIRECTIONS}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class ShaftSection:
+    """A uniform piece of shaft.
+
+    Parameters
+    ----------
+    length_m : float
+        Axial length in m, > 0.
+    outer_diameter_m : float
+        Outer diameter in m, > 0.
+    inner_diameter_m : float
+        Bore in m, in [0, outer_diameter_m).
+    material : Material
+        Shaft material.
+    n_elements : int
+        Minimum number of Timoshenko elements for this section (>= 1); the
+        mesher may split further at component positions or to respect
+        ``RotorConfig.max_element_length_m``.
+    """
+
+    length_m: float
+    outer_diameter_m: float
+    inner_diameter_m: float = 0.0
+    material: Material = STEEL
+    n_elements: int = 1
+
+    def __post_init__(self) -> None:
+        _check_positive("ShaftSection.length_m", self.length_m, "m")
+        _check_positive("ShaftSection.outer_diameter_m", self.outer_diameter_m, "m")
+        if not 0.0 <= self.inner_diameter_m < self.outer_diameter_m:
+            raise ValueError(
+                "ShaftSection.inner_diameter_m must lie in [0, outer_diameter_m="
+                f"{self.outer_diameter_m}) m, got {self.inner_diameter_m!r}"
+            )
+        if int(self.n_elements) != self.n_elements or self.n_elements < 1:
+            raise ValueError(f"ShaftSection.n_elements must be an integer >= 1, got {self.n_elements!r}")
+
+
+@dataclass(frozen=True)
+class Disc:
+    """Rigid disc at an axial position.
+
+    Parameters
+    ----------
+    position_m : float
+        Axial position from the left shaft end, in m.
+    mass_kg : float
+        Mass in kg, > 0.
+    polar_inertia_kg_m2 : float
+        Polar moment of inertia I_p about the spin axis, kg m^2, >= 0.
+    diametral_inertia_kg_m2 : float
+        Diametral (transverse) moment of inertia I_d, kg m^2, >= 0.
+    name : str
+        Label, e.g. ``"left"``.
+    """
+
+    position_m: float
+    mass_kg: float
+    polar_inertia_kg_m2: float
+    diametral_inertia_kg_m2: float
+    name: str = "disc"
+
+    def __post_init__(self) -> None:
+        _check_nonnegative("Disc.position_m", self.position_m, "m")
+        _check_positive("Disc.mass_kg", self.mass_kg, "kg")
+        _check_nonnegative("Disc.polar_inertia_kg_m2", self.polar_inertia_kg_m2, "kg m^2")
+        _check_nonnegative("Disc.diametral_inertia_kg_m2", self.diametral_inertia_kg_m2, "kg m^2")
+
+    @classmethod
+    def from_geometry(
+        cls,
+        position_m: float,
+        outer_diameter_m: float,
+        width_m: float,
+        bore_diameter_m: float = 0.0,
+        density_kg_m3: float = STEEL.density_kg_m3,
+        name: str = "disc",
+    ) -> "Disc":
+        """Disc from an annular cylinder of the given size (m) and density (kg/m^3).
+
+        ``m = rho pi/4 (D^2 - d^2) w``, ``I_p = m (R^2 + r^2) / 2``,
+        ``I_d = I_p / 2 + m w^2 / 12``.
+        """
+        _check_positive("outer_diameter_m", outer_diameter_m, "m")
+        _check_positive("width_m", width_m, "m")
+        _check_positive("density_kg_m3", density_kg_m3, "kg/m^3")
+        if not 0.0 <= bore_diameter_m < outer_diameter_m:
+            raise ValueError(
+                f"bore_diameter_m must lie in [0, outer_diameter_m={outer_diameter_m}) m, "
+                f"got {bore_diameter_m!r}"
+            )
+        mass = density_kg_m3 * np.pi / 4.0 * (outer_diameter_m**2 - bore_diameter_m**2) * width_m
+        r2 = (outer_diameter_m / 2.0) ** 2 + (bore_diameter_m / 2.0) ** 2
+        polar = mass * r2 / 2.0
+        diametral = polar / 2.0 + mass * width_m**2 / 12.0
+        return cls(float(position_m), float(mass), float(polar), float(diametral), name)
+
+    def scaled(self, factor: float) -> "Disc":
+        """Copy with mass and inertias multiplied by ``factor`` (> 0)."""
+        _check_positive("factor", factor, "")
+        return dataclasses.replace(
+            self,
+            mass_kg=self.mass_kg * factor,
+            polar_inertia_kg_m2=self.polar_inertia_kg_m2 * factor,
+            diametral_inertia_kg_m2=self.diametral_inertia_kg_m2 * factor,
+        )
+
+
+@dataclass(frozen=True)
+class Bearing:
+    """Linear bearing: stiffness (N/m) and damping (N s/m) in x and y, with cross terms.
+
+    The bearing force on the shaft is ``-[[kxx, kxy], [kyx, kyy]] [x, y]`` (and the
+    same with c for velocities). An optional lumped ``mass_kg`` adds the moving
+    bearing parts (inner ring, sleeve) to the shaft node.
+    """
+
+    position_m: float
+    kxx: float
+    kyy: float
+    kxy: float = 0.0
+    kyx: float = 0.0
+    cxx: float = 0.0
+    cyy: float = 0.0
+    cxy: float = 0.0
+    cyx: float = 0.0
+    mass_kg: float = 0.0
+    name: str = "bearing"
+
+    def __post_init__(self) -> None:
+        _check_nonnegative("Bearing.position_m", self.position_m, "m")
+        _check_positive("Bearing.kxx", self.kxx, "N/m")
+        _check_positive("Bearing.kyy", self.kyy, "N/m")
+        for attr in ("kxy", "kyx", "cxy", "cyx"):
+            if not np.isfinite(getattr(self, attr)):
+                raise ValueError(f"Bearing.{attr} must be finite, got {getattr(self, attr)!r}")
+        _check_nonnegative("Bearing.cxx", self.cxx, "N s/m")
+        _check_nonnegative("Bearing.cyy", self.cyy, "N s/m")
+        _check_nonnegative("Bearing.mass_kg", self.mass_kg, "kg")
+
+    @property
+    def stiffness(self) -> np.ndarray:
+        """2x2 stiffness matrix in N/m."""
+        return np.array([[self.kxx, self.kxy], [self.kyx, self.kyy]], dtype=float)
+
+    @property
+    def damping(self) -> np.ndarray:
+        """2x2 damping matrix in N s/m."""
+        return np.array([[self.cxx, self.cxy], [self.cyx, self.cyy]], dtype=float)
+
+
+@dataclass(frozen=True)
+class ActiveBearing:
+    """Bearing actuated by two orthogonal piezoelectric stacks (x and y).
+
+    Each direction has a piezo stack of stiffness ``stack_stiffness_n_m`` that
+    pushes the bearing against a preload spring of ``preload_stiffness_n_m``
+    (the stack works in compression only, the spring keeps it loaded). Both
+    act in parallel on the bearing, so the bearing stiffness per direction is
+    ``k = k_stack + k_preload``.
+
+    A voltage u (V) makes the stack expand freely by ``u / max_voltage_v *
+    free_stroke_m``; held by the shaft this is a blocked force
+    ``k_stack * free_stroke_m / max_voltage_v * u`` (N) on the bearing node.
+    The default ``max_voltage_v`` = 150 V is the usual rating of low-voltage
+    multilayer stacks; with the rig's 60 um free stroke this is 0.4 um/V.
+    """
+
+    position_m: float
+    stack_stiffness_n_m: float
+    preload_stiffness_n_m: float
+    damping_n_s_m: float = 0.0
+    free_stroke_m: float = 60e-6
+    max_voltage_v: float = 150.0
+    mass_kg: float = 0.0
+    name: str = "active_bearing"
+
+    def __post_init__(self) -> None:
+        _check_nonnegative("ActiveBearing.position_m", self.position_m, "m")
+        _check_positive("ActiveBearing.stack_stiffness_n_m", self.stack_stiffness_n_m, "N/m")
+        _check_nonnegative("ActiveBearing.preload_stiffness_n_m", self.preload_stiffness_n_m, "N/m")
+        _check_nonnegative("ActiveBearing.damping_n_s_m", self.damping_n_s_m, "N s/m")
+        _check_positive("ActiveBearing.free_stroke_m", self.free_stroke_m, "m")
+        _check_positive("ActiveBearing.max_voltage_v", self.max_voltage_v, "V")
+        _check_nonnegative("ActiveBearing.mass_kg", self.mass_kg, "kg")
+
+    @property
+    def stiffness_n_m(self) -> float:
+        """Bearing stiffness per direction, N/m."""
+        return self.stack_stiffness_n_m + self.preload_stiffness_n_m
+
+    @property
+    def force_per_volt(self) -> float:
+        """Blocked actuator force per volt, N/V."""
+        return self.stack_stiffness_n_m * self.free_stroke_m / self.max_voltage_v
+
+    def as_bearing(self) -> Bearing:
+        k = self.stiffness_n_m
+        c = self.damping_n_s_m
+        return Bearing(self.position_m, k, k, cxx=c, cyy=c, mass_kg=self.mass_kg, name=self.name)
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """Displacement sensor measuring x or y (m) at an axial position (m)."""
+
+    name: str
+    position_m: float
+    direction: str
+
+    def __post_init__(self) -> None:
+        _check_nonnegative("Sensor.position_m", self.position_m, "m")
+        _check_direction("Sensor.direction", self.direction)
+
+
+@dataclass(frozen=True)
+class Unbalance:
+    """Point unbalance: ``magnitude_kg_m`` = m*e (kg m), angle (rad) relative to the rotor key.
+
+    A mass m at radius e and angle beta rotating with angle phi(t) exerts on the shaft
+
+    .. math::
+
+        F_x = m e (\\dot\\phi^2 \\cos(\\phi+\\beta) + \\ddot\\phi \\sin(\\phi+\\beta)), \\quad
+        F_y = m e (\\dot\\phi^2 \\sin(\\phi+\\beta) - \\ddot\\phi \\cos(\\phi+\\beta)).
+    """
+
+    position_m: float
+    magnitude_kg_m: float
+    angle_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_nonnegative("Unbalance.position_m", self.position_m, "m")
+        _check_nonnegative("Unbalance.magnitude_kg_m", self.magnitude_kg_m, "kg m")
+        if not np.isfinite(self.angle_rad):
+            raise ValueError(f"Unbalance.angle_rad must be finite, got {self.angle_rad!r}")
+
+    @property
+    def complex_kg_m(self) -> complex:
+        """m e exp(i beta) in kg m."""
+        return complex(self.magnitude_kg_m * np.exp(1j * self.angle_rad))
+
+
+@dataclass(frozen=True)
+class RotorConfig:
+    """Complete rotor description, SI units. Hashable, so it can key caches.
+
+    Parameters
+    ----------
+    sections : tuple of ShaftSection
+        Shaft pieces from left (z = 0) to right.
+    discs, bearings, active_bearings, sensors : tuples
+        Components; every axial position must lie on the shaft, in [0, length].
+    modal_damping_ratio : float
+        Viscous damping ratio applied to every undamped non-rotating mode
+        (default 0.01, the paper's 1 %), in [0, 1).
+    max_element_length_m : float
+        Upper bound on the element length used by the mesher, > 0.
+    """
+
+    sections: tuple[ShaftSection, ...]
+    discs: tuple[Disc, ...] = ()
+    bearings: tuple[Bearing, ...] = ()
+    active_bearings: tuple[ActiveBearing, ...] = ()
+    sensors: tuple[Sensor, ...] = ()
+    modal_damping_ratio: float = 0.01
+    max_element_length_m: float = 0.01
+    name: str = "rotor"
+
+    def __post_init__(self) -> None:
+        for attr in ("sections", "discs", "bearings", "active_bearings", "sensors"):
+            object.__setattr__(self, attr, tuple(getattr(self, attr)))
+        if not self.sections:
+            raise ValueError("sections must contain at least one ShaftSection")
+        if not 0.0 <= self.modal_damping_ratio < 1.0:
+            raise ValueError(
+                f"modal_damping_ratio must lie in [0, 1), got {self.modal_damping_ratio!r}"
+            )
+        _check_positive("max_element_length_m", self.max_element_length_m, "m")
+        length = self.length_m
+        for kind in ("discs", "bearings", "active_bearings", "sensors"):
+            for comp in getattr(self, kind):
+                if not 0.0 <= comp.position_m <= length * (1 + 1e-12):
+                    raise ValueError(
+                        f"{type(comp).__name__} {comp.name!r}: position_m must lie on the shaft, "
+                        f"in [0, {length:g}] m, got {comp.position_m!r}"
+                    )
+        if not self.bearings and not self.active_bearings:
+            raise ValueError("bearings: a rotor needs at least one bearing (free-free is not supported)")
+        names = [s.name for s in self.sensors]
+        if len(set(names)) != len(names):
+            raise ValueError(f"sensors: names must be unique, got {names}")
+
+    @property
+    def length_m(self) -> float:
+        """Total shaft length in m."""
+        return float(sum(s.length_m for s in self.sections))
+
+    def replace(self, **changes) -> "RotorConfig":
+        """Copy with fields replaced (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+    def build(self) -> "RotorModel":
+        """Mesh and assemble the FE model."""
+        return RotorModel(self)
+
+
+def _mesh(config: RotorConfig) -> tuple[np.ndarray, list[int]]:
+    """Node positions (m) and, per element, the index of its shaft section."""
+    breaks = np.concatenate([[0.0], np.cumsum([s.length_m for s in config.sections])])
+    length = breaks[-1]
+    points = set(np.round(breaks, 12))
+    for kind in ("discs", "bearings", "active_bearings", "sensors"):
+        for comp in getattr(config, kind):
+            points.add(round(min(max(comp.position_m, 0.0), length), 12))
+    key_points = np.array(sorted(points))
+    nodes = [key_points[0]]
+    section_of_element = []
+    for a, b in zip(key_points[:-1], key_points[1:], strict=True):
+        sec = int(np.searchsorted(breaks, 0.5 * (a + b), side="right") - 1)
+        sec = min(sec, len(config.sections) - 1)
+        section = config.sections[sec]
+        min_n = int(np.ceil(section.n_elements * (b - a) / section.length_m - 1e-9))
+        n = max(1, min_n, int(np.ceil((b - a) / config.max_element_length_m - 1e-9)))
+        for j in range(1, n + 1):
+            nodes.append(a + (b - a) * j / n)
+            section_of_element.append(sec)
+    return np.array(nodes), section_of_element
+
+
+class RotorModel:
+    """Assembled second-order FE model of a :class:`RotorConfig`.
+
+    Attributes
+    ----------
+    config : RotorConfig
+    nodes_m : (n_nodes,) ndarray
+        Axial node positions in m.
+    M, K, G, D : (n_dof, n_dof) ndarrays
+        Mass (kg), stiffness (N/m; includes bearings), gyroscopic (per rad/s of
+        spin) and damping (N s/m; modal damping plus bearing damping).
+    Bq : (n_dof, n_u) ndarray
+        Actuator force per volt (N/V), columns ordered as :attr:`actuator_names`.
+    Cq : (n_y, n_dof) ndarray
+        Displacement sensor rows (m per m), ordered as ``config.sensors``.
+    """
+
+    def __init__(self, config: RotorConfig):
+        self.config = config
+        self.nodes_m, self._section_of_element = _mesh(config)
+        n_nodes = self.nodes_m.size
+        self.n_dof = DOF_PER_NODE * n_nodes
+        M = np.zeros((self.n_dof, self.n_dof))
+        K = np.zeros_like(M)
+        G = np.zeros_like(M)
+        for e, sec_index in enumerate(self._section_of_element):
+            sec = config.sections[sec_index]
+            length = self.nodes_m[e + 1] - self.nodes_m[e]
+            me, ke, ge = timoshenko_element(length, sec.outer_diameter_m, sec.inner_diameter_m, sec.material)
+            idx = slice(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
+            M[idx, idx] += me
+            K[idx, idx] += ke
+            G[idx, idx] += ge
+        for disc in config.discs:
+            md, gd = rigid_disc_matrices(disc.mass_kg, disc.polar_inertia_kg_m2, disc.diametral_inertia_kg_m2)
+            idx = self._node_slice(disc.position_m)
+            M[idx, idx] += md
+            G[idx, idx] += gd
+        C_bearing = np.zeros_like(M)
+        for brg in self.all_bearings:
+            tdof = self._node_dofs(brg.position_m)[:2]
+            K[np.ix_(tdof, tdof)] += brg.stiffness
+            C_bearing[np.ix_(tdof, tdof)] += brg.damping
+            M[tdof, tdof] += brg.mass_kg
+        self.M, self.K, self.G = M, K, G
+        self.D_bearing = C_bearing
+        self.D = self._modal_damping() + C_bearing
+
+        actuator_cols = []
+        self.actuator_names: list[str] = []
+        self.max_voltage_v: list[float] = []
+        for ab in config.active_bearings:
+            for direction in DIRECTIONS:
+                col = np.zeros(self.n_dof)
+                col[self._node_dofs(ab.position_m)[_DIR_INDEX[direction]]] = ab.force_per_volt
+                actuator_cols.append(col)
+                self.actuator_names.append(f"{ab.name}_{direction}")
+                self.max_voltage_v.append(ab.max_voltage_v)
+        self.Bq = np.array(actuator_cols).T.reshape(self.n_dof, len(actuator_cols))
+        self.Cq = np.array(
+            [self.displacement_row(s.position_m, s.direction) for s in config.sensors]
+        ).reshape(len(config.sensors), self.n_dof)
+
+    # -- components ---------------------------------------------------------------------
+    @property
+    def all_bearings(self) -> list[Bearing]:
+        """Passive bearings plus the passive part of every active bearing."""
+        return list(self.config.bearings) + [ab.as_bearing() for ab in self.config.active_bearings]
+
+    @property
+    def sensor_names(self) -> list[str]:
+        return [s.name for s in self.config.sensors]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.Bq.shape[1]
+
+    @property
+    def n_sensors(self) -> int:
+        return self.Cq.shape[0]
+
+    def disc(self, name_or_index: str | int) -> Disc:
+        """Disc by name or index."""
+        if isinstance(name_or_index, (int, np.integer)):
+            if not 0 <= name_or_index < len(self.config.discs):
+                raise ValueError(
+                    f"disc index must lie in [0, {len(self.config.discs) - 1}], got {name_or_index}"
+                )
+            return self.config.discs[name_or_index]
+        for d in self.config.discs:
+            if d.name == name_or_index:
+                return d
+        raise ValueError(
+            f"disc must be one of {[d.name for d in self.config.discs]}, got {name_or_index!r}"
+        )
+
+    # -- geometry helpers ---------------------------------------------------------------
+    def _check_position(self, position_m: float, what: str = "position_m") -> float:
+        length = self.config.length_m
+        if not np.isfinite(position_m) or not 0.0 <= position_m <= length * (1 + 1e-12):
+            raise ValueError(f"{what} must lie on the shaft, in [0, {length:g}] m, got {position_m!r}")
+        return float(min(position_m, length))
+
+    def node_index(self, position_m: float) -> int:
+        """Index of the node at ``position_m`` (must coincide with a node to 1e-9 m)."""
+        z = self._check_position(position_m)
+        i = int(np.argmin(np.abs(self.nodes_m - z)))
+        if abs(self.nodes_m[i] - z) > 1e-9:
+            raise ValueError(f"position_m={position_m} is not a node of the mesh")
+        return i
+
+    def _node_dofs(self, position_m: float) -> np.ndarray:
+        i = self.node_index(position_m)
+        return np.arange(DOF_PER_NODE * i, DOF_PER_NODE * i + DOF_PER_NODE)
+
+    def _node_slice(self, position_m: float) -> slice:
+        i = self.node_index(position_m)
+        return slice(DOF_PER_NODE * i, DOF_PER_NODE * (i + 1))
+
+    def _interpolation(self, position_m: float) -> tuple[int, np.ndarray]:
+        """Element index and Hermite weights of the point ``position_m``."""
+        z = self._check_position(position_m)
+        e = int(np.clip(np.searchsorted(self.nodes_m, z, side="right") - 1, 0, self.nodes_m.size - 2))
+        length = self.nodes_m[e + 1] - self.nodes_m[e]
+        return e, hermite_shape_functions((z - self.nodes_m[e]) / length, length)
+
+    def displacement_row(self, position_m: float, direction: str) -> np.ndarray:
+        """Row vector r with ``r @ q`` = displacement (m) in ``direction`` at ``position_m``."""
+        _check_direction("direction", direction)
+        e, N = self._interpolation(position_m)
+        row = np.zeros(self.n_dof)
+        d = _DIR_INDEX[direction]
+        base = DOF_PER_NODE * e
+        row[[base + d, base + 2 + d, base + 4 + d, base + 6 + d]] = N
+        return row
+
+    def point_force_matrix(self, position_m: float) -> np.ndarray:
+        """(n_dof, 2) consistent nodal load of unit forces in x and y at ``position_m`` (m)."""
+        return np.column_stack(
+            [self.displacement_row(position_m, "x"), self.displacement_row(position_m, "y")]
+        )
+
+    def unbalance_distribution(self, unbalances) -> np.ndarray:
+        """(n_dof, 2) force distribution E_q of a set of point unbalances.
+
+        The total unbalance force is ``E_q @ w(t)`` with the two scalar signals
+
+        .. math::
+
+            w_1 = \\dot\\phi^2 \\cos\\phi + \\ddot\\phi \\sin\\phi, \\qquad
+            w_2 = \\dot\\phi^2 \\sin\\phi - \\ddot\\phi \\cos\\phi
+
+        (phi the rotation angle in rad). For one unbalance ``U = a + i b`` (kg m)
+        at a point with force locator P = [P_x, P_y], ``E_q = [a P_x + b P_y,
+        -b P_x + a P_y]``; the columns add over unbalances. So any layout of
+        unbalances is a 2-column disturbance at every speed.
+        """
+        E = np.zeros((self.n_dof, 2))
+        for ub in unbalances:
+            P = self.point_force_matrix(ub.position_m)
+            a, b = ub.complex_kg_m.real, ub.complex_kg_m.imag
+            E[:, 0] += a * P[:, 0] + b * P[:, 1]
+            E[:, 1] += -b * P[:, 0] + a * P[:, 1]
+        return E
+
+    # -- modal quantities ---------------------------------------------------------------
+    def undamped_modes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Non-rotating undamped modes of the symmetric part of K.
+
+        Returns ``(omega_rad_s, Phi)`` sorted ascending, Phi mass-normalised
+        (``Phi.T M Phi = I``). When the x-z and y-z planes are uncoupled (no
+        cross-coupled bearings), each plane is solved separately so that every
+        mode is purely x or purely y (x first in a degenerate pair); this makes
+        the modal basis, and so the reduced models, deterministic.
+        """
+        if getattr(self, "_modes", None) is not None:
+            return self._modes
+        Ks = 0.5 * (self.K + self.K.T)
+        xdofs = np.concatenate([np.arange(i, self.n_dof, DOF_PER_NODE) for i in (0, 2)])
+        ydofs = np.concatenate([np.arange(i, self.n_dof, DOF_PER_NODE) for i in (1, 3)])
+        xdofs.sort()
+        ydofs.sort()
+        coupled = (
+            np.abs(Ks[np.ix_(xdofs, ydofs)]).max() > 0.0 or np.abs(self.M[np.ix_(xdofs, ydofs)]).max() > 0.0
+        )
+        if coupled:
+            w2, phi = sla.eigh(Ks, self.M)
+        else:
+            parts = []
+            for plane, dofs in enumerate((xdofs, ydofs)):
+                lam, vec = sla.eigh(Ks[np.ix_(dofs, dofs)], self.M[np.ix_(dofs, dofs)])
+                full = np.zeros((self.n_dof, dofs.size))
+                full[dofs] = vec
+                parts.append((lam, np.full(lam.size, plane), full))
+            w2 = np.concatenate([p[0] for p in parts])
+            plane_id = np.concatenate([p[1] for p in parts])
+            phi = np.hstack([p[2] for p in parts])
+            # round so that numerically equal x/y pairs keep x before y
+            order = np.lexsort((plane_id, np.round(w2 / max(w2.max(), 1.0), 10)))
+            w2, phi = w2[order], phi[:, order]
+        # deterministic sign: largest-magnitude entry positive
+        flip = np.sign(phi[np.argmax(np.abs(phi), axis=0), np.arange(phi.shape[1])])
+        phi = phi * np.where(flip == 0, 1.0, flip)
+        omega = np.sqrt(np.clip(w2, 0.0, None))
+        self._modes = (omega, phi)
+        return self._modes
+
+    def _modal_damping(self) -> np.ndarray:
+        zeta = self.config.modal_damping_ratio
+        if zeta == 0.0:
+            return np.zeros_like(self.M)
+        self._modes = None
+        omega, phi = self.undamped_modes()
+        MP = self.M @ phi
+        return MP @ np.diag(2.0 * zeta * omega) @ MP.T
+
+    def natural_frequencies_hz(self, n: int | None = None) -> np.ndarray:
+        """Non-rotating undamped lateral natural frequencies in Hz, ascending (x/y pairs twice)."""
+        omega = self.undamped_modes()[0]
+        f = omega / (2.0 * np.pi)
+        return f if n is None else f[:n]
+
+    def summary(self) -> dict:
+        """Plain-dict description of the components (SI units)."""
+        return {
+            "length_m": self.config.length_m,
+            "n_nodes": int(self.nodes_m.size),
+            "n_dof": int(self.n_dof),
+            "discs": [dataclasses.asdict(d) for d in self.config.discs],
+            "bearings": [dataclasses.asdict(b) for b in self.config.bearings],
+            "active_bearings": [dataclasses.asdict(b) for b in self.config.active_bearings],
+            "sensors": [
+                {"name": s.name, "axial_position_m": s.position_m, "direction": s.direction}
+                for s in self.config.sensors
+            ],
+        }
+
