@@ -55,7 +55,8 @@ class CampbellDiagram:
     ----------
     speeds_rad_s : (n_speeds,) ndarray
     frequencies_hz : (n_speeds, n_branches) ndarray
-        Damped natural frequency Im(lambda)/(2 pi) of each tracked branch.
+        Damped natural frequency Im(lambda)/(2 pi) of each tracked branch; branch j
+        is the j-th lowest mode at the first speed, followed by MAC.
     damping_ratios : (n_speeds, n_branches) ndarray
         -Re(lambda)/|lambda|.
     whirl : (n_speeds, n_branches) ndarray of int
@@ -121,12 +122,16 @@ def campbell_diagram(
     max_branches = model.n_states // 2
     if not 1 <= n_branches <= max_branches:
         raise ValueError(f"n_branches must lie in [1, {max_branches}], got {n_branches}")
-    freqs = np.empty((speeds.size, n_branches))
+    # Track extra branches: a branch from higher up (e.g. a backward branch
+    # falling with speed) may enter the lowest n_branches and must not steal
+    # the identity of a tracked one.
+    n_track = min(max_branches, 2 * n_branches + 4)
+    freqs = np.empty((speeds.size, n_track))
     zetas = np.empty_like(freqs)
-    whirl = np.empty((speeds.size, n_branches), dtype=int)
+    whirl = np.empty((speeds.size, n_track), dtype=int)
     prev_q = None
     for i, om in enumerate(speeds):
-        lam, q = _modes_at(model, om, n_branches)
+        lam, q = _modes_at(model, om, n_track)
         if prev_q is not None and q.shape[1] == prev_q.shape[1]:
             mac = np.abs(prev_q.conj().T @ q) ** 2
             _, col = linear_sum_assignment(-mac)
@@ -135,7 +140,9 @@ def campbell_diagram(
         zetas[i] = -lam.real / np.abs(lam)
         whirl[i] = [whirl_direction(q[:, j]) for j in range(q.shape[1])]
         prev_q = q
-    return CampbellDiagram(speeds, freqs, zetas, whirl)
+    # branches are labelled by their order at the first speed
+    return CampbellDiagram(speeds, freqs[:, :n_branches], zetas[:, :n_branches],
+                           whirl[:, :n_branches])
 
 
 def critical_speeds(

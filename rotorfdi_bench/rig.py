@@ -32,12 +32,18 @@ __all__ = [
     "paper_rig_config",
     "paper_rig",
     "SENSOR_COUNTS",
+    "NOMINAL_MODAL_DOF",
+    "TRUTH_MODAL_DOF",
 ]
 
 #: Maximum motor speed of the rig, rad/s (250 W DC motor).
 MAX_SPEED_RAD_S = 1000.0
 #: Sensor layouts available.
 SENSOR_COUNTS = (4, 8)
+#: Modal DOF of the nominal model given to detector designers (16 states, as in the paper).
+NOMINAL_MODAL_DOF = 8
+#: Modal DOF of the default truth model used for simulation (32 states; highest mode ~4.6 kHz).
+TRUTH_MODAL_DOF = 16
 
 
 @dataclass(frozen=True)

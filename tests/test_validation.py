@@ -1,0 +1,77 @@
+"""Bad input raises ValueError naming the parameter and the allowed range."""
+
+from __future__ import annotations
+
+import pytest
+
+from rotorfdi_bench.fe import STEEL, Material
+from rotorfdi_bench.rotor import Bearing, Disc, RotorConfig, Sensor, ShaftSection, Unbalance
+from rotorfdi_bench.statespace import modal_state_space
+
+SHAFT = (ShaftSection(0.3, 0.01),)
+BRG = (Bearing(0.0, 1e6, 1e6), Bearing(0.3, 1e6, 1e6))
+
+
+@pytest.mark.parametrize(
+    "factory, match",
+    [
+        (lambda: ShaftSection(0.0, 0.01), r"length_m must be .*> 0"),
+        (lambda: ShaftSection(-0.1, 0.01), r"length_m"),
+        (lambda: ShaftSection(0.1, 0.0), r"outer_diameter_m must be .*> 0"),
+        (lambda: ShaftSection(0.1, 0.01, 0.02), r"inner_diameter_m must lie in \[0, outer_diameter_m"),
+        (lambda: Disc(0.1, 0.0, 1e-3, 1e-3), r"mass_kg must be .*> 0"),
+        (lambda: Disc(0.1, -1.0, 1e-3, 1e-3), r"mass_kg"),
+        (lambda: Disc.from_geometry(0.1, -0.1, 0.01), r"outer_diameter_m"),
+        (lambda: Disc.from_geometry(0.1, 0.1, 0.0), r"width_m"),
+        (lambda: Bearing(0.0, 0.0, 1e6), r"kxx must be .*> 0"),
+        (lambda: Sensor("s", 0.1, "z"), r"direction must be one of \('x', 'y'\)"),
+        (lambda: Unbalance(0.1, -1e-6), r"magnitude_kg_m must be .*>= 0"),
+        (lambda: Material(-1.0, 80e9, 7800.0), r"youngs_modulus_pa"),
+        (lambda: Material.from_poisson(210e9, 0.7, 7800.0), r"poisson_ratio must lie in \(-1, 0.5\)"),
+    ],
+)
+def test_component_errors(factory, match):
+    with pytest.raises(ValueError, match=match):
+        factory()
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"discs": (Disc(0.5, 1.0, 1e-3, 1e-3, name="far"),)}, r"Disc 'far': position_m must lie on the shaft, in \[0, 0.3\] m"),
+        ({"bearings": (Bearing(0.31, 1e6, 1e6, name="b9"),)}, r"Bearing 'b9': position_m must lie on the shaft"),
+        ({"sensors": (Sensor("s1", 0.4, "x"),)}, r"Sensor 's1': position_m must lie on the shaft"),
+        ({"bearings": ()}, r"bearings: a rotor needs at least one bearing"),
+        ({"modal_damping_ratio": 1.5}, r"modal_damping_ratio must lie in \[0, 1\)"),
+        ({"sections": ()}, r"sections must contain at least one"),
+    ],
+)
+def test_config_errors(kwargs, match):
+    base = {"sections": SHAFT, "bearings": BRG}
+    base.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        RotorConfig(**base)
+
+
+def test_model_level_errors(rig4):
+    with pytest.raises(ValueError, match=r"position_m must lie on the shaft, in \[0, 0.32\] m"):
+        rig4.point_force_matrix(0.5)
+    with pytest.raises(ValueError, match=r"disc must be one of \['left', 'right'\]"):
+        rig4.disc("middle")
+    with pytest.raises(ValueError, match=r"n_modes must be an integer in \[1, "):
+        modal_state_space(rig4, 0)
+    with pytest.raises(ValueError, match=r"n_sensors must be one of \(4, 8\)"):
+        from rotorfdi_bench.rig import paper_rig
+
+        paper_rig(6)
+
+
+def test_state_space_shape_errors_name_the_matrix(rig4):
+    from rotorfdi_bench.statespace import validate_state_space
+
+    m = modal_state_space(rig4, 8)
+    with pytest.raises(ValueError, match=r"Ag must have shape \(16, 16\)"):
+        validate_state_space(m.A0, m.Ag[:4], m.B, m.C)
+    with pytest.raises(ValueError, match=r"C must have shape \(n_outputs, 16\)"):
+        validate_state_space(m.A0, m.Ag, m.B, m.C[:, :3])
+    assert STEEL.poisson_ratio == pytest.approx(0.3)
