@@ -1,0 +1,309 @@
+"""Leaderboards: per-episode table and per-detector aggregates of a run directory.
+
+Files written by :func:`write_outputs` (all atomically):
+
+``episodes.csv``
+    One row per (detector, test episode): :data:`EPISODE_COLUMNS` (definitions in
+    :mod:`rotorfdi_bench.scoring`; ``status`` is ``ok`` or ``error`` with the message
+    in ``error``).
+``leaderboard.csv``
+    One row per detector: :data:`LEADERBOARD_COLUMNS`. ``n_episodes`` counts the
+    episodes scored without error (``n_errors`` the others); rates and delays are
+    :func:`rotorfdi_bench.scoring.aggregate` over them. ``design_time_s`` is the
+    wall time of ``fit(kit)`` in the runner (``design_info_time_s`` the detector's own
+    ``design_info_["design_time_s"]`` if it reports one); ``score_time_per_sample_s``
+    is the total wall time of ``score(recording)`` divided by the number of samples
+    scored. ``seed`` is the first test seed of the suite (episode ``k`` has seed
+    ``seed + k``). ``error`` holds a fit failure or the first episode error.
+``leaderboard_by_speed_band.csv`` / ``leaderboard_by_fault_type.csv``
+    The same aggregates per speed band (of ``speed_hz``: the speed at the onset for
+    faulty episodes, the mean speed otherwise) and per fault type.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from .recording import atomic_write_bytes
+from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
+from .suites import Suite
+
+__all__ = [
+    "LEADERBOARD_COLUMNS",
+    "EPISODE_COLUMNS",
+    "TIMING_COLUMNS",
+    "MARKDOWN_COLUMNS",
+    "load_manifest",
+    "load_results",
+    "episodes_table",
+    "build_leaderboard",
+    "write_outputs",
+    "read_leaderboard",
+    "to_markdown",
+]
+
+#: Required leaderboard columns first (the public contract), then extras.
+LEADERBOARD_COLUMNS = (
+    "suite", "suite_version", "detector", "params_hash", "n_episodes", "detection_rate",
+    "missed_rate", "false_alarm_rate", "false_alarms_per_hour", "delay_mean_s",
+    "delay_median_s", "delay_p90_s", "auc", "design_time_s", "score_time_per_sample_s",
+    "package_version", "seed",
+    # extras
+    "n_faulty", "n_fault_free", "n_errors", "false_alarm_rate_fault_free", "fa_rate_target",
+    "delay_median_at_fa_s", "detection_rate_at_fa", "nab_standard", "nab_low_fp", "nab_low_fn",
+    "threshold", "design_info_time_s", "calibration_seed", "n_calibration_episodes",
+    "warmup_s", "suite_hash", "detector_class", "error",
+)
+
+#: Per-episode table columns.
+EPISODE_COLUMNS = (
+    "suite", "suite_version", "detector", "params_hash", "episode", "seed", "status", "error",
+    "fault_type", "onset_s", "magnitude", "speed_hz", "speed_band", "speed_mean_hz",
+    "speed_min_hz", "speed_max_hz", "n_samples", "sample_rate_hz", "duration_s", "horizon_s",
+    "first_alarm_s", "detection_time_s", "detection_delay_s", "detected", "missed",
+    "false_alarm", "n_false_alarms", "healthy_duration_s", "max_score_healthy",
+    "max_score_fault", "score_time_s",
+)
+
+#: Columns that are wall-clock measurements (differ between otherwise identical runs).
+TIMING_COLUMNS = ("design_time_s", "design_info_time_s", "score_time_per_sample_s",
+                  "score_time_s")
+
+#: Columns of the markdown table printed by ``rotorfdi-bench leaderboard``.
+MARKDOWN_COLUMNS = (
+    "suite", "detector", "n_episodes", "detection_rate", "false_alarm_rate",
+    "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_fa_s",
+    "nab_standard", "design_time_s", "score_time_per_sample_s",
+)
+
+
+def load_manifest(out_dir) -> dict:
+    """``run.json`` of a run directory (ValueError if it is not one)."""
+    p = Path(out_dir) / "run.json"
+    if not p.is_file():
+        raise ValueError(f"{out_dir} is not a run directory (no run.json)")
+    return json.loads(p.read_text())
+
+
+def load_results(out_dir, keys: Iterable[str] | None = None) -> list[dict]:
+    """All persisted per-episode results (``results/<key>/*.json``), in (key, episode) order."""
+    root = Path(out_dir) / "results"
+    rows = []
+    if not root.is_dir():
+        return rows
+    dirs = [root / k for k in keys] if keys is not None else sorted(root.iterdir())
+    for d in dirs:
+        if not d.is_dir():
+            continue
+        for p in sorted(d.glob("*.json")):
+            rows.append(json.loads(p.read_text()))
+    return rows
+
+
+def _design_meta(out_dir, key: str) -> dict:
+    p = Path(out_dir) / "designs" / f"{key}.json"
+    return json.loads(p.read_text()) if p.is_file() else {}
+
+
+def _nan(v):
+    return math.nan if v is None else v
+
+
+def episodes_table(rows: Sequence[dict], manifest: dict, suite: Suite) -> pd.DataFrame:
+    """Per-episode DataFrame with :data:`EPISODE_COLUMNS` (plus ``detector_key``)."""
+    det_by_key = {d["key"]: d for d in manifest["detectors"]}
+    order = {d["key"]: i for i, d in enumerate(manifest["detectors"])}
+    recs = []
+    for r in rows:
+        d = det_by_key.get(r["detector_key"], {"label": r["detector_key"], "params_hash": ""})
+        rec = {c: r.get(c, math.nan) for c in EPISODE_COLUMNS}
+        rec.update(suite=suite.name, suite_version=suite.version, detector=d["label"],
+                   params_hash=d["params_hash"], detector_key=r["detector_key"])
+        rec["error"] = r.get("error", "") or ""
+        sp = r.get("speed_hz")
+        rec["speed_band"] = (speed_band_label(float(sp), suite.speed_bands_hz)
+                             if sp is not None and not _isnan(sp) else "unknown")
+        recs.append(rec)
+    df = pd.DataFrame.from_records(recs, columns=list(EPISODE_COLUMNS) + ["detector_key"])
+    if len(df):
+        df["_o"] = df["detector_key"].map(lambda k: order.get(k, len(order)))
+        df = df.sort_values(["_o", "episode"], kind="mergesort").drop(columns="_o")
+        df = df.reset_index(drop=True)
+    return df
+
+
+def _isnan(v) -> bool:
+    try:
+        return math.isnan(float(v))
+    except (TypeError, ValueError):
+        return False
+
+
+def _agg_kwargs(suite: Suite) -> dict:
+    return {"fa_rate_target": suite.fa_rate_target, "profiles": suite.profiles}
+
+
+def build_leaderboard(rows: Sequence[dict], manifest: dict, suite: Suite, *, out_dir=None,
+                      fit_errors: dict | None = None):
+    """Leaderboard and breakdown DataFrames from per-episode result rows.
+
+    Returns
+    -------
+    board, by_speed_band, by_fault_type : DataFrames
+    """
+    fit_errors = fit_errors or {}
+    by_key: dict[str, list] = {}
+    for r in rows:
+        by_key.setdefault(r["detector_key"], []).append(r)
+    board, by_band, by_type = [], [], []
+    pkg = manifest.get("package_version", "")
+    for d in manifest["detectors"]:
+        key = d["key"]
+        rs = by_key.get(key, [])
+        ok = [r for r in rs if r.get("status") == "ok"]
+        errs = [r for r in rs if r.get("status") != "ok"]
+        if not rs and key not in fit_errors:
+            meta = _design_meta(out_dir, key) if out_dir is not None else {}
+            if not meta:
+                continue  # detector of the manifest never run in this directory
+        meta = _design_meta(out_dir, key) if out_dir is not None else {}
+        head = {"suite": suite.name, "suite_version": suite.version, "detector": d["label"],
+                "params_hash": d["params_hash"]}
+        agg = aggregate(ok, **_agg_kwargs(suite))
+        n_samples = sum(int(r["n_samples"]) for r in ok)
+        t_score = sum(float(r["score_time_s"]) for r in ok)
+        thr = meta.get("threshold")
+        row = {
+            **head, **agg,
+            "n_episodes": len(ok),
+            "n_errors": len(errs) + (suite.n_test_episodes if key in fit_errors and not rs else 0),
+            "design_time_s": _nan(meta.get("design_time_s")),
+            "design_info_time_s": _nan(meta.get("design_info_time_s")),
+            "score_time_per_sample_s": t_score / n_samples if n_samples else math.nan,
+            "package_version": pkg,
+            "seed": suite.test_seed_start,
+            "threshold": thr if isinstance(thr, (int, float)) else
+            (json.dumps(thr) if thr is not None else math.nan),
+            "calibration_seed": suite.calibration_seed,
+            "n_calibration_episodes": suite.n_calibration_episodes,
+            "warmup_s": suite.warmup_s,
+            "suite_hash": suite.suite_hash,
+            "detector_class": d.get("class", ""),
+            "error": fit_errors.get(key) or (errs[0].get("error", "") if errs else ""),
+        }
+        board.append(row)
+        if ok:
+            for b in breakdown_by_speed_band(ok, suite.speed_bands_hz, **_agg_kwargs(suite)):
+                by_band.append({**head, **b})
+            for b in breakdown_by_fault_type(ok, **_agg_kwargs(suite)):
+                by_type.append({**head, **b})
+    cols = list(LEADERBOARD_COLUMNS)
+    extra = sorted({k for r in board for k in r} - set(cols))
+    board_df = pd.DataFrame.from_records(board, columns=cols + extra)
+    return board_df, pd.DataFrame.from_records(by_band), pd.DataFrame.from_records(by_type)
+
+
+def _csv_bytes(df: pd.DataFrame) -> bytes:
+    buf = io.StringIO()
+    df.to_csv(buf, index=False, float_format="%.10g")
+    return buf.getvalue().encode()
+
+
+def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None = None,
+                  fit_errors: dict | None = None, extra_rows: Sequence[dict] = ()):
+    """(Re)build ``episodes.csv``, ``leaderboard.csv`` and the breakdowns from the results.
+
+    Returns
+    -------
+    board, episodes : DataFrames
+    """
+    out = Path(out_dir)
+    if manifest is None:
+        manifest = load_manifest(out)
+    if suite is None:
+        suite = Suite.from_dict(manifest["suite_data"], path=manifest.get("suite_path", ""))
+    if fit_errors is None:
+        fit_errors = {}
+        for d in manifest["detectors"]:
+            p = out / "designs" / f"{d['key']}.fit_error.json"
+            if p.is_file() and not (out / "designs" / f"{d['key']}.pkl").is_file():
+                fit_errors[d["key"]] = json.loads(p.read_text()).get("error", "fit failed")
+    keys = [d["key"] for d in manifest["detectors"]]
+    rows = load_results(out, keys) + list(extra_rows)
+    episodes = episodes_table(rows, manifest, suite)
+    board, by_band, by_type = build_leaderboard(rows, manifest, suite, out_dir=out,
+                                                fit_errors=fit_errors)
+    atomic_write_bytes(out / "episodes.csv", _csv_bytes(episodes.drop(columns="detector_key")))
+    atomic_write_bytes(out / "leaderboard.csv", _csv_bytes(board))
+    atomic_write_bytes(out / "leaderboard_by_speed_band.csv", _csv_bytes(by_band))
+    atomic_write_bytes(out / "leaderboard_by_fault_type.csv", _csv_bytes(by_type))
+    return board, episodes
+
+
+def read_leaderboard(path) -> pd.DataFrame:
+    """Leaderboard of a run directory, a ``leaderboard*.csv`` file, or a tree of runs.
+
+    A directory with ``leaderboard.csv`` gives that table; otherwise every
+    ``leaderboard.csv`` below it (and ``*.csv`` files directly in it whose columns
+    are a leaderboard) are concatenated, sorted by suite.
+    """
+    p = Path(path)
+    if p.is_file():
+        return pd.read_csv(p, keep_default_na=True)
+    if not p.is_dir():
+        raise ValueError(f"{path}: no such file or directory")
+    if (p / "leaderboard.csv").is_file():
+        return pd.read_csv(p / "leaderboard.csv")
+    if (p / "run.json").is_file():
+        board, _ = write_outputs(p)
+        return board
+    frames = []
+    for f in sorted(p.rglob("*.csv")):
+        if f.name.startswith("leaderboard_by_"):
+            continue
+        try:
+            df = pd.read_csv(f)
+        except Exception:
+            continue
+        if {"suite", "detector", "detection_rate"} <= set(df.columns):
+            frames.append(df)
+    if not frames:
+        raise ValueError(f"{path}: no leaderboard.csv found")
+    return pd.concat(frames, ignore_index=True)
+
+
+def _fmt(v, col: str) -> str:
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if isinstance(v, (bool, np.bool_)):
+        return str(bool(v))
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    if isinstance(v, (float, np.floating)):
+        v = float(v)
+        if col.endswith("_rate") or col in ("auc", "detection_rate_at_fa"):
+            return f"{v:.3f}"
+        if col.startswith("nab_"):
+            return f"{v:.1f}"
+        if col == "score_time_per_sample_s":
+            return f"{v:.2e}"
+        if col.endswith("_s"):
+            return f"{v:.4f}" if abs(v) < 10 else f"{v:.1f}"
+        return f"{v:.4g}"
+    return str(v).replace("|", "\\|")
+
+
+def to_markdown(df: pd.DataFrame, columns: Sequence[str] | None = MARKDOWN_COLUMNS) -> str:
+    """GitHub markdown table of ``df`` (``columns=None``: all), compact number formats."""
+    cols = [c for c in (columns or df.columns) if c in df.columns]
+    lines = ["| " + " | ".join(cols) + " |", "| " + " | ".join("---" for _ in cols) + " |"]
+    for _, r in df.iterrows():
+        lines.append("| " + " | ".join(_fmt(r[c], c) for c in cols) + " |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,346 @@
+"""Runner: design once, parallel scoring, executors equivalence, resume after kill -9, errors.
+
+Fast tests use a tiny synthetic episode source and detectors defined here (the
+runner's protocol: ``source.episodes(seeds)``, ``source.design_kit()``, a detector
+with ``fit(kit)`` and ``score(recording)``), so they test the harness alone; the
+tests at the end run the real scenarios and detectors when those are available.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from rotorfdi_bench.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
+from rotorfdi_bench.recording import GroundTruth, Recording
+from rotorfdi_bench.runner import DetectorSpec, run_suite
+from rotorfdi_bench.suites import Suite
+
+FS = 1000.0
+N = 500  # 0.5 s episodes
+TESTS_DIR = Path(__file__).resolve().parent
+
+
+# ----------------------------------------------------------------------------------------
+# synthetic episodes and detectors
+# ----------------------------------------------------------------------------------------
+def _episode(seed: int, force_healthy: bool = False) -> Recording:
+    rng = np.random.default_rng(np.random.SeedSequence(seed))
+    faulty = (not force_healthy) and rng.random() < 0.5
+    speed_hz = rng.uniform(0, 150)
+    y = rng.normal(0, 1, (N, 2))
+    active = np.zeros(N, bool)
+    if faulty:
+        onset = rng.uniform(0.1, 0.3)
+        k = int(math.ceil(onset * FS))
+        y[k:] += rng.uniform(0.0, 0.3)
+        active[k:] = True
+        truth = GroundTruth(active, "disc", onset, 1.0)
+    else:
+        truth = GroundTruth(active)
+    speed = np.full(N, 2 * np.pi * speed_hz)
+    return Recording(FS, y, speed, np.cumsum(speed) / FS, np.zeros((N, 2)), ("s1", "s2"),
+                     truth, {"seed": seed})
+
+
+class FakeKit:
+    def __init__(self, calibration_seed):
+        self.calibration_seed = calibration_seed
+
+    def calibration_episodes(self, n, seed=0):
+        # a separate seed branch, as the real design kit: never a test episode
+        return [_episode(10_000_000 + self.calibration_seed * 1000 + seed + k, True)
+                for k in range(n)]
+
+
+@dataclass
+class FakeSource:
+    calibration_seed: int = 3
+    calls: int = 0
+
+    def episodes(self, seeds):
+        return [_episode(int(s)) for s in seeds]
+
+    def design_kit(self):
+        return FakeKit(self.calibration_seed)
+
+
+class MeanShiftDetector:
+    """Moving average of the mean over sensors; threshold from calibration maxima."""
+
+    def __init__(self, window=20, margin=1.0, fail_on_seed=None, sleep_s=0.0):
+        self.window, self.margin = window, margin
+        self.fail_on_seed, self.sleep_s = fail_on_seed, sleep_s
+
+    def get_params(self):
+        return {"window": self.window, "margin": self.margin,
+                "fail_on_seed": self.fail_on_seed, "sleep_s": self.sleep_s}
+
+    def _scores(self, rec):
+        m = rec.y.mean(axis=1)
+        c = np.cumsum(np.concatenate([[0.0], m]))
+        w = self.window
+        out = np.empty(rec.n_samples)
+        for i in range(rec.n_samples):
+            lo = max(0, i + 1 - w)
+            out[i] = (c[i + 1] - c[lo]) / (i + 1 - lo)
+        return out
+
+    def fit(self, kit):
+        cal = kit.calibration_episodes(6, seed=1)
+        self.threshold_ = self.margin * np.mean([self._scores(r)[20:].max() for r in cal])
+        self.design_info_ = {"design_time_s": 0.001, "n_calibration": len(cal)}
+        return self
+
+    def score(self, rec):
+        assert rec.truth is None, "runner leaked the truth"
+        if self.fail_on_seed is not None and rec.meta.get("seed") == self.fail_on_seed:
+            raise RuntimeError(f"boom on seed {self.fail_on_seed}")
+        if self.sleep_s:
+            time.sleep(self.sleep_s)
+        s = self._scores(rec)
+        a = s > self.threshold_
+        first = float(np.flatnonzero(a)[0] / FS) if a.any() else math.nan
+        return _Result(s, a, first, None)
+
+
+@dataclass
+class _Result:
+    scores: np.ndarray
+    alarms: np.ndarray
+    first_alarm_s: float
+    residuals: np.ndarray | None
+
+
+class BadFitDetector(MeanShiftDetector):
+    def fit(self, kit):
+        raise np.linalg.LinAlgError("design failed: singular matrix")
+
+
+DETECTORS = {"mean": MeanShiftDetector, "badfit": BadFitDetector}
+
+
+def fake_factory(spec: DetectorSpec):
+    return DETECTORS[spec.name](**spec.params)
+
+
+def make_suite(n=24, **scoring) -> Suite:
+    data = {
+        "suite": {"name": "fake", "version": "1", "n_test_episodes": n,
+                  "n_calibration_episodes": 6},
+        "seeds": {"test_start": 1000, "calibration": 3},
+        "scoring": {"warmup_s": 0.02, "n_examples": 2, "speed_bands_hz": [0, 50, 100, 150],
+                    **scoring},
+        "scenario": {"kind": "synthetic"},
+    }
+    return Suite.from_dict(data)
+
+
+SPECS = [DetectorSpec("mean", "mean", {}),
+         DetectorSpec("mean-w5", "mean", {"window": 5, "margin": 1.2})]
+
+
+def _run(tmp, suite=None, specs=SPECS, **kw):
+    kw.setdefault("progress", False)
+    return run_suite(suite or make_suite(), specs, tmp, detector_factory=fake_factory,
+                     source=FakeSource(), **kw)
+
+
+def _strip_timing(df: pd.DataFrame) -> pd.DataFrame:
+    return df.drop(columns=[c for c in TIMING_COLUMNS if c in df.columns])
+
+
+# ----------------------------------------------------------------------------------------
+# tests
+# ----------------------------------------------------------------------------------------
+def test_run_writes_contract_files_and_independent_scoring(tmp_path):
+    res = _run(tmp_path / "run", workers=1)
+    out = tmp_path / "run"
+    for name in ("run.json", "episodes.csv", "leaderboard.csv",
+                 "leaderboard_by_speed_band.csv", "leaderboard_by_fault_type.csv"):
+        assert (out / name).is_file(), name
+    board = pd.read_csv(out / "leaderboard.csv")
+    assert list(board.columns[:len(LEADERBOARD_COLUMNS)]) == list(LEADERBOARD_COLUMNS)
+    assert list(board["detector"]) == ["mean", "mean-w5"]
+    assert board["params_hash"].nunique() == 2
+    assert (board["n_episodes"] == 24).all() and (board["seed"] == 1000).all()
+    eps = pd.read_csv(out / "episodes.csv")
+    assert len(eps) == 48 and set(eps["status"]) == {"ok"}
+    assert list(eps[eps.detector == "mean"]["seed"]) == list(range(1000, 1024))
+
+    # recompute one detector's numbers from scratch, without the runner
+    det = MeanShiftDetector().fit(FakeKit(3))
+    n_det = n_faulty = n_fa = 0
+    delays = []
+    for k in range(24):
+        rec = _episode(1000 + k)
+        a = det.score(rec.without_truth()).alarms
+        t = np.arange(N) / FS
+        ev = t >= 0.02
+        onset = rec.truth.onset_s if rec.truth.is_faulty else np.inf
+        n_fa += bool(np.any(a & ev & (t < onset)))
+        if rec.truth.is_faulty:
+            n_faulty += 1
+            hit = np.flatnonzero(a & ev & (t >= onset))
+            if hit.size:
+                n_det += 1
+                delays.append(t[hit[0]] - onset)
+    row = board.iloc[0]
+    assert 0 < n_det < n_faulty and n_fa > 0  # a non-trivial case
+    assert row["detection_rate"] == pytest.approx(n_det / n_faulty)
+    assert row["false_alarm_rate"] == pytest.approx(n_fa / 24)
+    assert row["delay_median_s"] == pytest.approx(np.median(delays))
+    assert row["n_faulty"] == n_faulty
+    assert 0.5 < row["auc"] <= 1.0
+    assert row["threshold"] == pytest.approx(det.threshold_)
+    # example traces of the first n_examples episodes
+    assert len(list((out / "examples").rglob("*.npz"))) == 2 * 2
+    assert res.n_computed == 48 and res.n_reused == 0 and res.n_fits == 2
+
+
+def test_calibration_never_sees_test_episodes(tmp_path):
+    suite = make_suite()
+    kit = FakeSource().design_kit()
+    cal = kit.calibration_episodes(6, seed=1)
+    test = FakeSource().episodes(suite.test_seeds())
+    for c in cal:
+        assert c.truth.fault_type == "none"
+        assert all(not np.array_equal(c.y, t.y) for t in test)
+
+
+def test_workers_and_executors_give_identical_results(tmp_path):
+    """Serial, process pool (2 workers, 1-episode tasks) and dask LocalCluster agree."""
+    suite = make_suite(n=20)
+    serial = _run(tmp_path / "serial", suite, workers=1)
+    pool = _run(tmp_path / "pool", suite, workers=2, episodes_per_task=1)
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        dsk = _run(tmp_path / "dask", suite, dask=client, episodes_per_task=3)
+    ref_b, ref_e = _strip_timing(serial.leaderboard), _strip_timing(serial.episodes)
+    for other in (pool, dsk):
+        pd.testing.assert_frame_equal(_strip_timing(other.leaderboard), ref_b)
+        pd.testing.assert_frame_equal(_strip_timing(other.episodes), ref_e)
+    # the per-episode files (score records included) are identical too
+    for key_dir in (tmp_path / "serial" / "results").iterdir():
+        for f in key_dir.glob("*.json"):
+            a = json.loads(f.read_text())
+            b = json.loads((tmp_path / "pool" / "results" / key_dir.name / f.name).read_text())
+            a.pop("score_time_s"), b.pop("score_time_s")
+            assert a == b
+
+
+def test_dask_missing_gives_helpful_error(tmp_path, monkeypatch):
+    import builtins
+
+    real_import = builtins.__import__
+
+    def fake_import(name, *a, **k):
+        if name == "distributed" or name.startswith("distributed."):
+            raise ImportError("No module named 'distributed'")
+        return real_import(name, *a, **k)
+
+    monkeypatch.setattr(builtins, "__import__", fake_import)
+    with pytest.raises(ValueError, match=r"rotorfdi-bench\[dask\]"):
+        _run(tmp_path / "x", dask="local")
+
+
+def test_detector_error_gives_error_row_and_run_goes_on(tmp_path):
+    specs = [DetectorSpec("flaky", "mean", {"fail_on_seed": 1005}),
+             DetectorSpec("badfit", "badfit", {})]
+    res = _run(tmp_path / "run", specs=specs, workers=2)
+    eps = res.episodes
+    flaky = eps[eps.detector == "flaky"]
+    assert len(flaky) == 24
+    bad = flaky[flaky.status == "error"]
+    assert list(bad["seed"]) == [1005]
+    assert "RuntimeError: boom on seed 1005" in bad["error"].iloc[0]
+    board = res.leaderboard.set_index("detector")
+    assert board.loc["flaky", "n_episodes"] == 23 and board.loc["flaky", "n_errors"] == 1
+    assert board.loc["badfit", "n_episodes"] == 0
+    assert board.loc["badfit", "n_errors"] == 24
+    assert "singular matrix" in board.loc["badfit", "error"]
+    # the deterministic episode error is persisted (not recomputed); the failed fit is retried
+    again = _run(tmp_path / "run", specs=specs, workers=1)
+    assert again.n_computed == 0 and again.n_fits == 1
+
+
+def test_resume_in_process_computes_only_missing(tmp_path):
+    out = tmp_path / "run"
+    full = _run(out, workers=1)
+    files = sorted((out / "results").rglob("*.json"))
+    for f in files[::3]:
+        f.unlink()
+    again = _run(out, workers=2)
+    assert again.n_computed == len(files[::3]) and again.n_fits == 0
+    assert again.n_reused == len(files) - len(files[::3])
+    pd.testing.assert_frame_equal(_strip_timing(again.leaderboard),
+                                  _strip_timing(full.leaderboard))
+
+
+def test_out_dir_of_another_suite_is_refused(tmp_path):
+    _run(tmp_path / "run", workers=1)
+    with pytest.raises(ValueError, match="holds a run of suite"):
+        _run(tmp_path / "run", suite=make_suite(n=25), workers=1)
+
+
+def _kill_child_main(out: str, n: int, sleep_s: float, workers: int) -> None:
+    """Entry point of the subprocess of the kill -9 test."""
+    specs = [DetectorSpec("slow", "mean", {"sleep_s": sleep_s}),
+             DetectorSpec("mean-w5", "mean", {"window": 5, "margin": 1.2})]
+    run_suite(make_suite(n=n), specs, out, detector_factory=fake_factory,
+              source=FakeSource(), workers=workers, progress=False, episodes_per_task=2)
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_resume_after_kill_9_gives_same_leaderboard(tmp_path, workers):
+    n, sleep_s = 40, 0.03
+    out = tmp_path / "killed"
+    code = (f"import sys; sys.path.insert(0, {str(TESTS_DIR)!r}); import test_runner; "
+            f"test_runner._kill_child_main({str(out)!r}, {n}, {sleep_s}, {workers})")
+    proc = subprocess.Popen([sys.executable, "-c", code], start_new_session=True,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    deadline = time.time() + 60
+    try:
+        while time.time() < deadline:
+            done = len(list((out / "results").rglob("*.json"))) if out.exists() else 0
+            if done >= 16 or proc.poll() is not None:
+                break
+            time.sleep(0.02)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        os.killpg(proc.pid, signal.SIGKILL)  # the run and its pool workers, like a crash
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == -signal.SIGKILL
+    assert not (out / "leaderboard.csv").exists()  # killed before the end
+    kept = len(list((out / "results").rglob("*.json")))
+    assert 16 <= kept < 2 * n
+    specs = [DetectorSpec("slow", "mean", {"sleep_s": sleep_s}),
+             DetectorSpec("mean-w5", "mean", {"window": 5, "margin": 1.2})]
+    resumed = run_suite(make_suite(n=n), specs, out, detector_factory=fake_factory,
+                        source=FakeSource(), workers=1, progress=False)
+    assert resumed.n_fits == 0  # the persisted designs are reused
+    assert resumed.n_reused == kept and resumed.n_computed == 2 * n - kept
+    fresh = run_suite(make_suite(n=n), specs, tmp_path / "fresh",
+                      detector_factory=fake_factory, source=FakeSource(), workers=1,
+                      progress=False)
+    pd.testing.assert_frame_equal(_strip_timing(resumed.leaderboard),
+                                  _strip_timing(fresh.leaderboard))
+    pd.testing.assert_frame_equal(_strip_timing(resumed.episodes),
+                                  _strip_timing(fresh.episodes))
+    assert not list(out.rglob("*.tmp"))  # stale temporary files cleaned
