@@ -1,0 +1,137 @@
+"""Subcommands ``run``, ``leaderboard`` and ``report`` of ``rotorfdi-bench``.
+
+::
+
+    rotorfdi-bench run --suite quick --detectors uio,mmp,observer,signal,oracle --out runs/quick
+    rotorfdi-bench run --suite paper-8sensor --detector mypkg.mod:MyDetector --workers 2
+    rotorfdi-bench run --suite mixed --dask local            # dask.distributed LocalCluster
+    rotorfdi-bench run --suite mixed --dask tcp://scheduler:8786
+    rotorfdi-bench leaderboard runs/quick                    # markdown table
+    rotorfdi-bench report runs/quick                         # PNG plots in runs/quick/report
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+__all__ = ["register"]
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="run detectors on a benchmark suite (resumable)",
+        description="Fit each detector once on the suite's design kit, score the test "
+                    "episodes in parallel and write episodes.csv and leaderboard.csv to --out. "
+                    "Re-running with the same arguments resumes an interrupted run.")
+    p.add_argument("--suite", required=True,
+                   help="suite name (benchmarks/suites/NAME.toml) or path to a suite TOML")
+    p.add_argument("--detectors", default=None,
+                   help="comma-separated detector names (default: the suite's list), "
+                        "e.g. uio,mmp,observer,signal,oracle")
+    p.add_argument("--detector", action="append", default=[], metavar="MODULE:CLASS",
+                   help="additional detector by import path (repeatable)")
+    p.add_argument("--out", default=None,
+                   help="run directory (default runs/<suite>); existing runs are resumed")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="worker processes (default: CPU count; 1 = in-process); with "
+                        "--dask local the number of LocalCluster workers")
+    p.add_argument("--dask", default=None, metavar="ADDRESS",
+                   help="run on dask.distributed: 'local' (LocalCluster) or a scheduler address "
+                        "(needs the optional extra: pip install 'rotorfdi-bench[dask]')")
+    p.add_argument("--episode-cache", default=None, metavar="DIR",
+                   help="cache simulated episodes here (keyed by scenario hash and seed)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_run)
+
+    p = subparsers.add_parser("leaderboard", help="print the leaderboard of run directories",
+                              description="Print leaderboard.csv of a run directory (or of "
+                                          "every run below a directory) as a markdown table.")
+    p.add_argument("dir", help="run directory, leaderboard CSV, or directory of runs")
+    p.add_argument("--format", choices=("markdown", "csv"), default="markdown")
+    p.add_argument("--all-columns", action="store_true", help="every column, not the summary")
+    p.add_argument("--by", choices=("speed_band", "fault_type"), default=None,
+                   help="print a breakdown table instead (run directory only)")
+    p.add_argument("--recompute", action="store_true",
+                   help="rebuild the tables from the per-episode results first "
+                        "(also works on an interrupted run)")
+    p.set_defaults(func=_cmd_leaderboard)
+
+    p = subparsers.add_parser("report", help="write PNG plots of a run directory")
+    p.add_argument("dir", help="run directory")
+    p.add_argument("--out", default=None, help="output directory (default DIR/report)")
+    p.set_defaults(func=_cmd_report)
+
+
+def _cmd_run(args) -> int:
+    from .leaderboard import to_markdown
+    from .runner import parse_detector_list, run_suite
+    from .suites import load_suite
+
+    suite = load_suite(args.suite)
+    specs = parse_detector_list(args.detectors, args.detector, suite)
+    out = args.out or os.path.join("runs", suite.name)
+    t0 = time.perf_counter()
+    res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
+                    progress=not args.no_progress, episode_cache=args.episode_cache)
+    wall = time.perf_counter() - t0
+    sys.stdout.write(to_markdown(res.leaderboard))
+    print(f"\nsuite {suite.name} v{suite.version}: {len(specs)} detector(s), "
+          f"{suite.n_test_episodes} test episodes, {res.n_computed} computed, "
+          f"{res.n_reused} reused, wall time {wall:.1f} s; results in {out}", file=sys.stderr)
+    n_err = int(res.leaderboard["n_errors"].sum()) if len(res.leaderboard) else 0
+    if n_err:
+        print(f"warning: {n_err} error row(s); see the 'error' column of {out}/episodes.csv",
+              file=sys.stderr)
+    return 0
+
+
+def _cmd_leaderboard(args) -> int:
+    from pathlib import Path
+
+    import pandas as pd
+
+    from .leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
+
+    d = Path(args.dir)
+    if args.recompute:
+        if not (d / "run.json").is_file():
+            raise ValueError(f"--recompute needs a run directory (with run.json): {d}")
+        write_outputs(d)
+    if args.by:
+        f = d / f"leaderboard_by_{args.by}.csv"
+        if not f.is_file():
+            raise ValueError(f"{f} not found (is {d} a finished run directory?)")
+        df = pd.read_csv(f)
+        cols = None if args.all_columns else [
+            "suite", "detector", args.by, "n_episodes", "n_faulty", "detection_rate",
+            "false_alarm_rate", "delay_median_s", "auc"]
+    else:
+        df = read_leaderboard(d)
+        cols = None if args.all_columns else list(MARKDOWN_COLUMNS)
+    if args.format == "csv":
+        sys.stdout.write(df.to_csv(index=False, columns=[c for c in (cols or df.columns)
+                                                         if c in df.columns]))
+    else:
+        sys.stdout.write(to_markdown(df, cols))
+    return 0
+
+
+def _cmd_report(args) -> int:
+    from .report import make_report
+
+    for p in make_report(args.dir, args.out):
+        print(p)
+    return 0

@@ -1,0 +1,209 @@
+"""PNG report of a run directory (matplotlib, Agg canvas; no display needed).
+
+:func:`make_report` writes into ``DIR/report/`` (or another directory):
+
+``delay_vs_false_alarm.png``
+    Median detection delay of the faulty episodes against the fraction of
+    fault-free episodes with a false alarm, when each detector's threshold is swept
+    over its fault-free episode scores (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
+    a marker shows the operating point of the detector's own calibrated threshold.
+``roc.png``
+    Episode-level ROC curves (:func:`rotorfdi_bench.scoring.roc_curve`) with AUC.
+``detection_rate_by_speed_band.png``
+    Detection rate (bars) per speed band and detector.
+``example_residuals.png``
+    Score traces of stored example episodes with the threshold and the fault onset.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .leaderboard import load_manifest, load_results
+from .scoring import breakdown_by_speed_band, delay_vs_fa_curve, roc_auc, roc_curve
+from .suites import Suite
+
+__all__ = ["make_report", "REPORT_FILES"]
+
+#: Files written by :func:`make_report`.
+REPORT_FILES = ("delay_vs_false_alarm.png", "roc.png", "detection_rate_by_speed_band.png",
+                "example_residuals.png")
+
+
+def _figure(w: float, h: float):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(w, h), dpi=110)
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _save(fig, path: Path) -> Path:
+    import io
+
+    from .recording import atomic_write_bytes
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def _by_detector(run_dir: Path, manifest: dict):
+    rows = load_results(run_dir, [d["key"] for d in manifest["detectors"]])
+    out = {}
+    for d in manifest["detectors"]:
+        ok = [r for r in rows if r["detector_key"] == d["key"] and r.get("status") == "ok"]
+        if ok:
+            out[d["key"]] = (d["label"], ok)
+    return out
+
+
+def _threshold(run_dir: Path, key: str):
+    p = run_dir / "designs" / f"{key}.json"
+    if not p.is_file():
+        return None
+    thr = json.loads(p.read_text()).get("threshold")
+    return float(thr) if isinstance(thr, (int, float)) else None
+
+
+def make_report(run_dir, out_dir=None) -> list[Path]:
+    """Write the report PNGs (see module docstring); returns their paths."""
+    run_dir = Path(run_dir)
+    manifest = load_manifest(run_dir)
+    suite = Suite.from_dict(manifest["suite_data"])
+    out = Path(out_dir) if out_dir is not None else run_dir / "report"
+    dets = _by_detector(run_dir, manifest)
+    if not dets:
+        raise ValueError(f"{run_dir}: no scored episodes to report on")
+    title = f"suite {suite.name} v{suite.version}"
+    written = []
+
+    # -- delay vs false-alarm rate ----------------------------------------------------
+    fig = _figure(7, 4.5)
+    ax = fig.add_subplot()
+    for key, (label, rows) in dets.items():
+        neg = [r["max_score_healthy"] for r in rows if not r["is_faulty"]]
+        recs = [r.get("score_records") or [] for r in rows if r["is_faulty"]]
+        alphas, med, rate = delay_vs_fa_curve(neg, recs)
+        line, = ax.step(alphas, med, where="post", label=label)
+        # same x as the curve: fraction of fault-free episodes with a false alarm
+        fa = np.mean([r["false_alarm"] for r in rows
+                      if not r["is_faulty"] and r["healthy_duration_s"] > 0] or [np.nan])
+        d = [r["detection_delay_s"] for r in rows if r["is_faulty"] and r["detected"]]
+        if d:
+            ax.plot([fa], [np.median(d)], "o", color=line.get_color(), mfc="none", ms=8)
+    ax.set_xlabel("false-alarm rate (fraction of fault-free episodes)")
+    ax.set_ylabel("median detection delay (s)")
+    ax.set_title(f"{title}: delay vs false-alarm rate (o: calibrated threshold)")
+    ax.set_xlim(-0.02, 1.02)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, out / "delay_vs_false_alarm.png"))
+
+    # -- ROC ------------------------------------------------------------------------------
+    fig = _figure(5.5, 5)
+    ax = fig.add_subplot()
+    for key, (label, rows) in dets.items():
+        neg = [r["max_score_healthy"] for r in rows if not r["is_faulty"]]
+        pos = [r["max_score_fault"] for r in rows if r["is_faulty"]]
+        fpr, tpr, _ = roc_curve(neg, pos)
+        if fpr.size:
+            ax.plot(fpr, tpr, label=f"{label} (AUC {roc_auc(neg, pos):.3f})")
+    ax.plot([0, 1], [0, 1], "k:", lw=0.8)
+    ax.set_xlabel("false-positive rate (fault-free episodes)")
+    ax.set_ylabel("true-positive rate (faulty episodes)")
+    ax.set_title(f"{title}: episode ROC")
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    written.append(_save(fig, out / "roc.png"))
+
+    # -- detection rate per speed band ------------------------------------------------------
+    tables = {key: breakdown_by_speed_band(rows, suite.speed_bands_hz,
+                                           fa_rate_target=suite.fa_rate_target)
+              for key, (_, rows) in dets.items()}
+    bands = []
+    for t in tables.values():
+        for r in t:
+            if r["speed_band"] not in bands:
+                bands.append(r["speed_band"])
+    order = {b: i for i, b in enumerate(bands)}
+    fig = _figure(max(6, 1.1 * len(bands) + 2), 4.2)
+    ax = fig.add_subplot()
+    width = 0.8 / max(len(tables), 1)
+    for j, (key, t) in enumerate(tables.items()):
+        x = np.array([order[r["speed_band"]] for r in t], dtype=float) + (j - (len(tables) - 1) / 2) * width
+        y = np.array([r["detection_rate"] for r in t], dtype=float)
+        ax.bar(x, np.nan_to_num(y, nan=0.0), width=width, label=dets[key][0])
+    ax.set_xticks(range(len(bands)))
+    ax.set_xticklabels(bands, rotation=30, ha="right", fontsize=8)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("detection rate")
+    ax.set_title(f"{title}: detection rate per speed band (speed at onset)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    written.append(_save(fig, out / "detection_rate_by_speed_band.png"))
+
+    # -- example traces -----------------------------------------------------------------------
+    keys = list(dets)
+    fig = _figure(9, 2.1 * len(keys) + 0.6)
+    for i, key in enumerate(keys):
+        label, rows = dets[key]
+        ax = fig.add_subplot(len(keys), 1, i + 1)
+        ex_dir = run_dir / "examples" / key
+        files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
+        by_ep = {r["episode"]: r for r in rows}
+        chosen = _pick_examples(files, by_ep)
+        for f in chosen:
+            ep = int(f.stem)
+            with np.load(f) as z:
+                t, s = z["t_s"], z["scores"]
+            r = by_ep.get(ep, {})
+            ft = r.get("fault_type", "?")
+            line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")
+            onset = r.get("onset_s")
+            if onset is not None and not _isnan(onset):
+                ax.axvline(onset, color=line.get_color(), ls="--", lw=0.8)
+        thr = _threshold(run_dir, key)
+        if thr is not None:
+            ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold")
+        ax.set_ylabel(f"{label}\nscore")
+        ax.grid(alpha=0.3)
+        if chosen:
+            ax.legend(fontsize=7, loc="upper left")
+        else:
+            ax.text(0.5, 0.5, "no stored example", transform=ax.transAxes, ha="center")
+    fig.axes[-1].set_xlabel("time (s); dashed: fault onset")
+    fig.suptitle(f"{title}: example detector scores")
+    fig.tight_layout()
+    written.append(_save(fig, out / "example_residuals.png"))
+    return written
+
+
+def _isnan(v) -> bool:
+    try:
+        return math.isnan(float(v))
+    except (TypeError, ValueError):
+        return True
+
+
+def _pick_examples(files, by_ep, n: int = 2):
+    """One faulty and one fault-free example if available, else the first ones."""
+    faulty = [f for f in files if by_ep.get(int(f.stem), {}).get("is_faulty")]
+    healthy = [f for f in files if by_ep.get(int(f.stem), {}).get("is_faulty") is False]
+    chosen = faulty[:1] + healthy[:1]
+    for f in files:
+        if len(chosen) >= n:
+            break
+        if f not in chosen:
+            chosen.append(f)
+    return chosen[:n]
