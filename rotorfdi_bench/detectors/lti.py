@@ -1,0 +1,246 @@
+"""Linear time-invariant helpers shared by the detectors.
+
+* :func:`foh_discretize` - exact triangle-hold (first-order-hold) discretisation of
+  a continuous residual generator, so that sampled sinusoidal inputs are handled
+  with an error of order (Omega T)^2 instead of the (Omega T) of a zero-order hold.
+* :class:`DiscreteFilter` - a streaming state-space filter whose block-wise
+  processing is identical to processing the whole signal at once.
+* :func:`hinf_norm_sweep` - H-infinity norm by a frequency sweep with local
+  refinement around the peak (independent check of LMI bounds).
+* :func:`steady_state_gain` - complex gain C (i w I - A)^-1 B + D.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+__all__ = [
+    "foh_discretize",
+    "zoh_input_matrix",
+    "DiscreteFilter",
+    "hinf_norm_sweep",
+    "steady_state_gain",
+    "frequency_response",
+    "LinearResidualGenerator",
+]
+
+
+def zoh_input_matrix(A: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(Phi, Gamma)`` with Phi = e^{A T} and Gamma = int_0^T e^{A t} dt (n, n)."""
+    A = np.asarray(A, dtype=float)
+    n = A.shape[0]
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = A
+    M[:n, n:] = np.eye(n)
+    Md = sla.expm(M * dt_s)
+    return Md[:n, :n], Md[:n, n:]
+
+
+def foh_discretize(A, B, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triangle-hold discretisation of x' = A x + B v.
+
+    For an input that is linear between samples the state obeys exactly
+
+    .. math::
+
+        x_{k+1} = \\Phi x_k + \\Gamma_a v_k + \\Gamma_b v_{k+1},
+
+    with :math:`\\Phi = e^{AT}`, :math:`\\Gamma_b = \\frac1T\\int_0^T e^{A(T-s)} s\\,ds\\,B`
+    and :math:`\\Gamma_a = \\int_0^T e^{As}ds\\,B - \\Gamma_b`.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray, 1/s
+    B : (n, m) ndarray
+    dt_s : float
+        Sample period T in s, > 0.
+
+    Returns
+    -------
+    Phi, Gamma_a, Gamma_b : ndarrays
+    """
+    if not dt_s > 0:
+        raise ValueError(f"dt_s must be > 0 s, got {dt_s!r}")
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    n, m = B.shape
+    # exp of [[A T, B T, 0], [0, 0, I], [0, 0, 0]] gives Phi, Gamma0 and the ramp integral
+    M = np.zeros((n + 2 * m, n + 2 * m))
+    M[:n, :n] = A * dt_s
+    M[:n, n:n + m] = B * dt_s
+    M[n:n + m, n + m:] = np.eye(m)
+    Md = sla.expm(M)
+    Phi = Md[:n, :n]
+    gamma0 = Md[:n, n:n + m]  # int_0^T e^{As} ds B
+    # Md[:n, n+m:] = int_0^T e^{A(T-tau)} B (tau/T) dtau: the weight of the ramp v_{k+1} - v_k
+    gamma_b = Md[:n, n + m:]
+    gamma_a = gamma0 - gamma_b
+    return Phi, gamma_a, gamma_b
+
+
+class DiscreteFilter:
+    """Streaming triangle-hold realisation of r = C_r x + D_r v, x' = A_r x + B_r v.
+
+    ``process(v)`` accepts a block (k, m) and returns (k, p); consecutive blocks give
+    bit-identical results to one call on the concatenated signal (the recursion is
+    evaluated sample by sample in the same order in both cases).
+
+    Parameters
+    ----------
+    A, B, C, D : ndarrays
+        Continuous-time generator.
+    dt_s : float
+        Sample period in s.
+    x0_from_first : callable or None
+        Optional ``f(v0) -> x0`` giving the state to start from at the first sample
+        (e.g. an estimate consistent with the first measurement).
+    """
+
+    def __init__(self, A, B, C, D, dt_s: float, x0_from_first=None):
+        self.Phi, self.Ga, self.Gb = foh_discretize(A, B, dt_s)
+        self.C = np.asarray(C, dtype=float)
+        self.D = np.asarray(D, dtype=float)
+        self.dt_s = float(dt_s)
+        self.x0_from_first = x0_from_first
+        self.n_states = self.Phi.shape[0]
+        self.n_inputs = self.Ga.shape[1]
+        self.n_outputs = self.C.shape[0]
+        self.reset()
+
+    def reset(self) -> None:
+        self._x = None
+        self._v_prev = None
+
+    @property
+    def poles_discrete(self) -> np.ndarray:
+        return np.linalg.eigvals(self.Phi)
+
+    def process(self, v: np.ndarray) -> np.ndarray:
+        """Filter a block of inputs (k, m) -> outputs (k, p)."""
+        v = np.asarray(v, dtype=float)
+        if v.ndim != 2 or v.shape[1] != self.n_inputs:
+            raise ValueError(f"input block must have shape (k, {self.n_inputs}), got {v.shape}")
+        k = v.shape[0]
+        out = np.empty((k, self.n_outputs))
+        if k == 0:
+            return out
+        xs = np.empty((k, self.n_states))
+        start = 0
+        if self._x is None:
+            x = (np.zeros(self.n_states) if self.x0_from_first is None
+                 else np.asarray(self.x0_from_first(v[0]), dtype=float))
+            xs[0] = x
+            start = 1
+            v_prev = v[0]
+        else:
+            x = self._x
+            v_prev = self._v_prev
+        # input contributions; v_{j-1} for the first sample of the block is the carried one
+        vp = np.vstack([v_prev[None, :], v[start:-1]]) if k > start else np.empty((0, self.n_inputs))
+        g = vp @ self.Ga.T + v[start:] @ self.Gb.T
+        Phi = self.Phi
+        for j in range(start, k):
+            x = Phi @ x + g[j - start]
+            xs[j] = x
+        self._x = x
+        self._v_prev = v[-1].copy()
+        np.matmul(xs, self.C.T, out=out)
+        out += v @ self.D.T
+        return out
+
+
+def frequency_response(A, B, C, D, omegas_rad_s) -> np.ndarray:
+    """G(i w) for every w, shape (len(w), p, m), via an eigendecomposition of A when it is
+    well conditioned, else by direct solves."""
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B)
+    C = np.asarray(C)
+    D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.asarray(D)
+    w = np.atleast_1d(np.asarray(omegas_rad_s, dtype=float))
+    lam, Vr = np.linalg.eig(A)
+    cond = np.linalg.cond(Vr)
+    if cond < 1e8:
+        CV = C @ Vr
+        VB = np.linalg.solve(Vr, B)
+        inv = 1.0 / (1j * w[:, None] - lam[None, :])  # (nw, n)
+        G = np.einsum("pn,wn,nm->wpm", CV, inv, VB, optimize=True)
+    else:
+        n = A.shape[0]
+        G = np.stack([C @ np.linalg.solve(1j * wi * np.eye(n) - A, B) for wi in w])
+    return G + D[None]
+
+
+def steady_state_gain(A, B, C, D, omega_rad_s: float) -> np.ndarray:
+    """Complex gain C (i w I - A)^-1 B + D at one frequency w (rad/s)."""
+    n = np.asarray(A).shape[0]
+    G = np.asarray(C) @ np.linalg.solve(1j * omega_rad_s * np.eye(n) - np.asarray(A), np.asarray(B))
+    return G if D is None else G + np.asarray(D)
+
+
+def hinf_norm_sweep(A, B, C, D, w_min=1e-1, w_max=None, n_grid=400, refine=True) -> tuple[float, float]:
+    """H-infinity norm of a stable system by a log frequency sweep plus golden refinement.
+
+    Returns ``(norm, omega_peak_rad_s)``. Independent of any LMI: used to verify bounds.
+    """
+    A = np.asarray(A, dtype=float)
+    lam = np.linalg.eigvals(A)
+    if np.any(lam.real >= 0):
+        return float("inf"), float("nan")
+    if w_max is None:
+        w_max = 10.0 * max(np.abs(lam).max(), 1.0)
+    w = np.concatenate([[0.0], np.geomspace(w_min, w_max, n_grid), np.abs(lam.imag)])
+    w = np.unique(w)
+    G = frequency_response(A, B, C, D, w)
+    s = np.linalg.norm(G, ord=2, axis=(1, 2))
+    i = int(np.argmax(s))
+    best, w_best = float(s[i]), float(w[i])
+    if refine and 0 < i < len(w) - 1:
+        lo, hi = w[i - 1], w[i + 1]
+        for _ in range(40):
+            m1 = hi - 0.618 * (hi - lo)
+            m2 = lo + 0.618 * (hi - lo)
+            g1, g2 = (np.linalg.norm(frequency_response(A, B, C, D, [m])[0], 2) for m in (m1, m2))
+            if g1 > g2:
+                hi = m2
+            else:
+                lo = m1
+            for gm, m in ((g1, m1), (g2, m2)):
+                if gm > best:
+                    best, w_best = float(gm), float(m)
+    return best, w_best
+
+
+class LinearResidualGenerator:
+    """LTI residual generator driven by v = [u; y] (continuous design, triangle hold).
+
+    ``xi' = A xi + B_u u + B_y y``, ``r = C xi + D_u u + D_y y``. The initial state is
+    ``x0_of_y(y_0)`` at the first sample of an episode (e.g. the state estimate that
+    matches the first measurement), else 0.
+    """
+
+    def __init__(self, A, B_u, B_y, C, D_u, D_y, dt_s, x0_of_y=None):
+        B = np.hstack([np.asarray(B_u, dtype=float), np.asarray(B_y, dtype=float)])
+        D = np.hstack([np.asarray(D_u, dtype=float), np.asarray(D_y, dtype=float)])
+        self.n_u = np.asarray(B_u).shape[1]
+        self.n_y = np.asarray(B_y).shape[1]
+        n_u = self.n_u
+        self.A = np.asarray(A, dtype=float)
+        first = None if x0_of_y is None else (lambda v: x0_of_y(v[n_u:]))
+        self.filter = DiscreteFilter(self.A, B, C, D, dt_s, first)
+
+    def reset(self) -> None:
+        self.filter.reset()
+
+    def process(self, frame) -> np.ndarray:
+        u = np.asarray(frame.u, dtype=float).reshape(len(frame.y), -1)
+        if u.shape[1] != self.n_u:
+            if u.shape[1] == 0 or not np.any(u):
+                u = np.zeros((len(frame.y), self.n_u))
+            else:
+                raise ValueError(f"frame.u must have {self.n_u} columns, got {u.shape[1]}")
+        v = np.hstack([u, np.asarray(frame.y, dtype=float)])
+        return self.filter.process(v)
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)

@@ -1,0 +1,315 @@
+"""Unknown input observer (paper Sec. 3.2.1, (19)-(25), Figure 4).
+
+.. math::
+
+    z' = F z + T B u + K y, \\quad \\hat x = z + H y, \\quad r = y - C \\hat x,
+
+    (I - H C) E = 0, \\; T = I - H C, \\; F = T A - K_1 C, \\; K = K_1 + F H,
+
+so that the estimation error obeys e' = F e whatever the unknown input d (25). It
+exists iff rank(C E) = rank(E) and (C, T A) is detectable; H = E (C E)^+ is the
+minimum-norm solution of (21).
+
+K_1 comes from pole placement on ((T A)^T, C^T). Default poles, as in the paper
+(Sec. 4.1): eigenvalues of T A lying far left (real part below ``-far_left_factor``
+times the largest plant pole modulus) are kept - moving them is numerically
+delicate; the others are placed at ``pole_shift`` (10) times the real parts of the
+plant poles (lowest modulus first), imaginary parts unchanged, i.e. "a region 10
+times further left than the poles of the original system". Explicit ``poles`` override.
+Kept poles are left untouched by a partial placement on an ordered real Schur form.
+
+The detector (:class:`UIODetector`) designs on the zero-speed model A = A_G(0) with
+E estimated from the kit's fault-free recordings (gyroscopic effect and unbalances as
+unknown inputs), and is discretised for the sample rate with a triangle hold.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from scipy.signal import place_poles
+
+from .base import BaseDetector
+from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
+from .lti import LinearResidualGenerator
+
+__all__ = ["UIODesign", "check_uio_existence", "design_uio", "default_uio_poles", "UIODetector",
+           "default_estimation_speeds"]
+
+
+def _rank(M: np.ndarray, rtol: float = 1e-9) -> int:
+    s = np.linalg.svd(np.asarray(M, dtype=float), compute_uv=False)
+    return int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
+
+
+def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+    """Check the UIO existence conditions; return (H, T).
+
+    Raises
+    ------
+    ValueError
+        ``"rank(CE) = r1 != rank(E) = r2"`` or ``"(C, TA) is not detectable"`` with the
+        offending mode.
+    """
+    A = np.asarray(A, dtype=float)
+    C = np.asarray(C, dtype=float)
+    E = np.asarray(E, dtype=float)
+    if E.ndim != 2 or E.shape[0] != A.shape[0] or E.shape[1] == 0:
+        raise ValueError(f"E must have shape ({A.shape[0]}, q >= 1), got {E.shape}")
+    rE, rCE = _rank(E, rtol), _rank(C @ E, rtol)
+    if rCE != rE:
+        raise ValueError(f"UIO does not exist: rank(CE) = {rCE} != rank(E) = {rE} "
+                         f"(need at least as many independent measurements as unknown inputs, "
+                         f"and C E of full rank)")
+    CE = C @ E
+    H = E @ np.linalg.pinv(CE, rcond=rtol)
+    T = np.eye(A.shape[0]) - H @ C
+    TA = T @ A
+    lam = np.linalg.eigvals(TA)
+    # PBH test relative to the size of the plant (T A can be much larger when C E is
+    # poorly conditioned; that must not hide a genuinely observable mode)
+    scale = max(np.linalg.norm(A, 2), 1.0)
+    for mu in lam:
+        if mu.real < -1e-9 * scale:
+            continue
+        M = np.vstack([mu * np.eye(A.shape[0]) - TA, C.astype(complex)])
+        smin = np.linalg.svd(M, compute_uv=False)[-1]
+        if smin <= 1e-10 * scale:
+            raise ValueError(f"UIO does not exist: (C, TA) is not detectable "
+                             f"(mode {mu:.4g} of TA is unobservable and not stable)")
+    return H, T
+
+
+def default_uio_poles(A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0):
+    """Paper's rule: (kept far-left eigenvalues of TA, target poles for the others)."""
+    lam_plant = np.linalg.eigvals(A)
+    lam_ta = np.linalg.eigvals(TA)
+    limit = -far_left_factor * np.abs(lam_plant).max()
+    kept = lam_ta[lam_ta.real < limit]
+    n_place = A.shape[0] - kept.size
+    order = np.lexsort((lam_plant.imag, np.abs(lam_plant)))
+    base = lam_plant[order][:n_place]
+    target = pole_shift * base.real + 1j * base.imag
+    # keep conjugate pairs complete: if truncation split a pair, make the last one real
+    if np.sum(np.abs(target.imag) > 0) % 2:
+        target[-1] = target[-1].real
+    return kept, target
+
+
+def _partial_place(Acl: np.ndarray, C: np.ndarray, keep_mask_fn, target: np.ndarray) -> np.ndarray:
+    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``.
+
+    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
+    eigenvalues first, and only the trailing block is placed.
+    """
+    n = Acl.shape[0]
+    At = Acl.T
+    Ct = C.T
+    Ts, Z, sdim = sla.schur(At, output="real", sort=keep_mask_fn)
+    if sdim == 0:
+        Ar, Br = At, Ct
+        Zr = np.eye(n)
+    else:
+        Ar = Ts[sdim:, sdim:]
+        Br = (Z.T @ Ct)[sdim:]
+        Zr = Z[:, sdim:]
+    if Ar.shape[0] != target.size:
+        raise ValueError(f"{target.size} target poles given for {Ar.shape[0]} free poles")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = place_poles(Ar, Br, target, maxiter=1)
+    Kr = res.gain_matrix  # u = -Kr zr
+    Kdual = Kr @ Zr.T  # acts on the original dual state
+    return Kdual.T
+
+
+@dataclass
+class UIODesign:
+    """UIO matrices (in the coordinates of the given model) and design facts."""
+
+    F: np.ndarray
+    T: np.ndarray
+    H: np.ndarray
+    K: np.ndarray
+    K1: np.ndarray
+    TB: np.ndarray
+    C: np.ndarray
+    E: np.ndarray
+    poles: np.ndarray
+    kept_poles: np.ndarray
+    target_poles: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    def decoupling_error(self) -> float:
+        """||(I - HC) E|| / ||E|| (spectral norms)."""
+        return float(np.linalg.norm(self.T @ self.E, 2) / np.linalg.norm(self.E, 2))
+
+    def residual_generator(self, dt_s: float) -> LinearResidualGenerator:
+        """r = (I - C H) y - C z, z' = F z + T B u + K y, triangle hold at ``dt_s``."""
+        p = self.C.shape[0]
+        Cpinv = np.linalg.pinv(self.C)
+        H = self.H
+        return LinearResidualGenerator(
+            self.F, self.TB, self.K, -self.C, np.zeros((p, self.TB.shape[1])),
+            np.eye(p) - self.C @ H, dt_s,
+            x0_of_y=lambda y0: Cpinv @ y0 - H @ y0)
+
+
+def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
+               far_left_factor: float = 5.0) -> UIODesign:
+    """Design the UIO (19)-(24).
+
+    Parameters
+    ----------
+    A, B, C : ndarrays
+        Design model (continuous, 1/s); u in V, y in m.
+    E : (n, q) ndarray
+        Unknown-input distribution.
+    poles : array_like or None
+        All n observer poles (1/s); None = paper rule (:func:`default_uio_poles`).
+    pole_shift, far_left_factor : float
+        Parameters of the paper rule.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    C = np.asarray(C, dtype=float)
+    E = np.asarray(E, dtype=float)
+    n = A.shape[0]
+    if not pole_shift >= 1:
+        raise ValueError(f"pole_shift must be >= 1, got {pole_shift!r}")
+    if not far_left_factor > 0:
+        raise ValueError(f"far_left_factor must be > 0, got {far_left_factor!r}")
+    # modal scaling (similarity) for numerics; the residual is invariant
+    sc = _modal_scaling(A)
+    As = sc[:, None] * A / sc[None, :]
+    Bs, Es, Cs = sc[:, None] * B, sc[:, None] * E, C / sc[None, :]
+    H, T = check_uio_existence(As, Cs, Es)
+    TA = T @ As
+    lam_ta = np.linalg.eigvals(TA)
+    if poles is None:
+        kept, target = default_uio_poles(As, TA, pole_shift, far_left_factor)
+        limit = -far_left_factor * np.abs(np.linalg.eigvals(As)).max()
+        keep_fn = (lambda re, im: re < limit)
+    else:
+        target = np.asarray(poles, dtype=complex).ravel()
+        if target.size != n:
+            raise ValueError(f"poles must hold {n} values, got {target.size}")
+        if np.any(target.real >= 0):
+            raise ValueError("poles must all have negative real parts (1/s)")
+        kept = np.empty(0, dtype=complex)
+        keep_fn = (lambda re, im: False)
+    K1 = _partial_place(TA, Cs, keep_fn, target)
+    F = TA - K1 @ Cs
+    achieved = np.linalg.eigvals(F)
+    if np.max(achieved.real) >= 0:
+        raise ValueError("UIO pole placement failed: F is not stable")
+    K = K1 + F @ H
+    design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target)
+    want = np.concatenate([kept, target])
+    err = _pole_match_error(achieved, want)
+    design.info = {
+        "rank_E": _rank(Es), "rank_CE": _rank(Cs @ Es),
+        "decoupling_error": design.decoupling_error(),
+        "poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(achieved)],
+        "kept_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(kept)],
+        "ta_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(lam_ta)],
+        "pole_placement_rel_error": err,
+        "stable": bool(np.max(achieved.real) < 0),
+    }
+    return design
+
+
+def _sorted(p):
+    p = np.asarray(p)
+    return p[np.lexsort((p.imag, p.real))]
+
+
+def _pole_match_error(a, b) -> float:
+    a = list(np.asarray(a, dtype=complex))
+    worst = 0.0
+    for z in np.asarray(b, dtype=complex):
+        i = int(np.argmin([abs(z - w) for w in a]))
+        worst = max(worst, abs(z - a[i]) / max(abs(z), 1.0))
+        a.pop(i)
+    return float(worst)
+
+
+def default_estimation_speeds(kit, n: int = 5) -> np.ndarray:
+    """n constant speeds (rad/s) covering the kit's speed range (lowest at 10 % of max)."""
+    lo, hi = (float(v) for v in kit.speed_range_rad_s)
+    lo = max(lo, 0.1 * hi)
+    return np.linspace(lo, hi, n)
+
+
+class UIODetector(BaseDetector):
+    """Unknown input observer on the zero-speed model (gyroscopic effect as unknown input).
+
+    Parameters
+    ----------
+    n_directions : int or "auto"
+        Columns of E ("auto": singular values >= ``rel_threshold`` sigma_1; the paper
+        finds 6 for the whole speed range with 8 sensors, 2 for a narrow range).
+    speeds_hz : sequence of float or None
+        Speeds (Hz) of the fault-free estimation recordings; None = 5 speeds covering
+        the kit's range (paper Sec. 4.1). Use e.g. ``[47.0]`` with ``n_directions=2``
+        for the 4-sensor rig (paper Sec. 5).
+    estimation : {"observer", "deconvolution"}
+    n_modes : int or None
+        Modes assumed excited in the estimation (default min(n_sensors, n/2)).
+    rel_threshold : float
+    estimation_duration_s : float
+    poles : array_like or None
+        Explicit observer poles (1/s).
+    pole_shift, far_left_factor : float
+        Paper pole rule.
+    window_s, warmup_s, target_false_alarm, evaluation, cusum_drift, n_calibration,
+    calibration_seed :
+        See :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    """
+
+    name = "uio"
+
+    def __init__(self, n_directions="auto", speeds_hz=None, estimation="observer", n_modes=None,
+                 rel_threshold=DEFAULT_REL_THRESHOLD, estimation_duration_s=0.5, poles=None,
+                 pole_shift=10.0, far_left_factor=5.0, window_s=0.05, warmup_s=0.25,
+                 target_false_alarm=0.01, evaluation="rms", cusum_drift=0.5, n_calibration=10,
+                 calibration_seed=0):
+        self.n_directions = n_directions
+        self.speeds_hz = speeds_hz
+        self.estimation = estimation
+        self.n_modes = n_modes
+        self.rel_threshold = rel_threshold
+        self.estimation_duration_s = estimation_duration_s
+        self.poles = poles
+        self.pole_shift = pole_shift
+        self.far_left_factor = far_left_factor
+        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
+                              n_calibration, calibration_seed)
+
+    def _design(self, kit) -> dict:
+        A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
+        speeds = (default_estimation_speeds(kit) if self.speeds_hz is None
+                  else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float))
+        est = estimate_unknown_input_matrix(
+            kit, speeds, method=self.estimation, design_model="zero_speed", basis="position",
+            n_modes=self.n_modes, n_directions=self.n_directions,
+            rel_threshold=self.rel_threshold, duration_s=self.estimation_duration_s,
+            settle_s=min(0.2, 0.5 * self.estimation_duration_s))
+        self.E_ = est.E
+        self.estimate_ = est
+        self.design_ = design_uio(A, B, C, est.E, self.poles, self.pole_shift,
+                                  self.far_left_factor)
+        self.generator_ = self.design_.residual_generator(1.0 / kit.sample_rate_hz)
+        info = est.info()
+        info.update(self.design_.info)
+        info["model"] = "zero_speed"
+        return info
+
+    def _generator_reset(self) -> None:
+        self.generator_.reset()
+
+    def _generator_process(self, frame) -> np.ndarray:
+        return self.generator_.process(frame)
