@@ -3,8 +3,8 @@
 Work flow of :func:`run_suite`:
 
 1. Every detector is built from its :class:`DetectorSpec` and fitted **once** on the
-   suite's design kit (``DesignKit(scenario)`` with the suite's calibration seed and
-   count). Thresholds therefore come from fault-free calibration episodes only; the
+   suite's design kit ``DesignKit(scenario)``; detectors with the parameters
+   ``n_calibration`` / ``calibration_seed`` get the suite's calibration count and seed. Thresholds therefore come from fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
    Fits run in parallel on the executor; a fitted detector is pickled to
    ``OUT/designs/<key>.pkl`` (with ``<key>.json``), so a resumed run reuses the very
@@ -250,6 +250,29 @@ def _params_hash(det, spec: DetectorSpec) -> tuple[str, str]:
         params = spec.params
     text = canonical_json({"class": qual, "params": _json_safe(params)})
     return hashlib.sha256(text.encode()).hexdigest()[:12], qual
+
+
+def _with_suite_calibration(spec: DetectorSpec, det, suite: Suite, factory):
+    """Give the suite's calibration count and seed to detectors that take them.
+
+    A detector whose ``get_params()`` has ``n_calibration`` / ``calibration_seed``
+    (every built-in) gets ``suite.n_calibration_episodes`` / ``suite.calibration_seed``
+    unless the suite's ``[detectors.<name>]`` table or the caller set them.
+    """
+    try:
+        params = det.get_params()
+    except Exception:
+        return spec, det
+    inject = {}
+    if ("n_calibration" in params and "n_calibration" not in spec.params
+            and suite.n_calibration_episodes > 0):
+        inject["n_calibration"] = suite.n_calibration_episodes
+    if "calibration_seed" in params and "calibration_seed" not in spec.params:
+        inject["calibration_seed"] = suite.calibration_seed
+    if not inject:
+        return spec, det
+    spec = DetectorSpec(spec.label, spec.name, {**spec.params, **inject})
+    return spec, factory(spec)
 
 
 def _error_text(exc: BaseException) -> str:
@@ -679,9 +702,11 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
 
     # detector identities (built unfitted in the main process: __init__ only stores)
     entries, build_errors = [], {}
-    for spec in specs:
+    for i, spec in enumerate(specs):
         try:
             det = detector_factory(spec)
+            spec, det = _with_suite_calibration(spec, det, suite, detector_factory)
+            specs[i] = spec
             phash, qual = _params_hash(det, spec)
         except Exception as exc:
             phash = hashlib.sha256(canonical_json(

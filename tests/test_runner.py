@@ -79,13 +79,16 @@ class FakeSource:
 class MeanShiftDetector:
     """Moving average of the mean over sensors; threshold from calibration maxima."""
 
-    def __init__(self, window=20, margin=1.0, fail_on_seed=None, sleep_s=0.0):
+    def __init__(self, window=20, margin=1.0, fail_on_seed=None, sleep_s=0.0,
+                 n_calibration=2, calibration_seed=0):
         self.window, self.margin = window, margin
         self.fail_on_seed, self.sleep_s = fail_on_seed, sleep_s
+        self.n_calibration, self.calibration_seed = n_calibration, calibration_seed
 
     def get_params(self):
         return {"window": self.window, "margin": self.margin,
-                "fail_on_seed": self.fail_on_seed, "sleep_s": self.sleep_s}
+                "fail_on_seed": self.fail_on_seed, "sleep_s": self.sleep_s,
+                "n_calibration": self.n_calibration, "calibration_seed": self.calibration_seed}
 
     def _scores(self, rec):
         m = rec.y.mean(axis=1)
@@ -98,7 +101,7 @@ class MeanShiftDetector:
         return out
 
     def fit(self, kit):
-        cal = kit.calibration_episodes(6, seed=1)
+        cal = kit.calibration_episodes(self.n_calibration, seed=self.calibration_seed)
         self.threshold_ = self.margin * np.mean([self._scores(r)[20:].max() for r in cal])
         self.design_info_ = {"design_time_s": 0.001, "n_calibration": len(cal)}
         return self
@@ -179,8 +182,9 @@ def test_run_writes_contract_files_and_independent_scoring(tmp_path):
     assert len(eps) == 48 and set(eps["status"]) == {"ok"}
     assert list(eps[eps.detector == "mean"]["seed"]) == list(range(1000, 1024))
 
-    # recompute one detector's numbers from scratch, without the runner
-    det = MeanShiftDetector().fit(FakeKit(3))
+    # recompute one detector's numbers from scratch, without the runner; the suite's
+    # calibration count (6) and seed (3) were given to the detector
+    det = MeanShiftDetector(n_calibration=6, calibration_seed=3).fit(FakeKit(3))
     n_det = n_faulty = n_fa = 0
     delays = []
     for k in range(24):
@@ -212,7 +216,7 @@ def test_run_writes_contract_files_and_independent_scoring(tmp_path):
 def test_calibration_never_sees_test_episodes(tmp_path):
     suite = make_suite()
     kit = FakeSource().design_kit()
-    cal = kit.calibration_episodes(6, seed=1)
+    cal = kit.calibration_episodes(6, seed=3)
     test = FakeSource().episodes(suite.test_seeds())
     for c in cal:
         assert c.truth.fault_type == "none"
