@@ -1,0 +1,140 @@
+"""What a detector designer may know about a scenario's rig, without the truth.
+
+The paper distinguishes knowledge cases: a physical model A(Omega) = A + Omega A_g
+(case ii), identified models A_G(Omega_n) at a few speeds (case iii), the
+non-rotating model A_G(0) with the gyroscopic effect as unknown input, and
+fault-free measurements (to estimate the unknown-input distribution E). A
+:class:`DesignKit` serves exactly these for a :class:`~rotorfdi_bench.scenarios.Scenario`:
+
+* the *nominal* reduced model (``nominal_modes`` modal DOF, default 8 = 16
+  states) of the nominal rig -- not the episode's perturbed truth (16 modal
+  DOF, a few % parameter variation), so model mismatch is part of the benchmark;
+* the fault input F of a disc unbalance in that model;
+* fault-free recordings of the scenario's rig at requested constant speeds,
+  through the scenario's measurement chain (same initial unbalance layout,
+  rig variation drawn like any episode's);
+* fault-free calibration episodes (the scenario's speed profiles and noise),
+  from SeedSequence branches that never coincide with a test seed.
+
+Recordings handed out carry a fault-free :class:`~rotorfdi_bench.recording.GroundTruth`
+(no information beyond "fault-free") and meta without rig parameters.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from .recording import Recording
+from .rig import paper_rig_config
+from .scenarios import (
+    BRANCH_CALIBRATION,
+    BRANCH_DESIGN,
+    Scenario,
+    get_scenario,
+    make_branch_episodes,
+)
+from .statespace import RotorStateSpace, modal_state_space
+
+__all__ = ["DesignKit"]
+
+
+@functools.lru_cache(maxsize=16)
+def _nominal_model(n_sensors: int, n_modes: int, damping: float) -> RotorStateSpace:
+    return modal_state_space(paper_rig_config(n_sensors, modal_damping_ratio=damping).build(), n_modes)
+
+
+class DesignKit:
+    """Design-time knowledge of a scenario (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario, built-in scenario name or dict
+
+    Attributes
+    ----------
+    n_sensors : int
+    sensor_names : tuple of str
+    sample_rate_hz : float
+    speed_range_rad_s : (float, float)
+        Operating speed range of the scenario, rad/s.
+    max_speed_rad_s : float
+        Upper end of that range (the paper's nominal model for model matching
+        is A_G(Omega_max / 2)).
+    noise_std_m : float
+        Displacement noise std, m.
+    lowpass_hz : float
+        Measurement low-pass cut-off, Hz (0: none).
+    """
+
+    def __init__(self, scenario: Scenario | str | dict):
+        self.scenario = get_scenario(scenario)
+        sc = self.scenario
+        self.n_sensors = sc.n_sensors
+        self.sample_rate_hz = float(sc.sample_rate_hz)
+        self.speed_range_rad_s = (float(sc.speed_min_rad_s), float(sc.speed_max_rad_s))
+        self.max_speed_rad_s = float(sc.speed_max_rad_s)
+        self.noise_std_m = float(sc.noise_std_m)
+        self.lowpass_hz = float(sc.lowpass_hz)
+        self.sensor_names = tuple(self.nominal_model().sensor_names)
+
+    def __repr__(self) -> str:
+        return f"DesignKit(scenario={self.scenario.name!r}, n_sensors={self.n_sensors})"
+
+    # -- models -------------------------------------------------------------------------
+    def nominal_model(self) -> RotorStateSpace:
+        """Nominal reduced model (``nominal_modes`` modal DOF) of the nominal rig."""
+        sc = self.scenario
+        return _nominal_model(sc.n_sensors, sc.nominal_modes, sc.modal_damping_ratio)
+
+    def fault_input(self, disc: str | int = "left") -> np.ndarray:
+        """(n, 2) input F of an added unbalance force (N, x and y) at a disc of the nominal model."""
+        return self.nominal_model().disc_fault_input(disc).copy()
+
+    def identified_model(self, omega_rad_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C) of the nominal model at the constant speed ``omega_rad_s`` (rad/s).
+
+        Stands for a model identified at that operating point (case iii);
+        identification is taken as exact on the nominal rig.
+        """
+        if not np.isfinite(omega_rad_s) or omega_rad_s < 0:
+            raise ValueError(f"omega_rad_s must be a finite speed >= 0 rad/s, got {omega_rad_s!r}")
+        m = self.nominal_model()
+        return m.A(omega_rad_s), m.B.copy(), m.C.copy()
+
+    def zero_speed_model(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(A, B, C) of the non-rotating nominal model, A = A_G(0)."""
+        return self.identified_model(0.0)
+
+    # -- data ---------------------------------------------------------------------------
+    def fault_free_recording(self, omega_rad_s: float, duration_s: float = 1.0, seed: int = 0) -> Recording:
+        """Fault-free recording at the constant speed ``omega_rad_s`` (rad/s) of ``duration_s`` s.
+
+        Same rig (initial unbalance layout), rig variation distribution and
+        measurement chain as the scenario's episodes; seeds from the design
+        branch (never equal to a test episode).
+        """
+        if not np.isfinite(omega_rad_s) or omega_rad_s < 0:
+            raise ValueError(f"omega_rad_s must be a finite speed >= 0 rad/s, got {omega_rad_s!r}")
+        if not np.isfinite(duration_s) or duration_s <= 0:
+            raise ValueError(f"duration_s must be a finite duration > 0 s, got {duration_s!r}")
+        if int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        overrides = {"speed_profile": "constant", "speed_min_rad_s": float(omega_rad_s),
+                     "speed_max_rad_s": float(omega_rad_s), "duration_s": float(duration_s),
+                     "fault_type": "none", "onset_min_s": 0.0, "onset_max_s": 0.0}
+        # the speed index keeps recordings at different speeds independent
+        index = int(round(omega_rad_s * 1000.0))
+        rec = make_branch_episodes(self.scenario, int(seed), BRANCH_DESIGN, [index], overrides)[0]
+        rec.meta["design_omega_rad_s"] = float(omega_rad_s)
+        return rec
+
+    def calibration_episodes(self, n: int, seed: int = 0) -> list[Recording]:
+        """``n`` fault-free episodes of the scenario (for thresholds), disjoint from test seeds."""
+        if int(n) != n or n < 0:
+            raise ValueError(f"n must be an integer >= 0, got {n!r}")
+        if int(seed) != seed or seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        return make_branch_episodes(self.scenario, int(seed), BRANCH_CALIBRATION, range(int(n)),
+                                    {"fault_type": "none"})

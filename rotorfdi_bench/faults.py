@@ -1,0 +1,250 @@
+"""Fault library: what can go wrong, in which unit, and how it enters the truth or the sensors.
+
+Every fault has a name, a magnitude in the unit given below, a time course
+(abrupt from the onset, or incipient: a linear ramp from 0 to the full
+magnitude over ``ramp_s``) and type-specific parameters.
+
+=================== ============================================ ==========================
+name                effect                                       magnitude unit (default)
+=================== ============================================ ==========================
+``disc_unbalance``  added point unbalance on a disc, relative to  relative to the disc's
+                    that disc's initial unbalance U_0:            initial unbalance (1.0)
+                    U_f = magnitude |U_0| e^{i(arg U_0 + angle)}
+                    (paper: same size, orthogonal -> the disc's
+                    unbalance grows by sqrt(2) - 1 = 41 %)
+``shaft_unbalance`` added point unbalance at an axial position   g mm (10.0)
+``sensor_bias``     y_s + b                                       m (2e-6)
+``sensor_drift``    y_s + d (t - t_on)                            m/s (5e-6)
+``sensor_gain``     (1 + g) y_s                                   relative (0.1)
+``sensor_frozen``   y_s held at its value at the onset            - (1.0, unused)
+``sensor_noise``    y_s + extra white noise of std sigma          m (5e-7)
+``bearing_stiffness`` stiffness loss of a bearing, k -> (1 - l) k relative (0.2)
+                    (changes the truth model A itself)
+=================== ============================================ ==========================
+
+Unbalance and bearing faults change the truth dynamics (see
+:mod:`rotorfdi_bench.simulation`); sensor faults act on the sensed signal
+before the measurement noise and the optional low-pass filter. For an
+incipient fault the effect is scaled by the level r(t) = clip((t - t_on) /
+ramp_s, 0, 1) (drift: the offset d (t - t_on) is scaled the same way; frozen
+and noise faults ignore the ramp for freezing, noise std is scaled).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .rotor import Unbalance
+from .statespace import RotorStateSpace
+
+__all__ = [
+    "FAULT_TYPES",
+    "UNBALANCE_FAULTS",
+    "SENSOR_FAULTS",
+    "MODEL_FAULTS",
+    "DEFAULT_MAGNITUDES",
+    "FAULT_UNITS",
+    "Fault",
+    "check_fault_type",
+    "disc_fault_unbalance",
+    "fault_unbalance_input",
+    "bearing_stiffness_change",
+    "apply_sensor_fault",
+]
+
+UNBALANCE_FAULTS = ("disc_unbalance", "shaft_unbalance")
+SENSOR_FAULTS = ("sensor_bias", "sensor_drift", "sensor_gain", "sensor_frozen", "sensor_noise")
+MODEL_FAULTS = ("bearing_stiffness",)
+#: All fault names, in isolation-action order (action i + 1 of the isolation env).
+FAULT_TYPES = UNBALANCE_FAULTS + SENSOR_FAULTS + MODEL_FAULTS
+
+DEFAULT_MAGNITUDES = {
+    "disc_unbalance": 1.0,
+    "shaft_unbalance": 10.0,
+    "sensor_bias": 2e-6,
+    "sensor_drift": 5e-6,
+    "sensor_gain": 0.1,
+    "sensor_frozen": 1.0,
+    "sensor_noise": 5e-7,
+    "bearing_stiffness": 0.2,
+}
+FAULT_UNITS = {
+    "disc_unbalance": "relative to the disc's initial unbalance",
+    "shaft_unbalance": "g mm",
+    "sensor_bias": "m",
+    "sensor_drift": "m/s",
+    "sensor_gain": "relative gain change",
+    "sensor_frozen": "unused",
+    "sensor_noise": "m (std of the added noise)",
+    "bearing_stiffness": "relative stiffness loss",
+}
+
+
+def check_fault_type(name: str, what: str = "fault_type", allow_none: bool = True) -> str:
+    allowed = (("none",) if allow_none else ()) + FAULT_TYPES
+    if name not in allowed:
+        raise ValueError(f"{what} must be one of {allowed}, got {name!r}")
+    return name
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One drawn fault of an episode.
+
+    Attributes
+    ----------
+    fault_type : str
+        A name of :data:`FAULT_TYPES` or ``"none"``.
+    onset_s : float
+        Onset (s from the episode start), quantised to the sample grid; NaN if none.
+    magnitude : float
+        In the unit of :data:`FAULT_UNITS` (>= 0).
+    ramp_s : float
+        0 for an abrupt fault, else the ramp duration (s).
+    params : dict
+        ``disc`` and ``angle_rad`` (disc_unbalance), ``position_m`` and
+        ``angle_rad`` (shaft_unbalance), ``sensor`` index (sensor faults),
+        ``bearing`` (``"active"`` or ``"passive"``, bearing_stiffness).
+    """
+
+    fault_type: str = "none"
+    onset_s: float = float("nan")
+    magnitude: float = 0.0
+    ramp_s: float = 0.0
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        check_fault_type(self.fault_type)
+        if self.fault_type != "none":
+            if not np.isfinite(self.magnitude) or self.magnitude < 0:
+                raise ValueError(
+                    f"magnitude of {self.fault_type} must be a finite number >= 0 "
+                    f"({FAULT_UNITS[self.fault_type]}), got {self.magnitude!r}")
+            if not np.isfinite(self.onset_s) or self.onset_s < 0:
+                raise ValueError(f"onset_s must be a finite time >= 0 s, got {self.onset_s!r}")
+            if not np.isfinite(self.ramp_s) or self.ramp_s < 0:
+                raise ValueError(f"ramp_s must be a finite duration >= 0 s, got {self.ramp_s!r}")
+            if self.fault_type == "bearing_stiffness" and not self.magnitude < 1.0:
+                raise ValueError(
+                    f"magnitude of bearing_stiffness (relative loss) must lie in [0, 1), "
+                    f"got {self.magnitude!r}")
+
+    @property
+    def is_faulty(self) -> bool:
+        return self.fault_type != "none"
+
+    def as_dict(self) -> dict:
+        return {"fault_type": self.fault_type, "onset_s": self.onset_s,
+                "magnitude": self.magnitude, "ramp_s": self.ramp_s, "params": dict(self.params)}
+
+
+def disc_fault_unbalance(initial: list[Unbalance], disc_position_m: float, magnitude: float,
+                         angle_rad: float, tol_m: float = 1e-9) -> Unbalance:
+    """Added unbalance on a disc relative to the disc's initial unbalance.
+
+    ``U_0`` = sum of the complex initial unbalances at the disc position,
+    ``U_f = magnitude * U_0 * exp(i angle)`` (kg m). With magnitude 1 and
+    angle pi/2 the disc's resulting unbalance |U_0 + U_f| = sqrt(2) |U_0|.
+    """
+    U0 = sum((u.complex_kg_m for u in initial if abs(u.position_m - disc_position_m) <= tol_m),
+             0.0 + 0.0j)
+    if abs(U0) == 0.0:
+        raise ValueError(
+            f"disc at {disc_position_m} m has no initial unbalance; a relative disc_unbalance "
+            "fault needs one (use shaft_unbalance with an absolute size instead)")
+    Uf = magnitude * U0 * np.exp(1j * angle_rad)
+    return Unbalance(float(disc_position_m), float(abs(Uf)), float(np.angle(Uf)))
+
+
+def fault_unbalance_input(model: RotorStateSpace, fault: Fault, initial: list[Unbalance]) -> np.ndarray:
+    """(n, 2) input E_F of an unbalance fault (driven by r(t) w(t)) for ``model``."""
+    if fault.fault_type == "disc_unbalance":
+        disc = model.rotor.disc(fault.params.get("disc", "left"))
+        ub = disc_fault_unbalance(initial, disc.position_m, fault.magnitude,
+                                  fault.params.get("angle_rad", math.pi / 2))
+    elif fault.fault_type == "shaft_unbalance":
+        ub = Unbalance(float(fault.params["position_m"]), fault.magnitude * 1e-6,
+                       float(fault.params.get("angle_rad", 0.0)))
+    else:
+        raise ValueError(f"fault_type must be one of {UNBALANCE_FAULTS}, got {fault.fault_type!r}")
+    return model.unbalance_input([ub])
+
+
+def bearing_stiffness_change(model: RotorStateSpace, bearing: str, loss: float) -> np.ndarray:
+    """(n, n) change Delta A of the system matrix for a relative stiffness ``loss`` of a bearing.
+
+    ``bearing`` is ``"active"`` (left, stack + preload) or ``"passive"`` (right).
+    The FE stiffness change ``Delta K = -loss k P P^T`` (P the unit-force
+    locator of the bearing node) is mapped into the model's coordinates:
+    ``Delta A = [[0, 0], [-F Delta K Psi, 0]]`` with F = force_map and Psi =
+    position_basis (for a modal model the projection on the retained modes).
+    """
+    cfg = model.rotor.config
+    if bearing == "active":
+        if not cfg.active_bearings:
+            raise ValueError("fault bearing 'active': the rotor has no active bearing")
+        brg = cfg.active_bearings[0]
+        k = np.eye(2) * brg.stiffness_n_m
+        z = brg.position_m
+    elif bearing == "passive":
+        if not cfg.bearings:
+            raise ValueError("fault bearing 'passive': the rotor has no passive bearing")
+        brg = cfg.bearings[0]
+        k = brg.stiffness
+        z = brg.position_m
+    else:
+        raise ValueError(f"fault bearing must be 'active' or 'passive', got {bearing!r}")
+    if not 0.0 <= loss < 1.0:
+        raise ValueError(f"bearing stiffness loss must lie in [0, 1), got {loss!r}")
+    P = model.rotor.point_force_matrix(z)
+    dK = -loss * P @ k @ P.T
+    half = model.n_states // 2
+    dA = np.zeros((model.n_states, model.n_states))
+    dA[half:, :half] = -model.force_map @ dK @ model.position_basis
+    return dA
+
+
+def apply_sensor_fault(y: np.ndarray, fault: Fault, sample_rate_hz: float,
+                       rng: np.random.Generator) -> np.ndarray:
+    """Return a copy of sensed signals ``y`` (n, n_y), m, with a sensor fault applied.
+
+    The fault acts on column ``fault.params["sensor"]`` from sample
+    ``round(onset_s * fs)`` on, scaled by the ramp level (see the module docstring).
+    ``rng`` draws the extra noise of ``sensor_noise`` (always the same number
+    of draws, so other components are unaffected).
+    """
+    if fault.fault_type not in SENSOR_FAULTS:
+        raise ValueError(f"fault_type must be one of {SENSOR_FAULTS}, got {fault.fault_type!r}")
+    y = np.array(y, dtype=float, copy=True)
+    n = y.shape[0]
+    j = int(fault.params.get("sensor", 0))
+    if not 0 <= j < y.shape[1]:
+        raise ValueError(f"fault sensor must be an index in [0, {y.shape[1] - 1}], got {j}")
+    k0 = int(round(fault.onset_s * sample_rate_hz))
+    t = np.arange(n) / sample_rate_hz
+    t_on = k0 / sample_rate_hz
+    if fault.ramp_s > 0:
+        r = np.clip((t - t_on) / fault.ramp_s, 0.0, 1.0)
+    else:
+        r = (np.arange(n) >= k0).astype(float)
+    extra = rng.standard_normal(n)
+    if k0 >= n:
+        return y
+    col = y[:, j]
+    m = fault.magnitude
+    if fault.fault_type == "sensor_bias":
+        col = col + r * m
+    elif fault.fault_type == "sensor_drift":
+        col = col + r * m * np.maximum(t - t_on, 0.0)
+    elif fault.fault_type == "sensor_gain":
+        col = col * (1.0 + r * m)
+    elif fault.fault_type == "sensor_frozen":
+        col = col.copy()
+        col[k0:] = col[k0]
+    elif fault.fault_type == "sensor_noise":
+        col = col + r * m * extra
+    y[:, j] = col
+    return y

@@ -1,0 +1,113 @@
+"""Measurement chain: sensor faults, sensor noise, optional anti-alias low-pass, tachometer.
+
+Order of operations for the displacement channels (all in m):
+
+1. the truth model's sensed displacement ``C x(t_k)``;
+2. a sensor fault, if the episode has one (:func:`rotorfdi_bench.faults.apply_sensor_fault`);
+3. additive white Gaussian noise, std ``noise_std_m`` per sample
+   (default 1e-7 m = 0.1 um, the order of the resolution of eddy-current
+   displacement probes at 10 kHz bandwidth; the rig's unbalance response is
+   about 1-30 um away from the resonances and some 100 um at them);
+4. optionally a causal Butterworth low-pass of order ``lowpass_order`` at
+   ``lowpass_hz`` (the paper's test rig: 300 Hz). The filter starts from its
+   steady state for the first sample (its transient decays within a few ms).
+
+The tachometer gives the speed (rad/s) and the unwrapped rotation angle
+(rad), each with optional white Gaussian noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal as ss
+
+from .faults import SENSOR_FAULTS, Fault, apply_sensor_fault
+
+__all__ = ["MeasurementChain", "DEFAULT_NOISE_STD_M", "DEFAULT_SAMPLE_RATE_HZ"]
+
+#: Default displacement noise std, m.
+DEFAULT_NOISE_STD_M = 1e-7
+#: Default sample rate, Hz.
+DEFAULT_SAMPLE_RATE_HZ = 10_000.0
+
+
+@dataclass(frozen=True)
+class MeasurementChain:
+    """Sensor noise, optional low-pass and tachometer noise.
+
+    Parameters
+    ----------
+    noise_std_m : float
+        Displacement noise std per sample, m (>= 0).
+    lowpass_hz : float
+        Cut-off of the low-pass in Hz; 0 disables it. Must lie below Nyquist.
+    lowpass_order : int
+        Butterworth order (>= 1).
+    speed_noise_std_rad_s : float
+        Tachometer speed noise std, rad/s.
+    angle_noise_std_rad : float
+        Tachometer angle noise std, rad.
+    """
+
+    noise_std_m: float = DEFAULT_NOISE_STD_M
+    lowpass_hz: float = 0.0
+    lowpass_order: int = 2
+    speed_noise_std_rad_s: float = 0.0
+    angle_noise_std_rad: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name, unit in (("noise_std_m", "m"), ("lowpass_hz", "Hz"),
+                           ("speed_noise_std_rad_s", "rad/s"), ("angle_noise_std_rad", "rad")):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {v!r}")
+        if int(self.lowpass_order) != self.lowpass_order or self.lowpass_order < 1:
+            raise ValueError(f"lowpass_order must be an integer >= 1, got {self.lowpass_order!r}")
+
+    def check(self, sample_rate_hz: float) -> None:
+        if self.lowpass_hz and not self.lowpass_hz < 0.5 * sample_rate_hz:
+            raise ValueError(
+                f"lowpass_hz must lie in (0, {0.5 * sample_rate_hz:g}) Hz (below Nyquist of "
+                f"sample_rate_hz={sample_rate_hz:g}) or be 0 (off), got {self.lowpass_hz!r}")
+
+    def lowpass(self, y: np.ndarray, sample_rate_hz: float) -> np.ndarray:
+        """Causal Butterworth low-pass along axis 0, started in its steady state for y[0]."""
+        if not self.lowpass_hz:
+            return y
+        self.check(sample_rate_hz)
+        sos = ss.butter(int(self.lowpass_order), self.lowpass_hz, fs=sample_rate_hz, output="sos")
+        zi = ss.sosfilt_zi(sos)  # (n_sections, 2), unit-step steady state
+        zi = zi[:, :, None] * y[0][None, None, :]
+        out, _ = ss.sosfilt(sos, y, axis=0, zi=zi)
+        return out
+
+    def measure(self, y_true: np.ndarray, speed_rad_s: np.ndarray, angle_rad: np.ndarray,
+                sample_rate_hz: float, rng: np.random.Generator, fault: Fault | None = None,
+                fault_rng: np.random.Generator | None = None):
+        """Return measured ``(y, speed, angle)`` from noise-free signals.
+
+        ``rng`` draws the noise (always n * n_y + 2 n numbers, in this order:
+        displacement, speed, angle); ``fault_rng`` the extra noise of a sensor fault.
+        """
+        self.check(sample_rate_hz)
+        y = np.asarray(y_true, dtype=float)
+        n = y.shape[0]
+        if fault is not None and fault.fault_type in SENSOR_FAULTS:
+            y = apply_sensor_fault(y, fault, sample_rate_hz,
+                                   fault_rng if fault_rng is not None else np.random.default_rng(0))
+        noise = rng.standard_normal(y.shape)
+        speed_noise = rng.standard_normal(n)
+        angle_noise = rng.standard_normal(n)
+        y = y + self.noise_std_m * noise
+        if fault is not None and fault.fault_type == "sensor_frozen":
+            # a stuck sensor output carries no noise either: hold the noisy onset value
+            k0 = int(round(fault.onset_s * sample_rate_hz))
+            j = int(fault.params.get("sensor", 0))
+            if k0 < n:
+                y[k0:, j] = y[k0, j]
+        y = self.lowpass(y, sample_rate_hz)
+        speed = np.asarray(speed_rad_s, dtype=float) + self.speed_noise_std_rad_s * speed_noise
+        angle = np.asarray(angle_rad, dtype=float) + self.angle_noise_std_rad * angle_noise
+        return y, speed, angle

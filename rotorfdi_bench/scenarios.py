@@ -1,0 +1,710 @@
+"""Scenarios: randomised rigs, unbalances, speed profiles, noise and faults -> episodes.
+
+A :class:`Scenario` is a flat, TOML-friendly description (only str, int,
+float, bool, lists and one table of floats); :meth:`Scenario.from_dict`
+validates it and :meth:`Scenario.to_dict` round-trips. A benchmark suite file
+may hold it as a ``[scenario]`` table (optionally ``base = "NAME"`` to start
+from a built-in scenario of :data:`SCENARIOS`).
+
+:func:`make_episode` turns ``(scenario, seed)`` into a
+:class:`~rotorfdi_bench.recording.Recording` with its
+:class:`~rotorfdi_bench.recording.GroundTruth`. Everything random comes from
+generators spawned from ``numpy.random.SeedSequence(seed)``, one per
+component, in this order: rig variation, speed profile, measurement noise,
+fault draw, fault noise. So an episode is reproducible from the scenario and
+its seed alone, and changing e.g. the noise level does not change the fault
+draw. Calibration and design episodes of the
+:class:`~rotorfdi_bench.designkit.DesignKit` use ``SeedSequence(seed,
+spawn_key=(branch, i))``, streams disjoint from every test seed.
+
+Random model, defaults in brackets
+----------------------------------
+Initial unbalance layout (belongs to the rig, drawn from ``rig_seed``):
+  one unbalance on each disc with m e = ``unbalance_disc_g_mm`` [15 g mm] x
+  U(1 - s, 1 + s), s = ``unbalance_disc_spread`` [0.3], angle U(0, 2 pi);
+  plus N ~ U{0..``unbalance_shaft_max_count``} [3] shaft unbalances at axial
+  positions U(0, L), m e ~ U(0, 2 ``unbalance_shaft_g_mm``) [mean 2 g mm],
+  angle U(0, 2 pi). Expected total about 30 g mm on the discs and 3 g mm on
+  the shaft; the paper's test-rig fault is 14.3 g mm on the left disc.
+Rig-to-rig variation (per episode): bearing stiffnesses x (1 + e),
+  e ~ N(0, ``variation_bearing_stiffness``^2) [3 %], disc masses and inertias
+  x (1 + N(0, ``variation_disc_mass``^2)) [2 %], modal damping ratio
+  x (1 + N(0, ``variation_damping``^2)) [5 %]; each draw clipped to 3 sigma.
+  All zero gives the nominal rig in every episode.
+Speed profile ``speed_profile``:
+  ``constant`` Omega ~ U(speed_min_rad_s, speed_max_rad_s) (equal bounds: fixed);
+  ``runup`` / ``coastdown`` linear from min to max (or back) over the episode;
+  ``steps`` ``speed_step_count`` levels ~ U(min, max) held for equal times,
+  linear transitions of ``speed_step_transition_s``;
+  ``fluctuating`` mean ~ U(min, max) plus a band-limited fluctuation of std
+  ``fluctuation_std_rad_s`` within (0, ``fluctuation_bandwidth_hz``].
+  The initial angle is U(0, 2 pi).
+Measurement: see :mod:`rotorfdi_bench.measurement` (noise 0.1 um, optional
+  low-pass, 10 kHz).
+Faults: with probability ``fault_free_probability`` [0.5] none; else a type
+  from ``fault_types`` (weights ``fault_weights``, default equal), onset
+  ~ U(onset_min_s, onset_max_s), incipient with probability
+  ``incipient_probability`` (ramp ~ U(ramp_min_s, ramp_max_s)), magnitude =
+  base x U(magnitude_scale_min, magnitude_scale_max) with the base from
+  ``fault_magnitudes`` or :data:`rotorfdi_bench.faults.DEFAULT_MAGNITUDES`.
+  Parameters: ``fault_disc`` (left/right/random), ``fault_angle_deg``
+  (disc fault, relative to the disc's initial unbalance; paper: 90),
+  ``fault_position_m`` (shaft fault; < 0: U(0, L)), ``fault_sensor`` (< 0:
+  random), ``fault_bearing`` (active/passive/random).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .faults import (
+    DEFAULT_MAGNITUDES,
+    FAULT_TYPES,
+    FAULT_UNITS,
+    MODEL_FAULTS,
+    SENSOR_FAULTS,
+    UNBALANCE_FAULTS,
+    Fault,
+    bearing_stiffness_change,
+    check_fault_type,
+    fault_unbalance_input,
+)
+from .measurement import MeasurementChain
+from .recording import GroundTruth, Recording
+from .rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
+from .rotor import RotorConfig, Unbalance
+from .simulation import (
+    ConstantSpeed,
+    FaultTiming,
+    FluctuatingSpeed,
+    PiecewiseLinearSpeed,
+    SpeedProfile,
+    TruthSystem,
+    check_sample_rate,
+    highest_mode_hz,
+    simulate_batch,
+)
+from .statespace import RotorStateSpace, full_state_space, modal_state_space
+
+__all__ = [
+    "Scenario",
+    "SCENARIOS",
+    "SPEED_PROFILES",
+    "get_scenario",
+    "make_episode",
+    "make_episodes",
+    "episode_seed_sequence",
+    "rig_unbalances",
+    "truth_state_space",
+    "EpisodeSpec",
+    "build_episode_spec",
+]
+
+SPEED_PROFILES = ("constant", "runup", "coastdown", "steps", "fluctuating")
+#: SeedSequence spawn-key branches (test episodes use the root, spawn_key=()).
+BRANCH_CALIBRATION = 0x43414C42  # "CALB"
+BRANCH_DESIGN = 0x44534742  # "DSGB"
+_N_COMPONENTS = 5  # variation, speed, noise, fault, fault noise
+
+
+def _as_tuple(v) -> tuple:
+    if isinstance(v, str):
+        return (v,)
+    return tuple(v)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """Flat description of an episode distribution (SI units; speeds in rad/s, rates in Hz).
+
+    See the module docstring for the meaning and defaults of every field.
+    """
+
+    name: str = "custom"
+    description: str = ""
+    # rig and models
+    n_sensors: int = 8
+    truth_model: str = "modal16"
+    nominal_modes: int = 8
+    rig_seed: int = 0
+    modal_damping_ratio: float = 0.01
+    # initial unbalance layout of the rig
+    unbalance_disc_g_mm: float = 15.0
+    unbalance_disc_spread: float = 0.3
+    unbalance_shaft_max_count: int = 3
+    unbalance_shaft_g_mm: float = 2.0
+    # rig-to-rig variation per episode (relative std)
+    variation_bearing_stiffness: float = 0.03
+    variation_disc_mass: float = 0.02
+    variation_damping: float = 0.05
+    # episode
+    duration_s: float = 2.0
+    sample_rate_hz: float = 10_000.0
+    # speed
+    speed_profile: str = "constant"
+    speed_min_rad_s: float = 100.0
+    speed_max_rad_s: float = 900.0
+    speed_step_count: int = 3
+    speed_step_transition_s: float = 0.1
+    fluctuation_std_rad_s: float = 5.0
+    fluctuation_bandwidth_hz: float = 2.0
+    # measurement chain
+    noise_std_m: float = 1e-7
+    lowpass_hz: float = 0.0
+    lowpass_order: int = 2
+    tach_speed_noise_std_rad_s: float = 0.0
+    tach_angle_noise_std_rad: float = 0.0
+    # faults
+    fault_types: tuple[str, ...] = ("disc_unbalance",)
+    fault_weights: tuple[float, ...] = ()
+    fault_free_probability: float = 0.5
+    onset_min_s: float = 0.5
+    onset_max_s: float = 1.5
+    incipient_probability: float = 0.0
+    ramp_min_s: float = 0.2
+    ramp_max_s: float = 0.5
+    magnitude_scale_min: float = 1.0
+    magnitude_scale_max: float = 1.0
+    fault_magnitudes: dict = field(default_factory=dict)
+    fault_disc: str = "left"
+    fault_angle_deg: float = 90.0
+    fault_position_m: float = -1.0
+    fault_sensor: int = -1
+    fault_bearing: str = "passive"
+    # numerics
+    grid_step_rad_s: float = 0.25
+    bearing_ramp_stages: int = 20
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fault_types", _as_tuple(self.fault_types))
+        object.__setattr__(self, "fault_weights", tuple(float(w) for w in self.fault_weights))
+        object.__setattr__(self, "fault_magnitudes",
+                           {str(k): float(v) for k, v in dict(self.fault_magnitudes).items()})
+        self.validate()
+
+    # -- validation ---------------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad parameter and its allowed range."""
+
+        def number(name, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise ValueError(f"{name} must be a number, got {v!r}")
+            if integer and int(v) != v:
+                raise ValueError(f"{name} must be an integer, got {v!r}")
+            if not np.isfinite(v):
+                raise ValueError(f"{name} must be finite, got {v!r}")
+            bad = (lo is not None and (v <= lo if lo_open else v < lo)) or \
+                  (hi is not None and (v >= hi if hi_open else v > hi))
+            if bad:
+                lb = "(" if lo_open else "["
+                rb = ")" if hi_open else "]"
+                raise ValueError(f"{name} must lie in {lb}{lo if lo is not None else '-inf'}, "
+                                 f"{hi if hi is not None else 'inf'}{rb}, got {v!r}")
+
+        if self.n_sensors not in SENSOR_COUNTS:
+            raise ValueError(f"n_sensors must be one of {SENSOR_COUNTS}, got {self.n_sensors!r}")
+        _parse_truth_model(self.truth_model)
+        number("nominal_modes", 1, 72, integer=True)
+        number("rig_seed", 0, integer=True)
+        number("modal_damping_ratio", 0.0, 1.0, hi_open=True)
+        number("unbalance_disc_g_mm", 0.0)
+        number("unbalance_disc_spread", 0.0, 1.0)
+        number("unbalance_shaft_max_count", 0, 100, integer=True)
+        number("unbalance_shaft_g_mm", 0.0)
+        for nm in ("variation_bearing_stiffness", "variation_disc_mass", "variation_damping"):
+            number(nm, 0.0, 0.3)
+        number("duration_s", 0.0, lo_open=True)
+        number("sample_rate_hz", 0.0, lo_open=True)
+        if self.speed_profile not in SPEED_PROFILES:
+            raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {self.speed_profile!r}")
+        number("speed_min_rad_s", 0.0)
+        number("speed_max_rad_s", self.speed_min_rad_s)
+        number("speed_step_count", 1, integer=True)
+        number("speed_step_transition_s", 0.0, lo_open=True)
+        number("fluctuation_std_rad_s", 0.0)
+        number("fluctuation_bandwidth_hz", 0.0, lo_open=True)
+        number("noise_std_m", 0.0)
+        number("lowpass_hz", 0.0, 0.5 * self.sample_rate_hz, hi_open=True)
+        number("lowpass_order", 1, 8, integer=True)
+        number("tach_speed_noise_std_rad_s", 0.0)
+        number("tach_angle_noise_std_rad", 0.0)
+        if not self.fault_types:
+            raise ValueError(f"fault_types must list at least one of {FAULT_TYPES}")
+        for ft in self.fault_types:
+            check_fault_type(ft, "fault_types entry", allow_none=False)
+        if self.fault_weights:
+            if len(self.fault_weights) != len(self.fault_types):
+                raise ValueError(f"fault_weights must have one weight per fault type "
+                                 f"({len(self.fault_types)}), got {len(self.fault_weights)}")
+            if any(w < 0 for w in self.fault_weights) or sum(self.fault_weights) <= 0:
+                raise ValueError(f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}")
+        number("fault_free_probability", 0.0, 1.0)
+        number("onset_min_s", 0.0)
+        number("onset_max_s", self.onset_min_s)
+        if self.onset_max_s >= self.duration_s and self.fault_free_probability < 1.0:
+            raise ValueError(f"onset_max_s must lie before the horizon duration_s={self.duration_s} s, "
+                             f"got {self.onset_max_s!r}")
+        number("incipient_probability", 0.0, 1.0)
+        number("ramp_min_s", 0.0)
+        number("ramp_max_s", self.ramp_min_s)
+        number("magnitude_scale_min", 0.0)
+        number("magnitude_scale_max", self.magnitude_scale_min)
+        for k, v in self.fault_magnitudes.items():
+            check_fault_type(k, "fault_magnitudes key", allow_none=False)
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"fault_magnitudes[{k!r}] must be >= 0 ({FAULT_UNITS[k]}), got {v!r}")
+        if self.fault_disc not in ("left", "right", "random"):
+            raise ValueError(f"fault_disc must be 'left', 'right' or 'random', got {self.fault_disc!r}")
+        number("fault_angle_deg")
+        number("fault_position_m", hi=PAPER_RIG_GEOMETRY.shaft_length_m)
+        number("fault_sensor", hi=self.n_sensors - 1, integer=True)
+        if self.fault_bearing not in ("active", "passive", "random"):
+            raise ValueError(f"fault_bearing must be 'active', 'passive' or 'random', got {self.fault_bearing!r}")
+        if "bearing_stiffness" in self.fault_types:
+            base = self.fault_magnitudes.get("bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"])
+            if base * self.magnitude_scale_max >= 1.0:
+                raise ValueError("bearing_stiffness magnitude (relative loss) times magnitude_scale_max "
+                                 f"must stay below 1, got {base * self.magnitude_scale_max!r}")
+        number("grid_step_rad_s", 0.0, lo_open=True)
+        number("bearing_ramp_stages", 1, integer=True)
+        if self.n_samples < 1:
+            raise ValueError("duration_s * sample_rate_hz must give at least one sample")
+        check_sample_rate(self.sample_rate_hz, _highest_mode_hz(self.n_sensors, self.truth_model,
+                                                                self.speed_max_rad_s))
+
+    # -- conversion ---------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Scenario":
+        """Build from a flat dict (e.g. a TOML ``[scenario]`` table).
+
+        ``base = "NAME"`` starts from the built-in scenario NAME; other keys
+        override its fields. Unknown keys raise ValueError.
+        """
+        data = dict(data)
+        base = data.pop("base", None)
+        merged: dict[str, Any] = {}
+        if base is not None:
+            if base not in SCENARIOS:
+                raise ValueError(f"base must be one of {sorted(SCENARIOS)}, got {base!r}")
+            merged.update(SCENARIOS[base])
+        merged.update(data)
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(merged) - names)
+        if unknown:
+            raise ValueError(f"unknown scenario parameter(s) {unknown}; allowed: {sorted(names)}")
+        return cls(**merged)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain dict (lists, no None) that :meth:`from_dict` turns back into an equal Scenario."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                v = list(v)
+            elif isinstance(v, dict):
+                v = dict(v)
+            out[f.name] = v
+        return out
+
+    def replace(self, **changes) -> "Scenario":
+        return dataclasses.replace(self, **changes)
+
+    # -- derived ------------------------------------------------------------------------
+    @property
+    def n_samples(self) -> int:
+        return int(round(self.duration_s * self.sample_rate_hz))
+
+    @property
+    def measurement_chain(self) -> MeasurementChain:
+        return MeasurementChain(self.noise_std_m, self.lowpass_hz, self.lowpass_order,
+                                self.tach_speed_noise_std_rad_s, self.tach_angle_noise_std_rad)
+
+    def nominal_config(self) -> RotorConfig:
+        """RotorConfig of the nominal (unperturbed) rig."""
+        return paper_rig_config(self.n_sensors, modal_damping_ratio=self.modal_damping_ratio)
+
+
+#: Built-in scenarios (overrides of the :class:`Scenario` defaults).
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper-8sensor": {
+        "name": "paper-8sensor",
+        "description": "Simulation study (paper Sec. 4.3): 8 sensors, constant speeds 0-150 Hz, "
+                       "added left-disc unbalance as large as the initial one, orthogonal (+41 %).",
+        "n_sensors": 8, "speed_min_rad_s": 30.0, "speed_max_rad_s": 940.0,
+        "fault_types": ["disc_unbalance"], "fault_disc": "left", "fault_angle_deg": 90.0,
+    },
+    "testrig-4sensor": {
+        "name": "testrig-4sensor",
+        "description": "Test-rig study (paper Sec. 5): 4 sensors, 300 Hz low-pass, speeds around "
+                       "the first resonance (47 Hz), 14.3 g mm added at the left disc.",
+        "n_sensors": 4, "lowpass_hz": 300.0, "speed_min_rad_s": 280.0, "speed_max_rad_s": 310.0,
+        "fault_types": ["shaft_unbalance"], "fault_position_m": PAPER_RIG_GEOMETRY.left_disc_position_m,
+        "fault_magnitudes": {"shaft_unbalance": 14.3},
+    },
+    "runup": {
+        "name": "runup",
+        "description": "Linear run-up 0 -> 800 rad/s through both resonances (47 Hz, 108 Hz).",
+        "n_sensors": 8, "speed_profile": "runup", "speed_min_rad_s": 0.0, "speed_max_rad_s": 800.0,
+        "duration_s": 2.0,
+    },
+    "sensor-faults": {
+        "name": "sensor-faults",
+        "description": "Sensor bias, drift, gain, frozen value and noise increase at constant speed.",
+        "n_sensors": 8, "fault_types": list(SENSOR_FAULTS), "incipient_probability": 0.3,
+    },
+    "mixed": {
+        "name": "mixed",
+        "description": "All fault types, abrupt or incipient, on a fluctuating speed.",
+        "n_sensors": 8, "fault_types": list(FAULT_TYPES), "speed_profile": "fluctuating",
+        "speed_min_rad_s": 150.0, "speed_max_rad_s": 850.0, "incipient_probability": 0.3,
+        "magnitude_scale_min": 0.5, "magnitude_scale_max": 1.5,
+    },
+    "quick": {
+        "name": "quick",
+        "description": "Short 4-sensor episodes for tests and demos.",
+        "n_sensors": 4, "duration_s": 0.5, "onset_min_s": 0.1, "onset_max_s": 0.4,
+        "speed_min_rad_s": 200.0, "speed_max_rad_s": 400.0,
+    },
+}
+
+
+def get_scenario(name_or_dict: str | dict | Scenario) -> Scenario:
+    """Scenario from a built-in name, a dict (see :meth:`Scenario.from_dict`) or a Scenario."""
+    if isinstance(name_or_dict, Scenario):
+        return name_or_dict
+    if isinstance(name_or_dict, dict):
+        return Scenario.from_dict(name_or_dict)
+    if name_or_dict not in SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name_or_dict!r}")
+    return Scenario.from_dict(SCENARIOS[name_or_dict])
+
+
+# ----------------------------------------------------------------------------------------
+# models
+# ----------------------------------------------------------------------------------------
+def _parse_truth_model(spec: str) -> int | None:
+    """``"full"`` -> None, ``"modal<k>"`` -> k."""
+    if spec == "full":
+        return None
+    if isinstance(spec, str) and spec.startswith("modal") and spec[5:].isdigit() and int(spec[5:]) >= 1:
+        return int(spec[5:])
+    raise ValueError(f"truth_model must be 'full' or 'modal<k>' (e.g. 'modal16'), got {spec!r}")
+
+
+@functools.lru_cache(maxsize=64)
+def truth_state_space(config: RotorConfig, truth_model: str) -> RotorStateSpace:
+    """Truth model of a (perturbed) rig config; cached, since configs are hashable."""
+    k = _parse_truth_model(truth_model)
+    rotor = config.build()
+    if k is None:
+        return full_state_space(rotor)
+    if k > rotor.n_dof:
+        raise ValueError(f"truth_model 'modal{k}' needs k <= {rotor.n_dof}")
+    return modal_state_space(rotor, k)
+
+
+@functools.lru_cache(maxsize=32)
+def _highest_mode_hz(n_sensors: int, truth_model: str, max_speed_rad_s: float) -> float:
+    ss = truth_state_space(paper_rig_config(n_sensors), truth_model)
+    sysm = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros((ss.n_states, 2)))
+    # 5 % margin for rig variation (stiffer bearings, lighter discs raise the modes)
+    return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, max_speed_rad_s))
+
+
+@functools.lru_cache(maxsize=64)
+def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
+    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, n_sensors) = scenario_key
+    rng = np.random.default_rng(np.random.SeedSequence(int(rig_seed), spawn_key=(0x52494721,)))
+    cfg = paper_rig_config(n_sensors)
+    out = []
+    for disc in cfg.discs:
+        me = disc_g_mm * rng.uniform(1.0 - spread, 1.0 + spread)
+        out.append(Unbalance(disc.position_m, me * 1e-6, rng.uniform(0.0, 2.0 * np.pi)))
+    count = int(rng.integers(0, shaft_max + 1))
+    for _ in range(count):
+        z = rng.uniform(0.0, cfg.length_m)
+        me = rng.uniform(0.0, 2.0 * shaft_g_mm)
+        out.append(Unbalance(float(z), me * 1e-6, rng.uniform(0.0, 2.0 * np.pi)))
+    return tuple(out)
+
+
+def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
+    """Initial unbalance layout of the scenario's rig (from ``rig_seed``; see module docstring)."""
+    return list(_rig_unbalances_cached((scenario.rig_seed, scenario.unbalance_disc_g_mm,
+                                        scenario.unbalance_disc_spread,
+                                        scenario.unbalance_shaft_max_count,
+                                        scenario.unbalance_shaft_g_mm, scenario.n_sensors)))
+
+
+def _perturbed_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
+    e = np.clip(rng.standard_normal(5), -3.0, 3.0)
+    g = PAPER_RIG_GEOMETRY
+    geom = g.replace(
+        active_bearing_stiffness_n_m=g.active_bearing_stiffness_n_m
+        * (1 + scenario.variation_bearing_stiffness * e[0]),
+        passive_bearing_stiffness_n_m=g.passive_bearing_stiffness_n_m
+        * (1 + scenario.variation_bearing_stiffness * e[1]),
+    )
+    zeta = scenario.modal_damping_ratio * (1 + scenario.variation_damping * e[4])
+    cfg = paper_rig_config(scenario.n_sensors, geometry=geom, modal_damping_ratio=float(zeta))
+    if scenario.variation_disc_mass:
+        factors = (1 + scenario.variation_disc_mass * e[2], 1 + scenario.variation_disc_mass * e[3])
+        cfg = cfg.replace(discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True)))
+    return cfg
+
+
+# ----------------------------------------------------------------------------------------
+# episode construction
+# ----------------------------------------------------------------------------------------
+def episode_seed_sequence(seed: int, branch: int | None = None, index: int = 0) -> np.random.SeedSequence:
+    """Root SeedSequence of an episode: test episodes ``SeedSequence(seed)``; design-kit
+    branches ``SeedSequence(seed, spawn_key=(branch, index))`` (disjoint streams)."""
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    if branch is None:
+        return np.random.SeedSequence(int(seed))
+    return np.random.SeedSequence(int(seed), spawn_key=(int(branch), int(index)))
+
+
+def _speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile:
+    lo, hi, T = scenario.speed_min_rad_s, scenario.speed_max_rad_s, scenario.duration_s
+    u = rng.random(64)  # fixed number of draws whatever the profile
+    phase = float(2.0 * np.pi * u[0])
+    kind = scenario.speed_profile
+    if kind == "constant":
+        return ConstantSpeed(float(lo + (hi - lo) * u[1]), phase)
+    if kind in ("runup", "coastdown"):
+        a, b = (lo, hi) if kind == "runup" else (hi, lo)
+        if a == b:
+            return ConstantSpeed(float(a), phase)
+        return PiecewiseLinearSpeed((0.0, T), (a, b), phase)
+    if kind == "steps":
+        n = scenario.speed_step_count
+        levels = lo + (hi - lo) * u[2:2 + n]
+        if n == 1 or np.all(levels == levels[0]):
+            return ConstantSpeed(float(levels[0]), phase)
+        tr = min(scenario.speed_step_transition_s, 0.5 * T / n)
+        times, speeds = [0.0], [float(levels[0])]
+        for i in range(1, n):
+            b = i * T / n
+            times += [b - tr / 2, b + tr / 2]
+            speeds += [float(levels[i - 1]), float(levels[i])]
+        tt, sp = times, speeds
+        return PiecewiseLinearSpeed(tuple(tt), tuple(sp), phase)
+    if kind == "fluctuating":
+        mean = lo + (hi - lo) * u[1]
+        if scenario.fluctuation_std_rad_s == 0:
+            return ConstantSpeed(float(mean), phase)
+        sub = np.random.default_rng(rng.integers(2**63))
+        prof = FluctuatingSpeed.random(sub, float(mean), scenario.fluctuation_std_rad_s,
+                                       scenario.fluctuation_bandwidth_hz)
+        return dataclasses.replace(prof, phase_rad=phase)
+    raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {kind!r}")
+
+
+def _draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -> Fault:
+    u = rng.random(16)  # fixed number of draws
+    types = scenario.fault_types
+    w = np.asarray(scenario.fault_weights or [1.0] * len(types), dtype=float)
+    w = np.cumsum(w / w.sum())
+    ftype = types[int(min(np.searchsorted(w, u[1], side="right"), len(types) - 1))]
+    faulty = u[0] >= scenario.fault_free_probability
+    if "fault_type" in overrides:
+        ftype = check_fault_type(overrides["fault_type"], "options fault_type")
+        faulty = ftype != "none"
+    if not faulty:
+        return Fault()
+    onset = scenario.onset_min_s + (scenario.onset_max_s - scenario.onset_min_s) * u[2]
+    if "onset_s" in overrides:
+        onset = float(overrides["onset_s"])
+        if not 0.0 <= onset < scenario.duration_s:
+            raise ValueError(f"onset_s must lie in [0, duration_s={scenario.duration_s}) s, got {onset!r}")
+    onset = round(onset * scenario.sample_rate_hz) / scenario.sample_rate_hz
+    ramp = 0.0
+    if u[3] < scenario.incipient_probability:
+        ramp = scenario.ramp_min_s + (scenario.ramp_max_s - scenario.ramp_min_s) * u[4]
+    if "ramp_s" in overrides:
+        ramp = float(overrides["ramp_s"])
+    ramp = round(ramp * scenario.sample_rate_hz) / scenario.sample_rate_hz
+    base = scenario.fault_magnitudes.get(ftype, DEFAULT_MAGNITUDES[ftype])
+    scale = scenario.magnitude_scale_min + (scenario.magnitude_scale_max - scenario.magnitude_scale_min) * u[5]
+    magnitude = float(overrides.get("magnitude", base * scale))
+    if not np.isfinite(magnitude) or magnitude < 0:
+        raise ValueError(f"magnitude must be a finite number >= 0 ({FAULT_UNITS[ftype]}), got {magnitude!r}")
+    params: dict[str, Any] = {"unit": FAULT_UNITS[ftype], "ramp_s": ramp}
+    if ftype == "disc_unbalance":
+        disc = scenario.fault_disc
+        if disc == "random":
+            disc = "left" if u[6] < 0.5 else "right"
+        params.update(disc=disc, angle_rad=math.radians(scenario.fault_angle_deg))
+    elif ftype == "shaft_unbalance":
+        L = PAPER_RIG_GEOMETRY.shaft_length_m
+        z = scenario.fault_position_m if scenario.fault_position_m >= 0 else L * u[7]
+        params.update(position_m=float(z), angle_rad=float(2 * np.pi * u[8]))
+    elif ftype in SENSOR_FAULTS:
+        j = scenario.fault_sensor if scenario.fault_sensor >= 0 else int(u[9] * scenario.n_sensors)
+        params.update(sensor=int(min(j, scenario.n_sensors - 1)))
+    elif ftype in MODEL_FAULTS:
+        b = scenario.fault_bearing
+        if b == "random":
+            b = "active" if u[10] < 0.5 else "passive"
+        params.update(bearing=b)
+    params.update(overrides.get("fault_params", {}))
+    return Fault(ftype, float(onset), magnitude, float(ramp), params)
+
+
+@dataclass
+class EpisodeSpec:
+    """Everything needed to simulate and measure one episode (internal, exposed for tests)."""
+
+    scenario: Scenario
+    seed: int
+    system: TruthSystem
+    truth_model: RotorStateSpace
+    profile: SpeedProfile
+    fault: Fault
+    timing: FaultTiming
+    noise_rng: np.random.Generator
+    fault_rng: np.random.Generator
+    unbalances: list
+    meta: dict
+
+
+_OVERRIDE_KEYS = ("fault_type", "onset_s", "magnitude", "ramp_s", "fault_params")
+
+
+def build_episode_spec(scenario: Scenario, seed_seq: np.random.SeedSequence, seed_label: Any,
+                       overrides: dict | None = None) -> EpisodeSpec:
+    """Draw the random components of one episode (no simulation yet).
+
+    ``overrides`` may hold Scenario fields and the episode keys ``fault_type``
+    (a name or ``"none"``), ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
+    """
+    overrides = dict(overrides or {})
+    episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
+    if overrides:
+        scenario = Scenario.from_dict({**scenario.to_dict(), **overrides})
+    rngs = [np.random.default_rng(s) for s in seed_seq.spawn(_N_COMPONENTS)]
+    var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
+    cfg = _perturbed_config(scenario, var_rng)
+    model = truth_state_space(cfg, scenario.truth_model)
+    unbalances = rig_unbalances(scenario)
+    profile = _speed_profile(scenario, speed_rng)
+    fault = _draw_fault(scenario, fault_rng, episode_keys)
+    E_D = _unbalance_input_cached(model, tuple(unbalances))
+    E_F = dA = None
+    if fault.fault_type in UNBALANCE_FAULTS:
+        E_F = fault_unbalance_input(model, fault, unbalances)
+    elif fault.fault_type in MODEL_FAULTS:
+        dA = bearing_stiffness_change(model, fault.params["bearing"], fault.magnitude)
+    system = TruthSystem(model.A0, model.Ag, model.B, model.C, E_D, E_F, dA)
+    fs = scenario.sample_rate_hz
+    if fault.is_faulty and fault.fault_type not in SENSOR_FAULTS:
+        timing = FaultTiming(int(round(fault.onset_s * fs)), int(round(fault.ramp_s * fs)))
+    else:
+        timing = FaultTiming()
+    meta = {
+        "scenario": scenario.name,
+        "seed": seed_label,
+        "rig_seed": scenario.rig_seed,
+        "n_sensors": scenario.n_sensors,
+        "truth_model": scenario.truth_model,
+        "speed_profile": scenario.speed_profile,
+        "speed_profile_params": profile.to_dict(),
+        "noise_std_m": scenario.noise_std_m,
+        "lowpass_hz": scenario.lowpass_hz,
+    }
+    return EpisodeSpec(scenario, seed_label, system, model, profile, fault, timing, noise_rng,
+                       fault_noise_rng, unbalances, meta)
+
+
+_E_CACHE: dict = {}
+
+
+def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.ndarray:
+    # keep the same array object for the same (model, layout) so simulate_batch can share matrices
+    key = (id(model), unbalances)
+    hit = _E_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    if len(_E_CACHE) > 128:
+        _E_CACHE.clear()
+    E = model.unbalance_input(list(unbalances))
+    _E_CACHE[key] = (model, E)
+    return E
+
+
+def _finish(spec: EpisodeSpec, sim) -> Recording:
+    sc = spec.scenario
+    fs = sc.sample_rate_hz
+    chain = sc.measurement_chain
+    fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
+    y, speed, angle = chain.measure(sim.y, sim.speed_rad_s, sim.angle_rad, fs, spec.noise_rng,
+                                    fault=fault, fault_rng=spec.fault_rng)
+    n = y.shape[0]
+    active = np.zeros(n, dtype=bool)
+    if spec.fault.is_faulty:
+        active[int(round(spec.fault.onset_s * fs)):] = True
+    params = dict(spec.fault.params)
+    truth = GroundTruth(active, spec.fault.fault_type, spec.fault.onset_s, spec.fault.magnitude, params)
+    u = np.zeros((n, spec.system.n_inputs))
+    return Recording(fs, y, speed, angle, u, tuple(spec.truth_model.sensor_names), truth, dict(spec.meta))
+
+
+def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
+    if not specs:
+        return []
+    sc0 = specs[0].scenario
+    out: list[Recording | None] = [None] * len(specs)
+    # group by (n_samples, fs, numerics) so that one simulate_batch call shares its cache
+    groups: dict[tuple, list[int]] = {}
+    for i, sp in enumerate(specs):
+        sc = sp.scenario
+        groups.setdefault((sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s,
+                           sc.bearing_ramp_stages), []).append(i)
+    for (n, fs, gs, st), idx in groups.items():
+        sims = simulate_batch([specs[i].system for i in idx], [specs[i].profile for i in idx], n, fs,
+                              timings=[specs[i].timing for i in idx], grid_step_rad_s=gs,
+                              bearing_ramp_stages=st)
+        for i, sim in zip(idx, sims, strict=True):
+            out[i] = _finish(specs[i], sim)
+    del sc0
+    return out  # type: ignore[return-value]
+
+
+def make_episode(scenario: Scenario | str | dict, seed: int, overrides: dict | None = None) -> Recording:
+    """One episode as a :class:`Recording` with ground truth, reproducible from (scenario, seed).
+
+    Parameters
+    ----------
+    scenario : Scenario, built-in name or dict
+    seed : int
+        Episode seed (>= 0); the root of all its random components.
+    overrides : dict, optional
+        Scenario fields and/or episode keys (``fault_type``, ``onset_s``,
+        ``magnitude``, ``ramp_s``, ``fault_params``) for this episode only.
+    """
+    scenario = get_scenario(scenario)
+    spec = build_episode_spec(scenario, episode_seed_sequence(seed), int(seed), overrides)
+    return _simulate_specs([spec])[0]
+
+
+def make_episodes(scenario: Scenario | str | dict, seeds, overrides: dict | None = None) -> list[Recording]:
+    """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
+    scenario = get_scenario(scenario)
+    specs = [build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds]
+    return _simulate_specs(specs)
+
+
+def make_branch_episodes(scenario: Scenario, seed: int, branch: int, indices, overrides=None) -> list[Recording]:
+    """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
+    specs = [build_episode_spec(scenario, episode_seed_sequence(seed, branch, i),
+                                f"{branch:x}:{seed}:{i}", overrides) for i in indices]
+    return _simulate_specs(specs)
