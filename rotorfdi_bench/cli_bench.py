@@ -53,6 +53,9 @@ def register(subparsers) -> None:
                         "(needs the optional extra: pip install 'rotorfdi-bench[dask]')")
     p.add_argument("--episode-cache", default=None, metavar="DIR",
                    help="cache simulated episodes here (keyed by scenario hash and seed)")
+    p.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
+                   help="only the first N test episodes (a smaller suite: its results are not "
+                        "comparable with the full suite's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
@@ -81,6 +84,10 @@ def _cmd_run(args) -> int:
     from .suites import load_suite
 
     suite = load_suite(args.suite)
+    if args.max_episodes is not None and args.max_episodes < suite.n_test_episodes:
+        import dataclasses
+
+        suite = dataclasses.replace(suite, n_test_episodes=args.max_episodes)
     specs = parse_detector_list(args.detectors, args.detector, suite)
     out = args.out or os.path.join("runs", suite.name)
     t0 = time.perf_counter()
@@ -95,6 +102,10 @@ def _cmd_run(args) -> int:
     if n_err:
         print(f"warning: {n_err} error row(s); see the 'error' column of {out}/episodes.csv",
               file=sys.stderr)
+    failed = res.leaderboard.loc[res.leaderboard["n_episodes"] == 0, "detector"].tolist()
+    if failed:
+        print(f"error: no episode scored for {', '.join(map(str, failed))}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -3,9 +3,9 @@
 :func:`make_report` writes into ``DIR/report/`` (or another directory):
 
 ``delay_vs_false_alarm.png``
-    Median detection delay of the faulty episodes against the fraction of
-    fault-free episodes with a false alarm, when each detector's threshold is swept
-    over its fault-free episode scores (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
+    Median detection delay of the faulty episodes against the false-alarm rate
+    (fraction of episodes alarming in their healthy segment), when each detector's
+    threshold is swept over its healthy-segment maxima (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
     a marker shows the operating point of the detector's own calibrated threshold.
 ``roc.png``
     Episode-level ROC curves (:func:`rotorfdi_bench.scoring.roc_curve`) with AUC.
@@ -88,17 +88,16 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     fig = _figure(7, 4.5)
     ax = fig.add_subplot()
     for key, (label, rows) in dets.items():
-        neg = [r["max_score_healthy"] for r in rows if not r["is_faulty"]]
+        # the false_alarm_rate population: every episode with a healthy segment
+        neg = [r["max_score_healthy"] for r in rows if r["healthy_duration_s"] > 0]
         recs = [r.get("score_records") or [] for r in rows if r["is_faulty"]]
         alphas, med, rate = delay_vs_fa_curve(neg, recs)
         line, = ax.step(alphas, med, where="post", label=label)
-        # same x as the curve: fraction of fault-free episodes with a false alarm
-        fa = np.mean([r["false_alarm"] for r in rows
-                      if not r["is_faulty"] and r["healthy_duration_s"] > 0] or [np.nan])
+        fa = np.mean([r["false_alarm"] for r in rows if r["healthy_duration_s"] > 0] or [np.nan])
         d = [r["detection_delay_s"] for r in rows if r["is_faulty"] and r["detected"]]
         if d:
             ax.plot([fa], [np.median(d)], "o", color=line.get_color(), mfc="none", ms=8)
-    ax.set_xlabel("false-alarm rate (fraction of fault-free episodes)")
+    ax.set_xlabel("false-alarm rate (fraction of episodes alarming before any fault)")
     ax.set_ylabel("median detection delay (s)")
     ax.set_title(f"{title}: delay vs false-alarm rate (o: calibrated threshold)")
     ax.set_xlim(-0.02, 1.02)

@@ -83,7 +83,10 @@ class DetectorSpec:
 
 def default_detector_factory(spec: DetectorSpec):
     """Build a detector with :func:`rotorfdi_bench.detectors.get_detector`."""
-    from .detectors import get_detector
+    try:
+        from .detectors import get_detector
+    except ImportError:  # package namespace not populated: the registry module itself
+        from .detectors.base import get_detector
 
     return get_detector(spec.name, **spec.params)
 
@@ -280,6 +283,21 @@ def _error_text(exc: BaseException) -> str:
     return msg if len(msg) <= 500 else msg[:497] + "..."
 
 
+def _dumps(det) -> bytes:
+    """Pickle a fitted detector; cloudpickle (installed with dask) for lambdas and closures."""
+    try:
+        return pickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        try:
+            import cloudpickle
+        except ImportError:
+            raise ValueError(
+                f"fitted detector {type(det).__name__} cannot be pickled ({exc}); the runner "
+                "sends fitted detectors to worker processes and stores them for resuming: "
+                "make it picklable, or install cloudpickle") from exc
+        return cloudpickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL)
+
+
 def _fit_task(factory: Callable, spec: DetectorSpec, source) -> dict:
     t0 = time.perf_counter()
     try:
@@ -294,7 +312,7 @@ def _fit_task(factory: Callable, spec: DetectorSpec, source) -> dict:
         thr = getattr(det, "threshold_", None)
         return {
             "ok": True,
-            "blob": pickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL),
+            "blob": _dumps(det),
             "design_time_s": wall,
             "design_info_time_s": float(info["design_time_s"])
             if isinstance(info.get("design_time_s"), (int, float)) else None,
@@ -713,6 +731,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
                 {"name": spec.name, "params": _json_safe(spec.params)}).encode()).hexdigest()[:12]
             qual = ""
             build_errors[spec.label] = "detector construction failed: " + _error_text(exc)
+            log(f"  {spec.label}: {build_errors[spec.label]}")
         key = f"{_safe_label(spec.label)}-{phash}"
         entries.append({"label": spec.label, "name": spec.name,
                         "params": _json_safe(spec.params), "params_hash": phash,
@@ -776,7 +795,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         for chunk in _chunks(items, per_task):
             task_blobs = {k: blobs[k] for _, _, keys in chunk for k in keys}
             tasks.append((chunk[0][0], (source, task_blobs, chunk, suite.warmup_s, examples)))
-        bar = tqdm(total=n_pairs, desc=f"{suite.name}", unit="ep", disable=not progress,
+        bar = tqdm(total=n_pairs, desc=f"{suite.name}", unit="ep",
+                   disable=not progress or n_pairs == 0,
                    file=sys.stderr, dynamic_ncols=True)
         n_err = 0
         transient_rows = []

@@ -55,8 +55,9 @@ Aggregates (:func:`aggregate`), over the episodes that were scored without error
   negatives.
 * ``delay_median_at_fa_s`` and ``detection_rate_at_fa``: delay and detection rate
   when the detector's threshold is replaced by ``tau_alpha``, the smallest
-  threshold such that at most ``floor(alpha n_neg)`` fault-free episodes have
-  ``max_score_healthy >= tau_alpha`` (``alpha`` = ``fa_rate_target``, default 5 %).
+  threshold at which the ``false_alarm_rate`` would be at most ``alpha``
+  (``alpha`` = ``fa_rate_target``, default 5 %): at most ``floor(alpha n_h)`` of the
+  ``n_h`` episodes with a non-empty healthy segment have ``max_score_healthy >= tau_alpha``.
   This compares detectors at the same false-alarm rate; it is an evaluation
   device computed on test data and never feeds back into a detector.
 * ``nab_<profile>``: a NAB-like normalised score for each :class:`ScoringProfile`.
@@ -415,12 +416,13 @@ def delay_vs_fa_curve(neg_scores, records_list: Sequence[Sequence], alphas=None)
     Parameters
     ----------
     neg_scores : array
-        ``max_score_healthy`` of the fault-free episodes.
+        ``max_score_healthy`` of every episode with a non-empty healthy segment
+        (the population of ``false_alarm_rate``).
     records_list : list of record lists
         ``score_records`` of each faulty episode.
     alphas : array, optional
-        False-alarm rates (fraction of fault-free episodes); default every
-        achievable rate ``k / n_neg``.
+        False-alarm rates (fraction of ``neg_scores`` at or above the threshold);
+        default every achievable rate ``k / n_neg``.
 
     Returns
     -------
@@ -538,8 +540,9 @@ def aggregate(episodes: Iterable, *, fa_rate_target: float = 0.05,
             have_records = False
             break
         records.append(r if isinstance(r, (list, tuple)) else [])
-    if have_records and n_faulty and _clean(neg).size:
-        _, med, rate = delay_vs_fa_curve(neg, records, [fa_rate_target])
+    fa_pop = max_h[has_healthy]  # the false_alarm_rate population
+    if have_records and n_faulty and _clean(fa_pop).size:
+        _, med, rate = delay_vs_fa_curve(fa_pop, records, [fa_rate_target])
         out["delay_median_at_fa_s"] = float(med[0])
         out["detection_rate_at_fa"] = float(rate[0])
     else:
