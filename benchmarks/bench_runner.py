@@ -1,0 +1,112 @@
+"""Throughput of the benchmark harness: episodes/s and samples/s per detector.
+
+Measured in one run on the same episodes of a suite:
+
+* ``simulation``: ``make_episodes`` (batched) of the test episodes;
+* per detector: ``fit(kit)`` wall time, then ``score(recording)`` over the episodes
+  (one process), as episodes/s and samples/s;
+* optionally (``--runner``) the whole :func:`rotorfdi_bench.runner.run_suite` with
+  1 and with ``--workers`` processes (designs included), and the speed-up ratio.
+
+Usage::
+
+    python benchmarks/bench_runner.py --suite quick --detectors uio,observer,signal --json
+    python benchmarks/bench_runner.py --suite paper-8sensor --episodes 32 --runner --workers 2
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--suite", default="quick")
+    ap.add_argument("--detectors", default=None, help="comma-separated (default: the suite's)")
+    ap.add_argument("--episodes", type=int, default=16, help="test episodes to time")
+    ap.add_argument("--runner", action="store_true", help="also time run_suite end to end")
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args(argv)
+
+    import dataclasses
+
+    from rotorfdi_bench.designkit import DesignKit
+    from rotorfdi_bench.runner import default_detector_factory, parse_detector_list, run_suite
+    from rotorfdi_bench.scenarios import make_episodes
+    from rotorfdi_bench.suites import load_suite
+
+    suite = load_suite(args.suite)
+    n = min(args.episodes, suite.n_test_episodes)
+    suite = dataclasses.replace(suite, n_test_episodes=n)
+    specs = parse_detector_list(args.detectors, (), suite)
+    scenario = suite.build_scenario()
+    seeds = suite.test_seeds()
+
+    t0 = time.perf_counter()
+    recs = make_episodes(scenario, seeds)
+    t_sim = time.perf_counter() - t0
+    n_samples = sum(r.n_samples for r in recs)
+    result = {
+        "suite": suite.name, "suite_version": suite.version, "n_episodes": n,
+        "samples_per_episode": recs[0].n_samples,
+        "simulation": {"episodes_per_s": n / t_sim, "samples_per_s": n_samples / t_sim},
+        "detectors": {},
+    }
+    kit = DesignKit(scenario)
+    for spec in specs:
+        entry = {}
+        try:
+            spec = dataclasses.replace(spec, params={
+                "n_calibration": suite.n_calibration_episodes,
+                "calibration_seed": suite.calibration_seed, **spec.params})
+            det = default_detector_factory(spec)
+            t0 = time.perf_counter()
+            det.fit(kit)
+            entry["design_time_s"] = time.perf_counter() - t0
+            inputs = [r.without_truth() for r in recs]
+            t0 = time.perf_counter()
+            for r in inputs:
+                det.score(r)
+            dt = time.perf_counter() - t0
+            entry.update(episodes_per_s=n / dt, samples_per_s=n_samples / dt,
+                         score_time_per_sample_s=dt / n_samples)
+        except Exception as exc:  # report and go on: a benchmark of the others is still useful
+            entry["error"] = f"{type(exc).__name__}: {exc}"
+        result["detectors"][spec.label] = entry
+
+    if args.runner:
+        times = {}
+        for w in sorted({1, args.workers}):
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                run_suite(suite, specs, d, workers=w, progress=False)
+                times[w] = time.perf_counter() - t0
+        result["runner"] = {f"workers_{w}_s": t for w, t in times.items()}
+        if args.workers != 1:
+            result["runner"]["speedup"] = times[1] / times[args.workers]
+
+    if args.json:
+        print(json.dumps(result, indent=1))
+    else:
+        sim = result["simulation"]
+        print(f"{suite.name}: {n} episodes x {result['samples_per_episode']} samples; "
+              f"simulation {sim['episodes_per_s']:.1f} episodes/s, "
+              f"{sim['samples_per_s']:.3g} samples/s")
+        for name, e in result["detectors"].items():
+            if "error" in e:
+                print(f"  {name:10s} ERROR {e['error']}")
+            else:
+                print(f"  {name:10s} design {e['design_time_s']:7.2f} s   "
+                      f"{e['episodes_per_s']:8.1f} episodes/s   {e['samples_per_s']:.3g} samples/s")
+        if "runner" in result:
+            print("  runner:", json.dumps(result["runner"]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
