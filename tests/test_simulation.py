@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -24,13 +26,24 @@ def truth():
     return ss, E, EF
 
 
-def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None):
-    """solve_ivp (DOP853, rtol 1e-10) of the same ODE, sampled at the simulator's times."""
+def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None, motion=None):
+    """solve_ivp (DOP853, rtol 1e-10) of the same ODE, sampled at the simulator's times.
+
+    ``motion(t) -> (phi, omega, alpha)`` may replace ``profile.evaluate`` (faster).
+    """
+    A0, Ag = ss.A0, ss.Ag
 
     def rhs(t, x):
-        phi, om, al = profile.evaluate(np.array(t))
-        w = np.array([om**2 * np.cos(phi) + al * np.sin(phi), om**2 * np.sin(phi) - al * np.cos(phi)])
-        A = ss.A0 + om * ss.Ag
+        if motion is not None:
+            phi, om, al = motion(t)
+        else:
+            phi, om, al = (float(v) for v in profile.evaluate(np.array(t)))
+        c, s = math.cos(phi), math.sin(phi)
+        w = np.array([om * om * c + al * s, om * om * s - al * c])
+        if dA is None:
+            return A0 @ x + om * (Ag @ x) + E @ w if EF is None else (
+                A0 @ x + om * (Ag @ x) + E @ w + level(t) * (EF @ w))
+        A = A0 + om * Ag
         if dA is not None:
             A = A + b_level(t) * dA
         f = E @ w
@@ -128,9 +141,15 @@ def _runup_error(truth, duration_s, top=800.0):
     system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
     prof = sim.PiecewiseLinearSpeed((0.0, duration_s), (0.0, top))
     n = int(duration_s * FS)
-    x0 = np.zeros(ss.n_states)
+    acc = top / duration_s
+    # quasi-static start (the constant acceleration term of w): no ringing of the kHz modes
+    x0 = sim.steady_state(system, 0.0, 0.0, acc)
     res = sim.simulate(system, prof, n, FS, x0=x0)
-    return rel_err(res.y, reference(ss, E, prof, n, x0))
+
+    def motion(t):  # analytic linear run-up (t <= duration_s)
+        return 0.5 * acc * t * t, acc * t, acc
+
+    return rel_err(res.y, reference(ss, E, prof, n, x0, motion=motion))
 
 
 def test_fast_runup_through_both_resonances(truth):
