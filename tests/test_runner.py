@@ -348,3 +348,122 @@ def test_resume_after_kill_9_gives_same_leaderboard(tmp_path, workers):
     pd.testing.assert_frame_equal(_strip_timing(resumed.episodes),
                                   _strip_timing(fresh.episodes))
     assert not list(out.rglob("*.tmp"))  # stale temporary files cleaned
+
+
+# ----------------------------------------------------------------------------------------
+# real scenarios and detectors through the command line
+# ----------------------------------------------------------------------------------------
+REAL_SUITE = """
+[suite]
+name = "{name}"
+version = "test"
+n_test_episodes = {n}
+n_calibration_episodes = 3
+episodes_per_task = 2
+
+[seeds]
+test_start = 5000
+calibration = 1
+
+[scoring]
+warmup_s = 0.2
+n_examples = 2
+speed_bands_hz = [0, 50, 100, 150]
+
+[scenario]
+name = "{name}"
+n_sensors = 8
+duration_s = 0.5
+speed_profile = "constant"
+speed_min_rad_s = 200.0
+speed_max_rad_s = 800.0
+fault_types = ["disc_unbalance"]
+fault_free_probability = 0.4
+onset_min_s = 0.25
+onset_max_s = 0.35
+"""
+
+
+def _real_suite(tmp_path, n, name="real-small"):
+    pytest.importorskip("rotorfdi_bench.scenarios")
+    pytest.importorskip("rotorfdi_bench.detectors.uio")
+    p = tmp_path / f"{name}.toml"
+    p.write_text(REAL_SUITE.format(name=name, n=n))
+    return p
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "rotorfdi_bench.cli", *args],
+                          capture_output=True, text=True, timeout=600, **kw)
+
+
+def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
+    suite_file = _real_suite(tmp_path, 8)
+    outs = {}
+    for w in (1, 2):
+        out = tmp_path / f"w{w}"
+        r = _cli("run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
+                 "--workers", str(w), "--no-progress")
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert r.stdout.startswith("| suite | detector |")
+        outs[w] = out
+    b1, b2 = (pd.read_csv(outs[w] / "leaderboard.csv") for w in (1, 2))
+    pd.testing.assert_frame_equal(_strip_timing(b1), _strip_timing(b2))
+    e1, e2 = (pd.read_csv(outs[w] / "episodes.csv") for w in (1, 2))
+    pd.testing.assert_frame_equal(_strip_timing(e1), _strip_timing(e2))
+    assert (e1["status"] == "ok").all() and b1.loc[0, "n_episodes"] == 8
+    # the ground truth in the table is the scenario's
+    from rotorfdi_bench.scenarios import make_episode
+    from rotorfdi_bench.suites import load_suite
+
+    s = load_suite(suite_file)
+    for _, row in e1.iterrows():
+        truth = make_episode(s.build_scenario(), int(row["seed"])).truth
+        assert row["fault_type"] == truth.fault_type
+        if truth.is_faulty:
+            assert row["onset_s"] == pytest.approx(truth.onset_s)
+        else:
+            assert math.isnan(row["onset_s"])
+    # the leaderboard command prints the same table
+    r = _cli("leaderboard", str(outs[2]))
+    assert r.returncode == 0 and "| real-small | uio |" in r.stdout
+
+
+@pytest.mark.slow
+def test_real_cli_resume_after_kill_9(tmp_path):
+    """kill -9 of ``rotorfdi-bench run`` (and its pool) mid-run; the re-run completes it."""
+    n = 60
+    suite_file = _real_suite(tmp_path, n, name="real-kill")
+    out = tmp_path / "killed"
+    args = ["run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
+            "--workers", "2", "--no-progress"]
+    proc = subprocess.Popen([sys.executable, "-m", "rotorfdi_bench.cli", *args],
+                            start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE)
+    try:
+        deadline = time.time() + 300
+        while time.time() < deadline:
+            done = len(list((out / "results").rglob("*.json"))) if out.exists() else 0
+            if done >= 4 or proc.poll() is not None:
+                break
+            time.sleep(0.005)
+        assert proc.poll() is None, proc.stderr.read().decode()[-2000:]
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    kept = len(list((out / "results").rglob("*.json")))
+    assert 4 <= kept < n and not (out / "leaderboard.csv").exists()
+    r = _cli(*args)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert f"{n - kept} computed, {kept} reused" in r.stderr
+    fresh = tmp_path / "fresh"
+    r = _cli("run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(fresh),
+             "--workers", "2", "--no-progress")
+    assert r.returncode == 0, r.stderr[-3000:]
+    pd.testing.assert_frame_equal(_strip_timing(pd.read_csv(out / "leaderboard.csv")),
+                                  _strip_timing(pd.read_csv(fresh / "leaderboard.csv")))
+    pd.testing.assert_frame_equal(_strip_timing(pd.read_csv(out / "episodes.csv")),
+                                  _strip_timing(pd.read_csv(fresh / "episodes.csv")))
