@@ -1,0 +1,219 @@
+"""Shared episode bookkeeping of the single and the vector environment (numpy-batched).
+
+Both environments keep their episodes in one :class:`EpisodeBatch` (the single
+environment is a batch of one), so they give identical observations, rewards
+and flags step by step by construction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..faults import FAULT_TYPES
+from ..recording import Recording
+from ..scenarios import Scenario, get_scenario, make_episodes
+
+__all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Validated environment options (see :class:`~rotorfdi_bench.envs.rotor_fdi.RotorFDIEnv`)."""
+
+    scenario: Scenario
+    frame_samples: int
+    isolation: bool
+    terminate_on_alarm: bool
+    include_angle: bool
+    warmup_s: float
+    tp_weight: float
+    fp_weight: float
+    fn_weight: float
+    delay_half_life_s: float
+    wrong_class_factor: float
+
+    @classmethod
+    def build(cls, scenario="paper-8sensor", rig_seed=None, frame_s=0.01, frame_samples=None,
+              isolation=False, terminate_on_alarm=True, include_angle=False, warmup_s=0.0,
+              tp_weight=1.0, fp_weight=0.11, fn_weight=1.0, delay_half_life_s=0.1,
+              wrong_class_factor=0.5, scenario_overrides=None) -> "EnvConfig":
+        sc = get_scenario(scenario)
+        changes = dict(scenario_overrides or {})
+        if rig_seed is not None:
+            changes["rig_seed"] = rig_seed
+        if changes:
+            sc = Scenario.from_dict({**sc.to_dict(), **changes})
+        n = sc.n_samples
+        if frame_samples is None:
+            if not np.isfinite(frame_s) or frame_s <= 0:
+                raise ValueError(f"frame_s must be a duration > 0 s, got {frame_s!r}")
+            frame_samples = max(1, int(round(frame_s * sc.sample_rate_hz)))
+            if frame_samples > n:
+                raise ValueError(f"frame_s={frame_s} s must not exceed the episode duration_s="
+                                 f"{sc.duration_s} s ({n} samples)")
+        if int(frame_samples) != frame_samples or not 1 <= frame_samples <= n:
+            raise ValueError(f"frame_samples must be an integer in [1, {n}] (episode length), "
+                             f"got {frame_samples!r}")
+        for name, v in (("warmup_s", warmup_s), ("tp_weight", tp_weight), ("fp_weight", fp_weight),
+                        ("fn_weight", fn_weight)):
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
+        if not delay_half_life_s > 0:
+            raise ValueError(f"delay_half_life_s must be > 0 s, got {delay_half_life_s!r}")
+        if not 0.0 <= wrong_class_factor <= 1.0:
+            raise ValueError(f"wrong_class_factor must lie in [0, 1], got {wrong_class_factor!r}")
+        return cls(sc, int(frame_samples), bool(isolation), bool(terminate_on_alarm),
+                   bool(include_angle), float(warmup_s), float(tp_weight), float(fp_weight),
+                   float(fn_weight), float(delay_half_life_s), float(wrong_class_factor))
+
+    @property
+    def n_frames(self) -> int:
+        return self.scenario.n_samples // self.frame_samples
+
+    @property
+    def n_columns(self) -> int:
+        return self.scenario.n_sensors + 1 + int(self.include_angle)
+
+    @property
+    def fault_classes(self) -> tuple[str, ...]:
+        """Isolation classes (action i + 1 <-> class i), in :data:`FAULT_TYPES` order."""
+        return tuple(f for f in FAULT_TYPES if f in self.scenario.fault_types)
+
+    @property
+    def n_actions(self) -> int:
+        return 1 + len(self.fault_classes) if self.isolation else 2
+
+
+#: Observation bounds: |displacement| <= 1 m, |speed| <= 1e4 rad/s, angle in [0, 2 pi].
+DISPLACEMENT_LIMIT_M = 1.0
+SPEED_LIMIT_RAD_S = 1e4
+
+
+def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(low, high) of one frame, shape (frame_samples, n_columns)."""
+    n_s = cfg.scenario.n_sensors
+    high = [DISPLACEMENT_LIMIT_M] * n_s + [SPEED_LIMIT_RAD_S]
+    low = [-DISPLACEMENT_LIMIT_M] * n_s + [-SPEED_LIMIT_RAD_S]
+    if cfg.include_angle:
+        high.append(2.0 * np.pi)
+        low.append(0.0)
+    k = cfg.frame_samples
+    return np.tile(np.array(low), (k, 1)), np.tile(np.array(high), (k, 1))
+
+
+def episode_observations(rec: Recording, cfg: EnvConfig) -> np.ndarray:
+    """(n_frames, frame_samples, n_columns) frames: sensors (m), speed (rad/s)[, angle (rad)]."""
+    k = cfg.frame_samples
+    n = cfg.n_frames * k
+    cols = [rec.y[:n], rec.speed_rad_s[:n, None]]
+    if cfg.include_angle:
+        cols.append(np.mod(rec.angle_rad[:n], 2.0 * np.pi)[:, None])
+    obs = np.concatenate(cols, axis=1).reshape(cfg.n_frames, k, cfg.n_columns)
+    low, high = observation_bounds(cfg)
+    return np.clip(obs, low[0], high[0])  # physically never active; keeps obs in the space
+
+
+class EpisodeBatch:
+    """State of ``num`` parallel episodes: frames, labels and reward bookkeeping."""
+
+    def __init__(self, cfg: EnvConfig, num: int):
+        self.cfg = cfg
+        self.num = num
+        F, k, c = cfg.n_frames, cfg.frame_samples, cfg.n_columns
+        self.obs = np.zeros((num, F, k, c))
+        self.onset_s = np.full(num, np.nan)
+        self.faulty = np.zeros(num, dtype=bool)
+        self.fault_type = np.array(["none"] * num, dtype=object)
+        self.magnitude = np.zeros(num)
+        self.fault_class = np.full(num, -1, dtype=np.int64)
+        self.seed = np.zeros(num, dtype=np.int64)
+        self.frame = np.zeros(num, dtype=np.int64)  # index of the frame last returned
+        self.prev_alarm = np.zeros(num, dtype=bool)
+        self.detected = np.zeros(num, dtype=bool)
+        self.delay_s = np.full(num, np.nan)
+        self.n_false_alarms = np.zeros(num, dtype=np.int64)
+
+    # -- episodes -------------------------------------------------------------------
+    def load(self, indices, seeds, options: dict | None = None) -> None:
+        """Simulate episodes for ``seeds`` (one batched call) into slots ``indices``."""
+        indices = list(indices)
+        if not indices:
+            return
+        recs = make_episodes(self.cfg.scenario, [int(s) for s in seeds], overrides=options)
+        classes = self.cfg.fault_classes
+        for i, s, rec in zip(indices, seeds, recs, strict=True):
+            self.obs[i] = episode_observations(rec, self.cfg)
+            tr = rec.truth
+            self.onset_s[i] = tr.onset_s
+            self.faulty[i] = tr.is_faulty
+            self.fault_type[i] = tr.fault_type
+            self.magnitude[i] = tr.magnitude
+            self.fault_class[i] = classes.index(tr.fault_type) if tr.fault_type in classes else -1
+            self.seed[i] = int(s)
+            self.frame[i] = 0
+            self.prev_alarm[i] = False
+            self.detected[i] = False
+            self.delay_s[i] = np.nan
+            self.n_false_alarms[i] = 0
+
+    def observation(self, indices=None) -> np.ndarray:
+        idx = np.arange(self.num) if indices is None else np.asarray(indices)
+        return self.obs[idx, self.frame[idx]]
+
+    def decision_time_s(self, frames: np.ndarray) -> np.ndarray:
+        """Time (s) of the last sample of frame ``frames`` (when the agent decides on it)."""
+        k = self.cfg.frame_samples
+        return ((frames + 1) * k - 1) / self.cfg.scenario.sample_rate_hz
+
+    # -- one step for the episodes ``idx`` ----------------------------------------------
+    def step(self, idx: np.ndarray, actions: np.ndarray):
+        cfg = self.cfg
+        a = np.asarray(actions, dtype=np.int64)
+        t = self.decision_time_s(self.frame[idx])
+        evaluated = t >= cfg.warmup_s
+        alarm = (a != 0) & evaluated
+        faulty = self.faulty[idx]
+        onset = self.onset_s[idx]
+        in_fault = faulty & (t >= np.where(faulty, onset, np.inf))
+        reward = np.zeros(idx.size)
+        rising = alarm & ~self.prev_alarm[idx]
+        false_alarm = alarm & ~in_fault & rising
+        reward -= cfg.fp_weight * false_alarm
+        self.n_false_alarms[idx] += false_alarm
+        true_alarm = alarm & in_fault & ~self.detected[idx]
+        delay = np.where(true_alarm, t - np.where(faulty, onset, 0.0), np.nan)
+        factor = np.ones(idx.size)
+        if cfg.isolation:
+            factor = np.where(a - 1 == self.fault_class[idx], 1.0, cfg.wrong_class_factor)
+        gain = cfg.tp_weight * factor * np.exp2(-np.nan_to_num(delay) / cfg.delay_half_life_s)
+        reward += np.where(true_alarm, gain, 0.0)
+        self.detected[idx] |= true_alarm
+        self.delay_s[idx] = np.where(true_alarm, delay, self.delay_s[idx])
+        self.prev_alarm[idx] = alarm
+        terminated = alarm & cfg.terminate_on_alarm
+        last = self.frame[idx] >= cfg.n_frames - 1
+        truncated = last & ~terminated
+        ended = terminated | truncated
+        missed = ended & faulty & ~self.detected[idx]
+        reward -= cfg.fn_weight * missed
+        self.frame[idx] = np.where(last, self.frame[idx], self.frame[idx] + 1)
+        return reward, terminated, truncated
+
+    def info(self, i: int) -> dict:
+        """Ground truth of episode i; "never" is +inf (not NaN, so infos compare equal)."""
+        t = float(self.decision_time_s(np.array([self.frame[i]]))[0])
+        onset = float(self.onset_s[i]) if self.faulty[i] else float("inf")
+        delay = float(self.delay_s[i]) if self.detected[i] else float("inf")
+        return {
+            "t_s": t,
+            "episode_seed": int(self.seed[i]),
+            "fault_active": bool(self.faulty[i] and t >= onset),
+            "fault_type": str(self.fault_type[i]),
+            "onset_s": onset,
+            "magnitude": float(self.magnitude[i]),
+            "n_false_alarms": int(self.n_false_alarms[i]),
+            "detected": bool(self.detected[i]),
+            "detection_delay_s": delay,
+        }

@@ -1,0 +1,157 @@
+"""Gymnasium environment ``RotorFDI-v0``: raise an alarm when the rotor develops a fault."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium import Env, spaces
+
+from ._core import EnvConfig, EpisodeBatch, observation_bounds
+
+__all__ = ["RotorFDIEnv"]
+
+_SEED_LIMIT = 2**63 - 1
+
+
+class RotorFDIEnv(Env):
+    """
+    ## Description
+
+    A flexible rotor with two discs (the test rig of Wang, Wahrburg &
+    Rinderknecht 2012) spins at a given speed profile and is excited by its
+    initial unbalance. At a random time a fault may appear -- an added
+    unbalance on a disc (the paper's case), an unbalance elsewhere on the
+    shaft, a sensor fault or a loss of bearing stiffness. The agent watches
+    the displacement sensors and the tachometer frame by frame and decides
+    at every step whether to raise an alarm: as early as possible after the
+    onset, never before it, and never in a fault-free episode.
+
+    Episodes come from a :class:`~rotorfdi_bench.scenarios.Scenario`
+    (``make_episode(scenario, seed)``); ``reset(seed=s)`` plays exactly the
+    episode ``make_episode(scenario, s)`` that the benchmark scores.
+
+    ## Action Space
+
+    ``Discrete(2)``: 0 = no alarm, 1 = alarm. The isolation variant
+    (``RotorFDIIsolation-v0`` or ``isolation=True``) has ``Discrete(1 + C)``:
+    0 = no alarm, i = alarm of fault class i - 1, the classes being the
+    scenario's ``fault_types`` in :data:`rotorfdi_bench.faults.FAULT_TYPES`
+    order (``env.unwrapped.fault_classes``).
+
+    ## Observation Space
+
+    ``Box(low, high, (frame_samples, n_sensors + 1), float64)`` (|displacement| <= 1 m,
+    |speed| <= 1e4 rad/s, angle in [0, 2 pi]): one frame of
+    consecutive samples (default 10 ms = 100 samples at 10 kHz; down to one
+    sample with ``frame_samples=1``):
+
+    | Column        | Observation                               | Unit  |
+    |---------------|-------------------------------------------|-------|
+    | 0..n_s-1      | displacement sensors s1..s<n_s> (noisy)   | m     |
+    | n_s           | tachometer speed                          | rad/s |
+    | n_s+1 (opt.)  | rotation angle mod 2 pi (``include_angle``) | rad |
+
+    ## Rewards
+
+    Consistent with the NAB-like score of :mod:`rotorfdi_bench.scoring`. Let
+    t be the time of the last sample of the frame the action decides on,
+    t_on the onset, and the weights ``tp_weight`` A_tp (1.0), ``fp_weight``
+    A_fp (0.11), ``fn_weight`` A_fn (1.0), ``delay_half_life_s`` t_half (0.1 s):
+
+    * false alarm (alarm switched on while t < t_on, or in a fault-free
+      episode; one per alarm event, i.e. on 0 -> 1 changes): ``-A_fp``;
+    * first alarm with t >= t_on: ``A_tp * 2^(-(t - t_on) / t_half)``, times
+      ``wrong_class_factor`` (0.5) in the isolation variant when the class is wrong;
+    * fault never detected when the episode ends (truncation, or termination
+      on a false alarm): ``-A_fn``;
+    * otherwise 0. Actions with t < ``warmup_s`` are ignored.
+
+    ## Starting State
+
+    The rotor runs in its (quasi-)steady unbalance response at the first
+    speed of the profile; the first frame is returned by ``reset``.
+
+    ## Episode End
+
+    * Termination: on the first alarm when ``terminate_on_alarm`` (default True).
+    * Truncation: after the decision on the last complete frame of the
+      episode (``duration_s`` of the scenario; a trailing partial frame is dropped).
+
+    ## Arguments
+
+    ``gymnasium.make("rotorfdi_bench:RotorFDI-v0", scenario="paper-8sensor",
+    rig_seed=None, frame_s=0.01, frame_samples=None, isolation=False,
+    terminate_on_alarm=True, include_angle=False, warmup_s=0.0, tp_weight=1.0,
+    fp_weight=0.11, fn_weight=1.0, delay_half_life_s=0.1, wrong_class_factor=0.5,
+    scenario_overrides=None)``. ``scenario`` is a built-in name, a dict for
+    :meth:`Scenario.from_dict` or a Scenario; ``rig_seed`` picks another rig
+    (initial unbalance layout). ``reset(options=...)`` takes per-episode
+    overrides: Scenario fields and ``fault_type`` (name or ``"none"``),
+    ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
+
+    ``reset(seed=s)`` plays episode s; later resets without a seed draw the
+    next episode seed from the environment's generator.
+
+    ## Info
+
+    ``t_s``, ``episode_seed``, ``fault_active``, ``fault_type``, ``onset_s``,
+    ``magnitude``, ``n_false_alarms``, ``detected``, ``detection_delay_s``:
+    ground truth for scoring and wrappers (``onset_s`` and ``detection_delay_s``
+    are +inf for "never"). **Detectors and agents must not use
+    it** -- it is the answer.
+
+    ## Vectorized environment
+
+    ``gymnasium.make_vec("rotorfdi_bench:RotorFDI-v0", num_envs=N,
+    vectorization_mode="vector_entry_point")`` gives
+    :class:`~rotorfdi_bench.envs.vector.RotorFDIVectorEnv` (numpy-batched
+    episodes, next-step autoreset), step by step identical to N single
+    environments seeded ``seed + i``.
+
+    ## Version History
+
+    * v0: initial version (rotorfdi-bench 0.1).
+    """
+
+    metadata = {"render_modes": ["ansi"], "render_fps": 100}
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                             f"got {render_mode!r}")
+        self.render_mode = render_mode
+        self.config = EnvConfig.build(**kwargs)
+        cfg = self.config
+        self.fault_classes = cfg.fault_classes
+        self.action_space = spaces.Discrete(cfg.n_actions)
+        self.observation_space = spaces.Box(*observation_bounds(cfg), dtype=np.float64)
+        self._batch = EpisodeBatch(cfg, 1)
+        self._started = False
+
+    @property
+    def scenario(self):
+        return self.config.scenario
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
+        self._batch.load([0], [episode_seed], options)
+        self._started = True
+        return self._batch.observation()[0].copy(), self._batch.info(0)
+
+    def step(self, action):
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be in {self.action_space}, got {action!r}")
+        reward, terminated, truncated = self._batch.step(np.array([0]), np.array([int(action)]))
+        obs = self._batch.observation()[0].copy()
+        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._batch.info(0)
+
+    def render(self):
+        if self.render_mode == "ansi":
+            info = self._batch.info(0)
+            return (f"t={info['t_s']:.4f} s  alarms(false)={info['n_false_alarms']}  "
+                    f"detected={info['detected']}")
+        return None
