@@ -226,6 +226,9 @@ class LinearResidualGenerator:
         self.n_y = np.asarray(B_y).shape[1]
         n_u = self.n_u
         self.A = np.asarray(A, dtype=float)
+        self.B_y = np.asarray(B_y, dtype=float)
+        self.C_r = np.asarray(C, dtype=float)
+        self.D_y = np.asarray(D_y, dtype=float)
         first = None if x0_of_y is None else (lambda v: x0_of_y(v[n_u:]))
         self.filter = DiscreteFilter(self.A, B, C, D, dt_s, first)
 
@@ -244,3 +247,7 @@ class LinearResidualGenerator:
 
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
+
+    def gain_from_y(self, omega_rad_s: float) -> np.ndarray:
+        """Continuous steady-state gain R(i w) from y to r (u = 0): r = R(i w) y."""
+        return steady_state_gain(self.A, self.B_y, self.C_r, self.D_y, omega_rad_s)

@@ -306,6 +306,10 @@ class UIODetector(BaseDetector):
         info = est.info()
         info.update(self.design_.info)
         info["model"] = "zero_speed"
+        # closed-form design; "verified" = decoupling and stability checked independently
+        info["verified"] = bool(info["decoupling_error"] <= 1e-9 and info["stable"])
+        info["gamma"] = None
+        info["solver_status"] = "closed_form"
         return info
 
     def _generator_reset(self) -> None:

@@ -1,0 +1,114 @@
+"""``rotorfdi-bench design`` and ``rotorfdi-bench reproduce``.
+
+* ``design NAME --sensors 4|8 [--scenario S] [--param key=value ...] [--no-cache] [--json]``
+  fits a detector (``uio``, ``mmp``, ``observer``, ``signal``, ``oracle``, an entry-point
+  name or ``module:Class``) on the design kit of the scenario (default:
+  ``paper-8sensor`` for 8 sensors, ``testrig-4sensor`` for 4) and prints its
+  ``design_info_`` (with ``design_time_s``; MMP adds ``gamma``, ``solver_status``,
+  ``verified``) and ``threshold``.
+* ``reproduce --out DIR`` writes the paper's Figures 6-11 (PNG + CSV),
+  ``residual_ratios.csv`` and ``summary.json`` (see :mod:`rotorfdi_bench.reproduce`).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+__all__ = ["register", "design_info", "DEFAULT_SCENARIOS"]
+
+#: Scenario used by ``design`` for each sensor count.
+DEFAULT_SCENARIOS = {8: "paper-8sensor", 4: "testrig-4sensor"}
+
+
+def _json_default(obj):
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    return str(obj)
+
+
+def _parse_value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def design_info(name: str, n_sensors: int = 8, scenario: str | None = None,
+                params: dict | None = None, use_cache: bool = True) -> dict:
+    """Fit detector ``name`` on the scenario's design kit; return its design info."""
+    from .designkit import DesignKit
+    from .detectors import get_detector
+
+    if n_sensors not in DEFAULT_SCENARIOS:
+        raise ValueError(f"--sensors must be one of {sorted(DEFAULT_SCENARIOS)}, got {n_sensors!r}")
+    kit = DesignKit(scenario or DEFAULT_SCENARIOS[n_sensors])
+    if kit.n_sensors != n_sensors:
+        raise ValueError(f"scenario {kit.scenario.name!r} has {kit.n_sensors} sensors, "
+                         f"not --sensors {n_sensors}")
+    params = dict(params or {})
+    det = get_detector(name, **params)
+    if not use_cache and "cache" in det.get_params():
+        det.set_params(cache=False)
+    det.fit(kit)
+    info = dict(det.design_info_)
+    info["threshold"] = float(det.threshold_)
+    info["scenario"] = kit.scenario.name
+    info.setdefault("gamma", None)
+    info.setdefault("solver_status", None)
+    info.setdefault("verified", None)
+    return info
+
+
+def _run_design(args) -> int:
+    params = {}
+    for item in args.param or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--param must look like key=value, got {item!r}")
+        params[key] = _parse_value(value)
+    info = design_info(args.detector, args.sensors, args.scenario, params, not args.no_cache)
+    if args.json:
+        print(json.dumps(info, indent=2, default=_json_default))
+    else:
+        keys = ("detector", "scenario", "n_sensors", "design_time_s", "gamma", "solver_status",
+                "verified", "n_directions", "threshold")
+        for k in keys:
+            if k in info:
+                print(f"{k:>14}: {info[k]}")
+    return 0
+
+
+def _run_reproduce(args) -> int:
+    from .reproduce import reproduce
+
+    summary = reproduce(args.out, verbose=not args.quiet)
+    if not args.quiet:
+        print(json.dumps(summary["ratios"], indent=2))
+        print(f"written to {args.out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("design", help="design (fit) a detector and print its design info",
+                              description="Fit a detector on a scenario's design kit.")
+    p.add_argument("detector", help="uio, mmp, observer, signal, oracle, an entry point or module:Class")
+    p.add_argument("--sensors", type=int, choices=(4, 8), default=8, help="sensor layout (default 8)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario name (default paper-8sensor / testrig-4sensor)")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="detector parameter (value parsed as JSON when possible); repeatable")
+    p.add_argument("--no-cache", action="store_true", help="do not use the MMP design cache")
+    p.add_argument("--json", action="store_true", help="print the design info as one JSON object")
+    p.set_defaults(func=_run_design)
+
+    r = subparsers.add_parser("reproduce", help="reproduce the paper's figures 6-11",
+                              description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.")
+    r.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.set_defaults(func=_run_reproduce)
