@@ -436,24 +436,34 @@ def _block_length(n_samples: int, n_outputs: int) -> int:
 
 
 def _lifted(Phi: np.ndarray, Cz: np.ndarray, z0: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
-    """Outputs y_l = Cz Phi^l z0 for l < L and z_L = Phi^L z0, without a per-sample loop."""
-    ny, m = Cz.shape
+    """Outputs y_l = Cz Phi^l z0 (l < L) and z_L = Phi^L z0 for a stack of N systems.
+
+    ``Phi`` (N, m, m), ``Cz`` (ny, m), ``z0`` (N, m) -> ``Y`` (N, L, ny), ``z_L`` (N, m).
+    No per-sample loop: with K a power of two, ``O[l] = Cz Phi^l`` (l < K) and
+    ``Z[j] = (Phi^K)^j z0`` are built by doubling, and ``y[jK + l] = O[l] Z[j]``
+    is one matrix product per system. A single system is a stack of one, so
+    batched and one-by-one results are identical.
+    """
+    N, m, _ = Phi.shape
+    ny = Cz.shape[0]
     K = _block_length(L, ny)
-    O = Cz[None, :, :]
+    O = np.broadcast_to(Cz, (N, 1, ny, m))
     P = Phi
-    while O.shape[0] < K:  # O[l] = Cz Phi^l, P = Phi^(len(O))
-        O = np.concatenate([O, O @ P], axis=0)
+    while O.shape[1] < K:  # O[:, l] = Cz Phi^l, P = Phi^(O.shape[1])
+        O = np.concatenate([O, O @ P[:, None]], axis=1)
         P = P @ P
     nb = -(-L // K)
-    Z = z0[None, :]
+    Z = z0[:, None, :]
     Q = P  # Phi^K
-    while Z.shape[0] < nb:  # Z[j] = (Phi^K)^j z0
-        Z = np.concatenate([Z, Z @ Q.T], axis=0)
-        Q = Q @ Q
-    Z = Z[:nb]
-    Y = (O.reshape(K * ny, m) @ Z.T).reshape(K, ny, nb).transpose(2, 0, 1).reshape(nb * K, ny)[:L]
+    while Z.shape[1] < nb:  # Z[:, j] = (Phi^K)^j z0
+        Z = np.concatenate([Z, Z @ np.swapaxes(Q, 1, 2)], axis=1)
+        if Z.shape[1] < nb:
+            Q = Q @ Q
+    Z = Z[:, :nb]
+    Ot = np.swapaxes(O.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)
+    Y = (Z @ Ot).reshape(N, nb * K, ny)[:, :L]
     rem = L - (nb - 1) * K
-    zL = np.linalg.matrix_power(Phi, rem) @ Z[-1]
+    zL = (np.linalg.matrix_power(Phi, rem) @ Z[:, -1, :, None])[..., 0]
     return Y, zL
 
 
@@ -481,48 +491,69 @@ def _pieces(n_samples: int, timing: FaultTiming, has_bearing: bool, stages: int)
     return [b for b in bounds if b[0] < b[1]]
 
 
-def _simulate_exact(system: TruthSystem, profile: SpeedProfile, n_samples: int, h: float,
-                    timing: FaultTiming, x0: np.ndarray, bearing_ramp_stages: int,
-                    cache: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    omega = float(profile.evaluate(np.array([0.0]))[1][0])
-    n = system.n_states
-    E_F = system.E_fault
-    has_b = system.dA_fault is not None
-    y = np.empty((n_samples, system.n_outputs))
-    x = x0.copy()
-    for start, stop, kind in _pieces(n_samples, timing, has_b, bearing_ramp_stages):
-        t_start = start * h
-        phi = float(profile.evaluate(np.array([t_start]))[0][0])
-        r_start = float(timing.level(np.array([t_start]), h)[0])
-        rho = 0.0
-        b_level = 0.0
-        if kind == "ramp":
-            rho = 1.0 / (timing.ramp_samples * h)
-        if has_b:
-            b_level = {"pre": 0.0, "full": 1.0}.get(kind, None) if isinstance(kind, str) else kind[1]
-            if b_level is None:
-                b_level = 1.0
-        A = system.A0 + omega * system.Ag
-        if has_b and b_level:
-            A = A + b_level * system.dA_fault
-        key = (system.key(), omega, rho, b_level, h)
-        Phi = None if cache is None else cache.get(key)
-        if Phi is None:
-            Phi = _expm_balanced(h * _augmented(A, omega, system.E_unbalance, E_F, rho))
-            if cache is not None:
-                cache[key] = Phi
-        m = Phi.shape[0]
-        Cz = np.zeros((system.n_outputs, m))
-        Cz[:, :n] = system.C
-        z0 = np.zeros(m)
-        z0[:n] = x
-        z0[n:n + 2] = (math.cos(phi), math.sin(phi))
-        if E_F is not None:
-            z0[n + 2:n + 4] = r_start * z0[n:n + 2]
-        Y, zL = _lifted(Phi, Cz, z0, stop - start)
-        y[start:stop] = Y
-        x = zL[:n]
-    return y, x
+def _piece_params(system: TruthSystem, timing: FaultTiming, kind, h: float) -> tuple[float, float]:
+    """(rho, bearing level) of one constant-matrix piece."""
+    rho = 1.0 / (timing.ramp_samples * h) if kind == "ramp" else 0.0
+    b_level = 0.0
+    if system.dA_fault is not None:
+        b_level = kind[1] if isinstance(kind, tuple) else (0.0 if kind == "pre" else 1.0)
+    return rho, b_level
+
+
+def _exact_signature(system: TruthSystem, n_samples: int, timing: FaultTiming, stages: int) -> tuple:
+    """Episodes with equal signatures are simulated as one stack."""
+    pieces = _pieces(n_samples, timing, system.dA_fault is not None, stages)
+    return (tuple((a, b) for a, b, _ in pieces), system.n_states, system.n_outputs,
+            system.E_fault is not None, system.C.tobytes() if system.C.size < 4096 else id(system.C))
+
+
+def _simulate_exact_group(items: list[tuple], n_samples: int, h: float, bearing_ramp_stages: int,
+                          cache: dict | None) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Exact path for episodes ``(system, profile, timing, x0)`` with one signature."""
+    N = len(items)
+    sys0 = items[0][0]
+    n = sys0.n_states
+    m = n + (4 if sys0.E_fault is not None else 2)
+    Cz = np.zeros((sys0.n_outputs, m))
+    Cz[:, :n] = sys0.C
+    ys = None
+    X = np.stack([it[3] for it in items])
+    piece_lists = [_pieces(n_samples, it[2], it[0].dA_fault is not None, bearing_ramp_stages)
+                   for it in items]
+    for p in range(len(piece_lists[0])):
+        start, stop = piece_lists[0][p][:2]
+        Phis = np.empty((N, m, m))
+        Z0 = np.zeros((N, m))
+        for i, (system, profile, timing, _) in enumerate(items):
+            kind = piece_lists[i][p][2]
+            omega = float(profile.evaluate(np.array([0.0]))[1][0])
+            rho, b_level = _piece_params(system, timing, kind, h)
+            key = (system.key(), omega, rho, b_level, h)
+            Phi = None if cache is None else cache.get(key)
+            if Phi is None:
+                A = system.A0 + omega * system.Ag
+                if b_level:
+                    A = A + b_level * system.dA_fault
+                Phi = _expm_balanced(h * _augmented(A, omega, system.E_unbalance, system.E_fault, rho))
+                if cache is not None:
+                    cache[key] = Phi
+            Phis[i] = Phi
+            t_start = start * h
+            phi = float(profile.evaluate(np.array([t_start]))[0][0])
+            Z0[i, :n] = X[i]
+            Z0[i, n:n + 2] = (math.cos(phi), math.sin(phi))
+            if system.E_fault is not None:
+                r_start = float(timing.level(np.array([t_start]), h)[0])
+                Z0[i, n + 2:n + 4] = r_start * Z0[i, n:n + 2]
+        Y, ZL = _lifted(Phis, Cz, Z0, stop - start)
+        if start == 0 and stop == n_samples:
+            ys = Y  # one piece: no copy
+        else:
+            if ys is None:
+                ys = np.empty((N, n_samples, sys0.n_outputs))
+            ys[:, start:stop] = Y
+        X = ZL[:, :n]
+    return [(ys[i], X[i].copy()) for i in range(N)]
 
 
 # ----------------------------------------------------------------------------------------
@@ -656,6 +687,38 @@ def _check_common(system: TruthSystem, n_samples: int, sample_rate_hz: float, u)
     return u
 
 
+def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, grid_step_rad_s,
+             bearing_ramp_stages):
+    timing = timing or FaultTiming()
+    u = _check_common(system, n_samples, sample_rate_hz, u)
+    if method not in ("auto", "exact", "variable"):
+        raise ValueError(f"method must be 'auto', 'exact' or 'variable', got {method!r}")
+    if not grid_step_rad_s > 0:
+        raise ValueError(f"grid_step_rad_s must be > 0 rad/s, got {grid_step_rad_s!r}")
+    if int(bearing_ramp_stages) != bearing_ramp_stages or bearing_ramp_stages < 1:
+        raise ValueError(f"bearing_ramp_stages must be an integer >= 1, got {bearing_ramp_stages!r}")
+    exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
+    if exact and not profile.is_constant:
+        raise ValueError("method='exact' needs a constant speed profile")
+    if exact and u is not None:
+        raise ValueError("method='exact' supports u = 0 only; use method='variable' with actuator input")
+    h = 1.0 / float(sample_rate_hz)
+    t = np.arange(n_samples) * h
+    phi, om, al = profile.evaluate(t)
+    if isinstance(x0, str):
+        if x0 != "steady":
+            raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
+        r0 = float(timing.level(np.array([0.0]), h)[0])
+        x0 = steady_state(system, float(om[0]), float(phi[0]), float(al[0]),
+                          fault_level=r0, bearing_level=r0)
+    else:
+        x0 = np.asarray(x0, dtype=float)
+        if x0.shape != (system.n_states,):
+            raise ValueError(f"x0 must have shape ({system.n_states},), got {x0.shape}")
+    level = timing.level(t, h) if timing.onset_index < n_samples else np.zeros(n_samples)
+    return exact, timing, u, x0, (phi, om, level)
+
+
 def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_rate_hz: float,
              timing: FaultTiming | None = None, u: np.ndarray | None = None,
              x0: np.ndarray | str = "steady", method: str = "auto",
@@ -688,55 +751,52 @@ def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_
     cache : dict, optional
         Memo for discretised matrices (shared within a batch).
     """
-    timing = timing or FaultTiming()
-    h = 1.0 / float(sample_rate_hz)
-    u = _check_common(system, n_samples, sample_rate_hz, u)
-    if method not in ("auto", "exact", "variable"):
-        raise ValueError(f"method must be 'auto', 'exact' or 'variable', got {method!r}")
-    if not grid_step_rad_s > 0:
-        raise ValueError(f"grid_step_rad_s must be > 0 rad/s, got {grid_step_rad_s!r}")
-    if int(bearing_ramp_stages) != bearing_ramp_stages or bearing_ramp_stages < 1:
-        raise ValueError(f"bearing_ramp_stages must be an integer >= 1, got {bearing_ramp_stages!r}")
-    exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
-    if exact and not profile.is_constant:
-        raise ValueError("method='exact' needs a constant speed profile")
-    if exact and u is not None:
-        raise ValueError("method='exact' supports u = 0 only; use method='variable' with actuator input")
-    t = np.arange(n_samples) * h
-    phi, om, al = profile.evaluate(t)
-    if isinstance(x0, str):
-        if x0 != "steady":
-            raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
-        r0 = float(timing.level(np.array([0.0]), h)[0])
-        x0 = steady_state(system, float(om[0]), float(phi[0]), float(al[0]),
-                          fault_level=r0, bearing_level=r0)
-    else:
-        x0 = np.asarray(x0, dtype=float)
-        if x0.shape != (system.n_states,):
-            raise ValueError(f"x0 must have shape ({system.n_states},), got {x0.shape}")
-    if exact:
-        y, xf = _simulate_exact(system, profile, n_samples, h, timing, x0, bearing_ramp_stages, cache)
-    else:
-        y, xf = _simulate_variable(system, profile, n_samples, h, timing, x0, u, grid_step_rad_s,
-                                   bearing_ramp_stages, cache)
-    return SimulationResult(y, phi, om, xf, timing.level(t, h) if timing.onset_index < n_samples
-                            else np.zeros(n_samples))
+    return simulate_batch([system], [profile], n_samples, sample_rate_hz, timings=[timing],
+                          us=[u], x0s=[x0], method=method, grid_step_rad_s=grid_step_rad_s,
+                          bearing_ramp_stages=bearing_ramp_stages, cache=cache)[0]
 
 
 def simulate_batch(systems, profiles, n_samples: int, sample_rate_hz: float, timings=None,
-                   us=None, **kwargs) -> list[SimulationResult]:
+                   us=None, x0s=None, method: str = "auto", grid_step_rad_s: float = 0.25,
+                   bearing_ramp_stages: int = 20, cache: dict | None = None) -> list[SimulationResult]:
     """:func:`simulate` for many episodes; results identical to one-by-one calls.
 
-    Discretised matrices are shared between episodes that use the same
-    ``TruthSystem`` object (same speed / fault pieces).
+    Constant-speed episodes with the same fault-piece layout are propagated as
+    one stack of systems (:func:`_lifted`); discretised matrices are shared
+    between episodes with the same ``TruthSystem`` object and speed. A single
+    :func:`simulate` call is a batch of one, so the arithmetic is the same.
     """
     systems = list(systems)
     profiles = list(profiles)
-    if len(profiles) != len(systems):
-        raise ValueError(f"profiles must have one entry per system ({len(systems)}), got {len(profiles)}")
-    timings = [None] * len(systems) if timings is None else list(timings)
-    us = [None] * len(systems) if us is None else list(us)
-    cache = kwargs.pop("cache", None)
+    N = len(systems)
+    if len(profiles) != N:
+        raise ValueError(f"profiles must have one entry per system ({N}), got {len(profiles)}")
+    timings = [None] * N if timings is None else list(timings)
+    us = [None] * N if us is None else list(us)
+    x0s = ["steady"] * N if x0s is None else list(x0s)
+    for name, lst in (("timings", timings), ("us", us), ("x0s", x0s)):
+        if len(lst) != N:
+            raise ValueError(f"{name} must have one entry per system ({N}), got {len(lst)}")
     cache = {} if cache is None else cache
-    return [simulate(s, p, n_samples, sample_rate_hz, timing=tm, u=u, cache=cache, **kwargs)
-            for s, p, tm, u in zip(systems, profiles, timings, us, strict=True)]
+    h = 1.0 / float(sample_rate_hz) if np.isfinite(sample_rate_hz) and sample_rate_hz > 0 else None
+    prepared = [_prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, method, grid_step_rad_s,
+                         bearing_ramp_stages)
+                for s, p, tm, u, x0 in zip(systems, profiles, timings, us, x0s, strict=True)]
+    outputs: list[tuple | None] = [None] * N
+    groups: dict[tuple, list[int]] = {}
+    for i, (exact, timing, u, x0, _) in enumerate(prepared):
+        if exact:
+            sig = _exact_signature(systems[i], n_samples, timing, bearing_ramp_stages)
+            groups.setdefault(sig, []).append(i)
+        else:
+            outputs[i] = _simulate_variable(systems[i], profiles[i], n_samples, h, timing, x0, u,
+                                            grid_step_rad_s, bearing_ramp_stages, cache)
+    for idx in groups.values():
+        items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
+        for i, out in zip(idx, _simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache),
+                          strict=True):
+            outputs[i] = out
+    results = []
+    for (y, xf), (_, _, _, _, (phi, om, level)) in zip(outputs, prepared, strict=True):
+        results.append(SimulationResult(y, phi, om, xf, level))
+    return results

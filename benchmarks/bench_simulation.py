@@ -1,0 +1,110 @@
+"""Simulation throughput against scipy.signal.lsim, measured in one run on the same truth model.
+
+Truth model: ``modal_state_space(paper_rig(8), 16)`` (32 states, 8 sensors) with
+the built-in rig's initial unbalance layout. Workload: constant-speed
+episodes at 10 kHz, noise-free sensor outputs (what ``lsim`` computes too).
+
+* ``lsim``: :func:`scipy.signal.lsim` of (A(Omega), E_D, C) driven by the
+  sampled unbalance signal w(t) (zero-order hold between samples, its default).
+* ``single``: :func:`rotorfdi_bench.simulation.simulate` of one episode (exact
+  discretisation of the sinusoidal forcing, lifted recursion).
+* ``batch``: :func:`rotorfdi_bench.simulation.simulate_batch` of ``--batch``
+  episodes at different speeds (one speed each) on the same truth model.
+
+BLAS runs single-threaded (set before numpy is imported). Throughput is sensor samples per second (time samples x sensors / wall time,
+best of ``--repeat``). Speedups are relative to lsim. ``--json`` prints one
+JSON object with ``lsim_samples_per_s``, ``single_samples_per_s``,
+``batch_samples_per_s``, ``batch_size``, ``single_speedup``, ``batch_speedup``
+(plus ``n_samples``, ``n_states``, ``n_sensors``). Targets: batch_speedup >= 30,
+single_speedup >= 5.
+"""
+
+from __future__ import annotations
+
+import os
+
+# Single-threaded BLAS for all three methods, set before numpy loads: the comparison
+# measures the algorithms, and multi-threaded OpenBLAS on small (34 x 34) matrices
+# only adds synchronisation (badly so on a shared 2-core machine).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.signal as ss  # noqa: E402
+
+from rotorfdi_bench.rig import paper_rig_config  # noqa: E402
+from rotorfdi_bench.scenarios import Scenario, rig_unbalances, truth_state_space  # noqa: E402
+from rotorfdi_bench.simulation import (  # noqa: E402
+    ConstantSpeed,
+    TruthSystem,
+    simulate,
+    simulate_batch,
+)
+
+
+def _best(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 10_000.0) -> dict:
+    scenario = Scenario(n_sensors=8)
+    model = truth_state_space(paper_rig_config(8), "modal16")
+    E = model.unbalance_input(rig_unbalances(scenario))
+    system = TruthSystem(model.A0, model.Ag, model.B, model.C, E)
+    n_y = model.n_outputs
+    omega = 400.0
+    t = np.arange(n_samples) / fs
+    w = omega**2 * np.column_stack([np.cos(omega * t), np.sin(omega * t)])
+    lti = (model.A(omega), E, model.C, np.zeros((n_y, 2)))
+
+    t_lsim = _best(lambda: ss.lsim(lti, w, t), repeat)
+    t_single = _best(lambda: simulate(system, ConstantSpeed(omega), n_samples, fs), repeat)
+    speeds = np.linspace(100.0, 900.0, batch)
+    profiles = [ConstantSpeed(float(s)) for s in speeds]
+    t_batch = _best(lambda: simulate_batch([system] * batch, profiles, n_samples, fs), repeat)
+
+    lsim_rate = n_samples * n_y / t_lsim
+    single_rate = n_samples * n_y / t_single
+    batch_rate = batch * n_samples * n_y / t_batch
+    return {
+        "lsim_samples_per_s": lsim_rate,
+        "single_samples_per_s": single_rate,
+        "batch_samples_per_s": batch_rate,
+        "batch_size": batch,
+        "single_speedup": single_rate / lsim_rate,
+        "batch_speedup": batch_rate / lsim_rate,
+        "n_samples": n_samples,
+        "n_states": model.n_states,
+        "n_sensors": n_y,
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--samples", type=int, default=10_000, help="samples per episode (default 10000)")
+    p.add_argument("--batch", type=int, default=256, help="episodes in the batch (>= 64, default 256)")
+    p.add_argument("--repeat", type=int, default=3, help="repetitions, best time counts (default 3)")
+    args = p.parse_args(argv)
+    if args.batch < 64:
+        p.error("--batch must be >= 64")
+    res = run(args.samples, args.batch, args.repeat)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        for k, v in res.items():
+            print(f"{k:24s} {v:.4g}" if isinstance(v, float) else f"{k:24s} {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
