@@ -6,7 +6,8 @@
     Median detection delay of the faulty episodes against the false-alarm rate
     (fraction of episodes alarming in their healthy segment), when each detector's
     threshold is swept over its healthy-segment maxima (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
-    a marker shows the operating point of the detector's own calibrated threshold.
+    a second panel shows the detection rate; a marker shows the operating point of the
+    detector's own calibrated threshold.
 ``roc.png``
     Episode-level ROC curves (:func:`rotorfdi_bench.scoring.roc_curve`) with AUC.
 ``detection_rate_by_speed_band.png``
@@ -85,23 +86,31 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     written = []
 
     # -- delay vs false-alarm rate ----------------------------------------------------
-    fig = _figure(7, 4.5)
-    ax = fig.add_subplot()
+    fig = _figure(7, 7)
+    ax, ax_rate = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
     for key, (label, rows) in dets.items():
         # the false_alarm_rate population: every episode with a healthy segment
         neg = [r["max_score_healthy"] for r in rows if r["healthy_duration_s"] > 0]
         recs = [r.get("score_records") or [] for r in rows if r["is_faulty"]]
         alphas, med, rate = delay_vs_fa_curve(neg, recs)
         line, = ax.step(alphas, med, where="post", label=label)
+        ax_rate.step(alphas, rate, where="post", color=line.get_color(), label=label)
         fa = np.mean([r["false_alarm"] for r in rows if r["healthy_duration_s"] > 0] or [np.nan])
         d = [r["detection_delay_s"] for r in rows if r["is_faulty"] and r["detected"]]
+        faulty = [r for r in rows if r["is_faulty"]]
         if d:
             ax.plot([fa], [np.median(d)], "o", color=line.get_color(), mfc="none", ms=8)
-    ax.set_xlabel("false-alarm rate (fraction of episodes alarming before any fault)")
-    ax.set_ylabel("median detection delay (s)")
-    ax.set_title(f"{title}: delay vs false-alarm rate (o: calibrated threshold)")
-    ax.set_xlim(-0.02, 1.02)
-    ax.grid(alpha=0.3)
+        if faulty:
+            ax_rate.plot([fa], [len(d) / len(faulty)], "o", color=line.get_color(), mfc="none",
+                         ms=8)
+    ax.set_ylabel("median detection delay (s)\n(detected episodes)")
+    ax.set_title(f"{title}: threshold sweep (o: calibrated threshold)")
+    ax_rate.set_ylabel("detection rate")
+    ax_rate.set_ylim(-0.02, 1.02)
+    ax_rate.set_xlabel("false-alarm rate (fraction of episodes alarming before any fault)")
+    for a in (ax, ax_rate):
+        a.set_xlim(-0.02, 1.02)
+        a.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
     written.append(_save(fig, out / "delay_vs_false_alarm.png"))
