@@ -178,7 +178,7 @@ class Scenario:
     fault_sensor: int = -1
     fault_bearing: str = "passive"
     # numerics
-    grid_step_rad_s: float = 0.25
+    grid_step_rad_s: float = 1.0
     bearing_ramp_stages: int = 20
 
     def __post_init__(self) -> None:

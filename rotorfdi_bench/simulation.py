@@ -46,10 +46,11 @@ Variable speed (path ``"variable"``)
     from the analytic speed profile, so the angle is integrated exactly and
     the angular acceleration enters w). The weights are matrix phi-functions
     ``phi_j(h A)``, obtained from one exponential of a block matrix; they are
-    tabulated on a speed grid (spacing <= ``grid_step_rad_s``) and linearly
-    interpolated in Omega. The error of this path is checked against
-    :func:`scipy.integrate.solve_ivp` in the tests (below 1e-4 relative for a
-    run-up through both resonances at 10 kHz).
+    tabulated on a speed grid (spacing <= ``grid_step_rad_s``, default 1 rad/s)
+    and linearly interpolated in Omega (error ~ grid step squared). Measured
+    against :func:`scipy.integrate.solve_ivp` (rtol 1e-10) for a run-up 0 ->
+    800 rad/s through both resonances at 10 kHz: relative error 8e-8 at the
+    default grid step (5e-9 at 0.25 rad/s); the tests require < 1e-4.
 
 Both paths exist for one episode (:func:`simulate`) and for a list of
 episodes (:func:`simulate_batch`), which gives results identical to one by
@@ -722,7 +723,7 @@ def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, 
 def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_rate_hz: float,
              timing: FaultTiming | None = None, u: np.ndarray | None = None,
              x0: np.ndarray | str = "steady", method: str = "auto",
-             grid_step_rad_s: float = 0.25, bearing_ramp_stages: int = 20,
+             grid_step_rad_s: float = 1.0, bearing_ramp_stages: int = 20,
              cache: dict | None = None) -> SimulationResult:
     """Sampled noise-free response of ``system`` driven by its unbalance along ``profile``.
 
@@ -757,7 +758,7 @@ def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_
 
 
 def simulate_batch(systems, profiles, n_samples: int, sample_rate_hz: float, timings=None,
-                   us=None, x0s=None, method: str = "auto", grid_step_rad_s: float = 0.25,
+                   us=None, x0s=None, method: str = "auto", grid_step_rad_s: float = 1.0,
                    bearing_ramp_stages: int = 20, cache: dict | None = None) -> list[SimulationResult]:
     """:func:`simulate` for many episodes; results identical to one-by-one calls.
 
