@@ -35,8 +35,9 @@ Two estimators of the d1 history (both end in :func:`select_directions`):
 SVD selection (15)-(16): M = [d1(1) ... d1(k)] = U diag(sigma) V^T,
 E = U[:, :q] diag(sigma_1..sigma_q) / sqrt(k), i.e. scaled so that the unknown
 input d has unit RMS per direction. The number q of significant directions is
-either given or ``"auto"``: the count of sigma_i >= rel_threshold * sigma_1
-(default 0.05).
+either given or ``"auto"``: the largest relative singular-value drop
+sigma_q / sigma_{q+1} among the sigma_q >= rel_threshold * sigma_1 (default 0.05), see
+:func:`count_significant`.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ __all__ = [
     "augmented_observer_history",
     "select_directions",
     "rotating_average",
+    "count_significant",
     "discrete_to_continuous_input",
     "combine_estimates",
     "UnknownInputEstimate",
@@ -201,13 +203,35 @@ def augmented_observer_history(A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0,
 def rotating_average(d1: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     """Two real vectors [Re W, Im W] / sqrt(2) (n, 2) of a synchronous history d1.
 
-    W = 2 mean_k d1(k) e^{-i phi_k} is the complex amplitude of d1 at the rotation
-    frequency. For a noise-free synchronous sinusoid over whole revolutions the SVD of
-    the history (normalised by sqrt(k)) and of these two vectors coincide
-    (M M^T / k = Re W Re W^T / 2 + Im W Im W^T / 2); averaging only removes noise.
+    W is the complex amplitude of d1 at the rotation angle phi, from the least-squares
+    fit d1(k) ~ Re(W e^{i phi_k}) = a cos phi_k + b sin phi_k, W = a - i b (exact for a
+    synchronous sinusoid of any length). For a noise-free synchronous sinusoid the SVD
+    of the history (normalised by sqrt(k)) and of these two vectors coincide over whole
+    revolutions (M M^T / k = Re W Re W^T / 2 + Im W Im W^T / 2); the fit only removes
+    noise and the leakage of incomplete revolutions.
     """
-    W = 2.0 * np.mean(np.asarray(d1) * np.exp(-1j * np.asarray(angle_rad))[:, None], axis=0)
+    phi = np.asarray(angle_rad, dtype=float)
+    basis = np.column_stack([np.cos(phi), np.sin(phi)])
+    coef, *_ = np.linalg.lstsq(basis, np.asarray(d1, dtype=float), rcond=None)
+    W = coef[0] - 1j * coef[1]
     return np.column_stack([W.real, W.imag]) / np.sqrt(2.0)
+
+
+def count_significant(sigma: np.ndarray, rel_threshold: float = DEFAULT_REL_THRESHOLD,
+                      floor: float = 1e-3) -> int:
+    """Number of significant singular values: the largest relative drop.
+
+    Among the sigma_i >= rel_threshold sigma_1, q is the index with the largest ratio
+    sigma_q / sigma_{q+1} (sigma_{q+1} floored at ``floor`` sigma_1, so numerically zero
+    values do not create spurious gaps).
+    """
+    s = np.asarray(sigma, dtype=float)
+    if s.size == 0 or s[0] <= 0:
+        return 0
+    cand = int(np.sum(s >= rel_threshold * s[0]))
+    nxt = np.concatenate([s[1:], [0.0]])
+    ratios = s[:cand] / np.maximum(nxt[:cand], floor * s[0])
+    return int(np.argmax(ratios)) + 1
 
 
 def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD,
@@ -230,7 +254,7 @@ def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOL
     if isinstance(n_directions, str):
         if n_directions != "auto":
             raise ValueError(f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}")
-        q = int(np.sum(s >= rel_threshold * s[0])) if s[0] > 0 else 0
+        q = count_significant(s, rel_threshold)
     else:
         q = int(n_directions)
         if not 1 <= q <= s.size:
@@ -262,7 +286,7 @@ def combine_estimates(estimates, n_directions="auto", rel_threshold=DEFAULT_REL_
     if isinstance(n_directions, str):
         if n_directions != "auto":
             raise ValueError(f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}")
-        q = int(np.sum(s >= rel_threshold * s[0])) if s[0] > 0 else 0
+        q = count_significant(s, rel_threshold)
     else:
         q = int(n_directions)
         if not 1 <= q <= s.size:
@@ -351,7 +375,8 @@ def estimate_unknown_input_matrix(
     per_speed_directions : int or "auto"
         Columns kept per speed (the paper keeps 6).
     n_directions : int or "auto"
-        Columns of the final E; "auto" = singular values >= rel_threshold * sigma_1.
+        Columns of the final E; "auto" = largest singular-value drop
+        (:func:`count_significant`).
     duration_s, settle_s : float
         Recording length and the initial part discarded (observer / deconvolution
         transient), s.
