@@ -1,0 +1,90 @@
+"""DesignKit: the designer's knowledge without the truth."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rotorfdi_bench import scenarios as S
+from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.rig import paper_rig
+from rotorfdi_bench.statespace import modal_state_space
+
+
+@pytest.fixture(scope="module")
+def kit():
+    return DesignKit("quick")
+
+
+def test_models(kit):
+    nominal = kit.nominal_model()
+    ref = modal_state_space(paper_rig(4), 8)
+    assert nominal.n_states == 16
+    np.testing.assert_allclose(nominal.A0, ref.A0)
+    np.testing.assert_allclose(nominal.Ag, ref.Ag)
+    np.testing.assert_allclose(kit.fault_input("left"), ref.disc_fault_input("left"))
+    A, B, C = kit.identified_model(300.0)
+    np.testing.assert_allclose(A, ref.A0 + 300.0 * ref.Ag)
+    np.testing.assert_allclose(B, ref.B)
+    np.testing.assert_allclose(C, ref.C)
+    A0, _, _ = kit.zero_speed_model()
+    np.testing.assert_allclose(A0, ref.A0)
+    with pytest.raises(ValueError, match="omega_rad_s"):
+        kit.identified_model(-1.0)
+
+
+def test_attributes(kit):
+    sc = S.get_scenario("quick")
+    assert kit.n_sensors == 4 and kit.sensor_names == ("s1", "s2", "s3", "s4")
+    assert kit.sample_rate_hz == 10_000.0
+    assert kit.speed_range_rad_s == (sc.speed_min_rad_s, sc.speed_max_rad_s)
+    assert kit.max_speed_rad_s == sc.speed_max_rad_s
+    assert kit.noise_std_m == sc.noise_std_m and kit.lowpass_hz == 0.0
+
+
+def test_fault_free_recording(kit):
+    rec = kit.fault_free_recording(295.0, duration_s=0.2, seed=3)
+    assert rec.n_samples == 2000 and rec.n_sensors == 4
+    np.testing.assert_array_equal(rec.speed_rad_s, 295.0)
+    assert rec.truth.fault_type == "none" and not rec.truth.fault_active.any()
+    again = kit.fault_free_recording(295.0, duration_s=0.2, seed=3)
+    np.testing.assert_array_equal(rec.y, again.y)
+    other = kit.fault_free_recording(295.0, duration_s=0.2, seed=4)
+    assert not np.array_equal(rec.y, other.y)
+    with pytest.raises(ValueError, match="duration_s"):
+        kit.fault_free_recording(295.0, duration_s=0.0)
+
+
+def test_calibration_episodes_disjoint_from_test_seeds(kit):
+    cal = kit.calibration_episodes(3, seed=0)
+    assert len(cal) == 3 and all(r.truth.fault_type == "none" for r in cal)
+    assert all(r.n_samples == S.get_scenario("quick").n_samples for r in cal)
+    again = kit.calibration_episodes(3, seed=0)
+    for a, b in zip(cal, again, strict=True):
+        np.testing.assert_array_equal(a.y, b.y)
+    # the calibration streams are not any test episode's streams
+    tests = S.make_episodes("quick", range(0, 5), overrides={"fault_type": "none"})
+    for c in cal:
+        for t in tests:
+            assert c.speed_rad_s[0] != t.speed_rad_s[0]
+            assert not np.array_equal(c.y, t.y)
+    root = S.episode_seed_sequence(0, S.BRANCH_CALIBRATION, 0)
+    assert root.spawn_key != S.episode_seed_sequence(0).spawn_key
+    assert kit.calibration_episodes(0) == []
+    with pytest.raises(ValueError, match="n must be"):
+        kit.calibration_episodes(-1)
+
+
+def test_same_rig_as_test_episodes():
+    sc = S.get_scenario("quick").replace(noise_std_m=0.0, variation_bearing_stiffness=0.0,
+                                         variation_disc_mass=0.0, variation_damping=0.0)
+    kit = DesignKit(sc)
+    rec = kit.fault_free_recording(300.0, duration_s=0.3)
+    test = S.make_episode(sc.replace(speed_min_rad_s=300.0, speed_max_rad_s=300.0), 123,
+                          overrides={"fault_type": "none"})
+    X = np.column_stack([np.cos(rec.angle_rad), np.sin(rec.angle_rad)])
+    Xt = np.column_stack([np.cos(test.angle_rad), np.sin(test.angle_rad)])
+    c1 = np.linalg.lstsq(X, rec.y, rcond=None)[0]
+    c2 = np.linalg.lstsq(Xt, test.y, rcond=None)[0]
+    # same unbalance layout -> same synchronous response coefficients (relative to the angle)
+    np.testing.assert_allclose(c1, c2, rtol=1e-6, atol=1e-12)
