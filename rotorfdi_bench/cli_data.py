@@ -1,0 +1,148 @@
+"""``rotorfdi-bench generate``: export labelled episodes for offline and data-driven detectors.
+
+``rotorfdi-bench generate --scenario NAME --episodes N --seed S --out DIR`` writes
+
+* ``DIR/episode-<seed>.npz`` for the seeds S, S+1, ..., S+N-1
+  (:meth:`Recording.save_npz`: signals, sample rate, sensor names, meta and the
+  ground truth; load with :meth:`Recording.load_npz`);
+* ``DIR/index.csv``: one row per episode with ``file, seed, scenario,
+  fault_type, onset_s, magnitude, magnitude_unit, ramp_s, fault_params,
+  speed_profile, speed_start_rad_s, speed_end_rad_s, duration_s,
+  sample_rate_hz, n_sensors`` (onset_s empty for fault-free episodes);
+* ``DIR/scenario.json``: the scenario (:meth:`Scenario.to_dict`).
+
+NAME is a built-in scenario (:data:`rotorfdi_bench.scenarios.SCENARIOS`) or a
+TOML file with a ``[scenario]`` table. Every file is written atomically. An
+interrupted run resumes: episode files already present are kept (they are
+complete, being written atomically) unless ``--overwrite``; the index is
+rebuilt from all episode files at the end.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from pathlib import Path
+
+__all__ = ["register", "generate", "INDEX_COLUMNS"]
+
+INDEX_COLUMNS = ("file", "seed", "scenario", "fault_type", "onset_s", "magnitude", "magnitude_unit",
+                 "ramp_s", "fault_params", "speed_profile", "speed_start_rad_s", "speed_end_rad_s",
+                 "duration_s", "sample_rate_hz", "n_sensors")
+
+
+def _load_scenario(name: str):
+    from .scenarios import SCENARIOS, Scenario, get_scenario
+
+    if name in SCENARIOS:
+        return get_scenario(name)
+    path = Path(name)
+    if path.suffix == ".toml" and path.is_file():
+        import tomllib
+
+        with open(path, "rb") as fh:
+            data = tomllib.load(fh)
+        if "scenario" not in data or not isinstance(data["scenario"], dict):
+            raise ValueError(f"--scenario file {name} has no [scenario] table")
+        return Scenario.from_dict(data["scenario"])
+    raise ValueError(f"--scenario must be one of {sorted(SCENARIOS)} or a .toml file with a "
+                     f"[scenario] table, got {name!r}")
+
+
+def _row(path: Path, rec) -> dict:
+    tr = rec.truth
+    params = {k: v for k, v in tr.params.items() if k not in ("unit", "ramp_s")}
+    return {
+        "file": path.name,
+        "seed": rec.meta.get("seed"),
+        "scenario": rec.meta.get("scenario"),
+        "fault_type": tr.fault_type,
+        "onset_s": "" if math.isnan(tr.onset_s) else repr(float(tr.onset_s)),
+        "magnitude": repr(float(tr.magnitude)),
+        "magnitude_unit": tr.params.get("unit", ""),
+        "ramp_s": repr(float(tr.params.get("ramp_s", 0.0))),
+        "fault_params": json.dumps(params, sort_keys=True),
+        "speed_profile": rec.meta.get("speed_profile"),
+        "speed_start_rad_s": repr(float(rec.speed_rad_s[0])),
+        "speed_end_rad_s": repr(float(rec.speed_rad_s[-1])),
+        "duration_s": repr(rec.duration_s),
+        "sample_rate_hz": repr(float(rec.sample_rate_hz)),
+        "n_sensors": rec.n_sensors,
+    }
+
+
+def generate(scenario, n_episodes: int, seed: int, out_dir: str | os.PathLike, batch_size: int = 16,
+             overwrite: bool = False, progress: bool = False) -> Path:
+    """Write episodes ``seed .. seed + n_episodes - 1`` and the index; return the index path."""
+    from .recording import Recording, atomic_write_bytes
+    from .scenarios import get_scenario, make_episodes
+
+    scenario = get_scenario(scenario)
+    if int(n_episodes) != n_episodes or n_episodes < 1:
+        raise ValueError(f"--episodes must be an integer >= 1, got {n_episodes!r}")
+    if int(seed) != seed or seed < 0:
+        raise ValueError(f"--seed must be an integer >= 0, got {seed!r}")
+    if int(batch_size) != batch_size or batch_size < 1:
+        raise ValueError(f"--batch-size must be an integer >= 1, got {batch_size!r}")
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    scenario_json = (json.dumps(scenario.to_dict(), indent=2, sort_keys=True) + "\n").encode()
+    previous = out / "scenario.json"
+    if not overwrite and previous.exists() and previous.read_bytes() != scenario_json:
+        raise ValueError(f"--out {out} holds episodes of another scenario (see {previous}); "
+                         "use a new directory or --overwrite")
+    seeds = list(range(int(seed), int(seed) + int(n_episodes)))
+    paths = {s: out / f"episode-{s}.npz" for s in seeds}
+    # scenario.json first: a resumed run can then tell whose episodes are in the directory
+    atomic_write_bytes(previous, scenario_json)
+    todo = [s for s in seeds if overwrite or not paths[s].exists()]
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(todo), unit="episode", desc="generate")
+    for i in range(0, len(todo), batch_size):
+        chunk = todo[i:i + batch_size]
+        for s, rec in zip(chunk, make_episodes(scenario, chunk), strict=True):
+            rec.save_npz(paths[s])
+        if bar is not None:
+            bar.update(len(chunk))
+    if bar is not None:
+        bar.close()
+    rows = [_row(paths[s], Recording.load_npz(paths[s])) for s in seeds]
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=INDEX_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    writer.writerows(rows)
+    index = out / "index.csv"
+    atomic_write_bytes(index, buf.getvalue().encode())
+    return index
+
+
+def _cmd_generate(args) -> int:
+    scenario = _load_scenario(args.scenario)
+    index = generate(scenario, args.episodes, args.seed, args.out, batch_size=args.batch_size,
+                     overwrite=args.overwrite, progress=args.progress)
+    print(f"wrote {args.episodes} episodes of scenario {scenario.name!r} and {index}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``generate`` to the ``rotorfdi-bench`` command line."""
+    p = subparsers.add_parser(
+        "generate", help="export labelled episodes (NPZ + index CSV)",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--scenario", required=True,
+                   help="built-in scenario name or TOML file with a [scenario] table")
+    p.add_argument("--episodes", type=int, required=True, help="number of episodes N (>= 1)")
+    p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--batch-size", type=int, default=16,
+                   help="episodes simulated per batched call (default 16)")
+    p.add_argument("--overwrite", action="store_true", help="regenerate existing episode files")
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+    p.set_defaults(func=_cmd_generate)
