@@ -279,24 +279,26 @@ class OracleDetector(BaseDetector):
         w = (om**2)[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
         v = np.hstack([u, y, w])
         idx = np.clip(np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self._grid) - 1)
-        xs = np.empty((k, self._C.shape[1]))
         start = 0
         if self._x is None:
             # periodic healthy steady state at the first speed and angle (model based)
             X = np.linalg.solve(1j * om[0] * np.eye(self._n) - self._A(om[0]),
                                 self.E_u_ @ np.array([1.0, -1.0j])) * om[0] ** 2
             x = (X * np.exp(1j * phi[0])).real
-            xs[0] = x
             start = 1
             vp, ip = v[0], idx[0]
         else:
             x, vp, ip = self._x, self._v_prev, self._i_prev
         Phi, Ga, Gb = self._Phi, self._Ga, self._Gb
+        C = self._C
+        out = np.empty_like(y)
+        if start:
+            out[0] = y[0] - C @ x
         for j in range(start, k):
-            i = idx[j]
-            # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed
+            # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed;
+            # per-sample products only, so block-wise processing is bit-identical
             x = Phi[ip] @ x + Ga[ip] @ vp + Gb[ip] @ v[j]
-            xs[j] = x
-            vp, ip = v[j], i
+            out[j] = y[j] - C @ x
+            vp, ip = v[j], idx[j]
         self._x, self._v_prev, self._i_prev = x, vp, ip
-        return y - xs @ self._C.T
+        return out

@@ -23,6 +23,7 @@ __all__ = [
     "steady_state_gain",
     "frequency_response",
     "LinearResidualGenerator",
+    "balance_realization",
 ]
 
 
@@ -117,36 +118,48 @@ class DiscreteFilter:
         return np.linalg.eigvals(self.Phi)
 
     def process(self, v: np.ndarray) -> np.ndarray:
-        """Filter a block of inputs (k, m) -> outputs (k, p)."""
+        """Filter a block of inputs (k, m) -> outputs (k, p).
+
+        Every sample is computed with the same matrix-vector products whatever the block
+        boundaries, so block-wise and whole-signal processing agree bit for bit.
+        """
         v = np.asarray(v, dtype=float)
         if v.ndim != 2 or v.shape[1] != self.n_inputs:
             raise ValueError(f"input block must have shape (k, {self.n_inputs}), got {v.shape}")
         k = v.shape[0]
+        n, m = self.n_states, self.n_inputs
         out = np.empty((k, self.n_outputs))
         if k == 0:
             return out
-        xs = np.empty((k, self.n_states))
+        if not hasattr(self, "_M1"):
+            self._M1 = np.hstack([self.Phi, self.Ga, self.Gb])
+            self._M2 = np.hstack([self.C, self.D])
+        M1, M2 = self._M1, self._M2
+        w = np.empty(n + 2 * m)  # [x_{j-1}; v_{j-1}; v_j]
+        wo = np.empty(n + m)  # [x_j; v_j]
         start = 0
         if self._x is None:
-            x = (np.zeros(self.n_states) if self.x0_from_first is None
+            x = (np.zeros(n) if self.x0_from_first is None
                  else np.asarray(self.x0_from_first(v[0]), dtype=float))
-            xs[0] = x
+            wo[:n] = x
+            wo[n:] = v[0]
+            out[0] = M2 @ wo
             start = 1
             v_prev = v[0]
         else:
             x = self._x
             v_prev = self._v_prev
-        # input contributions; v_{j-1} for the first sample of the block is the carried one
-        vp = np.vstack([v_prev[None, :], v[start:-1]]) if k > start else np.empty((0, self.n_inputs))
-        g = vp @ self.Ga.T + v[start:] @ self.Gb.T
-        Phi = self.Phi
         for j in range(start, k):
-            x = Phi @ x + g[j - start]
-            xs[j] = x
+            w[:n] = x
+            w[n:n + m] = v_prev
+            w[n + m:] = v[j]
+            x = M1 @ w
+            wo[:n] = x
+            wo[n:] = v[j]
+            out[j] = M2 @ wo
+            v_prev = v[j]
         self._x = x
-        self._v_prev = v[-1].copy()
-        np.matmul(xs, self.C.T, out=out)
-        out += v @ self.D.T
+        self._v_prev = np.array(v[-1], copy=True)
         return out
 
 
@@ -211,6 +224,32 @@ def hinf_norm_sweep(A, B, C, D, w_min=1e-1, w_max=None, n_grid=400, refine=True)
     return best, w_best
 
 
+def balance_realization(A, B, C, sweeps: int = 60):
+    """Diagonal similarity x_b = f * x equalising row norms of [A, B] and column norms of
+    [A; C] (Osborne-type iteration, diagonal of A excluded). Returns (A_b, B_b, C_b, f)."""
+    A = np.array(A, dtype=float)
+    B = np.array(B, dtype=float)
+    C = np.array(C, dtype=float)
+    n = A.shape[0]
+    total = np.ones(n)
+    for _ in range(sweeps):
+        off = A - np.diag(np.diag(A))
+        r = np.sqrt(np.sum(off**2, axis=1) + np.sum(B**2, axis=1))
+        c = np.sqrt(np.sum(off**2, axis=0) + np.sum(C**2, axis=0))
+        ok = (r > 0) & (c > 0)
+        f = np.ones(n)
+        f[ok] = np.clip(np.sqrt(c[ok] / r[ok]), 1e-3, 1e3)
+        # powers of two keep the scaling exact in floating point
+        f = 2.0 ** np.round(np.log2(f))
+        if np.all(f == 1.0):
+            break
+        A = f[:, None] * A / f[None, :]
+        B = f[:, None] * B
+        C = C / f[None, :]
+        total *= f
+    return A, B, C, total
+
+
 class LinearResidualGenerator:
     """LTI residual generator driven by v = [u; y] (continuous design, triangle hold).
 
@@ -225,11 +264,15 @@ class LinearResidualGenerator:
         self.n_u = np.asarray(B_u).shape[1]
         self.n_y = np.asarray(B_y).shape[1]
         n_u = self.n_u
-        self.A = np.asarray(A, dtype=float)
-        self.B_y = np.asarray(B_y, dtype=float)
-        self.C_r = np.asarray(C, dtype=float)
+        # diagonal state balancing (a similarity: r is unchanged) - high-gain observers
+        # such as the UIO otherwise span many decades between gains and output matrix
+        A, B, C, self.state_scale = balance_realization(A, B, C)
+        self.A = A
+        self.B_y = B[:, n_u:]
+        self.C_r = C
         self.D_y = np.asarray(D_y, dtype=float)
-        first = None if x0_of_y is None else (lambda v: x0_of_y(v[n_u:]))
+        sc = self.state_scale
+        first = None if x0_of_y is None else (lambda v: sc * x0_of_y(v[n_u:]))
         self.filter = DiscreteFilter(self.A, B, C, D, dt_s, first)
 
     def reset(self) -> None:
