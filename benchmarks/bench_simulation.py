@@ -11,7 +11,8 @@ episodes at 10 kHz, noise-free sensor outputs (what ``lsim`` computes too).
 * ``batch``: :func:`rotorfdi_bench.simulation.simulate_batch` of ``--batch``
   episodes at different speeds (one speed each) on the same truth model.
 
-BLAS runs single-threaded (set before numpy is imported). Throughput is sensor samples per second (time samples x sensors / wall time,
+BLAS runs single-threaded (set before numpy is imported). Throughput is
+sensor samples per second (time samples x sensors / wall time,
 best of ``--repeat``). Speedups are relative to lsim. ``--json`` prints one
 JSON object with ``lsim_samples_per_s``, ``single_samples_per_s``,
 ``batch_samples_per_s``, ``batch_size``, ``single_speedup``, ``batch_speedup``
@@ -91,9 +92,15 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--samples", type=int, default=10_000, help="samples per episode (default 10000)")
-    p.add_argument("--batch", type=int, default=256, help="episodes in the batch (>= 64, default 256)")
-    p.add_argument("--repeat", type=int, default=3, help="repetitions, best time counts (default 3)")
+    p.add_argument(
+        "--samples", type=int, default=10_000, help="samples per episode (default 10000)"
+    )
+    p.add_argument(
+        "--batch", type=int, default=256, help="episodes in the batch (>= 64, default 256)"
+    )
+    p.add_argument(
+        "--repeat", type=int, default=3, help="repetitions, best time counts (default 3)"
+    )
     args = p.parse_args(argv)
     if args.batch < 64:
         p.error("--batch must be >= 64")

@@ -29,9 +29,23 @@ from pathlib import Path
 
 __all__ = ["register", "generate", "INDEX_COLUMNS"]
 
-INDEX_COLUMNS = ("file", "seed", "scenario", "fault_type", "onset_s", "magnitude", "magnitude_unit",
-                 "ramp_s", "fault_params", "speed_profile", "speed_start_rad_s", "speed_end_rad_s",
-                 "duration_s", "sample_rate_hz", "n_sensors")
+INDEX_COLUMNS = (
+    "file",
+    "seed",
+    "scenario",
+    "fault_type",
+    "onset_s",
+    "magnitude",
+    "magnitude_unit",
+    "ramp_s",
+    "fault_params",
+    "speed_profile",
+    "speed_start_rad_s",
+    "speed_end_rad_s",
+    "duration_s",
+    "sample_rate_hz",
+    "n_sensors",
+)
 
 
 def _load_scenario(name: str):
@@ -48,8 +62,10 @@ def _load_scenario(name: str):
         if "scenario" not in data or not isinstance(data["scenario"], dict):
             raise ValueError(f"--scenario file {name} has no [scenario] table")
         return Scenario.from_dict(data["scenario"])
-    raise ValueError(f"--scenario must be one of {sorted(SCENARIOS)} or a .toml file with a "
-                     f"[scenario] table, got {name!r}")
+    raise ValueError(
+        f"--scenario must be one of {sorted(SCENARIOS)} or a .toml file with a "
+        f"[scenario] table, got {name!r}"
+    )
 
 
 def _row(path: Path, rec) -> dict:
@@ -74,8 +90,15 @@ def _row(path: Path, rec) -> dict:
     }
 
 
-def generate(scenario, n_episodes: int, seed: int, out_dir: str | os.PathLike, batch_size: int = 16,
-             overwrite: bool = False, progress: bool = False) -> Path:
+def generate(
+    scenario,
+    n_episodes: int,
+    seed: int,
+    out_dir: str | os.PathLike,
+    batch_size: int = 16,
+    overwrite: bool = False,
+    progress: bool = False,
+) -> Path:
     """Write episodes ``seed .. seed + n_episodes - 1`` and the index; return the index path."""
     from .recording import Recording, atomic_write_bytes
     from .scenarios import get_scenario, make_episodes
@@ -92,8 +115,10 @@ def generate(scenario, n_episodes: int, seed: int, out_dir: str | os.PathLike, b
     scenario_json = (json.dumps(scenario.to_dict(), indent=2, sort_keys=True) + "\n").encode()
     previous = out / "scenario.json"
     if not overwrite and previous.exists() and previous.read_bytes() != scenario_json:
-        raise ValueError(f"--out {out} holds episodes of another scenario (see {previous}); "
-                         "use a new directory or --overwrite")
+        raise ValueError(
+            f"--out {out} holds episodes of another scenario (see {previous}); "
+            "use a new directory or --overwrite"
+        )
     seeds = list(range(int(seed), int(seed) + int(n_episodes)))
     paths = {s: out / f"episode-{s}.npz" for s in seeds}
     # scenario.json first: a resumed run can then tell whose episodes are in the directory
@@ -105,7 +130,7 @@ def generate(scenario, n_episodes: int, seed: int, out_dir: str | os.PathLike, b
 
         bar = tqdm(total=len(todo), unit="episode", desc="generate")
     for i in range(0, len(todo), batch_size):
-        chunk = todo[i:i + batch_size]
+        chunk = todo[i : i + batch_size]
         for s, rec in zip(chunk, make_episodes(scenario, chunk), strict=True):
             rec.save_npz(paths[s])
         if bar is not None:
@@ -124,8 +149,15 @@ def generate(scenario, n_episodes: int, seed: int, out_dir: str | os.PathLike, b
 
 def _cmd_generate(args) -> int:
     scenario = _load_scenario(args.scenario)
-    index = generate(scenario, args.episodes, args.seed, args.out, batch_size=args.batch_size,
-                     overwrite=args.overwrite, progress=args.progress)
+    index = generate(
+        scenario,
+        args.episodes,
+        args.seed,
+        args.out,
+        batch_size=args.batch_size,
+        overwrite=args.overwrite,
+        progress=args.progress,
+    )
     print(f"wrote {args.episodes} episodes of scenario {scenario.name!r} and {index}")
     return 0
 
@@ -133,16 +165,25 @@ def _cmd_generate(args) -> int:
 def register(subparsers) -> None:
     """Add ``generate`` to the ``rotorfdi-bench`` command line."""
     p = subparsers.add_parser(
-        "generate", help="export labelled episodes (NPZ + index CSV)",
+        "generate",
+        help="export labelled episodes (NPZ + index CSV)",
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
-    p.add_argument("--scenario", required=True,
-                   help="built-in scenario name or TOML file with a [scenario] table")
+        formatter_class=__import__("argparse").RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--scenario",
+        required=True,
+        help="built-in scenario name or TOML file with a [scenario] table",
+    )
     p.add_argument("--episodes", type=int, required=True, help="number of episodes N (>= 1)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
     p.add_argument("--out", required=True, help="output directory")
-    p.add_argument("--batch-size", type=int, default=16,
-                   help="episodes simulated per batched call (default 16)")
+    p.add_argument(
+        "--batch-size",
+        type=int,
+        default=16,
+        help="episodes simulated per batched call (default 16)",
+    )
     p.add_argument("--overwrite", action="store_true", help="regenerate existing episode files")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
     p.set_defaults(func=_cmd_generate)

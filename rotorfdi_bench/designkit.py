@@ -42,7 +42,9 @@ __all__ = ["DesignKit"]
 
 @functools.lru_cache(maxsize=16)
 def _nominal_model(n_sensors: int, n_modes: int, damping: float) -> RotorStateSpace:
-    return modal_state_space(paper_rig_config(n_sensors, modal_damping_ratio=damping).build(), n_modes)
+    return modal_state_space(
+        paper_rig_config(n_sensors, modal_damping_ratio=damping).build(), n_modes
+    )
 
 
 class DesignKit:
@@ -89,7 +91,7 @@ class DesignKit:
         return _nominal_model(sc.n_sensors, sc.nominal_modes, sc.modal_damping_ratio)
 
     def fault_input(self, disc: str | int = "left") -> np.ndarray:
-        """(n, 2) input F of an added unbalance force (N, x and y) at a disc of the nominal model."""
+        """(n, 2) input F of an added unbalance force (N, in x and y) at a nominal-model disc."""
         return self.nominal_model().disc_fault_input(disc).copy()
 
     def identified_model(self, omega_rad_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -108,7 +110,9 @@ class DesignKit:
         return self.identified_model(0.0)
 
     # -- data ---------------------------------------------------------------------------
-    def fault_free_recording(self, omega_rad_s: float, duration_s: float = 1.0, seed: int = 0) -> Recording:
+    def fault_free_recording(
+        self, omega_rad_s: float, duration_s: float = 1.0, seed: int = 0
+    ) -> Recording:
         """Fault-free recording at the constant speed ``omega_rad_s`` (rad/s) of ``duration_s`` s.
 
         Same rig (initial unbalance layout), rig variation distribution and
@@ -121,9 +125,15 @@ class DesignKit:
             raise ValueError(f"duration_s must be a finite duration > 0 s, got {duration_s!r}")
         if int(seed) != seed or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        overrides = {"speed_profile": "constant", "speed_min_rad_s": float(omega_rad_s),
-                     "speed_max_rad_s": float(omega_rad_s), "duration_s": float(duration_s),
-                     "fault_type": "none", "onset_min_s": 0.0, "onset_max_s": 0.0}
+        overrides = {
+            "speed_profile": "constant",
+            "speed_min_rad_s": float(omega_rad_s),
+            "speed_max_rad_s": float(omega_rad_s),
+            "duration_s": float(duration_s),
+            "fault_type": "none",
+            "onset_min_s": 0.0,
+            "onset_max_s": 0.0,
+        }
         # the speed index keeps recordings at different speeds independent
         index = int(round(omega_rad_s * 1000.0))
         rec = make_branch_episodes(self.scenario, int(seed), BRANCH_DESIGN, [index], overrides)[0]
@@ -136,5 +146,6 @@ class DesignKit:
             raise ValueError(f"n must be an integer >= 0, got {n!r}")
         if int(seed) != seed or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        return make_branch_episodes(self.scenario, int(seed), BRANCH_CALIBRATION, range(int(n)),
-                                    {"fault_type": "none"})
+        return make_branch_episodes(
+            self.scenario, int(seed), BRANCH_CALIBRATION, range(int(n)), {"fault_type": "none"}
+        )

@@ -122,7 +122,8 @@ class Fault:
             if not np.isfinite(self.magnitude) or self.magnitude < 0:
                 raise ValueError(
                     f"magnitude of {self.fault_type} must be a finite number >= 0 "
-                    f"({FAULT_UNITS[self.fault_type]}), got {self.magnitude!r}")
+                    f"({FAULT_UNITS[self.fault_type]}), got {self.magnitude!r}"
+                )
             if not np.isfinite(self.onset_s) or self.onset_s < 0:
                 raise ValueError(f"onset_s must be a finite time >= 0 s, got {self.onset_s!r}")
             if not np.isfinite(self.ramp_s) or self.ramp_s < 0:
@@ -130,44 +131,64 @@ class Fault:
             if self.fault_type == "bearing_stiffness" and not self.magnitude < 1.0:
                 raise ValueError(
                     f"magnitude of bearing_stiffness (relative loss) must lie in [0, 1), "
-                    f"got {self.magnitude!r}")
+                    f"got {self.magnitude!r}"
+                )
 
     @property
     def is_faulty(self) -> bool:
         return self.fault_type != "none"
 
     def as_dict(self) -> dict:
-        return {"fault_type": self.fault_type, "onset_s": self.onset_s,
-                "magnitude": self.magnitude, "ramp_s": self.ramp_s, "params": dict(self.params)}
+        return {
+            "fault_type": self.fault_type,
+            "onset_s": self.onset_s,
+            "magnitude": self.magnitude,
+            "ramp_s": self.ramp_s,
+            "params": dict(self.params),
+        }
 
 
-def disc_fault_unbalance(initial: list[Unbalance], disc_position_m: float, magnitude: float,
-                         angle_rad: float, tol_m: float = 1e-9) -> Unbalance:
+def disc_fault_unbalance(
+    initial: list[Unbalance],
+    disc_position_m: float,
+    magnitude: float,
+    angle_rad: float,
+    tol_m: float = 1e-9,
+) -> Unbalance:
     """Added unbalance on a disc relative to the disc's initial unbalance.
 
     ``U_0`` = sum of the complex initial unbalances at the disc position,
     ``U_f = magnitude * U_0 * exp(i angle)`` (kg m). With magnitude 1 and
     angle pi/2 the disc's resulting unbalance |U_0 + U_f| = sqrt(2) |U_0|.
     """
-    U0 = sum((u.complex_kg_m for u in initial if abs(u.position_m - disc_position_m) <= tol_m),
-             0.0 + 0.0j)
+    U0 = sum(
+        (u.complex_kg_m for u in initial if abs(u.position_m - disc_position_m) <= tol_m),
+        0.0 + 0.0j,
+    )
     if abs(U0) == 0.0:
         raise ValueError(
             f"disc at {disc_position_m} m has no initial unbalance; a relative disc_unbalance "
-            "fault needs one (use shaft_unbalance with an absolute size instead)")
+            "fault needs one (use shaft_unbalance with an absolute size instead)"
+        )
     Uf = magnitude * U0 * np.exp(1j * angle_rad)
     return Unbalance(float(disc_position_m), float(abs(Uf)), float(np.angle(Uf)))
 
 
-def fault_unbalance_input(model: RotorStateSpace, fault: Fault, initial: list[Unbalance]) -> np.ndarray:
+def fault_unbalance_input(
+    model: RotorStateSpace, fault: Fault, initial: list[Unbalance]
+) -> np.ndarray:
     """(n, 2) input E_F of an unbalance fault (driven by r(t) w(t)) for ``model``."""
     if fault.fault_type == "disc_unbalance":
         disc = model.rotor.disc(fault.params.get("disc", "left"))
-        ub = disc_fault_unbalance(initial, disc.position_m, fault.magnitude,
-                                  fault.params.get("angle_rad", math.pi / 2))
+        ub = disc_fault_unbalance(
+            initial, disc.position_m, fault.magnitude, fault.params.get("angle_rad", math.pi / 2)
+        )
     elif fault.fault_type == "shaft_unbalance":
-        ub = Unbalance(float(fault.params["position_m"]), fault.magnitude * 1e-6,
-                       float(fault.params.get("angle_rad", 0.0)))
+        ub = Unbalance(
+            float(fault.params["position_m"]),
+            fault.magnitude * 1e-6,
+            float(fault.params.get("angle_rad", 0.0)),
+        )
     else:
         raise ValueError(f"fault_type must be one of {UNBALANCE_FAULTS}, got {fault.fault_type!r}")
     return model.unbalance_input([ub])
@@ -207,8 +228,9 @@ def bearing_stiffness_change(model: RotorStateSpace, bearing: str, loss: float) 
     return dA
 
 
-def apply_sensor_fault(y: np.ndarray, fault: Fault, sample_rate_hz: float,
-                       rng: np.random.Generator) -> np.ndarray:
+def apply_sensor_fault(
+    y: np.ndarray, fault: Fault, sample_rate_hz: float, rng: np.random.Generator
+) -> np.ndarray:
     """Return a copy of sensed signals ``y`` (n, n_y), m, with a sensor fault applied.
 
     The fault acts on column ``fault.params["sensor"]`` from sample

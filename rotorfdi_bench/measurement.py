@@ -58,8 +58,12 @@ class MeasurementChain:
     angle_noise_std_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        for name, unit in (("noise_std_m", "m"), ("lowpass_hz", "Hz"),
-                           ("speed_noise_std_rad_s", "rad/s"), ("angle_noise_std_rad", "rad")):
+        for name, unit in (
+            ("noise_std_m", "m"),
+            ("lowpass_hz", "Hz"),
+            ("speed_noise_std_rad_s", "rad/s"),
+            ("angle_noise_std_rad", "rad"),
+        ):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {v!r}")
@@ -70,7 +74,8 @@ class MeasurementChain:
         if self.lowpass_hz and not self.lowpass_hz < 0.5 * sample_rate_hz:
             raise ValueError(
                 f"lowpass_hz must lie in (0, {0.5 * sample_rate_hz:g}) Hz (below Nyquist of "
-                f"sample_rate_hz={sample_rate_hz:g}) or be 0 (off), got {self.lowpass_hz!r}")
+                f"sample_rate_hz={sample_rate_hz:g}) or be 0 (off), got {self.lowpass_hz!r}"
+            )
 
     def lowpass(self, y: np.ndarray, sample_rate_hz: float) -> np.ndarray:
         """Causal Butterworth low-pass along axis 0, started in its steady state for y[0]."""
@@ -83,9 +88,16 @@ class MeasurementChain:
         out, _ = ss.sosfilt(sos, y, axis=0, zi=zi)
         return out
 
-    def measure(self, y_true: np.ndarray, speed_rad_s: np.ndarray, angle_rad: np.ndarray,
-                sample_rate_hz: float, rng: np.random.Generator, fault: Fault | None = None,
-                fault_rng: np.random.Generator | None = None):
+    def measure(
+        self,
+        y_true: np.ndarray,
+        speed_rad_s: np.ndarray,
+        angle_rad: np.ndarray,
+        sample_rate_hz: float,
+        rng: np.random.Generator,
+        fault: Fault | None = None,
+        fault_rng: np.random.Generator | None = None,
+    ):
         """Return measured ``(y, speed, angle)`` from noise-free signals.
 
         ``rng`` draws the noise (always n * n_y + 2 n numbers, in this order:
@@ -95,8 +107,12 @@ class MeasurementChain:
         y = np.asarray(y_true, dtype=float)
         n = y.shape[0]
         if fault is not None and fault.fault_type in SENSOR_FAULTS:
-            y = apply_sensor_fault(y, fault, sample_rate_hz,
-                                   fault_rng if fault_rng is not None else np.random.default_rng(0))
+            y = apply_sensor_fault(
+                y,
+                fault,
+                sample_rate_hz,
+                fault_rng if fault_rng is not None else np.random.default_rng(0),
+            )
         noise = rng.standard_normal(y.shape)
         speed_noise = rng.standard_normal(n)
         angle_noise = rng.standard_normal(n)

@@ -184,8 +184,11 @@ class Scenario:
     def __post_init__(self) -> None:
         object.__setattr__(self, "fault_types", _as_tuple(self.fault_types))
         object.__setattr__(self, "fault_weights", tuple(float(w) for w in self.fault_weights))
-        object.__setattr__(self, "fault_magnitudes",
-                           {str(k): float(v) for k, v in dict(self.fault_magnitudes).items()})
+        object.__setattr__(
+            self,
+            "fault_magnitudes",
+            {str(k): float(v) for k, v in dict(self.fault_magnitudes).items()},
+        )
         self.validate()
 
     # -- validation ---------------------------------------------------------------------
@@ -200,13 +203,16 @@ class Scenario:
                 raise ValueError(f"{name} must be an integer, got {v!r}")
             if not np.isfinite(v):
                 raise ValueError(f"{name} must be finite, got {v!r}")
-            bad = (lo is not None and (v <= lo if lo_open else v < lo)) or \
-                  (hi is not None and (v >= hi if hi_open else v > hi))
+            bad = (lo is not None and (v <= lo if lo_open else v < lo)) or (
+                hi is not None and (v >= hi if hi_open else v > hi)
+            )
             if bad:
                 lb = "(" if lo_open else "["
                 rb = ")" if hi_open else "]"
-                raise ValueError(f"{name} must lie in {lb}{lo if lo is not None else '-inf'}, "
-                                 f"{hi if hi is not None else 'inf'}{rb}, got {v!r}")
+                raise ValueError(
+                    f"{name} must lie in {lb}{lo if lo is not None else '-inf'}, "
+                    f"{hi if hi is not None else 'inf'}{rb}, got {v!r}"
+                )
 
         if self.n_sensors not in SENSOR_COUNTS:
             raise ValueError(f"n_sensors must be one of {SENSOR_COUNTS}, got {self.n_sensors!r}")
@@ -223,7 +229,9 @@ class Scenario:
         number("duration_s", 0.0, lo_open=True)
         number("sample_rate_hz", 0.0, lo_open=True)
         if self.speed_profile not in SPEED_PROFILES:
-            raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {self.speed_profile!r}")
+            raise ValueError(
+                f"speed_profile must be one of {SPEED_PROFILES}, got {self.speed_profile!r}"
+            )
         number("speed_min_rad_s", 0.0)
         number("speed_max_rad_s", self.speed_min_rad_s)
         number("speed_step_count", 1, integer=True)
@@ -241,16 +249,22 @@ class Scenario:
             check_fault_type(ft, "fault_types entry", allow_none=False)
         if self.fault_weights:
             if len(self.fault_weights) != len(self.fault_types):
-                raise ValueError(f"fault_weights must have one weight per fault type "
-                                 f"({len(self.fault_types)}), got {len(self.fault_weights)}")
+                raise ValueError(
+                    f"fault_weights must have one weight per fault type "
+                    f"({len(self.fault_types)}), got {len(self.fault_weights)}"
+                )
             if any(w < 0 for w in self.fault_weights) or sum(self.fault_weights) <= 0:
-                raise ValueError(f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}")
+                raise ValueError(
+                    f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}"
+                )
         number("fault_free_probability", 0.0, 1.0)
         number("onset_min_s", 0.0)
         number("onset_max_s", self.onset_min_s)
         if self.onset_max_s >= self.duration_s and self.fault_free_probability < 1.0:
-            raise ValueError(f"onset_max_s must lie before the horizon duration_s={self.duration_s} s, "
-                             f"got {self.onset_max_s!r}")
+            raise ValueError(
+                f"onset_max_s must lie before the horizon duration_s={self.duration_s} s, "
+                f"got {self.onset_max_s!r}"
+            )
         number("incipient_probability", 0.0, 1.0)
         number("ramp_min_s", 0.0)
         number("ramp_max_s", self.ramp_min_s)
@@ -259,25 +273,37 @@ class Scenario:
         for k, v in self.fault_magnitudes.items():
             check_fault_type(k, "fault_magnitudes key", allow_none=False)
             if not np.isfinite(v) or v < 0:
-                raise ValueError(f"fault_magnitudes[{k!r}] must be >= 0 ({FAULT_UNITS[k]}), got {v!r}")
+                raise ValueError(
+                    f"fault_magnitudes[{k!r}] must be >= 0 ({FAULT_UNITS[k]}), got {v!r}"
+                )
         if self.fault_disc not in ("left", "right", "random"):
-            raise ValueError(f"fault_disc must be 'left', 'right' or 'random', got {self.fault_disc!r}")
+            raise ValueError(
+                f"fault_disc must be 'left', 'right' or 'random', got {self.fault_disc!r}"
+            )
         number("fault_angle_deg")
         number("fault_position_m", hi=PAPER_RIG_GEOMETRY.shaft_length_m)
         number("fault_sensor", hi=self.n_sensors - 1, integer=True)
         if self.fault_bearing not in ("active", "passive", "random"):
-            raise ValueError(f"fault_bearing must be 'active', 'passive' or 'random', got {self.fault_bearing!r}")
+            raise ValueError(
+                f"fault_bearing must be 'active', 'passive' or 'random', got {self.fault_bearing!r}"
+            )
         if "bearing_stiffness" in self.fault_types:
-            base = self.fault_magnitudes.get("bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"])
+            base = self.fault_magnitudes.get(
+                "bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"]
+            )
             if base * self.magnitude_scale_max >= 1.0:
-                raise ValueError("bearing_stiffness magnitude (relative loss) times magnitude_scale_max "
-                                 f"must stay below 1, got {base * self.magnitude_scale_max!r}")
+                raise ValueError(
+                    "bearing_stiffness magnitude (relative loss) times magnitude_scale_max "
+                    f"must stay below 1, got {base * self.magnitude_scale_max!r}"
+                )
         number("grid_step_rad_s", 0.0, lo_open=True)
         number("bearing_ramp_stages", 1, integer=True)
         if self.n_samples < 1:
             raise ValueError("duration_s * sample_rate_hz must give at least one sample")
-        check_sample_rate(self.sample_rate_hz, _highest_mode_hz(self.n_sensors, self.truth_model,
-                                                                self.speed_max_rad_s))
+        check_sample_rate(
+            self.sample_rate_hz,
+            _highest_mode_hz(self.n_sensors, self.truth_model, self.speed_max_rad_s),
+        )
 
     # -- conversion ---------------------------------------------------------------------
     @classmethod
@@ -323,8 +349,13 @@ class Scenario:
 
     @property
     def measurement_chain(self) -> MeasurementChain:
-        return MeasurementChain(self.noise_std_m, self.lowpass_hz, self.lowpass_order,
-                                self.tach_speed_noise_std_rad_s, self.tach_angle_noise_std_rad)
+        return MeasurementChain(
+            self.noise_std_m,
+            self.lowpass_hz,
+            self.lowpass_order,
+            self.tach_speed_noise_std_rad_s,
+            self.tach_angle_noise_std_rad,
+        )
 
     def nominal_config(self) -> RotorConfig:
         """RotorConfig of the nominal (unperturbed) rig."""
@@ -336,41 +367,63 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "paper-8sensor": {
         "name": "paper-8sensor",
         "description": "Simulation study (paper Sec. 4.3): 8 sensors, constant speeds 0-150 Hz, "
-                       "added left-disc unbalance as large as the initial one, orthogonal (+41 %).",
-        "n_sensors": 8, "speed_min_rad_s": 30.0, "speed_max_rad_s": 940.0,
-        "fault_types": ["disc_unbalance"], "fault_disc": "left", "fault_angle_deg": 90.0,
+        "added left-disc unbalance as large as the initial one, orthogonal (+41 %).",
+        "n_sensors": 8,
+        "speed_min_rad_s": 30.0,
+        "speed_max_rad_s": 940.0,
+        "fault_types": ["disc_unbalance"],
+        "fault_disc": "left",
+        "fault_angle_deg": 90.0,
     },
     "testrig-4sensor": {
         "name": "testrig-4sensor",
         "description": "Test-rig study (paper Sec. 5): 4 sensors, 300 Hz low-pass, speeds around "
-                       "the first resonance (47 Hz), 14.3 g mm added at the left disc.",
-        "n_sensors": 4, "lowpass_hz": 300.0, "speed_min_rad_s": 280.0, "speed_max_rad_s": 310.0,
-        "fault_types": ["shaft_unbalance"], "fault_position_m": PAPER_RIG_GEOMETRY.left_disc_position_m,
+        "the first resonance (47 Hz), 14.3 g mm added at the left disc.",
+        "n_sensors": 4,
+        "lowpass_hz": 300.0,
+        "speed_min_rad_s": 280.0,
+        "speed_max_rad_s": 310.0,
+        "fault_types": ["shaft_unbalance"],
+        "fault_position_m": PAPER_RIG_GEOMETRY.left_disc_position_m,
         "fault_magnitudes": {"shaft_unbalance": 14.3},
     },
     "runup": {
         "name": "runup",
         "description": "Linear run-up 0 -> 800 rad/s through both resonances (47 Hz, 108 Hz).",
-        "n_sensors": 8, "speed_profile": "runup", "speed_min_rad_s": 0.0, "speed_max_rad_s": 800.0,
+        "n_sensors": 8,
+        "speed_profile": "runup",
+        "speed_min_rad_s": 0.0,
+        "speed_max_rad_s": 800.0,
         "duration_s": 2.0,
     },
     "sensor-faults": {
         "name": "sensor-faults",
-        "description": "Sensor bias, drift, gain, frozen value and noise increase at constant speed.",
-        "n_sensors": 8, "fault_types": list(SENSOR_FAULTS), "incipient_probability": 0.3,
+        "description": "Sensor bias, drift, gain, frozen value, noise increase; constant speed.",
+        "n_sensors": 8,
+        "fault_types": list(SENSOR_FAULTS),
+        "incipient_probability": 0.3,
     },
     "mixed": {
         "name": "mixed",
         "description": "All fault types, abrupt or incipient, on a fluctuating speed.",
-        "n_sensors": 8, "fault_types": list(FAULT_TYPES), "speed_profile": "fluctuating",
-        "speed_min_rad_s": 150.0, "speed_max_rad_s": 850.0, "incipient_probability": 0.3,
-        "magnitude_scale_min": 0.5, "magnitude_scale_max": 1.5,
+        "n_sensors": 8,
+        "fault_types": list(FAULT_TYPES),
+        "speed_profile": "fluctuating",
+        "speed_min_rad_s": 150.0,
+        "speed_max_rad_s": 850.0,
+        "incipient_probability": 0.3,
+        "magnitude_scale_min": 0.5,
+        "magnitude_scale_max": 1.5,
     },
     "quick": {
         "name": "quick",
         "description": "Short 4-sensor episodes for tests and demos.",
-        "n_sensors": 4, "duration_s": 0.5, "onset_min_s": 0.1, "onset_max_s": 0.4,
-        "speed_min_rad_s": 200.0, "speed_max_rad_s": 400.0,
+        "n_sensors": 4,
+        "duration_s": 0.5,
+        "onset_min_s": 0.1,
+        "onset_max_s": 0.4,
+        "speed_min_rad_s": 200.0,
+        "speed_max_rad_s": 400.0,
     },
 }
 
@@ -393,7 +446,12 @@ def _parse_truth_model(spec: str) -> int | None:
     """``"full"`` -> None, ``"modal<k>"`` -> k."""
     if spec == "full":
         return None
-    if isinstance(spec, str) and spec.startswith("modal") and spec[5:].isdigit() and int(spec[5:]) >= 1:
+    if (
+        isinstance(spec, str)
+        and spec.startswith("modal")
+        and spec[5:].isdigit()
+        and int(spec[5:]) >= 1
+    ):
         return int(spec[5:])
     raise ValueError(f"truth_model must be 'full' or 'modal<k>' (e.g. 'modal16'), got {spec!r}")
 
@@ -437,10 +495,18 @@ def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
 
 def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
     """Initial unbalance layout of the scenario's rig (from ``rig_seed``; see module docstring)."""
-    return list(_rig_unbalances_cached((scenario.rig_seed, scenario.unbalance_disc_g_mm,
-                                        scenario.unbalance_disc_spread,
-                                        scenario.unbalance_shaft_max_count,
-                                        scenario.unbalance_shaft_g_mm, scenario.n_sensors)))
+    return list(
+        _rig_unbalances_cached(
+            (
+                scenario.rig_seed,
+                scenario.unbalance_disc_g_mm,
+                scenario.unbalance_disc_spread,
+                scenario.unbalance_shaft_max_count,
+                scenario.unbalance_shaft_g_mm,
+                scenario.n_sensors,
+            )
+        )
+    )
 
 
 def _perturbed_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
@@ -456,14 +522,18 @@ def _perturbed_config(scenario: Scenario, rng: np.random.Generator) -> RotorConf
     cfg = paper_rig_config(scenario.n_sensors, geometry=geom, modal_damping_ratio=float(zeta))
     if scenario.variation_disc_mass:
         factors = (1 + scenario.variation_disc_mass * e[2], 1 + scenario.variation_disc_mass * e[3])
-        cfg = cfg.replace(discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True)))
+        cfg = cfg.replace(
+            discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True))
+        )
     return cfg
 
 
 # ----------------------------------------------------------------------------------------
 # episode construction
 # ----------------------------------------------------------------------------------------
-def episode_seed_sequence(seed: int, branch: int | None = None, index: int = 0) -> np.random.SeedSequence:
+def episode_seed_sequence(
+    seed: int, branch: int | None = None, index: int = 0
+) -> np.random.SeedSequence:
     """Root SeedSequence of an episode: test episodes ``SeedSequence(seed)``; design-kit
     branches ``SeedSequence(seed, spawn_key=(branch, index))`` (disjoint streams)."""
     if int(seed) != seed or seed < 0:
@@ -487,7 +557,7 @@ def _speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile
         return PiecewiseLinearSpeed((0.0, T), (a, b), phase)
     if kind == "steps":
         n = scenario.speed_step_count
-        levels = lo + (hi - lo) * u[2:2 + n]
+        levels = lo + (hi - lo) * u[2 : 2 + n]
         if n == 1 or np.all(levels == levels[0]):
             return ConstantSpeed(float(levels[0]), phase)
         tr = min(scenario.speed_step_transition_s, 0.5 * T / n)
@@ -503,8 +573,9 @@ def _speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile
         if scenario.fluctuation_std_rad_s == 0:
             return ConstantSpeed(float(mean), phase)
         sub = np.random.default_rng(rng.integers(2**63))
-        prof = FluctuatingSpeed.random(sub, float(mean), scenario.fluctuation_std_rad_s,
-                                       scenario.fluctuation_bandwidth_hz)
+        prof = FluctuatingSpeed.random(
+            sub, float(mean), scenario.fluctuation_std_rad_s, scenario.fluctuation_bandwidth_hz
+        )
         return dataclasses.replace(prof, phase_rad=phase)
     raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {kind!r}")
 
@@ -525,7 +596,9 @@ def _draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -
     if "onset_s" in overrides:
         onset = float(overrides["onset_s"])
         if not 0.0 <= onset < scenario.duration_s:
-            raise ValueError(f"onset_s must lie in [0, duration_s={scenario.duration_s}) s, got {onset!r}")
+            raise ValueError(
+                f"onset_s must lie in [0, duration_s={scenario.duration_s}) s, got {onset!r}"
+            )
     onset = round(onset * scenario.sample_rate_hz) / scenario.sample_rate_hz
     ramp = 0.0
     if u[3] < scenario.incipient_probability:
@@ -534,10 +607,15 @@ def _draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -
         ramp = float(overrides["ramp_s"])
     ramp = round(ramp * scenario.sample_rate_hz) / scenario.sample_rate_hz
     base = scenario.fault_magnitudes.get(ftype, DEFAULT_MAGNITUDES[ftype])
-    scale = scenario.magnitude_scale_min + (scenario.magnitude_scale_max - scenario.magnitude_scale_min) * u[5]
+    scale = (
+        scenario.magnitude_scale_min
+        + (scenario.magnitude_scale_max - scenario.magnitude_scale_min) * u[5]
+    )
     magnitude = float(overrides.get("magnitude", base * scale))
     if not np.isfinite(magnitude) or magnitude < 0:
-        raise ValueError(f"magnitude must be a finite number >= 0 ({FAULT_UNITS[ftype]}), got {magnitude!r}")
+        raise ValueError(
+            f"magnitude must be a finite number >= 0 ({FAULT_UNITS[ftype]}), got {magnitude!r}"
+        )
     params: dict[str, Any] = {"unit": FAULT_UNITS[ftype], "ramp_s": ramp}
     if ftype == "disc_unbalance":
         disc = scenario.fault_disc
@@ -580,8 +658,12 @@ class EpisodeSpec:
 _OVERRIDE_KEYS = ("fault_type", "onset_s", "magnitude", "ramp_s", "fault_params")
 
 
-def build_episode_spec(scenario: Scenario, seed_seq: np.random.SeedSequence, seed_label: Any,
-                       overrides: dict | None = None) -> EpisodeSpec:
+def build_episode_spec(
+    scenario: Scenario,
+    seed_seq: np.random.SeedSequence,
+    seed_label: Any,
+    overrides: dict | None = None,
+) -> EpisodeSpec:
     """Draw the random components of one episode (no simulation yet).
 
     ``overrides`` may hold Scenario fields and the episode keys ``fault_type``
@@ -621,8 +703,19 @@ def build_episode_spec(scenario: Scenario, seed_seq: np.random.SeedSequence, see
         "noise_std_m": scenario.noise_std_m,
         "lowpass_hz": scenario.lowpass_hz,
     }
-    return EpisodeSpec(scenario, seed_label, system, model, profile, fault, timing, noise_rng,
-                       fault_noise_rng, unbalances, meta)
+    return EpisodeSpec(
+        scenario,
+        seed_label,
+        system,
+        model,
+        profile,
+        fault,
+        timing,
+        noise_rng,
+        fault_noise_rng,
+        unbalances,
+        meta,
+    )
 
 
 _E_CACHE: dict = {}
@@ -646,16 +739,27 @@ def _finish(spec: EpisodeSpec, sim) -> Recording:
     fs = sc.sample_rate_hz
     chain = sc.measurement_chain
     fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
-    y, speed, angle = chain.measure(sim.y, sim.speed_rad_s, sim.angle_rad, fs, spec.noise_rng,
-                                    fault=fault, fault_rng=spec.fault_rng)
+    y, speed, angle = chain.measure(
+        sim.y,
+        sim.speed_rad_s,
+        sim.angle_rad,
+        fs,
+        spec.noise_rng,
+        fault=fault,
+        fault_rng=spec.fault_rng,
+    )
     n = y.shape[0]
     active = np.zeros(n, dtype=bool)
     if spec.fault.is_faulty:
-        active[int(round(spec.fault.onset_s * fs)):] = True
+        active[int(round(spec.fault.onset_s * fs)) :] = True
     params = dict(spec.fault.params)
-    truth = GroundTruth(active, spec.fault.fault_type, spec.fault.onset_s, spec.fault.magnitude, params)
+    truth = GroundTruth(
+        active, spec.fault.fault_type, spec.fault.onset_s, spec.fault.magnitude, params
+    )
     u = np.zeros((n, spec.system.n_inputs))
-    return Recording(fs, y, speed, angle, u, tuple(spec.truth_model.sensor_names), truth, dict(spec.meta))
+    return Recording(
+        fs, y, speed, angle, u, tuple(spec.truth_model.sensor_names), truth, dict(spec.meta)
+    )
 
 
 def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
@@ -667,19 +771,28 @@ def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
     groups: dict[tuple, list[int]] = {}
     for i, sp in enumerate(specs):
         sc = sp.scenario
-        groups.setdefault((sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s,
-                           sc.bearing_ramp_stages), []).append(i)
+        groups.setdefault(
+            (sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s, sc.bearing_ramp_stages), []
+        ).append(i)
     for (n, fs, gs, st), idx in groups.items():
-        sims = simulate_batch([specs[i].system for i in idx], [specs[i].profile for i in idx], n, fs,
-                              timings=[specs[i].timing for i in idx], grid_step_rad_s=gs,
-                              bearing_ramp_stages=st)
+        sims = simulate_batch(
+            [specs[i].system for i in idx],
+            [specs[i].profile for i in idx],
+            n,
+            fs,
+            timings=[specs[i].timing for i in idx],
+            grid_step_rad_s=gs,
+            bearing_ramp_stages=st,
+        )
         for i, sim in zip(idx, sims, strict=True):
             out[i] = _finish(specs[i], sim)
     del sc0
     return out  # type: ignore[return-value]
 
 
-def make_episode(scenario: Scenario | str | dict, seed: int, overrides: dict | None = None) -> Recording:
+def make_episode(
+    scenario: Scenario | str | dict, seed: int, overrides: dict | None = None
+) -> Recording:
     """One episode as a :class:`Recording` with ground truth, reproducible from (scenario, seed).
 
     Parameters
@@ -696,15 +809,25 @@ def make_episode(scenario: Scenario | str | dict, seed: int, overrides: dict | N
     return _simulate_specs([spec])[0]
 
 
-def make_episodes(scenario: Scenario | str | dict, seeds, overrides: dict | None = None) -> list[Recording]:
+def make_episodes(
+    scenario: Scenario | str | dict, seeds, overrides: dict | None = None
+) -> list[Recording]:
     """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
     scenario = get_scenario(scenario)
-    specs = [build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds]
+    specs = [
+        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds
+    ]
     return _simulate_specs(specs)
 
 
-def make_branch_episodes(scenario: Scenario, seed: int, branch: int, indices, overrides=None) -> list[Recording]:
+def make_branch_episodes(
+    scenario: Scenario, seed: int, branch: int, indices, overrides=None
+) -> list[Recording]:
     """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
-    specs = [build_episode_spec(scenario, episode_seed_sequence(seed, branch, i),
-                                f"{branch:x}:{seed}:{i}", overrides) for i in indices]
+    specs = [
+        build_episode_spec(
+            scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}", overrides
+        )
+        for i in indices
+    ]
     return _simulate_specs(specs)

@@ -135,12 +135,17 @@ class ConstantSpeed(SpeedProfile):
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.omega_rad_s) or self.omega_rad_s < 0.0:
-            raise ValueError(f"omega_rad_s must be a finite number >= 0 rad/s, got {self.omega_rad_s!r}")
+            raise ValueError(
+                f"omega_rad_s must be a finite number >= 0 rad/s, got {self.omega_rad_s!r}"
+            )
 
     def evaluate(self, t_s):
         t = np.asarray(t_s, dtype=float)
-        return (self.phase_rad + self.omega_rad_s * t, np.full_like(t, self.omega_rad_s),
-                np.zeros_like(t))
+        return (
+            self.phase_rad + self.omega_rad_s * t,
+            np.full_like(t, self.omega_rad_s),
+            np.zeros_like(t),
+        )
 
     def to_dict(self) -> dict:
         return {"kind": "constant", "omega_rad_s": self.omega_rad_s, "phase_rad": self.phase_rad}
@@ -165,9 +170,13 @@ class PiecewiseLinearSpeed(SpeedProfile):
         if t.ndim != 1 or t.size < 1 or t.shape != s.shape:
             raise ValueError("times_s and speeds_rad_s must be 1-D sequences of equal length >= 1")
         if np.any(np.diff(t) <= 0.0) or not np.all(np.isfinite(t)):
-            raise ValueError(f"times_s must be finite and strictly increasing, got {self.times_s!r}")
+            raise ValueError(
+                f"times_s must be finite and strictly increasing, got {self.times_s!r}"
+            )
         if np.any(s < 0.0) or not np.all(np.isfinite(s)):
-            raise ValueError(f"speeds_rad_s must be finite and >= 0 rad/s, got {self.speeds_rad_s!r}")
+            raise ValueError(
+                f"speeds_rad_s must be finite and >= 0 rad/s, got {self.speeds_rad_s!r}"
+            )
         object.__setattr__(self, "times_s", tuple(float(v) for v in t))
         object.__setattr__(self, "speeds_rad_s", tuple(float(v) for v in s))
 
@@ -184,8 +193,9 @@ class PiecewiseLinearSpeed(SpeedProfile):
         i = np.clip(np.searchsorted(kt, t, side="right") - 1, 0, kt.size - 1)
         dt = t - kt[i]
         inside = (t >= kt[0]) & (t < kt[-1])
-        slope = np.where(inside, slopes[np.minimum(i, max(slopes.size - 1, 0))] if slopes.size
-                         else 0.0, 0.0)
+        slope = np.where(
+            inside, slopes[np.minimum(i, max(slopes.size - 1, 0))] if slopes.size else 0.0, 0.0
+        )
         omega = ks[i] + slope * dt
         F = F_knots[i] + ks[i] * dt + 0.5 * slope * dt**2
         return F, omega, slope
@@ -197,8 +207,12 @@ class PiecewiseLinearSpeed(SpeedProfile):
         return F - F0 + self.phase_rad, omega, alpha * np.ones_like(t)
 
     def to_dict(self) -> dict:
-        return {"kind": "piecewise_linear", "times_s": list(self.times_s),
-                "speeds_rad_s": list(self.speeds_rad_s), "phase_rad": self.phase_rad}
+        return {
+            "kind": "piecewise_linear",
+            "times_s": list(self.times_s),
+            "speeds_rad_s": list(self.speeds_rad_s),
+            "phase_rad": self.phase_rad,
+        }
 
 
 @dataclass(frozen=True)
@@ -219,17 +233,27 @@ class FluctuatingSpeed(SpeedProfile):
     def __post_init__(self) -> None:
         n = len(self.amplitudes_rad_s)
         if len(self.frequencies_hz) != n or len(self.phases_rad) != n:
-            raise ValueError("amplitudes_rad_s, frequencies_hz and phases_rad must have equal length")
+            raise ValueError(
+                "amplitudes_rad_s, frequencies_hz and phases_rad must have equal length"
+            )
         if any(f <= 0 for f in self.frequencies_hz):
             raise ValueError(f"frequencies_hz must be > 0 Hz, got {self.frequencies_hz!r}")
         if self.mean_rad_s - sum(abs(a) for a in self.amplitudes_rad_s) < 0.0:
-            raise ValueError("mean_rad_s must exceed the sum of |amplitudes_rad_s| (speed stays >= 0)")
+            raise ValueError(
+                "mean_rad_s must exceed the sum of |amplitudes_rad_s| (speed stays >= 0)"
+            )
         for name in ("amplitudes_rad_s", "frequencies_hz", "phases_rad"):
             object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
 
     @classmethod
-    def random(cls, rng: np.random.Generator, mean_rad_s: float, std_rad_s: float,
-               bandwidth_hz: float, n_components: int = 16) -> "FluctuatingSpeed":
+    def random(
+        cls,
+        rng: np.random.Generator,
+        mean_rad_s: float,
+        std_rad_s: float,
+        bandwidth_hz: float,
+        n_components: int = 16,
+    ) -> "FluctuatingSpeed":
         """Random fluctuation with standard deviation ``std_rad_s`` in (0, bandwidth_hz] Hz.
 
         Frequencies uniform in the band, phases uniform, equal amplitudes
@@ -264,10 +288,14 @@ class FluctuatingSpeed(SpeedProfile):
         return phi, omega, alpha
 
     def to_dict(self) -> dict:
-        return {"kind": "fluctuating", "mean_rad_s": self.mean_rad_s,
-                "amplitudes_rad_s": list(self.amplitudes_rad_s),
-                "frequencies_hz": list(self.frequencies_hz), "phases_rad": list(self.phases_rad),
-                "phase_rad": self.phase_rad}
+        return {
+            "kind": "fluctuating",
+            "mean_rad_s": self.mean_rad_s,
+            "amplitudes_rad_s": list(self.amplitudes_rad_s),
+            "frequencies_hz": list(self.frequencies_hz),
+            "phases_rad": list(self.phases_rad),
+            "phase_rad": self.phase_rad,
+        }
 
 
 # ----------------------------------------------------------------------------------------
@@ -327,8 +355,15 @@ class TruthSystem:
 
     def key(self) -> tuple:
         """Identity key (object ids) used to share tabulated matrices within a batch."""
-        return (id(self.A0), id(self.Ag), id(self.B), id(self.C), id(self.E_unbalance),
-                id(self.E_fault), id(self.dA_fault))
+        return (
+            id(self.A0),
+            id(self.Ag),
+            id(self.B),
+            id(self.C),
+            id(self.E_unbalance),
+            id(self.E_fault),
+            id(self.dA_fault),
+        )
 
 
 @dataclass(frozen=True)
@@ -396,8 +431,14 @@ def check_sample_rate(sample_rate_hz: float, highest_hz: float) -> None:
         )
 
 
-def steady_state(system: TruthSystem, omega_rad_s: float, phi_rad: float, alpha_rad_s2: float = 0.0,
-                 fault_level: float = 0.0, bearing_level: float = 0.0) -> np.ndarray:
+def steady_state(
+    system: TruthSystem,
+    omega_rad_s: float,
+    phi_rad: float,
+    alpha_rad_s2: float = 0.0,
+    fault_level: float = 0.0,
+    bearing_level: float = 0.0,
+) -> np.ndarray:
     """Periodic (synchronous) steady state at constant Omega, evaluated at angle phi.
 
     ``X = (i Omega I - A)^-1 (E_D + r E_F) (Omega^2 - i alpha) [1, -i]^T``,
@@ -417,17 +458,19 @@ def steady_state(system: TruthSystem, omega_rad_s: float, phi_rad: float, alpha_
 # ----------------------------------------------------------------------------------------
 # exact constant-speed path
 # ----------------------------------------------------------------------------------------
-def _augmented(A: np.ndarray, omega: float, E_D: np.ndarray, E_F: np.ndarray | None, rho: float) -> np.ndarray:
+def _augmented(
+    A: np.ndarray, omega: float, E_D: np.ndarray, E_F: np.ndarray | None, rho: float
+) -> np.ndarray:
     n = A.shape[0]
     m = n + (4 if E_F is not None else 2)
     M = np.zeros((m, m))
     M[:n, :n] = A
-    M[:n, n:n + 2] = omega**2 * E_D
-    M[n:n + 2, n:n + 2] = omega * _J
+    M[:n, n : n + 2] = omega**2 * E_D
+    M[n : n + 2, n : n + 2] = omega * _J
     if E_F is not None:
-        M[:n, n + 2:n + 4] = omega**2 * E_F
-        M[n + 2:n + 4, n:n + 2] = rho * np.eye(2)
-        M[n + 2:n + 4, n + 2:n + 4] = omega * _J
+        M[:n, n + 2 : n + 4] = omega**2 * E_F
+        M[n + 2 : n + 4, n : n + 2] = rho * np.eye(2)
+        M[n + 2 : n + 4, n + 2 : n + 4] = omega * _J
     return M
 
 
@@ -436,22 +479,24 @@ def _block_length(n_samples: int, n_outputs: int) -> int:
     return int(2 ** max(0, round(math.log2(k))))
 
 
-def _lifted(Phi: np.ndarray, Cz: np.ndarray, z0: np.ndarray, L: int) -> tuple[np.ndarray, np.ndarray]:
+def _lifted(
+    Phi: np.ndarray, Cz: np.ndarray, z0: np.ndarray, L: int
+) -> tuple[np.ndarray, np.ndarray]:
     """Outputs y_l = Cz Phi^l z0 (l < L) and z_L = Phi^L z0 for a stack of N systems.
 
     ``Phi`` (N, m, m), ``Cz`` (ny, m), ``z0`` (N, m) -> ``Y`` (N, L, ny), ``z_L`` (N, m).
-    No per-sample loop: with K a power of two, ``O[l] = Cz Phi^l`` (l < K) and
-    ``Z[j] = (Phi^K)^j z0`` are built by doubling, and ``y[jK + l] = O[l] Z[j]``
+    No per-sample loop: with K a power of two, ``Obs[l] = Cz Phi^l`` (l < K) and
+    ``Z[j] = (Phi^K)^j z0`` are built by doubling, and ``y[jK + l] = Obs[l] Z[j]``
     is one matrix product per system. A single system is a stack of one, so
     batched and one-by-one results are identical.
     """
     N, m, _ = Phi.shape
     ny = Cz.shape[0]
     K = _block_length(L, ny)
-    O = np.broadcast_to(Cz, (N, 1, ny, m))
+    Obs = np.broadcast_to(Cz, (N, 1, ny, m))
     P = Phi
-    while O.shape[1] < K:  # O[:, l] = Cz Phi^l, P = Phi^(O.shape[1])
-        O = np.concatenate([O, O @ P[:, None]], axis=1)
+    while Obs.shape[1] < K:  # Obs[:, l] = Cz Phi^l, P = Phi^(Obs.shape[1])
+        Obs = np.concatenate([Obs, Obs @ P[:, None]], axis=1)
         P = P @ P
     nb = -(-L // K)
     Z = z0[:, None, :]
@@ -461,7 +506,7 @@ def _lifted(Phi: np.ndarray, Cz: np.ndarray, z0: np.ndarray, L: int) -> tuple[np
         if Z.shape[1] < nb:
             Q = Q @ Q
     Z = Z[:, :nb]
-    Ot = np.swapaxes(O.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)
+    Ot = np.swapaxes(Obs.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)
     Y = (Z @ Ot).reshape(N, nb * K, ny)[:, :L]
     rem = L - (nb - 1) * K
     zL = (np.linalg.matrix_power(Phi, rem) @ Z[:, -1, :, None])[..., 0]
@@ -501,15 +546,23 @@ def _piece_params(system: TruthSystem, timing: FaultTiming, kind, h: float) -> t
     return rho, b_level
 
 
-def _exact_signature(system: TruthSystem, n_samples: int, timing: FaultTiming, stages: int) -> tuple:
+def _exact_signature(
+    system: TruthSystem, n_samples: int, timing: FaultTiming, stages: int
+) -> tuple:
     """Episodes with equal signatures are simulated as one stack."""
     pieces = _pieces(n_samples, timing, system.dA_fault is not None, stages)
-    return (tuple((a, b) for a, b, _ in pieces), system.n_states, system.n_outputs,
-            system.E_fault is not None, system.C.tobytes() if system.C.size < 4096 else id(system.C))
+    return (
+        tuple((a, b) for a, b, _ in pieces),
+        system.n_states,
+        system.n_outputs,
+        system.E_fault is not None,
+        system.C.tobytes() if system.C.size < 4096 else id(system.C),
+    )
 
 
-def _simulate_exact_group(items: list[tuple], n_samples: int, h: float, bearing_ramp_stages: int,
-                          cache: dict | None) -> list[tuple[np.ndarray, np.ndarray]]:
+def _simulate_exact_group(
+    items: list[tuple], n_samples: int, h: float, bearing_ramp_stages: int, cache: dict | None
+) -> list[tuple[np.ndarray, np.ndarray]]:
     """Exact path for episodes ``(system, profile, timing, x0)`` with one signature."""
     N = len(items)
     sys0 = items[0][0]
@@ -519,8 +572,9 @@ def _simulate_exact_group(items: list[tuple], n_samples: int, h: float, bearing_
     Cz[:, :n] = sys0.C
     ys = None
     X = np.stack([it[3] for it in items])
-    piece_lists = [_pieces(n_samples, it[2], it[0].dA_fault is not None, bearing_ramp_stages)
-                   for it in items]
+    piece_lists = [
+        _pieces(n_samples, it[2], it[0].dA_fault is not None, bearing_ramp_stages) for it in items
+    ]
     for p in range(len(piece_lists[0])):
         start, stop = piece_lists[0][p][:2]
         Phis = np.empty((N, m, m))
@@ -535,17 +589,19 @@ def _simulate_exact_group(items: list[tuple], n_samples: int, h: float, bearing_
                 A = system.A0 + omega * system.Ag
                 if b_level:
                     A = A + b_level * system.dA_fault
-                Phi = _expm_balanced(h * _augmented(A, omega, system.E_unbalance, system.E_fault, rho))
+                Phi = _expm_balanced(
+                    h * _augmented(A, omega, system.E_unbalance, system.E_fault, rho)
+                )
                 if cache is not None:
                     cache[key] = Phi
             Phis[i] = Phi
             t_start = start * h
             phi = float(profile.evaluate(np.array([t_start]))[0][0])
             Z0[i, :n] = X[i]
-            Z0[i, n:n + 2] = (math.cos(phi), math.sin(phi))
+            Z0[i, n : n + 2] = (math.cos(phi), math.sin(phi))
             if system.E_fault is not None:
                 r_start = float(timing.level(np.array([t_start]), h)[0])
-                Z0[i, n + 2:n + 4] = r_start * Z0[i, n:n + 2]
+                Z0[i, n + 2 : n + 4] = r_start * Z0[i, n : n + 2]
         Y, ZL = _lifted(Phis, Cz, Z0, stop - start)
         if start == 0 and stop == n_samples:
             ys = Y  # one piece: no copy
@@ -566,19 +622,21 @@ _VINV = np.linalg.inv(np.vander(_SIGMA, 4, increasing=True))
 _FACT = np.array([1.0, 1.0, 2.0, 6.0])
 
 
-def _phi_table(A0: np.ndarray, Ag: np.ndarray, G: np.ndarray, speeds: np.ndarray, h: float) -> np.ndarray:
+def _phi_table(
+    A0: np.ndarray, Ag: np.ndarray, G: np.ndarray, speeds: np.ndarray, h: float
+) -> np.ndarray:
     """(n_speeds, n, n + 4 n_in) tables [Phi | Q_0 | Q_1 | Q_2 | Q_3] at the given speeds."""
     n, n_in = G.shape
     size = n + 4 * n_in
     big = np.zeros((speeds.size, size, size))
     big[:, :n, :n] = h * (A0[None] + speeds[:, None, None] * Ag[None])
-    big[:, :n, n:n + n_in] = h * G
+    big[:, :n, n : n + n_in] = h * G
     for j in range(3):
         a = n + j * n_in
-        big[:, a:a + n_in, a + n_in:a + 2 * n_in] = np.eye(n_in)
+        big[:, a : a + n_in, a + n_in : a + 2 * n_in] = np.eye(n_in)
     ex = _expm_balanced(big)
     Phi = ex[:, :n, :n]
-    blocks = [ex[:, :n, n + j * n_in:n + (j + 1) * n_in] for j in range(4)]  # phi_{j+1}(hA) hG
+    blocks = [ex[:, :n, n + j * n_in : n + (j + 1) * n_in] for j in range(4)]  # phi_{j+1}(hA) hG
     Qs = [sum(_VINV[j, i] * _FACT[j] * blocks[j] for j in range(4)) for i in range(4)]
     return np.concatenate([Phi] + Qs, axis=2)
 
@@ -590,11 +648,18 @@ def _grid(lo: float, hi: float, step: float) -> np.ndarray:
     return np.linspace(lo, hi, count)
 
 
-def _simulate_variable(system: TruthSystem, profile: SpeedProfile, n_samples: int, h: float,
-                       timing: FaultTiming, x0: np.ndarray, u: np.ndarray | None,
-                       grid_step_rad_s: float, bearing_ramp_stages: int,
-                       cache: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-    n = system.n_states
+def _simulate_variable(
+    system: TruthSystem,
+    profile: SpeedProfile,
+    n_samples: int,
+    h: float,
+    timing: FaultTiming,
+    x0: np.ndarray,
+    u: np.ndarray | None,
+    grid_step_rad_s: float,
+    bearing_ramp_stages: int,
+    cache: dict | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     k = np.arange(n_samples)
     # exact forcing at the 4 quadrature nodes of every step (the nodes 0 and 1 are shared)
     t_nodes = (k[:, None] + _SIGMA[None, :]) * h
@@ -613,7 +678,7 @@ def _simulate_variable(system: TruthSystem, profile: SpeedProfile, n_samples: in
         Gcols.append(system.E_fault)
     if u is not None:
         for j in range(u.shape[1]):
-            channels.append(np.repeat(u[:, j:j + 1], 4, axis=1))
+            channels.append(np.repeat(u[:, j : j + 1], 4, axis=1))
         Gcols.append(system.B)
     G = np.hstack(Gcols)
     n_in = G.shape[1]
@@ -673,7 +738,9 @@ def _simulate_variable(system: TruthSystem, profile: SpeedProfile, n_samples: in
 # ----------------------------------------------------------------------------------------
 # public API
 # ----------------------------------------------------------------------------------------
-def _check_common(system: TruthSystem, n_samples: int, sample_rate_hz: float, u) -> np.ndarray | None:
+def _check_common(
+    system: TruthSystem, n_samples: int, sample_rate_hz: float, u
+) -> np.ndarray | None:
     if int(n_samples) != n_samples or n_samples < 1:
         raise ValueError(f"n_samples must be an integer >= 1, got {n_samples!r}")
     if not np.isfinite(sample_rate_hz) or sample_rate_hz <= 0:
@@ -688,8 +755,18 @@ def _check_common(system: TruthSystem, n_samples: int, sample_rate_hz: float, u)
     return u
 
 
-def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, grid_step_rad_s,
-             bearing_ramp_stages):
+def _prepare(
+    system,
+    profile,
+    n_samples,
+    sample_rate_hz,
+    timing,
+    u,
+    x0,
+    method,
+    grid_step_rad_s,
+    bearing_ramp_stages,
+):
     timing = timing or FaultTiming()
     u = _check_common(system, n_samples, sample_rate_hz, u)
     if method not in ("auto", "exact", "variable"):
@@ -697,12 +774,16 @@ def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, 
     if not grid_step_rad_s > 0:
         raise ValueError(f"grid_step_rad_s must be > 0 rad/s, got {grid_step_rad_s!r}")
     if int(bearing_ramp_stages) != bearing_ramp_stages or bearing_ramp_stages < 1:
-        raise ValueError(f"bearing_ramp_stages must be an integer >= 1, got {bearing_ramp_stages!r}")
+        raise ValueError(
+            f"bearing_ramp_stages must be an integer >= 1, got {bearing_ramp_stages!r}"
+        )
     exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
     if exact and not profile.is_constant:
         raise ValueError("method='exact' needs a constant speed profile")
     if exact and u is not None:
-        raise ValueError("method='exact' supports u = 0 only; use method='variable' with actuator input")
+        raise ValueError(
+            "method='exact' supports u = 0 only; use method='variable' with actuator input"
+        )
     h = 1.0 / float(sample_rate_hz)
     t = np.arange(n_samples) * h
     phi, om, al = profile.evaluate(t)
@@ -710,8 +791,9 @@ def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, 
         if x0 != "steady":
             raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
         r0 = float(timing.level(np.array([0.0]), h)[0])
-        x0 = steady_state(system, float(om[0]), float(phi[0]), float(al[0]),
-                          fault_level=r0, bearing_level=r0)
+        x0 = steady_state(
+            system, float(om[0]), float(phi[0]), float(al[0]), fault_level=r0, bearing_level=r0
+        )
     else:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (system.n_states,):
@@ -720,11 +802,19 @@ def _prepare(system, profile, n_samples, sample_rate_hz, timing, u, x0, method, 
     return exact, timing, u, x0, (phi, om, level)
 
 
-def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_rate_hz: float,
-             timing: FaultTiming | None = None, u: np.ndarray | None = None,
-             x0: np.ndarray | str = "steady", method: str = "auto",
-             grid_step_rad_s: float = 1.0, bearing_ramp_stages: int = 20,
-             cache: dict | None = None) -> SimulationResult:
+def simulate(
+    system: TruthSystem,
+    profile: SpeedProfile,
+    n_samples: int,
+    sample_rate_hz: float,
+    timing: FaultTiming | None = None,
+    u: np.ndarray | None = None,
+    x0: np.ndarray | str = "steady",
+    method: str = "auto",
+    grid_step_rad_s: float = 1.0,
+    bearing_ramp_stages: int = 20,
+    cache: dict | None = None,
+) -> SimulationResult:
     """Sampled noise-free response of ``system`` driven by its unbalance along ``profile``.
 
     Parameters
@@ -752,14 +842,34 @@ def simulate(system: TruthSystem, profile: SpeedProfile, n_samples: int, sample_
     cache : dict, optional
         Memo for discretised matrices (shared within a batch).
     """
-    return simulate_batch([system], [profile], n_samples, sample_rate_hz, timings=[timing],
-                          us=[u], x0s=[x0], method=method, grid_step_rad_s=grid_step_rad_s,
-                          bearing_ramp_stages=bearing_ramp_stages, cache=cache)[0]
+    return simulate_batch(
+        [system],
+        [profile],
+        n_samples,
+        sample_rate_hz,
+        timings=[timing],
+        us=[u],
+        x0s=[x0],
+        method=method,
+        grid_step_rad_s=grid_step_rad_s,
+        bearing_ramp_stages=bearing_ramp_stages,
+        cache=cache,
+    )[0]
 
 
-def simulate_batch(systems, profiles, n_samples: int, sample_rate_hz: float, timings=None,
-                   us=None, x0s=None, method: str = "auto", grid_step_rad_s: float = 1.0,
-                   bearing_ramp_stages: int = 20, cache: dict | None = None) -> list[SimulationResult]:
+def simulate_batch(
+    systems,
+    profiles,
+    n_samples: int,
+    sample_rate_hz: float,
+    timings=None,
+    us=None,
+    x0s=None,
+    method: str = "auto",
+    grid_step_rad_s: float = 1.0,
+    bearing_ramp_stages: int = 20,
+    cache: dict | None = None,
+) -> list[SimulationResult]:
     """:func:`simulate` for many episodes; results identical to one-by-one calls.
 
     Constant-speed episodes with the same fault-piece layout are propagated as
@@ -780,9 +890,12 @@ def simulate_batch(systems, profiles, n_samples: int, sample_rate_hz: float, tim
             raise ValueError(f"{name} must have one entry per system ({N}), got {len(lst)}")
     cache = {} if cache is None else cache
     h = 1.0 / float(sample_rate_hz) if np.isfinite(sample_rate_hz) and sample_rate_hz > 0 else None
-    prepared = [_prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, method, grid_step_rad_s,
-                         bearing_ramp_stages)
-                for s, p, tm, u, x0 in zip(systems, profiles, timings, us, x0s, strict=True)]
+    prepared = [
+        _prepare(
+            s, p, n_samples, sample_rate_hz, tm, u, x0, method, grid_step_rad_s, bearing_ramp_stages
+        )
+        for s, p, tm, u, x0 in zip(systems, profiles, timings, us, x0s, strict=True)
+    ]
     outputs: list[tuple | None] = [None] * N
     groups: dict[tuple, list[int]] = {}
     for i, (exact, timing, u, x0, _) in enumerate(prepared):
@@ -790,12 +903,23 @@ def simulate_batch(systems, profiles, n_samples: int, sample_rate_hz: float, tim
             sig = _exact_signature(systems[i], n_samples, timing, bearing_ramp_stages)
             groups.setdefault(sig, []).append(i)
         else:
-            outputs[i] = _simulate_variable(systems[i], profiles[i], n_samples, h, timing, x0, u,
-                                            grid_step_rad_s, bearing_ramp_stages, cache)
+            outputs[i] = _simulate_variable(
+                systems[i],
+                profiles[i],
+                n_samples,
+                h,
+                timing,
+                x0,
+                u,
+                grid_step_rad_s,
+                bearing_ramp_stages,
+                cache,
+            )
     for idx in groups.values():
         items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
-        for i, out in zip(idx, _simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache),
-                          strict=True):
+        for i, out in zip(
+            idx, _simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache), strict=True
+        ):
             outputs[i] = out
     results = []
     for (y, xf), (_, _, _, _, (phi, om, level)) in zip(outputs, prepared, strict=True):

@@ -76,12 +76,19 @@ def test_calibration_episodes_disjoint_from_test_seeds(kit):
 
 
 def test_same_rig_as_test_episodes():
-    sc = S.get_scenario("quick").replace(noise_std_m=0.0, variation_bearing_stiffness=0.0,
-                                         variation_disc_mass=0.0, variation_damping=0.0)
+    sc = S.get_scenario("quick").replace(
+        noise_std_m=0.0,
+        variation_bearing_stiffness=0.0,
+        variation_disc_mass=0.0,
+        variation_damping=0.0,
+    )
     kit = DesignKit(sc)
     rec = kit.fault_free_recording(300.0, duration_s=0.3)
-    test = S.make_episode(sc.replace(speed_min_rad_s=300.0, speed_max_rad_s=300.0), 123,
-                          overrides={"fault_type": "none"})
+    test = S.make_episode(
+        sc.replace(speed_min_rad_s=300.0, speed_max_rad_s=300.0),
+        123,
+        overrides={"fault_type": "none"},
+    )
     X = np.column_stack([np.cos(rec.angle_rad), np.sin(rec.angle_rad)])
     Xt = np.column_stack([np.cos(test.angle_rad), np.sin(test.angle_rad)])
     c1 = np.linalg.lstsq(X, rec.y, rcond=None)[0]

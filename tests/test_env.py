@@ -18,11 +18,14 @@ from rotorfdi_bench.scenarios import make_episode
 FAST = {"scenario": "quick", "frame_s": 0.05}
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"scenario": "quick"},
-    {"scenario": "quick", "frame_samples": 1},
-    {"scenario": "quick", "include_angle": True, "terminate_on_alarm": False},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"scenario": "quick"},
+        {"scenario": "quick", "frame_samples": 1},
+        {"scenario": "quick", "include_angle": True, "terminate_on_alarm": False},
+    ],
+)
 def test_check_env_warnings_as_errors(kwargs):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -34,8 +37,11 @@ def test_check_env_warnings_as_errors(kwargs):
 def test_check_env_isolation_variant():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = gym.make("rotorfdi_bench:RotorFDIIsolation-v0", scenario="quick",
-                       scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]})
+        env = gym.make(
+            "rotorfdi_bench:RotorFDIIsolation-v0",
+            scenario="quick",
+            scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]},
+        )
         check_env(env.unwrapped)
     assert env.action_space == gym.spaces.Discrete(3)
     assert env.unwrapped.fault_classes == ("disc_unbalance", "sensor_bias")
@@ -104,13 +110,17 @@ def test_reward_formula():
     assert total == pytest.approx(-0.11 + 2.0 ** (-0.0499 / 0.1))
     # warm-up: alarms before warmup_s are ignored
     env3 = gym.make("rotorfdi_bench:RotorFDI-v0", warmup_s=0.3, terminate_on_alarm=False, **FAST)
-    total, *_ , info, _ = _run(env3, {"fault_type": "none"}, alarm_at_s=0.0)
+    total, *_, info, _ = _run(env3, {"fault_type": "none"}, alarm_at_s=0.0)
     assert info["n_false_alarms"] == 1 and total == pytest.approx(-0.11)
 
 
 def test_isolation_reward():
-    env = gym.make("rotorfdi_bench:RotorFDIIsolation-v0", scenario="quick", frame_s=0.05,
-                   scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]})
+    env = gym.make(
+        "rotorfdi_bench:RotorFDIIsolation-v0",
+        scenario="quick",
+        frame_s=0.05,
+        scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]},
+    )
     opts = {"fault_type": "sensor_bias", "onset_s": 0.2}
     env.reset(seed=1, options=opts)
     for _ in range(5):
@@ -127,8 +137,17 @@ def test_isolation_reward():
 def test_info_ground_truth():
     env = gym.make("rotorfdi_bench:RotorFDI-v0", **FAST)
     _, info = env.reset(seed=2, options={"fault_type": "sensor_gain", "onset_s": 0.12})
-    assert set(info) == {"t_s", "episode_seed", "fault_active", "fault_type", "onset_s", "magnitude",
-                         "n_false_alarms", "detected", "detection_delay_s"}
+    assert set(info) == {
+        "t_s",
+        "episode_seed",
+        "fault_active",
+        "fault_type",
+        "onset_s",
+        "magnitude",
+        "n_false_alarms",
+        "detected",
+        "detection_delay_s",
+    }
     assert info["fault_type"] == "sensor_gain" and not info["fault_active"]
     _, _, _, _, info = env.step(0)
     assert not info["fault_active"]  # frame ends at 0.0999 s
@@ -152,8 +171,10 @@ def test_bad_arguments():
 
 
 def test_env_does_not_import_detectors():
-    code = ("import sys, gymnasium as gym, rotorfdi_bench; "
-            "env = gym.make('rotorfdi_bench:RotorFDI-v0', scenario='quick'); env.reset(seed=0); "
-            "bad = [m for m in sys.modules if m.startswith('rotorfdi_bench.detectors')]; "
-            "assert not bad, bad")
+    code = (
+        "import sys, gymnasium as gym, rotorfdi_bench; "
+        "env = gym.make('rotorfdi_bench:RotorFDI-v0', scenario='quick'); env.reset(seed=0); "
+        "bad = [m for m in sys.modules if m.startswith('rotorfdi_bench.detectors')]; "
+        "assert not bad, bad"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

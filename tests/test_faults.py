@@ -42,10 +42,15 @@ def test_fault_inputs_are_added_unbalance_forces(model):
     E_F = F.fault_unbalance_input(model, fault, initial)
     U = initial[0].complex_kg_m * (1 + 1j)
     faulty_layout = [Unbalance(LEFT, abs(U), float(np.angle(U))), initial[1]]
-    np.testing.assert_allclose(E_D + E_F, model.unbalance_input(faulty_layout), rtol=1e-12, atol=1e-20)
+    np.testing.assert_allclose(
+        E_D + E_F, model.unbalance_input(faulty_layout), rtol=1e-12, atol=1e-20
+    )
     shaft = F.Fault("shaft_unbalance", 0.1, 14.3, 0.0, {"position_m": LEFT, "angle_rad": 0.3})
-    np.testing.assert_allclose(F.fault_unbalance_input(model, shaft, initial),
-                               model.unbalance_input([Unbalance(LEFT, 14.3e-6, 0.3)]), atol=1e-20)
+    np.testing.assert_allclose(
+        F.fault_unbalance_input(model, shaft, initial),
+        model.unbalance_input([Unbalance(LEFT, 14.3e-6, 0.3)]),
+        atol=1e-20,
+    )
 
 
 @pytest.mark.parametrize("bearing", ["active", "passive"])
@@ -59,15 +64,18 @@ def test_bearing_stiffness_change_matches_rebuilt_rig(bearing):
 
     if bearing == "active":
         geom = PAPER_RIG_GEOMETRY.replace(
-            active_bearing_stiffness_n_m=0.75 * PAPER_RIG_GEOMETRY.active_bearing_stiffness_n_m)
+            active_bearing_stiffness_n_m=0.75 * PAPER_RIG_GEOMETRY.active_bearing_stiffness_n_m
+        )
     else:
         geom = PAPER_RIG_GEOMETRY.replace(
-            passive_bearing_stiffness_n_m=0.75 * PAPER_RIG_GEOMETRY.passive_bearing_stiffness_n_m)
+            passive_bearing_stiffness_n_m=0.75 * PAPER_RIG_GEOMETRY.passive_bearing_stiffness_n_m
+        )
     faulty = full_state_space(paper_rig_config(4, geometry=geom).build())
     half = healthy.n_states // 2
     expected = faulty.A0[half:, :half] - healthy.A0[half:, :half]
-    np.testing.assert_allclose(dA[half:, :half], expected, rtol=1e-9,
-                               atol=1e-9 * np.abs(expected).max())
+    np.testing.assert_allclose(
+        dA[half:, :half], expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max()
+    )
     assert not np.any(dA[:half]) and not np.any(dA[half:, half:])
     with pytest.raises(ValueError, match="bearing"):
         F.bearing_stiffness_change(healthy, "middle", 0.1)
@@ -89,7 +97,9 @@ def test_sensor_faults():
     np.testing.assert_allclose(out[400:, 1] - y[400:, 1], 2e-6)
     np.testing.assert_array_equal(out[:, [0, 2]], y[:, [0, 2]])
     y, out = _sensor("sensor_drift", 1e-5)
-    np.testing.assert_allclose(out[:, 1] - y[:, 1], 1e-5 * np.maximum(np.arange(1000) / 1000 - 0.4, 0))
+    np.testing.assert_allclose(
+        out[:, 1] - y[:, 1], 1e-5 * np.maximum(np.arange(1000) / 1000 - 0.4, 0)
+    )
     y, out = _sensor("sensor_gain", 0.1)
     np.testing.assert_allclose(out[400:, 1], 1.1 * y[400:, 1])
     y, out = _sensor("sensor_frozen", 1.0)
@@ -119,13 +129,17 @@ def test_measurement_chain():
     t = np.arange(20000) / fs
     clean = np.column_stack([np.sin(2 * np.pi * 50 * t), np.sin(2 * np.pi * 2000 * t)]) * 1e-5
     chain = MeasurementChain()
-    y, sp, an = chain.measure(clean, np.full(t.size, 300.0), 300.0 * t, fs, np.random.default_rng(1))
+    y, sp, an = chain.measure(
+        clean, np.full(t.size, 300.0), 300.0 * t, fs, np.random.default_rng(1)
+    )
     assert np.std(y - clean) == pytest.approx(1e-7, rel=0.02)  # documented default 0.1 um
     np.testing.assert_array_equal(sp, 300.0)
     lp = MeasurementChain(noise_std_m=0.0, lowpass_hz=300.0)
     y, _, _ = lp.measure(clean, np.zeros(t.size), np.zeros(t.size), fs, np.random.default_rng(1))
     tail = slice(5000, None)
-    assert np.std(y[tail, 0]) / np.std(clean[tail, 0]) == pytest.approx(1.0, abs=0.01)  # 50 Hz passes
+    assert np.std(y[tail, 0]) / np.std(clean[tail, 0]) == pytest.approx(
+        1.0, abs=0.01
+    )  # 50 Hz passes
     assert np.std(y[tail, 1]) / np.std(clean[tail, 1]) < 0.03  # 2 kHz is attenuated (2nd order)
     tach = MeasurementChain(speed_noise_std_rad_s=0.5, angle_noise_std_rad=0.01)
     _, sp, an = tach.measure(clean, np.full(t.size, 300.0), 300.0 * t, fs, np.random.default_rng(2))

@@ -21,8 +21,22 @@ def _index(path):
 
 def test_generate_writes_episodes_and_index(tmp_path, capsys):
     out = tmp_path / "data"
-    assert main(["generate", "--scenario", "quick", "--episodes", "4", "--seed", "10",
-                 "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "generate",
+                "--scenario",
+                "quick",
+                "--episodes",
+                "4",
+                "--seed",
+                "10",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = _index(out)
     assert [r["seed"] for r in rows] == ["10", "11", "12", "13"]
     assert tuple(rows[0]) == INDEX_COLUMNS
@@ -61,8 +75,10 @@ def test_generate_resumes_and_refuses_other_scenario(tmp_path):
 
 def test_generate_from_toml(tmp_path):
     toml = tmp_path / "s.toml"
-    toml.write_text('[scenario]\nbase = "quick"\nname = "tiny"\nduration_s = 0.2\n'
-                    'onset_min_s = 0.05\nonset_max_s = 0.1\nfault_types = ["sensor_bias"]\n')
+    toml.write_text(
+        '[scenario]\nbase = "quick"\nname = "tiny"\nduration_s = 0.2\n'
+        'onset_min_s = 0.05\nonset_max_s = 0.1\nfault_types = ["sensor_bias"]\n'
+    )
     out = tmp_path / "t"
     assert main(["generate", "--scenario", str(toml), "--episodes", "2", "--out", str(out)]) == 0
     rows = _index(out)
@@ -70,11 +86,14 @@ def test_generate_from_toml(tmp_path):
     assert {r["fault_type"] for r in rows} <= {"none", "sensor_bias"}
 
 
-@pytest.mark.parametrize("argv, word", [
-    (["--scenario", "nope", "--episodes", "1"], "--scenario"),
-    (["--scenario", "quick", "--episodes", "0"], "--episodes"),
-    (["--scenario", "quick", "--episodes", "1", "--seed", "-3"], "--seed"),
-])
+@pytest.mark.parametrize(
+    "argv, word",
+    [
+        (["--scenario", "nope", "--episodes", "1"], "--scenario"),
+        (["--scenario", "quick", "--episodes", "0"], "--episodes"),
+        (["--scenario", "quick", "--episodes", "1", "--seed", "-3"], "--seed"),
+    ],
+)
 def test_generate_bad_input(tmp_path, capsys, argv, word):
     assert main(["generate", *argv, "--out", str(tmp_path / "x")]) == 2
     err = capsys.readouterr().err

@@ -33,21 +33,24 @@ def test_from_dict_base_and_unknown_keys():
         S.get_scenario("nope")
 
 
-@pytest.mark.parametrize("changes, word", [
-    ({"onset_min_s": 0.1, "onset_max_s": 0.6}, "onset_max_s"),
-    ({"fault_magnitudes": {"sensor_bias": -1.0}}, "fault_magnitudes"),
-    ({"magnitude_scale_min": -0.5}, "magnitude_scale_min"),
-    ({"fault_types": ["broken"]}, "fault_types"),
-    ({"speed_profile": "zigzag"}, "speed_profile"),
-    ({"sample_rate_hz": 5000.0}, "sample_rate_hz"),
-    ({"lowpass_hz": 6000.0}, "lowpass_hz"),
-    ({"n_sensors": 6}, "n_sensors"),
-    ({"truth_model": "modal"}, "truth_model"),
-    ({"speed_min_rad_s": 500.0, "speed_max_rad_s": 400.0}, "speed_max_rad_s"),
-    ({"fault_free_probability": 1.5}, "fault_free_probability"),
-    ({"fault_weights": [1.0, 2.0]}, "fault_weights"),
-    ({"variation_damping": -0.1}, "variation_damping"),
-])
+@pytest.mark.parametrize(
+    "changes, word",
+    [
+        ({"onset_min_s": 0.1, "onset_max_s": 0.6}, "onset_max_s"),
+        ({"fault_magnitudes": {"sensor_bias": -1.0}}, "fault_magnitudes"),
+        ({"magnitude_scale_min": -0.5}, "magnitude_scale_min"),
+        ({"fault_types": ["broken"]}, "fault_types"),
+        ({"speed_profile": "zigzag"}, "speed_profile"),
+        ({"sample_rate_hz": 5000.0}, "sample_rate_hz"),
+        ({"lowpass_hz": 6000.0}, "lowpass_hz"),
+        ({"n_sensors": 6}, "n_sensors"),
+        ({"truth_model": "modal"}, "truth_model"),
+        ({"speed_min_rad_s": 500.0, "speed_max_rad_s": 400.0}, "speed_max_rad_s"),
+        ({"fault_free_probability": 1.5}, "fault_free_probability"),
+        ({"fault_weights": [1.0, 2.0]}, "fault_weights"),
+        ({"variation_damping": -0.1}, "variation_damping"),
+    ],
+)
 def test_bad_scenarios(changes, word):
     with pytest.raises(ValueError, match=word):
         QUICK.replace(**changes)
@@ -111,8 +114,9 @@ def test_ground_truth_labels():
 
 def test_paper_fault_in_truth_system():
     sc = S.get_scenario("paper-8sensor").replace(variation_bearing_stiffness=0.0)
-    spec = S.build_episode_spec(sc, S.episode_seed_sequence(5), 5,
-                                {"fault_type": "disc_unbalance", "onset_s": 0.5})
+    spec = S.build_episode_spec(
+        sc, S.episode_seed_sequence(5), 5, {"fault_type": "disc_unbalance", "onset_s": 0.5}
+    )
     initial = spec.unbalances
     left = spec.truth_model.rotor.disc("left").position_m
     U0 = sum(u.complex_kg_m for u in initial if abs(u.position_m - left) < 1e-9)
@@ -121,8 +125,9 @@ def test_paper_fault_in_truth_system():
     Uf = U0 * (1 + 1j)  # +41 %, rotated 45 deg
     faulty = others + [Unbalance(left, abs(Uf), float(np.angle(Uf)))]
     E = spec.system.E_unbalance + spec.system.E_fault
-    np.testing.assert_allclose(E, spec.truth_model.unbalance_input(faulty), rtol=1e-10,
-                               atol=1e-12 * np.abs(E).max())
+    np.testing.assert_allclose(
+        E, spec.truth_model.unbalance_input(faulty), rtol=1e-10, atol=1e-12 * np.abs(E).max()
+    )
     assert abs(Uf) / abs(U0) - 1 == pytest.approx(math.sqrt(2) - 1)
 
 
@@ -134,8 +139,14 @@ def _synchronous_amplitude(rec):
 
 
 def test_rig_identity_and_variation():
-    sc = QUICK.replace(noise_std_m=0.0, variation_bearing_stiffness=0.0, variation_disc_mass=0.0,
-                       variation_damping=0.0, speed_min_rad_s=300.0, speed_max_rad_s=300.0)
+    sc = QUICK.replace(
+        noise_std_m=0.0,
+        variation_bearing_stiffness=0.0,
+        variation_disc_mass=0.0,
+        variation_damping=0.0,
+        speed_min_rad_s=300.0,
+        speed_max_rad_s=300.0,
+    )
     a = S.make_episode(sc, 1, overrides={"fault_type": "none"})
     b = S.make_episode(sc, 2, overrides={"fault_type": "none"})
     # same rig, same speed: same steady amplitude (only the initial angle differs)
@@ -143,16 +154,25 @@ def test_rig_identity_and_variation():
     np.testing.assert_allclose(amp, _synchronous_amplitude(b), rtol=1e-9)
     other_rig = S.make_episode(sc.replace(rig_seed=1), 1, overrides={"fault_type": "none"})
     assert not np.allclose(amp, _synchronous_amplitude(other_rig), rtol=1e-2)
-    varied = S.make_episode(sc.replace(variation_bearing_stiffness=0.05), 1,
-                            overrides={"fault_type": "none"})
+    varied = S.make_episode(
+        sc.replace(variation_bearing_stiffness=0.05), 1, overrides={"fault_type": "none"}
+    )
     assert not np.allclose(amp, _synchronous_amplitude(varied), rtol=1e-3)
 
 
 @pytest.mark.parametrize("profile", ["runup", "coastdown", "steps", "fluctuating"])
 def test_speed_profiles(profile):
-    sc = QUICK.replace(speed_profile=profile, duration_s=0.3, onset_min_s=0.1, onset_max_s=0.2,
-                       speed_min_rad_s=250.0, speed_max_rad_s=350.0, fluctuation_std_rad_s=3.0,
-                       fluctuation_bandwidth_hz=5.0, speed_step_transition_s=0.02)
+    sc = QUICK.replace(
+        speed_profile=profile,
+        duration_s=0.3,
+        onset_min_s=0.1,
+        onset_max_s=0.2,
+        speed_min_rad_s=250.0,
+        speed_max_rad_s=350.0,
+        fluctuation_std_rad_s=3.0,
+        fluctuation_bandwidth_hz=5.0,
+        speed_step_transition_s=0.02,
+    )
     rec = S.make_episode(sc, 3, overrides={"fault_type": "none"})
     sp = rec.speed_rad_s
     dphi = np.diff(rec.angle_rad) * rec.sample_rate_hz
@@ -174,9 +194,14 @@ def test_bearing_and_sensor_faults_in_episodes():
     bearing = S.make_episode(sc, 9, overrides={"fault_type": "bearing_stiffness", "onset_s": 0.2})
     k = 2000
     np.testing.assert_allclose(bearing.y[:k], healthy.y[:k], rtol=1e-9, atol=1e-15)
-    assert np.abs(bearing.y[k + 500:] - healthy.y[k + 500:]).max() > 0.01 * np.abs(healthy.y).max()
-    bias = S.make_episode(sc, 9, overrides={"fault_type": "sensor_bias", "onset_s": 0.2,
-                                             "fault_params": {"sensor": 2}})
+    assert (
+        np.abs(bearing.y[k + 500 :] - healthy.y[k + 500 :]).max() > 0.01 * np.abs(healthy.y).max()
+    )
+    bias = S.make_episode(
+        sc,
+        9,
+        overrides={"fault_type": "sensor_bias", "onset_s": 0.2, "fault_params": {"sensor": 2}},
+    )
     d = bias.y - healthy.y
     np.testing.assert_allclose(d[:k], 0.0, atol=1e-18)
     np.testing.assert_allclose(d[k:, 2], 2e-6)
@@ -186,8 +211,16 @@ def test_bearing_and_sensor_faults_in_episodes():
 def test_incipient_unbalance_fault():
     sc = QUICK.replace(noise_std_m=0.0)
     healthy = S.make_episode(sc, 4, overrides={"fault_type": "none"})
-    ramp = S.make_episode(sc, 4, overrides={"fault_type": "shaft_unbalance", "onset_s": 0.1,
-                                            "ramp_s": 0.3, "magnitude": 30.0})
+    ramp = S.make_episode(
+        sc,
+        4,
+        overrides={
+            "fault_type": "shaft_unbalance",
+            "onset_s": 0.1,
+            "ramp_s": 0.3,
+            "magnitude": 30.0,
+        },
+    )
     d = np.abs(ramp.y - healthy.y).max(axis=1)
     assert d[:1000].max() < 1e-15
     assert d[1100:1300].max() < d[3800:4000].max()  # grows during the ramp

@@ -20,8 +20,9 @@ FS = 10_000.0
 @pytest.fixture(scope="module")
 def truth():
     ss = modal_state_space(paper_rig(8), 16)
-    E = ss.unbalance_input([Unbalance(0.0665, 14.3e-6, 0.3), Unbalance(0.283, 12e-6, 2.0),
-                            Unbalance(0.15, 2e-6, 4.0)])
+    E = ss.unbalance_input(
+        [Unbalance(0.0665, 14.3e-6, 0.3), Unbalance(0.283, 12e-6, 2.0), Unbalance(0.15, 2e-6, 4.0)]
+    )
     EF = ss.unbalance_input([Unbalance(0.0665, 14.3e-6, 0.3 + np.pi / 2)])
     return ss, E, EF
 
@@ -41,8 +42,11 @@ def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None,
         c, s = math.cos(phi), math.sin(phi)
         w = np.array([om * om * c + al * s, om * om * s - al * c])
         if dA is None:
-            return A0 @ x + om * (Ag @ x) + E @ w if EF is None else (
-                A0 @ x + om * (Ag @ x) + E @ w + level(t) * (EF @ w))
+            return (
+                A0 @ x + om * (Ag @ x) + E @ w
+                if EF is None
+                else (A0 @ x + om * (Ag @ x) + E @ w + level(t) * (EF @ w))
+            )
         A = A0 + om * Ag
         if dA is not None:
             A = A + b_level(t) * dA
@@ -62,8 +66,15 @@ def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None,
     out[:, 0] = x0
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         sel = (t > a + 1e-12) & (t <= b + 1e-12)
-        s = solve_ivp(rhs, (a, b), x, t_eval=np.append(t[sel], b) if t[sel][-1] < b else t[sel],
-                      rtol=1e-10, atol=1e-18, method="DOP853")
+        s = solve_ivp(
+            rhs,
+            (a, b),
+            x,
+            t_eval=np.append(t[sel], b) if t[sel][-1] < b else t[sel],
+            rtol=1e-10,
+            atol=1e-18,
+            method="DOP853",
+        )
         out[:, sel] = s.y[:, : sel.sum()]
         x = s.y[:, -1]
     del breaks, sol_y
@@ -92,7 +103,9 @@ def test_steady_start_is_periodic_response(truth):
     prof = sim.ConstantSpeed(650.0, 1.1)
     res = sim.simulate(system, prof, 3000, FS)
     t = np.arange(3000) / FS
-    X = np.linalg.solve(1j * 650.0 * np.eye(ss.n_states) - ss.A(650.0), E @ np.array([1, -1j]) * 650.0**2)
+    X = np.linalg.solve(
+        1j * 650.0 * np.eye(ss.n_states) - ss.A(650.0), E @ np.array([1, -1j]) * 650.0**2
+    )
     y_an = np.real(np.outer(np.exp(1j * (1.1 + 650.0 * t)), ss.C @ X))
     assert rel_err(res.y, y_an) < 1e-9
 
@@ -121,7 +134,9 @@ def test_unbalance_fault_matches_solve_ivp(truth, ramp_samples):
     err = rel_err(res.y, yr)
     print(f"unbalance fault (ramp {ramp_samples}) relative error: {err:.2e}")
     assert err < 1e-6
-    np.testing.assert_allclose(res.fault_level[on - 1: on + 1], [0.0, 0.0 if ramp_samples else 1.0])
+    np.testing.assert_allclose(
+        res.fault_level[on - 1 : on + 1], [0.0, 0.0 if ramp_samples else 1.0]
+    )
 
 
 def test_bearing_fault_matches_solve_ivp(truth):
@@ -131,8 +146,9 @@ def test_bearing_fault_matches_solve_ivp(truth):
     prof = sim.ConstantSpeed(500.0)
     n, on = 1200, 400
     res = sim.simulate(system, prof, n, FS, timing=sim.FaultTiming(on, 0))
-    yr = reference(ss, E, prof, n, sim.steady_state(system, 500.0, 0.0), dA=dA,
-                   b_level=_Level(on / FS, 0))
+    yr = reference(
+        ss, E, prof, n, sim.steady_state(system, 500.0, 0.0), dA=dA, b_level=_Level(on / FS, 0)
+    )
     assert rel_err(res.y, yr) < 1e-6
 
 
@@ -203,8 +219,11 @@ def test_actuator_input_zoh(truth):
 def test_batch_identical_to_single(truth):
     ss, E, EF = truth
     systems = [sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF) for _ in range(3)]
-    profiles = [sim.ConstantSpeed(300.0), sim.PiecewiseLinearSpeed((0, 0.05), (100, 200)),
-                sim.ConstantSpeed(310.0)]
+    profiles = [
+        sim.ConstantSpeed(300.0),
+        sim.PiecewiseLinearSpeed((0, 0.05), (100, 200)),
+        sim.ConstantSpeed(310.0),
+    ]
     timings = [sim.FaultTiming(100, 0), sim.FaultTiming(200, 50), sim.FaultTiming()]
     batch = sim.simulate_batch(systems, profiles, 500, FS, timings=timings)
     for s, p, t, b in zip(systems, profiles, timings, batch, strict=True):

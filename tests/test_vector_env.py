@@ -9,14 +9,21 @@ import pytest
 import rotorfdi_bench  # noqa: F401
 from rotorfdi_bench.envs import RotorFDIVectorEnv
 
-KW = {"scenario": "quick", "frame_s": 0.05, "scenario_overrides": {"duration_s": 0.3,
-                                                                   "onset_min_s": 0.05,
-                                                                   "onset_max_s": 0.25}}
+KW = {
+    "scenario": "quick",
+    "frame_s": 0.05,
+    "scenario_overrides": {"duration_s": 0.3, "onset_min_s": 0.05, "onset_max_s": 0.25},
+}
 
 
-@pytest.mark.parametrize("env_id, extra", [("rotorfdi_bench:RotorFDI-v0", {}),
-                                           ("rotorfdi_bench:RotorFDIIsolation-v0", {}),
-                                           ("rotorfdi_bench:RotorFDI-v0", {"terminate_on_alarm": False})])
+@pytest.mark.parametrize(
+    "env_id, extra",
+    [
+        ("rotorfdi_bench:RotorFDI-v0", {}),
+        ("rotorfdi_bench:RotorFDIIsolation-v0", {}),
+        ("rotorfdi_bench:RotorFDI-v0", {"terminate_on_alarm": False}),
+    ],
+)
 def test_vector_env_matches_single_envs(env_id, extra):
     n = 4
     venv = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **KW, **extra)

@@ -35,10 +35,23 @@ class EnvConfig:
     wrong_class_factor: float
 
     @classmethod
-    def build(cls, scenario="paper-8sensor", rig_seed=None, frame_s=0.01, frame_samples=None,
-              isolation=False, terminate_on_alarm=True, include_angle=False, warmup_s=0.0,
-              tp_weight=1.0, fp_weight=0.11, fn_weight=1.0, delay_half_life_s=0.1,
-              wrong_class_factor=0.5, scenario_overrides=None) -> "EnvConfig":
+    def build(
+        cls,
+        scenario="paper-8sensor",
+        rig_seed=None,
+        frame_s=0.01,
+        frame_samples=None,
+        isolation=False,
+        terminate_on_alarm=True,
+        include_angle=False,
+        warmup_s=0.0,
+        tp_weight=1.0,
+        fp_weight=0.11,
+        fn_weight=1.0,
+        delay_half_life_s=0.1,
+        wrong_class_factor=0.5,
+        scenario_overrides=None,
+    ) -> "EnvConfig":
         sc = get_scenario(scenario)
         changes = dict(scenario_overrides or {})
         if rig_seed is not None:
@@ -51,22 +64,40 @@ class EnvConfig:
                 raise ValueError(f"frame_s must be a duration > 0 s, got {frame_s!r}")
             frame_samples = max(1, int(round(frame_s * sc.sample_rate_hz)))
             if frame_samples > n:
-                raise ValueError(f"frame_s={frame_s} s must not exceed the episode duration_s="
-                                 f"{sc.duration_s} s ({n} samples)")
+                raise ValueError(
+                    f"frame_s={frame_s} s must not exceed the episode duration_s="
+                    f"{sc.duration_s} s ({n} samples)"
+                )
         if int(frame_samples) != frame_samples or not 1 <= frame_samples <= n:
-            raise ValueError(f"frame_samples must be an integer in [1, {n}] (episode length), "
-                             f"got {frame_samples!r}")
-        for name, v in (("warmup_s", warmup_s), ("tp_weight", tp_weight), ("fp_weight", fp_weight),
-                        ("fn_weight", fn_weight)):
+            raise ValueError(
+                f"frame_samples must be an integer in [1, {n}] (episode length), "
+                f"got {frame_samples!r}"
+            )
+        for name, v in (
+            ("warmup_s", warmup_s),
+            ("tp_weight", tp_weight),
+            ("fp_weight", fp_weight),
+            ("fn_weight", fn_weight),
+        ):
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be a finite number >= 0, got {v!r}")
         if not delay_half_life_s > 0:
             raise ValueError(f"delay_half_life_s must be > 0 s, got {delay_half_life_s!r}")
         if not 0.0 <= wrong_class_factor <= 1.0:
             raise ValueError(f"wrong_class_factor must lie in [0, 1], got {wrong_class_factor!r}")
-        return cls(sc, int(frame_samples), bool(isolation), bool(terminate_on_alarm),
-                   bool(include_angle), float(warmup_s), float(tp_weight), float(fp_weight),
-                   float(fn_weight), float(delay_half_life_s), float(wrong_class_factor))
+        return cls(
+            sc,
+            int(frame_samples),
+            bool(isolation),
+            bool(terminate_on_alarm),
+            bool(include_angle),
+            float(warmup_s),
+            float(tp_weight),
+            float(fp_weight),
+            float(fn_weight),
+            float(delay_half_life_s),
+            float(wrong_class_factor),
+        )
 
     @property
     def n_frames(self) -> int:

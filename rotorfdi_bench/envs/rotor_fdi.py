@@ -118,8 +118,10 @@ class RotorFDIEnv(Env):
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of {self.metadata['render_modes']}, "
-                             f"got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None or one of {self.metadata['render_modes']}, "
+                f"got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self.config = EnvConfig.build(**kwargs)
         cfg = self.config
@@ -135,7 +137,9 @@ class RotorFDIEnv(Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
+        episode_seed = (
+            int(seed) if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
+        )
         self._batch.load([0], [episode_seed], options)
         self._started = True
         return self._batch.observation()[0].copy(), self._batch.info(0)
@@ -152,6 +156,8 @@ class RotorFDIEnv(Env):
     def render(self):
         if self.render_mode == "ansi":
             info = self._batch.info(0)
-            return (f"t={info['t_s']:.4f} s  alarms(false)={info['n_false_alarms']}  "
-                    f"detected={info['detected']}")
+            return (
+                f"t={info['t_s']:.4f} s  alarms(false)={info['n_false_alarms']}  "
+                f"detected={info['detected']}"
+            )
         return None

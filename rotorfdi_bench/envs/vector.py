@@ -39,7 +39,9 @@ class RotorFDIVectorEnv(VectorEnv):
         if int(num_envs) != num_envs or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
         if render_mode is not None:
-            raise ValueError(f"render_mode must be None for the vector environment, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None for the vector environment, got {render_mode!r}"
+            )
         kwargs.pop("max_episode_steps", None)
         self.num_envs = int(num_envs)
         self.render_mode = None
@@ -63,7 +65,9 @@ class RotorFDIVectorEnv(VectorEnv):
         else:
             seeds = list(seed)
             if len(seeds) != self.num_envs:
-                raise ValueError(f"seed list must have num_envs={self.num_envs} entries, got {len(seeds)}")
+                raise ValueError(
+                    f"seed list must have num_envs={self.num_envs} entries, got {len(seeds)}"
+                )
         episode_seeds = []
         for i, s in enumerate(seeds):
             if s is not None:
@@ -81,7 +85,9 @@ class RotorFDIVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
         if np.any(actions < 0) or np.any(actions >= self.single_action_space.n):
-            raise ValueError(f"actions must lie in [0, {self.single_action_space.n - 1}], got {actions}")
+            raise ValueError(
+                f"actions must lie in [0, {self.single_action_space.n - 1}], got {actions}"
+            )
         rewards = np.zeros(self.num_envs)
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
@@ -117,4 +123,6 @@ class RotorFDIVectorEnv(VectorEnv):
 
 
 # keep the single-env docstring discoverable from the vector class
-RotorFDIVectorEnv.__doc__ = (RotorFDIVectorEnv.__doc__ or "") + "\n\nSee also: " + RotorFDIEnv.__name__
+RotorFDIVectorEnv.__doc__ = (
+    (RotorFDIVectorEnv.__doc__ or "") + "\n\nSee also: " + RotorFDIEnv.__name__
+)
