@@ -22,6 +22,7 @@ Recordings handed out carry a fault-free :class:`~rotorfdi_bench.recording.Groun
 
 from __future__ import annotations
 
+import copy
 import functools
 
 import numpy as np
@@ -80,6 +81,18 @@ class DesignKit:
         self.noise_std_m = float(sc.noise_std_m)
         self.lowpass_hz = float(sc.lowpass_hz)
         self.sensor_names = tuple(self.nominal_model().sensor_names)
+        # memo of generated recordings (several detectors are fitted on one kit);
+        # callers get copies, so no detector can alter another's data
+        self._memo: dict[tuple, Recording] = {}
+
+    def _episodes(self, branch: int, seed: int, indices: list[int], overrides: dict):
+        key_of = {i: (branch, seed, i, tuple(sorted(overrides.items()))) for i in indices}
+        missing = [i for i in indices if key_of[i] not in self._memo]
+        if missing:
+            recs = make_branch_episodes(self.scenario, seed, branch, missing, overrides)
+            for i, rec in zip(missing, recs, strict=True):
+                self._memo[key_of[i]] = rec
+        return [copy.deepcopy(self._memo[key_of[i]]) for i in indices]
 
     def __repr__(self) -> str:
         return f"DesignKit(scenario={self.scenario.name!r}, n_sensors={self.n_sensors})"
@@ -136,7 +149,7 @@ class DesignKit:
         }
         # the speed index keeps recordings at different speeds independent
         index = int(round(omega_rad_s * 1000.0))
-        rec = make_branch_episodes(self.scenario, int(seed), BRANCH_DESIGN, [index], overrides)[0]
+        rec = self._episodes(BRANCH_DESIGN, int(seed), [index], overrides)[0]
         rec.meta["design_omega_rad_s"] = float(omega_rad_s)
         return rec
 
@@ -146,6 +159,6 @@ class DesignKit:
             raise ValueError(f"n must be an integer >= 0, got {n!r}")
         if int(seed) != seed or seed < 0:
             raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-        return make_branch_episodes(
-            self.scenario, int(seed), BRANCH_CALIBRATION, range(int(n)), {"fault_type": "none"}
+        return self._episodes(
+            BRANCH_CALIBRATION, int(seed), list(range(int(n))), {"fault_type": "none"}
         )

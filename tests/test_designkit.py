@@ -95,3 +95,12 @@ def test_same_rig_as_test_episodes():
     c2 = np.linalg.lstsq(Xt, test.y, rcond=None)[0]
     # same unbalance layout -> same synchronous response coefficients (relative to the angle)
     np.testing.assert_allclose(c1, c2, rtol=1e-6, atol=1e-12)
+
+
+def test_kit_hands_out_copies(kit):
+    a = kit.calibration_episodes(2, seed=5)
+    a[0].y[:] = 0.0
+    b = kit.calibration_episodes(2, seed=5)
+    assert np.abs(b[0].y).max() > 0
+    # prefix property: episode i depends on (seed, i) only
+    np.testing.assert_array_equal(kit.calibration_episodes(1, seed=5)[0].y, b[0].y)

@@ -178,3 +178,11 @@ def test_env_does_not_import_detectors():
         "assert not bad, bad"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_reset_options_cannot_change_shapes():
+    env = RotorFDIEnv(scenario="quick")
+    with pytest.raises(ValueError, match="duration_s"):
+        env.reset(seed=0, options={"duration_s": 1.0})
+    obs, _ = env.reset(seed=0, options={"noise_std_m": 0.0, "fault_type": "none"})
+    assert obs.shape == env.observation_space.shape

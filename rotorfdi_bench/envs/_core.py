@@ -146,6 +146,10 @@ def episode_observations(rec: Recording, cfg: EnvConfig) -> np.ndarray:
     return np.clip(obs, low[0], high[0])  # physically never active; keeps obs in the space
 
 
+#: Scenario fields that fix the spaces: not allowed as per-episode reset options.
+_SHAPE_KEYS = frozenset({"duration_s", "sample_rate_hz", "n_sensors", "fault_types"})
+
+
 class EpisodeBatch:
     """State of ``num`` parallel episodes: frames, labels and reward bookkeeping."""
 
@@ -172,6 +176,12 @@ class EpisodeBatch:
         indices = list(indices)
         if not indices:
             return
+        fixed = sorted(set(options or {}) & _SHAPE_KEYS)
+        if fixed:
+            raise ValueError(
+                f"reset options {fixed} would change the observation shape; pass them when "
+                "making the environment (scenario or scenario_overrides)"
+            )
         recs = make_episodes(self.cfg.scenario, [int(s) for s in seeds], overrides=options)
         classes = self.cfg.fault_classes
         for i, s, rec in zip(indices, seeds, recs, strict=True):
