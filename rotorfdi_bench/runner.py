@@ -593,12 +593,30 @@ def _write_json(path: Path, obj) -> None:
                               + "\n").encode())
 
 
-def _update_manifest(out: Path, suite: Suite, det_entries: list[dict]) -> dict:
+def source_hash() -> str:
+    """Hash of the package's Python sources (detects code changes between resumed runs)."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for p in sorted(root.rglob("*.py")):
+        h.update(str(p.relative_to(root)).encode())
+        try:
+            h.update(p.read_bytes())
+        except OSError:
+            pass
+    return h.hexdigest()[:16]
+
+
+def _update_manifest(out: Path, suite: Suite, det_entries: list[dict], log=None) -> dict:
     from . import __version__
 
     path = out / "run.json"
+    code = source_hash()
     if path.is_file():
         old = json.loads(path.read_text())
+        if old.get("source_hash") not in (None, code) and log is not None:
+            log(f"warning: the rotorfdi_bench sources changed since {out} was started "
+                f"(source hash {old.get('source_hash')} -> {code}); stored designs and "
+                "results are kept, delete the directory for a clean run")
         if old.get("suite_hash") != suite.suite_hash:
             raise ValueError(
                 f"--out {out} holds a run of suite {old.get('suite')!r} version "
@@ -622,6 +640,7 @@ def _update_manifest(out: Path, suite: Suite, det_entries: list[dict]) -> dict:
         "suite_data": suite.to_dict(),
         "detectors": detectors,
         "package_version": old.get("package_version", __version__),
+        "source_hash": old.get("source_hash", code),
         "created_utc": old.get("created_utc",
                                time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())),
     }
@@ -736,7 +755,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         entries.append({"label": spec.label, "name": spec.name,
                         "params": _json_safe(spec.params), "params_hash": phash,
                         "class": qual, "key": key})
-    manifest = _update_manifest(out, suite, entries)
+    manifest = _update_manifest(out, suite, entries, log)
     spec_by_key = {e["key"]: s for e, s in zip(entries, specs)}
 
     executor = _make_executor(workers, dask)

@@ -467,3 +467,23 @@ def test_real_cli_resume_after_kill_9(tmp_path):
                                   _strip_timing(pd.read_csv(fresh / "leaderboard.csv")))
     pd.testing.assert_frame_equal(_strip_timing(pd.read_csv(out / "episodes.csv")),
                                   _strip_timing(pd.read_csv(fresh / "episodes.csv")))
+
+
+def test_episode_cache_round_trip(tmp_path):
+    suite_file = _real_suite(tmp_path, 2)
+    from rotorfdi_bench.runner import ScenarioSource
+    from rotorfdi_bench.scenarios import make_episode
+    from rotorfdi_bench.suites import load_suite
+
+    s = load_suite(suite_file)
+    src = ScenarioSource.from_suite(s, cache_dir=tmp_path / "cache")
+    first = src.episodes([5000, 5001])
+    files = sorted((tmp_path / "cache").rglob("*.npz"))
+    assert [f.name for f in files] == ["5000.npz", "5001.npz"]
+    assert files[0].parent.name == src.scenario_hash
+    again = src.episodes([5001, 5000])  # from the cache
+    direct = make_episode(s.build_scenario(), 5000)
+    for rec in (again[1], first[0]):
+        np.testing.assert_array_equal(rec.y, direct.y)
+        np.testing.assert_array_equal(rec.truth.fault_active, direct.truth.fault_active)
+        assert rec.truth.fault_type == direct.truth.fault_type
