@@ -642,10 +642,15 @@ def _phi_table(
 
 
 def _grid(lo: float, hi: float, step: float) -> np.ndarray:
-    if hi - lo < 1e-12:
-        return np.array([lo, lo + 1e-9])
-    count = int(math.ceil((hi - lo) / step)) + 1
-    return np.linspace(lo, hi, count)
+    """Nodes j * step (a lattice fixed by ``step`` alone) covering [lo, hi], at least 2.
+
+    A fixed lattice makes the interpolated matrices depend on the speed only,
+    not on the range an episode happens to cover: the samples before a fault
+    onset are then the same as in the fault-free episode.
+    """
+    j0 = math.floor(lo / step)
+    j1 = max(math.ceil(hi / step), j0 + 1)
+    return np.arange(j0, j1 + 1) * step
 
 
 def _simulate_variable(

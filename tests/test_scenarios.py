@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from rotorfdi_bench import scenarios as S
+from rotorfdi_bench.faults import FAULT_TYPES
 from rotorfdi_bench.rotor import Unbalance
 
 QUICK = S.get_scenario("quick")
@@ -225,3 +226,20 @@ def test_incipient_unbalance_fault():
     assert d[:1000].max() < 1e-15
     assert d[1100:1300].max() < d[3800:4000].max()  # grows during the ramp
     assert ramp.truth.params["ramp_s"] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("fault_type", list(FAULT_TYPES))
+@pytest.mark.parametrize("profile", ["constant", "fluctuating"])
+def test_every_fault_type_abrupt_and_incipient(fault_type, profile):
+    sc = QUICK.replace(
+        duration_s=0.2, onset_min_s=0.05, onset_max_s=0.1, speed_profile=profile, noise_std_m=0.0
+    )
+    healthy = S.make_episode(sc, 2, overrides={"fault_type": "none"})
+    for ramp in (0.0, 0.05):
+        rec = S.make_episode(
+            sc, 2, overrides={"fault_type": fault_type, "onset_s": 0.08, "ramp_s": ramp}
+        )
+        k = 800
+        np.testing.assert_allclose(rec.y[:k], healthy.y[:k], rtol=1e-9, atol=1e-14)
+        assert np.abs(rec.y[k + 200 :] - healthy.y[k + 200 :]).max() > 1e-9
+        assert rec.truth.fault_type == fault_type and rec.truth.fault_active[k:].all()
