@@ -67,6 +67,14 @@ class RotorFDIEnv(Env):
       on a false alarm): ``-A_fn``;
     * otherwise 0. Actions with t < ``warmup_s`` are ignored.
 
+    So the episode return is
+    ``-A_fp n_fa + [detected] A_tp 2^(-delay / t_half) - [missed] A_fn``, this
+    episode's term of the raw NAB score S in :mod:`rotorfdi_bench.scoring`
+    (default profile weights) with alarms evaluated at frame ends. One
+    difference by design: with ``terminate_on_alarm`` a false alarm ends the
+    episode, so a fault that was still to come counts as missed (the harness
+    would count an alarm held on through the onset as a detection too).
+
     ## Starting State
 
     The rotor runs in its (quasi-)steady unbalance response at the first
