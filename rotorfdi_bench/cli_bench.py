@@ -92,7 +92,8 @@ def _cmd_run(args) -> int:
     out = args.out or os.path.join("runs", suite.name)
     t0 = time.perf_counter()
     res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
-                    progress=not args.no_progress, episode_cache=args.episode_cache)
+                    progress=not args.no_progress, episode_cache=args.episode_cache,
+                    log=lambda msg: print(msg, file=sys.stderr, flush=True))
     wall = time.perf_counter() - t0
     sys.stdout.write(to_markdown(res.leaderboard))
     print(f"\nsuite {suite.name} v{suite.version}: {len(specs)} detector(s), "

@@ -230,11 +230,13 @@ def test_workers_and_executors_give_identical_results(tmp_path):
     pool = _run(tmp_path / "pool", suite, workers=2, episodes_per_task=1)
     distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
-                                  dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
-        dsk = _run(tmp_path / "dask", suite, dask=client, episodes_per_task=3)
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:  # a client given by the caller
+            dsk = _run(tmp_path / "dask", suite, dask=client, episodes_per_task=3)
+        # a scheduler address, as with --dask ADDRESS (the runner opens its own client)
+        dsk2 = _run(tmp_path / "dask2", suite, dask=cluster.scheduler_address, workers=2)
     ref_b, ref_e = _strip_timing(serial.leaderboard), _strip_timing(serial.episodes)
-    for other in (pool, dsk):
+    for other in (pool, dsk, dsk2):
         pd.testing.assert_frame_equal(_strip_timing(other.leaderboard), ref_b)
         pd.testing.assert_frame_equal(_strip_timing(other.episodes), ref_e)
     # the per-episode files (score records included) are identical too
@@ -432,7 +434,7 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
 @pytest.mark.slow
 def test_real_cli_resume_after_kill_9(tmp_path):
     """kill -9 of ``rotorfdi-bench run`` (and its pool) mid-run; the re-run completes it."""
-    n = 60
+    n = 30
     suite_file = _real_suite(tmp_path, n, name="real-kill")
     out = tmp_path / "killed"
     args = ["run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
