@@ -4,30 +4,28 @@ Every fault has a name, a magnitude in the unit given below, a time course
 (abrupt from the onset, or incipient: a linear ramp from 0 to the full
 magnitude over ``ramp_s``) and type-specific parameters.
 
-=================== ============================================ ==========================
-name                effect                                       magnitude unit (default)
-=================== ============================================ ==========================
-``disc_unbalance``  added point unbalance on a disc, relative to  relative to the disc's
-                    that disc's initial unbalance U_0:            initial unbalance (1.0)
-                    U_f = magnitude |U_0| e^{i(arg U_0 + angle)}
-                    (paper: same size, orthogonal -> the disc's
-                    unbalance grows by sqrt(2) - 1 = 41 %)
-``shaft_unbalance`` added point unbalance at an axial position   g mm (10.0)
-``sensor_bias``     y_s + b                                       m (2e-6)
-``sensor_drift``    y_s + d (t - t_on)                            m/s (5e-6)
-``sensor_gain``     (1 + g) y_s                                   relative (0.1)
-``sensor_frozen``   y_s held at its value at the onset            - (1.0, unused)
-``sensor_noise``    y_s + extra white noise of std sigma          m (5e-7)
-``bearing_stiffness`` stiffness loss of a bearing, k -> (1 - l) k relative (0.2)
-                    (changes the truth model A itself)
-=================== ============================================ ==========================
+* ``disc_unbalance`` -- added point unbalance on a disc, relative to that
+  disc's initial unbalance U_0: ``U_f = magnitude |U_0| e^{i(arg U_0 + angle)}``.
+  Unit: relative to |U_0| (default 1.0). The paper's fault (magnitude 1,
+  angle pi/2: same size, orthogonal) grows the disc's unbalance by
+  sqrt(2) - 1 = 41 %.
+* ``shaft_unbalance`` -- added point unbalance at an axial position. Unit: g mm (10.0).
+* ``sensor_bias`` -- ``y_s + b``. Unit: m (2e-6).
+* ``sensor_drift`` -- ``y_s + d (t - t_on)``. Unit: m/s (5e-6).
+* ``sensor_gain`` -- ``(1 + g) y_s``. Unit: relative (0.1).
+* ``sensor_frozen`` -- output held at its (noisy) value at the onset. Magnitude unused (1.0).
+* ``sensor_noise`` -- extra white noise of std sigma. Unit: m (5e-7).
+* ``bearing_stiffness`` -- stiffness loss of a bearing, ``k -> (1 - l) k``;
+  changes the truth model A itself. Unit: relative loss in [0, 1) (0.2).
 
 Unbalance and bearing faults change the truth dynamics (see
 :mod:`rotorfdi_bench.simulation`); sensor faults act on the sensed signal
 before the measurement noise and the optional low-pass filter. For an
 incipient fault the effect is scaled by the level r(t) = clip((t - t_on) /
 ramp_s, 0, 1) (drift: the offset d (t - t_on) is scaled the same way; frozen
-and noise faults ignore the ramp for freezing, noise std is scaled).
+and noise faults ignore the ramp for freezing, noise std is scaled). An
+incipient bearing fault changes A in a staircase of ``bearing_ramp_stages``
+equal steps (default 20) over the ramp.
 """
 
 from __future__ import annotations
