@@ -5,7 +5,8 @@
 ``delay_vs_false_alarm.png``
     Median detection delay of the faulty episodes against the false-alarm rate
     (fraction of episodes alarming in their healthy segment), when each detector's
-    threshold is swept over its healthy-segment maxima (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
+    threshold is swept over its healthy-segment maxima
+    (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
     a second panel shows the detection rate; a marker shows the operating point of the
     detector's own calibrated threshold.
 ``roc.png``
@@ -88,7 +89,7 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     # -- delay vs false-alarm rate ----------------------------------------------------
     fig = _figure(7, 7)
     ax, ax_rate = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
-    for key, (label, rows) in dets.items():
+    for label, rows in dets.values():
         # the false_alarm_rate population: every episode with a healthy segment
         neg = [r["max_score_healthy"] for r in rows if r["healthy_duration_s"] > 0]
         recs = [r.get("score_records") or [] for r in rows if r["is_faulty"]]
@@ -118,7 +119,7 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     # -- ROC ------------------------------------------------------------------------------
     fig = _figure(5.5, 5)
     ax = fig.add_subplot()
-    for key, (label, rows) in dets.items():
+    for label, rows in dets.values():
         neg = [r["max_score_healthy"] for r in rows if not r["is_faulty"]]
         pos = [r["max_score_fault"] for r in rows if r["is_faulty"]]
         fpr, tpr, _ = roc_curve(neg, pos)
@@ -148,7 +149,8 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     ax = fig.add_subplot()
     width = 0.8 / max(len(tables), 1)
     for j, (key, t) in enumerate(tables.items()):
-        x = np.array([order[r["speed_band"]] for r in t], dtype=float) + (j - (len(tables) - 1) / 2) * width
+        offset = (j - (len(tables) - 1) / 2) * width
+        x = np.array([order[r["speed_band"]] for r in t], dtype=float) + offset
         y = np.array([r["detection_rate"] for r in t], dtype=float)
         ax.bar(x, np.nan_to_num(y, nan=0.0), width=width, label=dets[key][0])
     ax.set_xticks(range(len(bands)))

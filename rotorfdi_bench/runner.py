@@ -4,7 +4,8 @@ Work flow of :func:`run_suite`:
 
 1. Every detector is built from its :class:`DetectorSpec` and fitted **once** on the
    suite's design kit ``DesignKit(scenario)``; detectors with the parameters
-   ``n_calibration`` / ``calibration_seed`` get the suite's calibration count and seed. Thresholds therefore come from fault-free calibration episodes only; the
+   ``n_calibration`` / ``calibration_seed`` get the suite's calibration count and seed.
+   Thresholds therefore come from fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
    Fits run in parallel on the executor; a fitted detector is pickled to
    ``OUT/designs/<key>.pkl`` (with ``<key>.json``), so a resumed run reuses the very
@@ -184,7 +185,7 @@ class ScenarioSource:
                     pass
             missing.append(int(s))
         if missing:
-            for s, rec in zip(missing, make_episodes(self.scenario, missing)):
+            for s, rec in zip(missing, make_episodes(self.scenario, missing), strict=False):
                 out[s] = rec
                 p = self._cache_path(s)
                 if p is not None:
@@ -418,7 +419,7 @@ def _score_task(source, detectors: dict, items: list, warmup_s: float,
     recs: dict[int, object] = {}
     sim_errors: dict[int, str] = {}
     try:
-        for s, r in zip(seeds, source.episodes(seeds)):
+        for s, r in zip(seeds, source.episodes(seeds), strict=False):
             recs[s] = r
     except Exception:  # isolate the failing episode(s)
         for s in seeds:
@@ -528,7 +529,8 @@ class _DaskExecutor:
                 try:
                     self.client = Client(dask, timeout="20s")
                 except OSError as exc:
-                    raise ValueError(f"--dask: cannot connect to scheduler {dask!r}: {exc}") from exc
+                    raise ValueError(
+                        f"--dask: cannot connect to scheduler {dask!r}: {exc}") from exc
             self._own_client = True
         else:
             self.client = dask  # a distributed.Client given by the caller
@@ -756,7 +758,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
                         "params": _json_safe(spec.params), "params_hash": phash,
                         "class": qual, "key": key})
     manifest = _update_manifest(out, suite, entries, log)
-    spec_by_key = {e["key"]: s for e, s in zip(entries, specs)}
+    spec_by_key = {e["key"]: s for e, s in zip(entries, specs, strict=False)}
 
     executor = _make_executor(workers, dask)
     n_fits = n_computed = 0

@@ -234,7 +234,7 @@ def score_records(scores: np.ndarray, t0_s: float, sample_rate_hz: float,
             keep.append(idx.size - 1)
         idx, vals = idx[keep], vals[keep]
     delays = t0_s + idx / sample_rate_hz
-    return [(float(d), float(v)) for d, v in zip(delays, vals)]
+    return [(float(d), float(v)) for d, v in zip(delays, vals, strict=False)]
 
 
 def score_episode(alarms, sample_rate_hz: float, *, onset_s: float = math.nan,
@@ -531,7 +531,7 @@ def aggregate(episodes: Iterable, *, fa_rate_target: float = 0.05,
     out["fa_rate_target"] = float(fa_rate_target)
     records = []
     have_records = True
-    for e, f in zip(eps, is_faulty):
+    for e, f in zip(eps, is_faulty, strict=False):
         if not f:
             continue
         try:
@@ -560,13 +560,13 @@ def speed_band_label(speed_hz: float, edges_hz: Sequence[float]) -> str:
     ``"<lo Hz"`` / ``">=hi Hz"``; NaN gives ``"unknown"``.
     """
     edges = [float(e) for e in edges_hz]
-    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:])):
+    if len(edges) < 2 or any(b <= a for a, b in zip(edges, edges[1:], strict=False)):
         raise ValueError(f"speed_bands_hz must be >= 2 increasing edges, got {edges_hz!r}")
     if speed_hz is None or math.isnan(speed_hz):
         return "unknown"
     if speed_hz < edges[0]:
         return f"<{edges[0]:g} Hz"
-    for lo, hi in zip(edges, edges[1:]):
+    for lo, hi in zip(edges, edges[1:], strict=False):
         if lo <= speed_hz < hi:
             return f"{lo:g}-{hi:g} Hz"
     return f">={edges[-1]:g} Hz"
@@ -580,8 +580,9 @@ def breakdown_by_speed_band(episodes: Sequence[Mapping], edges_hz: Sequence[floa
     """
     groups: dict[str, list] = {}
     order: list[str] = []
-    labels = ([f"<{float(edges_hz[0]):g} Hz"]
-              + [f"{float(a):g}-{float(b):g} Hz" for a, b in zip(edges_hz, edges_hz[1:])]
+    inner = [f"{float(a):g}-{float(b):g} Hz"
+             for a, b in zip(edges_hz, edges_hz[1:], strict=False)]
+    labels = ([f"<{float(edges_hz[0]):g} Hz"] + inner
               + [f">={float(edges_hz[-1]):g} Hz", "unknown"])
     for e in episodes:
         lab = speed_band_label(float(_get(e, speed_key)), edges_hz)

@@ -50,10 +50,11 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import tomllib
 
 from .scoring import SCORING_PROFILES, ScoringProfile
 
@@ -215,7 +216,7 @@ class Suite:
         if not 0 <= fa <= 1:
             raise ValueError(f"[scoring] fa_rate_target must be in [0, 1], got {fa!r}{where}")
         bands = tuple(float(b) for b in scoring.get("speed_bands_hz", DEFAULT_SPEED_BANDS_HZ))
-        if len(bands) < 2 or any(b <= a for a, b in zip(bands, bands[1:])):
+        if len(bands) < 2 or any(b <= a for a, b in zip(bands, bands[1:], strict=False)):
             raise ValueError(f"[scoring] speed_bands_hz must be >= 2 increasing edges in Hz, "
                              f"got {list(bands)}{where}")
         n_ex = _check_int(scoring.get("n_examples", 4), "[scoring] n_examples", 0)

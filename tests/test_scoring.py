@@ -262,7 +262,7 @@ def test_speed_band_label():
 
 def test_breakdowns():
     eps = _hand_set()
-    for e, sp in zip(eps, [10, 60, 60, 120, 10, 60]):
+    for e, sp in zip(eps, [10, 60, 60, 120, 10, 60], strict=False):
         e["speed_hz"] = sp
     eps[3]["fault_type"] = "sensor_bias"
     rows = sc.breakdown_by_speed_band(eps, [0, 50, 100, 150])

@@ -1,4 +1,4 @@
-"""Suite files: every built-in suite loads, is versioned, has disjoint seeds and a valid scenario."""
+"""Suite files: each built-in suite loads, is versioned, has disjoint seeds, a valid scenario."""
 
 from __future__ import annotations
 
@@ -44,7 +44,7 @@ def test_suite_hashes_and_seed_ranges_differ_between_suites():
     suites = [load_suite(n) for n in sorted(REQUIRED_SUITES)]
     assert len({s.suite_hash for s in suites}) == len(suites)
     ranges = sorted((s.test_seed_start, s.test_seed_start + s.n_test_episodes) for s in suites)
-    assert all(a[1] <= b[0] for a, b in zip(ranges, ranges[1:]))
+    assert all(a[1] <= b[0] for a, b in zip(ranges, ranges[1:], strict=False))
 
 
 def test_paper_suite_meets_the_issue():
