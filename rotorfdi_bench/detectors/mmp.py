@@ -71,7 +71,7 @@ __all__ = [
 ]
 
 #: Bump when the design algorithm changes (invalidates cached designs).
-_ALGORITHM_VERSION = "mmp-1"
+_ALGORITHM_VERSION = "mmp-3"
 
 
 def default_cache_dir() -> Path:
@@ -216,7 +216,7 @@ def _scalings(prob: MMPProblem):
     return c * d, s_y, w0
 
 
-def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-6, tol_feas: float = 1e-7,
+def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e-7,
                max_iter: int = 100, verbose: bool = False) -> MMPDesign:
     """Solve steps 1 and 2 with cvxpy + clarabel on the scaled model (see module doc)."""
     import cvxpy as cp
@@ -274,9 +274,28 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-6, tol_feas: float = 1e
         cons.append(lmi << 0)
     problem = cp.Problem(cp.Minimize(gamma), cons)
     t_build = time.perf_counter() - t0
-    problem.solve(solver="CLARABEL", verbose=verbose, tol_gap_rel=tol_gap_rel,
-                  tol_gap_abs=tol_gap_rel, tol_feas=tol_feas, max_iter=max_iter)
-    status = str(problem.status)
+    attempts = []
+    status = "not_solved"
+    # gamma is verified independently afterwards, so a relative gap of 1e-4 is ample; on a
+    # numerical failure near convergence retry once with a looser tolerance
+    # (a slightly larger static regularisation than Clarabel's default 1e-8 avoids
+    # NumericalError stalls seen on some rigs near convergence)
+    settings = ({"tol_gap_rel": tol_gap_rel, "static_regularization_constant": 1e-7},
+                {"tol_gap_rel": 10.0 * tol_gap_rel, "static_regularization_constant": 1e-6},
+                {"tol_gap_rel": 10.0 * tol_gap_rel, "equilibrate_max_iter": 50})
+    for opts in settings:
+        tol = opts["tol_gap_rel"]
+        extra = {k: v for k, v in opts.items() if k != "tol_gap_rel"}
+        try:
+            problem.solve(solver="CLARABEL", verbose=verbose, tol_gap_rel=tol,
+                          tol_gap_abs=tol, tol_feas=tol_feas, max_iter=max_iter, **extra)
+            status = str(problem.status)
+            attempts.append({**opts, "status": status})
+            if X.value is not None and gamma.value is not None:
+                break
+        except cp.error.SolverError as exc:
+            attempts.append({**opts, "status": f"solver_error: {exc}"})
+            status = "solver_error"
     if X.value is None or gamma.value is None:
         raise ValueError(f"MMP LMI solve failed (status {status}); the problem may be infeasible "
                          "for this pole region (delta, radius) or badly scaled")
@@ -291,6 +310,7 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-6, tol_feas: float = 1e
         "gamma": float(gamma.value),
         "solver": "CLARABEL",
         "solver_status": status,
+        "solver_attempts": attempts,
         "solver_iterations": int(stats.num_iters) if stats.num_iters is not None else None,
         "solve_time_s": float(stats.solve_time) if stats.solve_time is not None else None,
         "build_time_s": t_build,
