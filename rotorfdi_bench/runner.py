@@ -651,6 +651,16 @@ def _update_manifest(out: Path, suite: Suite, det_entries: list[dict], log=None)
     return manifest
 
 
+def _load_stored_design(pkl: Path, meta: Path) -> bytes | None:
+    """Bytes of a persisted fitted detector, or None if it no longer unpickles (refit)."""
+    blob = pkl.read_bytes()
+    try:
+        pickle.loads(blob)
+    except Exception:  # e.g. the detector class changed since the design was stored
+        return None
+    return blob
+
+
 def _result_path(out: Path, key: str, index: int) -> Path:
     return out / "results" / key / f"{index:06d}.json"
 
@@ -771,8 +781,9 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
             if e["label"] in build_errors:
                 continue
             pkl, meta = out / "designs" / f"{key}.pkl", out / "designs" / f"{key}.json"
-            if pkl.is_file() and meta.is_file():
-                blobs[key] = pkl.read_bytes()
+            stored = _load_stored_design(pkl, meta) if pkl.is_file() and meta.is_file() else None
+            if stored is not None:
+                blobs[key] = stored
             else:
                 to_fit.append((key, (detector_factory, spec_by_key[key], source)))
         if to_fit:

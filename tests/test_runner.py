@@ -296,6 +296,19 @@ def test_resume_in_process_computes_only_missing(tmp_path):
                                   _strip_timing(full.leaderboard))
 
 
+def test_unloadable_stored_design_is_refitted(tmp_path):
+    out = tmp_path / "run"
+    full = _run(out, workers=1)
+    for p in (out / "designs").glob("*.pkl"):
+        p.write_bytes(b"not a pickle")
+    for p in (out / "results").rglob("*.json"):
+        p.unlink()
+    again = _run(out, workers=1)
+    assert again.n_fits == 2 and again.n_computed == 48
+    pd.testing.assert_frame_equal(_strip_timing(again.leaderboard),
+                                  _strip_timing(full.leaderboard))
+
+
 def test_out_dir_of_another_suite_is_refused(tmp_path):
     _run(tmp_path / "run", workers=1)
     with pytest.raises(ValueError, match="holds a run of suite"):
