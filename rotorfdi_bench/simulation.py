@@ -727,17 +727,26 @@ def _simulate_variable(
         tables.append(tab)
         offset += speeds.size
     table = np.concatenate(tables, axis=0)
-    # W = (1 - w) T[i] + w T[i + 1] applied to [x; g]
-    y = np.empty((n_samples, system.n_outputs))
-    C = system.C
+    n = system.n_states
+    # x_{k+1} = W_k [x_k; g_k] with W_k = T[i] + w (T[i+1] - T[i]) (linear interpolation in Omega).
+    # The forcing part does not depend on x: computed for all steps first, grouped by node.
+    q = np.empty((n_samples, n))
+    for i in np.unique(index):
+        sel = np.flatnonzero(index == i)
+        Qi = table[i, :, n:]
+        dQ = table[i + 1, :, n:] - Qi
+        gs = g[sel]
+        q[sel] = gs @ Qi.T + weight[sel, None] * (gs @ dQ.T)
+    # state part: one (2n x n) product per step with the stacked [Phi_i; Phi_{i+1} - Phi_i]
+    Phi = table[:, :, :n]
+    stacked = np.concatenate([Phi[:-1], Phi[1:] - Phi[:-1]], axis=1)
+    X = np.empty((n_samples, n))
     x = x0.copy()
     for step in range(n_samples):
-        y[step] = C @ x
-        v = np.concatenate([x, g[step]])
-        i = index[step]
-        w = weight[step]
-        x = (1.0 - w) * (table[i] @ v) + w * (table[i + 1] @ v)
-    return y, x
+        X[step] = x
+        r = stacked[index[step]] @ x
+        x = r[:n] + weight[step] * r[n:] + q[step]
+    return X @ system.C.T, x
 
 
 # ----------------------------------------------------------------------------------------
