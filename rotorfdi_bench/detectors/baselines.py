@@ -114,7 +114,7 @@ class SignalDetector(BaseDetector):
 
     name = "signal"
 
-    def __init__(self, demod_cutoff_hz=5.0, n_reference_speeds=120, reference_duration_s=0.15,
+    def __init__(self, demod_cutoff_hz=5.0, n_reference_speeds=40, reference_duration_s=0.15,
                  window_s=0.05, warmup_s=0.25, target_false_alarm=0.01, evaluation="rms",
                  cusum_drift=0.5, n_calibration=10, calibration_seed=0):
         self.demod_cutoff_hz = demod_cutoff_hz

@@ -83,13 +83,19 @@ def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.nda
     return H, T
 
 
-def default_uio_poles(A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0):
-    """Paper's rule: (kept far-left eigenvalues of TA, target poles for the others)."""
+def default_uio_poles(A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0,
+                      n_place: int | None = None):
+    """Paper's rule: (kept far-left eigenvalues of TA, target poles for the others).
+
+    ``n_place`` (default: n minus the far-left count) targets are the plant poles of
+    lowest modulus with ``pole_shift`` times their real part.
+    """
     lam_plant = np.linalg.eigvals(A)
     lam_ta = np.linalg.eigvals(TA)
     limit = -far_left_factor * np.abs(lam_plant).max()
     kept = lam_ta[lam_ta.real < limit]
-    n_place = A.shape[0] - kept.size
+    if n_place is None:
+        n_place = A.shape[0] - kept.size
     order = np.lexsort((lam_plant.imag, np.abs(lam_plant)))
     base = lam_plant[order][:n_place]
     target = pole_shift * base.real + 1j * base.imag
@@ -97,6 +103,18 @@ def default_uio_poles(A, TA, pole_shift: float = 10.0, far_left_factor: float = 
     if np.sum(np.abs(target.imag) > 0) % 2:
         target[-1] = target[-1].real
     return kept, target
+
+
+def unobservable_modes(TA, C, scale: float, rtol: float = 1e-10) -> np.ndarray:
+    """Eigenvalues of TA that fail the PBH rank test with C (relative to ``scale``)."""
+    lam = np.linalg.eigvals(TA)
+    n = TA.shape[0]
+    out = []
+    for mu in lam:
+        M = np.vstack([mu * np.eye(n) - TA, np.asarray(C, dtype=complex)])
+        if np.linalg.svd(M, compute_uv=False)[-1] <= rtol * scale:
+            out.append(mu)
+    return np.asarray(out, dtype=complex)
 
 
 def _partial_place(Acl: np.ndarray, C: np.ndarray, keep_mask_fn, target: np.ndarray) -> np.ndarray:
@@ -189,18 +207,34 @@ def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
     H, T = check_uio_existence(As, Cs, Es)
     TA = T @ As
     lam_ta = np.linalg.eigvals(TA)
+    # stable modes of TA that C cannot see (detectable, not observable) cannot be moved:
+    # they are kept, like the paper's far-left pair
+    unobs = unobservable_modes(TA, Cs, max(np.linalg.norm(As, 2), 1.0))
+    limit = -far_left_factor * np.abs(np.linalg.eigvals(As)).max()
+
+    def is_unobservable(z):
+        return unobs.size > 0 and bool(np.min(np.abs(unobs - z)) <= 1e-7 * max(1.0, abs(z)))
+
     if poles is None:
-        kept, target = default_uio_poles(As, TA, pole_shift, far_left_factor)
-        limit = -far_left_factor * np.abs(np.linalg.eigvals(As)).max()
-        keep_fn = (lambda re, im: re < limit)
+        def keep_fn(re, im):
+            return bool(re < limit) or is_unobservable(complex(re, im))
+    else:
+        def keep_fn(re, im):
+            return is_unobservable(complex(re, im))
+    _, _, n_kept = sla.schur(TA.T, output="real", sort=keep_fn)
+    n_place = n - n_kept
+    if poles is None:
+        _, target = default_uio_poles(As, TA, pole_shift, far_left_factor, n_place)
     else:
         target = np.asarray(poles, dtype=complex).ravel()
-        if target.size != n:
-            raise ValueError(f"poles must hold {n} values, got {target.size}")
+        if target.size == n and n_kept:
+            raise ValueError(f"poles must hold {n_place} values: {n_kept} modes of TA are "
+                             "unobservable and stay where they are")
+        if target.size != n_place:
+            raise ValueError(f"poles must hold {n_place} values, got {target.size}")
         if np.any(target.real >= 0):
             raise ValueError("poles must all have negative real parts (1/s)")
-        kept = np.empty(0, dtype=complex)
-        keep_fn = (lambda re, im: False)
+    kept = np.array([z for z in lam_ta if keep_fn(z.real, z.imag)], dtype=complex)
     K1 = _partial_place(TA, Cs, keep_fn, target)
     F = TA - K1 @ Cs
     achieved = np.linalg.eigvals(F)
@@ -250,8 +284,9 @@ class UIODetector(BaseDetector):
     Parameters
     ----------
     n_directions : int or "auto"
-        Columns of E ("auto": singular values >= ``rel_threshold`` sigma_1; the paper
-        finds 6 for the whole speed range with 8 sensors, 2 for a narrow range).
+        Columns of E ("auto": largest singular-value drop, capped at n_sensors - 2 so
+        that the residual keeps two free output combinations; the paper finds 6 for the
+        whole speed range with 8 sensors, 2 for a narrow range).
     speeds_hz : sequence of float or None
         Speeds (Hz) of the fault-free estimation recordings; None = 5 speeds covering
         the kit's range (paper Sec. 4.1). Use e.g. ``[47.0]`` with ``n_directions=2``
@@ -298,12 +333,22 @@ class UIODetector(BaseDetector):
             n_modes=self.n_modes, n_directions=self.n_directions,
             rel_threshold=self.rel_threshold, duration_s=self.estimation_duration_s,
             settle_s=min(0.2, 0.5 * self.estimation_duration_s))
+        n_auto = est.n_directions
+        if isinstance(self.n_directions, str):
+            # with q = p every output combination is spent on decoupling (I - CH = 0) and
+            # the residual is identically zero: keep at least 2 free combinations
+            # (a synchronous fault has two components)
+            cap = max(1, C.shape[0] - 2)
+            if est.n_directions > cap:
+                est.E = est.E[:, :cap]
+                est.n_directions = cap
         self.E_ = est.E
         self.estimate_ = est
         self.design_ = design_uio(A, B, C, est.E, self.poles, self.pole_shift,
                                   self.far_left_factor)
         self.generator_ = self.design_.residual_generator(1.0 / kit.sample_rate_hz)
         info = est.info()
+        info["n_directions_auto"] = int(n_auto)
         info.update(self.design_.info)
         info["model"] = "zero_speed"
         # closed-form design; "verified" = decoupling and stability checked independently
