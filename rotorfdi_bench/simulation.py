@@ -871,6 +871,10 @@ def simulate(
     )[0]
 
 
+#: Episodes per stacked exact-path computation.
+_STACK = 16
+
+
 def simulate_batch(
     systems,
     profiles,
@@ -929,12 +933,15 @@ def simulate_batch(
                 bearing_ramp_stages,
                 cache,
             )
-    for idx in groups.values():
-        items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
-        for i, out in zip(
-            idx, _simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache), strict=True
-        ):
-            outputs[i] = out
+    for group in groups.values():
+        # stacks of at most _STACK episodes: the working set stays cache-sized, which is
+        # several times faster than one huge stack
+        for c in range(0, len(group), _STACK):
+            idx = group[c : c + _STACK]
+            items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
+            outs = _simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache)
+            for i, out in zip(idx, outs, strict=True):
+                outputs[i] = out
     results = []
     for (y, xf), (_, _, _, _, (phi, om, level)) in zip(outputs, prepared, strict=True):
         results.append(SimulationResult(y, phi, om, xf, level))
