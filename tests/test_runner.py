@@ -502,3 +502,29 @@ def test_episode_cache_round_trip(tmp_path):
         np.testing.assert_array_equal(rec.y, direct.y)
         np.testing.assert_array_equal(rec.truth.fault_active, direct.truth.fault_active)
         assert rec.truth.fault_type == direct.truth.fault_type
+
+
+def test_parse_detector_list():
+    from rotorfdi_bench.runner import parse_detector_list
+
+    d = {"suite": {"name": "x", "version": "1", "n_test_episodes": 2,
+                   "detectors": ["uio", "signal"]},
+         "seeds": {"test_start": 10, "calibration": 0}, "scenario": {},
+         "detectors": {"uio": {"window_s": 0.02}}}
+    suite = Suite.from_dict(d)
+    specs = parse_detector_list("uio, mmp,uio", ["pkg.mod:Det", "mmp"], suite)
+    assert [s.name for s in specs] == ["uio", "mmp", "pkg.mod:Det"]
+    assert specs[0].params == {"window_s": 0.02} and specs[1].params == {}
+    assert [s.name for s in parse_detector_list(None, (), suite)] == ["uio", "signal"]
+    with pytest.raises(ValueError, match="at least one"):
+        parse_detector_list(" , ", (), suite)
+
+
+def test_cli_run_with_unknown_detector_reports_failure(tmp_path):
+    suite_file = _real_suite(tmp_path, 2)
+    r = _cli("run", "--suite", str(suite_file), "--detectors", "no-such-detector",
+             "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress")
+    assert r.returncode == 1
+    assert "unknown detector 'no-such-detector'" in r.stderr
+    board = pd.read_csv(tmp_path / "o" / "leaderboard.csv")
+    assert board.loc[0, "n_episodes"] == 0 and board.loc[0, "n_errors"] == 2
