@@ -1,0 +1,263 @@
+"""Detector contract: scikit-learn style, streaming == batch, registry, evaluation, env policy."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.detectors import (
+    BUILTIN_DETECTORS,
+    ResidualEvaluator,
+    calibrate_threshold,
+    get_detector,
+)
+from rotorfdi_bench.detectors import base as base_module
+from rotorfdi_bench.detectors.policy import DetectorPolicy
+from rotorfdi_bench.scenarios import get_scenario, make_episode
+
+NAMES = sorted(BUILTIN_DETECTORS)
+FAST = {"uio": {}, "observer": {}, "signal": {"n_reference_speeds": 8},
+        "oracle": {"speed_step_rad_s": 4.0, "gain_grid_points": 4}, "mmp": {}}
+
+
+@pytest.fixture(scope="module")
+def kit():
+    return DesignKit("quick")
+
+
+@pytest.fixture(scope="module")
+def fitted(kit, request):
+    cache = request.config.cache.mkdir("rotorfdi_mmp_designs") if request.config.cache else None
+    out = {}
+    for name in NAMES:
+        params = dict(FAST[name], n_calibration=3)
+        if name == "mmp":
+            params["cache_dir"] = str(cache)
+        out[name] = get_detector(name, **params).fit(kit)
+    return out
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    sc = get_scenario("quick")
+    faulty = make_episode(sc, 11, {"fault_type": "disc_unbalance", "onset_s": 0.2})
+    healthy = make_episode(sc, 12, {"fault_type": "none"})
+    return faulty, healthy
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_init_stores_parameters_only(name):
+    det = get_detector(name, **FAST[name])
+    assert not [a for a in vars(det) if a.endswith("_")]
+    params = det.get_params()
+    assert params == {k: getattr(det, k) for k in params}
+    for k, v in FAST[name].items():
+        assert params[k] == v
+    clone = type(det)(**params)
+    assert clone.get_params() == params
+    det.set_params(window_s=0.02)
+    assert det.window_s == 0.02
+    with pytest.raises(ValueError, match="unknown parameter"):
+        det.set_params(no_such_thing=1)
+    with pytest.raises(RuntimeError, match="not fitted"):
+        det.reset()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_score_equals_streaming(name, fitted, episodes):
+    det = fitted[name]
+    faulty = episodes[0].without_truth()
+    res = det.score(faulty)
+    assert res.scores.shape == res.alarms.shape == (faulty.n_samples,)
+    assert res.residuals.shape[0] == faulty.n_samples
+    rng = np.random.default_rng(0)
+    cuts = np.sort(rng.choice(np.arange(1, faulty.n_samples), size=25, replace=False))
+    bounds = [0, *cuts.tolist(), faulty.n_samples]
+    det.reset()
+    scores, alarms = [], []
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        s, al, _ = det.update_block(faulty.frame(a, b))
+        scores.append(s)
+        alarms.append(al)
+    np.testing.assert_array_equal(np.concatenate(scores), res.scores)
+    np.testing.assert_array_equal(np.concatenate(alarms), res.alarms)
+    # update(): (largest score, any alarm) per frame
+    det.reset()
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        s, al = det.update(faulty.frame(a, b))
+        assert s == res.scores[a:b].max()
+        assert al == bool(res.alarms[a:b].any())
+    if res.alarms.any():
+        assert res.first_alarm_s == np.flatnonzero(res.alarms)[0] / faulty.sample_rate_hz
+    else:
+        assert np.isnan(res.first_alarm_s)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_threshold_comes_from_calibration_episodes_only(name, fitted, kit):
+    det = fitted[name]
+    info = det.design_info_
+    episodes = kit.calibration_episodes(3, seed=0)
+    warm = int(round(det.warmup_s * kit.sample_rate_hz))
+    maxima = [det.score(ep).scores[warm:].max() for ep in episodes]
+    np.testing.assert_allclose(maxima, info["calibration_episode_max_scores"], rtol=1e-12)
+    thr, _ = calibrate_threshold(maxima, det.target_false_alarm)
+    assert det.threshold_ == pytest.approx(thr, rel=1e-12)
+    for ep in episodes:  # the calibration episodes themselves never alarm
+        assert not det.score(ep).alarms.any()
+
+
+def test_fit_is_deterministic(kit, fitted):
+    a = fitted["uio"]
+    b = get_detector("uio", n_calibration=3).fit(kit)
+    np.testing.assert_array_equal(a.E_, b.E_)
+    assert a.threshold_ == b.threshold_
+
+
+@pytest.mark.parametrize("name,min_ratio", [("uio", 1.1), ("observer", 1.1), ("oracle", 5.0)])
+def test_fault_raises_the_residual(name, min_ratio, fitted):
+    """Same seed (speed, noise, rig variation) with and without the disc fault: the residual
+    RMS after the onset grows; the oracle (exact gyroscopics + modelled forcing) by far."""
+    sc = get_scenario("quick")
+    faulty = make_episode(sc, 11, {"fault_type": "disc_unbalance", "onset_s": 0.2})
+    healthy = make_episode(sc, 11, {"fault_type": "none"})
+    det = fitted[name]
+    rf = det.score(faulty.without_truth()).residuals[3000:]
+    rh = det.score(healthy.without_truth()).residuals[3000:]
+    ratio = np.sqrt(np.mean(rf**2) / np.mean(rh**2))
+    assert ratio > min_ratio
+
+
+def test_sample_rate_mismatch_is_rejected(fitted, episodes):
+    import dataclasses
+
+    rec = dataclasses.replace(episodes[1].without_truth(), sample_rate_hz=5000.0)
+    with pytest.raises(ValueError, match="sample_rate_hz"):
+        fitted["observer"].score(rec)
+
+
+def test_get_detector_resolution(monkeypatch):
+    det = get_detector("rotorfdi_bench.detectors.baselines:ObserverDetector", force_noise=2.0)
+    assert type(det).__name__ == "ObserverDetector" and det.force_noise == 2.0
+    with pytest.raises(ValueError, match="unknown detector"):
+        get_detector("no-such-detector")
+    with pytest.raises(ValueError, match="cannot import"):
+        get_detector("no_such_module_xyz:Thing")
+    with pytest.raises(ValueError, match="bad parameters"):
+        get_detector("uio", no_such_param=1)
+
+    class FakeEntryPoint:
+        name = "plugin"
+
+        @staticmethod
+        def load():
+            from rotorfdi_bench.detectors.baselines import SignalDetector
+
+            return SignalDetector
+
+    monkeypatch.setattr(base_module, "_entry_points", lambda: {"plugin": FakeEntryPoint()})
+    assert type(get_detector("plugin")).__name__ == "SignalDetector"
+    assert "plugin" in base_module.available_detectors()
+
+
+def test_entry_point_group_is_queried(monkeypatch):
+    import importlib.metadata as md
+
+    seen = {}
+
+    def fake_entry_points(group=None):
+        seen["group"] = group
+        return []
+
+    monkeypatch.setattr(md, "entry_points", fake_entry_points)
+    assert base_module._entry_points() == {}
+    assert seen["group"] == "rotorfdi_bench.detectors"
+
+
+# ---- evaluation -------------------------------------------------------------------------
+def test_windowed_rms_against_direct_computation():
+    ev = ResidualEvaluator(window_s=0.01, warmup_s=0.0)
+    rng = np.random.default_rng(1)
+    calib = [rng.standard_normal((500, 3)) * [1.0, 2.0, 3.0] for _ in range(4)]
+    ev.fit(calib, 1000.0)
+    np.testing.assert_allclose(ev.scale_, np.sqrt(np.mean(np.vstack(calib) ** 2, 0)))
+    r = rng.standard_normal((300, 3))
+    ev.reset()
+    s, _ = ev.process(r)
+    q = np.mean((r / ev.scale_) ** 2, axis=1)
+    direct = np.array([np.sqrt(np.sum(q[max(0, k - 9):k + 1]) / 10) for k in range(300)])
+    np.testing.assert_allclose(s, direct, rtol=1e-12)
+
+
+def test_cusum_against_naive_recursion():
+    ev = ResidualEvaluator(window_s=0.005, warmup_s=0.0, method="cusum", cusum_drift=0.2)
+    rng = np.random.default_rng(2)
+    ev.fit([rng.standard_normal((400, 2)) for _ in range(3)], 1000.0)
+    r = rng.standard_normal((200, 2)) * np.linspace(1, 3, 200)[:, None]
+    rms_ev = ResidualEvaluator(window_s=0.005, warmup_s=0.0)
+    rms_ev.scale_, rms_ev.threshold_ = ev.scale_, np.inf
+    rms_ev._setup(1000.0)
+    rms_ev.reset()
+    rms, _ = rms_ev.process(r)
+    g, ref = 0.0, []
+    for x in rms:
+        g = max(0.0, g + x - 1.2)
+        ref.append(g)
+    ev.reset()
+    s, _ = ev.process(r)
+    np.testing.assert_allclose(s, ref, rtol=1e-12, atol=1e-15)
+
+
+def test_warmup_suppresses_alarms():
+    ev = ResidualEvaluator(window_s=0.001, warmup_s=0.1)
+    ev.fit([np.ones((200, 1)) * 1e-3] * 2, 1000.0)
+    ev.threshold_ = 0.5
+    ev.reset()
+    _, a = ev.process(np.ones((300, 1)))
+    assert not a[:100].any() and a[100:].all()
+
+
+def test_calibrate_threshold_methods():
+    rng = np.random.default_rng(3)
+    m = rng.gumbel(5.0, 0.5, size=20)
+    thr, method = calibrate_threshold(m, 0.01)
+    beta = np.std(m, ddof=1) * np.sqrt(6) / np.pi
+    mu = np.mean(m) - np.euler_gamma * beta
+    assert method == "gumbel"
+    assert thr == pytest.approx(max(stats.gumbel_r.ppf(0.99, loc=mu, scale=beta), m.max()))
+    big = rng.gumbel(5.0, 0.5, size=400)
+    thr2, method2 = calibrate_threshold(big, 0.01)
+    assert method2 == "empirical" and np.mean(big > thr2) <= 0.01
+    with pytest.raises(ValueError, match="target_false_alarm"):
+        calibrate_threshold(m, 1.5)
+    with pytest.raises(ValueError, match="window_s"):
+        ResidualEvaluator(window_s=0)
+
+
+# ---- Gymnasium adapter ----------------------------------------------------------------
+def test_policy_in_env_gives_the_same_alarm(fitted, episodes):
+    gymnasium = pytest.importorskip("gymnasium")
+    import rotorfdi_bench  # noqa: F401  (registers the env)
+
+    det = fitted["uio"]
+    env = gymnasium.make("rotorfdi_bench:RotorFDI-v0", scenario="quick", include_angle=True,
+                         terminate_on_alarm=False, frame_s=0.01)
+    seed = 11
+    rec = make_episode("quick", seed)
+    res = det.score(rec.without_truth())
+    policy = DetectorPolicy(det, include_angle=True)
+    obs, info = env.reset(seed=seed)
+    policy.reset()
+    frame = env.unwrapped._cfg.frame_samples if hasattr(env.unwrapped, "_cfg") else obs.shape[0]
+    actions = []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        a = policy(obs)
+        actions.append(a)
+        obs, _, terminated, truncated, info = env.step(a)
+    n_frames = len(actions)
+    expected = [bool(res.alarms[i * frame:(i + 1) * frame].any()) for i in range(n_frames)]
+    assert [bool(a) for a in actions] == expected
+    env.close()
