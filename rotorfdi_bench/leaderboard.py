@@ -5,7 +5,7 @@ Files written by :func:`write_outputs` (all atomically):
 ``episodes.csv``
     One row per (detector, test episode): :data:`EPISODE_COLUMNS` (definitions in
     :mod:`rotorfdi_bench.scoring`; ``status`` is ``ok`` or ``error`` with the message
-    in ``error``).
+    in ``error``; ``fault_params`` the ground truth's parameters as JSON).
 ``leaderboard.csv``
     One row per detector: :data:`LEADERBOARD_COLUMNS`. ``n_episodes`` counts the
     episodes scored without error (``n_errors`` the others); rates and delays are
@@ -69,7 +69,7 @@ EPISODE_COLUMNS = (
     "speed_min_hz", "speed_max_hz", "n_samples", "sample_rate_hz", "duration_s", "horizon_s",
     "first_alarm_s", "detection_time_s", "detection_delay_s", "detected", "missed",
     "false_alarm", "n_false_alarms", "healthy_duration_s", "max_score_healthy",
-    "max_score_fault", "score_time_s",
+    "max_score_fault", "score_time_s", "fault_params",
 )
 
 #: Columns that are wall-clock measurements (differ between otherwise identical runs).
@@ -127,6 +127,8 @@ def episodes_table(rows: Sequence[dict], manifest: dict, suite: Suite) -> pd.Dat
         rec.update(suite=suite.name, suite_version=suite.version, detector=d["label"],
                    params_hash=d["params_hash"], detector_key=r["detector_key"])
         rec["error"] = r.get("error", "") or ""
+        fp = r.get("fault_params")
+        rec["fault_params"] = json.dumps(fp, sort_keys=True) if fp else ""
         sp = r.get("speed_hz")
         rec["speed_band"] = (speed_band_label(float(sp), suite.speed_bands_hz)
                              if sp is not None and not _isnan(sp) else "unknown")
