@@ -87,7 +87,10 @@ def _run_design(args) -> int:
 def _run_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    summary = reproduce(args.out, verbose=not args.quiet)
+    if args.n_speeds < 2:
+        raise ValueError(f"--n-speeds must be an integer >= 2, got {args.n_speeds}")
+    summary = reproduce(args.out, freqs_hz=np.linspace(1.0, 150.0, args.n_speeds),
+                        verbose=not args.quiet)
     if not args.quiet:
         print(json.dumps(summary["ratios"], indent=2))
         print(f"written to {args.out}")
@@ -111,4 +114,6 @@ def register(subparsers) -> None:
                               description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.")
     r.add_argument("--out", required=True, metavar="DIR", help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--n-speeds", type=int, default=150,
+                   help="speeds of the steady-state curves over 1..150 Hz (default 150)")
     r.set_defaults(func=_run_reproduce)

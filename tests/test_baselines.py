@@ -1,0 +1,108 @@
+"""Baselines: Kalman observer, synchronous 1x signal analysis, speed-scheduled oracle."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.detectors.baselines import (
+    ObserverDetector,
+    OracleDetector,
+    SignalDetector,
+    kalman_gain,
+    synchronous_phasor,
+)
+from rotorfdi_bench.detectors.estimation import input_basis
+from rotorfdi_bench.recording import Recording
+from rotorfdi_bench.scenarios import get_scenario, make_episode
+
+
+@pytest.fixture(scope="module")
+def kit():
+    return DesignKit("quick")
+
+
+def test_kalman_gain_matches_direct_riccati(kit):
+    A, B, C = kit.zero_speed_model()
+    L = kalman_gain(A, C, 1.0, 1e-7)
+    S = input_basis(16, "force")
+    Y = sla.solve_continuous_are(A.T, C.T, S @ S.T, 1e-14 * np.eye(C.shape[0]))
+    L_ref = Y @ C.T / 1e-14
+    np.testing.assert_allclose(L, L_ref, rtol=1e-4, atol=1e-6 * np.abs(L_ref).max())
+    assert np.max(np.linalg.eigvals(A - L @ C).real) < 0
+
+
+def test_synchronous_phasor_recovers_amplitude_and_phase():
+    t = np.arange(3000) / 10000.0
+    phi = 250.0 * t + 0.3
+    Y = np.array([2e-5 * np.exp(0.7j), 5e-6 * np.exp(-2.0j)])
+    y = (Y[None, :] * np.exp(1j * phi)[:, None]).real
+    # 3000 samples = 11.9 revolutions: mean-based demodulation has a small leakage
+    np.testing.assert_allclose(synchronous_phasor(y, phi), Y, rtol=2e-2)
+    n_rev = int(phi[-1] // (2 * np.pi) - phi[0] // (2 * np.pi)) - 1
+    k = int(np.searchsorted(phi, phi[0] + 2 * np.pi * n_rev))
+    np.testing.assert_allclose(synchronous_phasor(y[:k], phi[:k]), Y, rtol=2e-3)
+
+
+def test_observer_residual_is_small_for_exact_model_data(kit):
+    """Noise-free data of the zero-speed model itself (free response): the Kalman residual
+    decays, since the model is exact."""
+    det = ObserverDetector(n_calibration=2).fit(kit)
+    A, B, C = kit.zero_speed_model()
+    fs = kit.sample_rate_hz
+    n = 6000
+    rng = np.random.default_rng(0)
+    x0 = np.concatenate([rng.standard_normal(8) * 1e-5, np.zeros(8)])
+    Phi = sla.expm(A / fs)
+    xs = [x0]
+    for _ in range(n - 1):
+        xs.append(Phi @ xs[-1])
+    y = np.array(xs) @ C.T
+    rec = Recording(fs, y, np.zeros(n), np.zeros(n), np.zeros((n, 2)), kit.sensor_names)
+    r = det.score(rec).residuals
+    assert np.abs(r[-1000:]).max() < 1e-3 * np.abs(y).max()
+    assert np.abs(r[:50]).max() > 10 * np.abs(r[-1000:]).max()
+
+
+def test_signal_detector_reference_and_fault(kit):
+    det = SignalDetector(n_reference_speeds=12, n_calibration=3).fit(kit)
+    assert det.reference_phasors_.shape == (12, kit.n_sensors)
+    sc = get_scenario("quick")
+    # replaying the reference recording itself: the demodulated phasor stays on the table
+    # (2x ripple through the 5 Hz low-pass only); rig variation between recordings is a
+    # genuine limitation of this baseline and is not tested here
+    om = float(det.reference_speeds_rad_s_[5])
+    rec = kit.fault_free_recording(om, duration_s=det.reference_duration_s, seed=5)
+    r = det.score(rec).residuals
+    ref = np.abs(det.reference_phasors_[5]).max()
+    assert np.abs(r[500:]).max() < 0.05 * ref
+    # the disc fault changes the 1x phasor (amplitude and phase)
+    healthy = make_episode(sc, 11, {"fault_type": "none"})
+    faulty = make_episode(sc, 11, {"fault_type": "disc_unbalance", "onset_s": 0.2})
+    rh = det.score(healthy.without_truth()).residuals[3500:]
+    rf = det.score(faulty.without_truth()).residuals[3500:]
+    assert np.sqrt(np.mean(rf**2)) > 3 * np.sqrt(np.mean(rh**2))
+
+
+def test_oracle_identifies_the_unbalance_forcing(kit):
+    """E_u from fault-free phasors reproduces the healthy steady-state outputs."""
+    det = OracleDetector(speed_step_rad_s=4.0, gain_grid_points=4, n_calibration=2).fit(kit)
+    nom = kit.nominal_model()
+    for om in (220.0, 330.0):
+        rec = kit.fault_free_recording(om, duration_s=0.3, seed=3)
+        Y = synchronous_phasor(rec.y, rec.angle_rad)
+        X = np.linalg.solve(1j * om * np.eye(16) - nom.A(om), det.E_u_ @ np.array([1, -1j])) * om**2
+        # model mismatch (nominal 8 modes vs perturbed 16-mode truth) limits the match
+        assert np.linalg.norm(nom.C @ X - Y) < 0.2 * np.linalg.norm(Y)
+    assert det.design_info_["max_pole_real"] < 0
+
+
+def test_baseline_parameter_validation(kit):
+    with pytest.raises(ValueError, match="force_noise"):
+        ObserverDetector(force_noise=0.0).fit(kit)
+    with pytest.raises(ValueError, match="demod_cutoff_hz"):
+        SignalDetector(demod_cutoff_hz=-1.0).fit(kit)
+    with pytest.raises(ValueError, match="speed_step_rad_s"):
+        OracleDetector(speed_step_rad_s=0.0).fit(kit)
