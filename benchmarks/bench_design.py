@@ -94,9 +94,14 @@ def main(argv=None) -> int:
         except Exception as exc:  # the unscaled problem may fail outright: that is the point
             ref_status, ref_gamma = f"failed: {exc.__class__.__name__}", None
         t_ref = time.perf_counter() - t0
-        result.update({"unscaled_time_s": t_ref, "unscaled_status": ref_status,
-                       "unscaled_gamma": ref_gamma,
-                       "speedup_vs_unscaled": t_ref / min(times)})
+        result.update(
+            {
+                "unscaled_time_s": t_ref,
+                "unscaled_status": ref_status,
+                "unscaled_gamma": ref_gamma,
+                "speedup_vs_unscaled": t_ref / min(times),
+            }
+        )
     if args.json:
         print(json.dumps(result, indent=2))
     else:

@@ -39,8 +39,13 @@ def _parse_value(text: str):
         return text
 
 
-def design_info(name: str, n_sensors: int = 8, scenario: str | None = None,
-                params: dict | None = None, use_cache: bool = True) -> dict:
+def design_info(
+    name: str,
+    n_sensors: int = 8,
+    scenario: str | None = None,
+    params: dict | None = None,
+    use_cache: bool = True,
+) -> dict:
     """Fit detector ``name`` on the scenario's design kit; return its design info."""
     from .designkit import DesignKit
     from .detectors import get_detector
@@ -49,8 +54,9 @@ def design_info(name: str, n_sensors: int = 8, scenario: str | None = None,
         raise ValueError(f"--sensors must be one of {sorted(DEFAULT_SCENARIOS)}, got {n_sensors!r}")
     kit = DesignKit(scenario or DEFAULT_SCENARIOS[n_sensors])
     if kit.n_sensors != n_sensors:
-        raise ValueError(f"scenario {kit.scenario.name!r} has {kit.n_sensors} sensors, "
-                         f"not --sensors {n_sensors}")
+        raise ValueError(
+            f"scenario {kit.scenario.name!r} has {kit.n_sensors} sensors, not --sensors {n_sensors}"
+        )
     params = dict(params or {})
     det = get_detector(name, **params)
     if not use_cache and "cache" in det.get_params():
@@ -76,8 +82,17 @@ def _run_design(args) -> int:
     if args.json:
         print(json.dumps(info, indent=2, default=_json_default))
     else:
-        keys = ("detector", "scenario", "n_sensors", "design_time_s", "gamma", "solver_status",
-                "verified", "n_directions", "threshold")
+        keys = (
+            "detector",
+            "scenario",
+            "n_sensors",
+            "design_time_s",
+            "gamma",
+            "solver_status",
+            "verified",
+            "n_directions",
+            "threshold",
+        )
         for k in keys:
             if k in info:
                 print(f"{k:>14}: {info[k]}")
@@ -89,8 +104,9 @@ def _run_reproduce(args) -> int:
 
     if args.n_speeds < 2:
         raise ValueError(f"--n-speeds must be an integer >= 2, got {args.n_speeds}")
-    summary = reproduce(args.out, freqs_hz=np.linspace(1.0, 150.0, args.n_speeds),
-                        verbose=not args.quiet)
+    summary = reproduce(
+        args.out, freqs_hz=np.linspace(1.0, 150.0, args.n_speeds), verbose=not args.quiet
+    )
     if not args.quiet:
         print(json.dumps(summary["ratios"], indent=2))
         print(f"written to {args.out}")
@@ -98,22 +114,41 @@ def _run_reproduce(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("design", help="design (fit) a detector and print its design info",
-                              description="Fit a detector on a scenario's design kit.")
-    p.add_argument("detector", help="uio, mmp, observer, signal, oracle, an entry point or module:Class")
-    p.add_argument("--sensors", type=int, choices=(4, 8), default=8, help="sensor layout (default 8)")
-    p.add_argument("--scenario", default=None,
-                   help="scenario name (default paper-8sensor / testrig-4sensor)")
-    p.add_argument("--param", action="append", metavar="KEY=VALUE",
-                   help="detector parameter (value parsed as JSON when possible); repeatable")
+    p = subparsers.add_parser(
+        "design",
+        help="design (fit) a detector and print its design info",
+        description="Fit a detector on a scenario's design kit.",
+    )
+    p.add_argument(
+        "detector", help="uio, mmp, observer, signal, oracle, an entry point or module:Class"
+    )
+    p.add_argument(
+        "--sensors", type=int, choices=(4, 8), default=8, help="sensor layout (default 8)"
+    )
+    p.add_argument(
+        "--scenario", default=None, help="scenario name (default paper-8sensor / testrig-4sensor)"
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="detector parameter (value parsed as JSON when possible); repeatable",
+    )
     p.add_argument("--no-cache", action="store_true", help="do not use the MMP design cache")
     p.add_argument("--json", action="store_true", help="print the design info as one JSON object")
     p.set_defaults(func=_run_design)
 
-    r = subparsers.add_parser("reproduce", help="reproduce the paper's figures 6-11",
-                              description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.")
+    r = subparsers.add_parser(
+        "reproduce",
+        help="reproduce the paper's figures 6-11",
+        description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.",
+    )
     r.add_argument("--out", required=True, metavar="DIR", help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.add_argument("--n-speeds", type=int, default=150,
-                   help="speeds of the steady-state curves over 1..150 Hz (default 150)")
+    r.add_argument(
+        "--n-speeds",
+        type=int,
+        default=150,
+        help="speeds of the steady-state curves over 1..150 Hz (default 150)",
+    )
     r.set_defaults(func=_run_reproduce)

@@ -59,7 +59,9 @@ def steady_state_outputs(model, unbalances, omegas_rad_s) -> np.ndarray:
 
 
 def _residual_amplitudes(gen, Y, omegas_rad_s) -> np.ndarray:
-    return np.array([np.abs(gen.gain_from_y(om) @ y) for om, y in zip(omegas_rad_s, Y, strict=True)])
+    return np.array(
+        [np.abs(gen.gain_from_y(om) @ y) for om, y in zip(omegas_rad_s, Y, strict=True)]
+    )
 
 
 def _csv_bytes(header: list[str], rows) -> bytes:
@@ -133,8 +135,11 @@ def _freq_csv(freqs, amp0, amp1, channels, name):
 
 def _time_csv(t, r0, r1, name):
     k = r0.shape[1]
-    header = ["t_s"] + [f"{name}{j + 1}_fault_free" for j in range(k)] + \
-        [f"{name}{j + 1}_faulty" for j in range(k)]
+    header = (
+        ["t_s"]
+        + [f"{name}{j + 1}_fault_free" for j in range(k)]
+        + [f"{name}{j + 1}_faulty" for j in range(k)]
+    )
     rows = [[t[i], *r0[i], *r1[i]] for i in range(len(t))]
     return _csv_bytes(header, rows)
 
@@ -142,14 +147,19 @@ def _time_csv(t, r0, r1, name):
 def ratio_summary(rows) -> dict:
     """Median / min / max ratio and share above 2 per (detector, n_sensors)."""
     out: dict = {}
-    for det, ns, f, ch, ratio in rows:
+    for det, ns, _f, _ch, ratio in rows:
         out.setdefault(f"{det}/{ns}", []).append(ratio)
     summary = {}
     for key, vals in out.items():
         v = np.asarray(vals)
-        summary[key] = {"n": int(v.size), "median": float(np.median(v)), "min": float(v.min()),
-                        "max": float(v.max()), "share_above_2": float(np.mean(v > 2.0)),
-                        "share_above_1": float(np.mean(v > 1.0))}
+        summary[key] = {
+            "n": int(v.size),
+            "median": float(np.median(v)),
+            "min": float(v.min()),
+            "max": float(v.max()),
+            "share_above_2": float(np.mean(v > 2.0)),
+            "share_above_1": float(np.mean(v > 1.0)),
+        }
     return summary
 
 
@@ -189,8 +199,12 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     A0, A1 = np.abs(Y0), np.abs(Y1)
     channels = [0, 6]
     atomic_write_bytes(out / "fig6_outputs.csv", _freq_csv(freqs, A0, A1, channels, "sensor"))
-    atomic_write_bytes(out / "fig6_outputs.png", _png_bytes(
-        _freq_figure(freqs, A0, A1, channels, "Amplitude (m), sensor", "Fig. 6 outputs")))
+    atomic_write_bytes(
+        out / "fig6_outputs.png",
+        _png_bytes(
+            _freq_figure(freqs, A0, A1, channels, "Amplitude (m), sensor", "Fig. 6 outputs")
+        ),
+    )
     summary["fig6_output_ratio_sensor1_median"] = float(np.median(A1[:, 0] / A0[:, 0]))
     summary["fig6_output_ratio_sensor7_median"] = float(np.median(A1[:, 6] / A0[:, 6]))
     log("figure 6 done")
@@ -199,13 +213,16 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     log("UIO 8 sensors designed")
     mmp8 = MMPDetector(n_calibration=2).fit(kit8)
     log("MMP 8 sensors designed")
-    for det, fig, title in ((uio8, "fig7_uio_residuals", "Fig. 7 UIO"),
-                            (mmp8, "fig8_mmp_residuals", "Fig. 8 MMP")):
+    for det, fig, title in (
+        (uio8, "fig7_uio_residuals", "Fig. 7 UIO"),
+        (mmp8, "fig8_mmp_residuals", "Fig. 8 MMP"),
+    ):
         R0 = _residual_amplitudes(det.generator_, Y0, omegas)
         R1 = _residual_amplitudes(det.generator_, Y1, omegas)
         atomic_write_bytes(out / f"{fig}.csv", _freq_csv(freqs, R0, R1, channels, "residual"))
-        atomic_write_bytes(out / f"{fig}.png", _png_bytes(
-            _freq_figure(freqs, R0, R1, channels, "Residual", title)))
+        atomic_write_bytes(
+            out / f"{fig}.png", _png_bytes(_freq_figure(freqs, R0, R1, channels, "Residual", title))
+        )
         ratio = R1 / np.maximum(R0, np.finfo(float).tiny)
         for i, f in enumerate(freqs):
             for ch in range(ratio.shape[1]):
@@ -216,36 +233,58 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     # ---------------- 4 sensors at 47 Hz (Figures 9-11) --------------------------------
     sc4 = get_scenario("testrig-4sensor")
     om47 = 2 * np.pi * 47.0
-    const = {"speed_profile": "constant", "speed_min_rad_s": om47, "speed_max_rad_s": om47,
-             "duration_s": 0.5, "onset_min_s": 0.0, "onset_max_s": 0.0}
+    const = {
+        "speed_profile": "constant",
+        "speed_min_rad_s": om47,
+        "speed_max_rad_s": om47,
+        "duration_s": 0.5,
+        "onset_min_s": 0.0,
+        "onset_max_s": 0.0,
+    }
     sc4c = sc4.replace(**const)
     ep0 = make_episode(sc4c, 7, {"fault_type": "none"})
     ep1 = make_episode(sc4c, 7, {"fault_type": sc4.fault_types[0], "onset_s": 0.0})
     kit4 = DesignKit(sc4)
     # paper Sec. 5: 2-column E from 47 Hz data, first 4 modes, all poles 10x further left
-    uio4 = UIODetector(n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9,
-                       n_calibration=2).fit(kit4)
+    uio4 = UIODetector(
+        n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9, n_calibration=2
+    ).fit(kit4)
     log("UIO 4 sensors designed")
     mmp4 = MMPDetector(n_directions=2, speeds_hz=[47.0], n_calibration=2).fit(kit4)
     log("MMP 4 sensors designed")
     t = ep0.t_s
     sel = (t >= 0.2) & (t <= 0.4)
-    atomic_write_bytes(out / "fig9_outputs_47hz.csv", _time_csv(t[sel], ep0.y[sel], ep1.y[sel], "sensor"))
-    atomic_write_bytes(out / "fig9_outputs_47hz.png", _png_bytes(
-        _time_figure(t[sel], ep0.y[sel], ep1.y[sel], "Fig. 9 measurements at 47 Hz", "Sensor signal (m)")))
-    for det, fig, title in ((uio4, "fig10_uio_47hz", "Fig. 10 residual generated by UIO"),
-                            (mmp4, "fig11_mmp_47hz", "Fig. 11 residual by model matching")):
+    atomic_write_bytes(
+        out / "fig9_outputs_47hz.csv", _time_csv(t[sel], ep0.y[sel], ep1.y[sel], "sensor")
+    )
+    atomic_write_bytes(
+        out / "fig9_outputs_47hz.png",
+        _png_bytes(
+            _time_figure(
+                t[sel], ep0.y[sel], ep1.y[sel], "Fig. 9 measurements at 47 Hz", "Sensor signal (m)"
+            )
+        ),
+    )
+    for det, fig, title in (
+        (uio4, "fig10_uio_47hz", "Fig. 10 residual generated by UIO"),
+        (mmp4, "fig11_mmp_47hz", "Fig. 11 residual by model matching"),
+    ):
         r0 = det.score(ep0.without_truth()).residuals
         r1 = det.score(ep1.without_truth()).residuals
         atomic_write_bytes(out / f"{fig}.csv", _time_csv(t[sel], r0[sel], r1[sel], "residual"))
-        atomic_write_bytes(out / f"{fig}.png", _png_bytes(
-            _time_figure(t[sel], r0[sel], r1[sel], title, "Residual")))
+        atomic_write_bytes(
+            out / f"{fig}.png",
+            _png_bytes(_time_figure(t[sel], r0[sel], r1[sel], title, "Residual")),
+        )
     # noise-free steady-state ratios at 47 Hz on the nominal truth with the rig's layout
     truth4 = truth_state_space(sc4.nominal_config(), sc4.truth_model)
     layout4 = rig_unbalances(sc4)
     fp = ep1.truth.params
-    added = Unbalance(float(fp.get("position_m", left)), float(ep1.truth.magnitude) * 1e-6,
-                      float(fp.get("angle_rad", 0.0)))
+    added = Unbalance(
+        float(fp.get("position_m", left)),
+        float(ep1.truth.magnitude) * 1e-6,
+        float(fp.get("angle_rad", 0.0)),
+    )
     Y40 = steady_state_outputs(truth4, layout4, [om47])
     Y41 = steady_state_outputs(truth4, [*layout4, added], [om47])
     ts_ratio = {}
@@ -263,9 +302,13 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     summary["ratio_47hz_time_series_rms"] = ts_ratio
     summary["output_ratio_47hz_4sensor"] = [float(v) for v in np.abs(Y41[0]) / np.abs(Y40[0])]
 
-    atomic_write_bytes(out / "residual_ratios.csv",
-                       _csv_bytes(["detector", "n_sensors", "omega_hz", "channel", "ratio"],
-                                  [(d, str(n), f, str(c), r) for d, n, f, c, r in ratio_rows]))
+    atomic_write_bytes(
+        out / "residual_ratios.csv",
+        _csv_bytes(
+            ["detector", "n_sensors", "omega_hz", "channel", "ratio"],
+            [(d, str(n), f, str(c), r) for d, n, f, c, r in ratio_rows],
+        ),
+    )
     summary["ratios"] = ratio_summary(ratio_rows)
     summary["elapsed_s"] = time.perf_counter() - t_start
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
@@ -274,7 +317,20 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
 
 
 def _design_facts(det) -> dict:
-    keys = ("n_directions", "singular_values_rel", "gamma", "solver_status", "verified",
-            "design_time_s", "from_cache", "decoupling_error", "rank_E", "rank_CE",
-            "kept_poles_re_im", "hinf_max_over_grid", "pole_max_real", "pole_max_modulus")
+    keys = (
+        "n_directions",
+        "singular_values_rel",
+        "gamma",
+        "solver_status",
+        "verified",
+        "design_time_s",
+        "from_cache",
+        "decoupling_error",
+        "rank_E",
+        "rank_CE",
+        "kept_poles_re_im",
+        "hinf_max_over_grid",
+        "pole_max_real",
+        "pole_max_modulus",
+    )
     return {k: det.design_info_[k] for k in keys if k in det.design_info_}

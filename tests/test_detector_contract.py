@@ -18,8 +18,13 @@ from rotorfdi_bench.detectors.policy import DetectorPolicy
 from rotorfdi_bench.scenarios import get_scenario, make_episode
 
 NAMES = sorted(BUILTIN_DETECTORS)
-FAST = {"uio": {}, "observer": {}, "signal": {"n_reference_speeds": 8},
-        "oracle": {"speed_step_rad_s": 4.0, "gain_grid_points": 4}, "mmp": {}}
+FAST = {
+    "uio": {},
+    "observer": {},
+    "signal": {"n_reference_speeds": 8},
+    "oracle": {"speed_step_rad_s": 4.0, "gain_grid_points": 4},
+    "mmp": {},
+}
 
 
 @pytest.fixture(scope="module")
@@ -187,7 +192,7 @@ def test_windowed_rms_against_direct_computation():
     ev.reset()
     s, _ = ev.process(r)
     q = np.mean((r / ev.scale_) ** 2, axis=1)
-    direct = np.array([np.sqrt(np.sum(q[max(0, k - 9):k + 1]) / 10) for k in range(300)])
+    direct = np.array([np.sqrt(np.sum(q[max(0, k - 9) : k + 1]) / 10) for k in range(300)])
     np.testing.assert_allclose(s, direct, rtol=1e-12)
 
 
@@ -242,8 +247,13 @@ def test_policy_in_env_gives_the_same_alarm(fitted, episodes):
     import rotorfdi_bench  # noqa: F401  (registers the env)
 
     det = fitted["uio"]
-    env = gymnasium.make("rotorfdi_bench:RotorFDI-v0", scenario="quick", include_angle=True,
-                         terminate_on_alarm=False, frame_s=0.01)
+    env = gymnasium.make(
+        "rotorfdi_bench:RotorFDI-v0",
+        scenario="quick",
+        include_angle=True,
+        terminate_on_alarm=False,
+        frame_s=0.01,
+    )
     seed = 11
     rec = make_episode("quick", seed)
     res = det.score(rec.without_truth())
@@ -258,6 +268,6 @@ def test_policy_in_env_gives_the_same_alarm(fitted, episodes):
         actions.append(a)
         obs, _, terminated, truncated, info = env.step(a)
     n_frames = len(actions)
-    expected = [bool(res.alarms[i * frame:(i + 1) * frame].any()) for i in range(n_frames)]
+    expected = [bool(res.alarms[i * frame : (i + 1) * frame].any()) for i in range(n_frames)]
     assert [bool(a) for a in actions] == expected
     env.close()

@@ -56,8 +56,9 @@ def test_discrete_to_continuous_matches_scipy_zoh(nominal8):
     A, E = nominal8.A0, nominal8.disc_fault_input("left")
     dt = 1e-4
     _, Ed, *_ = cont2discrete((A, E, nominal8.C, np.zeros((8, 2))), dt, method="zoh")
-    np.testing.assert_allclose(discrete_to_continuous_input(A, Ed, dt), E, rtol=1e-7,
-                               atol=1e-9 * np.abs(E).max())
+    np.testing.assert_allclose(
+        discrete_to_continuous_input(A, Ed, dt), E, rtol=1e-7, atol=1e-9 * np.abs(E).max()
+    )
     Phi, Gamma = zoh_input_matrix(A, dt)
     np.testing.assert_allclose(Gamma @ E, Ed, rtol=1e-9, atol=1e-12 * np.abs(Ed).max())
 
@@ -94,8 +95,9 @@ def test_augmented_observer_recovers_sinusoidal_input(nominal8):
     two = rotating_average(d1[tail], om * t[tail])
     assert two.shape == (16, 2)
     # triangle-hold error of the observer is O((Omega T)^2 / 12) = 1.3e-4 here
-    np.testing.assert_allclose(np.sqrt(2) * (two[:, 0] + 1j * two[:, 1]), S @ W,
-                               atol=5e-4 * np.abs(W).max())
+    np.testing.assert_allclose(
+        np.sqrt(2) * (two[:, 0] + 1j * two[:, 1]), S @ W, atol=5e-4 * np.abs(W).max()
+    )
 
 
 def test_input_basis_validation():
@@ -127,7 +129,8 @@ def test_paper_finding_narrow_range_needs_two_directions(kit8):
     assert s[1] / s[2] > 10.0  # singular-value drop after the 2nd
     # and the 2 narrow-range directions lie (nearly) in the span of the whole-range 6
     whole = estimate_unknown_input_matrix(
-        kit8, np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5))
+        kit8, np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5)
+    )
     Q = np.linalg.qr(whole.E)[0]
     resid = est.E - Q @ (Q.T @ est.E)
     assert np.linalg.norm(resid) < 0.3 * np.linalg.norm(est.E)
@@ -135,8 +138,9 @@ def test_paper_finding_narrow_range_needs_two_directions(kit8):
 
 def test_deconvolution_on_kit_finds_six(kit8):
     speeds = np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5)
-    est = estimate_unknown_input_matrix(kit8, speeds, method="deconvolution", duration_s=0.6,
-                                        settle_s=0.3)
+    est = estimate_unknown_input_matrix(
+        kit8, speeds, method="deconvolution", duration_s=0.6, settle_s=0.3
+    )
     assert est.n_directions == 6
     assert est.E.shape == (16, 6)
 

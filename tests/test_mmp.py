@@ -32,8 +32,16 @@ def small():
     p = nom.C.shape[0]
     Dd = np.hstack([np.zeros((p, 2)), SIGMA * np.eye(p)])
     omegas = np.array([0.0, 1000.0])
-    prob = MMPProblem([nom.A(o) for o in omegas], nom.A(500.0), nom.B, nom.C, E,
-                      nom.disc_fault_input("left"), Dd, omegas)
+    prob = MMPProblem(
+        [nom.A(o) for o in omegas],
+        nom.A(500.0),
+        nom.B,
+        nom.C,
+        E,
+        nom.disc_fault_input("left"),
+        Dd,
+        omegas,
+    )
     return nom, prob
 
 
@@ -46,11 +54,11 @@ def test_reference_is_the_kalman_filter(small):
     nom, prob = small
     L, V, Y = reference_design(prob.A_nominal, prob.C, prob.E_ext, prob.Dd)
     # independent: with E Dd^T = 0, (31)-(32) is the Kalman filter with W = E E^T, R = s^2 I
-    Yk = sla.solve_continuous_are(prob.A_nominal.T, prob.C.T, prob.E @ prob.E.T,
-                                  SIGMA**2 * np.eye(4))
+    Yk = sla.solve_continuous_are(
+        prob.A_nominal.T, prob.C.T, prob.E @ prob.E.T, SIGMA**2 * np.eye(4)
+    )
     np.testing.assert_allclose(Y, Yk, rtol=1e-6, atol=1e-9 * np.abs(Yk).max())
-    np.testing.assert_allclose(L, Yk @ prob.C.T / SIGMA**2, rtol=1e-6,
-                               atol=1e-9 * np.abs(L).max())
+    np.testing.assert_allclose(L, Yk @ prob.C.T / SIGMA**2, rtol=1e-6, atol=1e-9 * np.abs(L).max())
     np.testing.assert_allclose(V, np.eye(4) / SIGMA, rtol=1e-12)
     assert np.max(np.linalg.eigvals(prob.A_nominal - L @ prob.C).real) < 0
 
@@ -59,17 +67,23 @@ def _interconnection_hinf(prob, design, omega, n_grid=3000):
     """||G_{r - r_ref, w}|| by a dense sweep of an independently built interconnection
     [x; x_hat; x_ref] (observer state instead of the error used by (35))."""
     n, p = prob.A_nominal.shape[0], prob.C.shape[0]
-    AG = prob.A_vertices[0] + omega / prob.omegas_rad_s[-1] * (prob.A_vertices[-1] - prob.A_vertices[0])
+    AG = prob.A_vertices[0] + omega / prob.omegas_rad_s[-1] * (
+        prob.A_vertices[-1] - prob.A_vertices[0]
+    )
     Lr, Vr = design.L_ref, design.V_ref
     L, V = design.L, design.V
     B, F, E, Dd, C, An = prob.B, prob.F, prob.E_ext, prob.Dd, prob.C, prob.A_nominal
     Z = np.zeros
-    A = np.block([[AG, Z((n, n)), Z((n, n))],
-                  [L @ C, An - L @ C, Z((n, n))],
-                  [Z((n, n)), Z((n, n)), An - Lr @ C]])
-    Bw = np.block([[B, F, E],
-                   [B, Z((n, F.shape[1])), L @ Dd],
-                   [Z((n, B.shape[1])), F, E - Lr @ Dd]])
+    A = np.block(
+        [
+            [AG, Z((n, n)), Z((n, n))],
+            [L @ C, An - L @ C, Z((n, n))],
+            [Z((n, n)), Z((n, n)), An - Lr @ C],
+        ]
+    )
+    Bw = np.block(
+        [[B, F, E], [B, Z((n, F.shape[1])), L @ Dd], [Z((n, B.shape[1])), F, E - Lr @ Dd]]
+    )
     Cw = np.hstack([V @ C, -V @ C, -Vr @ C])
     Dw = np.hstack([Z((p, B.shape[1] + F.shape[1])), V @ Dd - Vr @ Dd])
     w = np.concatenate([[0.0], np.geomspace(1e-1, 1e6, n_grid)])
@@ -101,19 +115,38 @@ def test_augmented_system_matches_interconnection(small, small_design):
     nom, prob = small
     d = small_design
     om = 700.0
-    A, B, C, D = augmented_system(nom.A(om), prob.A_nominal, prob.B, prob.C, prob.E_ext,
-                                  prob.F, prob.Dd, d.L, d.V, d.L_ref, d.V_ref)
+    A, B, C, D = augmented_system(
+        nom.A(om),
+        prob.A_nominal,
+        prob.B,
+        prob.C,
+        prob.E_ext,
+        prob.F,
+        prob.Dd,
+        d.L,
+        d.V,
+        d.L_ref,
+        d.V_ref,
+    )
     G1 = C @ np.linalg.solve(1j * 333.0 * np.eye(A.shape[0]) - A, B) + D
     g_aug = np.linalg.norm(G1, 2)
     n = 4
     AG = nom.A(om)
     Z = np.zeros
-    Ai = np.block([[AG, Z((n, n)), Z((n, n))],
-                   [d.L @ prob.C, prob.A_nominal - d.L @ prob.C, Z((n, n))],
-                   [Z((n, n)), Z((n, n)), prob.A_nominal - d.L_ref @ prob.C]])
-    Bi = np.block([[prob.B, prob.F, prob.E_ext],
-                   [prob.B, Z((n, 2)), d.L @ prob.Dd],
-                   [Z((n, 2)), prob.F, prob.E_ext - d.L_ref @ prob.Dd]])
+    Ai = np.block(
+        [
+            [AG, Z((n, n)), Z((n, n))],
+            [d.L @ prob.C, prob.A_nominal - d.L @ prob.C, Z((n, n))],
+            [Z((n, n)), Z((n, n)), prob.A_nominal - d.L_ref @ prob.C],
+        ]
+    )
+    Bi = np.block(
+        [
+            [prob.B, prob.F, prob.E_ext],
+            [prob.B, Z((n, 2)), d.L @ prob.Dd],
+            [Z((n, 2)), prob.F, prob.E_ext - d.L_ref @ prob.Dd],
+        ]
+    )
     Ci = np.hstack([d.V @ prob.C, -d.V @ prob.C, -d.V_ref @ prob.C])
     Di = np.hstack([Z((4, 4)), (d.V - d.V_ref) @ prob.Dd])
     G2 = Ci @ np.linalg.solve(1j * 333.0 * np.eye(3 * n) - Ai, Bi) + Di

@@ -26,8 +26,14 @@ def outdir(tmp_path_factory, request):
 
 @pytest.mark.slow
 def test_all_files_written(outdir):
-    for stem in ("fig6_outputs", "fig7_uio_residuals", "fig8_mmp_residuals", "fig9_outputs_47hz",
-                 "fig10_uio_47hz", "fig11_mmp_47hz"):
+    for stem in (
+        "fig6_outputs",
+        "fig7_uio_residuals",
+        "fig8_mmp_residuals",
+        "fig9_outputs_47hz",
+        "fig10_uio_47hz",
+        "fig11_mmp_47hz",
+    ):
         png = (outdir / f"{stem}.png").read_bytes()
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 5000
         with open(outdir / f"{stem}.csv") as fh:

@@ -8,7 +8,6 @@ import scipy.linalg as sla
 
 from rotorfdi_bench.designkit import DesignKit
 from rotorfdi_bench.detectors.estimation import estimate_unknown_input_matrix
-from rotorfdi_bench.detectors.lti import DiscreteFilter
 from rotorfdi_bench.detectors.uio import (
     _partial_place,
     check_uio_existence,
@@ -68,16 +67,16 @@ def test_residual_of_input_in_span_E_decays_to_zero(design8):
     n = 16
     M = np.zeros((2 * n + 2 * q, 2 * n + 2 * q))
     M[:n, :n] = As
-    M[:n, 2 * n:2 * n + q] = Es
-    M[n:2 * n, :n] = gen.B_y @ Cs
-    M[n:2 * n, n:2 * n] = gen.A
-    M[2 * n:, 2 * n:] = Ad
+    M[:n, 2 * n : 2 * n + q] = Es
+    M[n : 2 * n, :n] = gen.B_y @ Cs
+    M[n : 2 * n, n : 2 * n] = gen.A
+    M[2 * n :, 2 * n :] = Ad
     rng = np.random.default_rng(0)
     state = np.concatenate([rng.standard_normal(n), np.zeros(n), rng.standard_normal(2 * q)])
 
     def residual(st):
         y = Cs @ st[:n]
-        return gen.C_r @ st[n:2 * n] + gen.D_y @ y
+        return gen.C_r @ st[n : 2 * n] + gen.D_y @ y
 
     r0 = residual(state)
     Phi = sla.expm(M * 1e-3)

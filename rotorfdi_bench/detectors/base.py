@@ -109,9 +109,13 @@ class BaseDetector:
     @classmethod
     def _param_names(cls) -> list[str]:
         sig = inspect.signature(cls.__init__)
-        return [p for p in sig.parameters if p != "self"
-                and sig.parameters[p].kind not in (inspect.Parameter.VAR_KEYWORD,
-                                                   inspect.Parameter.VAR_POSITIONAL)]
+        return [
+            p
+            for p in sig.parameters
+            if p != "self"
+            and sig.parameters[p].kind
+            not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
+        ]
 
     def get_params(self, deep: bool = False) -> dict:
         """Constructor parameters as a dict."""
@@ -121,8 +125,9 @@ class BaseDetector:
         valid = set(self._param_names())
         for key, value in params.items():
             if key not in valid:
-                raise ValueError(f"unknown parameter {key!r} for {type(self).__name__}; "
-                                 f"valid: {sorted(valid)}")
+                raise ValueError(
+                    f"unknown parameter {key!r} for {type(self).__name__}; valid: {sorted(valid)}"
+                )
             setattr(self, key, value)
         return self
 
@@ -130,8 +135,16 @@ class BaseDetector:
         args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
         return f"{type(self).__name__}({args})"
 
-    def _init_evaluation(self, window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                         n_calibration, calibration_seed) -> None:
+    def _init_evaluation(
+        self,
+        window_s,
+        warmup_s,
+        target_false_alarm,
+        evaluation,
+        cusum_drift,
+        n_calibration,
+        calibration_seed,
+    ) -> None:
         self.window_s = window_s
         self.warmup_s = warmup_s
         self.target_false_alarm = target_false_alarm
@@ -160,9 +173,12 @@ class BaseDetector:
         self.n_sensors_ = int(kit.n_sensors)
         info = dict(self._design(kit))
         t_design = time.perf_counter() - t0
-        evaluator = ResidualEvaluator(self.window_s, self.warmup_s, self.target_false_alarm,
-                                      self.evaluation, self.cusum_drift)
-        episodes = kit.calibration_episodes(int(self.n_calibration), seed=int(self.calibration_seed))
+        evaluator = ResidualEvaluator(
+            self.window_s, self.warmup_s, self.target_false_alarm, self.evaluation, self.cusum_drift
+        )
+        episodes = kit.calibration_episodes(
+            int(self.n_calibration), seed=int(self.calibration_seed)
+        )
         residuals = []
         for rec in episodes:
             self._check_recording(rec)
@@ -189,11 +205,15 @@ class BaseDetector:
 
     def _check_recording(self, rec) -> None:
         if abs(float(rec.sample_rate_hz) - self.sample_rate_hz_) > 1e-9 * self.sample_rate_hz_:
-            raise ValueError(f"recording sample_rate_hz {rec.sample_rate_hz} differs from the "
-                             f"design sample rate {self.sample_rate_hz_}")
+            raise ValueError(
+                f"recording sample_rate_hz {rec.sample_rate_hz} differs from the "
+                f"design sample rate {self.sample_rate_hz_}"
+            )
         if rec.y.shape[1] != self.n_sensors_:
-            raise ValueError(f"recording has {rec.y.shape[1]} sensors, the detector was "
-                             f"designed for {self.n_sensors_}")
+            raise ValueError(
+                f"recording has {rec.y.shape[1]} sensors, the detector was "
+                f"designed for {self.n_sensors_}"
+            )
 
     def reset(self) -> None:
         """Start a new episode (clears generator and evaluation state)."""
@@ -278,8 +298,10 @@ def get_detector(name_or_path: str, **params):
     else:
         eps = _entry_points()
         if name_or_path not in eps:
-            raise ValueError(f"unknown detector {name_or_path!r}; available: "
-                             f"{', '.join(available_detectors())} or 'module:Class'")
+            raise ValueError(
+                f"unknown detector {name_or_path!r}; available: "
+                f"{', '.join(available_detectors())} or 'module:Class'"
+            )
         cls = eps[name_or_path].load()
     if not callable(cls):
         raise ValueError(f"{name_or_path!r} does not name a detector class")

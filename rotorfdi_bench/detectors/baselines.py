@@ -32,8 +32,13 @@ from .base import BaseDetector
 from .estimation import _modal_scaling, input_basis
 from .lti import LinearResidualGenerator, foh_discretize
 
-__all__ = ["ObserverDetector", "SignalDetector", "OracleDetector", "kalman_gain",
-           "synchronous_phasor"]
+__all__ = [
+    "ObserverDetector",
+    "SignalDetector",
+    "OracleDetector",
+    "kalman_gain",
+    "synchronous_phasor",
+]
 
 
 def kalman_gain(A, C, force_noise: float, noise_std_m: float, n_modes: int | None = None):
@@ -46,8 +51,9 @@ def kalman_gain(A, C, force_noise: float, noise_std_m: float, n_modes: int | Non
     Cs = C / sc[None, :] / noise_std_m
     S = input_basis(n, "force", n_modes)
     W = (force_noise**2) * (sc[:, None] * S) @ (sc[:, None] * S).T
-    Y = sla.solve_continuous_are(As.T, Cs.T, W + 1e-12 * np.trace(W) / n * np.eye(n),
-                                 np.eye(C.shape[0]))
+    Y = sla.solve_continuous_are(
+        As.T, Cs.T, W + 1e-12 * np.trace(W) / n * np.eye(n), np.eye(C.shape[0])
+    )
     Ls = Y @ Cs.T
     return (Ls / sc[:, None]) / noise_std_m
 
@@ -69,11 +75,27 @@ class ObserverDetector(BaseDetector):
 
     name = "observer"
 
-    def __init__(self, force_noise=1.0, window_s=0.05, warmup_s=0.25, target_false_alarm=0.01,
-                 evaluation="rms", cusum_drift=0.5, n_calibration=10, calibration_seed=0):
+    def __init__(
+        self,
+        force_noise=1.0,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
         self.force_noise = force_noise
-        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                              n_calibration, calibration_seed)
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
 
     def _design(self, kit) -> dict:
         if not float(self.force_noise) > 0:
@@ -83,13 +105,24 @@ class ObserverDetector(BaseDetector):
         p = C.shape[0]
         Cp = np.linalg.pinv(C)
         self.L_ = L
-        self.generator_ = LinearResidualGenerator(A - L @ C, B, L, -C, np.zeros((p, B.shape[1])),
-                                                  np.eye(p), 1.0 / kit.sample_rate_hz,
-                                                  x0_of_y=lambda y0: Cp @ y0)
+        self.generator_ = LinearResidualGenerator(
+            A - L @ C,
+            B,
+            L,
+            -C,
+            np.zeros((p, B.shape[1])),
+            np.eye(p),
+            1.0 / kit.sample_rate_hz,
+            x0_of_y=lambda y0: Cp @ y0,
+        )
         poles = np.linalg.eigvals(A - L @ C)
-        return {"model": "zero_speed", "poles_re_im": [[float(z.real), float(z.imag)]
-                                                       for z in poles[np.lexsort((poles.imag, poles.real))]],
-                "design_time_s": 0.0}
+        return {
+            "model": "zero_speed",
+            "poles_re_im": [
+                [float(z.real), float(z.imag)] for z in poles[np.lexsort((poles.imag, poles.real))]
+            ],
+            "design_time_s": 0.0,
+        }
 
     def _generator_reset(self) -> None:
         self.generator_.reset()
@@ -114,37 +147,60 @@ class SignalDetector(BaseDetector):
 
     name = "signal"
 
-    def __init__(self, demod_cutoff_hz=5.0, n_reference_speeds=40, reference_duration_s=0.15,
-                 window_s=0.05, warmup_s=0.25, target_false_alarm=0.01, evaluation="rms",
-                 cusum_drift=0.5, n_calibration=10, calibration_seed=0):
+    def __init__(
+        self,
+        demod_cutoff_hz=5.0,
+        n_reference_speeds=40,
+        reference_duration_s=0.15,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
         self.demod_cutoff_hz = demod_cutoff_hz
         self.n_reference_speeds = n_reference_speeds
         self.reference_duration_s = reference_duration_s
-        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                              n_calibration, calibration_seed)
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
 
     def _design(self, kit) -> dict:
         fs = float(kit.sample_rate_hz)
         if not 0 < float(self.demod_cutoff_hz) < 0.5 * fs:
-            raise ValueError(f"demod_cutoff_hz must lie in (0, {0.5 * fs}) Hz, got "
-                             f"{self.demod_cutoff_hz!r}")
+            raise ValueError(
+                f"demod_cutoff_hz must lie in (0, {0.5 * fs}) Hz, got {self.demod_cutoff_hz!r}"
+            )
         if int(self.n_reference_speeds) < 2:
-            raise ValueError(f"n_reference_speeds must be an integer >= 2, got "
-                             f"{self.n_reference_speeds!r}")
+            raise ValueError(
+                f"n_reference_speeds must be an integer >= 2, got {self.n_reference_speeds!r}"
+            )
         lo, hi = kit.speed_range_rad_s
         speeds = np.linspace(max(float(lo), 1.0), float(hi), int(self.n_reference_speeds))
         table = []
         for i, om in enumerate(speeds):
-            rec = kit.fault_free_recording(float(om), duration_s=float(self.reference_duration_s),
-                                           seed=i)
+            rec = kit.fault_free_recording(
+                float(om), duration_s=float(self.reference_duration_s), seed=i
+            )
             k0 = rec.n_samples // 3  # steady state from the start; skip a margin anyway
             table.append(synchronous_phasor(rec.y[k0:], rec.angle_rad[k0:]))
         self.reference_speeds_rad_s_ = speeds
         self.reference_phasors_ = np.array(table)  # (n_speeds, p)
         self.b_, self.a_ = butter(2, float(self.demod_cutoff_hz) / (0.5 * fs))
         self._zi0 = lfilter_zi(self.b_, self.a_)
-        return {"reference_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
-                "demod_cutoff_hz": float(self.demod_cutoff_hz), "design_time_s": 0.0}
+        return {
+            "reference_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
+            "demod_cutoff_hz": float(self.demod_cutoff_hz),
+            "design_time_s": 0.0,
+        }
 
     def _generator_reset(self) -> None:
         self._zi = None
@@ -154,8 +210,9 @@ class SignalDetector(BaseDetector):
         ref = self.reference_phasors_
         out = np.empty((omega.size, ref.shape[1]), dtype=complex)
         for j in range(ref.shape[1]):
-            out[:, j] = (np.interp(omega, sp, ref[:, j].real)
-                         + 1j * np.interp(omega, sp, ref[:, j].imag))
+            out[:, j] = np.interp(omega, sp, ref[:, j].real) + 1j * np.interp(
+                omega, sp, ref[:, j].imag
+            )
         return out
 
     def _generator_process(self, frame) -> np.ndarray:
@@ -195,27 +252,47 @@ class OracleDetector(BaseDetector):
 
     name = "oracle"
 
-    def __init__(self, force_noise=0.01, identification_speeds_hz=None, speed_step_rad_s=1.0,
-                 gain_grid_points=12, window_s=0.05, warmup_s=0.25, target_false_alarm=0.01,
-                 evaluation="rms", cusum_drift=0.5, n_calibration=10, calibration_seed=0):
+    def __init__(
+        self,
+        force_noise=0.01,
+        identification_speeds_hz=None,
+        speed_step_rad_s=1.0,
+        gain_grid_points=12,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
         self.force_noise = force_noise
         self.identification_speeds_hz = identification_speeds_hz
         self.speed_step_rad_s = speed_step_rad_s
         self.gain_grid_points = gain_grid_points
-        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                              n_calibration, calibration_seed)
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
 
     def _design(self, kit) -> dict:
         if not float(self.speed_step_rad_s) > 0:
             raise ValueError(f"speed_step_rad_s must be > 0 rad/s, got {self.speed_step_rad_s!r}")
         nom = kit.nominal_model()
-        A0, Ag, B, C = nom.A0, nom.Ag, nom.B, nom.C
-        n, p = A0.shape[0], C.shape[0]
+        A0, B, C = nom.A0, nom.B, nom.C
+        n = A0.shape[0]
         S = input_basis(n, "force")
         lo, hi = kit.speed_range_rad_s
-        speeds = (np.linspace(max(float(lo), 0.1 * float(hi)), float(hi), 8)
-                  if self.identification_speeds_hz is None
-                  else 2 * np.pi * np.asarray(self.identification_speeds_hz, dtype=float))
+        speeds = (
+            np.linspace(max(float(lo), 0.1 * float(hi)), float(hi), 8)
+            if self.identification_speeds_hz is None
+            else 2 * np.pi * np.asarray(self.identification_speeds_hz, dtype=float)
+        )
         rows, rhs = [], []
         for i, om in enumerate(speeds):
             rec = kit.fault_free_recording(float(om), duration_s=0.3, seed=100 + i)
@@ -233,8 +310,10 @@ class OracleDetector(BaseDetector):
         step = float(self.speed_step_rad_s)
         grid = np.arange(0.0, 1.1 * float(kit.max_speed_rad_s) + step, step)
         ggrid = np.linspace(0.0, 1.1 * float(kit.max_speed_rad_s), int(self.gain_grid_points))
-        gains = [kalman_gain(nom.A(om), C, float(self.force_noise),
-                             max(float(kit.noise_std_m), 1e-12)) for om in ggrid]
+        gains = [
+            kalman_gain(nom.A(om), C, float(self.force_noise), max(float(kit.noise_std_m), 1e-12))
+            for om in ggrid
+        ]
         dt = 1.0 / float(kit.sample_rate_hz)
         Bin = None
         self._Phi, self._Ga, self._Gb = [], [], []
@@ -257,9 +336,12 @@ class OracleDetector(BaseDetector):
         self._n_u = B.shape[1]
         self._n = n
         self._A = nom.A
-        return {"model": "physical, speed scheduled", "identification_speeds_hz":
-                [float(s / (2 * np.pi)) for s in speeds], "max_pole_real": worst,
-                "design_time_s": 0.0}
+        return {
+            "model": "physical, speed scheduled",
+            "identification_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
+            "max_pole_real": worst,
+            "design_time_s": 0.0,
+        }
 
     def _generator_reset(self) -> None:
         self._x = None
@@ -282,8 +364,13 @@ class OracleDetector(BaseDetector):
         start = 0
         if self._x is None:
             # periodic healthy steady state at the first speed and angle (model based)
-            X = np.linalg.solve(1j * om[0] * np.eye(self._n) - self._A(om[0]),
-                                self.E_u_ @ np.array([1.0, -1.0j])) * om[0] ** 2
+            X = (
+                np.linalg.solve(
+                    1j * om[0] * np.eye(self._n) - self._A(om[0]),
+                    self.E_u_ @ np.array([1.0, -1.0j]),
+                )
+                * om[0] ** 2
+            )
             x = (X * np.exp(1j * phi[0])).real
             start = 1
             vp, ip = v[0], idx[0]

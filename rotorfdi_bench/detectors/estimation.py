@@ -45,7 +45,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
 
 from .lti import zoh_input_matrix
 
@@ -88,7 +87,7 @@ def input_basis(n_states: int, kind: str = "position", n_modes: int | None = Non
     if kind == "position":
         S[:m, :] = np.eye(m)
     elif kind == "force":
-        S[half:half + m, :] = np.eye(m)
+        S[half : half + m, :] = np.eye(m)
     else:
         raise ValueError(f"basis must be 'position' or 'force', got {kind!r}")
     return S
@@ -139,14 +138,19 @@ def _modal_scaling(A: np.ndarray) -> np.ndarray:
     K = -A[half:, :half]
     kd = np.diag(K)
     off = K - np.diag(kd)
-    if n % 2 == 0 and np.all(kd > 0) and np.abs(off).max() <= 1e-8 * kd.max() \
-            and np.allclose(A[:half, half:], np.eye(half)):
+    if (
+        n % 2 == 0
+        and np.all(kd > 0)
+        and np.abs(off).max() <= 1e-8 * kd.max()
+        and np.allclose(A[:half, half:], np.eye(half))
+    ):
         scale[:half] = np.sqrt(np.diag(K))
     return scale
 
 
-def augmented_observer_history(A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0,
-                               disturbance_damping=0.1) -> np.ndarray:
+def augmented_observer_history(
+    A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0, disturbance_damping=0.1
+) -> np.ndarray:
     """Augmented observer (17)-(18): d1(t_k) history (k, n) at one constant speed.
 
     The augmented state [x; x_d] (n + 2m) obeys the autonomous model
@@ -182,20 +186,25 @@ def augmented_observer_history(A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0,
     Cs = Ca / scale[None, :]
     lam = np.linalg.eigvals(A)
     beta = max(disturbance_damping * om, 30.0)
-    target = np.concatenate([
-        pole_shift * lam.real + 1j * lam.imag,
-        [-beta * (1.0 + 0.03 * j) + sgn * 1j * om for j in range(m) for sgn in (1.0, -1.0)],
-    ])
+    target = np.concatenate(
+        [
+            pole_shift * lam.real + 1j * lam.imag,
+            [-beta * (1.0 + 0.03 * j) + sgn * 1j * om for j in range(m) for sgn in (1.0, -1.0)],
+        ]
+    )
     with warnings.catch_warnings():  # YT robustness iterations: poles are exact anyway
         warnings.simplefilter("ignore")
         res = place_poles(As.T, Cs.T, target, maxiter=1)
     L = res.gain_matrix.T
     achieved = np.linalg.eigvals(As - L @ Cs)
     if np.max(achieved.real) >= 0:
-        raise ValueError("augmented observer pole placement failed (unstable result); "
-                         "the disturbance model is not observable at this speed")
-    filt = DiscreteFilter(As - L @ Cs, L, np.eye(n + 2 * m)[n:n + m], np.zeros((m, C.shape[0])),
-                          dt_s)
+        raise ValueError(
+            "augmented observer pole placement failed (unstable result); "
+            "the disturbance model is not observable at this speed"
+        )
+    filt = DiscreteFilter(
+        As - L @ Cs, L, np.eye(n + 2 * m)[n : n + m], np.zeros((m, C.shape[0])), dt_s
+    )
     c = filt.process(y)  # estimated cosine states c(t_k)
     return c @ S.T
 
@@ -217,8 +226,9 @@ def rotating_average(d1: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     return np.column_stack([W.real, W.imag]) / np.sqrt(2.0)
 
 
-def count_significant(sigma: np.ndarray, rel_threshold: float = DEFAULT_REL_THRESHOLD,
-                      floor: float = 1e-3) -> int:
+def count_significant(
+    sigma: np.ndarray, rel_threshold: float = DEFAULT_REL_THRESHOLD, floor: float = 1e-3
+) -> int:
     """Number of significant singular values: the largest relative drop.
 
     Among the sigma_i >= rel_threshold sigma_1, q is the index with the largest ratio
@@ -234,8 +244,7 @@ def count_significant(sigma: np.ndarray, rel_threshold: float = DEFAULT_REL_THRE
     return int(np.argmax(ratios)) + 1
 
 
-def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD,
-                      n_samples=None):
+def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD, n_samples=None):
     """SVD selection (15)-(16) of a vector set M (n, k).
 
     Returns
@@ -253,7 +262,9 @@ def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOL
     s = s / np.sqrt(M.shape[1] if n_samples is None else n_samples)
     if isinstance(n_directions, str):
         if n_directions != "auto":
-            raise ValueError(f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}")
+            raise ValueError(
+                f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}"
+            )
         q = count_significant(s, rel_threshold)
     else:
         q = int(n_directions)
@@ -285,7 +296,9 @@ def combine_estimates(estimates, n_directions="auto", rel_threshold=DEFAULT_REL_
     s = s / np.sqrt(len(estimates))
     if isinstance(n_directions, str):
         if n_directions != "auto":
-            raise ValueError(f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}")
+            raise ValueError(
+                f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}"
+            )
         q = count_significant(s, rel_threshold)
     else:
         q = int(n_directions)
@@ -333,9 +346,11 @@ class UnknownInputEstimate:
             "estimation_basis": self.basis,
             "estimation_speeds_hz": [float(s / (2 * np.pi)) for s in self.speeds_rad_s],
             "n_directions": int(self.n_directions),
-            "singular_values_rel": [float(v / self.singular_values[0])
-                                    for v in self.singular_values] if self.singular_values.size
-            and self.singular_values[0] > 0 else [],
+            "singular_values_rel": [
+                float(v / self.singular_values[0]) for v in self.singular_values
+            ]
+            if self.singular_values.size and self.singular_values[0] > 0
+            else [],
         }
 
 
@@ -415,8 +430,9 @@ def estimate_unknown_input_matrix(
             d1 = augmented_observer_history(A, C, rec.y, dt, om_meas, S)
             if average:
                 M = rotating_average(d1[k0:], rec.angle_rad[k0:])
-                Ei, sv, _ = select_directions(M, min_or(per_speed_directions, 2), rel_threshold,
-                                              n_samples=1)
+                Ei, sv, _ = select_directions(
+                    M, min_or(per_speed_directions, 2), rel_threshold, n_samples=1
+                )
             else:
                 Ei, sv, _ = select_directions(d1[k0:].T, per_speed_directions, rel_threshold)
         else:

@@ -82,8 +82,9 @@ class ResidualEvaluator:
         Allowed drift of the normalised RMS above 1 before the CUSUM grows (>= 0).
     """
 
-    def __init__(self, window_s=0.05, warmup_s=0.2, target_false_alarm=0.01, method="rms",
-                 cusum_drift=0.5):
+    def __init__(
+        self, window_s=0.05, warmup_s=0.2, target_false_alarm=0.01, method="rms", cusum_drift=0.5
+    ):
         if not window_s > 0:
             raise ValueError(f"window_s must be > 0 s, got {window_s!r}")
         if not warmup_s >= 0:
@@ -121,11 +122,13 @@ class ResidualEvaluator:
         self._setup(sample_rate_hz)
         if len(calibration_residuals) == 0:
             raise ValueError("calibration_residuals must hold at least one episode")
-        tails = [np.asarray(r, dtype=float)[self.warmup_n_:] for r in calibration_residuals]
+        tails = [np.asarray(r, dtype=float)[self.warmup_n_ :] for r in calibration_residuals]
         tails = [t for t in tails if t.shape[0] > 0]
         if not tails:
-            raise ValueError("calibration episodes are shorter than the warm-up "
-                             f"({self.warmup_s} s); use longer episodes or a shorter warmup_s")
+            raise ValueError(
+                "calibration episodes are shorter than the warm-up "
+                f"({self.warmup_s} s); use longer episodes or a shorter warmup_s"
+            )
         stacked = np.vstack(tails)
         scale = np.sqrt(np.mean(stacked**2, axis=0))
         # a channel that is identically zero (e.g. perfectly decoupled) must not divide by 0
@@ -136,11 +139,12 @@ class ResidualEvaluator:
         for r in calibration_residuals:
             self.reset()
             s, _ = self.process(np.asarray(r, dtype=float))
-            post = s[self.warmup_n_:]
+            post = s[self.warmup_n_ :]
             maxima.append(float(post.max()) if post.size else np.nan)
         self.calibration_maxima_ = np.asarray(maxima)
         self.threshold_, self.threshold_method_ = calibrate_threshold(
-            self.calibration_maxima_, self.target_false_alarm)
+            self.calibration_maxima_, self.target_false_alarm
+        )
         self.reset()
         return self
 
@@ -161,7 +165,7 @@ class ResidualEvaluator:
         ext = np.concatenate([self._buffer, q])
         wn = self.window_n_
         rms = np.sqrt(sliding_window_view(ext, wn).sum(axis=1) / wn) if k else np.empty(0)
-        self._buffer = ext[len(ext) - (wn - 1):] if wn > 1 else np.empty(0)
+        self._buffer = ext[len(ext) - (wn - 1) :] if wn > 1 else np.empty(0)
         if self.method == "cusum":
             scores = np.empty(k)
             g = self._cusum

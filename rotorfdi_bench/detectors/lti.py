@@ -69,13 +69,13 @@ def foh_discretize(A, B, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
     # exp of [[A T, B T, 0], [0, 0, I], [0, 0, 0]] gives Phi, Gamma0 and the ramp integral
     M = np.zeros((n + 2 * m, n + 2 * m))
     M[:n, :n] = A * dt_s
-    M[:n, n:n + m] = B * dt_s
-    M[n:n + m, n + m:] = np.eye(m)
+    M[:n, n : n + m] = B * dt_s
+    M[n : n + m, n + m :] = np.eye(m)
     Md = sla.expm(M)
     Phi = Md[:n, :n]
-    gamma0 = Md[:n, n:n + m]  # int_0^T e^{As} ds B
+    gamma0 = Md[:n, n : n + m]  # int_0^T e^{As} ds B
     # Md[:n, n+m:] = int_0^T e^{A(T-tau)} B (tau/T) dtau: the weight of the ramp v_{k+1} - v_k
-    gamma_b = Md[:n, n + m:]
+    gamma_b = Md[:n, n + m :]
     gamma_a = gamma0 - gamma_b
     return Phi, gamma_a, gamma_b
 
@@ -139,8 +139,11 @@ class DiscreteFilter:
         wo = np.empty(n + m)  # [x_j; v_j]
         start = 0
         if self._x is None:
-            x = (np.zeros(n) if self.x0_from_first is None
-                 else np.asarray(self.x0_from_first(v[0]), dtype=float))
+            x = (
+                np.zeros(n)
+                if self.x0_from_first is None
+                else np.asarray(self.x0_from_first(v[0]), dtype=float)
+            )
             wo[:n] = x
             wo[n:] = v[0]
             out[0] = M2 @ wo
@@ -151,8 +154,8 @@ class DiscreteFilter:
             v_prev = self._v_prev
         for j in range(start, k):
             w[:n] = x
-            w[n:n + m] = v_prev
-            w[n + m:] = v[j]
+            w[n : n + m] = v_prev
+            w[n + m :] = v[j]
             x = M1 @ w
             wo[:n] = x
             wo[n:] = v[j]
@@ -191,7 +194,9 @@ def steady_state_gain(A, B, C, D, omega_rad_s: float) -> np.ndarray:
     return G if D is None else G + np.asarray(D)
 
 
-def hinf_norm_sweep(A, B, C, D, w_min=1e-1, w_max=None, n_grid=400, refine=True) -> tuple[float, float]:
+def hinf_norm_sweep(
+    A, B, C, D, w_min=1e-1, w_max=None, n_grid=400, refine=True
+) -> tuple[float, float]:
     """H-infinity norm of a stable system by a log frequency sweep plus golden refinement.
 
     Returns ``(norm, omega_peak_rad_s)``. Independent of any LMI: used to verify bounds.

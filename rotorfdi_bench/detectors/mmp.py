@@ -125,11 +125,14 @@ class MMPProblem:
             raise ValueError(f"E must have {n} rows, got {self.E.shape}")
         Q = self.Dd @ self.Dd.T
         if np.linalg.matrix_rank(Q) < p:
-            raise ValueError("Dd Dd^T must be invertible (Dd of full row rank); "
-                             "use dd='noise' or add a sensor-noise channel")
+            raise ValueError(
+                "Dd Dd^T must be invertible (Dd of full row rank); "
+                "use dd='noise' or add a sensor-noise channel"
+            )
         if not self.delta > 0 or not self.radius > self.delta:
-            raise ValueError(f"need radius > delta > 0 (1/s), got delta={self.delta!r}, "
-                             f"radius={self.radius!r}")
+            raise ValueError(
+                f"need radius > delta > 0 (1/s), got delta={self.delta!r}, radius={self.radius!r}"
+            )
 
     @property
     def E_ext(self) -> np.ndarray:
@@ -138,13 +141,24 @@ class MMPProblem:
 
     def digest(self, extra: dict | None = None) -> str:
         h = hashlib.sha256(_ALGORITHM_VERSION.encode())
-        for M in [*self.A_vertices, self.A_nominal, self.B, self.C, self.E, self.F, self.Dd,
-                  self.omegas_rad_s]:
+        for M in [
+            *self.A_vertices,
+            self.A_nominal,
+            self.B,
+            self.C,
+            self.E,
+            self.F,
+            self.Dd,
+            self.omegas_rad_s,
+        ]:
             a = np.ascontiguousarray(np.asarray(M, dtype=np.float64))
             h.update(str(a.shape).encode())
             h.update(a.tobytes())
-        h.update(json.dumps({"delta": self.delta, "radius": self.radius, **(extra or {})},
-                            sort_keys=True).encode())
+        h.update(
+            json.dumps(
+                {"delta": self.delta, "radius": self.radius, **(extra or {})}, sort_keys=True
+            ).encode()
+        )
         return h.hexdigest()
 
 
@@ -167,15 +181,19 @@ def augmented_system(A_G, A_n, B, C, E_ext, F, Dd, L, V, Lref, Vref):
     """(A_xiw, B_xiw, C_xiw, D_xiw) of (35) at one speed, w = [u; f; d], xi = r - r_ref."""
     n = A_n.shape[0]
     p = C.shape[0]
-    nu, nf, nd = B.shape[1], F.shape[1], Dd.shape[1]
+    nu, nf = B.shape[1], F.shape[1]
     Z = np.zeros
     Aref = A_n - Lref @ C
-    A = np.block([[A_n - L @ C, Z((n, n)), A_G - A_n],
-                  [Z((n, n)), Aref, Z((n, n))],
-                  [Z((n, n)), Z((n, n)), A_G]])
-    Bm = np.block([[Z((n, nu)), F, E_ext - L @ Dd],
-                   [Z((n, nu)), F, E_ext - Lref @ Dd],
-                   [B, F, E_ext]])
+    A = np.block(
+        [
+            [A_n - L @ C, Z((n, n)), A_G - A_n],
+            [Z((n, n)), Aref, Z((n, n))],
+            [Z((n, n)), Z((n, n)), A_G],
+        ]
+    )
+    Bm = np.block(
+        [[Z((n, nu)), F, E_ext - L @ Dd], [Z((n, nu)), F, E_ext - Lref @ Dd], [B, F, E_ext]]
+    )
     Cm = np.hstack([V @ C, -Vref @ C, Z((p, n))])
     Dm = np.hstack([Z((p, nu + nf)), V @ Dd - Vref @ Dd])
     return A, Bm, Cm, Dm
@@ -197,9 +215,16 @@ class MMPDesign:
         """r = V (y - C x_hat), x_hat' = (A_n - L C) x_hat + B u + L y, triangle hold."""
         p = C.shape[0]
         Cpinv = np.linalg.pinv(C)
-        return LinearResidualGenerator(A_n - self.L @ C, B, self.L, -self.V @ C,
-                                       np.zeros((p, B.shape[1])), self.V, dt_s,
-                                       x0_of_y=lambda y0: Cpinv @ y0)
+        return LinearResidualGenerator(
+            A_n - self.L @ C,
+            B,
+            self.L,
+            -self.V @ C,
+            np.zeros((p, B.shape[1])),
+            self.V,
+            dt_s,
+            x0_of_y=lambda y0: Cpinv @ y0,
+        )
 
 
 def _scalings(prob: MMPProblem):
@@ -216,8 +241,13 @@ def _scalings(prob: MMPProblem):
     return c * d, s_y, w0
 
 
-def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e-7,
-               max_iter: int = 100, verbose: bool = False) -> MMPDesign:
+def design_mmp(
+    prob: MMPProblem,
+    tol_gap_rel: float = 1e-4,
+    tol_feas: float = 1e-7,
+    max_iter: int = 100,
+    verbose: bool = False,
+) -> MMPDesign:
     """Solve steps 1 and 2 with cvxpy + clarabel on the scaled model (see module doc)."""
     import cvxpy as cp
 
@@ -255,22 +285,37 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e
     delta_s, r_s = prob.delta / w0, prob.radius / w0
     eps = 1e-7
     M11 = P11 @ An - X @ Cs
-    cons = [P11 >> eps * np.eye(n), cp.bmat([[P22, P23], [P23.T, P33]]) >> eps * np.eye(2 * n),
-            M11 + M11.T + 2 * delta_s * P11 << 0,
-            cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0]
+    cons = [
+        P11 >> eps * np.eye(n),
+        cp.bmat([[P22, P23], [P23.T, P33]]) >> eps * np.eye(2 * n),
+        M11 + M11.T + 2 * delta_s * P11 << 0,
+        cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
+    ]
     Cxi = cp.hstack([V @ Cs, -Cref, Z((p, n))])
     Dxi = cp.hstack([Z((p, nu + nf)), V @ Dds - Dref_d])
     for AG in Avs:
         dA = AG - An
-        blk = cp.bmat([[M11, Z((n, n)), P11 @ dA],
-                       [Z((n, n)), P22 @ Aref, P23 @ AG],
-                       [Z((n, n)), P23.T @ Aref, P33 @ AG]])
-        X12 = cp.bmat([[Z((n, nu)), P11 @ Fs, P11 @ Es - X @ Dds],
-                       [P23 @ Bs, P22 @ Bref_f + P23 @ Fs, P22 @ Bref_d + P23 @ Es],
-                       [P33 @ Bs, P23.T @ Bref_f + P33 @ Fs, P23.T @ Bref_d + P33 @ Es]])
-        lmi = cp.bmat([[blk + blk.T, X12, Cxi.T],
-                       [X12.T, -gamma * np.eye(nw), Dxi.T],
-                       [Cxi, Dxi, -gamma * np.eye(p)]])
+        blk = cp.bmat(
+            [
+                [M11, Z((n, n)), P11 @ dA],
+                [Z((n, n)), P22 @ Aref, P23 @ AG],
+                [Z((n, n)), P23.T @ Aref, P33 @ AG],
+            ]
+        )
+        X12 = cp.bmat(
+            [
+                [Z((n, nu)), P11 @ Fs, P11 @ Es - X @ Dds],
+                [P23 @ Bs, P22 @ Bref_f + P23 @ Fs, P22 @ Bref_d + P23 @ Es],
+                [P33 @ Bs, P23.T @ Bref_f + P33 @ Fs, P23.T @ Bref_d + P33 @ Es],
+            ]
+        )
+        lmi = cp.bmat(
+            [
+                [blk + blk.T, X12, Cxi.T],
+                [X12.T, -gamma * np.eye(nw), Dxi.T],
+                [Cxi, Dxi, -gamma * np.eye(p)],
+            ]
+        )
         cons.append(lmi << 0)
     problem = cp.Problem(cp.Minimize(gamma), cons)
     t_build = time.perf_counter() - t0
@@ -280,15 +325,24 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e
     # numerical failure near convergence retry once with a looser tolerance
     # (a slightly larger static regularisation than Clarabel's default 1e-8 avoids
     # NumericalError stalls seen on some rigs near convergence)
-    settings = ({"tol_gap_rel": tol_gap_rel, "static_regularization_constant": 1e-7},
-                {"tol_gap_rel": 10.0 * tol_gap_rel, "static_regularization_constant": 1e-6},
-                {"tol_gap_rel": 10.0 * tol_gap_rel, "equilibrate_max_iter": 50})
+    settings = (
+        {"tol_gap_rel": tol_gap_rel, "static_regularization_constant": 1e-7},
+        {"tol_gap_rel": 10.0 * tol_gap_rel, "static_regularization_constant": 1e-6},
+        {"tol_gap_rel": 10.0 * tol_gap_rel, "equilibrate_max_iter": 50},
+    )
     for opts in settings:
         tol = opts["tol_gap_rel"]
         extra = {k: v for k, v in opts.items() if k != "tol_gap_rel"}
         try:
-            problem.solve(solver="CLARABEL", verbose=verbose, tol_gap_rel=tol,
-                          tol_gap_abs=tol, tol_feas=tol_feas, max_iter=max_iter, **extra)
+            problem.solve(
+                solver="CLARABEL",
+                verbose=verbose,
+                tol_gap_rel=tol,
+                tol_gap_abs=tol,
+                tol_feas=tol_feas,
+                max_iter=max_iter,
+                **extra,
+            )
             status = str(problem.status)
             attempts.append({**opts, "status": status})
             if X.value is not None and gamma.value is not None:
@@ -297,8 +351,10 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e
             attempts.append({**opts, "status": f"solver_error: {exc}"})
             status = "solver_error"
     if X.value is None or gamma.value is None:
-        raise ValueError(f"MMP LMI solve failed (status {status}); the problem may be infeasible "
-                         "for this pole region (delta, radius) or badly scaled")
+        raise ValueError(
+            f"MMP LMI solve failed (status {status}); the problem may be infeasible "
+            "for this pole region (delta, radius) or badly scaled"
+        )
     L_s = np.linalg.solve(P11.value, X.value)
     # back to physical units: x_s = s * x, y_s = y / s_y, t_s = w0 t
     L = w0 * (L_s / s[:, None]) / s_y
@@ -316,15 +372,20 @@ def design_mmp(prob: MMPProblem, tol_gap_rel: float = 1e-4, tol_feas: float = 1e
         "build_time_s": t_build,
         "lmi_size": int(3 * n + nw + p),
         "n_vertices": len(Avs),
-        "scaling": {"w0_rad_s": w0, "output_unit_m": s_y,
-                    "state_scale_min": float(s.min()), "state_scale_max": float(s.max())},
+        "scaling": {
+            "w0_rad_s": w0,
+            "output_unit_m": s_y,
+            "state_scale_min": float(s.min()),
+            "state_scale_max": float(s.max()),
+        },
     }
     info["design_time_s"] = time.perf_counter() - t0
     return MMPDesign(L, Vphys, Lref, Vref, float(gamma.value), status, info)
 
 
-def verify_mmp(prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega,
-               rtol: float = 1e-2) -> dict:
+def verify_mmp(
+    prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega, rtol: float = 1e-2
+) -> dict:
     """Independent check of a design (no LMI involved).
 
     Parameters
@@ -339,13 +400,26 @@ def verify_mmp(prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega
     An = prob.A_nominal
     poles = np.linalg.eigvals(An - design.L @ prob.C)
     stable = bool(np.max(poles.real) < 0)
-    in_region = bool(np.max(poles.real) <= -prob.delta * (1 - rtol)
-                     and np.max(np.abs(poles)) <= prob.radius * (1 + rtol))
+    in_region = bool(
+        np.max(poles.real) <= -prob.delta * (1 - rtol)
+        and np.max(np.abs(poles)) <= prob.radius * (1 + rtol)
+    )
     worst, worst_omega = 0.0, float("nan")
     norms = []
     for om in np.asarray(omega_grid_rad_s, dtype=float):
-        A, B, C, D = augmented_system(A_of_omega(om), An, prob.B, prob.C, prob.E_ext, prob.F,
-                                      prob.Dd, design.L, design.V, design.L_ref, design.V_ref)
+        A, B, C, D = augmented_system(
+            A_of_omega(om),
+            An,
+            prob.B,
+            prob.C,
+            prob.E_ext,
+            prob.F,
+            prob.Dd,
+            design.L,
+            design.V,
+            design.L_ref,
+            design.V_ref,
+        )
         g, _ = hinf_norm_sweep(A, B, C, D, n_grid=300)
         norms.append(g)
         if g > worst:
@@ -360,8 +434,9 @@ def verify_mmp(prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega
         "hinf_bound_holds": bound_ok,
         "verify_rtol": rtol,
         "verify_grid_points": int(len(norms)),
-        "poles_re_im": [[float(z.real), float(z.imag)] for z in
-                        poles[np.lexsort((poles.imag, poles.real))]],
+        "poles_re_im": [
+            [float(z.real), float(z.imag)] for z in poles[np.lexsort((poles.imag, poles.real))]
+        ],
         "pole_max_real": float(np.max(poles.real)),
         "pole_max_modulus": float(np.max(np.abs(poles))),
     }
@@ -369,17 +444,31 @@ def verify_mmp(prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega
 
 def _save_design(path: Path, design: MMPDesign) -> None:
     buf = io.BytesIO()
-    np.savez(buf, L=design.L, V=design.V, L_ref=design.L_ref, V_ref=design.V_ref,
-             gamma=np.array(design.gamma), status=np.array(design.solver_status),
-             info=np.array(json.dumps(design.info)))
+    np.savez(
+        buf,
+        L=design.L,
+        V=design.V,
+        L_ref=design.L_ref,
+        V_ref=design.V_ref,
+        gamma=np.array(design.gamma),
+        status=np.array(design.solver_status),
+        info=np.array(json.dumps(design.info)),
+    )
     atomic_write_bytes(path, buf.getvalue())
 
 
 def _load_design(path: Path) -> MMPDesign | None:
     try:
         with np.load(path, allow_pickle=False) as z:
-            return MMPDesign(z["L"], z["V"], z["L_ref"], z["V_ref"], float(z["gamma"]),
-                             str(z["status"]), json.loads(str(z["info"])))
+            return MMPDesign(
+                z["L"],
+                z["V"],
+                z["L_ref"],
+                z["V_ref"],
+                float(z["gamma"]),
+                str(z["status"]),
+                json.loads(str(z["info"])),
+            )
     except (OSError, ValueError, KeyError):
         return None
 
@@ -432,12 +521,30 @@ class MMPDetector(BaseDetector):
 
     name = "mmp"
 
-    def __init__(self, model="physical", n_grid=3, nominal_speed_rad_s=None, dd="noise",
-                 n_directions=2, speeds_hz=None, estimation="observer",
-                 rel_threshold=DEFAULT_REL_THRESHOLD, estimation_duration_s=0.5, delta=15.0,
-                 radius=1e5, verify_points=41, cache=True, cache_dir=None, window_s=0.05,
-                 warmup_s=0.25, target_false_alarm=0.01, evaluation="rms", cusum_drift=0.5,
-                 n_calibration=10, calibration_seed=0):
+    def __init__(
+        self,
+        model="physical",
+        n_grid=3,
+        nominal_speed_rad_s=None,
+        dd="noise",
+        n_directions=2,
+        speeds_hz=None,
+        estimation="observer",
+        rel_threshold=DEFAULT_REL_THRESHOLD,
+        estimation_duration_s=0.5,
+        delta=15.0,
+        radius=1e5,
+        verify_points=41,
+        cache=True,
+        cache_dir=None,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
         self.model = model
         self.n_grid = n_grid
         self.nominal_speed_rad_s = nominal_speed_rad_s
@@ -452,8 +559,15 @@ class MMPDetector(BaseDetector):
         self.verify_points = verify_points
         self.cache = cache
         self.cache_dir = cache_dir
-        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                              n_calibration, calibration_seed)
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
 
     def problem(self, kit) -> tuple[MMPProblem, callable, dict]:
         """The :class:`MMPProblem` of this configuration for ``kit`` (also used by the CLI)."""
@@ -480,18 +594,30 @@ class MMPDetector(BaseDetector):
                 i = int(np.clip(np.searchsorted(omegas, om) - 1, 0, len(omegas) - 2))
                 t = (om - omegas[i]) / (omegas[i + 1] - omegas[i])
                 return (1 - t) * A_vertices[i] + t * A_vertices[i + 1]
-        speeds = (default_estimation_speeds(kit) if self.speeds_hz is None
-                  else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float))
+
+        speeds = (
+            default_estimation_speeds(kit)
+            if self.speeds_hz is None
+            else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float)
+        )
         est = estimate_unknown_input_matrix(
-            kit, speeds, method=self.estimation, design_model="physical", basis="force",
-            n_directions=self.n_directions, rel_threshold=self.rel_threshold,
+            kit,
+            speeds,
+            method=self.estimation,
+            design_model="physical",
+            basis="force",
+            n_directions=self.n_directions,
+            rel_threshold=self.rel_threshold,
             duration_s=self.estimation_duration_s,
-            settle_s=min(0.2, 0.5 * self.estimation_duration_s))
+            settle_s=min(0.2, 0.5 * self.estimation_duration_s),
+        )
         E = est.E
         p = nom.C.shape[0]
         if isinstance(self.dd, str):
             if self.dd != "noise":
-                raise ValueError(f"dd must be 'noise', a noise level in m or an array, got {self.dd!r}")
+                raise ValueError(
+                    f"dd must be 'noise', a noise level in m or an array, got {self.dd!r}"
+                )
             Dd = np.hstack([np.zeros((p, E.shape[1])), float(kit.noise_std_m) * np.eye(p)])
         elif np.isscalar(self.dd):
             if not float(self.dd) > 0:
@@ -502,8 +628,9 @@ class MMPDetector(BaseDetector):
         B = np.asarray(kit.zero_speed_model()[1], dtype=float)
         C = np.asarray(nom.C, dtype=float)
         F = np.asarray(kit.fault_input("left"), dtype=float)
-        prob = MMPProblem(A_vertices, A_n, B, C, E, F, Dd, omegas, float(self.delta),
-                          float(self.radius))
+        prob = MMPProblem(
+            A_vertices, A_n, B, C, E, F, Dd, omegas, float(self.delta), float(self.radius)
+        )
         self.estimate_ = est
         return prob, A_of, est.info()
 
@@ -516,18 +643,21 @@ class MMPDetector(BaseDetector):
         self.problem_ = prob
         self.design_ = design
         self.L_, self.V_ = design.L, design.V
-        self.generator_ = design.residual_generator(prob.A_nominal, prob.B, prob.C,
-                                                    1.0 / kit.sample_rate_hz)
+        self.generator_ = design.residual_generator(
+            prob.A_nominal, prob.B, prob.C, 1.0 / kit.sample_rate_hz
+        )
         info = dict(est_info)
         info.update(design.info)
         info.update(check)
-        info["design_time_s"] = (design.info["design_time_s"] if not from_cache
-                                 else design.info["design_time_s"])
+        info["design_time_s"] = (
+            design.info["design_time_s"] if not from_cache else design.info["design_time_s"]
+        )
         info["from_cache"] = from_cache
         info["cache_key"] = key
         info["model"] = self.model
-        info["nominal_speed_rad_s"] = float(0.5 * omax if self.nominal_speed_rad_s is None
-                                            else self.nominal_speed_rad_s)
+        info["nominal_speed_rad_s"] = float(
+            0.5 * omax if self.nominal_speed_rad_s is None else self.nominal_speed_rad_s
+        )
         info["vertices_rad_s"] = [float(o) for o in prob.omegas_rad_s]
         info["delta"] = prob.delta
         info["radius"] = prob.radius

@@ -50,7 +50,9 @@ class DetectorPolicy:
         obs = np.asarray(obs, dtype=float)
         ns = self.detector.n_sensors_
         if obs.ndim != 2 or obs.shape[1] not in (ns + 1, ns + 2):
-            raise ValueError(f"observation must have shape (k, {ns + 1} or {ns + 2}), got {obs.shape}")
+            raise ValueError(
+                f"observation must have shape (k, {ns + 1} or {ns + 2}), got {obs.shape}"
+            )
         k = obs.shape[0]
         fs = self.detector.sample_rate_hz_
         speed = obs[:, ns]

@@ -36,8 +36,14 @@ from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
 from .lti import LinearResidualGenerator
 
-__all__ = ["UIODesign", "check_uio_existence", "design_uio", "default_uio_poles", "UIODetector",
-           "default_estimation_speeds"]
+__all__ = [
+    "UIODesign",
+    "check_uio_existence",
+    "design_uio",
+    "default_uio_poles",
+    "UIODetector",
+    "default_estimation_speeds",
+]
 
 
 def _rank(M: np.ndarray, rtol: float = 1e-9) -> int:
@@ -61,9 +67,11 @@ def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.nda
         raise ValueError(f"E must have shape ({A.shape[0]}, q >= 1), got {E.shape}")
     rE, rCE = _rank(E, rtol), _rank(C @ E, rtol)
     if rCE != rE:
-        raise ValueError(f"UIO does not exist: rank(CE) = {rCE} != rank(E) = {rE} "
-                         f"(need at least as many independent measurements as unknown inputs, "
-                         f"and C E of full rank)")
+        raise ValueError(
+            f"UIO does not exist: rank(CE) = {rCE} != rank(E) = {rE} "
+            f"(need at least as many independent measurements as unknown inputs, "
+            f"and C E of full rank)"
+        )
     CE = C @ E
     H = E @ np.linalg.pinv(CE, rcond=rtol)
     T = np.eye(A.shape[0]) - H @ C
@@ -78,13 +86,16 @@ def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.nda
         M = np.vstack([mu * np.eye(A.shape[0]) - TA, C.astype(complex)])
         smin = np.linalg.svd(M, compute_uv=False)[-1]
         if smin <= 1e-10 * scale:
-            raise ValueError(f"UIO does not exist: (C, TA) is not detectable "
-                             f"(mode {mu:.4g} of TA is unobservable and not stable)")
+            raise ValueError(
+                f"UIO does not exist: (C, TA) is not detectable "
+                f"(mode {mu:.4g} of TA is unobservable and not stable)"
+            )
     return H, T
 
 
-def default_uio_poles(A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0,
-                      n_place: int | None = None):
+def default_uio_poles(
+    A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0, n_place: int | None = None
+):
     """Paper's rule: (kept far-left eigenvalues of TA, target poles for the others).
 
     ``n_place`` (default: n minus the far-left count) targets are the plant poles of
@@ -171,13 +182,20 @@ class UIODesign:
         Cpinv = np.linalg.pinv(self.C)
         H = self.H
         return LinearResidualGenerator(
-            self.F, self.TB, self.K, -self.C, np.zeros((p, self.TB.shape[1])),
-            np.eye(p) - self.C @ H, dt_s,
-            x0_of_y=lambda y0: Cpinv @ y0 - H @ y0)
+            self.F,
+            self.TB,
+            self.K,
+            -self.C,
+            np.zeros((p, self.TB.shape[1])),
+            np.eye(p) - self.C @ H,
+            dt_s,
+            x0_of_y=lambda y0: Cpinv @ y0 - H @ y0,
+        )
 
 
-def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
-               far_left_factor: float = 5.0) -> UIODesign:
+def design_uio(
+    A, B, C, E, poles=None, pole_shift: float = 10.0, far_left_factor: float = 5.0
+) -> UIODesign:
     """Design the UIO (19)-(24).
 
     Parameters
@@ -216,11 +234,14 @@ def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
         return unobs.size > 0 and bool(np.min(np.abs(unobs - z)) <= 1e-7 * max(1.0, abs(z)))
 
     if poles is None:
+
         def keep_fn(re, im):
             return bool(re < limit) or is_unobservable(complex(re, im))
     else:
+
         def keep_fn(re, im):
             return is_unobservable(complex(re, im))
+
     _, _, n_kept = sla.schur(TA.T, output="real", sort=keep_fn)
     n_place = n - n_kept
     if poles is None:
@@ -228,8 +249,10 @@ def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
     else:
         target = np.asarray(poles, dtype=complex).ravel()
         if target.size == n and n_kept:
-            raise ValueError(f"poles must hold {n_place} values: {n_kept} modes of TA are "
-                             "unobservable and stay where they are")
+            raise ValueError(
+                f"poles must hold {n_place} values: {n_kept} modes of TA are "
+                "unobservable and stay where they are"
+            )
         if target.size != n_place:
             raise ValueError(f"poles must hold {n_place} values, got {target.size}")
         if np.any(target.real >= 0):
@@ -245,7 +268,8 @@ def design_uio(A, B, C, E, poles=None, pole_shift: float = 10.0,
     want = np.concatenate([kept, target])
     err = _pole_match_error(achieved, want)
     design.info = {
-        "rank_E": _rank(Es), "rank_CE": _rank(Cs @ Es),
+        "rank_E": _rank(Es),
+        "rank_CE": _rank(Cs @ Es),
         "decoupling_error": design.decoupling_error(),
         "poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(achieved)],
         "kept_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(kept)],
@@ -307,11 +331,25 @@ class UIODetector(BaseDetector):
 
     name = "uio"
 
-    def __init__(self, n_directions="auto", speeds_hz=None, estimation="observer", n_modes=None,
-                 rel_threshold=DEFAULT_REL_THRESHOLD, estimation_duration_s=0.5, poles=None,
-                 pole_shift=10.0, far_left_factor=5.0, window_s=0.05, warmup_s=0.25,
-                 target_false_alarm=0.01, evaluation="rms", cusum_drift=0.5, n_calibration=10,
-                 calibration_seed=0):
+    def __init__(
+        self,
+        n_directions="auto",
+        speeds_hz=None,
+        estimation="observer",
+        n_modes=None,
+        rel_threshold=DEFAULT_REL_THRESHOLD,
+        estimation_duration_s=0.5,
+        poles=None,
+        pole_shift=10.0,
+        far_left_factor=5.0,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
         self.n_directions = n_directions
         self.speeds_hz = speeds_hz
         self.estimation = estimation
@@ -321,18 +359,35 @@ class UIODetector(BaseDetector):
         self.poles = poles
         self.pole_shift = pole_shift
         self.far_left_factor = far_left_factor
-        self._init_evaluation(window_s, warmup_s, target_false_alarm, evaluation, cusum_drift,
-                              n_calibration, calibration_seed)
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
 
     def _design(self, kit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
-        speeds = (default_estimation_speeds(kit) if self.speeds_hz is None
-                  else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float))
+        speeds = (
+            default_estimation_speeds(kit)
+            if self.speeds_hz is None
+            else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float)
+        )
         est = estimate_unknown_input_matrix(
-            kit, speeds, method=self.estimation, design_model="zero_speed", basis="position",
-            n_modes=self.n_modes, n_directions=self.n_directions,
-            rel_threshold=self.rel_threshold, duration_s=self.estimation_duration_s,
-            settle_s=min(0.2, 0.5 * self.estimation_duration_s))
+            kit,
+            speeds,
+            method=self.estimation,
+            design_model="zero_speed",
+            basis="position",
+            n_modes=self.n_modes,
+            n_directions=self.n_directions,
+            rel_threshold=self.rel_threshold,
+            duration_s=self.estimation_duration_s,
+            settle_s=min(0.2, 0.5 * self.estimation_duration_s),
+        )
         n_auto = est.n_directions
         if isinstance(self.n_directions, str):
             # with q = p every output combination is spent on decoupling (I - CH = 0) and
@@ -344,8 +399,7 @@ class UIODetector(BaseDetector):
                 est.n_directions = cap
         self.E_ = est.E
         self.estimate_ = est
-        self.design_ = design_uio(A, B, C, est.E, self.poles, self.pole_shift,
-                                  self.far_left_factor)
+        self.design_ = design_uio(A, B, C, est.E, self.poles, self.pole_shift, self.far_left_factor)
         self.generator_ = self.design_.residual_generator(1.0 / kit.sample_rate_hz)
         info = est.info()
         info["n_directions_auto"] = int(n_auto)
