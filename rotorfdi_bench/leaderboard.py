@@ -10,7 +10,8 @@ Files written by :func:`write_outputs` (all atomically):
     One row per detector: :data:`LEADERBOARD_COLUMNS`. ``n_episodes`` counts the
     episodes scored without error (``n_errors`` the others); rates and delays are
     :func:`rotorfdi_bench.scoring.aggregate` over them. ``design_time_s`` is the
-    wall time of ``fit(kit)`` in the runner (``design_info_time_s`` the detector's own
+    wall time of ``fit(kit)`` in the runner (the shared calibration episodes are simulated
+    beforehand; ``design_info_time_s`` is the detector's own
     ``design_info_["design_time_s"]`` if it reports one); ``score_time_per_sample_s``
     is the total wall time of ``score(recording)`` divided by the number of samples
     scored. ``seed`` is the first test seed of the suite (episode ``k`` has seed

@@ -7,7 +7,8 @@ Work flow of :func:`run_suite`:
    ``n_calibration`` / ``calibration_seed`` get the suite's calibration count and seed.
    Thresholds therefore come from fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
-   Fits run in parallel on the executor; a fitted detector is pickled to
+   The calibration episodes are simulated once and shared by all fits (the kit
+   memoises them); fits run in parallel on the executor; a fitted detector is pickled to
    ``OUT/designs/<key>.pkl`` (with ``<key>.json``), so a resumed run reuses the very
    same design.
 2. The test episodes ``make_episode(scenario, test_start + k)`` are split into tasks of
@@ -299,11 +300,24 @@ def _dumps(det) -> bytes:
         return cloudpickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL)
 
 
-def _fit_task(factory: Callable, spec: DetectorSpec, source) -> dict:
+def _prepared_kit(source, suite: Suite):
+    """The design kit with the suite's calibration episodes already simulated.
+
+    The kit memoises its episodes, so the detectors fitted from (a pickled copy of)
+    this kit share one simulation of the calibration set instead of one each.
+    """
+    kit = source.design_kit()
+    if suite.n_calibration_episodes > 0 and hasattr(kit, "calibration_episodes"):
+        kit.calibration_episodes(suite.n_calibration_episodes, seed=suite.calibration_seed)
+    return kit
+
+
+def _fit_task(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
     t0 = time.perf_counter()
     try:
         det = factory(spec)
-        kit = source.design_kit()
+        kit = (kit_or_source.design_kit() if hasattr(kit_or_source, "design_kit")
+               else kit_or_source)
         fitted = det.fit(kit)
         if fitted is not None:
             det = fitted
@@ -785,9 +799,15 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
             if stored is not None:
                 blobs[key] = stored
             else:
-                to_fit.append((key, (detector_factory, spec_by_key[key], source)))
+                to_fit.append(key)
         if to_fit:
             log(f"fitting {len(to_fit)} detector(s) on the {suite.name} design kit ...")
+            try:
+                kit_arg = _prepared_kit(source, suite)
+            except Exception as exc:  # each fit then fails with its own error row
+                log(f"  design kit: {_error_text(exc)}")
+                kit_arg = source
+            to_fit = [(key, (detector_factory, spec_by_key[key], kit_arg)) for key in to_fit]
         for key, res in executor.map_unordered(_fit_task, to_fit):
             n_fits += 1
             err_path = out / "designs" / f"{key}.fit_error.json"
