@@ -216,3 +216,22 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
     assert main(["design", "mmp", "--sensors", "8", "--json", "--param", "n_calibration=2"]) == 0
     info2 = json.loads(capsys.readouterr().out)
     assert info2["from_cache"] is True and info2["gamma"] == info["gamma"]
+
+
+@pytest.mark.slow
+def test_identified_model_grid_design(tmp_path):
+    """Case (iii): identified models at 3 speeds as LMI vertices; verified on the
+    piecewise-linear family between them."""
+    from rotorfdi_bench.designkit import DesignKit
+    from rotorfdi_bench.detectors.mmp import MMPDetector
+
+    kit = DesignKit("quick")
+    det = MMPDetector(model="identified", n_grid=3, n_calibration=2, cache_dir=str(tmp_path))
+    det.fit(kit)
+    info = det.design_info_
+    assert info["n_vertices"] == 3 and info["vertices_rad_s"] == [0.0, 200.0, 400.0]
+    assert info["verified"] is True
+    with pytest.raises(ValueError, match="n_grid"):
+        MMPDetector(model="identified", n_grid=1).fit(kit)
+    with pytest.raises(ValueError, match="model"):
+        MMPDetector(model="magic").fit(kit)

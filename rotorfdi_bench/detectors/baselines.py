@@ -121,7 +121,6 @@ class ObserverDetector(BaseDetector):
             "poles_re_im": [
                 [float(z.real), float(z.imag)] for z in poles[np.lexsort((poles.imag, poles.real))]
             ],
-            "design_time_s": 0.0,
         }
 
     def _generator_reset(self) -> None:
@@ -199,7 +198,6 @@ class SignalDetector(BaseDetector):
         return {
             "reference_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
             "demod_cutoff_hz": float(self.demod_cutoff_hz),
-            "design_time_s": 0.0,
         }
 
     def _generator_reset(self) -> None:
@@ -340,7 +338,6 @@ class OracleDetector(BaseDetector):
             "model": "physical, speed scheduled",
             "identification_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
             "max_pole_real": worst,
-            "design_time_s": 0.0,
         }
 
     def _generator_reset(self) -> None:
