@@ -271,3 +271,16 @@ def test_policy_in_env_gives_the_same_alarm(fitted, episodes):
     expected = [bool(res.alarms[i * frame : (i + 1) * frame].any()) for i in range(n_frames)]
     assert [bool(a) for a in actions] == expected
     env.close()
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_fitted_detector_pickles(name, fitted, episodes):
+    """The runner ships fitted detectors to worker processes with plain pickle."""
+    import pickle
+
+    det = fitted[name]
+    clone = pickle.loads(pickle.dumps(det))
+    rec = episodes[0].without_truth()
+    a, b = det.score(rec), clone.score(rec)
+    np.testing.assert_array_equal(a.scores, b.scores)
+    np.testing.assert_array_equal(a.alarms, b.alarms)

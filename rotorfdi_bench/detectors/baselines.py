@@ -30,7 +30,7 @@ from scipy.signal import butter, lfilter, lfilter_zi
 
 from .base import BaseDetector
 from .estimation import _modal_scaling, input_basis
-from .lti import LinearResidualGenerator, foh_discretize
+from .lti import LinearInitialState, LinearResidualGenerator, foh_discretize
 
 __all__ = [
     "ObserverDetector",
@@ -113,7 +113,7 @@ class ObserverDetector(BaseDetector):
             np.zeros((p, B.shape[1])),
             np.eye(p),
             1.0 / kit.sample_rate_hz,
-            x0_of_y=lambda y0: Cp @ y0,
+            x0_of_y=LinearInitialState(Cp),
         )
         poles = np.linalg.eigvals(A - L @ C)
         return {
@@ -333,7 +333,7 @@ class OracleDetector(BaseDetector):
         self._Cpinv = np.linalg.pinv(C)
         self._n_u = B.shape[1]
         self._n = n
-        self._A = nom.A
+        self._A0, self._Ag = nom.A0.copy(), nom.Ag.copy()
         return {
             "model": "physical, speed scheduled",
             "identification_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
@@ -363,7 +363,7 @@ class OracleDetector(BaseDetector):
             # periodic healthy steady state at the first speed and angle (model based)
             X = (
                 np.linalg.solve(
-                    1j * om[0] * np.eye(self._n) - self._A(om[0]),
+                    1j * om[0] * np.eye(self._n) - (self._A0 + om[0] * self._Ag),
                     self.E_u_ @ np.array([1.0, -1.0j]),
                 )
                 * om[0] ** 2

@@ -24,6 +24,7 @@ __all__ = [
     "frequency_response",
     "LinearResidualGenerator",
     "balance_realization",
+    "LinearInitialState",
 ]
 
 
@@ -255,6 +256,27 @@ def balance_realization(A, B, C, sweeps: int = 60):
     return A, B, C, total
 
 
+class _ScaledInitial:
+    def __init__(self, fn, scale, offset):
+        self.fn, self.scale, self.offset = fn, scale, offset
+
+    def __call__(self, v):
+        return self.scale * self.fn(np.asarray(v)[self.offset :])
+
+
+class LinearInitialState:
+    """Picklable initial-state map ``x0 = scale * (M @ y0)`` (M (n, p), scale (n,))."""
+
+    def __init__(self, M, scale=None, offset: int = 0):
+        self.M = np.asarray(M, dtype=float)
+        self.scale = None if scale is None else np.asarray(scale, dtype=float)
+        self.offset = int(offset)
+
+    def __call__(self, v: np.ndarray) -> np.ndarray:
+        x = self.M @ np.asarray(v, dtype=float)[self.offset :]
+        return x if self.scale is None else self.scale * x
+
+
 class LinearResidualGenerator:
     """LTI residual generator driven by v = [u; y] (continuous design, triangle hold).
 
@@ -277,7 +299,15 @@ class LinearResidualGenerator:
         self.C_r = C
         self.D_y = np.asarray(D_y, dtype=float)
         sc = self.state_scale
-        first = None if x0_of_y is None else (lambda v: sc * x0_of_y(v[n_u:]))
+        if x0_of_y is None:
+            first = None
+        elif isinstance(x0_of_y, LinearInitialState):
+            # picklable: fold the balancing scale and the input offset into the map
+            first = LinearInitialState(
+                x0_of_y.M, sc if x0_of_y.scale is None else sc * x0_of_y.scale, n_u
+            )
+        else:
+            first = _ScaledInitial(x0_of_y, sc, n_u)
         self.filter = DiscreteFilter(self.A, B, C, D, dt_s, first)
 
     def reset(self) -> None:

@@ -56,7 +56,7 @@ import scipy.linalg as sla
 from ..recording import atomic_write_bytes
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
-from .lti import LinearResidualGenerator, hinf_norm_sweep
+from .lti import LinearInitialState, LinearResidualGenerator, hinf_norm_sweep
 from .uio import default_estimation_speeds
 
 __all__ = [
@@ -223,7 +223,7 @@ class MMPDesign:
             np.zeros((p, B.shape[1])),
             self.V,
             dt_s,
-            x0_of_y=lambda y0: Cpinv @ y0,
+            x0_of_y=LinearInitialState(Cpinv),
         )
 
 

@@ -34,7 +34,7 @@ from scipy.signal import place_poles
 
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
-from .lti import LinearResidualGenerator
+from .lti import LinearInitialState, LinearResidualGenerator
 
 __all__ = [
     "UIODesign",
@@ -189,7 +189,7 @@ class UIODesign:
             np.zeros((p, self.TB.shape[1])),
             np.eye(p) - self.C @ H,
             dt_s,
-            x0_of_y=lambda y0: Cpinv @ y0 - H @ y0,
+            x0_of_y=LinearInitialState(Cpinv - H),
         )
 
 
