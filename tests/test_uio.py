@@ -206,3 +206,12 @@ def test_uio_detector_fits_on_kit(kit8):
     assert np.isfinite(det.threshold_) and det.threshold_ > 0
     # discrete observer poles inside the unit circle
     assert np.max(np.abs(det.generator_.filter.poles_discrete)) < 1.0
+
+
+def test_degenerate_uio_without_free_outputs_is_rejected():
+    kit4 = DesignKit("testrig-4sensor")
+    A, B, C = kit4.zero_speed_model()
+    rng = np.random.default_rng(1)
+    E = np.vstack([rng.standard_normal((4, 4)), np.zeros((12, 4))])  # rank(CE) = 4 = p
+    with pytest.raises(ValueError, match="identically zero"):
+        design_uio(A, B, C, E)

@@ -223,6 +223,13 @@ def design_uio(
     As = sc[:, None] * A / sc[None, :]
     Bs, Es, Cs = sc[:, None] * B, sc[:, None] * E, C / sc[None, :]
     H, T = check_uio_existence(As, Cs, Es)
+    r_ce = _rank(Cs @ Es)
+    if r_ce >= Cs.shape[0]:
+        raise ValueError(
+            f"UIO residual would be identically zero: rank(CE) = {r_ce} equals the number of "
+            f"outputs p = {Cs.shape[0]}, so no output combination is left free of the unknown "
+            "inputs; use fewer directions (n_directions < n_sensors)"
+        )
     TA = T @ As
     lam_ta = np.linalg.eigvals(TA)
     # stable modes of TA that C cannot see (detectable, not observable) cannot be moved:
