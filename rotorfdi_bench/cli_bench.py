@@ -62,7 +62,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("leaderboard", help="print the leaderboard of run directories",
                               description="Print leaderboard.csv of a run directory (or of "
                                           "every run below a directory) as a markdown table.")
-    p.add_argument("dir", help="run directory, leaderboard CSV, or directory of runs")
+    p.add_argument("dir", nargs="+",
+                   help="run directory, leaderboard CSV, or directory of runs (several are "
+                        "concatenated in the given order)")
     p.add_argument("--format", choices=("markdown", "csv"), default="markdown")
     p.add_argument("--all-columns", action="store_true", help="every column, not the summary")
     p.add_argument("--by", choices=("speed_band", "fault_type"), default=None,
@@ -117,21 +119,25 @@ def _cmd_leaderboard(args) -> int:
 
     from .leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
 
-    d = Path(args.dir)
+    dirs = [Path(d) for d in args.dir]
     if args.recompute:
-        if not (d / "run.json").is_file():
-            raise ValueError(f"--recompute needs a run directory (with run.json): {d}")
-        write_outputs(d)
+        for d in dirs:
+            if not (d / "run.json").is_file():
+                raise ValueError(f"--recompute needs run directories (with run.json): {d}")
+            write_outputs(d)
     if args.by:
-        f = d / f"leaderboard_by_{args.by}.csv"
-        if not f.is_file():
-            raise ValueError(f"{f} not found (is {d} a finished run directory?)")
-        df = pd.read_csv(f)
+        frames = []
+        for d in dirs:
+            f = d / f"leaderboard_by_{args.by}.csv"
+            if not f.is_file():
+                raise ValueError(f"{f} not found (is {d} a finished run directory?)")
+            frames.append(pd.read_csv(f))
+        df = pd.concat(frames, ignore_index=True)
         cols = None if args.all_columns else [
             "suite", "detector", args.by, "n_episodes", "n_faulty", "detection_rate",
             "false_alarm_rate", "delay_median_s", "auc"]
     else:
-        df = read_leaderboard(d)
+        df = pd.concat([read_leaderboard(d) for d in dirs], ignore_index=True)
         cols = None if args.all_columns else list(MARKDOWN_COLUMNS)
     if args.format == "csv":
         sys.stdout.write(df.to_csv(index=False, columns=[c for c in (cols or df.columns)

@@ -82,6 +82,18 @@ def test_recompute_rebuilds_identical_tables(run_dir):
     assert len(board) == 2
 
 
+def test_several_dirs_in_given_order(tmp_path, capsys):
+    _run(tmp_path / "a", workers=1, specs=SPECS[:1])
+    _run(tmp_path / "b", suite=make_suite(n=10), workers=1, specs=SPECS[1:])
+    assert main(["leaderboard", str(tmp_path / "b"), str(tmp_path / "a")]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines()[2:]]
+    assert [r.split("|")[2].strip() for r in rows] == ["mean-w5", "mean"]
+    assert main(["leaderboard", str(tmp_path / "a"), str(tmp_path / "b"), "--by",
+                 "fault_type"]) == 0
+    out = capsys.readouterr().out
+    assert "| fake | mean | disc |" in out and "| fake | mean-w5 | none |" in out
+
+
 def test_tree_of_runs_is_concatenated(tmp_path):
     _run(tmp_path / "runs" / "a", workers=1, specs=SPECS[:1])
     _run(tmp_path / "runs" / "b", suite=make_suite(n=10), workers=1, specs=SPECS[1:])

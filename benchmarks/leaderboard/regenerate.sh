@@ -20,5 +20,20 @@ for s in $SUITES; do
     quick|paper-8sensor) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
   esac
 done
-"$BIN" leaderboard benchmarks/leaderboard > benchmarks/leaderboard/LEADERBOARD.md
+dirs=""
+for s in $SUITES; do dirs="$dirs benchmarks/leaderboard/$s"; done
+{
+  echo "# Published leaderboards"
+  echo
+  echo "Regenerate: \`bash benchmarks/leaderboard/regenerate.sh\` (every suite, every built-in"
+  echo "detector, \`--workers $WORKERS\`); columns in docs/SCORING.md. Code at commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)."
+  echo
+  "$BIN" leaderboard $dirs
+  if [ -d benchmarks/leaderboard/mixed ]; then
+    echo
+    echo "## mixed: per fault type (each row with all fault-free episodes as negatives)"
+    echo
+    "$BIN" leaderboard benchmarks/leaderboard/mixed --by fault_type
+  fi
+} > benchmarks/leaderboard/LEADERBOARD.md
 cat benchmarks/leaderboard/LEADERBOARD.md
