@@ -478,6 +478,10 @@ def _score_task(source, detectors: dict, items: list, warmup_s: float,
 class _SerialExecutor:
     n_parallel = 1
 
+    def share(self, blobs: dict) -> dict:
+        """Handles of large task inputs (identity here; scattered once on dask)."""
+        return blobs
+
     def map_unordered(self, fn, arg_list):
         for tag, args in arg_list:
             yield tag, fn(*args)
@@ -494,6 +498,9 @@ class _PoolExecutor:
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
         self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         self.n_parallel = workers
+
+    def share(self, blobs: dict) -> dict:
+        return blobs
 
     def map_unordered(self, fn, arg_list):
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -553,6 +560,14 @@ class _DaskExecutor:
         except Exception:
             n = max(1, workers)
         self.n_parallel = max(1, n)
+
+    def share(self, blobs: dict) -> dict:
+        """Scatter the fitted detectors once to every worker (not into each task graph)."""
+        keys = list(blobs)
+        if not keys:
+            return {}
+        futures = self.client.scatter([blobs[k] for k in keys], broadcast=True)
+        return dict(zip(keys, futures, strict=True))
 
     def map_unordered(self, fn, arg_list):
         tags = {}
@@ -843,9 +858,11 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         if not per_task:
             per_task = int(min(16, max(1, math.ceil(len(items) / (4 * executor.n_parallel)))))
         examples = frozenset(range(suite.n_examples))
+        shared = executor.share({k: blobs[k] for k in sorted({k for _, _, ks in items
+                                                              for k in ks})})
         tasks = []
         for chunk in _chunks(items, per_task):
-            task_blobs = {k: blobs[k] for _, _, keys in chunk for k in keys}
+            task_blobs = {k: shared[k] for _, _, keys in chunk for k in keys}
             tasks.append((chunk[0][0], (source, task_blobs, chunk, suite.warmup_s, examples)))
         bar = tqdm(total=n_pairs, desc=f"{suite.name}", unit="ep",
                    disable=not progress or n_pairs == 0,
