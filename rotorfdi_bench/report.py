@@ -14,7 +14,8 @@
 ``detection_rate_by_speed_band.png``
     Detection rate (bars) per speed band and detector.
 ``example_residuals.png``
-    Score traces of stored example episodes with the threshold and the fault onset.
+    Residual channels (left) and score traces (right, with the threshold and the fault
+    onset) of stored example episodes.
 """
 
 from __future__ import annotations
@@ -165,35 +166,54 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
 
     # -- example traces -----------------------------------------------------------------------
     keys = list(dets)
-    fig = _figure(9, 2.1 * len(keys) + 0.6)
+    fig = _figure(12, 2.2 * len(keys) + 0.8)
     for i, key in enumerate(keys):
         label, rows = dets[key]
-        ax = fig.add_subplot(len(keys), 1, i + 1)
+        ax_r = fig.add_subplot(len(keys), 2, 2 * i + 1)
+        ax = fig.add_subplot(len(keys), 2, 2 * i + 2)
         ex_dir = run_dir / "examples" / key
         files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
         by_ep = {r["episode"]: r for r in rows}
         chosen = _pick_examples(files, by_ep)
+        drew_resid = False
         for f in chosen:
             ep = int(f.stem)
             with np.load(f) as z:
                 t, s = z["t_s"], z["scores"]
+                resid = z["residuals"] if "residuals" in z.files else None
             r = by_ep.get(ep, {})
             ft = r.get("fault_type", "?")
             line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")
             onset = r.get("onset_s")
-            if onset is not None and not _isnan(onset):
+            has_onset = onset is not None and not _isnan(onset)
+            if has_onset:
                 ax.axvline(onset, color=line.get_color(), ls="--", lw=0.8)
+            # residual channels of the first (preferably faulty) example
+            if resid is not None and not drew_resid:
+                ax_r.plot(t, resid, lw=0.6)
+                if has_onset:
+                    ax_r.axvline(onset, color="k", ls="--", lw=0.8)
+                ax_r.set_title(f"residual channels, episode {ep} ({ft})", fontsize=8)
+                drew_resid = True
         thr = _threshold(run_dir, key)
         if thr is not None:
             ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold")
-        ax.set_ylabel(f"{label}\nscore")
-        ax.grid(alpha=0.3)
+        ax.set_ylabel("score")
+        ax_r.set_ylabel(label)
+        for a in (ax, ax_r):
+            a.grid(alpha=0.3)
+            if suite.warmup_s > 0:  # not scored
+                a.axvspan(0.0, suite.warmup_s, color="0.85", alpha=0.5, lw=0)
         if chosen:
             ax.legend(fontsize=7, loc="upper left")
         else:
             ax.text(0.5, 0.5, "no stored example", transform=ax.transAxes, ha="center")
-    fig.axes[-1].set_xlabel("time (s); dashed: fault onset")
-    fig.suptitle(f"{title}: example detector scores")
+        if not drew_resid:
+            ax_r.text(0.5, 0.5, "no residuals reported", transform=ax_r.transAxes,
+                      ha="center")
+    for a in fig.axes[-2:]:
+        a.set_xlabel("time (s); dashed: fault onset; grey: warm-up (not scored)")
+    fig.suptitle(f"{title}: example residuals (left) and detector scores (right)")
     fig.tight_layout()
     written.append(_save(fig, out / "example_residuals.png"))
     return written
