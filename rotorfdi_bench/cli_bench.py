@@ -42,7 +42,8 @@ def register(subparsers) -> None:
                    help="comma-separated detector names (default: the suite's list), "
                         "e.g. uio,mmp,observer,signal,oracle")
     p.add_argument("--detector", action="append", default=[], metavar="MODULE:CLASS",
-                   help="additional detector by import path (repeatable)")
+                   help="additional detector by import path (repeatable); without "
+                        "--detectors only these are run")
     p.add_argument("--out", default=None,
                    help="run directory (default runs/<suite>); existing runs are resumed")
     p.add_argument("--workers", type=_positive_int, default=None,

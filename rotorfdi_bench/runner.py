@@ -97,10 +97,13 @@ def parse_detector_list(names: str | Iterable[str] | None, extra: Iterable[str] 
                         suite: Suite | None = None) -> list[DetectorSpec]:
     """Specs from ``"uio,mmp"`` plus ``module:Class`` strings, with the suite's parameters.
 
-    Duplicates are dropped (first occurrence kept); an empty list is an error.
+    Without ``names`` the suite's default list is used, unless ``extra`` detectors are
+    given (then only those). Duplicates are dropped (first occurrence kept); an empty
+    list is an error.
     """
+    extra = list(extra)
     if names is None:
-        items: list[str] = list(suite.detectors) if suite is not None else []
+        items: list[str] = list(suite.detectors) if suite is not None and not extra else []
     elif isinstance(names, str):
         items = [n.strip() for n in names.split(",")]
     else:

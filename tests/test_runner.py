@@ -516,6 +516,7 @@ def test_parse_detector_list():
     assert [s.name for s in specs] == ["uio", "mmp", "pkg.mod:Det"]
     assert specs[0].params == {"window_s": 0.02} and specs[1].params == {}
     assert [s.name for s in parse_detector_list(None, (), suite)] == ["uio", "signal"]
+    assert [s.name for s in parse_detector_list(None, ["a.b:C"], suite)] == ["a.b:C"]
     with pytest.raises(ValueError, match="at least one"):
         parse_detector_list(" , ", (), suite)
 
@@ -528,3 +529,21 @@ def test_cli_run_with_unknown_detector_reports_failure(tmp_path):
     assert "unknown detector 'no-such-detector'" in r.stderr
     board = pd.read_csv(tmp_path / "o" / "leaderboard.csv")
     assert board.loc[0, "n_episodes"] == 0 and board.loc[0, "n_errors"] == 2
+
+
+def test_cli_plugin_detector_by_import_path(tmp_path):
+    """``--detector module:Class`` with a user detector on the real scenario and design kit."""
+    suite_file = _real_suite(tmp_path, 3)
+    env = {**os.environ, "PYTHONPATH": str(TESTS_DIR) + os.pathsep
+           + os.environ.get("PYTHONPATH", "")}
+    r = _cli("run", "--suite", str(suite_file), "--detector", "test_runner:MeanShiftDetector",
+             "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress", env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    board = pd.read_csv(tmp_path / "o" / "leaderboard.csv")
+    assert list(board["detector"]) == ["test_runner:MeanShiftDetector"]
+    assert board.loc[0, "n_episodes"] == 3 and board.loc[0, "detector_class"] == (
+        "test_runner.MeanShiftDetector")
+    m = json.loads((tmp_path / "o" / "run.json").read_text())
+    # the suite's calibration count and seed were given to the plugin
+    assert m["detectors"][0]["params"]["n_calibration"] == 3
+    assert m["detectors"][0]["params"]["calibration_seed"] == 1
