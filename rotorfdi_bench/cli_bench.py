@@ -94,9 +94,14 @@ def _cmd_run(args) -> int:
     specs = parse_detector_list(args.detectors, args.detector, suite)
     out = args.out or os.path.join("runs", suite.name)
     t0 = time.perf_counter()
-    res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
-                    progress=not args.no_progress, episode_cache=args.episode_cache,
-                    log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    try:
+        res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
+                        progress=not args.no_progress, episode_cache=args.episode_cache,
+                        log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: completed episodes are kept in {out}; run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
     wall = time.perf_counter() - t0
     sys.stdout.write(to_markdown(res.leaderboard))
     print(f"\nsuite {suite.name} v{suite.version}: {len(specs)} detector(s), "
