@@ -1,0 +1,1 @@
+"""Worked examples for rotorfdi-bench users (see examples/README.md)."""
