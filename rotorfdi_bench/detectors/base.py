@@ -250,14 +250,38 @@ class BaseDetector:
 
 
 # ---- registry ----------------------------------------------------------------------------
+def _import_user_module(module_name: str):
+    """Import ``module_name``; like ``python -m``, also look in the current directory.
+
+    Console scripts do not put the working directory on ``sys.path``, so a user's
+    ``mydetectors.py`` next to them would not import; the directory is appended
+    (lowest priority) only for this retry.
+    """
+    import os
+    import sys
+
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        top = module_name.split(".")[0]
+        cwd = os.getcwd()
+        if exc.name != top or cwd in sys.path or "" in sys.path:
+            raise
+        sys.path.append(cwd)
+        return importlib.import_module(module_name)
+
+
 def _load_object(path: str):
     module_name, _, attr = path.partition(":")
     if not module_name or not attr:
         raise ValueError(f"detector path must look like 'package.module:Class', got {path!r}")
     try:
-        module = importlib.import_module(module_name)
+        module = _import_user_module(module_name)
     except ImportError as exc:
-        raise ValueError(f"cannot import detector module {module_name!r}: {exc}") from exc
+        raise ValueError(
+            f"cannot import detector module {module_name!r}: {exc} (the module must be "
+            "importable: installed, on PYTHONPATH, or below the current directory)"
+        ) from exc
     obj = module
     for part in attr.split("."):
         if not hasattr(obj, part):
