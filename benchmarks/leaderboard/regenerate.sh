@@ -10,6 +10,7 @@ RUNS="${RUNS:-runs/publish}"
 WORKERS="${WORKERS:-2}"
 DETECTORS="uio,mmp,observer,signal,oracle"
 SUITES="${SUITES:-quick paper-8sensor testrig-4sensor runup sensor-faults mixed}"
+COMMIT="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
 for s in $SUITES; do
   start=$(date +%s)
   "$BIN" run --suite "$s" --detectors "$DETECTORS" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
@@ -26,7 +27,7 @@ for s in $SUITES; do dirs="$dirs benchmarks/leaderboard/$s"; done
   echo "# Published leaderboards"
   echo
   echo "Regenerate: \`bash benchmarks/leaderboard/regenerate.sh\` (every suite, every built-in"
-  echo "detector, \`--workers $WORKERS\`); columns in docs/SCORING.md. Code at commit $(git rev-parse --short HEAD 2>/dev/null || echo unknown)."
+  echo "detector, \`--workers $WORKERS\`); columns in docs/SCORING.md. Runs started at commit $COMMIT."
   echo
   "$BIN" leaderboard $dirs
   if [ -d benchmarks/leaderboard/mixed ]; then
