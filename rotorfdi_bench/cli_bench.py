@@ -53,7 +53,8 @@ def register(subparsers) -> None:
                    help="run on dask.distributed: 'local' (LocalCluster) or a scheduler address "
                         "(needs the optional extra: pip install 'rotorfdi-bench[dask]')")
     p.add_argument("--episode-cache", default=None, metavar="DIR",
-                   help="cache simulated episodes here (keyed by scenario hash and seed)")
+                   help="cache simulated episodes here (keyed by the resolved scenario, the "
+                        "package sources and the seed)")
     p.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
                    help="only the first N test episodes (a smaller suite: its results are not "
                         "comparable with the full suite's)")

@@ -131,8 +131,10 @@ class ScenarioSource:
     calibration_seed, n_calibration_episodes : int
         Handed to the design kit (see :meth:`design_kit`).
     cache_dir : path, optional
-        If given, simulated episodes are cached as ``cache_dir/<scenario_hash>/<seed>.npz``
-        and reused (keyed by the scenario hash and the seed, so never stale).
+        If given, simulated episodes are cached as ``cache_dir/<cache_key>/<seed>.npz``
+        and reused. :attr:`cache_key` hashes the resolved scenario (defaults included)
+        and the package sources, so a changed scenario or simulator never reads stale
+        episodes.
     """
 
     def __init__(self, scenario: dict, calibration_seed: int = 0,
@@ -167,10 +169,18 @@ class ScenarioSource:
         """Build the scenario now so that a bad table fails before any work."""
         _ = self.scenario
 
+    @property
+    def cache_key(self) -> str:
+        """Hash of the resolved scenario and of the package sources (episode cache key)."""
+        if getattr(self, "_cache_key", None) is None:
+            text = canonical_json({"scenario": self.scenario.to_dict(), "code": source_hash()})
+            self._cache_key = hashlib.sha256(text.encode()).hexdigest()[:16]
+        return self._cache_key
+
     def _cache_path(self, seed: int) -> Path | None:
         if self.cache_dir is None:
             return None
-        return Path(self.cache_dir) / self.scenario_hash / f"{int(seed)}.npz"
+        return Path(self.cache_dir) / self.cache_key / f"{int(seed)}.npz"
 
     def episodes(self, seeds: Sequence[int]):
         """Recordings (with truth) of ``seeds``, batched; cached ones are loaded."""

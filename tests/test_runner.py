@@ -495,7 +495,7 @@ def test_episode_cache_round_trip(tmp_path):
     first = src.episodes([5000, 5001])
     files = sorted((tmp_path / "cache").rglob("*.npz"))
     assert [f.name for f in files] == ["5000.npz", "5001.npz"]
-    assert files[0].parent.name == src.scenario_hash
+    assert files[0].parent.name == src.cache_key
     again = src.episodes([5001, 5000])  # from the cache
     direct = make_episode(s.build_scenario(), 5000)
     for rec in (again[1], first[0]):
