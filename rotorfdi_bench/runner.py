@@ -637,6 +637,21 @@ def _write_json(path: Path, obj) -> None:
                               + "\n").encode())
 
 
+def _code_hash(cls) -> str:
+    """Hash of the code a detector class runs: the package sources, plus the file
+    defining the class when it lives outside the package (a user's plugin), so an
+    edited plugin is never scored with results of its previous version."""
+    import inspect
+
+    h = hashlib.sha256(source_hash().encode())
+    if not cls.__module__.startswith("rotorfdi_bench"):
+        try:
+            h.update(Path(inspect.getsourcefile(cls)).read_bytes())
+        except (TypeError, OSError):  # built in C, or no file: the class name must do
+            h.update(f"{cls.__module__}.{cls.__qualname__}".encode())
+    return h.hexdigest()[:16]
+
+
 def source_hash() -> str:
     """Hash of the package's Python sources (detects code changes between resumed runs)."""
     root = Path(__file__).resolve().parent
@@ -670,6 +685,11 @@ def _update_manifest(out: Path, suite: Suite, det_entries: list[dict], log=None)
     else:
         old = {}
         detectors = []
+    # one entry per label: a label run again with other parameters or other code
+    # supersedes its earlier entry (whose files stay on disk but leave the tables)
+    new_labels = {d["label"] for d in det_entries}
+    detectors = [d for d in detectors
+                 if d["label"] not in new_labels or d["key"] in {e["key"] for e in det_entries}]
     known = {d["key"] for d in detectors}
     for d in det_entries:
         if d["key"] not in known:
@@ -805,10 +825,12 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
             qual = ""
             build_errors[spec.label] = "detector construction failed: " + _error_text(exc)
             log(f"  {spec.label}: {build_errors[spec.label]}")
-        key = f"{_safe_label(spec.label)}-{phash}"
+        chash = _code_hash(type(det)) if spec.label not in build_errors else "none"
+        # results are reused on resume only for the same class, parameters *and* code
+        key = f"{_safe_label(spec.label)}-{phash}-{chash[:8]}"
         entries.append({"label": spec.label, "name": spec.name,
                         "params": _json_safe(spec.params), "params_hash": phash,
-                        "class": qual, "key": key})
+                        "code_hash": chash, "class": qual, "key": key})
     manifest = _update_manifest(out, suite, entries, log)
     spec_by_key = {e["key"]: s for e, s in zip(entries, specs, strict=False)}
 

@@ -362,13 +362,18 @@ class Scenario:
         return paper_rig_config(self.n_sensors, modal_damping_ratio=self.modal_damping_ratio)
 
 
-#: Built-in scenarios (overrides of the :class:`Scenario` defaults).
+#: Built-in scenarios (overrides of the :class:`Scenario` defaults). Each equals the
+#: ``[scenario]`` table of the benchmark suite of the same name (tests/test_suite_scenarios.py),
+#: so ``gymnasium.make(..., scenario=NAME)`` and ``DesignKit(NAME)`` see the suite's episodes.
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper-8sensor": {
         "name": "paper-8sensor",
         "description": "Simulation study (paper Sec. 4.3): 8 sensors, constant speeds 0-150 Hz, "
         "added left-disc unbalance as large as the initial one, orthogonal (+41 %).",
         "n_sensors": 8,
+        "duration_s": 1.0,
+        "onset_min_s": 0.3,
+        "onset_max_s": 0.7,
         "speed_min_rad_s": 30.0,
         "speed_max_rad_s": 940.0,
         "fault_types": ["disc_unbalance"],
@@ -381,8 +386,11 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         "the first resonance (47 Hz), 14.3 g mm added at the left disc.",
         "n_sensors": 4,
         "lowpass_hz": 300.0,
-        "speed_min_rad_s": 280.0,
-        "speed_max_rad_s": 310.0,
+        "speed_min_rad_s": 295.31,
+        "speed_max_rad_s": 295.31,
+        "duration_s": 1.0,
+        "onset_min_s": 0.3,
+        "onset_max_s": 0.7,
         "fault_types": ["shaft_unbalance"],
         "fault_position_m": PAPER_RIG_GEOMETRY.left_disc_position_m,
         "fault_magnitudes": {"shaft_unbalance": 14.3},
@@ -394,12 +402,20 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         "speed_profile": "runup",
         "speed_min_rad_s": 0.0,
         "speed_max_rad_s": 800.0,
-        "duration_s": 2.0,
+        "duration_s": 1.0,
+        "onset_min_s": 0.3,
+        "onset_max_s": 0.7,
     },
     "sensor-faults": {
         "name": "sensor-faults",
         "description": "Sensor bias, drift, gain, frozen value, noise increase; constant speed.",
         "n_sensors": 8,
+        "duration_s": 1.0,
+        "onset_min_s": 0.3,
+        "onset_max_s": 0.7,
+        "fault_free_probability": 0.4,
+        "ramp_min_s": 0.1,
+        "ramp_max_s": 0.2,
         "fault_types": list(SENSOR_FAULTS),
         "incipient_probability": 0.3,
     },
@@ -407,6 +423,12 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         "name": "mixed",
         "description": "All fault types, abrupt or incipient, on a fluctuating speed.",
         "n_sensors": 8,
+        "duration_s": 1.0,
+        "onset_min_s": 0.3,
+        "onset_max_s": 0.7,
+        "fault_free_probability": 0.3,
+        "ramp_min_s": 0.1,
+        "ramp_max_s": 0.2,
         "fault_types": list(FAULT_TYPES),
         "speed_profile": "fluctuating",
         "speed_min_rad_s": 150.0,
@@ -419,11 +441,14 @@ SCENARIOS: dict[str, dict[str, Any]] = {
         "name": "quick",
         "description": "Short 4-sensor episodes for tests and demos.",
         "n_sensors": 4,
-        "duration_s": 0.5,
-        "onset_min_s": 0.1,
+        "duration_s": 0.6,
+        "onset_min_s": 0.3,
         "onset_max_s": 0.4,
-        "speed_min_rad_s": 200.0,
-        "speed_max_rad_s": 400.0,
+        "speed_min_rad_s": 295.31,
+        "speed_max_rad_s": 295.31,
+        "fault_types": ["disc_unbalance"],
+        "fault_disc": "left",
+        "fault_angle_deg": 90.0,
     },
 }
 

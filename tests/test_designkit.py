@@ -65,9 +65,9 @@ def test_calibration_episodes_disjoint_from_test_seeds(kit):
     # the calibration streams are not any test episode's streams
     tests = S.make_episodes("quick", range(0, 5), overrides={"fault_type": "none"})
     for c in cal:
-        for t in tests:
-            assert c.speed_rad_s[0] != t.speed_rad_s[0]
+        for t in tests:  # (quick runs at one fixed speed: the noise and rig draws differ)
             assert not np.array_equal(c.y, t.y)
+            assert not np.array_equal(c.y[:, 0] - c.y[0, 0], t.y[:, 0] - t.y[0, 0])
     root = S.episode_seed_sequence(0, S.BRANCH_CALIBRATION, 0)
     assert root.spawn_key != S.episode_seed_sequence(0).spawn_key
     assert kit.calibration_episodes(0) == []

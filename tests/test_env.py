@@ -95,7 +95,7 @@ def test_reward_formula():
     assert info["detection_delay_s"] == pytest.approx(0.0999)
     # never alarm: missed at the horizon
     total, term, trunc, info, steps = _run(env, faulty)
-    assert trunc and not term and total == pytest.approx(-1.0) and steps == 10
+    assert trunc and not term and total == pytest.approx(-1.0) and steps == 12  # 0.6 s / 0.05 s
     # false alarm in a healthy episode ends it with -A_fp
     total, term, _, info, _ = _run(env, {"fault_type": "none"}, alarm_at_s=0.1)
     assert term and total == pytest.approx(-0.11) and info["n_false_alarms"] == 1

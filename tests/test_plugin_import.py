@@ -30,3 +30,29 @@ def test_missing_plugin_error_says_where_it_looked(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     with pytest.raises(ValueError, match=r"cannot import detector module 'no_such_plugin_xyz'.*PYTHONPATH"):
         get_detector("no_such_plugin_xyz:Detector")
+
+
+def test_edited_plugin_is_recomputed_not_reused(tmp_path, monkeypatch):
+    """Resume reuses results only for the same code: editing a plugin invalidates them."""
+    import dataclasses
+
+    from rotorfdi_bench.runner import parse_detector_list, run_suite
+    from rotorfdi_bench.suites import load_suite
+
+    plugin_dir = tmp_path / "plug"
+    plugin_dir.mkdir()
+    module = plugin_dir / "edited_plugin_mod.py"
+    module.write_text(PLUGIN)
+    monkeypatch.syspath_prepend(str(plugin_dir))
+    monkeypatch.delitem(sys.modules, "edited_plugin_mod", raising=False)
+    suite = dataclasses.replace(load_suite("quick"), n_test_episodes=2, n_calibration_episodes=2,
+                                n_examples=0)
+    specs = parse_detector_list(None, ["edited_plugin_mod:MyObserver"], suite)
+    first = run_suite(suite, specs, tmp_path / "run", workers=1, progress=False)
+    assert first.n_computed == 2
+    again = run_suite(suite, specs, tmp_path / "run", workers=1, progress=False)
+    assert (again.n_computed, again.n_reused) == (0, 2)
+    module.write_text(PLUGIN + "\n# a change of the detector's code\n")
+    edited = run_suite(suite, specs, tmp_path / "run", workers=1, progress=False)
+    assert edited.n_computed == 2 and edited.n_reused == 0
+    assert len(edited.leaderboard) == 1 and len(edited.episodes) == 2

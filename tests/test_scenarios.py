@@ -25,7 +25,7 @@ def test_builtin_round_trip(name):
 
 def test_from_dict_base_and_unknown_keys():
     sc = S.Scenario.from_dict({"base": "quick", "n_sensors": 8, "fault_types": "sensor_bias"})
-    assert sc.n_sensors == 8 and sc.fault_types == ("sensor_bias",) and sc.duration_s == 0.5
+    assert sc.n_sensors == 8 and sc.fault_types == ("sensor_bias",) and sc.duration_s == 0.6
     with pytest.raises(ValueError, match="unknown scenario parameter"):
         S.Scenario.from_dict({"n_sensor": 4})
     with pytest.raises(ValueError, match="base"):
