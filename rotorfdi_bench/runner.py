@@ -503,13 +503,28 @@ class _SerialExecutor:
         pass
 
 
+def _single_threaded_blas() -> None:
+    """Pool worker start: one BLAS thread per process.
+
+    The episodes are parallel already; a multi-threaded BLAS inside each of N workers
+    oversubscribes the cores, and small-matrix kernels (16-32 states) then run many
+    times slower than single-threaded.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # optional: without it the workers keep the BLAS default
+        return
+    threadpool_limits(1)
+
+
 class _PoolExecutor:
     def __init__(self, workers: int):
         from concurrent.futures import ProcessPoolExecutor
 
         # fork: workers inherit the imported package (fast start, no re-import per worker)
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                        initializer=_single_threaded_blas)
         self.n_parallel = workers
 
     def share(self, blobs: dict) -> dict:
