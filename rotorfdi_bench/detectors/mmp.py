@@ -57,7 +57,7 @@ from ..recording import atomic_write_bytes
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
 from .lti import LinearInitialState, LinearResidualGenerator, hinf_norm_sweep
-from .uio import default_estimation_speeds
+from .uio import estimation_speeds_rad_s
 
 __all__ = [
     "MMPProblem",
@@ -595,11 +595,7 @@ class MMPDetector(BaseDetector):
                 t = (om - omegas[i]) / (omegas[i + 1] - omegas[i])
                 return (1 - t) * A_vertices[i] + t * A_vertices[i + 1]
 
-        speeds = (
-            default_estimation_speeds(kit)
-            if self.speeds_hz is None
-            else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float)
-        )
+        speeds = estimation_speeds_rad_s(kit, self.speeds_hz)
         est = estimate_unknown_input_matrix(
             kit,
             speeds,

@@ -43,6 +43,7 @@ __all__ = [
     "default_uio_poles",
     "UIODetector",
     "default_estimation_speeds",
+    "estimation_speeds_rad_s",
 ]
 
 
@@ -309,6 +310,14 @@ def default_estimation_speeds(kit, n: int = 5) -> np.ndarray:
     return np.linspace(lo, hi, n)
 
 
+def estimation_speeds_rad_s(kit, speeds_hz=None) -> np.ndarray:
+    """Speeds (rad/s) of the fault-free estimation recordings: ``speeds_hz`` given in Hz,
+    or :func:`default_estimation_speeds` when None."""
+    if speeds_hz is None:
+        return default_estimation_speeds(kit)
+    return 2 * np.pi * np.asarray(speeds_hz, dtype=float)
+
+
 class UIODetector(BaseDetector):
     """Unknown input observer on the zero-speed model (gyroscopic effect as unknown input).
 
@@ -378,11 +387,7 @@ class UIODetector(BaseDetector):
 
     def _design(self, kit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
-        speeds = (
-            default_estimation_speeds(kit)
-            if self.speeds_hz is None
-            else 2 * np.pi * np.asarray(self.speeds_hz, dtype=float)
-        )
+        speeds = estimation_speeds_rad_s(kit, self.speeds_hz)
         est = estimate_unknown_input_matrix(
             kit,
             speeds,
