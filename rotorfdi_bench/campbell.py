@@ -99,9 +99,7 @@ def _modes_at(model: RotorStateSpace, omega: float, n_branches: int):
     return lam, q
 
 
-def campbell_diagram(
-    model: RotorStateSpace, speeds_rad_s, n_branches: int = 8
-) -> CampbellDiagram:
+def campbell_diagram(model: RotorStateSpace, speeds_rad_s, n_branches: int = 8) -> CampbellDiagram:
     """Whirl frequencies of ``model`` over ``speeds_rad_s``, with mode tracking.
 
     Branches are matched from one speed to the next by maximum modal assurance
@@ -141,8 +139,9 @@ def campbell_diagram(
         whirl[i] = [whirl_direction(q[:, j]) for j in range(q.shape[1])]
         prev_q = q
     # branches are labelled by their order at the first speed
-    return CampbellDiagram(speeds, freqs[:, :n_branches], zetas[:, :n_branches],
-                           whirl[:, :n_branches])
+    return CampbellDiagram(
+        speeds, freqs[:, :n_branches], zetas[:, :n_branches], whirl[:, :n_branches]
+    )
 
 
 def critical_speeds(

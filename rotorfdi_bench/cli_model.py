@@ -19,7 +19,13 @@ def model_summary(n_sensors: int = 4) -> dict:
     geometry of discs and bearings.
     """
     from .campbell import critical_speeds
-    from .rig import MAX_SPEED_RAD_S, NOMINAL_MODAL_DOF, PAPER_RIG_GEOMETRY, TRUTH_MODAL_DOF, paper_rig
+    from .rig import (
+        MAX_SPEED_RAD_S,
+        NOMINAL_MODAL_DOF,
+        PAPER_RIG_GEOMETRY,
+        TRUTH_MODAL_DOF,
+        paper_rig,
+    )
 
     rotor = paper_rig(n_sensors)
     f = rotor.natural_frequencies_hz()
@@ -38,39 +44,66 @@ def model_summary(n_sensors: int = 4) -> dict:
         "n_sensors": rotor.n_sensors,
         "sensors": summary["sensors"],
         "actuators": rotor.actuator_names,
-        "shaft": {"length_m": geom["shaft_length_m"], "diameter_m": geom["shaft_diameter_m"],
-                  "material": PAPER_RIG_GEOMETRY.material.name},
-        "discs": [{"name": d["name"], "position_m": d["position_m"], "mass_kg": round(d["mass_kg"], 5),
-                   "polar_inertia_kg_m2": round(d["polar_inertia_kg_m2"], 8),
-                   "diametral_inertia_kg_m2": round(d["diametral_inertia_kg_m2"], 8)}
-                  for d in summary["discs"]],
+        "shaft": {
+            "length_m": geom["shaft_length_m"],
+            "diameter_m": geom["shaft_diameter_m"],
+            "material": PAPER_RIG_GEOMETRY.material.name,
+        },
+        "discs": [
+            {
+                "name": d["name"],
+                "position_m": d["position_m"],
+                "mass_kg": round(d["mass_kg"], 5),
+                "polar_inertia_kg_m2": round(d["polar_inertia_kg_m2"], 8),
+                "diametral_inertia_kg_m2": round(d["diametral_inertia_kg_m2"], 8),
+            }
+            for d in summary["discs"]
+        ],
         "geometry": geom,
     }
 
 
 def _print_text(s: dict) -> None:
-    print(f"{s['rig']}: {s['shaft']['length_m'] * 1e3:.0f} mm x {s['shaft']['diameter_m'] * 1e3:.0f} mm "
-          f"{s['shaft']['material']} shaft, speed range 0..{s['max_speed_rad_s']:.0f} rad/s")
+    print(
+        f"{s['rig']}: {s['shaft']['length_m'] * 1e3:.0f} mm x "
+        f"{s['shaft']['diameter_m'] * 1e3:.0f} mm "
+        f"{s['shaft']['material']} shaft, speed range 0..{s['max_speed_rad_s']:.0f} rad/s"
+    )
     distinct = s["natural_frequencies_hz"][::2]
-    print("non-rotating natural frequencies [Hz]:", ", ".join(f"{x:.2f}" for x in distinct), "(x/y pairs)")
-    print("forward-whirl critical speeds [Hz]:   ", ", ".join(f"{x:.2f}" for x in s["critical_speeds_hz"]))
-    print(f"states: nominal {s['n_states_nominal']}, truth {s['n_states_truth']}, "
-          f"full FE {s['n_states_full_fe']}")
+    print(
+        "non-rotating natural frequencies [Hz]:",
+        ", ".join(f"{x:.2f}" for x in distinct),
+        "(x/y pairs)",
+    )
+    print(
+        "forward-whirl critical speeds [Hz]:   ",
+        ", ".join(f"{x:.2f}" for x in s["critical_speeds_hz"]),
+    )
+    print(
+        f"states: nominal {s['n_states_nominal']}, truth {s['n_states_truth']}, "
+        f"full FE {s['n_states_full_fe']}"
+    )
     for d in s["discs"]:
-        print(f"disc {d['name']:>5}: z = {d['position_m'] * 1e3:6.1f} mm, m = {d['mass_kg']:.3f} kg, "
-              f"Ip = {d['polar_inertia_kg_m2']:.3e} kg m^2, Id = {d['diametral_inertia_kg_m2']:.3e} kg m^2")
+        print(
+            f"disc {d['name']:>5}: z = {d['position_m'] * 1e3:6.1f} mm, "
+            f"m = {d['mass_kg']:.3f} kg, Ip = {d['polar_inertia_kg_m2']:.3e} kg m^2, "
+            f"Id = {d['diametral_inertia_kg_m2']:.3e} kg m^2"
+        )
     for sen in s["sensors"]:
-        print(f"sensor {sen['name']:>3}: z = {sen['axial_position_m'] * 1e3:6.1f} mm, {sen['direction']}")
+        print(
+            f"sensor {sen['name']:>3}: z = {sen['axial_position_m'] * 1e3:6.1f} mm, "
+            f"{sen['direction']}"
+        )
 
 
 def _run(args) -> int:
     s = model_summary(args.sensors)
     if args.campbell:
+        import matplotlib
+
         from .campbell import campbell_diagram, plot_campbell
         from .rig import MAX_SPEED_RAD_S, NOMINAL_MODAL_DOF, paper_rig
         from .statespace import modal_state_space
-
-        import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
@@ -78,8 +111,12 @@ def _run(args) -> int:
         model = modal_state_space(paper_rig(args.sensors), NOMINAL_MODAL_DOF)
         diagram = campbell_diagram(model, np.linspace(0.0, MAX_SPEED_RAD_S, 201), n_branches=8)
         fig, ax = plt.subplots(figsize=(7, 5))
-        plot_campbell(diagram, ax=ax, critical_speeds_hz=s["critical_speeds_hz"],
-                      title=f"Campbell diagram, {s['rig']} (nominal 16-state model)")
+        plot_campbell(
+            diagram,
+            ax=ax,
+            critical_speeds_hz=s["critical_speeds_hz"],
+            title=f"Campbell diagram, {s['rig']} (nominal 16-state model)",
+        )
         ax.set_ylim(0, 250)
         fig.tight_layout()
         fig.savefig(args.campbell, dpi=120)
@@ -95,9 +132,14 @@ def _run(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser("model", help="print the rig model summary",
-                              description="Summary of the paper rig's rotor model.")
-    p.add_argument("--sensors", type=int, choices=(4, 8), default=4, help="sensor layout (default 4)")
+    p = subparsers.add_parser(
+        "model",
+        help="print the rig model summary",
+        description="Summary of the paper rig's rotor model.",
+    )
+    p.add_argument(
+        "--sensors", type=int, choices=(4, 8), default=4, help="sensor layout (default 4)"
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--campbell", metavar="FILE.png", help="also write a Campbell diagram PNG")
     p.set_defaults(func=_run)

@@ -93,7 +93,10 @@ class Material:
 
     @classmethod
     def from_poisson(
-        cls, youngs_modulus_pa: float, poisson_ratio: float, density_kg_m3: float,
+        cls,
+        youngs_modulus_pa: float,
+        poisson_ratio: float,
+        density_kg_m3: float,
         name: str = "material",
     ) -> "Material":
         """Build from E, Poisson ratio nu in (-1, 0.5) and rho."""
@@ -124,8 +127,11 @@ def shear_coefficient(poisson_ratio: float, diameter_ratio: float = 0.0) -> floa
     """
     m2 = float(diameter_ratio) ** 2
     nu = float(poisson_ratio)
-    return 6.0 * (1.0 + nu) * (1.0 + m2) ** 2 / (
-        (7.0 + 6.0 * nu) * (1.0 + m2) ** 2 + (20.0 + 12.0 * nu) * m2
+    return (
+        6.0
+        * (1.0 + nu)
+        * (1.0 + m2) ** 2
+        / ((7.0 + 6.0 * nu) * (1.0 + m2) ** 2 + (20.0 + 12.0 * nu) * m2)
     )
 
 
@@ -163,9 +169,7 @@ def timoshenko_plane_matrices(
     do = _positive("outer_diameter_m", outer_diameter_m, "m")
     di = float(inner_diameter_m)
     if not 0.0 <= di < do:
-        raise ValueError(
-            f"inner_diameter_m must lie in [0, outer_diameter_m={do}) m, got {di!r}"
-        )
+        raise ValueError(f"inner_diameter_m must lie in [0, outer_diameter_m={do}) m, got {di!r}")
     E, G, rho = material.youngs_modulus_pa, material.shear_modulus_pa, material.density_kg_m3
     area = np.pi / 4.0 * (do**2 - di**2)
     inertia = np.pi / 64.0 * (do**4 - di**4)
@@ -189,13 +193,19 @@ def timoshenko_plane_matrices(
     m4 = -(13 / 420 + 3 * phi / 40 + p2 / 24) * L
     m5 = (1 / 105 + phi / 60 + p2 / 120) * L**2
     m6 = -(1 / 140 + phi / 60 + p2 / 120) * L**2
-    translational = rho * area * L / (1.0 + phi) ** 2 * np.array(
-        [
-            [m1, m2, m3, m4],
-            [m2, m5, -m4, m6],
-            [m3, -m4, m1, -m2],
-            [m4, m6, -m2, m5],
-        ]
+    translational = (
+        rho
+        * area
+        * L
+        / (1.0 + phi) ** 2
+        * np.array(
+            [
+                [m1, m2, m3, m4],
+                [m2, m5, -m4, m6],
+                [m3, -m4, m1, -m2],
+                [m4, m6, -m2, m5],
+            ]
+        )
     )
 
     r1 = 6 / 5

@@ -134,14 +134,21 @@ class Recording:
 
     def without_truth(self) -> "Recording":
         """Copy without labels (what detectors receive)."""
-        return Recording(self.sample_rate_hz, self.y, self.speed_rad_s, self.angle_rad, self.u,
-                         self.sensor_names, None, dict(self.meta))
+        return Recording(
+            self.sample_rate_hz,
+            self.y,
+            self.speed_rad_s,
+            self.angle_rad,
+            self.u,
+            self.sensor_names,
+            None,
+            dict(self.meta),
+        )
 
     def frame(self, start: int, stop: int) -> Frame:
         """Samples ``start:stop`` as a :class:`Frame`."""
         sl = slice(start, stop)
-        return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl],
-                     self.t_s[sl])
+        return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], self.t_s[sl])
 
     # -- persistence ------------------------------------------------------------------
     def save_npz(self, path: str | os.PathLike) -> None:
@@ -157,12 +164,17 @@ class Recording:
         }
         if self.truth is not None:
             arrays["truth_fault_active"] = self.truth.fault_active
-            arrays["truth_json"] = np.array(json.dumps({
-                "fault_type": self.truth.fault_type,
-                "onset_s": self.truth.onset_s,
-                "magnitude": self.truth.magnitude,
-                "params": self.truth.params,
-            }, default=_json_default))
+            arrays["truth_json"] = np.array(
+                json.dumps(
+                    {
+                        "fault_type": self.truth.fault_type,
+                        "onset_s": self.truth.onset_s,
+                        "magnitude": self.truth.magnitude,
+                        "params": self.truth.params,
+                    },
+                    default=_json_default,
+                )
+            )
         import io
 
         buf = io.BytesIO()
@@ -175,12 +187,23 @@ class Recording:
             truth = None
             if "truth_json" in z:
                 info = json.loads(str(z["truth_json"]))
-                truth = GroundTruth(z["truth_fault_active"].astype(bool), info["fault_type"],
-                                    float(info["onset_s"]), float(info["magnitude"]),
-                                    info.get("params", {}))
-            return cls(float(z["sample_rate_hz"]), z["y"], z["speed_rad_s"], z["angle_rad"],
-                       z["u"], tuple(str(s) for s in z["sensor_names"]), truth,
-                       json.loads(str(z["meta_json"])))
+                truth = GroundTruth(
+                    z["truth_fault_active"].astype(bool),
+                    info["fault_type"],
+                    float(info["onset_s"]),
+                    float(info["magnitude"]),
+                    info.get("params", {}),
+                )
+            return cls(
+                float(z["sample_rate_hz"]),
+                z["y"],
+                z["speed_rad_s"],
+                z["angle_rad"],
+                z["u"],
+                tuple(str(s) for s in z["sensor_names"]),
+                truth,
+                json.loads(str(z["meta_json"])),
+            )
 
 
 def _json_default(obj):

@@ -117,18 +117,35 @@ def paper_rig_config(
     shaft = ShaftSection(g.shaft_length_m, g.shaft_diameter_m, 0.0, g.material)
     rho = g.material.density_kg_m3
     discs = (
-        Disc.from_geometry(g.left_disc_position_m, g.left_disc_diameter_m, g.left_disc_width_m,
-                           g.shaft_diameter_m, rho, name="left"),
-        Disc.from_geometry(g.right_disc_position_m, g.right_disc_diameter_m, g.right_disc_width_m,
-                           g.shaft_diameter_m, rho, name="right"),
+        Disc.from_geometry(
+            g.left_disc_position_m,
+            g.left_disc_diameter_m,
+            g.left_disc_width_m,
+            g.shaft_diameter_m,
+            rho,
+            name="left",
+        ),
+        Disc.from_geometry(
+            g.right_disc_position_m,
+            g.right_disc_diameter_m,
+            g.right_disc_width_m,
+            g.shaft_diameter_m,
+            rho,
+            name="right",
+        ),
     )
     k_act = g.active_bearing_stiffness_n_m
     if not 0.0 < g.stack_fraction <= 1.0:
         raise ValueError(f"stack_fraction must lie in (0, 1], got {g.stack_fraction!r}")
-    active = ActiveBearing(0.0, g.stack_fraction * k_act, (1.0 - g.stack_fraction) * k_act,
-                           name="active_bearing")
-    passive = Bearing(g.shaft_length_m, g.passive_bearing_stiffness_n_m,
-                      g.passive_bearing_stiffness_n_m, name="passive_bearing")
+    active = ActiveBearing(
+        0.0, g.stack_fraction * k_act, (1.0 - g.stack_fraction) * k_act, name="active_bearing"
+    )
+    passive = Bearing(
+        g.shaft_length_m,
+        g.passive_bearing_stiffness_n_m,
+        g.passive_bearing_stiffness_n_m,
+        name="passive_bearing",
+    )
     return RotorConfig(
         sections=(shaft,),
         discs=discs,

@@ -97,7 +97,9 @@ class ShaftSection:
                 f"{self.outer_diameter_m}) m, got {self.inner_diameter_m!r}"
             )
         if int(self.n_elements) != self.n_elements or self.n_elements < 1:
-            raise ValueError(f"ShaftSection.n_elements must be an integer >= 1, got {self.n_elements!r}")
+            raise ValueError(
+                f"ShaftSection.n_elements must be an integer >= 1, got {self.n_elements!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -350,7 +352,9 @@ class RotorConfig:
                         f"in [0, {length:g}] m, got {comp.position_m!r}"
                     )
         if not self.bearings and not self.active_bearings:
-            raise ValueError("bearings: a rotor needs at least one bearing (free-free is not supported)")
+            raise ValueError(
+                "bearings: a rotor needs at least one bearing (free-free is not supported)"
+            )
         names = [s.name for s in self.sensors]
         if len(set(names)) != len(names):
             raise ValueError(f"sensors: names must be unique, got {names}")
@@ -420,13 +424,17 @@ class RotorModel:
         for e, sec_index in enumerate(self._section_of_element):
             sec = config.sections[sec_index]
             length = self.nodes_m[e + 1] - self.nodes_m[e]
-            me, ke, ge = timoshenko_element(length, sec.outer_diameter_m, sec.inner_diameter_m, sec.material)
+            me, ke, ge = timoshenko_element(
+                length, sec.outer_diameter_m, sec.inner_diameter_m, sec.material
+            )
             idx = slice(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
             M[idx, idx] += me
             K[idx, idx] += ke
             G[idx, idx] += ge
         for disc in config.discs:
-            md, gd = rigid_disc_matrices(disc.mass_kg, disc.polar_inertia_kg_m2, disc.diametral_inertia_kg_m2)
+            md, gd = rigid_disc_matrices(
+                disc.mass_kg, disc.polar_inertia_kg_m2, disc.diametral_inertia_kg_m2
+            )
             idx = self._node_slice(disc.position_m)
             M[idx, idx] += md
             G[idx, idx] += gd
@@ -492,7 +500,9 @@ class RotorModel:
     def _check_position(self, position_m: float, what: str = "position_m") -> float:
         length = self.config.length_m
         if not np.isfinite(position_m) or not 0.0 <= position_m <= length * (1 + 1e-12):
-            raise ValueError(f"{what} must lie on the shaft, in [0, {length:g}] m, got {position_m!r}")
+            raise ValueError(
+                f"{what} must lie on the shaft, in [0, {length:g}] m, got {position_m!r}"
+            )
         return float(min(position_m, length))
 
     def node_index(self, position_m: float) -> int:
@@ -514,7 +524,9 @@ class RotorModel:
     def _interpolation(self, position_m: float) -> tuple[int, np.ndarray]:
         """Element index and Hermite weights of the point ``position_m``."""
         z = self._check_position(position_m)
-        e = int(np.clip(np.searchsorted(self.nodes_m, z, side="right") - 1, 0, self.nodes_m.size - 2))
+        e = int(
+            np.clip(np.searchsorted(self.nodes_m, z, side="right") - 1, 0, self.nodes_m.size - 2)
+        )
         length = self.nodes_m[e + 1] - self.nodes_m[e]
         return e, hermite_shape_functions((z - self.nodes_m[e]) / length, length)
 
@@ -575,7 +587,8 @@ class RotorModel:
         xdofs.sort()
         ydofs.sort()
         coupled = (
-            np.abs(Ks[np.ix_(xdofs, ydofs)]).max() > 0.0 or np.abs(self.M[np.ix_(xdofs, ydofs)]).max() > 0.0
+            np.abs(Ks[np.ix_(xdofs, ydofs)]).max() > 0.0
+            or np.abs(self.M[np.ix_(xdofs, ydofs)]).max() > 0.0
         )
         if coupled:
             w2, phi = sla.eigh(Ks, self.M)
@@ -628,4 +641,3 @@ class RotorModel:
                 for s in self.config.sensors
             ],
         }
-

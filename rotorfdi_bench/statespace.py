@@ -94,7 +94,9 @@ class RotorStateSpace:
     def __post_init__(self) -> None:
         self.A0, self.Ag, self.B, self.C = validate_state_space(self.A0, self.Ag, self.B, self.C)
         if self.A0.shape[0] % 2:
-            raise ValueError(f"A0 must have an even order [positions; velocities], got {self.A0.shape}")
+            raise ValueError(
+                f"A0 must have an even order [positions; velocities], got {self.A0.shape}"
+            )
 
     # -- sizes --------------------------------------------------------------------------
     @property

@@ -46,8 +46,9 @@ def geometry_from(x: np.ndarray) -> RigGeometry:
         values[name] = lo + (hi - lo) * float(xi)
     k_act = 10 ** values.pop("log10_active")
     k_pas = 10 ** values.pop("log10_passive")
-    return RigGeometry(active_bearing_stiffness_n_m=k_act, passive_bearing_stiffness_n_m=k_pas,
-                       **values)
+    return RigGeometry(
+        active_bearing_stiffness_n_m=k_act, passive_bearing_stiffness_n_m=k_pas, **values
+    )
 
 
 def rig_frequencies_hz(geom: RigGeometry) -> dict[str, float]:

@@ -13,8 +13,14 @@ from rotorfdi_bench.cli import main
 def test_model_json(capsys, n_sensors):
     assert main(["model", "--sensors", str(n_sensors), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("natural_frequencies_hz", "critical_speeds_hz", "n_states_nominal",
-                "n_states_truth", "n_sensors", "sensors"):
+    for key in (
+        "natural_frequencies_hz",
+        "critical_speeds_hz",
+        "n_states_nominal",
+        "n_states_truth",
+        "n_sensors",
+        "sensors",
+    ):
         assert key in out
     assert out["n_sensors"] == n_sensors == len(out["sensors"])
     assert out["natural_frequencies_hz"] == sorted(out["natural_frequencies_hz"])

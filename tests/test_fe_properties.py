@@ -20,18 +20,27 @@ def rotor_configs(draw):
         sections.append(ShaftSection(draw(st.floats(0.02, 0.6)), do, di, STEEL))
     length = sum(s.length_m for s in sections)
     discs = tuple(
-        Disc.from_geometry(draw(st.floats(0.0, 1.0)) * length, draw(st.floats(0.05, 0.4)),
-                           draw(st.floats(0.005, 0.08)), name=f"d{i}")
+        Disc.from_geometry(
+            draw(st.floats(0.0, 1.0)) * length,
+            draw(st.floats(0.05, 0.4)),
+            draw(st.floats(0.005, 0.08)),
+            name=f"d{i}",
+        )
         for i in range(draw(st.integers(0, 2)))
     )
     k = draw(st.floats(1e4, 1e8))
     bearings = (Bearing(0.0, k, draw(st.floats(0.5, 2.0)) * k, cxx=draw(st.floats(0, 100))),)
     active = (ActiveBearing(length, draw(st.floats(1e5, 1e7)), draw(st.floats(0, 1e6))),)
     sensors = (Sensor("a", draw(st.floats(0, 1)) * length, "x"), Sensor("b", 0.5 * length, "y"))
-    return RotorConfig(sections=tuple(sections), discs=discs, bearings=bearings,
-                       active_bearings=active, sensors=sensors,
-                       modal_damping_ratio=draw(st.floats(0.0, 0.05)),
-                       max_element_length_m=length / draw(st.integers(2, 12)))
+    return RotorConfig(
+        sections=tuple(sections),
+        discs=discs,
+        bearings=bearings,
+        active_bearings=active,
+        sensors=sensors,
+        modal_damping_ratio=draw(st.floats(0.0, 0.05)),
+        max_element_length_m=length / draw(st.integers(2, 12)),
+    )
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -8,13 +8,13 @@ import pytest
 
 from rotorfdi_bench.detectors import get_detector
 
-PLUGIN = '''
+PLUGIN = """
 from rotorfdi_bench.detectors.baselines import ObserverDetector
 
 
 class MyObserver(ObserverDetector):
     name = "my-observer"
-'''
+"""
 
 
 def test_plugin_next_to_the_user_is_found(tmp_path, monkeypatch):
@@ -28,7 +28,9 @@ def test_plugin_next_to_the_user_is_found(tmp_path, monkeypatch):
 
 def test_missing_plugin_error_says_where_it_looked(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ValueError, match=r"cannot import detector module 'no_such_plugin_xyz'.*PYTHONPATH"):
+    with pytest.raises(
+        ValueError, match=r"cannot import detector module 'no_such_plugin_xyz'.*PYTHONPATH"
+    ):
         get_detector("no_such_plugin_xyz:Detector")
 
 
@@ -45,8 +47,9 @@ def test_edited_plugin_is_recomputed_not_reused(tmp_path, monkeypatch):
     module.write_text(PLUGIN)
     monkeypatch.syspath_prepend(str(plugin_dir))
     monkeypatch.delitem(sys.modules, "edited_plugin_mod", raising=False)
-    suite = dataclasses.replace(load_suite("quick"), n_test_episodes=2, n_calibration_episodes=2,
-                                n_examples=0)
+    suite = dataclasses.replace(
+        load_suite("quick"), n_test_episodes=2, n_calibration_episodes=2, n_examples=0
+    )
     specs = parse_detector_list(None, ["edited_plugin_mod:MyObserver"], suite)
     first = run_suite(suite, specs, tmp_path / "run", workers=1, progress=False)
     assert first.n_computed == 2

@@ -13,9 +13,21 @@ from rotorfdi_bench.recording import GroundTruth, Recording, atomic_write_bytes
 
 def _recording(n=50, with_truth=True):
     rng = np.random.default_rng(0)
-    truth = GroundTruth(np.arange(n) >= 20, "disc_unbalance", 0.002, 1.0, {"disc": "left"}) if with_truth else None
-    return Recording(10_000.0, rng.normal(size=(n, 4)), np.full(n, 300.0), np.linspace(0, 1.5, n),
-                     np.zeros((n, 2)), ("s1", "s2", "s3", "s4"), truth, {"seed": 7})
+    truth = (
+        GroundTruth(np.arange(n) >= 20, "disc_unbalance", 0.002, 1.0, {"disc": "left"})
+        if with_truth
+        else None
+    )
+    return Recording(
+        10_000.0,
+        rng.normal(size=(n, 4)),
+        np.full(n, 300.0),
+        np.linspace(0, 1.5, n),
+        np.zeros((n, 2)),
+        ("s1", "s2", "s3", "s4"),
+        truth,
+        {"seed": 7},
+    )
 
 
 def test_npz_round_trip(tmp_path):

@@ -33,7 +33,7 @@ def test_speed_affinity_is_exact(models):
     reduced, _ = models
     a = reduced.A(250.0) + reduced.A(750.0)
     np.testing.assert_allclose(a, 2 * reduced.A(500.0), rtol=0, atol=1e-9 * np.abs(a).max())
-    assert np.abs(reduced.Ag[: 8, :]).max() == 0.0  # gyroscopic terms act on velocities only
+    assert np.abs(reduced.Ag[:8, :]).max() == 0.0  # gyroscopic terms act on velocities only
 
 
 def _steady_state_fe(rotor, unbalances, omega):
@@ -47,8 +47,9 @@ def _steady_state_fe(rotor, unbalances, omega):
 
 def _steady_state_ss(model, unbalances, omega):
     E = model.unbalance_input(unbalances)
-    x = np.linalg.solve(1j * omega * np.eye(model.n_states) - model.A(omega),
-                        E @ np.array([1.0, -1.0j]) * omega**2)
+    x = np.linalg.solve(
+        1j * omega * np.eye(model.n_states) - model.A(omega), E @ np.array([1.0, -1.0j]) * omega**2
+    )
     return model.C @ x
 
 
@@ -76,7 +77,11 @@ def test_unbalance_response_truth_model_vs_full_fe(rig8):
     8 modes miss (about 20 % at 120 Hz): the nominal model's unmodelled dynamics.
     """
     truth = modal_state_space(rig8, 16)
-    layout = [Unbalance(0.0665, 15e-6, 0.3), Unbalance(0.283, 10e-6, 2.0), Unbalance(0.17, 3e-6, -1.0)]
+    layout = [
+        Unbalance(0.0665, 15e-6, 0.3),
+        Unbalance(0.283, 10e-6, 2.0),
+        Unbalance(0.17, 3e-6, -1.0),
+    ]
     assert _worst_relative_error(rig8, truth, layout) < 0.01
     assert _worst_relative_error(rig8, modal_state_space(rig8, 8), layout) > 0.05
 
@@ -86,8 +91,9 @@ def test_full_state_space_reproduces_second_order_response(rig8):
     full = full_state_space(rig8)
     ub = [Unbalance(0.1, 1e-5, 0.7)]
     for omega in (100.0, 500.0, 900.0):
-        np.testing.assert_allclose(_steady_state_ss(full, ub, omega), _steady_state_fe(rig8, ub, omega),
-                                   rtol=1e-7)
+        np.testing.assert_allclose(
+            _steady_state_ss(full, ub, omega), _steady_state_fe(rig8, ub, omega), rtol=1e-7
+        )
 
 
 def test_unbalance_force_direction_matches_physics(rig4):

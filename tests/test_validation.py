@@ -18,7 +18,10 @@ BRG = (Bearing(0.0, 1e6, 1e6), Bearing(0.3, 1e6, 1e6))
         (lambda: ShaftSection(0.0, 0.01), r"length_m must be .*> 0"),
         (lambda: ShaftSection(-0.1, 0.01), r"length_m"),
         (lambda: ShaftSection(0.1, 0.0), r"outer_diameter_m must be .*> 0"),
-        (lambda: ShaftSection(0.1, 0.01, 0.02), r"inner_diameter_m must lie in \[0, outer_diameter_m"),
+        (
+            lambda: ShaftSection(0.1, 0.01, 0.02),
+            r"inner_diameter_m must lie in \[0, outer_diameter_m",
+        ),
         (lambda: Disc(0.1, 0.0, 1e-3, 1e-3), r"mass_kg must be .*> 0"),
         (lambda: Disc(0.1, -1.0, 1e-3, 1e-3), r"mass_kg"),
         (lambda: Disc.from_geometry(0.1, -0.1, 0.01), r"outer_diameter_m"),
@@ -27,7 +30,10 @@ BRG = (Bearing(0.0, 1e6, 1e6), Bearing(0.3, 1e6, 1e6))
         (lambda: Sensor("s", 0.1, "z"), r"direction must be one of \('x', 'y'\)"),
         (lambda: Unbalance(0.1, -1e-6), r"magnitude_kg_m must be .*>= 0"),
         (lambda: Material(-1.0, 80e9, 7800.0), r"youngs_modulus_pa"),
-        (lambda: Material.from_poisson(210e9, 0.7, 7800.0), r"poisson_ratio must lie in \(-1, 0.5\)"),
+        (
+            lambda: Material.from_poisson(210e9, 0.7, 7800.0),
+            r"poisson_ratio must lie in \(-1, 0.5\)",
+        ),
     ],
 )
 def test_component_errors(factory, match):
@@ -38,8 +44,14 @@ def test_component_errors(factory, match):
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"discs": (Disc(0.5, 1.0, 1e-3, 1e-3, name="far"),)}, r"Disc 'far': position_m must lie on the shaft, in \[0, 0.3\] m"),
-        ({"bearings": (Bearing(0.31, 1e6, 1e6, name="b9"),)}, r"Bearing 'b9': position_m must lie on the shaft"),
+        (
+            {"discs": (Disc(0.5, 1.0, 1e-3, 1e-3, name="far"),)},
+            r"Disc 'far': position_m must lie on the shaft, in \[0, 0.3\] m",
+        ),
+        (
+            {"bearings": (Bearing(0.31, 1e6, 1e6, name="b9"),)},
+            r"Bearing 'b9': position_m must lie on the shaft",
+        ),
         ({"sensors": (Sensor("s1", 0.4, "x"),)}, r"Sensor 's1': position_m must lie on the shaft"),
         ({"bearings": ()}, r"bearings: a rotor needs at least one bearing"),
         ({"modal_damping_ratio": 1.5}, r"modal_damping_ratio must lie in \[0, 1\)"),
