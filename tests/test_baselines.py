@@ -67,28 +67,44 @@ def test_observer_residual_is_small_for_exact_model_data(kit):
 
 
 def test_signal_detector_reference_and_fault(kit):
-    det = SignalDetector(n_reference_speeds=12, n_calibration=3).fit(kit)
-    assert det.reference_phasors_.shape == (12, kit.n_sensors)
+    det = SignalDetector(n_reference_speeds=6, n_reference_draws=2, n_calibration=3).fit(kit)
+    # constant-speed scenario: one reference speed, all recordings pooled there
+    assert det.reference_phasors_.shape == (1, kit.n_sensors)
+    assert det.reference_spread_.shape == (1, kit.n_sensors)
     sc = get_scenario("quick")
-    # replaying the reference recording itself: the demodulated phasor stays on the table
-    # (2x ripple through the 5 Hz low-pass only); rig variation between recordings is a
-    # genuine limitation of this baseline and is not tested here
-    om = float(det.reference_speeds_rad_s_[5])
-    rec = kit.fault_free_recording(om, duration_s=det.reference_duration_s, seed=5)
+    # replaying a reference recording: the demodulated phasor stays at that recording's
+    # phasor (2x ripple through the 5 Hz low-pass only), i.e. the un-normalised residual
+    # sigma_P * r equals P_draw - P_ref
+    om = float(det.reference_speeds_rad_s_[0])
+    # (a longer recording of the same draw: the demodulator starts at P_ref and settles)
+    rec = kit.fault_free_recording(om, duration_s=0.6, seed=0)
+    P = synchronous_phasor(rec.y[3000:], rec.angle_rad[3000:])
     r = det.score(rec).residuals
-    ref = np.abs(det.reference_phasors_[5]).max()
-    assert np.abs(r[500:]).max() < 0.05 * ref
+    p = kit.n_sensors
+    z = (r[:, :p] + 1j * r[:, p:]) * det.reference_spread_[0]
+    ref = np.abs(det.reference_phasors_[0]).max()
+    assert np.abs(z[3000:] - (P - det.reference_phasors_[0])).max() < 0.05 * ref
+    assert np.abs(P - det.reference_phasors_[0]).max() > 0.05 * ref  # not trivially 0
     # the disc fault changes the 1x phasor (amplitude and phase)
     healthy = make_episode(sc, 11, {"fault_type": "none"})
     faulty = make_episode(sc, 11, {"fault_type": "disc_unbalance", "onset_s": 0.2})
     rh = det.score(healthy.without_truth()).residuals[3500:]
     rf = det.score(faulty.without_truth()).residuals[3500:]
-    assert np.sqrt(np.mean(rf**2)) > 3 * np.sqrt(np.mean(rh**2))
+    # same rig: the difference is the fault's 1x change, in units of the healthy
+    # rig-to-rig spread sigma_P (the documented limitation: comparable to 1 at 47 Hz)
+    change = np.sqrt(np.mean((rf - rh) ** 2))
+    assert 0.2 < change < 2.0
 
 
 def test_oracle_identifies_the_unbalance_forcing(kit):
     """E_u from fault-free phasors reproduces the healthy steady-state outputs."""
-    det = OracleDetector(speed_step_rad_s=4.0, gain_grid_points=4, n_calibration=2).fit(kit)
+    # the quick kit runs at one speed; identify over a band so that E_u is determined
+    det = OracleDetector(
+        speed_step_rad_s=4.0,
+        gain_grid_points=4,
+        n_calibration=2,
+        identification_speeds_hz=[30.0, 40.0, 47.0, 55.0, 65.0],
+    ).fit(kit)
     nom = kit.nominal_model()
     for om in (220.0, 330.0):
         rec = kit.fault_free_recording(om, duration_s=0.3, seed=3)
@@ -106,3 +122,7 @@ def test_baseline_parameter_validation(kit):
         SignalDetector(demod_cutoff_hz=-1.0).fit(kit)
     with pytest.raises(ValueError, match="speed_step_rad_s"):
         OracleDetector(speed_step_rad_s=0.0).fit(kit)
+    with pytest.raises(ValueError, match="n_reference_draws"):
+        SignalDetector(n_reference_draws=1).fit(kit)
+    with pytest.raises(ValueError, match="n_scale_speeds"):
+        OracleDetector(speed_step_rad_s=4.0, gain_grid_points=4, n_scale_speeds=0).fit(kit)
