@@ -15,7 +15,8 @@
   (P - LPF{P_ref(Omega)}) / sigma_P(Omega) per sensor (2 p channels; the reference
   passes the same low-pass, so both lag alike at variable speed), sigma_P the healthy
   RMS deviation of the demodulated phasor from P_ref at that speed (rig variation,
-  2x ripple and noise), so that the score means the same at every speed.
+  2x ripple and noise; the largest over the speed and its two grid neighbours), so
+  that the score means the same at every speed.
 * :class:`OracleDetector` (``oracle``) - speed-scheduled observer on the physical model
   A_G(Omega(t)) = A + Omega A_g with the measured speed, plus the healthy unbalance
   forcing modelled with the tachometer angle: x_hat' = A_G(Omega) x_hat + B u
@@ -269,8 +270,14 @@ class SignalDetector(BaseDetector):
             spreads.append(np.sqrt(dev2 * n_draws / (n_draws - 1)))
         self.reference_speeds_rad_s_ = speeds
         self.reference_phasors_ = np.array(means)  # (n_speeds, p)
-        # rig-to-rig spread of the healthy phasor, floored at the measurement noise
-        self.reference_spread_ = np.maximum(np.array(spreads), max(float(kit.noise_std_m), 1e-12))
+        # rig-to-rig spread of the healthy phasor, floored at the measurement noise; the
+        # largest of each speed and its grid neighbours, since a resonance peak between
+        # two grid speeds (or a low estimate from few draws) must not shrink sigma_P
+        spread = np.array(spreads)
+        if spread.shape[0] > 2:
+            padded = np.pad(spread, ((1, 1), (0, 0)), mode="edge")
+            spread = np.maximum(np.maximum(padded[:-2], padded[1:-1]), padded[2:])
+        self.reference_spread_ = np.maximum(spread, max(float(kit.noise_std_m), 1e-12))
         return {
             "reference_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
             "demod_cutoff_hz": float(self.demod_cutoff_hz),
