@@ -229,7 +229,9 @@ def test_identified_model_grid_design(tmp_path):
     det = MMPDetector(model="identified", n_grid=3, n_calibration=2, cache_dir=str(tmp_path))
     det.fit(kit)
     info = det.design_info_
-    assert info["n_vertices"] == 3 and info["vertices_rad_s"] == [0.0, 200.0, 400.0]
+    omax = kit.max_speed_rad_s
+    assert info["n_vertices"] == 3
+    np.testing.assert_allclose(info["vertices_rad_s"], [0.0, omax / 2, omax], rtol=1e-12)
     assert info["verified"] is True
     with pytest.raises(ValueError, match="n_grid"):
         MMPDetector(model="identified", n_grid=1).fit(kit)
