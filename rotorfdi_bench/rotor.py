@@ -637,7 +637,11 @@ class RotorModel:
             "bearings": [dataclasses.asdict(b) for b in self.config.bearings],
             "active_bearings": [dataclasses.asdict(b) for b in self.config.active_bearings],
             "sensors": [
-                {"name": s.name, "axial_position_m": s.position_m, "direction": s.direction}
+                {
+                    "name": s.name,
+                    "axial_position_m": round(s.position_m, 9),
+                    "direction": s.direction,
+                }
                 for s in self.config.sensors
             ],
         }
