@@ -286,28 +286,12 @@ def discrete_to_continuous_input(A, E_disc, dt_s) -> np.ndarray:
 def combine_estimates(estimates, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD):
     """Stack per-speed matrices E_M = [E_1 ... E_N] (40) and select directions again.
 
-    The result is scaled by 1/sqrt(N)... via :func:`select_directions` (each column of
-    E_M counts as one vector), i.e. E E^T = E_M E_M^T restricted to the kept directions
-    divided by the number of columns.
+    The singular values are divided by sqrt(N), N the number of estimates, so that
+    E E^T approximates the average per-speed E_i E_i^T on the kept directions.
     """
     EM = np.hstack([np.asarray(E, dtype=float) for E in estimates])
-    U, s, _ = np.linalg.svd(EM, full_matrices=False)
     # scale so that E E^T approximates the average per-speed E_i E_i^T
-    s = s / np.sqrt(len(estimates))
-    if isinstance(n_directions, str):
-        if n_directions != "auto":
-            raise ValueError(
-                f"n_directions must be 'auto' or an integer >= 1, got {n_directions!r}"
-            )
-        q = count_significant(s, rel_threshold)
-    else:
-        q = int(n_directions)
-        if not 1 <= q <= s.size:
-            raise ValueError(f"n_directions must be in [1, {s.size}], got {n_directions!r}")
-    U = U[:, :q]
-    sign = np.sign(U[np.argmax(np.abs(U), axis=0), np.arange(q)])
-    U = U * np.where(sign == 0, 1.0, sign)
-    return U * s[:q], s, q
+    return select_directions(EM, n_directions, rel_threshold, n_samples=len(estimates))
 
 
 def min_or(value, cap: int):
