@@ -31,6 +31,7 @@ executor, so every executor gives identical results except the timing columns
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -667,8 +668,12 @@ def _code_hash(cls) -> str:
     return h.hexdigest()[:16]
 
 
+@functools.lru_cache(maxsize=1)
 def source_hash() -> str:
-    """Hash of the package's Python sources (detects code changes between resumed runs)."""
+    """Hash of the package's Python sources (detects code changes between resumed runs).
+
+    Computed once per process: the imported code cannot change while it runs.
+    """
     root = Path(__file__).resolve().parent
     h = hashlib.sha256()
     for p in sorted(root.rglob("*.py")):
@@ -703,8 +708,8 @@ def _update_manifest(out: Path, suite: Suite, det_entries: list[dict], log=None)
     # one entry per label: a label run again with other parameters or other code
     # supersedes its earlier entry (whose files stay on disk but leave the tables)
     new_labels = {d["label"] for d in det_entries}
-    detectors = [d for d in detectors
-                 if d["label"] not in new_labels or d["key"] in {e["key"] for e in det_entries}]
+    new_keys = {d["key"] for d in det_entries}
+    detectors = [d for d in detectors if d["label"] not in new_labels or d["key"] in new_keys]
     known = {d["key"] for d in detectors}
     for d in det_entries:
         if d["key"] not in known:
