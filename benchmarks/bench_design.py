@@ -48,7 +48,7 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from rotorfdi_bench.designkit import DesignKit
+    from rotorfdi_bench.episodes.designkit import DesignKit
     from rotorfdi_bench.detectors.mmp import MMPDetector, design_mmp, verify_mmp
     from rotorfdi_bench.detectors.uio import UIODetector
 

@@ -5,7 +5,7 @@ Measured in one run on the same episodes of a suite:
 * ``simulation``: ``make_episodes`` (batched) of the test episodes;
 * per detector: ``fit(kit)`` wall time, then ``score(recording)`` over the episodes
   (one process), as episodes/s and samples/s;
-* optionally (``--runner``) the whole :func:`rotorfdi_bench.runner.run_suite` with
+* optionally (``--runner``) the whole :func:`rotorfdi_bench.harness.runner.run_suite` with
   1 and with ``--workers`` processes (designs included), and the speed-up ratio.
 
 Usage::
@@ -35,10 +35,10 @@ def main(argv=None) -> int:
 
     import dataclasses
 
-    from rotorfdi_bench.designkit import DesignKit
-    from rotorfdi_bench.runner import default_detector_factory, parse_detector_list, run_suite
-    from rotorfdi_bench.scenarios import make_episodes
-    from rotorfdi_bench.suites import load_suite
+    from rotorfdi_bench.episodes.designkit import DesignKit
+    from rotorfdi_bench.harness.runner import default_detector_factory, parse_detector_list, run_suite
+    from rotorfdi_bench.episodes.scenario import make_episodes
+    from rotorfdi_bench.harness.suites import load_suite
 
     suite = load_suite(args.suite)
     n = min(args.episodes, suite.n_test_episodes)

@@ -6,9 +6,9 @@ episodes at 10 kHz, noise-free sensor outputs (what ``lsim`` computes too).
 
 * ``lsim``: :func:`scipy.signal.lsim` of (A(Omega), E_D, C) driven by the
   sampled unbalance signal w(t) (zero-order hold between samples, its default).
-* ``single``: :func:`rotorfdi_bench.simulation.simulate` of one episode (exact
+* ``single``: :func:`rotorfdi_bench.sim.integrators.simulate` of one episode (exact
   discretisation of the sinusoidal forcing, lifted recursion).
-* ``batch``: :func:`rotorfdi_bench.simulation.simulate_batch` of ``--batch``
+* ``batch``: :func:`rotorfdi_bench.sim.integrators.simulate_batch` of ``--batch``
   episodes at different speeds (one speed each) on the same truth model.
 
 BLAS runs single-threaded (set before numpy is imported). Throughput is
@@ -37,9 +37,9 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.signal as ss  # noqa: E402
 
-from rotorfdi_bench.rig import paper_rig_config  # noqa: E402
-from rotorfdi_bench.scenarios import Scenario, rig_unbalances, truth_state_space  # noqa: E402
-from rotorfdi_bench.simulation import (  # noqa: E402
+from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
+from rotorfdi_bench.episodes.scenario import Scenario, rig_unbalances, truth_state_space  # noqa: E402
+from rotorfdi_bench.sim.integrators import (  # noqa: E402
     ConstantSpeed,
     TruthSystem,
     simulate,

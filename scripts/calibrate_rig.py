@@ -23,8 +23,8 @@ import sys
 import numpy as np
 from scipy.optimize import least_squares
 
-from rotorfdi_bench.campbell import critical_speeds
-from rotorfdi_bench.rig import RigGeometry, paper_rig_config
+from rotorfdi_bench.physics.campbell import critical_speeds
+from rotorfdi_bench.physics.rig import RigGeometry, paper_rig_config
 
 TARGETS_HZ = {"f1": 39.0, "f2": 97.0, "crit1": 47.0, "crit2": 108.0}
 # name, lower, upper, nominal (x is scaled to [0, 1] within the bounds)

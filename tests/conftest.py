@@ -10,13 +10,13 @@ matplotlib.use("Agg")
 
 @pytest.fixture(scope="session")
 def rig4():
-    from rotorfdi_bench.rig import paper_rig
+    from rotorfdi_bench.physics.rig import paper_rig
 
     return paper_rig(4)
 
 
 @pytest.fixture(scope="session")
 def rig8():
-    from rotorfdi_bench.rig import paper_rig
+    from rotorfdi_bench.physics.rig import paper_rig
 
     return paper_rig(8)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors.baselines import (
     ObserverDetector,
     OracleDetector,
@@ -15,8 +15,8 @@ from rotorfdi_bench.detectors.baselines import (
     synchronous_phasor,
 )
 from rotorfdi_bench.detectors.estimation import input_basis
-from rotorfdi_bench.recording import Recording
-from rotorfdi_bench.scenarios import get_scenario, make_episode
+from rotorfdi_bench.episodes.recording import Recording
+from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from rotorfdi_bench.cli import main
+from rotorfdi_bench.cli.main import main
 
 
 @pytest.mark.parametrize("n_sensors", [4, 8])

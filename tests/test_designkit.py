@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rotorfdi_bench import scenarios as S
-from rotorfdi_bench.designkit import DesignKit
-from rotorfdi_bench.rig import paper_rig
-from rotorfdi_bench.statespace import modal_state_space
+from rotorfdi_bench.episodes import scenario as S
+from rotorfdi_bench.episodes.designkit import DesignKit
+from rotorfdi_bench.physics.rig import paper_rig
+from rotorfdi_bench.physics.statespace import modal_state_space
 
 
 @pytest.fixture(scope="module")

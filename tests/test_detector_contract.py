@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors import (
     BUILTIN_DETECTORS,
     ResidualEvaluator,
@@ -15,7 +15,7 @@ from rotorfdi_bench.detectors import (
 )
 from rotorfdi_bench.detectors import base as base_module
 from rotorfdi_bench.detectors.policy import DetectorPolicy
-from rotorfdi_bench.scenarios import get_scenario, make_episode
+from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
 
 NAMES = sorted(BUILTIN_DETECTORS)
 FAST = {

@@ -22,11 +22,11 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from examples.custom_detector import SynchronousChangeDetector  # noqa: E402
-from rotorfdi_bench.designkit import DesignKit  # noqa: E402
+from rotorfdi_bench.episodes.designkit import DesignKit  # noqa: E402
 from rotorfdi_bench.detectors import BaseDetector, get_detector  # noqa: E402
-from rotorfdi_bench.recording import Frame  # noqa: E402
-from rotorfdi_bench.scenarios import Scenario, make_episode, make_episodes  # noqa: E402
-from rotorfdi_bench.suites import load_suite  # noqa: E402
+from rotorfdi_bench.episodes.recording import Frame  # noqa: E402
+from rotorfdi_bench.episodes.scenario import Scenario, make_episode, make_episodes  # noqa: E402
+from rotorfdi_bench.harness.suites import load_suite  # noqa: E402
 
 PATH = "examples.custom_detector:SynchronousChangeDetector"
 N_CAL = 4  # calibration episodes in these tests (the suite uses 10)
@@ -211,7 +211,7 @@ def test_bad_parameters_name_the_parameter(kit):
 
 # ---- through the harness by its module:Class string ------------------------------------------
 def test_runs_through_the_runner_by_import_path(tmp_path):
-    from rotorfdi_bench.runner import parse_detector_list, run_suite
+    from rotorfdi_bench.harness.runner import parse_detector_list, run_suite
 
     suite = dataclasses.replace(load_suite("quick"), n_test_episodes=4, n_calibration_episodes=3,
                                 n_examples=0)

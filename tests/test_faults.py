@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from rotorfdi_bench import faults as F
-from rotorfdi_bench.measurement import MeasurementChain
-from rotorfdi_bench.rig import paper_rig, paper_rig_config
-from rotorfdi_bench.rotor import Unbalance
-from rotorfdi_bench.statespace import full_state_space, modal_state_space
+from rotorfdi_bench.sim import faults as F
+from rotorfdi_bench.sim.measurement import MeasurementChain
+from rotorfdi_bench.physics.rig import paper_rig, paper_rig_config
+from rotorfdi_bench.physics.rotor import Unbalance
+from rotorfdi_bench.physics.statespace import full_state_space, modal_state_space
 
 LEFT = 0.0665
 
@@ -60,7 +60,7 @@ def test_bearing_stiffness_change_matches_rebuilt_rig(bearing):
     g = healthy_cfg
     healthy = full_state_space(g.build())
     dA = F.bearing_stiffness_change(healthy, bearing, 0.25)
-    from rotorfdi_bench.rig import PAPER_RIG_GEOMETRY
+    from rotorfdi_bench.physics.rig import PAPER_RIG_GEOMETRY
 
     if bearing == "active":
         geom = PAPER_RIG_GEOMETRY.replace(

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rotorfdi_bench.campbell import campbell_diagram
-from rotorfdi_bench.fe import Material
-from rotorfdi_bench.rotor import Bearing, Disc, RotorConfig, ShaftSection
-from rotorfdi_bench.statespace import full_state_space
+from rotorfdi_bench.physics.campbell import campbell_diagram
+from rotorfdi_bench.physics.fe import Material
+from rotorfdi_bench.physics.rotor import Bearing, Disc, RotorConfig, ShaftSection
+from rotorfdi_bench.physics.statespace import full_state_space
 
 RPM = 2 * np.pi / 60
 PUBLISHED_RAD_S = {

@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from rotorfdi_bench.fe import STEEL, timoshenko_element
-from rotorfdi_bench.rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSection
+from rotorfdi_bench.physics.fe import STEEL, timoshenko_element
+from rotorfdi_bench.physics.rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSection
 
 
 @st.composite
@@ -73,7 +73,7 @@ def test_element_rigid_body_modes(length, do, ratio):
 
 def test_mesh_convergence_of_first_frequencies():
     """Refining the mesh converges monotonically (from above) to the same frequencies."""
-    from rotorfdi_bench.rig import paper_rig_config
+    from rotorfdi_bench.physics.rig import paper_rig_config
 
     freqs = []
     for h in (0.04, 0.02, 0.01, 0.005):

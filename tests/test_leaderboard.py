@@ -8,15 +8,15 @@ import pandas as pd
 import pytest
 from test_runner import SPECS, _run, make_suite
 
-from rotorfdi_bench.cli import main
-from rotorfdi_bench.leaderboard import (
+from rotorfdi_bench.cli.main import main
+from rotorfdi_bench.harness.leaderboard import (
     LEADERBOARD_COLUMNS,
     MARKDOWN_COLUMNS,
     read_leaderboard,
     to_markdown,
     write_outputs,
 )
-from rotorfdi_bench.suites import Suite
+from rotorfdi_bench.harness.suites import Suite
 
 REQUIRED = ("suite, suite_version, detector, params_hash, n_episodes, detection_rate, "
             "missed_rate, false_alarm_rate, false_alarms_per_hour, delay_mean_s, "

@@ -16,9 +16,9 @@ from rotorfdi_bench.detectors.mmp import (
     reference_design,
     verify_mmp,
 )
-from rotorfdi_bench.rig import paper_rig
-from rotorfdi_bench.rotor import Unbalance
-from rotorfdi_bench.statespace import modal_state_space
+from rotorfdi_bench.physics.rig import paper_rig
+from rotorfdi_bench.physics.rotor import Unbalance
+from rotorfdi_bench.physics.statespace import modal_state_space
 
 SIGMA = 1e-7  # sensor noise, m
 
@@ -200,7 +200,7 @@ def test_problem_validation(small):
 @pytest.mark.slow
 def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
     """``rotorfdi-bench design mmp --sensors 8 --json``: verified design with the keys."""
-    from rotorfdi_bench.cli import main
+    from rotorfdi_bench.cli.main import main
 
     monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path))
     assert main(["design", "mmp", "--sensors", "8", "--json", "--param", "n_calibration=2"]) == 0
@@ -222,7 +222,7 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
 def test_identified_model_grid_design(tmp_path):
     """Case (iii): identified models at 3 speeds as LMI vertices; verified on the
     piecewise-linear family between them."""
-    from rotorfdi_bench.designkit import DesignKit
+    from rotorfdi_bench.episodes.designkit import DesignKit
     from rotorfdi_bench.detectors.mmp import MMPDetector
 
     kit = DesignKit("quick")

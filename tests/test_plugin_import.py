@@ -38,8 +38,8 @@ def test_edited_plugin_is_recomputed_not_reused(tmp_path, monkeypatch):
     """Resume reuses results only for the same code: editing a plugin invalidates them."""
     import dataclasses
 
-    from rotorfdi_bench.runner import parse_detector_list, run_suite
-    from rotorfdi_bench.suites import load_suite
+    from rotorfdi_bench.harness.runner import parse_detector_list, run_suite
+    from rotorfdi_bench.harness.suites import load_suite
 
     plugin_dir = tmp_path / "plug"
     plugin_dir.mkdir()

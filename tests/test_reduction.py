@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rotorfdi_bench.rotor import Unbalance
-from rotorfdi_bench.statespace import full_state_space, modal_state_space
+from rotorfdi_bench.physics.rotor import Unbalance
+from rotorfdi_bench.physics.statespace import full_state_space, modal_state_space
 
 
 def _frequencies_below(model, omega, f_max_hz):

@@ -7,8 +7,8 @@ import pytest
 from matplotlib.image import imread
 from test_runner import _run
 
-from rotorfdi_bench.cli import main
-from rotorfdi_bench.report import REPORT_FILES, make_report
+from rotorfdi_bench.cli.main import main
+from rotorfdi_bench.harness.report import REPORT_FILES, make_report
 
 
 @pytest.fixture(scope="module")

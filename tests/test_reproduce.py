@@ -8,7 +8,7 @@ import json
 import numpy as np
 import pytest
 
-from rotorfdi_bench.cli import main
+from rotorfdi_bench.cli.main import main
 
 
 @pytest.fixture(scope="module")

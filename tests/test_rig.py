@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rotorfdi_bench.campbell import campbell_diagram, critical_speeds
-from rotorfdi_bench.rig import MAX_SPEED_RAD_S, paper_rig
-from rotorfdi_bench.statespace import modal_state_space
+from rotorfdi_bench.physics.campbell import campbell_diagram, critical_speeds
+from rotorfdi_bench.physics.rig import MAX_SPEED_RAD_S, paper_rig
+from rotorfdi_bench.physics.statespace import modal_state_space
 
 
 def test_calibrated_frequencies(rig4, rig8):

@@ -22,10 +22,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rotorfdi_bench.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
-from rotorfdi_bench.recording import GroundTruth, Recording
-from rotorfdi_bench.runner import DetectorSpec, run_suite
-from rotorfdi_bench.suites import Suite
+from rotorfdi_bench.harness.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
+from rotorfdi_bench.episodes.recording import GroundTruth, Recording
+from rotorfdi_bench.harness.runner import DetectorSpec, run_suite
+from rotorfdi_bench.harness.suites import Suite
 
 FS = 1000.0
 N = 500  # 0.5 s episodes
@@ -400,7 +400,7 @@ onset_max_s = 0.35
 
 
 def _real_suite(tmp_path, n, name="real-small"):
-    pytest.importorskip("rotorfdi_bench.scenarios")
+    pytest.importorskip("rotorfdi_bench.episodes.scenario")
     pytest.importorskip("rotorfdi_bench.detectors.uio")
     p = tmp_path / f"{name}.toml"
     p.write_text(REAL_SUITE.format(name=name, n=n))
@@ -428,8 +428,8 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
     pd.testing.assert_frame_equal(_strip_timing(e1), _strip_timing(e2))
     assert (e1["status"] == "ok").all() and b1.loc[0, "n_episodes"] == 8
     # the ground truth in the table is the scenario's
-    from rotorfdi_bench.scenarios import make_episode
-    from rotorfdi_bench.suites import load_suite
+    from rotorfdi_bench.episodes.scenario import make_episode
+    from rotorfdi_bench.harness.suites import load_suite
 
     s = load_suite(suite_file)
     for _, row in e1.iterrows():
@@ -486,9 +486,9 @@ def test_real_cli_resume_after_kill_9(tmp_path):
 
 def test_episode_cache_round_trip(tmp_path):
     suite_file = _real_suite(tmp_path, 2)
-    from rotorfdi_bench.runner import ScenarioSource
-    from rotorfdi_bench.scenarios import make_episode
-    from rotorfdi_bench.suites import load_suite
+    from rotorfdi_bench.harness.runner import ScenarioSource
+    from rotorfdi_bench.episodes.scenario import make_episode
+    from rotorfdi_bench.harness.suites import load_suite
 
     s = load_suite(suite_file)
     src = ScenarioSource.from_suite(s, cache_dir=tmp_path / "cache")
@@ -505,7 +505,7 @@ def test_episode_cache_round_trip(tmp_path):
 
 
 def test_parse_detector_list():
-    from rotorfdi_bench.runner import parse_detector_list
+    from rotorfdi_bench.harness.runner import parse_detector_list
 
     d = {"suite": {"name": "x", "version": "1", "n_test_episodes": 2,
                    "detectors": ["uio", "signal"]},

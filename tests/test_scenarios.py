@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from rotorfdi_bench import scenarios as S
-from rotorfdi_bench.faults import FAULT_TYPES
-from rotorfdi_bench.rotor import Unbalance
+from rotorfdi_bench.episodes import scenario as S
+from rotorfdi_bench.sim.faults import FAULT_TYPES
+from rotorfdi_bench.physics.rotor import Unbalance
 
 QUICK = S.get_scenario("quick")
 

@@ -1,4 +1,4 @@
-"""Scoring on hand-computed examples (rotorfdi_bench.scoring)."""
+"""Scoring on hand-computed examples (rotorfdi_bench.harness.scoring)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from rotorfdi_bench import scoring as sc
+from rotorfdi_bench.harness import scoring as sc
 
 FS = 10.0  # 10 Hz: sample i at t = 0.1 i
 

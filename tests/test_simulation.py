@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rotorfdi_bench import simulation as sim
-from rotorfdi_bench.faults import bearing_stiffness_change
-from rotorfdi_bench.rig import paper_rig
-from rotorfdi_bench.rotor import Unbalance
-from rotorfdi_bench.statespace import modal_state_space
+from rotorfdi_bench.sim import integrators as sim
+from rotorfdi_bench.sim.faults import bearing_stiffness_change
+from rotorfdi_bench.physics.rig import paper_rig
+from rotorfdi_bench.physics.rotor import Unbalance
+from rotorfdi_bench.physics.statespace import modal_state_space
 
 FS = 10_000.0
 

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from rotorfdi_bench.scenarios import SCENARIOS, Scenario, get_scenario, make_episode
-from rotorfdi_bench.suites import list_suites, load_suite
+from rotorfdi_bench.episodes.scenario import SCENARIOS, Scenario, get_scenario, make_episode
+from rotorfdi_bench.harness.suites import list_suites, load_suite
 
 
 @pytest.mark.parametrize("name", sorted(SCENARIOS))

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rotorfdi_bench.suites import Suite, list_suites, load_suite
+from rotorfdi_bench.harness.suites import Suite, list_suites, load_suite
 
 REQUIRED_SUITES = {"paper-8sensor", "testrig-4sensor", "runup", "sensor-faults", "mixed", "quick"}
 
@@ -65,12 +65,12 @@ def test_paper_suite_meets_the_issue():
 
 
 def test_calibration_episodes_are_fault_free_and_never_test_episodes():
-    from rotorfdi_bench.designkit import DesignKit
+    from rotorfdi_bench.episodes.designkit import DesignKit
 
     s = load_suite("quick")
     kit = DesignKit(s.build_scenario())
     cal = kit.calibration_episodes(3, seed=s.calibration_seed)
-    from rotorfdi_bench.scenarios import make_episodes
+    from rotorfdi_bench.episodes.scenario import make_episodes
 
     test = make_episodes(s.build_scenario(), s.test_seeds()[:12])
     for c in cal:

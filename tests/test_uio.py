@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from rotorfdi_bench.designkit import DesignKit
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors.estimation import estimate_unknown_input_matrix
 from rotorfdi_bench.detectors.uio import (
     _partial_place,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from rotorfdi_bench.fe import STEEL, Material
-from rotorfdi_bench.rotor import Bearing, Disc, RotorConfig, Sensor, ShaftSection, Unbalance
-from rotorfdi_bench.statespace import modal_state_space
+from rotorfdi_bench.physics.fe import STEEL, Material
+from rotorfdi_bench.physics.rotor import Bearing, Disc, RotorConfig, Sensor, ShaftSection, Unbalance
+from rotorfdi_bench.physics.statespace import modal_state_space
 
 SHAFT = (ShaftSection(0.3, 0.01),)
 BRG = (Bearing(0.0, 1e6, 1e6), Bearing(0.3, 1e6, 1e6))
@@ -73,13 +73,13 @@ def test_model_level_errors(rig4):
     with pytest.raises(ValueError, match=r"n_modes must be an integer in \[1, "):
         modal_state_space(rig4, 0)
     with pytest.raises(ValueError, match=r"n_sensors must be one of \(4, 8\)"):
-        from rotorfdi_bench.rig import paper_rig
+        from rotorfdi_bench.physics.rig import paper_rig
 
         paper_rig(6)
 
 
 def test_state_space_shape_errors_name_the_matrix(rig4):
-    from rotorfdi_bench.statespace import validate_state_space
+    from rotorfdi_bench.physics.statespace import validate_state_space
 
     m = modal_state_space(rig4, 8)
     with pytest.raises(ValueError, match=r"Ag must have shape \(16, 16\)"):

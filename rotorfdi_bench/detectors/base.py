@@ -4,7 +4,7 @@ Every detector is a residual generator plus the shared residual evaluation of
 :mod:`rotorfdi_bench.detectors.evaluation`:
 
 * ``__init__(**params)`` stores parameters only (no work, no validation beyond types);
-* ``fit(kit)`` designs from a :class:`~rotorfdi_bench.designkit.DesignKit` (only its
+* ``fit(kit)`` designs from a :class:`~rotorfdi_bench.episodes.designkit.DesignKit` (only its
   public API) and calibrates the threshold on ``kit.calibration_episodes`` (fault-free,
   never test data); returns ``self``. Fitting is deterministic;
 * ``reset()`` starts a new episode; ``update(frame)`` processes a block of samples and
@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..recording import Frame, Recording
+from ..episodes.recording import Frame, Recording
 from .evaluation import ResidualEvaluator
 
 __all__ = [

@@ -53,7 +53,7 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg as sla
 
-from ..recording import atomic_write_bytes
+from ..episodes.recording import atomic_write_bytes
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
 from .lti import LinearInitialState, LinearResidualGenerator, hinf_norm_sweep

@@ -3,7 +3,7 @@
 The environment observes frames ``(frame_samples, n_sensors + 1 [+ 1])``: the
 displacements, the tachometer speed and (``include_angle=True``) the rotation angle
 mod 2 pi. :class:`DetectorPolicy` turns each observation into a
-:class:`~rotorfdi_bench.recording.Frame` (actuator voltages zero: the paper's
+:class:`~rotorfdi_bench.episodes.recording.Frame` (actuator voltages zero: the paper's
 estimation and detection run with u = 0) and answers 1 when the detector alarms
 inside the frame, so its first alarm falls in the frame that contains the first
 alarmed sample of ``detector.score(recording)``. Detectors that use the angle
@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..recording import Frame
+from ..episodes.recording import Frame
 
 __all__ = ["DetectorPolicy"]
 

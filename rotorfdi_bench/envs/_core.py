@@ -11,9 +11,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..faults import FAULT_TYPES
-from ..recording import Recording
-from ..scenarios import Scenario, get_scenario, make_episodes
+from ..sim.faults import FAULT_TYPES
+from ..episodes.recording import Recording
+from ..episodes.scenario import Scenario, get_scenario, make_episodes
 
 __all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
 

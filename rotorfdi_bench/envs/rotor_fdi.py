@@ -27,7 +27,7 @@ class RotorFDIEnv(Env):
     at every step whether to raise an alarm: as early as possible after the
     onset, never before it, and never in a fault-free episode.
 
-    Episodes come from a :class:`~rotorfdi_bench.scenarios.Scenario`
+    Episodes come from a :class:`~rotorfdi_bench.episodes.scenario.Scenario`
     (``make_episode(scenario, seed)``); ``reset(seed=s)`` plays exactly the
     episode ``make_episode(scenario, s)`` that the benchmark scores.
 
@@ -36,7 +36,7 @@ class RotorFDIEnv(Env):
     ``Discrete(2)``: 0 = no alarm, 1 = alarm. The isolation variant
     (``RotorFDIIsolation-v0`` or ``isolation=True``) has ``Discrete(1 + C)``:
     0 = no alarm, i = alarm of fault class i - 1, the classes being the
-    scenario's ``fault_types`` in :data:`rotorfdi_bench.faults.FAULT_TYPES`
+    scenario's ``fault_types`` in :data:`rotorfdi_bench.sim.faults.FAULT_TYPES`
     order (``env.unwrapped.fault_classes``).
 
     ## Observation Space
@@ -54,7 +54,7 @@ class RotorFDIEnv(Env):
 
     ## Rewards
 
-    Consistent with the NAB-like score of :mod:`rotorfdi_bench.scoring`. Let
+    Consistent with the NAB-like score of :mod:`rotorfdi_bench.harness.scoring`. Let
     t be the time of the last sample of the frame the action decides on,
     t_on the onset, and the weights ``tp_weight`` A_tp (1.0), ``fp_weight``
     A_fp (0.11), ``fn_weight`` A_fn (1.0), ``delay_half_life_s`` t_half (0.1 s):
@@ -69,7 +69,7 @@ class RotorFDIEnv(Env):
 
     So the episode return is
     ``-A_fp n_fa + [detected] A_tp 2^(-delay / t_half) - [missed] A_fn``, this
-    episode's term of the raw NAB score S in :mod:`rotorfdi_bench.scoring`
+    episode's term of the raw NAB score S in :mod:`rotorfdi_bench.harness.scoring`
     (default profile weights) with alarms evaluated at frame ends. One
     difference by design: with ``terminate_on_alarm`` a false alarm ends the
     episode, so a fault that was still to come counts as missed (the harness

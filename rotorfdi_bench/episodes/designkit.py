@@ -4,7 +4,7 @@ The paper distinguishes knowledge cases: a physical model A(Omega) = A + Omega A
 (case ii), identified models A_G(Omega_n) at a few speeds (case iii), the
 non-rotating model A_G(0) with the gyroscopic effect as unknown input, and
 fault-free measurements (to estimate the unknown-input distribution E). A
-:class:`DesignKit` serves exactly these for a :class:`~rotorfdi_bench.scenarios.Scenario`:
+:class:`DesignKit` serves exactly these for a :class:`~rotorfdi_bench.episodes.scenario.Scenario`:
 
 * the *nominal* reduced model (``nominal_modes`` modal DOF, default 8 = 16
   states) of the nominal rig -- not the episode's perturbed truth (16 modal
@@ -16,7 +16,7 @@ fault-free measurements (to estimate the unknown-input distribution E). A
 * fault-free calibration episodes (the scenario's speed profiles and noise),
   from SeedSequence branches that never coincide with a test seed.
 
-Recordings handed out carry a fault-free :class:`~rotorfdi_bench.recording.GroundTruth`
+Recordings handed out carry a fault-free :class:`~rotorfdi_bench.episodes.recording.GroundTruth`
 (no information beyond "fault-free") and meta without rig parameters.
 """
 
@@ -28,15 +28,15 @@ import functools
 import numpy as np
 
 from .recording import Recording
-from .rig import paper_rig_config
-from .scenarios import (
+from ..physics.rig import paper_rig_config
+from .scenario import (
     BRANCH_CALIBRATION,
     BRANCH_DESIGN,
     Scenario,
     get_scenario,
     make_branch_episodes,
 )
-from .statespace import RotorStateSpace, modal_state_space
+from ..physics.statespace import RotorStateSpace, modal_state_space
 
 __all__ = ["DesignKit"]
 

@@ -7,7 +7,7 @@
   ``design_info_`` (with ``design_time_s``; MMP adds ``gamma``, ``solver_status``,
   ``verified``) and ``threshold``.
 * ``reproduce --out DIR`` writes the paper's Figures 6-11 (PNG + CSV),
-  ``residual_ratios.csv`` and ``summary.json`` (see :mod:`rotorfdi_bench.reproduce`).
+  ``residual_ratios.csv`` and ``summary.json`` (see :mod:`rotorfdi_bench.paper.reproduce`).
 """
 
 from __future__ import annotations
@@ -47,8 +47,8 @@ def design_info(
     use_cache: bool = True,
 ) -> dict:
     """Fit detector ``name`` on the scenario's design kit; return its design info."""
-    from .designkit import DesignKit
-    from .detectors import get_detector
+    from ..episodes.designkit import DesignKit
+    from ..detectors import get_detector
 
     if n_sensors not in DEFAULT_SCENARIOS:
         raise ValueError(f"--sensors must be one of {sorted(DEFAULT_SCENARIOS)}, got {n_sensors!r}")
@@ -100,7 +100,7 @@ def _run_design(args) -> int:
 
 
 def _run_reproduce(args) -> int:
-    from .reproduce import reproduce
+    from ..paper.reproduce import reproduce
 
     if args.n_speeds < 2:
         raise ValueError(f"--n-speeds must be an integer >= 2, got {args.n_speeds}")

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import atomic_write_bytes
+from ..episodes.recording import atomic_write_bytes
 
 __all__ = ["reproduce", "steady_state_outputs", "ratio_summary"]
 
@@ -168,12 +168,12 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
 
     Returns the summary dict.
     """
-    from .designkit import DesignKit
-    from .detectors.mmp import MMPDetector
-    from .detectors.uio import UIODetector
-    from .faults import disc_fault_unbalance
-    from .rotor import Unbalance
-    from .scenarios import get_scenario, make_episode, rig_unbalances, truth_state_space
+    from ..episodes.designkit import DesignKit
+    from ..detectors.mmp import MMPDetector
+    from ..detectors.uio import UIODetector
+    from ..sim.faults import disc_fault_unbalance
+    from ..physics.rotor import Unbalance
+    from ..episodes.scenario import get_scenario, make_episode, rig_unbalances, truth_state_space
 
     t_start = time.perf_counter()
     out = Path(out_dir)

@@ -159,5 +159,5 @@ def paper_rig_config(
 
 
 def paper_rig(n_sensors: int = 4, **kwargs):
-    """Assembled :class:`~rotorfdi_bench.rotor.RotorModel` of the paper's rig."""
+    """Assembled :class:`~rotorfdi_bench.physics.rotor.RotorModel` of the paper's rig."""
     return paper_rig_config(n_sensors, **kwargs).build()

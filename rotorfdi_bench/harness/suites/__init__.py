@@ -1,8 +1,8 @@
-"""Benchmark suites: versioned TOML files in ``benchmarks/suites/``.
+"""Benchmark suites: versioned TOML files in ``rotorfdi_bench/harness/suites/``.
 
 A suite fixes everything a result depends on besides the detector: the scenario
 distribution (a ``[scenario]`` table given to
-:meth:`rotorfdi_bench.scenarios.Scenario.from_dict`), the test episode seeds,
+:meth:`rotorfdi_bench.episodes.scenario.Scenario.from_dict`), the test episode seeds,
 the calibration seed and episode count handed to the design kit, and the scoring
 settings. File layout::
 
@@ -24,7 +24,7 @@ settings. File layout::
     speed_bands_hz = [0, 25, 50, 75, 100, 125, 150]
     n_examples = 4                  # episodes whose score traces are kept for plots
 
-    [scoring.profiles.standard]     # optional overrides of rotorfdi_bench.scoring profiles
+    [scoring.profiles.standard]     # optional overrides of rotorfdi_bench.harness.scoring profiles
     delay_half_life_s = 0.1
 
     [detectors.mmp]                 # optional per-detector parameters
@@ -56,7 +56,7 @@ from pathlib import Path
 
 import tomllib
 
-from .scoring import SCORING_PROFILES, ScoringProfile
+from ..scoring import SCORING_PROFILES, ScoringProfile
 
 __all__ = [
     "Suite",
@@ -102,7 +102,7 @@ def suites_dir() -> Path:
     env = os.environ.get("ROTORFDI_BENCH_SUITES")
     if env:
         return Path(env)
-    return Path(__file__).resolve().parents[1] / "benchmarks" / "suites"
+    return Path(__file__).resolve().parent
 
 
 def list_suites() -> list[str]:
@@ -281,8 +281,8 @@ class Suite:
         return hashlib.sha256(canonical_json(self.to_dict()).encode()).hexdigest()[:16]
 
     def build_scenario(self):
-        """The :class:`rotorfdi_bench.scenarios.Scenario` of the ``[scenario]`` table."""
-        from .scenarios import Scenario
+        """The :class:`rotorfdi_bench.episodes.scenario.Scenario` of the ``[scenario]`` table."""
+        from ...episodes.scenario import Scenario
 
         try:
             return Scenario.from_dict(dict(self.scenario))
@@ -291,7 +291,7 @@ class Suite:
 
 
 def load_suite(name_or_path: str | os.PathLike) -> Suite:
-    """Load a suite by name (``benchmarks/suites/NAME.toml``) or by path to a TOML file."""
+    """Load a suite by name (``rotorfdi_bench/harness/suites/NAME.toml``) or by path to a TOML file."""
     p = Path(name_or_path)
     if p.suffix == ".toml" or p.is_file():
         path = p

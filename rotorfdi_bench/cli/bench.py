@@ -37,7 +37,7 @@ def register(subparsers) -> None:
                     "episodes in parallel and write episodes.csv and leaderboard.csv to --out. "
                     "Re-running with the same arguments resumes an interrupted run.")
     p.add_argument("--suite", required=True,
-                   help="suite name (benchmarks/suites/NAME.toml) or path to a suite TOML")
+                   help="suite name (rotorfdi_bench/harness/suites/NAME.toml) or path to a suite TOML")
     p.add_argument("--detectors", default=None,
                    help="comma-separated detector names (default: the suite's list), "
                         "e.g. uio,mmp,observer,signal,oracle")
@@ -83,9 +83,9 @@ def register(subparsers) -> None:
 
 
 def _cmd_run(args) -> int:
-    from .leaderboard import to_markdown
-    from .runner import parse_detector_list, run_suite
-    from .suites import load_suite
+    from ..harness.leaderboard import to_markdown
+    from ..harness.runner import parse_detector_list, run_suite
+    from ..harness.suites import load_suite
 
     suite = load_suite(args.suite)
     if args.max_episodes is not None and args.max_episodes < suite.n_test_episodes:
@@ -124,7 +124,7 @@ def _cmd_leaderboard(args) -> int:
 
     import pandas as pd
 
-    from .leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
+    from ..harness.leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
 
     dirs = [Path(d) for d in args.dir]
     if args.recompute:
@@ -155,7 +155,7 @@ def _cmd_leaderboard(args) -> int:
 
 
 def _cmd_report(args) -> int:
-    from .report import make_report
+    from ..harness.report import make_report
 
     for p in make_report(args.dir, args.out):
         print(p)

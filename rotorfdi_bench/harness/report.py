@@ -6,11 +6,11 @@
     Median detection delay of the faulty episodes against the false-alarm rate
     (fraction of episodes alarming in their healthy segment), when each detector's
     threshold is swept over its healthy-segment maxima
-    (:func:`rotorfdi_bench.scoring.delay_vs_fa_curve`);
+    (:func:`rotorfdi_bench.harness.scoring.delay_vs_fa_curve`);
     a second panel shows the detection rate; a marker shows the operating point of the
     detector's own calibrated threshold.
 ``roc.png``
-    Episode-level ROC curves (:func:`rotorfdi_bench.scoring.roc_curve`) with AUC.
+    Episode-level ROC curves (:func:`rotorfdi_bench.harness.scoring.roc_curve`) with AUC.
 ``detection_rate_by_speed_band.png``
     Detection rate (bars) per speed band and detector.
 ``example_residuals.png``
@@ -49,7 +49,7 @@ def _figure(w: float, h: float):
 def _save(fig, path: Path) -> Path:
     import io
 
-    from .recording import atomic_write_bytes
+    from ..episodes.recording import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png")

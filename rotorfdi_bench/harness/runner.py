@@ -19,14 +19,14 @@ Work flow of :func:`run_suite`:
    ``OUT/results/<key>/<episode>.json``, atomically as results arrive. After a crash
    or ``kill -9`` a re-run with the same arguments finds them and computes only the
    rest. Finally ``episodes.csv``, ``leaderboard.csv`` and the breakdown tables are
-   (re)built from these files (:mod:`rotorfdi_bench.leaderboard`).
+   (re)built from these files (:mod:`rotorfdi_bench.harness.leaderboard`).
 
 Executors: in-process (``workers=1``), a local process pool (``workers=N``, the
 default) or dask.distributed (``dask="local"`` for a LocalCluster of ``workers``
 processes, an address ``"tcp://host:8786"``, or a ``distributed.Client``). Each result
 depends only on (fitted detector, episode seed), never on the task split or the
 executor, so every executor gives identical results except the timing columns
-(:data:`rotorfdi_bench.leaderboard.TIMING_COLUMNS`).
+(:data:`rotorfdi_bench.harness.leaderboard.TIMING_COLUMNS`).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .recording import atomic_write_bytes
+from ..episodes.recording import atomic_write_bytes
 from .scoring import score_episode
 from .suites import Suite, canonical_json
 
@@ -87,9 +87,9 @@ class DetectorSpec:
 def default_detector_factory(spec: DetectorSpec):
     """Build a detector with :func:`rotorfdi_bench.detectors.get_detector`."""
     try:
-        from .detectors import get_detector
+        from ..detectors import get_detector
     except ImportError:  # package namespace not populated: the registry module itself
-        from .detectors.base import get_detector
+        from ..detectors.base import get_detector
 
     return get_detector(spec.name, **spec.params)
 
@@ -161,7 +161,7 @@ class ScenarioSource:
     @property
     def scenario(self):
         if self._scenario is None:
-            from .scenarios import Scenario
+            from ..episodes.scenario import Scenario
 
             self._scenario = Scenario.from_dict(dict(self.scenario_dict))
         return self._scenario
@@ -185,8 +185,8 @@ class ScenarioSource:
 
     def episodes(self, seeds: Sequence[int]):
         """Recordings (with truth) of ``seeds``, batched; cached ones are loaded."""
-        from .recording import Recording
-        from .scenarios import make_episodes
+        from ..episodes.recording import Recording
+        from ..episodes.scenario import make_episodes
 
         out: dict[int, object] = {}
         missing = []
@@ -209,7 +209,7 @@ class ScenarioSource:
 
     def design_kit(self):
         """``DesignKit(scenario)`` configured with the suite's calibration seed and count."""
-        from .designkit import DesignKit
+        from ..episodes.designkit import DesignKit
 
         return _make_kit(DesignKit, self.scenario, self.calibration_seed,
                          self.n_calibration_episodes)
@@ -686,7 +686,7 @@ def source_hash() -> str:
 
 
 def _update_manifest(out: Path, suite: Suite, det_entries: list[dict], log=None) -> dict:
-    from . import __version__
+    from .. import __version__
 
     path = out / "run.json"
     code = source_hash()

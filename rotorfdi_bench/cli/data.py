@@ -11,7 +11,7 @@
   sample_rate_hz, n_sensors`` (onset_s empty for fault-free episodes);
 * ``DIR/scenario.json``: the scenario (:meth:`Scenario.to_dict`).
 
-NAME is a built-in scenario (:data:`rotorfdi_bench.scenarios.SCENARIOS`) or a
+NAME is a built-in scenario (:data:`rotorfdi_bench.episodes.scenario.SCENARIOS`) or a
 TOML file with a ``[scenario]`` table. Every file is written atomically. An
 interrupted run resumes: episode files already present are kept (they are
 complete, being written atomically) unless ``--overwrite``; the index is
@@ -49,7 +49,7 @@ INDEX_COLUMNS = (
 
 
 def _load_scenario(name: str):
-    from .scenarios import SCENARIOS, Scenario, get_scenario
+    from ..episodes.scenario import SCENARIOS, Scenario, get_scenario
 
     if name in SCENARIOS:
         return get_scenario(name)
@@ -100,8 +100,8 @@ def generate(
     progress: bool = False,
 ) -> Path:
     """Write episodes ``seed .. seed + n_episodes - 1`` and the index; return the index path."""
-    from .recording import Recording, atomic_write_bytes
-    from .scenarios import get_scenario, make_episodes
+    from ..episodes.recording import Recording, atomic_write_bytes
+    from ..episodes.scenario import get_scenario, make_episodes
 
     scenario = get_scenario(scenario)
     if int(n_episodes) != n_episodes or n_episodes < 1:

@@ -18,8 +18,8 @@ def model_summary(n_sensors: int = 4) -> dict:
     ``n_states_nominal``, ``n_states_truth``, ``n_sensors``, ``sensors``, plus the
     geometry of discs and bearings.
     """
-    from .campbell import critical_speeds
-    from .rig import (
+    from ..physics.campbell import critical_speeds
+    from ..physics.rig import (
         MAX_SPEED_RAD_S,
         NOMINAL_MODAL_DOF,
         PAPER_RIG_GEOMETRY,
@@ -101,9 +101,9 @@ def _run(args) -> int:
     if args.campbell:
         import matplotlib
 
-        from .campbell import campbell_diagram, plot_campbell
-        from .rig import MAX_SPEED_RAD_S, NOMINAL_MODAL_DOF, paper_rig
-        from .statespace import modal_state_space
+        from ..physics.campbell import campbell_diagram, plot_campbell
+        from ..physics.rig import MAX_SPEED_RAD_S, NOMINAL_MODAL_DOF, paper_rig
+        from ..physics.statespace import modal_state_space
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt

@@ -3,7 +3,7 @@
 Order of operations for the displacement channels (all in m):
 
 1. the truth model's sensed displacement ``C x(t_k)``;
-2. a sensor fault, if the episode has one (:func:`rotorfdi_bench.faults.apply_sensor_fault`);
+2. a sensor fault, if the episode has one (:func:`rotorfdi_bench.sim.faults.apply_sensor_fault`);
 3. additive white Gaussian noise, std ``noise_std_m`` per sample
    (default 1e-7 m = 0.1 um, the order of the resolution of eddy-current
    displacement probes at 10 kHz bandwidth; the rig's unbalance response is

@@ -9,7 +9,7 @@ second-order model
 
     M \\ddot q + (D + \\Omega G) \\dot q + K q = B_q u + f,
 
-returned as a :class:`RotorModel`. See :mod:`rotorfdi_bench.fe` for the DOF
+returned as a :class:`RotorModel`. See :mod:`rotorfdi_bench.physics.fe` for the DOF
 convention.
 """
 

@@ -4,12 +4,12 @@ Files written by :func:`write_outputs` (all atomically):
 
 ``episodes.csv``
     One row per (detector, test episode): :data:`EPISODE_COLUMNS` (definitions in
-    :mod:`rotorfdi_bench.scoring`; ``status`` is ``ok`` or ``error`` with the message
+    :mod:`rotorfdi_bench.harness.scoring`; ``status`` is ``ok`` or ``error`` with the message
     in ``error``; ``fault_params`` the ground truth's parameters as JSON).
 ``leaderboard.csv``
     One row per detector: :data:`LEADERBOARD_COLUMNS`. ``n_episodes`` counts the
     episodes scored without error (``n_errors`` the others); rates and delays are
-    :func:`rotorfdi_bench.scoring.aggregate` over them. ``design_time_s`` is the
+    :func:`rotorfdi_bench.harness.scoring.aggregate` over them. ``design_time_s`` is the
     wall time of ``fit(kit)`` in the runner (the shared calibration episodes are simulated
     beforehand; ``design_info_time_s`` is the detector's own
     ``design_info_["design_time_s"]`` if it reports one); ``score_time_per_sample_s``
@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .recording import atomic_write_bytes
+from ..episodes.recording import atomic_write_bytes
 from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
 from .suites import Suite
 

@@ -15,15 +15,15 @@ __all__ = ["main", "build_parser"]
 
 #: Modules contributing subcommands, in help order.
 COMMAND_MODULES = (
-    "rotorfdi_bench.cli_model",  # model
-    "rotorfdi_bench.cli_data",  # generate
-    "rotorfdi_bench.cli_detectors",  # design, reproduce
-    "rotorfdi_bench.cli_bench",  # run, leaderboard, report
+    "rotorfdi_bench.cli.model",  # model
+    "rotorfdi_bench.cli.data",  # generate
+    "rotorfdi_bench.cli.detectors",  # design, reproduce
+    "rotorfdi_bench.cli.bench",  # run, leaderboard, report
 )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .. import __version__
 
     parser = argparse.ArgumentParser(
         prog="rotorfdi-bench",

@@ -7,14 +7,14 @@ may hold it as a ``[scenario]`` table (optionally ``base = "NAME"`` to start
 from a built-in scenario of :data:`SCENARIOS`).
 
 :func:`make_episode` turns ``(scenario, seed)`` into a
-:class:`~rotorfdi_bench.recording.Recording` with its
-:class:`~rotorfdi_bench.recording.GroundTruth`. Everything random comes from
+:class:`~rotorfdi_bench.episodes.recording.Recording` with its
+:class:`~rotorfdi_bench.episodes.recording.GroundTruth`. Everything random comes from
 generators spawned from ``numpy.random.SeedSequence(seed)``, one per
 component, in this order: rig variation, speed profile, measurement noise,
 fault draw, fault noise. So an episode is reproducible from the scenario and
 its seed alone, and changing e.g. the noise level does not change the fault
 draw. Calibration and design episodes of the
-:class:`~rotorfdi_bench.designkit.DesignKit` use ``SeedSequence(seed,
+:class:`~rotorfdi_bench.episodes.designkit.DesignKit` use ``SeedSequence(seed,
 spawn_key=(branch, i))``, streams disjoint from every test seed.
 
 Random model, defaults in brackets
@@ -39,14 +39,14 @@ Speed profile ``speed_profile``:
   ``fluctuating`` mean ~ U(min, max) plus a band-limited fluctuation of std
   ``fluctuation_std_rad_s`` within (0, ``fluctuation_bandwidth_hz``].
   The initial angle is U(0, 2 pi).
-Measurement: see :mod:`rotorfdi_bench.measurement` (noise 0.1 um, optional
+Measurement: see :mod:`rotorfdi_bench.sim.measurement` (noise 0.1 um, optional
   low-pass, 10 kHz).
 Faults: with probability ``fault_free_probability`` [0.5] none; else a type
   from ``fault_types`` (weights ``fault_weights``, default equal), onset
   ~ U(onset_min_s, onset_max_s), incipient with probability
   ``incipient_probability`` (ramp ~ U(ramp_min_s, ramp_max_s)), magnitude =
   base x U(magnitude_scale_min, magnitude_scale_max) with the base from
-  ``fault_magnitudes`` or :data:`rotorfdi_bench.faults.DEFAULT_MAGNITUDES`.
+  ``fault_magnitudes`` or :data:`rotorfdi_bench.sim.faults.DEFAULT_MAGNITUDES`.
   Parameters: ``fault_disc`` (left/right/random), ``fault_angle_deg``
   (disc fault, relative to the disc's initial unbalance; paper: 90),
   ``fault_position_m`` (shaft fault; < 0: U(0, L)), ``fault_sensor`` (< 0:
@@ -63,7 +63,7 @@ from typing import Any
 
 import numpy as np
 
-from .faults import (
+from ..sim.faults import (
     DEFAULT_MAGNITUDES,
     FAULT_TYPES,
     FAULT_UNITS,
@@ -75,11 +75,11 @@ from .faults import (
     check_fault_type,
     fault_unbalance_input,
 )
-from .measurement import MeasurementChain
+from ..sim.measurement import MeasurementChain
 from .recording import GroundTruth, Recording
-from .rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
-from .rotor import RotorConfig, Unbalance
-from .simulation import (
+from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
+from ..physics.rotor import RotorConfig, Unbalance
+from ..sim.integrators import (
     ConstantSpeed,
     FaultTiming,
     FluctuatingSpeed,
@@ -90,7 +90,7 @@ from .simulation import (
     highest_mode_hz,
     simulate_batch,
 )
-from .statespace import RotorStateSpace, full_state_space, modal_state_space
+from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 
 __all__ = [
     "Scenario",
