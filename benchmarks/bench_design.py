@@ -29,13 +29,13 @@ def _unscaled_design(prob):
 
     import numpy as np
 
-    from rotorfdi_bench.detectors import mmp
+    from rotorfdi_bench.detectors.mmp import problem
 
     def no_scaling(p):
         return np.ones(p.A_nominal.shape[0]), 1.0, 1.0
 
-    with mock.patch.object(mmp, "_scalings", no_scaling):
-        return mmp.design_mmp(prob)
+    with mock.patch.object(problem, "_scalings", no_scaling):
+        return problem.design_mmp(prob)
 
 
 def main(argv=None) -> int:
@@ -48,9 +48,9 @@ def main(argv=None) -> int:
 
     import numpy as np
 
-    from rotorfdi_bench.episodes.designkit import DesignKit
     from rotorfdi_bench.detectors.mmp import MMPDetector, design_mmp, verify_mmp
     from rotorfdi_bench.detectors.uio import UIODetector
+    from rotorfdi_bench.episodes.designkit import DesignKit
 
     kit = DesignKit("paper-8sensor")
     det = MMPDetector(cache=False)

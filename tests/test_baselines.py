@@ -6,15 +6,11 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from rotorfdi_bench.episodes.designkit import DesignKit
-from rotorfdi_bench.detectors.baselines import (
-    ObserverDetector,
-    OracleDetector,
-    SignalDetector,
-    kalman_gain,
-    synchronous_phasor,
-)
 from rotorfdi_bench.detectors.estimation import input_basis
+from rotorfdi_bench.detectors.observer import ObserverDetector, kalman_gain
+from rotorfdi_bench.detectors.oracle import OracleDetector
+from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.recording import Recording
 from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
 

@@ -15,8 +15,9 @@ import pickle
 import numpy as np
 import pytest
 
+from rotorfdi_bench.detectors.oracle import OracleDetector
+from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
 from rotorfdi_bench.episodes.designkit import DesignKit
-from rotorfdi_bench.detectors.baselines import OracleDetector, SignalDetector, synchronous_phasor
 from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
 
 # runup test seeds (suite test_start 400000): 400000 fault-free, 400002 left-disc fault

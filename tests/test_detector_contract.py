@@ -6,15 +6,15 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors import (
     BUILTIN_DETECTORS,
     ResidualEvaluator,
     calibrate_threshold,
     get_detector,
 )
-from rotorfdi_bench.detectors import base as base_module
+from rotorfdi_bench.detectors import registry as registry_module
 from rotorfdi_bench.detectors.policy import DetectorPolicy
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
 
 NAMES = sorted(BUILTIN_DETECTORS)
@@ -148,7 +148,7 @@ def test_sample_rate_mismatch_is_rejected(fitted, episodes):
 
 
 def test_get_detector_resolution(monkeypatch):
-    det = get_detector("rotorfdi_bench.detectors.baselines:ObserverDetector", force_noise=2.0)
+    det = get_detector("rotorfdi_bench.detectors.observer:ObserverDetector", force_noise=2.0)
     assert type(det).__name__ == "ObserverDetector" and det.force_noise == 2.0
     with pytest.raises(ValueError, match="unknown detector"):
         get_detector("no-such-detector")
@@ -162,13 +162,13 @@ def test_get_detector_resolution(monkeypatch):
 
         @staticmethod
         def load():
-            from rotorfdi_bench.detectors.baselines import SignalDetector
+            from rotorfdi_bench.detectors.signal import SignalDetector
 
             return SignalDetector
 
-    monkeypatch.setattr(base_module, "_entry_points", lambda: {"plugin": FakeEntryPoint()})
+    monkeypatch.setattr(registry_module, "_entry_points", lambda: {"plugin": FakeEntryPoint()})
     assert type(get_detector("plugin")).__name__ == "SignalDetector"
-    assert "plugin" in base_module.available_detectors()
+    assert "plugin" in registry_module.available_detectors()
 
 
 def test_entry_point_group_is_queried(monkeypatch):
@@ -181,7 +181,7 @@ def test_entry_point_group_is_queried(monkeypatch):
         return []
 
     monkeypatch.setattr(md, "entry_points", fake_entry_points)
-    assert base_module._entry_points() == {}
+    assert registry_module._entry_points() == {}
     assert seen["group"] == "rotorfdi_bench.detectors"
 
 

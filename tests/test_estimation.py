@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from scipy.signal import cont2discrete
 
-from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors.estimation import (
     augmented_observer_history,
     combine_estimates,
@@ -18,6 +17,7 @@ from rotorfdi_bench.detectors.estimation import (
     select_directions,
 )
 from rotorfdi_bench.detectors.lti import zoh_input_matrix
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.physics.rig import paper_rig
 from rotorfdi_bench.physics.statespace import modal_state_space
 

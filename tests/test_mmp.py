@@ -222,8 +222,8 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
 def test_identified_model_grid_design(tmp_path):
     """Case (iii): identified models at 3 speeds as LMI vertices; verified on the
     piecewise-linear family between them."""
-    from rotorfdi_bench.episodes.designkit import DesignKit
     from rotorfdi_bench.detectors.mmp import MMPDetector
+    from rotorfdi_bench.episodes.designkit import DesignKit
 
     kit = DesignKit("quick")
     det = MMPDetector(model="identified", n_grid=3, n_calibration=2, cache_dir=str(tmp_path))

@@ -9,7 +9,7 @@ import pytest
 from rotorfdi_bench.detectors import get_detector
 
 PLUGIN = """
-from rotorfdi_bench.detectors.baselines import ObserverDetector
+from rotorfdi_bench.detectors.observer import ObserverDetector
 
 
 class MyObserver(ObserverDetector):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.linalg as sla
 
-from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.detectors.estimation import estimate_unknown_input_matrix
 from rotorfdi_bench.detectors.uio import (
     _partial_place,
@@ -14,6 +13,7 @@ from rotorfdi_bench.detectors.uio import (
     default_estimation_speeds,
     design_uio,
 )
+from rotorfdi_bench.episodes.designkit import DesignKit
 
 
 @pytest.fixture(scope="module")

@@ -8,21 +8,26 @@ Built-in detectors (see :func:`get_detector`):
 ``signal``    synchronous 1x amplitude/phase against a healthy reference (baseline)
 ``oracle``    speed-scheduled observer with the modelled gyroscopic matrix (upper reference)
 
+Modules: :mod:`.base` (contract), :mod:`.registry` (names, entry points),
+:mod:`.evaluation` (residual evaluation and threshold), :mod:`.lti` (discretisation,
+filters, norms), :mod:`.estimation` (E from fault-free data), one module per detector
+(:mod:`.uio`, :mod:`.mmp` package, :mod:`.observer`, :mod:`.signal`, :mod:`.oracle`) and
+:mod:`.policy` (a detector as a Gymnasium policy).
+
 Detectors import the physics, the recording types and the design kit API only, never
 the Gymnasium environments.
 """
 
 from __future__ import annotations
 
-from .base import (
+from .base import BaseDetector, DetectionResult
+from .evaluation import ResidualEvaluator, calibrate_threshold
+from .registry import (
     BUILTIN_DETECTORS,
     ENTRY_POINT_GROUP,
-    BaseDetector,
-    DetectionResult,
     available_detectors,
     get_detector,
 )
-from .evaluation import ResidualEvaluator, calibrate_threshold
 
 __all__ = [
     "BaseDetector",
@@ -43,9 +48,9 @@ __all__ = [
 _LAZY = {
     "UIODetector": "uio",
     "MMPDetector": "mmp",
-    "ObserverDetector": "baselines",
-    "SignalDetector": "baselines",
-    "OracleDetector": "baselines",
+    "ObserverDetector": "observer",
+    "SignalDetector": "signal",
+    "OracleDetector": "oracle",
 }
 
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .lti import zoh_input_matrix
+from .lti import modal_scaling, zoh_input_matrix
 
 __all__ = [
     "input_basis",
@@ -126,28 +126,6 @@ def deconvolution_history(A, C, y, dt_s, S) -> np.ndarray:
     return out
 
 
-def _modal_scaling(A: np.ndarray) -> np.ndarray:
-    """Diagonal state scaling that multiplies modal positions by their natural frequency.
-
-    For x = [eta; eta'] with a diagonal stiffness block it balances positions and
-    velocities (a similarity transform: it changes no input-output behaviour).
-    """
-    n = A.shape[0]
-    half = n // 2
-    scale = np.ones(n)
-    K = -A[half:, :half]
-    kd = np.diag(K)
-    off = K - np.diag(kd)
-    if (
-        n % 2 == 0
-        and np.all(kd > 0)
-        and np.abs(off).max() <= 1e-8 * kd.max()
-        and np.allclose(A[:half, half:], np.eye(half))
-    ):
-        scale[:half] = np.sqrt(np.diag(K))
-    return scale
-
-
 def augmented_observer_history(
     A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0, disturbance_damping=0.1
 ) -> np.ndarray:
@@ -181,7 +159,7 @@ def augmented_observer_history(
     Ad = np.kron(np.array([[0.0, om], [-om, 0.0]]), np.eye(m))
     Aa = np.block([[A, np.hstack([S, np.zeros((n, m))])], [np.zeros((2 * m, n)), Ad]])
     Ca = np.hstack([C, np.zeros((C.shape[0], 2 * m))])
-    scale = np.concatenate([_modal_scaling(A), np.ones(2 * m)])
+    scale = np.concatenate([modal_scaling(A), np.ones(2 * m)])
     As = (scale[:, None] * Aa) / scale[None, :]
     Cs = Ca / scale[None, :]
     lam = np.linalg.eigvals(A)

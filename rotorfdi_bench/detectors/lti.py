@@ -8,6 +8,8 @@
 * :func:`hinf_norm_sweep` - H-infinity norm by a frequency sweep with local
   refinement around the peak (independent check of LMI bounds).
 * :func:`steady_state_gain` - complex gain C (i w I - A)^-1 B + D.
+* :func:`modal_scaling` - diagonal state scaling (similarity) that balances modal
+  positions and velocities, used by every design for numerics.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import numpy as np
 import scipy.linalg as sla
 
 __all__ = [
+    "modal_scaling",
     "foh_discretize",
     "zoh_input_matrix",
     "DiscreteFilter",
@@ -26,6 +29,28 @@ __all__ = [
     "balance_realization",
     "LinearInitialState",
 ]
+
+
+def modal_scaling(A: np.ndarray) -> np.ndarray:
+    """Diagonal state scaling that multiplies modal positions by their natural frequency.
+
+    For x = [eta; eta'] with a diagonal stiffness block it balances positions and
+    velocities (a similarity transform: it changes no input-output behaviour).
+    """
+    n = A.shape[0]
+    half = n // 2
+    scale = np.ones(n)
+    K = -A[half:, :half]
+    kd = np.diag(K)
+    off = K - np.diag(kd)
+    if (
+        n % 2 == 0
+        and np.all(kd > 0)
+        and np.abs(off).max() <= 1e-8 * kd.max()
+        and np.allclose(A[:half, half:], np.eye(half))
+    ):
+        scale[:half] = np.sqrt(np.diag(K))
+    return scale
 
 
 def zoh_input_matrix(A: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:

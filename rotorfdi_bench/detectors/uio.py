@@ -33,8 +33,8 @@ import scipy.linalg as sla
 from scipy.signal import place_poles
 
 from .base import BaseDetector
-from .estimation import DEFAULT_REL_THRESHOLD, _modal_scaling, estimate_unknown_input_matrix
-from .lti import LinearInitialState, LinearResidualGenerator
+from .estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
+from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 
 __all__ = [
     "UIODesign",
@@ -220,7 +220,7 @@ def design_uio(
     if not far_left_factor > 0:
         raise ValueError(f"far_left_factor must be > 0, got {far_left_factor!r}")
     # modal scaling (similarity) for numerics; the residual is invariant
-    sc = _modal_scaling(A)
+    sc = modal_scaling(A)
     As = sc[:, None] * A / sc[None, :]
     Bs, Es, Cs = sc[:, None] * B, sc[:, None] * E, C / sc[None, :]
     H, T = check_uio_existence(As, Cs, Es)

@@ -89,7 +89,7 @@ def default_detector_factory(spec: DetectorSpec):
     try:
         from ..detectors import get_detector
     except ImportError:  # package namespace not populated: the registry module itself
-        from ..detectors.base import get_detector
+        from ..detectors.registry import get_detector
 
     return get_detector(spec.name, **spec.params)
 

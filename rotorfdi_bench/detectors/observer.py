@@ -1,0 +1,118 @@
+"""Observer baseline (``observer``): Kalman residual on the zero-speed model, no decoupling.
+
+:class:`ObserverDetector` runs a steady-state Kalman filter on the zero-speed nominal
+model A_G(0); the residual is r = y - C x_hat, with no decoupling of unbalances or
+gyroscopic effect. Process noise on the modal forces with intensity ``force_noise``
+(N^2 s per modal force, i.e. W = force_noise^2 S_f S_f^T), measurement noise the kit's
+sigma_n^2 (:func:`kalman_gain`, also used by the oracle).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+
+from .base import BaseDetector
+from .estimation import input_basis
+from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
+
+__all__ = ["ObserverDetector", "kalman_gain"]
+
+
+def kalman_gain(A, C, force_noise: float, noise_std_m: float, n_modes: int | None = None):
+    """Continuous steady-state Kalman gain with process noise on the modal force rows."""
+    A = np.asarray(A, dtype=float)
+    C = np.asarray(C, dtype=float)
+    n = A.shape[0]
+    sc = modal_scaling(A)
+    As = sc[:, None] * A / sc[None, :]
+    Cs = C / sc[None, :] / noise_std_m
+    S = input_basis(n, "force", n_modes)
+    W = (force_noise**2) * (sc[:, None] * S) @ (sc[:, None] * S).T
+    Y = sla.solve_continuous_are(
+        As.T, Cs.T, W + 1e-12 * np.trace(W) / n * np.eye(n), np.eye(C.shape[0])
+    )
+    Ls = Y @ Cs.T
+    return (Ls / sc[:, None]) / noise_std_m
+
+
+class ObserverDetector(BaseDetector):
+    """Kalman-filter residual on the non-rotating model, no decoupling.
+
+    Limitation (honest, measured on ``paper-8sensor``): the healthy residual is the
+    unmodelled unbalance response and gyroscopic effect, so its level depends strongly
+    on the speed; the episode maxima of the score are a mixture, about 0.45 below
+    40 Hz, 1-2 at 90-150 Hz and 2.5-8.5 in the narrow bands around the critical speeds
+    (46-47 Hz and 104-116 Hz). 20 calibration episodes (the suite's) drawn from the
+    same speed distribution usually miss those bands (in the suite's draw none lies in
+    either), the moment-fitted Gumbel law then extrapolates the bulk (threshold 2.52,
+    largest calibration maximum 1.99), and the test false-alarm rate is 9/138 = 6.5 % of
+    the fault-free episodes instead of 1 %; every false-alarm episode is at a critical
+    speed, where the score oscillates around the threshold with the 1x residual (hence
+    the many events per hour). The calibration episodes do cover the test distribution
+    (same speed profile and rig variation, disjoint seeds) and the shared threshold
+    logic does what it documents; the mismatch is a property of this residual (a
+    heavy speed-dependent tail) combined with a small calibration set, not a bug.
+
+    Parameters
+    ----------
+    force_noise : float
+        Modal force process-noise intensity (N s^0.5 per sqrt(kg)); larger = faster filter.
+    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    """
+
+    name = "observer"
+
+    def __init__(
+        self,
+        force_noise=1.0,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
+        self.force_noise = force_noise
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
+
+    def _design(self, kit) -> dict:
+        if not float(self.force_noise) > 0:
+            raise ValueError(f"force_noise must be > 0, got {self.force_noise!r}")
+        A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
+        L = kalman_gain(A, C, float(self.force_noise), max(float(kit.noise_std_m), 1e-12))
+        p = C.shape[0]
+        Cp = np.linalg.pinv(C)
+        self.L_ = L
+        self.generator_ = LinearResidualGenerator(
+            A - L @ C,
+            B,
+            L,
+            -C,
+            np.zeros((p, B.shape[1])),
+            np.eye(p),
+            1.0 / kit.sample_rate_hz,
+            x0_of_y=LinearInitialState(Cp),
+        )
+        poles = np.linalg.eigvals(A - L @ C)
+        return {
+            "model": "zero_speed",
+            "poles_re_im": [
+                [float(z.real), float(z.imag)] for z in poles[np.lexsort((poles.imag, poles.real))]
+            ],
+        }
+
+    def _generator_reset(self) -> None:
+        self.generator_.reset()
+
+    def _generator_process(self, frame) -> np.ndarray:
+        return self.generator_.process(frame)

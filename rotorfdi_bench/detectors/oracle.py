@@ -1,0 +1,264 @@
+"""Speed-scheduled oracle (``oracle``): observer with the modelled gyroscopic matrix.
+
+:class:`OracleDetector` is a speed-scheduled observer on the physical model
+A_G(Omega(t)) = A + Omega A_g with the measured speed, plus the healthy unbalance
+forcing modelled with the tachometer angle: x_hat' = A_G(Omega) x_hat + B u
++ E_u w(phi, Omega) + L(Omega) (y - C x_hat), w = Omega^2 [cos phi, sin phi]
+(the phi'' terms are neglected: see the class notes). E_u = S_f [Re theta, -Im theta]
+is identified by least squares from fault-free phasors at several speeds (the complex
+modal-force amplitude theta). L(Omega) is the Kalman gain of A_G(Omega) on a coarse
+speed grid (nearest point); the discrete matrices are tabulated on a fine speed grid
+(``speed_step_rad_s``). The residual of channel c is divided by its healthy RMS
+sigma_c(Omega) at the measured speed (fault-free kit recordings at ``n_scale_speeds``
+speeds). An upper reference: it knows A_g and measures the speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import BaseDetector
+from .estimation import input_basis
+from .lti import foh_discretize
+from .observer import kalman_gain
+from .signal import synchronous_phasor
+
+__all__ = ["OracleDetector"]
+
+
+class OracleDetector(BaseDetector):
+    """Speed-scheduled observer with the modelled gyroscopic matrix and unbalance forcing.
+
+    Parameters
+    ----------
+    force_noise : float
+        Kalman process-noise intensity on the modal forces (see :func:`kalman_gain`);
+        small (default 0.01) = low-gain observer close to a speed-scheduled simulation, so
+        that a synchronous fault force is not absorbed into the state estimate. The
+        observer starts at the modelled healthy periodic steady state of the first sample.
+    identification_speeds_hz : sequence of float or None
+        Speeds of the fault-free recordings used to identify E_u; None = 8 speeds over
+        the range.
+    speed_step_rad_s : float
+        Step of the tabulated discrete matrices (rad/s).
+    gain_grid_points : int
+        Speeds at which the Kalman gain is computed (nearest is used).
+    n_scale_speeds : int
+        Speeds (over the scenario's range) of the fault-free kit recordings giving the
+        healthy residual RMS sigma_c(Omega) the residual is divided by (>= 1).
+    scale_settle_s : float
+        Start of each of those recordings skipped before the RMS (s); each lasts
+        ``scale_settle_s + 0.2`` s.
+    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+
+    Notes
+    -----
+    Speed-dependent normalisation (fixes near-zero detection on ``runup`` and
+    ``mixed``): the healthy residual is dominated by the nominal model's mismatch to
+    the episode's varied rig, which scales with the unbalance response and is ~30 times
+    larger at the second critical speed (~110 Hz) than at 50-90 Hz. With a single
+    channel scale (shared evaluation) and the threshold set by the healthy maxima at
+    the critical speed, a fault that raised the residual from 0.2 to 4-5 um at
+    400-560 rad/s scored 3-4 against a threshold of 6.4 on ``runup``. Dividing by
+    sigma_c(Omega) makes the healthy score about 1 at every speed (that fault then
+    scores 11-14 against 4.6).
+
+    The phi'' terms of the unbalance forcing are neglected: on ``runup``
+    (phi'' = 800 rad/s^2) the healthy residual stays at the noise level (0.1-0.2 um)
+    up to 400 rad/s, where phi''/phi'^2 < 3 %; the large healthy residuals come from
+    the rig mismatch at the second critical speed, not from phi''. Scheduling uses
+    the speed at the start of each sample interval (1 rad/s table step), which is
+    exact to O(phi'' T) for the run-up rates of the suites.
+    """
+
+    name = "oracle"
+
+    def __init__(
+        self,
+        force_noise=0.01,
+        identification_speeds_hz=None,
+        speed_step_rad_s=1.0,
+        gain_grid_points=12,
+        n_scale_speeds=24,
+        scale_settle_s=0.3,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
+        self.force_noise = force_noise
+        self.identification_speeds_hz = identification_speeds_hz
+        self.speed_step_rad_s = speed_step_rad_s
+        self.gain_grid_points = gain_grid_points
+        self.n_scale_speeds = n_scale_speeds
+        self.scale_settle_s = scale_settle_s
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
+
+    def _design(self, kit) -> dict:
+        if not float(self.speed_step_rad_s) > 0:
+            raise ValueError(f"speed_step_rad_s must be > 0 rad/s, got {self.speed_step_rad_s!r}")
+        nom = kit.nominal_model()
+        A0, B, C = nom.A0, nom.B, nom.C
+        n = A0.shape[0]
+        S = input_basis(n, "force")
+        lo, hi = kit.speed_range_rad_s
+        speeds = (
+            np.linspace(max(float(lo), 0.1 * float(hi)), float(hi), 8)
+            if self.identification_speeds_hz is None
+            else 2 * np.pi * np.asarray(self.identification_speeds_hz, dtype=float)
+        )
+        rows, rhs = [], []
+        for i, om in enumerate(speeds):
+            rec = kit.fault_free_recording(float(om), duration_s=0.3, seed=100 + i)
+            om_m = float(np.mean(rec.speed_rad_s))
+            Y = synchronous_phasor(rec.y, rec.angle_rad)
+            G = C @ np.linalg.solve(1j * om_m * np.eye(n) - nom.A(om_m), S) * om_m**2
+            # weight every speed equally in relative terms
+            w = 1.0 / max(np.linalg.norm(Y), 1e-30)
+            rows.append(w * G)
+            rhs.append(w * Y)
+        theta = np.linalg.lstsq(np.vstack(rows), np.concatenate(rhs), rcond=None)[0]
+        E_u = S @ np.column_stack([theta.real, -theta.imag])
+        self.E_u_ = E_u
+        # tabulated discretisation over the speed range (with margin)
+        step = float(self.speed_step_rad_s)
+        grid = np.arange(0.0, 1.1 * float(kit.max_speed_rad_s) + step, step)
+        ggrid = np.linspace(0.0, 1.1 * float(kit.max_speed_rad_s), int(self.gain_grid_points))
+        gains = [
+            kalman_gain(nom.A(om), C, float(self.force_noise), max(float(kit.noise_std_m), 1e-12))
+            for om in ggrid
+        ]
+        dt = 1.0 / float(kit.sample_rate_hz)
+        Bin = None
+        self._Phi, self._Ga, self._Gb = [], [], []
+        worst = -np.inf
+        for om in grid:
+            L = gains[int(np.argmin(np.abs(ggrid - om)))]
+            Acl = nom.A(om) - L @ C
+            worst = max(worst, float(np.max(np.linalg.eigvals(Acl).real)))
+            Bin = np.hstack([B, L, E_u])
+            Phi, Ga, Gb = foh_discretize(Acl, Bin, dt)
+            self._Phi.append(Phi)
+            self._Ga.append(Ga)
+            self._Gb.append(Gb)
+        self._Phi = np.array(self._Phi)
+        self._Ga = np.array(self._Ga)
+        self._Gb = np.array(self._Gb)
+        self._grid = grid
+        self._C = C
+        self._Cpinv = np.linalg.pinv(C)
+        self._n_u = B.shape[1]
+        self._n = n
+        self._A0, self._Ag = nom.A0.copy(), nom.Ag.copy()
+        self._set_residual_scale(kit)
+        return {
+            "model": "physical, speed scheduled",
+            "identification_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
+            "max_pole_real": worst,
+            "scale_speeds_hz": [float(s / (2 * np.pi)) for s in self.scale_speeds_rad_s_],
+        }
+
+    def _set_residual_scale(self, kit) -> None:
+        """Healthy residual RMS per channel as a function of speed, sigma_c(Omega).
+
+        The healthy residual is not white noise: the nominal model misses the episode's
+        rig variation (a few % stiffness/mass/damping), whose effect on the modelled
+        unbalance response grows like the response itself near a critical speed. One
+        global scale per channel (the shared evaluation) is then set by the worst speed
+        and hides a fault anywhere else. sigma_c is measured on fault-free design-kit
+        recordings at ``n_scale_speeds`` constant speeds over the scenario's range
+        (rig variation drawn like any episode's; not the calibration episodes, which stay
+        reserved for the threshold), floored at the measurement noise, and the residual
+        is r_c(t) / sigma_c(Omega(t)) (linear interpolation in the measured speed).
+        """
+        n_sp = int(self.n_scale_speeds)
+        if n_sp < 1:
+            raise ValueError(f"n_scale_speeds must be an integer >= 1, got {self.n_scale_speeds!r}")
+        lo, hi = (float(v) for v in kit.speed_range_rad_s)
+        grid = np.unique(np.linspace(lo, hi, n_sp)) if n_sp > 1 else np.array([0.5 * (lo + hi)])
+        noise = max(float(kit.noise_std_m), 1e-12)
+        self.scale_speeds_rad_s_ = np.ones(1)
+        self.residual_scale_ = np.ones((1, self._C.shape[0]))
+        fs = float(kit.sample_rate_hz)
+        skip = int(round(float(self.scale_settle_s) * fs))
+        table = []
+        for i, om in enumerate(grid):
+            rec = kit.fault_free_recording(
+                float(om), duration_s=float(self.scale_settle_s) + 0.2, seed=300 + i
+            )
+            self._generator_reset()
+            r = self._raw_residual(rec.frame(0, rec.n_samples))[skip:]
+            table.append(np.sqrt(np.mean(r**2, axis=0)))
+        self.scale_speeds_rad_s_ = grid
+        self.residual_scale_ = np.maximum(np.array(table), noise)
+        self._generator_reset()
+
+    def _scale_at(self, om: np.ndarray) -> np.ndarray:
+        sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
+        if sp.size == 1:
+            return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
+        return np.column_stack([np.interp(om, sp, tab[:, j]) for j in range(tab.shape[1])])
+
+    def _generator_reset(self) -> None:
+        self._x = None
+        self._v_prev = None
+        self._i_prev = None
+
+    def _generator_process(self, frame) -> np.ndarray:
+        r = self._raw_residual(frame)
+        if r.shape[0] == 0:
+            return r
+        return r / self._scale_at(np.asarray(frame.speed_rad_s, dtype=float))
+
+    def _raw_residual(self, frame) -> np.ndarray:
+        y = np.asarray(frame.y, dtype=float)
+        k = y.shape[0]
+        if k == 0:
+            return np.empty((0, y.shape[1]))
+        om = np.asarray(frame.speed_rad_s, dtype=float)
+        phi = np.asarray(frame.angle_rad, dtype=float)
+        u = np.asarray(frame.u, dtype=float).reshape(k, -1)
+        if u.shape[1] != self._n_u:
+            u = np.zeros((k, self._n_u))
+        w = (om**2)[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
+        v = np.hstack([u, y, w])
+        idx = np.clip(np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self._grid) - 1)
+        start = 0
+        if self._x is None:
+            # periodic healthy steady state at the first speed and angle (model based)
+            X = (
+                np.linalg.solve(
+                    1j * om[0] * np.eye(self._n) - (self._A0 + om[0] * self._Ag),
+                    self.E_u_ @ np.array([1.0, -1.0j]),
+                )
+                * om[0] ** 2
+            )
+            x = (X * np.exp(1j * phi[0])).real
+            start = 1
+            vp, ip = v[0], idx[0]
+        else:
+            x, vp, ip = self._x, self._v_prev, self._i_prev
+        Phi, Ga, Gb = self._Phi, self._Ga, self._Gb
+        C = self._C
+        out = np.empty_like(y)
+        if start:
+            out[0] = y[0] - C @ x
+        for j in range(start, k):
+            # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed;
+            # per-sample products only, so block-wise processing is bit-identical
+            x = Phi[ip] @ x + Ga[ip] @ vp + Gb[ip] @ v[j]
+            out[j] = y[j] - C @ x
+            vp, ip = v[j], idx[j]
+        self._x, self._v_prev, self._i_prev = x, vp, ip
+        return out

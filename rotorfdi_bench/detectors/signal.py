@@ -1,0 +1,198 @@
+"""Synchronous (1x) signal baseline (``signal``), model free.
+
+:class:`SignalDetector` forms the synchronous phasor of every sensor,
+P(t) = 2 LPF{y(t) e^{-i phi(t)}} with phi the tachometer angle and a 2nd-order
+Butterworth low-pass (``demod_cutoff_hz``), and compares it with a healthy reference
+P_ref(Omega) = mean healthy phasor over ``n_reference_draws`` fault-free kit recordings
+(independent rig-variation draws) at each of ``n_reference_speeds`` speeds (one speed
+for a constant-speed scenario, where all recordings are pooled), linear interpolation
+in speed. Residual channels: Re and Im of (P - LPF{P_ref(Omega)}) / sigma_P(Omega) per
+sensor (2 p channels; the reference passes the same low-pass, so both lag alike at
+variable speed), sigma_P the healthy RMS deviation of the demodulated phasor from P_ref
+at that speed (rig variation, 2x ripple and noise; the largest over the speed and its
+two grid neighbours), so that the score means the same at every speed.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import butter, lfilter, lfilter_zi
+
+from .base import BaseDetector
+
+__all__ = ["SignalDetector", "synchronous_phasor"]
+
+
+def synchronous_phasor(y: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
+    """Complex 1x amplitude 2 mean(y e^{-i phi}) per column of y (steady state)."""
+    return 2.0 * np.mean(np.asarray(y) * np.exp(-1j * np.asarray(angle_rad))[:, None], axis=0)
+
+
+class SignalDetector(BaseDetector):
+    """Synchronous 1x amplitude and phase per sensor against a healthy reference.
+
+    Limitation (honest, measured): the reference is a *population* of rigs, not the
+    episode's rig. Each episode has a few % bearing-stiffness/mass/damping variation;
+    near a critical speed this moves the resonance by about its half-power bandwidth
+    (1 % modal damping), so the healthy 1x phasor of one rig differs from the mean of
+    the kit's rigs by as much as a fault does. On ``quick`` (47 Hz, the first critical
+    speed) the healthy phasor phase spans about 100 degrees over rigs and the RMS
+    rig-to-rig spread is 63 % of |P_ref|, while the paper's +41 % orthogonal fault
+    changes P by 30-70 % of |P|: a table-based 1x detector cannot separate them there
+    (AUC about 0.5 whatever the demodulation or normalisation). Away from the
+    critical speeds the spread is small and the detector works. A 1x detector that
+    takes its reference from the episode's own healthy start
+    (``examples/custom_detector.py``) has no rig mismatch, but assumes a healthy start
+    at constant speed. At the lowest speeds the 2x image at 2 f (f the running speed)
+    is only weakly attenuated by the ``demod_cutoff_hz`` low-pass; sigma_P includes that
+    ripple, so the score stays calibrated there but is less sensitive. At variable
+    speed the reference is quasi-static: after a fast passage through a critical speed
+    (``runup``: 800 rad/s^2) the rotor rings at its natural frequency, which the
+    demodulated phasor shows as a beat that no constant-speed reference contains; on
+    ``runup`` the healthy score reaches about 2 just above the first critical speed
+    (320-440 rad/s), where sigma_P is small, and the threshold calibrated on the
+    run-up calibration episodes includes it.
+
+    Parameters
+    ----------
+    demod_cutoff_hz : float
+        Cut-off of the demodulation low-pass (Hz, > 0).
+    n_reference_speeds : int
+        Speeds of the healthy reference table over the kit's range (>= 2); for a
+        constant-speed scenario there is one reference speed and
+        ``max(n_reference_draws, n_reference_speeds)`` recordings are pooled at it.
+    n_reference_draws : int
+        Fault-free recordings (independent rig-variation draws) per reference speed
+        (>= 2): their mean is P_ref, their spread sigma_P.
+    reference_duration_s : float
+        Length of each reference recording (s).
+    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    """
+
+    name = "signal"
+
+    def __init__(
+        self,
+        demod_cutoff_hz=5.0,
+        n_reference_speeds=40,
+        n_reference_draws=3,
+        reference_duration_s=0.15,
+        window_s=0.05,
+        warmup_s=0.25,
+        target_false_alarm=0.01,
+        evaluation="rms",
+        cusum_drift=0.5,
+        n_calibration=10,
+        calibration_seed=0,
+    ):
+        self.demod_cutoff_hz = demod_cutoff_hz
+        self.n_reference_speeds = n_reference_speeds
+        self.n_reference_draws = n_reference_draws
+        self.reference_duration_s = reference_duration_s
+        self._init_evaluation(
+            window_s,
+            warmup_s,
+            target_false_alarm,
+            evaluation,
+            cusum_drift,
+            n_calibration,
+            calibration_seed,
+        )
+
+    def _design(self, kit) -> dict:
+        fs = float(kit.sample_rate_hz)
+        if not 0 < float(self.demod_cutoff_hz) < 0.5 * fs:
+            raise ValueError(
+                f"demod_cutoff_hz must lie in (0, {0.5 * fs}) Hz, got {self.demod_cutoff_hz!r}"
+            )
+        if int(self.n_reference_speeds) < 2:
+            raise ValueError(
+                f"n_reference_speeds must be an integer >= 2, got {self.n_reference_speeds!r}"
+            )
+        if int(self.n_reference_draws) < 2:
+            raise ValueError(
+                f"n_reference_draws must be an integer >= 2, got {self.n_reference_draws!r}"
+            )
+        lo, hi = kit.speed_range_rad_s
+        # a constant-speed scenario has a single reference speed: all its recordings are
+        # pooled there (np.interp on repeated abscissae would silently keep one of them)
+        speeds = np.unique(
+            np.linspace(max(float(lo), 1.0), float(hi), int(self.n_reference_speeds))
+        )
+        n_draws = max(int(self.n_reference_draws), int(self.n_reference_speeds) // speeds.size)
+        self.b_, self.a_ = butter(2, float(self.demod_cutoff_hz) / (0.5 * fs))
+        self._zi0 = lfilter_zi(self.b_, self.a_)
+        means, spreads = [], []
+        for i, om in enumerate(speeds):
+            draws, demod = [], []
+            for d in range(n_draws):
+                rec = kit.fault_free_recording(
+                    float(om), duration_s=float(self.reference_duration_s), seed=i + 1000 * d
+                )
+                k0 = rec.n_samples // 3  # steady state from the start; skip a margin anyway
+                P = synchronous_phasor(rec.y[k0:], rec.angle_rad[k0:])
+                draws.append(P)
+                # the online demodulator's output on this healthy recording (started at
+                # its own steady state): what the residual sees, 2x ripple and noise included
+                prod = 2.0 * rec.y * np.exp(-1j * rec.angle_rad)[:, None]
+                ph, _ = lfilter(self.b_, self.a_, prod, axis=0, zi=self._zi0[:, None] * P)
+                demod.append(ph[k0:])
+            draws = np.array(draws)  # (n_draws, p): one rig variation draw each
+            mean = draws.mean(axis=0)
+            means.append(mean)
+            # healthy residual RMS at this speed over rigs and time (ddof 1 for the mean)
+            dev2 = np.mean([np.mean(np.abs(ph - mean) ** 2, axis=0) for ph in demod], axis=0)
+            spreads.append(np.sqrt(dev2 * n_draws / (n_draws - 1)))
+        self.reference_speeds_rad_s_ = speeds
+        self.reference_phasors_ = np.array(means)  # (n_speeds, p)
+        # rig-to-rig spread of the healthy phasor, floored at the measurement noise; the
+        # largest of each speed and its grid neighbours, since a resonance peak between
+        # two grid speeds (or a low estimate from few draws) must not shrink sigma_P
+        spread = np.array(spreads)
+        if spread.shape[0] > 2:
+            padded = np.pad(spread, ((1, 1), (0, 0)), mode="edge")
+            spread = np.maximum(np.maximum(padded[:-2], padded[1:-1]), padded[2:])
+        self.reference_spread_ = np.maximum(spread, max(float(kit.noise_std_m), 1e-12))
+        return {
+            "reference_speeds_hz": [float(s / (2 * np.pi)) for s in speeds],
+            "demod_cutoff_hz": float(self.demod_cutoff_hz),
+        }
+
+    def _generator_reset(self) -> None:
+        self._zi = None
+        self._zi_ref = None
+
+    def _reference(self, omega: np.ndarray) -> np.ndarray:
+        sp = self.reference_speeds_rad_s_
+        ref = self.reference_phasors_
+        out = np.empty((omega.size, ref.shape[1]), dtype=complex)
+        for j in range(ref.shape[1]):
+            out[:, j] = np.interp(omega, sp, ref[:, j].real) + 1j * np.interp(
+                omega, sp, ref[:, j].imag
+            )
+        return out
+
+    def _generator_process(self, frame) -> np.ndarray:
+        y = np.asarray(frame.y, dtype=float)
+        if y.shape[0] == 0:
+            return np.empty((0, 2 * y.shape[1]))
+        prod = 2.0 * y * np.exp(-1j * np.asarray(frame.angle_rad))[:, None]
+        if self._zi is None:
+            # start the demodulation filter in the healthy steady state of the first speed:
+            # no start-up transient, and no information beyond the healthy reference
+            start = self._reference(np.asarray(frame.speed_rad_s[:1], dtype=float))[0]
+            self._zi = self._zi0[:, None] * start[None, :]
+            self._zi_ref = self._zi.copy()
+        ph, self._zi = lfilter(self.b_, self.a_, prod, axis=0, zi=self._zi)
+        om = np.asarray(frame.speed_rad_s, dtype=float)
+        # the reference goes through the same low-pass: at variable speed both sides
+        # then lag alike (identical to P_ref(Omega) at constant speed)
+        ref, self._zi_ref = lfilter(self.b_, self.a_, self._reference(om), axis=0, zi=self._zi_ref)
+        res = (ph - ref) / self._spread(om)
+        return np.hstack([res.real, res.imag])
+
+    def _spread(self, omega: np.ndarray) -> np.ndarray:
+        sp, tab = self.reference_speeds_rad_s_, self.reference_spread_
+        if sp.size == 1:
+            return np.broadcast_to(tab[0], (omega.size, tab.shape[1]))
+        return np.column_stack([np.interp(omega, sp, tab[:, j]) for j in range(tab.shape[1])])
