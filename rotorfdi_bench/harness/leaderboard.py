@@ -26,13 +26,14 @@ from __future__ import annotations
 import io
 import json
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
-from ..episodes.recording import atomic_write_bytes
+from ..utils.jsonio import atomic_write_bytes
+from .rundir import RunDir, load_manifest, load_results
 from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
 from .suites import Suite
 
@@ -83,34 +84,6 @@ MARKDOWN_COLUMNS = (
     "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_fa_s",
     "nab_standard", "design_time_s", "score_time_per_sample_s",
 )
-
-
-def load_manifest(out_dir) -> dict:
-    """``run.json`` of a run directory (ValueError if it is not one)."""
-    p = Path(out_dir) / "run.json"
-    if not p.is_file():
-        raise ValueError(f"{out_dir} is not a run directory (no run.json)")
-    return json.loads(p.read_text())
-
-
-def load_results(out_dir, keys: Iterable[str] | None = None) -> list[dict]:
-    """All persisted per-episode results (``results/<key>/*.json``), in (key, episode) order."""
-    root = Path(out_dir) / "results"
-    rows = []
-    if not root.is_dir():
-        return rows
-    dirs = [root / k for k in keys] if keys is not None else sorted(root.iterdir())
-    for d in dirs:
-        if not d.is_dir():
-            continue
-        for p in sorted(d.glob("*.json")):
-            rows.append(json.loads(p.read_text()))
-    return rows
-
-
-def _design_meta(out_dir, key: str) -> dict:
-    p = Path(out_dir) / "designs" / f"{key}.json"
-    return json.loads(p.read_text()) if p.is_file() else {}
 
 
 def _nan(v):
@@ -172,11 +145,9 @@ def build_leaderboard(rows: Sequence[dict], manifest: dict, suite: Suite, *, out
         rs = by_key.get(key, [])
         ok = [r for r in rs if r.get("status") == "ok"]
         errs = [r for r in rs if r.get("status") != "ok"]
-        if not rs and key not in fit_errors:
-            meta = _design_meta(out_dir, key) if out_dir is not None else {}
-            if not meta:
-                continue  # detector of the manifest never run in this directory
-        meta = _design_meta(out_dir, key) if out_dir is not None else {}
+        meta = RunDir(out_dir).design_meta(key) if out_dir is not None else {}
+        if not rs and key not in fit_errors and not meta:
+            continue  # detector of the manifest never run in this directory
         head = {"suite": suite.name, "suite_version": suite.version, "detector": d["label"],
                 "params_hash": d["params_hash"]}
         agg = aggregate(ok, **_agg_kwargs(suite))
@@ -227,26 +198,27 @@ def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None 
     -------
     board, episodes : DataFrames
     """
-    out = Path(out_dir)
+    rd = RunDir(out_dir)
     if manifest is None:
-        manifest = load_manifest(out)
+        manifest = rd.manifest()
     if suite is None:
         suite = Suite.from_dict(manifest["suite_data"], path=manifest.get("suite_path", ""))
     if fit_errors is None:
         fit_errors = {}
         for d in manifest["detectors"]:
-            p = out / "designs" / f"{d['key']}.fit_error.json"
-            if p.is_file() and not (out / "designs" / f"{d['key']}.pkl").is_file():
-                fit_errors[d["key"]] = json.loads(p.read_text()).get("error", "fit failed")
+            message = rd.fit_error(d["key"])
+            if message is not None and not rd.design_pickle(d["key"]).is_file():
+                fit_errors[d["key"]] = message
     keys = [d["key"] for d in manifest["detectors"]]
-    rows = load_results(out, keys) + list(extra_rows)
+    rows = rd.results(keys) + list(extra_rows)
     episodes = episodes_table(rows, manifest, suite)
-    board, by_band, by_type = build_leaderboard(rows, manifest, suite, out_dir=out,
+    board, by_band, by_type = build_leaderboard(rows, manifest, suite, out_dir=rd.root,
                                                 fit_errors=fit_errors)
-    atomic_write_bytes(out / "episodes.csv", _csv_bytes(episodes.drop(columns="detector_key")))
-    atomic_write_bytes(out / "leaderboard.csv", _csv_bytes(board))
-    atomic_write_bytes(out / "leaderboard_by_speed_band.csv", _csv_bytes(by_band))
-    atomic_write_bytes(out / "leaderboard_by_fault_type.csv", _csv_bytes(by_type))
+    atomic_write_bytes(rd.table_path("episodes"),
+                       _csv_bytes(episodes.drop(columns="detector_key")))
+    atomic_write_bytes(rd.table_path("leaderboard"), _csv_bytes(board))
+    atomic_write_bytes(rd.table_path("by_speed_band"), _csv_bytes(by_band))
+    atomic_write_bytes(rd.table_path("by_fault_type"), _csv_bytes(by_type))
     return board, episodes
 
 
@@ -262,9 +234,10 @@ def read_leaderboard(path) -> pd.DataFrame:
         return pd.read_csv(p, keep_default_na=True)
     if not p.is_dir():
         raise ValueError(f"{path}: no such file or directory")
-    if (p / "leaderboard.csv").is_file():
-        return pd.read_csv(p / "leaderboard.csv")
-    if (p / "run.json").is_file():
+    rd = RunDir(p)
+    if rd.table_path("leaderboard").is_file():
+        return pd.read_csv(rd.table_path("leaderboard"))
+    if rd.is_run():
         board, _ = write_outputs(p)
         return board
     frames = []

@@ -20,13 +20,12 @@
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
-from .leaderboard import load_manifest, load_results
+from .rundir import RunDir, load_manifest, load_results
 from .scoring import breakdown_by_speed_band, delay_vs_fa_curve, roc_auc, roc_curve
 from .suites import Suite
 
@@ -49,7 +48,7 @@ def _figure(w: float, h: float):
 def _save(fig, path: Path) -> Path:
     import io
 
-    from ..episodes.recording import atomic_write_bytes
+    from ..utils.jsonio import atomic_write_bytes
 
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
@@ -68,10 +67,7 @@ def _by_detector(run_dir: Path, manifest: dict):
 
 
 def _threshold(run_dir: Path, key: str):
-    p = run_dir / "designs" / f"{key}.json"
-    if not p.is_file():
-        return None
-    thr = json.loads(p.read_text()).get("threshold")
+    thr = RunDir(run_dir).design_meta(key).get("threshold")
     return float(thr) if isinstance(thr, (int, float)) else None
 
 
@@ -80,7 +76,7 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     run_dir = Path(run_dir)
     manifest = load_manifest(run_dir)
     suite = Suite.from_dict(manifest["suite_data"])
-    out = Path(out_dir) if out_dir is not None else run_dir / "report"
+    out = Path(out_dir) if out_dir is not None else RunDir(run_dir).report_dir
     dets = _by_detector(run_dir, manifest)
     if not dets:
         raise ValueError(f"{run_dir}: no scored episodes to report on")
@@ -171,7 +167,7 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
         label, rows = dets[key]
         ax_r = fig.add_subplot(len(keys), 2, 2 * i + 1)
         ax = fig.add_subplot(len(keys), 2, 2 * i + 2)
-        ex_dir = run_dir / "examples" / key
+        ex_dir = RunDir(run_dir).examples_dir(key)
         files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
         by_ep = {r["episode"]: r for r in rows}
         chosen = _pick_examples(files, by_ep)

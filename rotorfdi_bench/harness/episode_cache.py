@@ -1,0 +1,106 @@
+"""Episode source of a run: a suite's scenario, its design kit and an optional episode cache."""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from ..utils.jsonio import canonical_json
+from .identity import source_hash
+from .suites import Suite
+
+__all__ = ["ScenarioSource"]
+
+
+class ScenarioSource:
+    """Episodes and design kit of a suite scenario (picklable; built lazily in workers).
+
+    This is the runner's episode-source protocol: ``episodes(seeds)`` and
+    ``design_kit()``. The calibration episodes are not configured here: the runner
+    asks the kit for the suite's count and seed (``kit.calibration_episodes(n, seed)``)
+    and detectors get them as their parameters.
+
+    Parameters
+    ----------
+    scenario : dict
+        The suite's ``[scenario]`` table.
+    cache_dir : path, optional
+        If given, simulated episodes are cached as ``cache_dir/<cache_key>/<seed>.npz``
+        and reused. :attr:`cache_key` hashes the resolved scenario (defaults included)
+        and the package sources, so a changed scenario or simulator never reads stale
+        episodes.
+    """
+
+    def __init__(self, scenario: dict, cache_dir: str | os.PathLike | None = None):
+        self.scenario_dict = dict(scenario)
+        self.cache_dir = None if cache_dir is None else str(cache_dir)
+        self._scenario = None
+        self._cache_key = None
+
+    @classmethod
+    def from_suite(cls, suite: Suite, cache_dir=None) -> "ScenarioSource":
+        """Source of ``suite.scenario``."""
+        return cls(suite.scenario, cache_dir)
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_scenario"] = None
+        return state
+
+    @property
+    def scenario(self):
+        """The :class:`~rotorfdi_bench.episodes.scenario.Scenario` (built on first use)."""
+        if self._scenario is None:
+            from ..episodes.scenario import Scenario
+
+            self._scenario = Scenario.from_dict(dict(self.scenario_dict))
+        return self._scenario
+
+    def validate(self) -> None:
+        """Build the scenario now so that a bad table fails before any work."""
+        _ = self.scenario
+
+    @property
+    def cache_key(self) -> str:
+        """Hash of the resolved scenario and of the package sources (episode cache key)."""
+        if self._cache_key is None:
+            text = canonical_json({"scenario": self.scenario.to_dict(), "code": source_hash()})
+            self._cache_key = hashlib.sha256(text.encode()).hexdigest()[:16]
+        return self._cache_key
+
+    def _cache_path(self, seed: int) -> Path | None:
+        if self.cache_dir is None:
+            return None
+        return Path(self.cache_dir) / self.cache_key / f"{int(seed)}.npz"
+
+    def episodes(self, seeds: Sequence[int]) -> list:
+        """Recordings (with truth) of ``seeds``, batched; cached ones are loaded."""
+        from ..episodes.recording import Recording
+        from ..episodes.scenario import make_episodes
+
+        out: dict[int, object] = {}
+        missing = []
+        for s in seeds:
+            p = self._cache_path(s)
+            if p is not None and p.is_file():
+                try:
+                    out[s] = Recording.load_npz(p)
+                    continue
+                except Exception:  # corrupt cache entry: simulate again
+                    pass
+            missing.append(int(s))
+        if missing:
+            for s, rec in zip(missing, make_episodes(self.scenario, missing), strict=False):
+                out[s] = rec
+                p = self._cache_path(s)
+                if p is not None:
+                    rec.save_npz(p)
+        return [out[int(s)] for s in seeds]
+
+    def design_kit(self):
+        """``DesignKit(scenario)``: what a detector designer may know about the scenario."""
+        from ..episodes.designkit import DesignKit
+
+        return DesignKit(self.scenario)

@@ -1,0 +1,90 @@
+"""Identities of code and detectors: the hashes that decide what a resumed run may reuse.
+
+A result file is reused only for the same detector class, parameters *and* code, so a
+detector's run-directory key (:func:`detector_key`) combines
+
+* :func:`params_hash` - class and ``get_params()`` (``canonical_json`` of them),
+* :func:`code_hash` - the package sources (:func:`source_hash`), plus the file that
+  defines the class when it lives outside the package (a user's plugin).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import inspect
+import re
+from pathlib import Path
+
+from ..utils.jsonio import canonical_json, json_safe
+from .specs import DetectorSpec
+
+__all__ = ["source_hash", "code_hash", "params_hash", "spec_params_hash", "detector_key",
+           "safe_label"]
+
+#: Root of the installed package: every ``*.py`` below it is hashed by :func:`source_hash`.
+PACKAGE_ROOT = Path(__file__).resolve().parents[1]
+
+
+@functools.lru_cache(maxsize=1)
+def source_hash() -> str:
+    """Hash of the package's Python sources (detects code changes between resumed runs).
+
+    Every ``*.py`` file below the package root (path and bytes, in sorted order).
+    Computed once per process: the imported code cannot change while it runs.
+    """
+    h = hashlib.sha256()
+    for p in sorted(PACKAGE_ROOT.rglob("*.py")):
+        h.update(str(p.relative_to(PACKAGE_ROOT)).encode())
+        try:
+            h.update(p.read_bytes())
+        except OSError:
+            pass
+    return h.hexdigest()[:16]
+
+
+def code_hash(cls: type) -> str:
+    """Hash of the code a detector class runs.
+
+    The package sources, plus the file defining the class when it lives outside the
+    package (a user's plugin), so an edited plugin is never scored with results of its
+    previous version.
+    """
+    h = hashlib.sha256(source_hash().encode())
+    if not cls.__module__.startswith("rotorfdi_bench"):
+        try:
+            h.update(Path(inspect.getsourcefile(cls)).read_bytes())
+        except (TypeError, OSError):  # built in C, or no file: the class name must do
+            h.update(f"{cls.__module__}.{cls.__qualname__}".encode())
+    return h.hexdigest()[:16]
+
+
+def params_hash(det, spec: DetectorSpec) -> tuple[str, str]:
+    """``(hash, qualified class name)`` of an unfitted detector's class and parameters.
+
+    A detector without ``get_params`` is identified by its spec's parameters.
+    """
+    cls = type(det)
+    qual = f"{cls.__module__}.{cls.__qualname__}"
+    try:
+        params = det.get_params()
+    except Exception:  # a detector without get_params: its spec params identify it
+        params = spec.params
+    text = canonical_json({"class": qual, "params": json_safe(params)})
+    return hashlib.sha256(text.encode()).hexdigest()[:12], qual
+
+
+def spec_params_hash(spec: DetectorSpec) -> str:
+    """Hash of a spec's name and parameters (a detector that could not be built)."""
+    text = canonical_json({"name": spec.name, "params": json_safe(spec.params)})
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def safe_label(label: str) -> str:
+    """``label`` with every run of characters outside ``[A-Za-z0-9_.-]`` replaced by ``_``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", label).strip("_.") or "detector"
+
+
+def detector_key(label: str, phash: str, chash: str) -> str:
+    """Run-directory key ``<safe label>-<params hash>-<first 8 of the code hash>``."""
+    return f"{safe_label(label)}-{phash}-{chash[:8]}"

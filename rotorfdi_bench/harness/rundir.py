@@ -1,0 +1,236 @@
+"""The run directory: every path in it, the manifest, stored designs and result files.
+
+Layout of a run directory ``OUT`` (all files written atomically)::
+
+    run.json                              manifest: suite, detectors (label, key, ...), versions
+    designs/<key>.pkl                     fitted detector (pickle; reused on resume)
+    designs/<key>.json                    its design metadata (threshold, design_info, times)
+    designs/<key>.fit_error.json          why its fit failed (removed by a later success)
+    results/<key>/<episode:06d>.json      one scored (detector, test episode) pair
+    examples/<key>/<episode:06d>.npz      decimated example traces for the report
+    episodes.csv, leaderboard.csv,        tables rebuilt from the result files
+    leaderboard_by_speed_band.csv, leaderboard_by_fault_type.csv
+    report/                               report figures (default place)
+
+``<key>`` is :func:`rotorfdi_bench.harness.identity.detector_key`. Nothing else in the
+package builds these paths.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import time
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+from ..utils.jsonio import write_json
+from .identity import source_hash
+from .suites import Suite
+
+__all__ = ["RunDir", "RESULT_VERSION", "TABLE_FILES", "load_manifest", "load_results"]
+
+#: Format version of the per-episode result files (bump on incompatible change).
+RESULT_VERSION = 1
+#: Table files rebuilt from the results: name -> file name.
+TABLE_FILES = {
+    "episodes": "episodes.csv",
+    "leaderboard": "leaderboard.csv",
+    "by_speed_band": "leaderboard_by_speed_band.csv",
+    "by_fault_type": "leaderboard_by_fault_type.csv",
+}
+
+
+class RunDir:
+    """Paths and file access of one run directory (see the module docstring).
+
+    Parameters
+    ----------
+    root : path
+        The run directory (``--out``); need not exist yet.
+    """
+
+    def __init__(self, root: str | os.PathLike):
+        self.root = Path(root)
+
+    # -- paths -----------------------------------------------------------------------
+    @property
+    def manifest_path(self) -> Path:
+        return self.root / "run.json"
+
+    def design_pickle(self, key: str) -> Path:
+        return self.root / "designs" / f"{key}.pkl"
+
+    def design_meta_path(self, key: str) -> Path:
+        return self.root / "designs" / f"{key}.json"
+
+    def fit_error_path(self, key: str) -> Path:
+        return self.root / "designs" / f"{key}.fit_error.json"
+
+    def results_dir(self, key: str) -> Path:
+        return self.root / "results" / key
+
+    def result_path(self, key: str, index: int) -> Path:
+        return self.results_dir(key) / f"{int(index):06d}.json"
+
+    def examples_dir(self, key: str) -> Path:
+        return self.root / "examples" / key
+
+    def example_path(self, key: str, index: int) -> Path:
+        return self.examples_dir(key) / f"{int(index):06d}.npz"
+
+    def table_path(self, name: str) -> Path:
+        """Path of table ``name`` (a key of :data:`TABLE_FILES`)."""
+        if name not in TABLE_FILES:
+            raise ValueError(f"table: {name!r} is not one of {sorted(TABLE_FILES)}")
+        return self.root / TABLE_FILES[name]
+
+    @property
+    def report_dir(self) -> Path:
+        return self.root / "report"
+
+    # -- reading ---------------------------------------------------------------------
+    def is_run(self) -> bool:
+        """Whether the directory holds a manifest."""
+        return self.manifest_path.is_file()
+
+    def manifest(self) -> dict:
+        """``run.json`` (ValueError if the directory is not a run directory)."""
+        if not self.is_run():
+            raise ValueError(f"{self.root} is not a run directory (no run.json)")
+        return json.loads(self.manifest_path.read_text())
+
+    def design_meta(self, key: str) -> dict:
+        """Design metadata of ``key`` (empty if it was never designed here)."""
+        p = self.design_meta_path(key)
+        return json.loads(p.read_text()) if p.is_file() else {}
+
+    def fit_error(self, key: str) -> str | None:
+        """Stored fit error message of ``key``; None if no fit error is stored."""
+        p = self.fit_error_path(key)
+        if not p.is_file():
+            return None
+        return json.loads(p.read_text()).get("error", "fit failed")
+
+    def stored_design(self, key: str) -> bytes | None:
+        """Bytes of a stored fitted detector, or None (none stored, or it no longer unpickles).
+
+        A design counts only with its metadata file; one that fails to unpickle (for
+        example because the detector class changed) is fitted again.
+        """
+        pkl = self.design_pickle(key)
+        if not (pkl.is_file() and self.design_meta_path(key).is_file()):
+            return None
+        blob = pkl.read_bytes()
+        try:
+            pickle.loads(blob)
+        except Exception:  # e.g. the detector class changed since the design was stored
+            return None
+        return blob
+
+    def stored_result_indices(self, key: str) -> set[int]:
+        """Episode indices of ``key`` that have a result file."""
+        d = self.results_dir(key)
+        if not d.is_dir():
+            return set()
+        out = set()
+        for p in d.glob("*.json"):
+            if p.stem.isdigit():
+                out.add(int(p.stem))
+        return out
+
+    def results(self, keys: Iterable[str] | None = None) -> list[dict]:
+        """All stored per-episode results, in (key, episode) order (``keys``: only those)."""
+        root = self.root / "results"
+        rows: list[dict] = []
+        if not root.is_dir():
+            return rows
+        dirs = [root / k for k in keys] if keys is not None else sorted(root.iterdir())
+        for d in dirs:
+            if not d.is_dir():
+                continue
+            for p in sorted(d.glob("*.json")):
+                rows.append(json.loads(p.read_text()))
+        return rows
+
+    # -- writing ---------------------------------------------------------------------
+    def remove_stale_tmp(self) -> None:
+        """Delete temporary files of atomic writes interrupted by a crash (never read)."""
+        for sub in ("results", "designs", "examples"):
+            d = self.root / sub
+            if d.is_dir():
+                for p in d.rglob(".*.tmp"):
+                    _unlink_quietly(p)
+        for p in self.root.glob(".*.tmp"):
+            _unlink_quietly(p)
+
+    def update_manifest(self, suite: Suite, det_entries: list[dict],
+                        log: Callable[[str], None] | None = None) -> dict:
+        """Create or extend ``run.json`` with ``det_entries``; returns the manifest.
+
+        Raises ValueError if the directory holds a run of another suite (other
+        ``suite_hash``). One entry per label: a label run again with other parameters or
+        other code supersedes its earlier entry (whose files stay on disk but leave the
+        tables). A change of the package sources since the run was started is logged.
+        """
+        from .. import __version__
+
+        code = source_hash()
+        if self.manifest_path.is_file():
+            old = json.loads(self.manifest_path.read_text())
+            if old.get("source_hash") not in (None, code) and log is not None:
+                log(f"warning: the rotorfdi_bench sources changed since {self.root} was "
+                    f"started (source hash {old.get('source_hash')} -> {code}); stored designs "
+                    "and results are kept, delete the directory for a clean run")
+            if old.get("suite_hash") != suite.suite_hash:
+                raise ValueError(
+                    f"--out {self.root} holds a run of suite {old.get('suite')!r} version "
+                    f"{old.get('suite_version')!r} (hash {old.get('suite_hash')}), not of "
+                    f"{suite.name!r} {suite.version!r} (hash {suite.suite_hash}); use another "
+                    "--out")
+            detectors = list(old.get("detectors", []))
+        else:
+            old = {}
+            detectors = []
+        new_labels = {d["label"] for d in det_entries}
+        new_keys = {d["key"] for d in det_entries}
+        detectors = [d for d in detectors if d["label"] not in new_labels or d["key"] in new_keys]
+        known = {d["key"] for d in detectors}
+        for d in det_entries:
+            if d["key"] not in known:
+                detectors.append(d)
+                known.add(d["key"])
+        manifest = {
+            "format": RESULT_VERSION,
+            "suite": suite.name,
+            "suite_version": suite.version,
+            "suite_hash": suite.suite_hash,
+            "suite_path": suite.path,
+            "suite_data": suite.to_dict(),
+            "detectors": detectors,
+            "package_version": old.get("package_version", __version__),
+            "source_hash": old.get("source_hash", code),
+            "created_utc": old.get("created_utc",
+                                   time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())),
+        }
+        if manifest != old:
+            write_json(self.manifest_path, manifest)
+        return manifest
+
+
+def _unlink_quietly(p: Path) -> None:
+    try:
+        p.unlink()
+    except OSError:
+        pass
+
+
+def load_manifest(out_dir: str | os.PathLike) -> dict:
+    """``run.json`` of a run directory (ValueError if it is not one)."""
+    return RunDir(out_dir).manifest()
+
+
+def load_results(out_dir: str | os.PathLike, keys: Iterable[str] | None = None) -> list[dict]:
+    """All persisted per-episode results (``results/<key>/*.json``), in (key, episode) order."""
+    return RunDir(out_dir).results(keys)

@@ -1,0 +1,252 @@
+"""Worker side of the runner: the fit task and the scoring task.
+
+Both are plain module-level functions of picklable arguments, so that every executor
+(:mod:`rotorfdi_bench.harness.executors`) can run them; both return plain data (never
+raise for a detector's failure), and their result depends only on their arguments.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import math
+import pickle
+import time
+import traceback
+from collections.abc import Callable
+
+import numpy as np
+
+from ..utils.jsonio import json_safe
+from .scoring import score_episode
+from .specs import DetectorSpec
+from .suites import Suite
+
+__all__ = ["fit_task", "score_task", "prepared_kit", "error_text", "npz_bytes",
+           "EXAMPLE_POINTS"]
+
+#: Maximum number of points of a stored example trace.
+EXAMPLE_POINTS = 2000
+
+
+def error_text(exc: BaseException) -> str:
+    """``"Type: message"`` of an exception, cut to 500 characters."""
+    msg = f"{type(exc).__name__}: {exc}"
+    return msg if len(msg) <= 500 else msg[:497] + "..."
+
+
+def _dumps(det) -> bytes:
+    """Pickle a fitted detector; cloudpickle (installed with dask) for lambdas and closures."""
+    try:
+        return pickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL)
+    except (pickle.PicklingError, AttributeError, TypeError) as exc:
+        try:
+            import cloudpickle
+        except ImportError:
+            raise ValueError(
+                f"fitted detector {type(det).__name__} cannot be pickled ({exc}); the runner "
+                "sends fitted detectors to worker processes and stores them for resuming: "
+                "make it picklable, or install cloudpickle") from exc
+        return cloudpickle.dumps(det, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def prepared_kit(source, suite: Suite):
+    """The design kit with the suite's calibration episodes already simulated.
+
+    The kit memoises its episodes, so the detectors fitted from (a pickled copy of)
+    this kit share one simulation of the calibration set instead of one each.
+    """
+    kit = source.design_kit()
+    if suite.n_calibration_episodes > 0 and hasattr(kit, "calibration_episodes"):
+        kit.calibration_episodes(suite.n_calibration_episodes, seed=suite.calibration_seed)
+    return kit
+
+
+def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
+    """Build ``factory(spec)`` and fit it on the kit (or on ``source.design_kit()``).
+
+    Returns
+    -------
+    dict
+        ``ok=True`` with the pickled detector ``blob``, ``design_time_s`` (wall time of
+        the fit, s), ``design_info_time_s``, ``threshold`` and ``design_info`` (JSON-safe);
+        or ``ok=False`` with ``error`` and ``traceback``.
+    """
+    t0 = time.perf_counter()
+    try:
+        det = factory(spec)
+        kit = (kit_or_source.design_kit() if hasattr(kit_or_source, "design_kit")
+               else kit_or_source)
+        fitted = det.fit(kit)
+        if fitted is not None:
+            det = fitted
+        wall = time.perf_counter() - t0
+        info = getattr(det, "design_info_", None) or {}
+        info = dict(info) if isinstance(info, dict) else {"info": repr(info)}
+        thr = getattr(det, "threshold_", None)
+        return {
+            "ok": True,
+            "blob": _dumps(det),
+            "design_time_s": wall,
+            "design_info_time_s": float(info["design_time_s"])
+            if isinstance(info.get("design_time_s"), (int, float)) else None,
+            "threshold": json_safe(thr),
+            "design_info": json_safe(info),
+        }
+    except Exception as exc:
+        return {"ok": False, "error": error_text(exc),
+                "traceback": traceback.format_exc(limit=8),
+                "design_time_s": time.perf_counter() - t0}
+
+
+_WORKER_DETECTORS: dict[str, object] = {}
+
+
+def _load_detector(key: str, blob: bytes):
+    """The unpickled detector of ``blob``, memoised per worker process."""
+    digest = key + ":" + hashlib.sha1(blob).hexdigest()
+    det = _WORKER_DETECTORS.get(digest)
+    if det is None:
+        det = pickle.loads(blob)
+        if len(_WORKER_DETECTORS) > 64:
+            _WORKER_DETECTORS.clear()
+        _WORKER_DETECTORS[digest] = det
+    return det
+
+
+def _truth_fields(rec) -> dict:
+    """Label and speed columns of an episode row from its ground truth (Hz, s)."""
+    truth = rec.truth
+    speed_hz = np.asarray(rec.speed_rad_s, dtype=float) / (2 * math.pi)
+    n = rec.n_samples
+    fs = float(rec.sample_rate_hz)
+    if truth is None:
+        raise ValueError("episode has no ground truth (truth is None)")
+    faulty = truth.fault_type != "none"
+    onset = float(truth.onset_s) if faulty else math.nan
+    if faulty and math.isnan(onset):
+        raise ValueError(f"faulty episode ({truth.fault_type}) without onset_s")
+    if faulty:
+        i = min(max(int(math.ceil(onset * fs - 1e-9)), 0), n - 1)
+        speed_ref = float(speed_hz[i])
+    else:
+        speed_ref = float(np.mean(speed_hz)) if n else math.nan
+    return {
+        "fault_type": str(truth.fault_type),
+        "onset_s": onset,
+        "magnitude": float(truth.magnitude) if truth.magnitude is not None else math.nan,
+        "fault_params": json_safe(truth.params),
+        "speed_hz": speed_ref,
+        "speed_mean_hz": float(np.mean(speed_hz)) if n else math.nan,
+        "speed_min_hz": float(np.min(speed_hz)) if n else math.nan,
+        "speed_max_hz": float(np.max(speed_hz)) if n else math.nan,
+        "n_samples": int(n),
+        "sample_rate_hz": fs,
+        "duration_s": n / fs,
+    }
+
+
+def _example_trace(rec, res, scores: np.ndarray, alarms: np.ndarray) -> dict:
+    """At most :data:`EXAMPLE_POINTS` points of time, score, alarms, speed and residuals."""
+    n = rec.n_samples
+    step = max(1, int(math.ceil(n / EXAMPLE_POINTS)))
+    ex = {"t_s": np.asarray(rec.t_s)[::step], "scores": scores[::step],
+          "alarms": alarms.astype(bool)[::step],
+          "speed_hz": np.asarray(rec.speed_rad_s / (2 * math.pi))[::step]}
+    resid = getattr(res, "residuals", None)
+    if resid is not None:
+        r = np.asarray(resid, dtype=float)
+        if r.ndim == 1:
+            r = r[:, None]
+        if r.shape[0] == n:
+            ex["residuals"] = r[:, :8][::step]
+    return ex
+
+
+def _score_one(det, rec, rec_in, base: dict, warmup_s: float, keep_example: bool) -> dict:
+    """Score one episode with one detector: the episode row (and its example trace)."""
+    t0 = time.perf_counter()
+    res = det.score(rec_in)
+    dt = time.perf_counter() - t0
+    n = rec.n_samples
+    alarms = np.asarray(res.alarms)
+    scores = np.asarray(res.scores, dtype=float)
+    if alarms.shape != (n,) or scores.shape != (n,):
+        raise ValueError(f"DetectionResult alarms/scores must have shape ({n},), got "
+                         f"{alarms.shape} / {scores.shape}")
+    ep = score_episode(alarms.astype(bool), rec.sample_rate_hz, onset_s=base["onset_s"],
+                       fault_type=base["fault_type"], scores=scores, warmup_s=warmup_s)
+    row = dict(base)
+    row.update(ep.to_dict())
+    row["score_time_s"] = dt
+    row["status"] = "ok"
+    row["error"] = ""
+    row["reported_first_alarm_s"] = json_safe(getattr(res, "first_alarm_s", None))
+    if keep_example:
+        row["_example"] = _example_trace(rec, res, scores, alarms)
+    return row
+
+
+def _simulate(source, seeds: list[int]) -> tuple[dict, dict]:
+    """Recordings of ``seeds`` (batched) and, per failed seed, the simulation error."""
+    recs: dict[int, object] = {}
+    sim_errors: dict[int, str] = {}
+    try:
+        for s, r in zip(seeds, source.episodes(seeds), strict=False):
+            recs[s] = r
+    except Exception:  # isolate the failing episode(s)
+        for s in seeds:
+            try:
+                recs[s] = source.episodes([s])[0]
+            except Exception as exc:
+                sim_errors[s] = "episode simulation failed: " + error_text(exc)
+    return recs, sim_errors
+
+
+def score_task(source, detectors: dict, items: list, warmup_s: float,
+               example_episodes: frozenset) -> list[dict]:
+    """Simulate the episodes of ``items`` and score them; never raises for a detector.
+
+    ``items`` is a list of ``(episode_index, seed, [detector keys])``; ``detectors``
+    maps a key to its pickled fitted detector. Rows of episodes that could not be
+    simulated (or have no usable truth) have ``persist=False``: they are reported but
+    computed again by the next run.
+    """
+    seeds = [int(s) for _, s, _ in items]
+    recs, sim_errors = _simulate(source, seeds)
+    rows = []
+    for index, seed, keys in items:
+        rec = recs.get(int(seed))
+        base_err = {"episode": int(index), "seed": int(seed)}
+        if rec is None:
+            for key in keys:
+                rows.append({**base_err, "detector_key": key, "status": "error",
+                             "error": sim_errors.get(int(seed), "episode missing"),
+                             "persist": False})
+            continue
+        try:
+            base = {"episode": int(index), "seed": int(seed), **_truth_fields(rec)}
+        except Exception as exc:
+            for key in keys:
+                rows.append({**base_err, "detector_key": key, "status": "error",
+                             "error": error_text(exc), "persist": False})
+            continue
+        rec_in = rec.without_truth()
+        for key in keys:
+            try:
+                det = _load_detector(key, detectors[key])
+                row = _score_one(det, rec, rec_in, base, warmup_s, index in example_episodes)
+            except Exception as exc:
+                row = {**base, "status": "error", "error": error_text(exc),
+                       "traceback": traceback.format_exc(limit=6)}
+            row["detector_key"] = key
+            row["persist"] = True
+            rows.append(row)
+    return rows
+
+
+def npz_bytes(arrays: dict) -> bytes:
+    """Compressed ``.npz`` bytes of ``arrays``."""
+    buf = io.BytesIO()
+    np.savez_compressed(buf, **{k: np.asarray(v) for k, v in arrays.items()})
+    return buf.getvalue()

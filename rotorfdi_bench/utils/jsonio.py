@@ -1,0 +1,143 @@
+"""JSON and atomic file I/O shared by every layer.
+
+* :func:`atomic_write_bytes` writes a file via a temporary file and :func:`os.replace`,
+  so a reader (or a run resumed after ``kill -9``) never sees a half-written file.
+* :func:`json_default` is the one ``default=`` hook of :func:`json.dumps` in the
+  package: numpy scalars and arrays, complex numbers (``[real, imag]``), sets (sorted)
+  and paths become JSON; anything else is a :class:`TypeError` (data that cannot be
+  represented is never silently replaced).
+* :func:`json_safe` is the best-effort form for data the package does not control (a
+  detector's ``design_info_``, a ground truth's parameters): the same conversions as
+  :func:`json_default`, and a ``repr`` string where no conversion exists, for
+  non-finite floats (strict JSON has none) and for arrays too large to store inline.
+* :func:`canonical_json` is the deterministic text that hashes are computed from;
+  :func:`write_json` writes a readable JSON file atomically.
+
+This module imports nothing from the rest of the package (it is the bottom layer).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from pathlib import Path, PurePath
+
+import numpy as np
+
+__all__ = [
+    "atomic_write_bytes",
+    "json_default",
+    "json_safe",
+    "canonical_json",
+    "write_json",
+    "MAX_INLINE_ARRAY_SIZE",
+]
+
+#: Arrays with more elements are stored by :func:`json_safe` as a shape summary only.
+MAX_INLINE_ARRAY_SIZE = 4096
+#: Nesting depth beyond which :func:`json_safe` stores ``repr`` (guards self-references).
+_MAX_DEPTH = 6
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace`` (never half-written).
+
+    The temporary file ``.<name>.<random>.tmp`` lives in the target directory (created
+    if missing), is flushed and fsynced before the rename, and is removed if anything
+    fails. The final file gets the mode a plain ``open()`` would give it
+    (``0o666 & ~umask``).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.fchmod(fd, 0o666 & ~umask)
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def json_default(obj):
+    """``default=`` hook for :func:`json.dumps`: numpy, complex, sets, paths.
+
+    Returns a JSON-representable equivalent of ``obj`` (numpy scalar -> Python
+    scalar, array -> nested list, complex -> ``[real, imag]``, set -> sorted list,
+    path -> string).
+
+    Raises
+    ------
+    TypeError
+        For any other type, naming it.
+    """
+    if isinstance(obj, np.generic):
+        value = obj.item()
+        if isinstance(value, complex):
+            return [value.real, value.imag]
+        return value
+    if isinstance(obj, np.ndarray):
+        if np.iscomplexobj(obj):
+            return np.stack([obj.real, obj.imag], axis=-1).tolist()
+        return obj.tolist()
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    if isinstance(obj, PurePath):
+        return str(obj)
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def json_safe(obj, _depth: int = 0):
+    """Best-effort JSON-compatible copy of ``obj`` (never raises).
+
+    The conversions of :func:`json_default`, applied recursively; dictionary keys
+    become strings; a non-finite float becomes its ``repr`` (``"nan"``, ``"inf"``);
+    an array of more than :data:`MAX_INLINE_ARRAY_SIZE` elements becomes
+    ``"<array shape (...)>"``; anything else (and anything nested deeper than six
+    levels) its ``repr``.
+    """
+    if _depth > _MAX_DEPTH:
+        return repr(obj)
+    if obj is None or isinstance(obj, (bool, str)):
+        return obj
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        value = float(obj)
+        return value if math.isfinite(value) else repr(value)
+    if isinstance(obj, np.ndarray) and obj.size > MAX_INLINE_ARRAY_SIZE:
+        return f"<array shape {obj.shape}>"
+    if isinstance(obj, dict):
+        return {str(k): json_safe(v, _depth + 1) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v, _depth + 1) for v in obj]
+    try:
+        converted = json_default(obj)
+    except TypeError:
+        return repr(obj)
+    return json_safe(converted, _depth + 1)
+
+
+def canonical_json(obj) -> str:
+    """Deterministic JSON text of ``obj`` (sorted keys, no spaces) that hashes are taken of."""
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=json_default)
+
+
+def write_json(path: str | os.PathLike, obj) -> None:
+    """Write ``obj`` as indented JSON (sorted keys, trailing newline) atomically.
+
+    Values :func:`json.dumps` cannot represent go through :func:`json_safe`.
+    """
+    text = json.dumps(obj, indent=1, sort_keys=True, default=json_safe)
+    atomic_write_bytes(path, (text + "\n").encode())
