@@ -59,3 +59,24 @@ def test_edited_plugin_is_recomputed_not_reused(tmp_path, monkeypatch):
     edited = run_suite(suite, specs, tmp_path / "run", workers=1, progress=False)
     assert edited.n_computed == 2 and edited.n_reused == 0
     assert len(edited.leaderboard) == 1 and len(edited.episodes) == 2
+
+
+@pytest.mark.parametrize("missing", ["rotorfdi_bench.cli.no_such_group",
+                                     "rotorfdi_bench_no_such_package.cli"])
+def test_cli_subcommand_group_that_fails_to_import_raises(monkeypatch, missing):
+    """A command group that cannot be imported is an error, never silently left out."""
+    import importlib
+
+    cli_main = importlib.import_module("rotorfdi_bench.cli.main")  # the module, not main()
+    monkeypatch.setattr(cli_main, "COMMAND_MODULES", (*cli_main.COMMAND_MODULES, missing))
+    with pytest.raises(ModuleNotFoundError, match=missing.split(".")[0]):
+        cli_main.build_parser()
+
+
+def test_cli_has_every_subcommand_group():
+    from rotorfdi_bench.cli.main import build_parser
+
+    parser = build_parser()
+    commands = set(parser._subparsers._group_actions[0].choices)
+    assert {"model", "generate", "design", "reproduce", "run", "leaderboard",
+            "report"} <= commands

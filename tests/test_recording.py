@@ -8,7 +8,8 @@ import stat
 import numpy as np
 import pytest
 
-from rotorfdi_bench.episodes.recording import GroundTruth, Recording, atomic_write_bytes
+from rotorfdi_bench.episodes.recording import GroundTruth, Recording
+from rotorfdi_bench.utils.jsonio import atomic_write_bytes
 
 
 def _recording(n=50, with_truth=True):

@@ -100,8 +100,9 @@ def generate(
     progress: bool = False,
 ) -> Path:
     """Write episodes ``seed .. seed + n_episodes - 1`` and the index; return the index path."""
-    from ..episodes.recording import Recording, atomic_write_bytes
+    from ..episodes.recording import Recording
     from ..episodes.scenario import get_scenario, make_episodes
+    from ..utils.jsonio import atomic_write_bytes
 
     scenario = get_scenario(scenario)
     if int(n_episodes) != n_episodes or n_episodes < 1:

@@ -16,20 +16,12 @@ import json
 
 import numpy as np
 
+from ..utils.jsonio import json_safe
+
 __all__ = ["register", "design_info", "DEFAULT_SCENARIOS"]
 
 #: Scenario used by ``design`` for each sensor count.
 DEFAULT_SCENARIOS = {8: "paper-8sensor", 4: "testrig-4sensor"}
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    return str(obj)
 
 
 def _parse_value(text: str):
@@ -47,8 +39,8 @@ def design_info(
     use_cache: bool = True,
 ) -> dict:
     """Fit detector ``name`` on the scenario's design kit; return its design info."""
-    from ..episodes.designkit import DesignKit
     from ..detectors import get_detector
+    from ..episodes.designkit import DesignKit
 
     if n_sensors not in DEFAULT_SCENARIOS:
         raise ValueError(f"--sensors must be one of {sorted(DEFAULT_SCENARIOS)}, got {n_sensors!r}")
@@ -80,7 +72,7 @@ def _run_design(args) -> int:
         params[key] = _parse_value(value)
     info = design_info(args.detector, args.sensors, args.scenario, params, not args.no_cache)
     if args.json:
-        print(json.dumps(info, indent=2, default=_json_default))
+        print(json.dumps(info, indent=2, default=json_safe))
     else:
         keys = (
             "detector",

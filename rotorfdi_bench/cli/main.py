@@ -32,12 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as exc:
-            if exc.name == name:  # subcommand group not built yet
-                continue
-            raise
+        # a group that fails to import is an error: never a CLI silently missing commands
+        module = importlib.import_module(name)
         module.register(sub)
     return parser
 

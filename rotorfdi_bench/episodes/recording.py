@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-__all__ = ["GroundTruth", "Recording", "Frame", "atomic_write_bytes"]
+from ..utils.jsonio import atomic_write_bytes, json_default
+
+__all__ = ["GroundTruth", "Recording", "Frame"]
 
 
 @dataclass
@@ -160,7 +160,7 @@ class Recording:
             "u": self.u,
             "sample_rate_hz": np.array(self.sample_rate_hz),
             "sensor_names": np.array(self.sensor_names),
-            "meta_json": np.array(json.dumps(self.meta, default=_json_default)),
+            "meta_json": np.array(json.dumps(self.meta, default=json_default)),
         }
         if self.truth is not None:
             arrays["truth_fault_active"] = self.truth.fault_active
@@ -172,7 +172,7 @@ class Recording:
                         "magnitude": self.truth.magnitude,
                         "params": self.truth.params,
                     },
-                    default=_json_default,
+                    default=json_default,
                 )
             )
         import io
@@ -204,32 +204,3 @@ class Recording:
                 truth,
                 json.loads(str(z["meta_json"])),
             )
-
-
-def _json_default(obj):
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace`` (never half-written)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise

@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..episodes.recording import atomic_write_bytes
+from ..utils.jsonio import atomic_write_bytes
 
 __all__ = ["reproduce", "steady_state_outputs", "ratio_summary"]
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...episodes.recording import atomic_write_bytes
+from ...utils.jsonio import atomic_write_bytes
 from .problem import MMPDesign, MMPProblem, design_mmp
 
 __all__ = ["default_cache_dir", "cached_design_mmp"]

@@ -48,7 +48,6 @@ ranges ``[test_start, test_start + n_test)`` and
 from __future__ import annotations
 
 import hashlib
-import json
 import os
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -56,6 +55,7 @@ from pathlib import Path
 
 import tomllib
 
+from ...utils.jsonio import canonical_json
 from ..scoring import SCORING_PROFILES, ScoringProfile
 
 __all__ = [
@@ -63,7 +63,6 @@ __all__ = [
     "load_suite",
     "list_suites",
     "suites_dir",
-    "canonical_json",
     "DEFAULT_SPEED_BANDS_HZ",
 ]
 
@@ -75,26 +74,6 @@ _SUITE_KEYS = {"name", "version", "description", "n_test_episodes", "n_calibrati
 _SEED_KEYS = {"test_start", "calibration"}
 _SCORING_KEYS = {"warmup_s", "fa_rate_target", "speed_bands_hz", "n_examples", "profiles"}
 _TOP_KEYS = {"suite", "seeds", "scoring", "detectors", "scenario"}
-
-
-def canonical_json(obj) -> str:
-    """Deterministic JSON (sorted keys, no spaces) used for hashes."""
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_default)
-
-
-def _default(obj):
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return obj.item()
-        if isinstance(obj, np.ndarray):
-            return obj.tolist()
-    except ImportError:  # pragma: no cover
-        pass
-    if isinstance(obj, (set, frozenset)):
-        return sorted(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
 def suites_dir() -> Path:
@@ -269,11 +248,6 @@ class Suite:
             "detectors": {k: dict(v) for k, v in self.detector_params.items()},
             "scenario": dict(self.scenario),
         }
-
-    @property
-    def scenario_hash(self) -> str:
-        """Hash of the scenario table (episode cache key together with the seed)."""
-        return hashlib.sha256(canonical_json(self.scenario).encode()).hexdigest()[:16]
 
     @property
     def suite_hash(self) -> str:
