@@ -37,7 +37,7 @@ def main(argv=None) -> int:
 
     from rotorfdi_bench.episodes.designkit import DesignKit
     from rotorfdi_bench.harness.runner import default_detector_factory, parse_detector_list, run_suite
-    from rotorfdi_bench.episodes.scenario import make_episodes
+    from rotorfdi_bench.episodes.assembly import make_episodes
     from rotorfdi_bench.harness.suites import load_suite
 
     suite = load_suite(args.suite)

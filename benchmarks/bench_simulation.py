@@ -38,7 +38,9 @@ import numpy as np  # noqa: E402
 import scipy.signal as ss  # noqa: E402
 
 from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
-from rotorfdi_bench.episodes.scenario import Scenario, rig_unbalances, truth_state_space  # noqa: E402
+from rotorfdi_bench.episodes.assembly import truth_state_space  # noqa: E402
+from rotorfdi_bench.episodes.sampling import rig_unbalances  # noqa: E402
+from rotorfdi_bench.episodes.scenario import Scenario  # noqa: E402
 from rotorfdi_bench.sim.integrators import (  # noqa: E402
     ConstantSpeed,
     TruthSystem,

@@ -18,7 +18,8 @@ import pytest
 from rotorfdi_bench.detectors.oracle import OracleDetector
 from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
 from rotorfdi_bench.episodes.designkit import DesignKit
-from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
+from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.scenario import get_scenario
 
 # runup test seeds (suite test_start 400000): 400000 fault-free, 400002 left-disc fault
 _FAULT_FREE_SEED = 400000

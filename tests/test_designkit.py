@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rotorfdi_bench.episodes import assembly as A
+from rotorfdi_bench.episodes import sampling as R
 from rotorfdi_bench.episodes import scenario as S
 from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.physics.rig import paper_rig
@@ -63,13 +65,13 @@ def test_calibration_episodes_disjoint_from_test_seeds(kit):
     for a, b in zip(cal, again, strict=True):
         np.testing.assert_array_equal(a.y, b.y)
     # the calibration streams are not any test episode's streams
-    tests = S.make_episodes("quick", range(0, 5), overrides={"fault_type": "none"})
+    tests = A.make_episodes("quick", range(0, 5), overrides={"fault_type": "none"})
     for c in cal:
         for t in tests:  # (quick runs at one fixed speed: the noise and rig draws differ)
             assert not np.array_equal(c.y, t.y)
             assert not np.array_equal(c.y[:, 0] - c.y[0, 0], t.y[:, 0] - t.y[0, 0])
-    root = S.episode_seed_sequence(0, S.BRANCH_CALIBRATION, 0)
-    assert root.spawn_key != S.episode_seed_sequence(0).spawn_key
+    root = R.episode_seed_sequence(0, R.BRANCH_CALIBRATION, 0)
+    assert root.spawn_key != R.episode_seed_sequence(0).spawn_key
     assert kit.calibration_episodes(0) == []
     with pytest.raises(ValueError, match="n must be"):
         kit.calibration_episodes(-1)
@@ -84,7 +86,7 @@ def test_same_rig_as_test_episodes():
     )
     kit = DesignKit(sc)
     rec = kit.fault_free_recording(300.0, duration_s=0.3)
-    test = S.make_episode(
+    test = A.make_episode(
         sc.replace(speed_min_rad_s=300.0, speed_max_rad_s=300.0),
         123,
         overrides={"fault_type": "none"},

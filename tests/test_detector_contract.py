@@ -14,8 +14,9 @@ from rotorfdi_bench.detectors import (
 )
 from rotorfdi_bench.detectors import registry as registry_module
 from rotorfdi_bench.detectors.policy import DetectorPolicy
+from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.designkit import DesignKit
-from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
+from rotorfdi_bench.episodes.scenario import get_scenario
 
 NAMES = sorted(BUILTIN_DETECTORS)
 FAST = {

@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import rotorfdi_bench  # noqa: F401  (registers the environments)
 from rotorfdi_bench.envs import RotorFDIEnv
-from rotorfdi_bench.episodes.scenario import make_episode
+from rotorfdi_bench.episodes.assembly import make_episode
 
 FAST = {"scenario": "quick", "frame_s": 0.05}
 

@@ -11,7 +11,7 @@ import pytest
 from rotorfdi_bench.cli.main import main
 from rotorfdi_bench.cli.data import INDEX_COLUMNS
 from rotorfdi_bench.episodes.recording import Recording
-from rotorfdi_bench.episodes.scenario import make_episode
+from rotorfdi_bench.episodes.assembly import make_episode
 
 
 def _index(path):

@@ -428,7 +428,7 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
     pd.testing.assert_frame_equal(_strip_timing(e1), _strip_timing(e2))
     assert (e1["status"] == "ok").all() and b1.loc[0, "n_episodes"] == 8
     # the ground truth in the table is the scenario's
-    from rotorfdi_bench.episodes.scenario import make_episode
+    from rotorfdi_bench.episodes.assembly import make_episode
     from rotorfdi_bench.harness.suites import load_suite
 
     s = load_suite(suite_file)
@@ -487,7 +487,7 @@ def test_real_cli_resume_after_kill_9(tmp_path):
 def test_episode_cache_round_trip(tmp_path):
     suite_file = _real_suite(tmp_path, 2)
     from rotorfdi_bench.harness.runner import ScenarioSource
-    from rotorfdi_bench.episodes.scenario import make_episode
+    from rotorfdi_bench.episodes.assembly import make_episode
     from rotorfdi_bench.harness.suites import load_suite
 
     s = load_suite(suite_file)

@@ -7,9 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from rotorfdi_bench.episodes import assembly as A
+from rotorfdi_bench.episodes import sampling as R
 from rotorfdi_bench.episodes import scenario as S
-from rotorfdi_bench.sim.faults import FAULT_TYPES
 from rotorfdi_bench.physics.rotor import Unbalance
+from rotorfdi_bench.sim.faults import FAULT_TYPES
 
 QUICK = S.get_scenario("quick")
 
@@ -65,35 +67,35 @@ def test_sample_rate_check_follows_truth_model():
 
 
 def test_episode_reproducible_and_batched_identical():
-    a = S.make_episode(QUICK, 7)
-    b = S.make_episode("quick", 7)
+    a = A.make_episode(QUICK, 7)
+    b = A.make_episode("quick", 7)
     np.testing.assert_array_equal(a.y, b.y)
     assert a.truth.fault_type == b.truth.fault_type and a.meta == b.meta
-    c = S.make_episode(QUICK, 8)
+    c = A.make_episode(QUICK, 8)
     assert not np.array_equal(a.y, c.y)
     seeds = [3, 4, 5, 6, 7]
-    batch = S.make_episodes(QUICK, seeds)
+    batch = A.make_episodes(QUICK, seeds)
     for s, rec in zip(seeds, batch, strict=True):
-        one = S.make_episode(QUICK, s)
+        one = A.make_episode(QUICK, s)
         np.testing.assert_array_equal(rec.y, one.y)
         np.testing.assert_array_equal(rec.angle_rad, one.angle_rad)
         np.testing.assert_array_equal(rec.truth.fault_active, one.truth.fault_active)
 
 
 def test_components_have_their_own_generators():
-    base = S.make_episode(QUICK, 11)
-    quiet = S.make_episode(QUICK.replace(noise_std_m=0.0), 11)
+    base = A.make_episode(QUICK, 11)
+    quiet = A.make_episode(QUICK.replace(noise_std_m=0.0), 11)
     # same speed, fault draw and rig variation: only the noise differs
     np.testing.assert_array_equal(base.speed_rad_s, quiet.speed_rad_s)
     assert base.truth.fault_type == quiet.truth.fault_type
     np.testing.assert_array_equal(base.truth.onset_s, quiet.truth.onset_s)  # NaN-aware
     assert np.std(base.y - quiet.y) == pytest.approx(1e-7, rel=0.05)
-    other_fault_mix = S.make_episode(QUICK.replace(fault_free_probability=0.0), 11)
+    other_fault_mix = A.make_episode(QUICK.replace(fault_free_probability=0.0), 11)
     np.testing.assert_array_equal(base.speed_rad_s, other_fault_mix.speed_rad_s)
 
 
 def test_ground_truth_labels():
-    rec = S.make_episode(QUICK, 1, overrides={"fault_type": "disc_unbalance", "onset_s": 0.23456})
+    rec = A.make_episode(QUICK, 1, overrides={"fault_type": "disc_unbalance", "onset_s": 0.23456})
     tr = rec.truth
     assert tr.fault_type == "disc_unbalance" and tr.is_faulty
     k = int(round(tr.onset_s * rec.sample_rate_hz))
@@ -101,22 +103,22 @@ def test_ground_truth_labels():
     assert not tr.fault_active[:k].any() and tr.fault_active[k:].all()
     assert tr.magnitude == 1.0 and tr.params["disc"] == "left"
     assert tr.params["angle_rad"] == pytest.approx(math.pi / 2)
-    healthy = S.make_episode(QUICK, 1, overrides={"fault_type": "none"})
+    healthy = A.make_episode(QUICK, 1, overrides={"fault_type": "none"})
     assert healthy.truth.fault_type == "none" and math.isnan(healthy.truth.onset_s)
     assert not healthy.truth.fault_active.any()
     assert "fault" not in str(rec.without_truth().meta)  # meta carries no label
     with pytest.raises(ValueError, match="onset_s"):
-        S.make_episode(QUICK, 1, overrides={"fault_type": "sensor_bias", "onset_s": 0.6})
+        A.make_episode(QUICK, 1, overrides={"fault_type": "sensor_bias", "onset_s": 0.6})
     with pytest.raises(ValueError, match="magnitude"):
-        S.make_episode(QUICK, 1, overrides={"fault_type": "sensor_bias", "magnitude": -1.0})
+        A.make_episode(QUICK, 1, overrides={"fault_type": "sensor_bias", "magnitude": -1.0})
     with pytest.raises(ValueError, match="fault_type"):
-        S.make_episode(QUICK, 1, overrides={"fault_type": "gremlins"})
+        A.make_episode(QUICK, 1, overrides={"fault_type": "gremlins"})
 
 
 def test_paper_fault_in_truth_system():
     sc = S.get_scenario("paper-8sensor").replace(variation_bearing_stiffness=0.0)
-    spec = S.build_episode_spec(
-        sc, S.episode_seed_sequence(5), 5, {"fault_type": "disc_unbalance", "onset_s": 0.5}
+    spec = A.build_episode_spec(
+        sc, R.episode_seed_sequence(5), 5, {"fault_type": "disc_unbalance", "onset_s": 0.5}
     )
     initial = spec.unbalances
     left = spec.truth_model.rotor.disc("left").position_m
@@ -148,14 +150,14 @@ def test_rig_identity_and_variation():
         speed_min_rad_s=300.0,
         speed_max_rad_s=300.0,
     )
-    a = S.make_episode(sc, 1, overrides={"fault_type": "none"})
-    b = S.make_episode(sc, 2, overrides={"fault_type": "none"})
+    a = A.make_episode(sc, 1, overrides={"fault_type": "none"})
+    b = A.make_episode(sc, 2, overrides={"fault_type": "none"})
     # same rig, same speed: same steady amplitude (only the initial angle differs)
     amp = _synchronous_amplitude(a)
     np.testing.assert_allclose(amp, _synchronous_amplitude(b), rtol=1e-9)
-    other_rig = S.make_episode(sc.replace(rig_seed=1), 1, overrides={"fault_type": "none"})
+    other_rig = A.make_episode(sc.replace(rig_seed=1), 1, overrides={"fault_type": "none"})
     assert not np.allclose(amp, _synchronous_amplitude(other_rig), rtol=1e-2)
-    varied = S.make_episode(
+    varied = A.make_episode(
         sc.replace(variation_bearing_stiffness=0.05), 1, overrides={"fault_type": "none"}
     )
     assert not np.allclose(amp, _synchronous_amplitude(varied), rtol=1e-3)
@@ -174,7 +176,7 @@ def test_speed_profiles(profile):
         fluctuation_bandwidth_hz=5.0,
         speed_step_transition_s=0.02,
     )
-    rec = S.make_episode(sc, 3, overrides={"fault_type": "none"})
+    rec = A.make_episode(sc, 3, overrides={"fault_type": "none"})
     sp = rec.speed_rad_s
     dphi = np.diff(rec.angle_rad) * rec.sample_rate_hz
     np.testing.assert_allclose(dphi, 0.5 * (sp[1:] + sp[:-1]), rtol=1e-4)  # angle integrates speed
@@ -191,14 +193,14 @@ def test_speed_profiles(profile):
 
 def test_bearing_and_sensor_faults_in_episodes():
     sc = QUICK.replace(noise_std_m=0.0)
-    healthy = S.make_episode(sc, 9, overrides={"fault_type": "none"})
-    bearing = S.make_episode(sc, 9, overrides={"fault_type": "bearing_stiffness", "onset_s": 0.2})
+    healthy = A.make_episode(sc, 9, overrides={"fault_type": "none"})
+    bearing = A.make_episode(sc, 9, overrides={"fault_type": "bearing_stiffness", "onset_s": 0.2})
     k = 2000
     np.testing.assert_allclose(bearing.y[:k], healthy.y[:k], rtol=1e-9, atol=1e-15)
     assert (
         np.abs(bearing.y[k + 500 :] - healthy.y[k + 500 :]).max() > 0.01 * np.abs(healthy.y).max()
     )
-    bias = S.make_episode(
+    bias = A.make_episode(
         sc,
         9,
         overrides={"fault_type": "sensor_bias", "onset_s": 0.2, "fault_params": {"sensor": 2}},
@@ -211,8 +213,8 @@ def test_bearing_and_sensor_faults_in_episodes():
 
 def test_incipient_unbalance_fault():
     sc = QUICK.replace(noise_std_m=0.0)
-    healthy = S.make_episode(sc, 4, overrides={"fault_type": "none"})
-    ramp = S.make_episode(
+    healthy = A.make_episode(sc, 4, overrides={"fault_type": "none"})
+    ramp = A.make_episode(
         sc,
         4,
         overrides={
@@ -234,9 +236,9 @@ def test_every_fault_type_abrupt_and_incipient(fault_type, profile):
     sc = QUICK.replace(
         duration_s=0.2, onset_min_s=0.05, onset_max_s=0.1, speed_profile=profile, noise_std_m=0.0
     )
-    healthy = S.make_episode(sc, 2, overrides={"fault_type": "none"})
+    healthy = A.make_episode(sc, 2, overrides={"fault_type": "none"})
     for ramp in (0.0, 0.05):
-        rec = S.make_episode(
+        rec = A.make_episode(
             sc, 2, overrides={"fault_type": fault_type, "onset_s": 0.08, "ramp_s": ramp}
         )
         k = 800

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from rotorfdi_bench.episodes.scenario import SCENARIOS, Scenario, get_scenario, make_episode
+from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.scenario import SCENARIOS, Scenario, get_scenario
 from rotorfdi_bench.harness.suites import list_suites, load_suite
 
 

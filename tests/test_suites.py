@@ -70,7 +70,7 @@ def test_calibration_episodes_are_fault_free_and_never_test_episodes():
     s = load_suite("quick")
     kit = DesignKit(s.build_scenario())
     cal = kit.calibration_episodes(3, seed=s.calibration_seed)
-    from rotorfdi_bench.episodes.scenario import make_episodes
+    from rotorfdi_bench.episodes.assembly import make_episodes
 
     test = make_episodes(s.build_scenario(), s.test_seeds()[:12])
     for c in cal:

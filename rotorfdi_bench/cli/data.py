@@ -100,8 +100,9 @@ def generate(
     progress: bool = False,
 ) -> Path:
     """Write episodes ``seed .. seed + n_episodes - 1`` and the index; return the index path."""
+    from ..episodes.assembly import make_episodes
     from ..episodes.recording import Recording
-    from ..episodes.scenario import get_scenario, make_episodes
+    from ..episodes.scenario import get_scenario
     from ..utils.jsonio import atomic_write_bytes
 
     scenario = get_scenario(scenario)

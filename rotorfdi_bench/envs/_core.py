@@ -13,7 +13,8 @@ import numpy as np
 
 from ..sim.faults import FAULT_TYPES
 from ..episodes.recording import Recording
-from ..episodes.scenario import Scenario, get_scenario, make_episodes
+from ..episodes.assembly import make_episodes
+from ..episodes.scenario import Scenario, get_scenario
 
 __all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
 

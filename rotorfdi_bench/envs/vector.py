@@ -21,7 +21,7 @@ class RotorFDIVectorEnv(VectorEnv):
 
     Same arguments as the single environment plus ``num_envs``. Episodes of
     all sub-environments that (re)start together are simulated in one
-    :func:`~rotorfdi_bench.episodes.scenario.make_episodes` call; frames, rewards and
+    :func:`~rotorfdi_bench.episodes.assembly.make_episodes` call; frames, rewards and
     flags are array operations. Sub-environment i behaves exactly like a
     single environment reset with ``seed + i`` (and, after each episode,
     drawing its next episode seed from its own generator), with the

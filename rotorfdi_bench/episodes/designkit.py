@@ -27,16 +27,12 @@ import functools
 
 import numpy as np
 
-from .recording import Recording
 from ..physics.rig import paper_rig_config
-from .scenario import (
-    BRANCH_CALIBRATION,
-    BRANCH_DESIGN,
-    Scenario,
-    get_scenario,
-    make_branch_episodes,
-)
 from ..physics.statespace import RotorStateSpace, modal_state_space
+from .assembly import make_branch_episodes
+from .recording import Recording
+from .sampling import BRANCH_CALIBRATION, BRANCH_DESIGN
+from .scenario import Scenario, get_scenario
 
 __all__ = ["DesignKit"]
 

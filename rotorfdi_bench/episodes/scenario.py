@@ -1,4 +1,4 @@
-"""Scenarios: randomised rigs, unbalances, speed profiles, noise and faults -> episodes.
+"""Scenario: the flat, validated description of an episode distribution.
 
 A :class:`Scenario` is a flat, TOML-friendly description (only str, int,
 float, bool, lists and one table of floats); :meth:`Scenario.from_dict`
@@ -6,16 +6,10 @@ validates it and :meth:`Scenario.to_dict` round-trips. A benchmark suite file
 may hold it as a ``[scenario]`` table (optionally ``base = "NAME"`` to start
 from a built-in scenario of :data:`SCENARIOS`).
 
-:func:`make_episode` turns ``(scenario, seed)`` into a
-:class:`~rotorfdi_bench.episodes.recording.Recording` with its
-:class:`~rotorfdi_bench.episodes.recording.GroundTruth`. Everything random comes from
-generators spawned from ``numpy.random.SeedSequence(seed)``, one per
-component, in this order: rig variation, speed profile, measurement noise,
-fault draw, fault noise. So an episode is reproducible from the scenario and
-its seed alone, and changing e.g. the noise level does not change the fault
-draw. Calibration and design episodes of the
-:class:`~rotorfdi_bench.episodes.designkit.DesignKit` use ``SeedSequence(seed,
-spawn_key=(branch, i))``, streams disjoint from every test seed.
+Episodes are drawn from a scenario by :mod:`rotorfdi_bench.episodes.sampling`
+(seeds and random components) and assembled and simulated by
+:mod:`rotorfdi_bench.episodes.assembly` (:func:`~rotorfdi_bench.episodes.assembly.make_episode`).
+The fields mean the following.
 
 Random model, defaults in brackets
 ----------------------------------
@@ -57,60 +51,34 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
+from ..physics.rotor import RotorConfig, RotorModel
+from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 from ..sim.faults import (
     DEFAULT_MAGNITUDES,
     FAULT_TYPES,
     FAULT_UNITS,
-    MODEL_FAULTS,
     SENSOR_FAULTS,
-    UNBALANCE_FAULTS,
-    Fault,
-    bearing_stiffness_change,
     check_fault_type,
-    fault_unbalance_input,
 )
+from ..sim.integrators import TruthSystem, check_sample_rate, highest_mode_hz
 from ..sim.measurement import MeasurementChain
-from .recording import GroundTruth, Recording
-from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
-from ..physics.rotor import RotorConfig, Unbalance
-from ..sim.integrators import (
-    ConstantSpeed,
-    FaultTiming,
-    FluctuatingSpeed,
-    PiecewiseLinearSpeed,
-    SpeedProfile,
-    TruthSystem,
-    check_sample_rate,
-    highest_mode_hz,
-    simulate_batch,
-)
-from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 
 __all__ = [
     "Scenario",
     "SCENARIOS",
     "SPEED_PROFILES",
     "get_scenario",
-    "make_episode",
-    "make_episodes",
-    "episode_seed_sequence",
-    "rig_unbalances",
-    "truth_state_space",
-    "EpisodeSpec",
-    "build_episode_spec",
+    "parse_truth_model",
+    "build_truth_model",
 ]
 
 SPEED_PROFILES = ("constant", "runup", "coastdown", "steps", "fluctuating")
-#: SeedSequence spawn-key branches (test episodes use the root, spawn_key=()).
-BRANCH_CALIBRATION = 0x43414C42  # "CALB"
-BRANCH_DESIGN = 0x44534742  # "DSGB"
-_N_COMPONENTS = 5  # variation, speed, noise, fault, fault noise
 
 
 def _as_tuple(v) -> tuple:
@@ -216,7 +184,7 @@ class Scenario:
 
         if self.n_sensors not in SENSOR_COUNTS:
             raise ValueError(f"n_sensors must be one of {SENSOR_COUNTS}, got {self.n_sensors!r}")
-        _parse_truth_model(self.truth_model)
+        parse_truth_model(self.truth_model)
         number("nominal_modes", 1, 72, integer=True)
         number("rig_seed", 0, integer=True)
         number("modal_damping_ratio", 0.0, 1.0, hi_open=True)
@@ -465,10 +433,10 @@ def get_scenario(name_or_dict: str | dict | Scenario) -> Scenario:
 
 
 # ----------------------------------------------------------------------------------------
-# models
+# truth model name and the sample-rate check
 # ----------------------------------------------------------------------------------------
-def _parse_truth_model(spec: str) -> int | None:
-    """``"full"`` -> None, ``"modal<k>"`` -> k."""
+def parse_truth_model(spec: str) -> int | None:
+    """``"full"`` -> None, ``"modal<k>"`` -> k (number of modal DOF, k >= 1)."""
     if spec == "full":
         return None
     if (
@@ -481,11 +449,10 @@ def _parse_truth_model(spec: str) -> int | None:
     raise ValueError(f"truth_model must be 'full' or 'modal<k>' (e.g. 'modal16'), got {spec!r}")
 
 
-@functools.lru_cache(maxsize=64)
-def truth_state_space(config: RotorConfig, truth_model: str) -> RotorStateSpace:
-    """Truth model of a (perturbed) rig config; cached, since configs are hashable."""
-    k = _parse_truth_model(truth_model)
-    rotor = config.build()
+def build_truth_model(rotor: RotorModel, truth_model: str) -> RotorStateSpace:
+    """State space of ``rotor`` in the form named by ``truth_model`` (uncached; see
+    :func:`rotorfdi_bench.episodes.assembly.truth_state_space` for the cached per-config one)."""
+    k = parse_truth_model(truth_model)
     if k is None:
         return full_state_space(rotor)
     if k > rotor.n_dof:
@@ -494,365 +461,9 @@ def truth_state_space(config: RotorConfig, truth_model: str) -> RotorStateSpace:
 
 
 @functools.lru_cache(maxsize=32)
-def _highest_mode_hz(n_sensors: int, truth_model: str, max_speed_rad_s: float) -> float:
-    ss = truth_state_space(paper_rig_config(n_sensors), truth_model)
+def _highest_mode_hz(n_sensors: int, truth_model: str, speed_max_rad_s: float) -> float:
+    """Highest eigenfrequency (Hz) of the nominal rig's truth model over [0, speed_max_rad_s]."""
+    ss = build_truth_model(paper_rig_config(n_sensors).build(), truth_model)
     sysm = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros((ss.n_states, 2)))
     # 5 % margin for rig variation (stiffer bearings, lighter discs raise the modes)
-    return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, max_speed_rad_s))
-
-
-@functools.lru_cache(maxsize=64)
-def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
-    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, n_sensors) = scenario_key
-    rng = np.random.default_rng(np.random.SeedSequence(int(rig_seed), spawn_key=(0x52494721,)))
-    cfg = paper_rig_config(n_sensors)
-    out = []
-    for disc in cfg.discs:
-        me = disc_g_mm * rng.uniform(1.0 - spread, 1.0 + spread)
-        out.append(Unbalance(disc.position_m, me * 1e-6, rng.uniform(0.0, 2.0 * np.pi)))
-    count = int(rng.integers(0, shaft_max + 1))
-    for _ in range(count):
-        z = rng.uniform(0.0, cfg.length_m)
-        me = rng.uniform(0.0, 2.0 * shaft_g_mm)
-        out.append(Unbalance(float(z), me * 1e-6, rng.uniform(0.0, 2.0 * np.pi)))
-    return tuple(out)
-
-
-def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
-    """Initial unbalance layout of the scenario's rig (from ``rig_seed``; see module docstring)."""
-    return list(
-        _rig_unbalances_cached(
-            (
-                scenario.rig_seed,
-                scenario.unbalance_disc_g_mm,
-                scenario.unbalance_disc_spread,
-                scenario.unbalance_shaft_max_count,
-                scenario.unbalance_shaft_g_mm,
-                scenario.n_sensors,
-            )
-        )
-    )
-
-
-def _perturbed_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
-    e = np.clip(rng.standard_normal(5), -3.0, 3.0)
-    g = PAPER_RIG_GEOMETRY
-    geom = g.replace(
-        active_bearing_stiffness_n_m=g.active_bearing_stiffness_n_m
-        * (1 + scenario.variation_bearing_stiffness * e[0]),
-        passive_bearing_stiffness_n_m=g.passive_bearing_stiffness_n_m
-        * (1 + scenario.variation_bearing_stiffness * e[1]),
-    )
-    zeta = scenario.modal_damping_ratio * (1 + scenario.variation_damping * e[4])
-    cfg = paper_rig_config(scenario.n_sensors, geometry=geom, modal_damping_ratio=float(zeta))
-    if scenario.variation_disc_mass:
-        factors = (1 + scenario.variation_disc_mass * e[2], 1 + scenario.variation_disc_mass * e[3])
-        cfg = cfg.replace(
-            discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True))
-        )
-    return cfg
-
-
-# ----------------------------------------------------------------------------------------
-# episode construction
-# ----------------------------------------------------------------------------------------
-def episode_seed_sequence(
-    seed: int, branch: int | None = None, index: int = 0
-) -> np.random.SeedSequence:
-    """Root SeedSequence of an episode: test episodes ``SeedSequence(seed)``; design-kit
-    branches ``SeedSequence(seed, spawn_key=(branch, index))`` (disjoint streams)."""
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
-    if branch is None:
-        return np.random.SeedSequence(int(seed))
-    return np.random.SeedSequence(int(seed), spawn_key=(int(branch), int(index)))
-
-
-def _speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile:
-    lo, hi, T = scenario.speed_min_rad_s, scenario.speed_max_rad_s, scenario.duration_s
-    u = rng.random(64)  # fixed number of draws whatever the profile
-    phase = float(2.0 * np.pi * u[0])
-    kind = scenario.speed_profile
-    if kind == "constant":
-        return ConstantSpeed(float(lo + (hi - lo) * u[1]), phase)
-    if kind in ("runup", "coastdown"):
-        a, b = (lo, hi) if kind == "runup" else (hi, lo)
-        if a == b:
-            return ConstantSpeed(float(a), phase)
-        return PiecewiseLinearSpeed((0.0, T), (a, b), phase)
-    if kind == "steps":
-        n = scenario.speed_step_count
-        levels = lo + (hi - lo) * u[2 : 2 + n]
-        if n == 1 or np.all(levels == levels[0]):
-            return ConstantSpeed(float(levels[0]), phase)
-        tr = min(scenario.speed_step_transition_s, 0.5 * T / n)
-        times, speeds = [0.0], [float(levels[0])]
-        for i in range(1, n):
-            b = i * T / n
-            times += [b - tr / 2, b + tr / 2]
-            speeds += [float(levels[i - 1]), float(levels[i])]
-        tt, sp = times, speeds
-        return PiecewiseLinearSpeed(tuple(tt), tuple(sp), phase)
-    if kind == "fluctuating":
-        mean = lo + (hi - lo) * u[1]
-        if scenario.fluctuation_std_rad_s == 0:
-            return ConstantSpeed(float(mean), phase)
-        sub = np.random.default_rng(rng.integers(2**63))
-        prof = FluctuatingSpeed.random(
-            sub, float(mean), scenario.fluctuation_std_rad_s, scenario.fluctuation_bandwidth_hz
-        )
-        return dataclasses.replace(prof, phase_rad=phase)
-    raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {kind!r}")
-
-
-def _draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -> Fault:
-    u = rng.random(16)  # fixed number of draws
-    types = scenario.fault_types
-    w = np.asarray(scenario.fault_weights or [1.0] * len(types), dtype=float)
-    w = np.cumsum(w / w.sum())
-    ftype = types[int(min(np.searchsorted(w, u[1], side="right"), len(types) - 1))]
-    faulty = u[0] >= scenario.fault_free_probability
-    if "fault_type" in overrides:
-        ftype = check_fault_type(overrides["fault_type"], "options fault_type")
-        faulty = ftype != "none"
-    if not faulty:
-        return Fault()
-    onset = scenario.onset_min_s + (scenario.onset_max_s - scenario.onset_min_s) * u[2]
-    if "onset_s" in overrides:
-        onset = float(overrides["onset_s"])
-        if not 0.0 <= onset < scenario.duration_s:
-            raise ValueError(
-                f"onset_s must lie in [0, duration_s={scenario.duration_s}) s, got {onset!r}"
-            )
-    onset = round(onset * scenario.sample_rate_hz) / scenario.sample_rate_hz
-    ramp = 0.0
-    if u[3] < scenario.incipient_probability:
-        ramp = scenario.ramp_min_s + (scenario.ramp_max_s - scenario.ramp_min_s) * u[4]
-    if "ramp_s" in overrides:
-        ramp = float(overrides["ramp_s"])
-    ramp = round(ramp * scenario.sample_rate_hz) / scenario.sample_rate_hz
-    base = scenario.fault_magnitudes.get(ftype, DEFAULT_MAGNITUDES[ftype])
-    scale = (
-        scenario.magnitude_scale_min
-        + (scenario.magnitude_scale_max - scenario.magnitude_scale_min) * u[5]
-    )
-    magnitude = float(overrides.get("magnitude", base * scale))
-    if not np.isfinite(magnitude) or magnitude < 0:
-        raise ValueError(
-            f"magnitude must be a finite number >= 0 ({FAULT_UNITS[ftype]}), got {magnitude!r}"
-        )
-    params: dict[str, Any] = {"unit": FAULT_UNITS[ftype], "ramp_s": ramp}
-    if ftype == "disc_unbalance":
-        disc = scenario.fault_disc
-        if disc == "random":
-            disc = "left" if u[6] < 0.5 else "right"
-        params.update(disc=disc, angle_rad=math.radians(scenario.fault_angle_deg))
-    elif ftype == "shaft_unbalance":
-        L = PAPER_RIG_GEOMETRY.shaft_length_m
-        z = scenario.fault_position_m if scenario.fault_position_m >= 0 else L * u[7]
-        params.update(position_m=float(z), angle_rad=float(2 * np.pi * u[8]))
-    elif ftype in SENSOR_FAULTS:
-        j = scenario.fault_sensor if scenario.fault_sensor >= 0 else int(u[9] * scenario.n_sensors)
-        params.update(sensor=int(min(j, scenario.n_sensors - 1)))
-    elif ftype in MODEL_FAULTS:
-        b = scenario.fault_bearing
-        if b == "random":
-            b = "active" if u[10] < 0.5 else "passive"
-        params.update(bearing=b)
-    params.update(overrides.get("fault_params", {}))
-    return Fault(ftype, float(onset), magnitude, float(ramp), params)
-
-
-@dataclass
-class EpisodeSpec:
-    """Everything needed to simulate and measure one episode (internal, exposed for tests)."""
-
-    scenario: Scenario
-    seed: int
-    system: TruthSystem
-    truth_model: RotorStateSpace
-    profile: SpeedProfile
-    fault: Fault
-    timing: FaultTiming
-    noise_rng: np.random.Generator
-    fault_rng: np.random.Generator
-    unbalances: list
-    meta: dict
-
-
-_OVERRIDE_KEYS = ("fault_type", "onset_s", "magnitude", "ramp_s", "fault_params")
-
-
-def build_episode_spec(
-    scenario: Scenario,
-    seed_seq: np.random.SeedSequence,
-    seed_label: Any,
-    overrides: dict | None = None,
-) -> EpisodeSpec:
-    """Draw the random components of one episode (no simulation yet).
-
-    ``overrides`` may hold Scenario fields and the episode keys ``fault_type``
-    (a name or ``"none"``), ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
-    """
-    overrides = dict(overrides or {})
-    episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
-    if overrides:
-        scenario = Scenario.from_dict({**scenario.to_dict(), **overrides})
-    rngs = [np.random.default_rng(s) for s in seed_seq.spawn(_N_COMPONENTS)]
-    var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
-    cfg = _perturbed_config(scenario, var_rng)
-    model = truth_state_space(cfg, scenario.truth_model)
-    unbalances = rig_unbalances(scenario)
-    profile = _speed_profile(scenario, speed_rng)
-    fault = _draw_fault(scenario, fault_rng, episode_keys)
-    E_D = _unbalance_input_cached(model, tuple(unbalances))
-    E_F = dA = None
-    if fault.fault_type in UNBALANCE_FAULTS:
-        E_F = fault_unbalance_input(model, fault, unbalances)
-    elif fault.fault_type in MODEL_FAULTS:
-        dA = bearing_stiffness_change(model, fault.params["bearing"], fault.magnitude)
-    system = TruthSystem(model.A0, model.Ag, model.B, model.C, E_D, E_F, dA)
-    fs = scenario.sample_rate_hz
-    if fault.is_faulty and fault.fault_type not in SENSOR_FAULTS:
-        timing = FaultTiming(int(round(fault.onset_s * fs)), int(round(fault.ramp_s * fs)))
-    else:
-        timing = FaultTiming()
-    meta = {
-        "scenario": scenario.name,
-        "seed": seed_label,
-        "rig_seed": scenario.rig_seed,
-        "n_sensors": scenario.n_sensors,
-        "truth_model": scenario.truth_model,
-        "speed_profile": scenario.speed_profile,
-        "speed_profile_params": profile.to_dict(),
-        "noise_std_m": scenario.noise_std_m,
-        "lowpass_hz": scenario.lowpass_hz,
-    }
-    return EpisodeSpec(
-        scenario,
-        seed_label,
-        system,
-        model,
-        profile,
-        fault,
-        timing,
-        noise_rng,
-        fault_noise_rng,
-        unbalances,
-        meta,
-    )
-
-
-_E_CACHE: dict = {}
-
-
-def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.ndarray:
-    # keep the same array object for the same (model, layout) so simulate_batch can share matrices
-    key = (id(model), unbalances)
-    hit = _E_CACHE.get(key)
-    if hit is not None and hit[0] is model:
-        return hit[1]
-    if len(_E_CACHE) > 128:
-        _E_CACHE.clear()
-    E = model.unbalance_input(list(unbalances))
-    _E_CACHE[key] = (model, E)
-    return E
-
-
-def _finish(spec: EpisodeSpec, sim) -> Recording:
-    sc = spec.scenario
-    fs = sc.sample_rate_hz
-    chain = sc.measurement_chain
-    fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
-    y, speed, angle = chain.measure(
-        sim.y,
-        sim.speed_rad_s,
-        sim.angle_rad,
-        fs,
-        spec.noise_rng,
-        fault=fault,
-        fault_rng=spec.fault_rng,
-    )
-    n = y.shape[0]
-    active = np.zeros(n, dtype=bool)
-    if spec.fault.is_faulty:
-        active[int(round(spec.fault.onset_s * fs)) :] = True
-    params = dict(spec.fault.params)
-    truth = GroundTruth(
-        active, spec.fault.fault_type, spec.fault.onset_s, spec.fault.magnitude, params
-    )
-    u = np.zeros((n, spec.system.n_inputs))
-    return Recording(
-        fs, y, speed, angle, u, tuple(spec.truth_model.sensor_names), truth, dict(spec.meta)
-    )
-
-
-def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
-    if not specs:
-        return []
-    sc0 = specs[0].scenario
-    out: list[Recording | None] = [None] * len(specs)
-    # group by (n_samples, fs, numerics) so that one simulate_batch call shares its cache
-    groups: dict[tuple, list[int]] = {}
-    for i, sp in enumerate(specs):
-        sc = sp.scenario
-        groups.setdefault(
-            (sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s, sc.bearing_ramp_stages), []
-        ).append(i)
-    for (n, fs, gs, st), idx in groups.items():
-        sims = simulate_batch(
-            [specs[i].system for i in idx],
-            [specs[i].profile for i in idx],
-            n,
-            fs,
-            timings=[specs[i].timing for i in idx],
-            grid_step_rad_s=gs,
-            bearing_ramp_stages=st,
-        )
-        for i, sim in zip(idx, sims, strict=True):
-            out[i] = _finish(specs[i], sim)
-    del sc0
-    return out  # type: ignore[return-value]
-
-
-def make_episode(
-    scenario: Scenario | str | dict, seed: int, overrides: dict | None = None
-) -> Recording:
-    """One episode as a :class:`Recording` with ground truth, reproducible from (scenario, seed).
-
-    Parameters
-    ----------
-    scenario : Scenario, built-in name or dict
-    seed : int
-        Episode seed (>= 0); the root of all its random components.
-    overrides : dict, optional
-        Scenario fields and/or episode keys (``fault_type``, ``onset_s``,
-        ``magnitude``, ``ramp_s``, ``fault_params``) for this episode only.
-    """
-    scenario = get_scenario(scenario)
-    spec = build_episode_spec(scenario, episode_seed_sequence(seed), int(seed), overrides)
-    return _simulate_specs([spec])[0]
-
-
-def make_episodes(
-    scenario: Scenario | str | dict, seeds, overrides: dict | None = None
-) -> list[Recording]:
-    """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
-    scenario = get_scenario(scenario)
-    specs = [
-        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds
-    ]
-    return _simulate_specs(specs)
-
-
-def make_branch_episodes(
-    scenario: Scenario, seed: int, branch: int, indices, overrides=None
-) -> list[Recording]:
-    """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
-    specs = [
-        build_episode_spec(
-            scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}", overrides
-        )
-        for i in indices
-    ]
-    return _simulate_specs(specs)
+    return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, speed_max_rad_s))

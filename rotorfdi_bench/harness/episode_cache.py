@@ -78,7 +78,7 @@ class ScenarioSource:
     def episodes(self, seeds: Sequence[int]) -> list:
         """Recordings (with truth) of ``seeds``, batched; cached ones are loaded."""
         from ..episodes.recording import Recording
-        from ..episodes.scenario import make_episodes
+        from ..episodes.assembly import make_episodes
 
         out: dict[int, object] = {}
         missing = []

@@ -173,7 +173,9 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     from ..detectors.uio import UIODetector
     from ..sim.faults import disc_fault_unbalance
     from ..physics.rotor import Unbalance
-    from ..episodes.scenario import get_scenario, make_episode, rig_unbalances, truth_state_space
+    from ..episodes.assembly import make_episode, truth_state_space
+    from ..episodes.sampling import rig_unbalances
+    from ..episodes.scenario import get_scenario
 
     t_start = time.perf_counter()
     out = Path(out_dir)

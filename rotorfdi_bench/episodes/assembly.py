@@ -1,0 +1,260 @@
+"""Episode assembly: truth model, truth system and simulation of ``(scenario, seed)`` episodes.
+
+:func:`make_episode` turns ``(scenario, seed)`` into a
+:class:`~rotorfdi_bench.episodes.recording.Recording` with its
+:class:`~rotorfdi_bench.episodes.recording.GroundTruth`:
+
+1. :func:`build_episode_spec` draws the random components
+   (:mod:`rotorfdi_bench.episodes.sampling`), builds the episode's perturbed
+   truth model (:func:`truth_state_space`, cached per rig config) and the
+   :class:`~rotorfdi_bench.sim.integrators.TruthSystem` with the unbalance and
+   fault inputs;
+2. the specs are simulated together (:func:`~rotorfdi_bench.sim.integrators.simulate_batch`,
+   identical to one by one) and passed through the scenario's measurement chain.
+
+:func:`make_episodes` batches many test seeds, :func:`make_branch_episodes`
+serves the design kit's SeedSequence branches.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..physics.rotor import RotorConfig
+from ..physics.statespace import RotorStateSpace
+from ..sim.faults import (
+    MODEL_FAULTS,
+    SENSOR_FAULTS,
+    UNBALANCE_FAULTS,
+    Fault,
+    bearing_stiffness_change,
+    fault_unbalance_input,
+)
+from ..sim.integrators import FaultTiming, SpeedProfile, TruthSystem, simulate_batch
+from .recording import GroundTruth, Recording
+from .sampling import (
+    component_generators,
+    draw_fault,
+    draw_speed_profile,
+    episode_seed_sequence,
+    perturbed_rig_config,
+    rig_unbalances,
+)
+from .scenario import Scenario, build_truth_model, get_scenario
+
+__all__ = [
+    "truth_state_space",
+    "EpisodeSpec",
+    "build_episode_spec",
+    "make_episode",
+    "make_episodes",
+    "make_branch_episodes",
+]
+
+
+@functools.lru_cache(maxsize=64)
+def truth_state_space(config: RotorConfig, truth_model: str) -> RotorStateSpace:
+    """Truth model of a (perturbed) rig config; cached, since configs are hashable.
+
+    ``truth_model`` is ``"full"`` (all FE DOF) or ``"modal<k>"`` (k modal DOF).
+    """
+    return build_truth_model(config.build(), truth_model)
+
+
+@dataclass
+class EpisodeSpec:
+    """Everything needed to simulate and measure one episode (internal, exposed for tests)."""
+
+    scenario: Scenario
+    seed: int
+    system: TruthSystem
+    truth_model: RotorStateSpace
+    profile: SpeedProfile
+    fault: Fault
+    timing: FaultTiming
+    noise_rng: np.random.Generator
+    fault_rng: np.random.Generator
+    unbalances: list
+    meta: dict
+
+
+_OVERRIDE_KEYS = ("fault_type", "onset_s", "magnitude", "ramp_s", "fault_params")
+
+
+def build_episode_spec(
+    scenario: Scenario,
+    seed_seq: np.random.SeedSequence,
+    seed_label: Any,
+    overrides: dict | None = None,
+) -> EpisodeSpec:
+    """Draw the random components of one episode (no simulation yet).
+
+    ``overrides`` may hold Scenario fields and the episode keys ``fault_type``
+    (a name or ``"none"``), ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
+    """
+    overrides = dict(overrides or {})
+    episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
+    if overrides:
+        scenario = Scenario.from_dict({**scenario.to_dict(), **overrides})
+    rngs = component_generators(seed_seq)
+    var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
+    cfg = perturbed_rig_config(scenario, var_rng)
+    model = truth_state_space(cfg, scenario.truth_model)
+    unbalances = rig_unbalances(scenario)
+    profile = draw_speed_profile(scenario, speed_rng)
+    fault = draw_fault(scenario, fault_rng, episode_keys)
+    E_D = _unbalance_input_cached(model, tuple(unbalances))
+    E_F = dA = None
+    if fault.fault_type in UNBALANCE_FAULTS:
+        E_F = fault_unbalance_input(model, fault, unbalances)
+    elif fault.fault_type in MODEL_FAULTS:
+        dA = bearing_stiffness_change(model, fault.params["bearing"], fault.magnitude)
+    system = TruthSystem(model.A0, model.Ag, model.B, model.C, E_D, E_F, dA)
+    fs = scenario.sample_rate_hz
+    if fault.is_faulty and fault.fault_type not in SENSOR_FAULTS:
+        timing = FaultTiming(int(round(fault.onset_s * fs)), int(round(fault.ramp_s * fs)))
+    else:
+        timing = FaultTiming()
+    meta = {
+        "scenario": scenario.name,
+        "seed": seed_label,
+        "rig_seed": scenario.rig_seed,
+        "n_sensors": scenario.n_sensors,
+        "truth_model": scenario.truth_model,
+        "speed_profile": scenario.speed_profile,
+        "speed_profile_params": profile.to_dict(),
+        "noise_std_m": scenario.noise_std_m,
+        "lowpass_hz": scenario.lowpass_hz,
+    }
+    return EpisodeSpec(
+        scenario,
+        seed_label,
+        system,
+        model,
+        profile,
+        fault,
+        timing,
+        noise_rng,
+        fault_noise_rng,
+        unbalances,
+        meta,
+    )
+
+
+_E_CACHE: dict = {}
+
+
+def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.ndarray:
+    # keep the same array object for the same (model, layout) so simulate_batch can share matrices
+    key = (id(model), unbalances)
+    hit = _E_CACHE.get(key)
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    if len(_E_CACHE) > 128:
+        _E_CACHE.clear()
+    E = model.unbalance_input(list(unbalances))
+    _E_CACHE[key] = (model, E)
+    return E
+
+
+def _finish(spec: EpisodeSpec, sim) -> Recording:
+    sc = spec.scenario
+    fs = sc.sample_rate_hz
+    chain = sc.measurement_chain
+    fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
+    y, speed, angle = chain.measure(
+        sim.y,
+        sim.speed_rad_s,
+        sim.angle_rad,
+        fs,
+        spec.noise_rng,
+        fault=fault,
+        fault_rng=spec.fault_rng,
+    )
+    n = y.shape[0]
+    active = np.zeros(n, dtype=bool)
+    if spec.fault.is_faulty:
+        active[int(round(spec.fault.onset_s * fs)) :] = True
+    params = dict(spec.fault.params)
+    truth = GroundTruth(
+        active, spec.fault.fault_type, spec.fault.onset_s, spec.fault.magnitude, params
+    )
+    u = np.zeros((n, spec.system.n_inputs))
+    return Recording(
+        fs, y, speed, angle, u, tuple(spec.truth_model.sensor_names), truth, dict(spec.meta)
+    )
+
+
+def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
+    if not specs:
+        return []
+    sc0 = specs[0].scenario
+    out: list[Recording | None] = [None] * len(specs)
+    # group by (n_samples, fs, numerics) so that one simulate_batch call shares its cache
+    groups: dict[tuple, list[int]] = {}
+    for i, sp in enumerate(specs):
+        sc = sp.scenario
+        groups.setdefault(
+            (sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s, sc.bearing_ramp_stages), []
+        ).append(i)
+    for (n, fs, gs, st), idx in groups.items():
+        sims = simulate_batch(
+            [specs[i].system for i in idx],
+            [specs[i].profile for i in idx],
+            n,
+            fs,
+            timings=[specs[i].timing for i in idx],
+            grid_step_rad_s=gs,
+            bearing_ramp_stages=st,
+        )
+        for i, sim in zip(idx, sims, strict=True):
+            out[i] = _finish(specs[i], sim)
+    del sc0
+    return out  # type: ignore[return-value]
+
+
+def make_episode(
+    scenario: Scenario | str | dict, seed: int, overrides: dict | None = None
+) -> Recording:
+    """One episode as a :class:`Recording` with ground truth, reproducible from (scenario, seed).
+
+    Parameters
+    ----------
+    scenario : Scenario, built-in name or dict
+    seed : int
+        Episode seed (>= 0); the root of all its random components.
+    overrides : dict, optional
+        Scenario fields and/or episode keys (``fault_type``, ``onset_s``,
+        ``magnitude``, ``ramp_s``, ``fault_params``) for this episode only.
+    """
+    scenario = get_scenario(scenario)
+    spec = build_episode_spec(scenario, episode_seed_sequence(seed), int(seed), overrides)
+    return _simulate_specs([spec])[0]
+
+
+def make_episodes(
+    scenario: Scenario | str | dict, seeds, overrides: dict | None = None
+) -> list[Recording]:
+    """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
+    scenario = get_scenario(scenario)
+    specs = [
+        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds
+    ]
+    return _simulate_specs(specs)
+
+
+def make_branch_episodes(
+    scenario: Scenario, seed: int, branch: int, indices, overrides=None
+) -> list[Recording]:
+    """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
+    specs = [
+        build_episode_spec(
+            scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}", overrides
+        )
+        for i in indices
+    ]
+    return _simulate_specs(specs)
