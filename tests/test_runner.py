@@ -547,3 +547,153 @@ def test_cli_plugin_detector_by_import_path(tmp_path):
     # the suite's calibration count and seed were given to the plugin
     assert m["detectors"][0]["params"]["n_calibration"] == 3
     assert m["detectors"][0]["params"]["calibration_seed"] == 1
+
+
+# ----------------------------------------------------------------------------------------
+# thread limits: every fit and every scoring runs with one BLAS / OpenMP thread
+# ----------------------------------------------------------------------------------------
+def _pool_threads() -> list[int]:
+    """Thread count of every BLAS / OpenMP library loaded in this process."""
+    from threadpoolctl import threadpool_info
+
+    return [int(lib["num_threads"]) for lib in threadpool_info()]
+
+
+def _thread_probe_class():
+    from rotorfdi_bench.detectors.observer import ObserverDetector
+
+    class ThreadProbeObserver(ObserverDetector):
+        """The real observer; records the thread counts seen inside ``fit`` and ``score``."""
+
+        def fit(self, kit):
+            super().fit(kit)
+            self.design_info_ = {**self.design_info_, "fit_threads": _pool_threads()}
+            return self
+
+        def score(self, rec):
+            threads = _pool_threads()
+            if not threads or max(threads) != 1:
+                raise RuntimeError(f"score ran with BLAS/OpenMP threads {threads}")
+            return super().score(rec)
+
+    ThreadProbeObserver.__qualname__ = ThreadProbeObserver.__name__  # picklable by name
+    return ThreadProbeObserver
+
+
+try:
+    ThreadProbeObserver = _thread_probe_class()
+except ImportError:  # pragma: no cover - detectors not importable
+    ThreadProbeObserver = None
+
+
+def probe_factory(spec: DetectorSpec):
+    return ThreadProbeObserver(**spec.params)
+
+
+def test_task_thread_limits_sets_one_thread_and_restores_in_the_main_thread():
+    from threadpoolctl import threadpool_limits
+
+    from rotorfdi_bench.harness.executors import task_thread_limits
+
+    with threadpool_limits(limits=2):
+        before = _pool_threads()
+        if max(before) < 2:
+            pytest.skip(f"BLAS cannot run 2 threads here ({before}): the check cannot fail")
+        with task_thread_limits():
+            assert set(_pool_threads()) == {1}
+            with task_thread_limits():  # nested (a fit inside a prepared kit)
+                assert set(_pool_threads()) == {1}
+            assert set(_pool_threads()) == {1}
+        assert _pool_threads() == before
+
+
+def test_task_thread_limits_refuses_when_another_thread_holds_the_blas_limit():
+    """A limit it cannot enforce is an error, never a task run with other thread counts."""
+    import threading
+
+    from threadpoolctl import threadpool_limits
+
+    from rotorfdi_bench.harness.executors import task_thread_limits
+
+    errors = []
+
+    def in_worker_thread():
+        try:
+            with task_thread_limits():
+                pass
+        except RuntimeError as exc:
+            errors.append(str(exc))
+
+    with threadpool_limits(limits=2):  # the main thread now controls OpenBLAS
+        if max(_pool_threads()) < 2:
+            pytest.skip("BLAS cannot run 2 threads here: the check cannot fail")
+        t = threading.Thread(target=in_worker_thread)
+        t.start()
+        t.join()
+    import threadpoolctl
+
+    if tuple(int(v) for v in threadpoolctl.__version__.split(".")[:2]) < (3, 8):
+        assert errors == []  # older threadpoolctl: any thread may set the limit
+    else:
+        assert len(errors) == 1 and "another thread" in errors[0]
+
+
+def _thread_probe_main(tmp: str) -> None:
+    """Child process of the test below: the probe on every executor; prints a JSON summary."""
+    import distributed
+
+    from rotorfdi_bench.harness.rundir import RunDir
+    from rotorfdi_bench.harness.suites import load_suite
+
+    tmp_path = Path(tmp)
+    suite = load_suite(tmp_path / "threads.toml")
+    spec = [DetectorSpec("probe", "probe")]
+    summary = {"outside": _pool_threads()}
+    out = {"serial": tmp_path / "serial", "pool": tmp_path / "pool", "dask": tmp_path / "dask"}
+    run_suite(suite, spec, out["serial"], workers=1, detector_factory=probe_factory,
+              progress=False)
+    run_suite(suite, spec, out["pool"], workers=2, detector_factory=probe_factory,
+              progress=False)
+    summary["after_main_thread_runs"] = _pool_threads()
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            run_suite(suite, spec, out["dask"], dask=client, detector_factory=probe_factory,
+                      progress=False)
+    for kind, path in out.items():
+        rd = RunDir(path)
+        (entry,) = rd.manifest()["detectors"]
+        summary[kind] = rd.design_meta(entry["key"])["design_info"]["fit_threads"]
+    print("SUMMARY " + json.dumps(summary))
+
+
+@pytest.mark.slow
+def test_fits_and_scoring_are_single_threaded_in_every_executor(tmp_path):
+    """Serial, process pool and dask (processes=False): a real fit and scoring see 1 thread.
+
+    Run in a fresh process whose BLAS / OpenMP default is 2 threads (as on any multi-core
+    machine), so that a fit or scoring outside the limit would see 2.
+    """
+    pytest.importorskip("distributed")
+    _real_suite(tmp_path, 3, name="threads")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2",
+           "MKL_NUM_THREADS": "2"}
+    code = (f"import sys; sys.path.insert(0, {str(TESTS_DIR)!r}); import test_runner; "
+            f"test_runner._thread_probe_main({str(tmp_path)!r})")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                       timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    (line,) = [ln for ln in r.stdout.splitlines() if ln.startswith("SUMMARY ")]
+    summary = json.loads(line[len("SUMMARY "):])
+    assert max(summary["outside"]) == 2, summary  # else the probe could not fail
+    assert summary["after_main_thread_runs"] == summary["outside"]  # limit lifted afterwards
+    boards = {}
+    for kind in ("serial", "pool", "dask"):
+        assert summary[kind] and set(summary[kind]) == {1}, (kind, summary[kind])
+        boards[kind] = pd.read_csv(tmp_path / kind / "leaderboard.csv")
+        row = boards[kind].iloc[0]
+        # the probe's score() raises unless it runs with one thread: no error rows
+        assert row["n_errors"] == 0 and row["n_episodes"] == 3, (kind, row["error"])
+    for kind in ("pool", "dask"):
+        pd.testing.assert_frame_equal(_strip_timing(boards["serial"]),
+                                      _strip_timing(boards[kind]))

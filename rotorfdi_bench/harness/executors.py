@@ -12,14 +12,64 @@ All three have the same small interface:
 ``close()``
     Release the workers.
 
-Each result depends only on its task's arguments, never on the executor.
+Each result depends only on its task's arguments, never on the executor. For that
+every task body runs under :func:`task_thread_limits` (one BLAS / OpenMP thread): the
+round-off of a multi-threaded BLAS depends on its thread count, and the designs
+amplify round-off, so a fit in a process with 2 BLAS threads and the same fit in a
+single-threaded worker can give different thresholds. The limit is applied by the task
+functions themselves (:mod:`rotorfdi_bench.harness.tasks`), not by the executors, so
+no executor can run a task without it. It also avoids oversubscription: the episodes
+run in parallel already, and small-matrix kernels (16-32 states) run many times slower
+with several BLAS threads per worker.
 """
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
+import threading
+from collections.abc import Iterator
 
-__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor"]
+__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor",
+           "task_thread_limits", "TASK_THREADS"]
+
+#: BLAS / OpenMP threads of every fit and scoring task, in every executor.
+TASK_THREADS = 1
+
+@contextlib.contextmanager
+def task_thread_limits() -> Iterator[None]:
+    """Run the body with :data:`TASK_THREADS` BLAS and OpenMP threads (threadpoolctl).
+
+    In the main thread of a process (in-process runs, pool workers) the previous
+    limits are restored on exit. A worker thread (dask) keeps the limit: OpenBLAS
+    with pthreads has one thread pool per process, and restoring it while another
+    worker thread of the process still runs a task would change the setting under that
+    task; worker threads exist to run tasks anyway.
+
+    Raises
+    ------
+    RuntimeError
+        If a library still runs more threads inside the body. With threadpoolctl >= 3.8
+        only one thread of a process may change OpenBLAS's process-wide setting, so this
+        happens when another thread holds a limit of its own (for example a caller's
+        ``threadpool_limits`` around a dask cluster with ``processes=False``); results
+        would then depend on it.
+    """
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    with contextlib.ExitStack() as stack:
+        limiter = threadpool_limits(limits=TASK_THREADS)
+        if threading.current_thread() is threading.main_thread():
+            # as a context: restores the limits and releases threadpoolctl's control
+            stack.enter_context(limiter)
+        over = [(lib.get("prefix"), lib["num_threads"]) for lib in threadpool_info()
+                if lib["num_threads"] > TASK_THREADS]
+        if over:
+            raise RuntimeError(
+                f"cannot limit BLAS/OpenMP to {TASK_THREADS} thread(s) in this thread "
+                f"(still {over}): another thread of the process holds a threadpoolctl "
+                "limit; run dask workers as processes, or release that limit")
+        yield
 
 
 class SerialExecutor:
@@ -39,20 +89,6 @@ class SerialExecutor:
         pass
 
 
-def _single_threaded_blas() -> None:
-    """Pool worker start: one BLAS thread per process.
-
-    The episodes are parallel already; a multi-threaded BLAS inside each of N workers
-    oversubscribes the cores, and small-matrix kernels (16-32 states) then run many
-    times slower than single-threaded.
-    """
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional: without it the workers keep the BLAS default
-        return
-    threadpool_limits(1)
-
-
 class PoolExecutor:
     """A local process pool of ``workers`` processes (forked where the OS allows)."""
 
@@ -61,8 +97,7 @@ class PoolExecutor:
 
         # fork: workers inherit the imported package (fast start, no re-import per worker)
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                        initializer=_single_threaded_blas)
+        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
         self.n_parallel = workers
 
     def share(self, blobs: dict) -> dict:

@@ -3,6 +3,9 @@
 Both are plain module-level functions of picklable arguments, so that every executor
 (:mod:`rotorfdi_bench.harness.executors`) can run them; both return plain data (never
 raise for a detector's failure), and their result depends only on their arguments.
+Both run their whole body - and :func:`prepared_kit` its simulation of the calibration
+episodes - under :func:`~rotorfdi_bench.harness.executors.task_thread_limits` (one
+BLAS / OpenMP thread), whichever executor calls them.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from collections.abc import Callable
 import numpy as np
 
 from ..utils.jsonio import json_safe
+from .executors import task_thread_limits
 from .scoring import score_episode
 from .specs import DetectorSpec
 from .suites import Suite
@@ -56,9 +60,10 @@ def prepared_kit(source, suite: Suite):
     The kit memoises its episodes, so the detectors fitted from (a pickled copy of)
     this kit share one simulation of the calibration set instead of one each.
     """
-    kit = source.design_kit()
-    if suite.n_calibration_episodes > 0 and hasattr(kit, "calibration_episodes"):
-        kit.calibration_episodes(suite.n_calibration_episodes, seed=suite.calibration_seed)
+    with task_thread_limits():
+        kit = source.design_kit()
+        if suite.n_calibration_episodes > 0 and hasattr(kit, "calibration_episodes"):
+            kit.calibration_episodes(suite.n_calibration_episodes, seed=suite.calibration_seed)
     return kit
 
 
@@ -72,6 +77,11 @@ def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
         the fit, s), ``design_info_time_s``, ``threshold`` and ``design_info`` (JSON-safe);
         or ``ok=False`` with ``error`` and ``traceback``.
     """
+    with task_thread_limits():
+        return _fit(factory, spec, kit_or_source)
+
+
+def _fit(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
     t0 = time.perf_counter()
     try:
         det = factory(spec)
@@ -212,6 +222,12 @@ def score_task(source, detectors: dict, items: list, warmup_s: float,
     simulated (or have no usable truth) have ``persist=False``: they are reported but
     computed again by the next run.
     """
+    with task_thread_limits():
+        return _score_items(source, detectors, items, warmup_s, example_episodes)
+
+
+def _score_items(source, detectors: dict, items: list, warmup_s: float,
+                 example_episodes: frozenset) -> list[dict]:
     seeds = [int(s) for _, s, _ in items]
     recs, sim_errors = _simulate(source, seeds)
     rows = []
