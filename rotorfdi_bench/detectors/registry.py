@@ -1,8 +1,15 @@
-"""Detector registry: built-in names, ``module:Class`` strings and entry points.
+"""Detector registry: built-in names, entry points and ``module:Class`` plug-ins.
 
-:func:`get_detector` resolves built-in names (:data:`BUILTIN_DETECTORS`),
-``module:Class`` strings and entry points of the group ``rotorfdi_bench.detectors``
-(:data:`ENTRY_POINT_GROUP`).
+:func:`get_detector` resolves, in this order, built-in names
+(:data:`BUILTIN_DETECTORS`), entry points of the group ``rotorfdi_bench.detectors``
+(:data:`ENTRY_POINT_GROUP`) and ``module:Class`` import paths.
+
+Trust: a name found in data (a suite file, a run directory) may only name a
+*registered* detector (:func:`is_registered`); importing ``module:Class`` runs the
+module's code, so it is allowed only where the user typed it (the command line,
+Python code: ``allow_import=True``). Whatever an import path names must be a detector
+class (:func:`check_detector_class`), never an arbitrary callable such as
+``os:system``.
 """
 
 from __future__ import annotations
@@ -11,6 +18,9 @@ import importlib
 
 __all__ = [
     "get_detector",
+    "detector_class",
+    "check_detector_class",
+    "is_registered",
     "available_detectors",
     "BUILTIN_DETECTORS",
     "ENTRY_POINT_GROUP",
@@ -84,30 +94,82 @@ def available_detectors() -> list[str]:
     return sorted(set(BUILTIN_DETECTORS) | set(_entry_points()))
 
 
-def get_detector(name_or_path: str, **params):
-    """Instantiate a detector by built-in name, entry-point name or ``module:Class``.
+def is_registered(name: str) -> bool:
+    """Whether ``name`` is a built-in detector or an installed entry point (no import)."""
+    return isinstance(name, str) and (name in BUILTIN_DETECTORS or name in _entry_points())
+
+
+#: Methods the runner calls on a detector (the minimum of the contract of :mod:`.base`).
+_CONTRACT_METHODS = ("fit", "score")
+
+
+def check_detector_class(obj, what: str) -> type:
+    """``obj`` if it is a detector class, else a ValueError naming ``what``.
+
+    A detector class is a :class:`~rotorfdi_bench.detectors.base.BaseDetector`
+    subclass, or a class with the methods the runner calls (``fit``, ``score``).
+    Functions, builtins and other callables are refused before they are called.
+    """
+    from .base import BaseDetector
+
+    if isinstance(obj, type) and (issubclass(obj, BaseDetector) or all(
+            callable(getattr(obj, m, None)) for m in _CONTRACT_METHODS)):
+        return obj
+    kind = "a class" if isinstance(obj, type) else f"a {type(obj).__name__}"
+    raise ValueError(
+        f"detector {what!r} is {kind}, not a detector class: it must be a BaseDetector "
+        f"subclass or a class with the methods {', '.join(_CONTRACT_METHODS)}; refused "
+        "without calling it")
+
+
+def detector_class(name_or_path: str, *, allow_import: bool = True) -> type:
+    """The detector class of a built-in name, an entry-point name or ``module:Class``.
+
+    Parameters
+    ----------
+    name_or_path : str
+    allow_import : bool
+        Whether a ``module:Class`` path may be imported. False for names read from data
+        (suite files, run directories): those may only name registered detectors.
 
     Raises
     ------
     ValueError
-        Unknown name (the message lists the available ones) or a bad import path.
+        Unknown name (the message lists the available ones), a refused or bad import
+        path, or an object that is not a detector class.
     """
     if not isinstance(name_or_path, str) or not name_or_path:
         raise ValueError(f"detector must be a non-empty string, got {name_or_path!r}")
-    if name_or_path in BUILTIN_DETECTORS:
-        cls = _load_object(BUILTIN_DETECTORS[name_or_path])
-    elif ":" in name_or_path:
-        cls = _load_object(name_or_path)
-    else:
-        eps = _entry_points()
-        if name_or_path not in eps:
-            raise ValueError(
-                f"unknown detector {name_or_path!r}; available: "
-                f"{', '.join(available_detectors())} or 'module:Class'"
-            )
-        cls = eps[name_or_path].load()
-    if not callable(cls):
-        raise ValueError(f"{name_or_path!r} does not name a detector class")
+    if name_or_path in BUILTIN_DETECTORS:  # built-in names first: nothing shadows them
+        return check_detector_class(_load_object(BUILTIN_DETECTORS[name_or_path]), name_or_path)
+    eps = _entry_points()
+    if name_or_path in eps:
+        return check_detector_class(eps[name_or_path].load(), name_or_path)
+    if ":" not in name_or_path:
+        raise ValueError(
+            f"unknown detector {name_or_path!r}; available: "
+            f"{', '.join(available_detectors())} or 'module:Class'"
+        )
+    if not allow_import:
+        raise ValueError(
+            f"detector {name_or_path!r}: a module:Class plug-in is imported (its code runs) "
+            "only when given on the command line (--detector MODULE:CLASS), never from a "
+            f"data file; registered detectors: {', '.join(available_detectors())}")
+    return check_detector_class(_load_object(name_or_path), name_or_path)
+
+
+def get_detector(name_or_path: str, *, allow_import: bool = True, **params):
+    """Instantiate a detector by built-in name, entry-point name or ``module:Class``.
+
+    ``allow_import=False`` refuses ``module:Class`` paths (see :func:`detector_class`).
+
+    Raises
+    ------
+    ValueError
+        Unknown name (the message lists the available ones), a bad or refused import
+        path, an object that is not a detector class, or bad parameters.
+    """
+    cls = detector_class(name_or_path, allow_import=allow_import)
     try:
         return cls(**params)
     except TypeError as exc:

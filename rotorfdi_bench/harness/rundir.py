@@ -3,8 +3,10 @@
 Layout of a run directory ``OUT`` (all files written atomically)::
 
     run.json                              manifest: suite, detectors (label, key, ...), versions
-    designs/<key>.pkl                     fitted detector (pickle; reused on resume)
-    designs/<key>.json                    its design metadata (threshold, design_info, times)
+    designs/<key>.pkl                     fitted detector (pickle; reused on resume only if
+                                          signed by this machine, see stored_design)
+    designs/<key>.json                    its design metadata (threshold, design_info, times,
+                                          pickle_hmac: the pickle's tag)
     designs/<key>.fit_error.json          why its fit failed (removed by a later success)
     results/<key>/<episode:06d>.json      one scored (detector, test episode) pair
     examples/<key>/<episode:06d>.npz      decimated example traces for the report
@@ -25,7 +27,8 @@ import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from ..utils.jsonio import write_json
+from ..utils.integrity import sign, verify
+from ..utils.jsonio import atomic_write_bytes, write_json
 from .identity import source_hash
 from .suites import Suite
 
@@ -113,16 +116,41 @@ class RunDir:
             return None
         return json.loads(p.read_text()).get("error", "fit failed")
 
-    def stored_design(self, key: str) -> bytes | None:
-        """Bytes of a stored fitted detector, or None (none stored, or it no longer unpickles).
+    def store_design(self, key: str, blob: bytes, meta: dict) -> None:
+        """Write a fitted detector's pickle and its metadata, signed with the machine key.
 
-        A design counts only with its metadata file; one that fails to unpickle (for
-        example because the detector class changed) is fitted again.
+        The metadata gets ``pickle_hmac``, the HMAC-SHA256 tag of the pickle
+        (:func:`rotorfdi_bench.utils.integrity.sign`); the pickle is written first, so a
+        crash in between leaves an unsigned pickle, which is never loaded.
+        """
+        atomic_write_bytes(self.design_pickle(key), blob)
+        write_json(self.design_meta_path(key),
+                   {**meta, "pickle_hmac": sign(blob, f"design:{key}")})
+
+    def stored_design(self, key: str, log: Callable[[str], None] | None = None
+                      ) -> bytes | None:
+        """Bytes of a stored fitted detector, or None (the detector is then fitted again).
+
+        Unpickling runs code named in the file, so a pickle is loaded only if its
+        metadata carries this machine's tag of exactly these bytes (:meth:`store_design`):
+        a design received with a run directory from elsewhere, or edited, is refused
+        unread (and ``log`` is told why). A signed one that fails to unpickle (for
+        example because the detector class changed) is fitted again too.
         """
         pkl = self.design_pickle(key)
         if not (pkl.is_file() and self.design_meta_path(key).is_file()):
             return None
         blob = pkl.read_bytes()
+        try:
+            tag = self.design_meta(key).get("pickle_hmac")
+        except (OSError, ValueError, AttributeError):
+            tag = None
+        if not verify(blob, f"design:{key}", tag):
+            if log is not None:
+                log(f"  {pkl}: not signed by this machine (received from elsewhere, written "
+                    "by an older version or edited); not unpickled, the design will be "
+                    "recomputed")
+            return None
         try:
             pickle.loads(blob)
         except Exception:  # e.g. the detector class changed since the design was stored

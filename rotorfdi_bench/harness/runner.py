@@ -9,8 +9,9 @@ Work flow of :func:`run_suite`:
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
    The calibration episodes are simulated once and shared by all fits (the kit
    memoises them); fits run in parallel on the executor; a fitted detector is pickled to
-   ``OUT/designs/<key>.pkl`` (with ``<key>.json``), so a resumed run reuses the very
-   same design.
+   ``OUT/designs/<key>.pkl`` (with ``<key>.json`` holding the pickle's HMAC tag under
+   this machine's key), so a resumed run reuses the very same design; a pickle without
+   this machine's tag (a received run directory) is never unpickled but refitted.
 2. The test episodes ``make_episode(scenario, test_start + k)`` are split into tasks of
    a few episodes; a task simulates its episodes (batched) and scores them with every
    detector still missing a result. A detector that raises on an episode gives an
@@ -147,9 +148,8 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[str], spec_by_key: dict, fac
         n_fits += 1
         err_path = rd.fit_error_path(key)
         if res["ok"]:
-            atomic_write_bytes(rd.design_pickle(key), res["blob"])
-            write_json(rd.design_meta_path(key),
-                       {k: v for k, v in res.items() if k not in ("blob", "ok")})
+            rd.store_design(key, res["blob"],
+                            {k: v for k, v in res.items() if k not in ("blob", "ok")})
             if err_path.exists():
                 err_path.unlink()
             blobs[key] = res["blob"]
@@ -299,7 +299,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     manifest = rd.update_manifest(suite, entries, log)
     spec_by_key = {e["key"]: s for e, s in zip(entries, specs, strict=True)}
     buildable = [e["key"] for e in entries if e["label"] not in build_errors]
-    blobs = {key: blob for key in buildable if (blob := rd.stored_design(key)) is not None}
+    blobs = {key: blob for key in buildable
+             if (blob := rd.stored_design(key, log)) is not None}
 
     executor = make_executor(workers, dask)
     try:

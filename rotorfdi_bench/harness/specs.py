@@ -14,11 +14,17 @@ __all__ = ["DetectorSpec", "default_detector_factory", "parse_detector_list",
 
 @dataclass(frozen=True)
 class DetectorSpec:
-    """What to build: ``get_detector(name, **params)``, shown as ``label``."""
+    """What to build: ``get_detector(name, **params)``, shown as ``label``.
+
+    ``allow_import`` says whether ``name`` may be a ``module:Class`` import path (its
+    module's code runs on import): True only for names the user typed (command line,
+    Python code); names read from a suite file are registered detectors only.
+    """
 
     label: str
     name: str
     params: dict = field(default_factory=dict)
+    allow_import: bool = False
 
     def __hash__(self) -> int:  # params is a dict
         return hash((self.label, self.name, canonical_json(self.params)))
@@ -31,32 +37,45 @@ def default_detector_factory(spec: DetectorSpec):
     except ImportError:  # package namespace not populated: the registry module itself
         from ..detectors.registry import get_detector
 
-    return get_detector(spec.name, **spec.params)
+    return get_detector(spec.name, allow_import=spec.allow_import, **spec.params)
 
 
 def parse_detector_list(names: str | Iterable[str] | None, extra: Iterable[str] = (),
                         suite: Suite | None = None) -> list[DetectorSpec]:
     """Specs from ``"uio,mmp"`` plus ``module:Class`` strings, with the suite's parameters.
 
-    Without ``names`` the suite's default list is used, unless ``extra`` detectors are
-    given (then only those). Duplicates are dropped (first occurrence kept); an empty
-    list is an error.
+    ``names`` and ``extra`` come from the user (command line ``--detectors`` and
+    ``--detector``): they may be ``module:Class`` import paths. Without ``names`` the
+    suite's default list is used, unless ``extra`` detectors are given (then only
+    those); names from the suite file must be registered detectors (built-in or entry
+    points), never import paths (data does not run code). Duplicates are dropped (first
+    occurrence kept); an empty list is an error.
     """
+    from ..detectors.registry import available_detectors, is_registered
+
     extra = list(extra)
     if names is None:
-        items: list[str] = list(suite.detectors) if suite is not None and not extra else []
+        items: list[tuple[str, bool]] = [(d, False) for d in suite.detectors] \
+            if suite is not None and not extra else []
     elif isinstance(names, str):
-        items = [n.strip() for n in names.split(",")]
+        items = [(n.strip(), True) for n in names.split(",")]
     else:
-        items = [str(n).strip() for n in names]
-    items += [str(e).strip() for e in extra]
+        items = [(str(n).strip(), True) for n in names]
+    items += [(str(e).strip(), True) for e in extra]
     seen, specs = set(), []
-    for item in items:
+    for item, from_user in items:
         if not item or item in seen:
             continue
+        if not from_user and not is_registered(item):
+            where = f" of {suite.path}" if suite is not None and suite.path else ""
+            raise ValueError(
+                f"[suite] detectors{where}: {item!r} is not a registered detector "
+                f"(available: {', '.join(available_detectors())}); a suite file may only "
+                "name registered detectors, a module:Class plug-in goes on the command "
+                "line: --detector MODULE:CLASS")
         seen.add(item)
         params = suite.params_for(item) if suite is not None else {}
-        specs.append(DetectorSpec(label=item, name=item, params=params))
+        specs.append(DetectorSpec(label=item, name=item, params=params, allow_import=from_user))
     if not specs:
         raise ValueError("detectors: give at least one detector (e.g. --detectors uio,mmp)")
     return specs
@@ -87,5 +106,5 @@ def with_suite_calibration(spec: DetectorSpec, det, suite: Suite,
         inject["calibration_seed"] = suite.calibration_seed
     if not inject:
         return spec, det
-    spec = DetectorSpec(spec.label, spec.name, {**spec.params, **inject})
+    spec = DetectorSpec(spec.label, spec.name, {**spec.params, **inject}, spec.allow_import)
     return spec, factory(spec)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
+import secrets
 from pathlib import Path, PurePath
 
 import numpy as np
@@ -46,17 +46,21 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
 
     The temporary file ``.<name>.<random>.tmp`` lives in the target directory (created
     if missing), is flushed and fsynced before the rename, and is removed if anything
-    fails. The final file gets the mode a plain ``open()`` would give it
-    (``0o666 & ~umask``).
+    fails. It is created with mode ``0o666`` so that the kernel applies the process
+    umask, exactly as for a plain ``open()``; the umask itself is never read or changed
+    (changing it would affect every other thread's files).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    while True:
+        tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
+        try:
+            fd = os.open(tmp, flags, 0o666)
+            break
+        except FileExistsError:  # pragma: no cover - 48 random bits collided
+            continue
     try:
-        # mkstemp creates 0600; give the file the mode a plain open() would (0666 & ~umask)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.fchmod(fd, 0o666 & ~umask)
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()

@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,6 +64,8 @@ __all__ = [
     "load_suite",
     "list_suites",
     "suites_dir",
+    "check_suite_name",
+    "SUITE_NAME_RE",
     "DEFAULT_SPEED_BANDS_HZ",
 ]
 
@@ -74,6 +77,24 @@ _SUITE_KEYS = {"name", "version", "description", "n_test_episodes", "n_calibrati
 _SEED_KEYS = {"test_start", "calibration"}
 _SCORING_KEYS = {"warmup_s", "fa_rate_target", "speed_bands_hz", "n_examples", "profiles"}
 _TOP_KEYS = {"suite", "seeds", "scoring", "detectors", "scenario"}
+
+
+#: What a suite name may be: it names the default run directory ``runs/<name>``.
+SUITE_NAME_RE = re.compile(r"[A-Za-z0-9._-]+")
+SUITE_NAME_RULE = "letters, digits, '.', '_', '-'; not only dots"
+
+
+def check_suite_name(name, where: str = "") -> str:
+    """``name`` if it is a valid suite name (:data:`SUITE_NAME_RE`, not ``.``/``..``).
+
+    The name becomes the default run directory ``runs/<name>``; separators, ``..`` or
+    an absolute path would put it (and its stale-file cleanup) outside ``runs/``.
+    """
+    if (not isinstance(name, str) or not SUITE_NAME_RE.fullmatch(name)
+            or set(name) == {"."}):
+        raise ValueError(f"[suite] name must match [A-Za-z0-9._-]+ ({SUITE_NAME_RULE}), "
+                         f"got {name!r}{where}")
+    return name
 
 
 def suites_dir() -> Path:
@@ -170,6 +191,7 @@ class Suite:
         for key in ("name", "version"):
             if not isinstance(s.get(key), str) or not s.get(key):
                 raise ValueError(f"[suite] {key} must be a non-empty string{where}")
+        check_suite_name(s["name"], where)
         n_test = _check_int(s.get("n_test_episodes"), "[suite] n_test_episodes", 1)
         n_cal = _check_int(s.get("n_calibration_episodes", 0),
                            "[suite] n_calibration_episodes", 0)
@@ -264,13 +286,27 @@ class Suite:
             raise ValueError(f"suite {self.name!r} [scenario]: {exc}") from exc
 
 
+def _is_path_like(text: str) -> bool:
+    """Whether ``text`` is written as a path: it holds a separator or ends in ``.toml``."""
+    seps = {os.sep} | ({os.altsep} if os.altsep else set())
+    return text.endswith(".toml") or any(sep in text for sep in seps)
+
+
 def load_suite(name_or_path: str | os.PathLike) -> Suite:
-    """Load a suite by name (``rotorfdi_bench/harness/suites/NAME.toml``) or by path to a TOML file."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.is_file():
-        path = p
+    """Load a built-in suite by name, or a suite file by path.
+
+    A plain name (``quick``) is always the built-in ``rotorfdi_bench/harness/suites/NAME.toml``:
+    a file ``./quick`` in the working directory is never read in its place. A path must
+    look like one: contain a separator (``./quick``, ``dir/x``) or end in ``.toml``.
+    """
+    text = os.fspath(name_or_path)
+    if isinstance(name_or_path, os.PathLike) or _is_path_like(text):
+        path = Path(text)
     else:
-        path = suites_dir() / f"{name_or_path}.toml"
+        if not SUITE_NAME_RE.fullmatch(text):
+            raise ValueError(f"suite {text!r}: not a suite name ({SUITE_NAME_RULE}) nor a "
+                             "path (a path contains a separator or ends in .toml)")
+        path = suites_dir() / f"{text}.toml"
     if not path.is_file():
         raise ValueError(f"suite {str(name_or_path)!r} not found (looked for {path}); "
                          f"available: {', '.join(list_suites()) or 'none'}")

@@ -1,0 +1,238 @@
+"""Hostile and careless inputs (issue 12): each probe that once misbehaved stays here.
+
+Groups: code execution from data, integrity of what is read back, isolation of
+detectors, run directories, input validation, environment misuse. The synthetic
+episode source and detectors of ``test_runner`` keep the runner tests fast.
+docs/RELIABILITY.md tabulates the probe classes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import shutil
+import stat
+import sys
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rotorfdi_bench.cli.main import main as cli_main
+from rotorfdi_bench.detectors.registry import detector_class, get_detector
+from rotorfdi_bench.harness.runner import DetectorSpec, parse_detector_list, run_suite
+from rotorfdi_bench.harness.suites import Suite, load_suite
+from test_runner import FakeSource, fake_factory, make_suite
+
+PWNED = "PWNED_BY_DATA"
+
+
+@pytest.fixture(autouse=True)
+def _own_cache(tmp_path, monkeypatch):
+    """Every test gets its own cache root (and so its own machine key)."""
+    monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "cache"))
+    monkeypatch.delenv("XDG_CACHE_HOME", raising=False)
+
+
+class _ShellOnUnpickle:
+    """A pickle payload that runs a shell command when loaded."""
+
+    def __init__(self, path: Path):
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.path}",))
+
+
+def _suite_toml(detectors: str, extra: str = "", name: str = "evil") -> str:
+    base = load_suite("quick").to_dict()
+    lines = [f'[suite]\nname = "{name}"\nversion = "1"\nn_test_episodes = 1\n'
+             f"n_calibration_episodes = 0\ndetectors = {detectors}\n",
+             "[seeds]\ntest_start = 100\ncalibration = 7\n", extra, "[scenario]"]
+    for k, v in base["scenario"].items():
+        lines.append(f"{k} = {json.dumps(v)}")
+    return "\n".join(lines) + "\n"
+
+
+# ----------------------------------------------------------------------------------------
+# 1. no code execution from data
+# ----------------------------------------------------------------------------------------
+def test_suite_file_naming_os_system_is_refused(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    evil = tmp_path / "evil.toml"
+    evil.write_text(_suite_toml('["os:system"]', f'[detectors."os:system"]\ncommand = '
+                                                 f'"touch {PWNED}"\n'))
+    rc = cli_main(["run", "--suite", str(evil), "--out", str(tmp_path / "o"),
+                   "--workers", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "'os:system' is not a registered detector" in err and "--detector" in err
+    assert not (tmp_path / PWNED).exists()
+
+
+def test_suite_names_only_registered_detectors():
+    suite = make_suite()
+    bad = Suite.from_dict({**suite.to_dict(), "suite": {**suite.to_dict()["suite"],
+                                                         "detectors": ["mypkg.mod:Det"]}})
+    with pytest.raises(ValueError, match="not a registered detector"):
+        parse_detector_list(None, (), bad)
+    # the same import path typed by the user is allowed (and marked as such)
+    spec, = parse_detector_list(None, ["mypkg.mod:Det"], bad)
+    assert spec.allow_import is True
+    assert all(not s.allow_import for s in parse_detector_list(
+        None, (), Suite.from_dict({**suite.to_dict(), "suite": {
+            **suite.to_dict()["suite"], "detectors": ["uio", "mmp"]}})))
+
+
+@pytest.mark.parametrize("path", ["os:system", "builtins:eval", "subprocess:call",
+                                  "os.path:join", "json:loads"])
+def test_import_path_must_name_a_detector_class(path, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="not a detector class.*refused without calling"):
+        get_detector(path, command=f"touch {PWNED}")
+    assert not (tmp_path / PWNED).exists()
+
+
+def test_cli_detector_os_system_fails_safely(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    suite = tmp_path / "s.toml"
+    suite.write_text(_suite_toml('["uio"]'))
+    rc = cli_main(["run", "--suite", str(suite), "--detector", "os:system",
+                   "--out", str(tmp_path / "o"), "--workers", "1", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 1
+    assert "detector 'os:system' is a builtin_function_or_method, not a detector class" in err
+    assert not (tmp_path / PWNED).exists()
+
+
+def test_data_names_cannot_import(monkeypatch):
+    with pytest.raises(ValueError, match="only when given on the command line"):
+        detector_class("rotorfdi_bench.detectors.observer:ObserverDetector",
+                       allow_import=False)
+    assert detector_class("observer", allow_import=False).__name__ == "ObserverDetector"
+
+
+def test_builtin_names_resolve_before_entry_points(monkeypatch):
+    import rotorfdi_bench.detectors.registry as registry
+
+    class Shadow:
+        name = "uio"
+
+        @staticmethod
+        def load():
+            raise AssertionError("an entry point shadowed a built-in name")
+
+    monkeypatch.setattr(registry, "_entry_points", lambda: {"uio": Shadow()})
+    assert detector_class("uio").__name__ == "UIODetector"
+
+
+def test_planted_file_does_not_shadow_builtin_suite(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "quick").write_text(_suite_toml('["os:system"]', name="quick"))
+    builtin = load_suite("quick")
+    assert Path(builtin.path).parent.name == "suites" and "os:system" not in builtin.detectors
+    # a path must look like a path
+    planted = load_suite("./quick")
+    assert planted.detectors == ("os:system",)
+    with pytest.raises(ValueError, match="not a suite name"):
+        load_suite("qu ick")
+
+
+def _fake_run(tmp_path, out="run", n=4):
+    suite = make_suite(n)
+    specs = [DetectorSpec("mean", "mean", {})]
+    msgs = []
+    res = run_suite(suite, specs, tmp_path / out, workers=1, progress=False,
+                    detector_factory=fake_factory, source=FakeSource(), log=msgs.append)
+    return res, msgs
+
+
+def test_crafted_design_pickle_is_never_unpickled(tmp_path):
+    first, _ = _fake_run(tmp_path)
+    assert first.n_fits == 1
+    pkl, = (tmp_path / "run" / "designs").glob("*.pkl")
+    pkl.write_bytes(pickle.dumps(_ShellOnUnpickle(tmp_path / PWNED)))
+    # remove the results so that the design is needed again
+    shutil.rmtree(tmp_path / "run" / "results")
+    again, msgs = _fake_run(tmp_path)
+    assert not (tmp_path / PWNED).exists()
+    assert again.n_fits == 1 and again.n_computed == 4
+    assert any(str(pkl) in m and "design will be recomputed" in m for m in msgs)
+
+
+def test_design_of_another_machine_is_refitted(tmp_path, monkeypatch):
+    _fake_run(tmp_path)
+    shutil.rmtree(tmp_path / "run" / "results")
+    monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "other-machine"))
+    again, msgs = _fake_run(tmp_path)
+    assert again.n_fits == 1
+    assert any("not signed by this machine" in m for m in msgs)
+    # on the machine that signed it, the design is reused
+    shutil.rmtree(tmp_path / "run" / "results")
+    third, _ = _fake_run(tmp_path)
+    assert third.n_fits == 0
+
+
+def test_machine_key_is_private(tmp_path):
+    from rotorfdi_bench.utils.integrity import KEY_FILE_NAME, cache_root, sign
+
+    sign(b"x", "t")
+    key = cache_root() / KEY_FILE_NAME
+    assert stat.S_IMODE(key.stat().st_mode) == 0o600
+
+
+# ----------------------------------------------------------------------------------------
+# 2. integrity of what is read back
+# ----------------------------------------------------------------------------------------
+def test_atomic_write_never_changes_the_umask(tmp_path):
+    """Files opened by another thread keep the umask while atomic writes run."""
+    from rotorfdi_bench.utils.jsonio import atomic_write_bytes
+
+    old = os.umask(0o077)
+    old_switch = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # switch threads often: a umask window would be hit
+    try:
+        stop = threading.Event()
+
+        def writer():
+            k = 0
+            while not stop.is_set():
+                atomic_write_bytes(tmp_path / "a" / f"{k % 50}.bin", b"x")
+                k += 1
+
+        threads = [threading.Thread(target=writer) for _ in range(2)]
+        for t in threads:
+            t.start()
+        loose = 0
+        try:
+            for k in range(3000):
+                p = tmp_path / "b" / f"{k}.txt"
+                p.parent.mkdir(exist_ok=True)
+                with open(p, "w") as fh:
+                    fh.write("y")
+                loose += bool(stat.S_IMODE(p.stat().st_mode) & 0o077)
+        finally:
+            stop.set()
+            for t in threads:
+                t.join()
+        assert loose == 0
+        assert os.umask(0o077) == 0o077
+        mode = stat.S_IMODE((tmp_path / "a" / "0.bin").stat().st_mode)
+        assert mode == 0o600  # 0o666 & ~0o077
+    finally:
+        sys.setswitchinterval(old_switch)
+        os.umask(old)
+
+
+def test_atomic_write_does_not_call_umask(tmp_path, monkeypatch):
+    from rotorfdi_bench.utils.jsonio import atomic_write_bytes
+
+    def no_umask(mask):
+        raise AssertionError("atomic_write_bytes changed the process umask")
+
+    monkeypatch.setattr(os, "umask", no_umask)
+    atomic_write_bytes(tmp_path / "x.bin", b"data")
+    assert (tmp_path / "x.bin").read_bytes() == b"data"
+    assert not list(tmp_path.glob(".*.tmp"))
