@@ -34,21 +34,25 @@ phasor itself moves, so use ``oracle``/``uio`` on the ``runup`` suite.
 
 Evaluation and threshold
 ------------------------
-The residual channels go through the shared evaluation of
-:mod:`rotorfdi_bench.detectors.evaluation` (done by ``BaseDetector.fit``, nothing to
-write here): each channel is divided by its RMS on the kit's fault-free calibration
-episodes, a windowed RMS over ``window_s`` gives the score (about 1 when healthy),
-and the threshold is calibrated on the maxima of the fault-free calibration
+The residual channels go through the shared evaluation component
+:class:`rotorfdi_bench.detectors.ResidualEvaluator` (parameter ``evaluator``, fitted by
+``BaseDetector.fit``, nothing to write here): each channel is divided by its healthy
+RMS (one number per channel, or a table over the measured speed when the suite's
+speed varies), a windowed RMS over ``window_s`` gives the score (about 1 when
+healthy), and the threshold is calibrated on the maxima of the fault-free calibration
 episodes to the per-episode false-alarm probability ``target_false_alarm``. No
 test label is ever used. No alarm before ``warmup_s`` (must be >= ``baseline_end_s``,
-since the residual is zero until then).
+since the residual is zero until then). This detector's default evaluation
+(``evaluator=None``) has a shorter window than the built-ins, see
+``evaluator_defaults``; change it as ``evaluator__window_s=...``.
 
 Contract checklist (scikit-learn style, see ``rotorfdi_bench/detectors/base.py``)
 -------------------------------------------------------------------------------
 * ``__init__`` only stores its keyword parameters (``get_params`` reads them back);
 * ``_design(kit)`` validates them and builds everything learned (attributes ending in
-  ``_``); ``BaseDetector.fit(kit)`` calls it, then calibrates the threshold and
-  returns ``self``;
+  ``_``); ``BaseDetector.fit(kit)`` calls it, then fits the evaluator (threshold) and
+  returns ``self``; type ``kit`` against the
+  :class:`~rotorfdi_bench.detectors.kit.DesignKit` Protocol (what a design may use);
 * ``_generator_reset()`` / ``_generator_process(frame)`` are *streaming*: processing
   an episode in blocks gives bit-identical residuals to processing it at once (the
   filter state is carried over blocks and the baseline is summed sample by sample),
@@ -58,10 +62,14 @@ Contract checklist (scikit-learn style, see ``rotorfdi_bench/detectors/base.py``
 
 from __future__ import annotations
 
+from types import MappingProxyType
+
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
-from rotorfdi_bench.detectors import BaseDetector
+from rotorfdi_bench.detectors import BaseDetector, ResidualEvaluator
+from rotorfdi_bench.detectors.kit import DesignKit
+from rotorfdi_bench.episodes.recording import Frame
 
 __all__ = ["SynchronousChangeDetector"]
 
@@ -83,14 +91,11 @@ class SynchronousChangeDetector(BaseDetector):
         Window (s from the episode start) whose mean phasor is the episode's healthy
         reference. The start leaves time for the low-pass to settle; the end must
         precede the earliest fault onset of the suite (0.3 s in the built-in suites).
-    window_s : float
-        RMS window of the shared evaluation (s).
-    warmup_s : float
-        No alarm before this time (s); must be >= ``baseline_end_s``.
-    target_false_alarm, evaluation, cusum_drift, n_calibration, calibration_seed
-        Shared evaluation parameters, see
-        :class:`~rotorfdi_bench.detectors.base.BaseDetector`. The runner overrides
-        ``n_calibration`` / ``calibration_seed`` with the suite's values.
+    evaluator : ResidualEvaluator or None
+        Shared evaluation (None: ``ResidualEvaluator(**evaluator_defaults)``, window
+        0.01 s, warm-up 0.2 s); its ``warmup_s`` must be >= ``baseline_end_s``. The
+        runner sets ``evaluator__n_calibration`` / ``evaluator__calibration_seed`` to the
+        suite's values.
 
     Attributes
     ----------
@@ -108,38 +113,26 @@ class SynchronousChangeDetector(BaseDetector):
     """
 
     name = "sync-change"
+    # a short window reacts within a few revolutions; no alarm before the baseline ends
+    evaluator_defaults = MappingProxyType({"window_s": 0.01, "warmup_s": 0.2})
 
     def __init__(
         self,
-        demod_cutoff_hz=None,
-        demod_order=4,
-        baseline_start_s=0.1,
-        baseline_end_s=0.2,
-        window_s=0.01,
-        warmup_s=0.2,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        demod_cutoff_hz: float | None = None,
+        demod_order: int = 4,
+        baseline_start_s: float = 0.1,
+        baseline_end_s: float = 0.2,
+        evaluator: ResidualEvaluator | None = None,
     ):
         # store only: no validation, no work (scikit-learn contract; fit validates)
         self.demod_cutoff_hz = demod_cutoff_hz
         self.demod_order = demod_order
         self.baseline_start_s = baseline_start_s
         self.baseline_end_s = baseline_end_s
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     # ---- design (called by BaseDetector.fit before the threshold calibration) ---------
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         fs = float(kit.sample_rate_hz)
         lo, hi = (float(v) for v in kit.speed_range_rad_s)
         f_low_hz = max(lo, 0.1 * hi) / (2.0 * np.pi)
@@ -160,10 +153,11 @@ class SynchronousChangeDetector(BaseDetector):
                 f"baseline_start_s, baseline_end_s must satisfy 0 <= start < end s, "
                 f"got {self.baseline_start_s!r}, {self.baseline_end_s!r}"
             )
-        if not float(self.warmup_s) >= t1:
+        evaluation = self.evaluator_  # unfitted yet: its parameters only
+        if not float(evaluation.warmup_s) >= t1:
             raise ValueError(
                 f"warmup_s must be >= baseline_end_s = {t1} s (the residual is zero "
-                f"before), got {self.warmup_s!r}"
+                f"before), got {evaluation.warmup_s!r}"
             )
         n0, n1 = int(round(t0 * fs)), int(round(t1 * fs))
         if n1 <= n0:
@@ -172,7 +166,7 @@ class SynchronousChangeDetector(BaseDetector):
             )
         self.demod_cutoff_hz_ = cutoff
         self.sos_ = butter(int(order), cutoff / (0.5 * fs), output="sos")
-        self._zi_unit = sosfilt_zi(self.sos_)  # (n_sections, 2) step steady state
+        self.zi_unit_ = sosfilt_zi(self.sos_)  # (n_sections, 2) step steady state
         self.baseline_n_ = (n0, n1)
 
         # Learn the healthy 1x amplitude from the fault-free calibration episodes (the
@@ -180,7 +174,7 @@ class SynchronousChangeDetector(BaseDetector):
         # at no extra simulation cost).
         amps = []
         for rec in kit.calibration_episodes(
-            int(self.n_calibration), seed=int(self.calibration_seed)
+            int(evaluation.n_calibration), seed=int(evaluation.calibration_seed)
         ):
             self._generator_reset()
             self._generator_process(rec.frame(0, rec.n_samples))
@@ -207,7 +201,7 @@ class SynchronousChangeDetector(BaseDetector):
         self._sum = None  # running sum of the phasor over the baseline window
         self._baseline = None  # B_j once the baseline window is complete
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
         k, p = y.shape
         if k == 0:
@@ -217,7 +211,7 @@ class SynchronousChangeDetector(BaseDetector):
         if self._zi is None:
             # start the low-pass in the steady state of the first sample: no step
             # transient from zero (the 2x part of that sample decays before the baseline)
-            self._zi = self._zi_unit[:, :, None] * prod[0][None, None, :]
+            self._zi = self.zi_unit_[:, :, None] * prod[0][None, None, :]
         phasor, self._zi = sosfilt(self.sos_, prod, axis=0, zi=self._zi)
 
         n0, n1 = self.baseline_n_

@@ -7,6 +7,7 @@ import pytest
 import scipy.linalg as sla
 
 from rotorfdi_bench.detectors.estimation import input_basis
+from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.detectors.observer import ObserverDetector, kalman_gain
 from rotorfdi_bench.detectors.oracle import OracleDetector
 from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
@@ -46,7 +47,7 @@ def test_synchronous_phasor_recovers_amplitude_and_phase():
 def test_observer_residual_is_small_for_exact_model_data(kit):
     """Noise-free data of the zero-speed model itself (free response): the Kalman residual
     decays, since the model is exact."""
-    det = ObserverDetector(n_calibration=2).fit(kit)
+    det = ObserverDetector(evaluator=ResidualEvaluator(n_calibration=2)).fit(kit)
     A, B, C = kit.zero_speed_model()
     fs = kit.sample_rate_hz
     n = 6000
@@ -64,7 +65,11 @@ def test_observer_residual_is_small_for_exact_model_data(kit):
 
 
 def test_signal_detector_reference_and_fault(kit):
-    det = SignalDetector(n_reference_speeds=6, n_reference_draws=2, n_calibration=3).fit(kit)
+    det = SignalDetector(
+        n_reference_speeds=6,
+        n_reference_draws=2,
+        evaluator=ResidualEvaluator(n_calibration=3),
+    ).fit(kit)
     # constant-speed scenario: one reference speed, all recordings pooled there
     assert det.reference_phasors_.shape == (1, kit.n_sensors)
     assert det.reference_spread_.shape == (1, kit.n_sensors)
@@ -99,7 +104,7 @@ def test_oracle_identifies_the_unbalance_forcing(kit):
     det = OracleDetector(
         speed_step_rad_s=4.0,
         gain_grid_points=4,
-        n_calibration=2,
+        evaluator=ResidualEvaluator(n_calibration=2),
         identification_speeds_hz=[30.0, 40.0, 47.0, 55.0, 65.0],
     ).fit(kit)
     nom = kit.nominal_model()

@@ -15,6 +15,7 @@ import pickle
 import numpy as np
 import pytest
 
+from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.detectors.oracle import OracleDetector
 from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
 from rotorfdi_bench.episodes.designkit import DesignKit
@@ -33,8 +34,7 @@ def runup_oracle():
         speed_step_rad_s=4.0,
         gain_grid_points=6,
         n_scale_speeds=24,
-        n_calibration=4,
-        calibration_seed=4,
+        evaluator=ResidualEvaluator(n_calibration=4, calibration_seed=4),
     ).fit(kit)
     return kit, det
 
@@ -85,7 +85,11 @@ def test_oracle_streaming_blocks_and_pickle(runup_oracle):
 
 def test_signal_pools_the_reference_at_a_constant_speed():
     kit = DesignKit("quick")
-    det = SignalDetector(n_reference_speeds=5, n_reference_draws=2, n_calibration=2).fit(kit)
+    det = SignalDetector(
+        n_reference_speeds=5,
+        n_reference_draws=2,
+        evaluator=ResidualEvaluator(n_calibration=2),
+    ).fit(kit)
     om = float(det.reference_speeds_rad_s_[0])
     assert det.reference_speeds_rad_s_.shape == (1,)
     draws = []

@@ -38,7 +38,7 @@ def fitted(kit, request):
     cache = request.config.cache.mkdir("rotorfdi_mmp_designs") if request.config.cache else None
     out = {}
     for name in NAMES:
-        params = dict(FAST[name], n_calibration=3)
+        params = dict(FAST[name], evaluator__n_calibration=3)
         if name == "mmp":
             params["cache_dir"] = str(cache)
         out[name] = get_detector(name, **params).fit(kit)
@@ -57,14 +57,14 @@ def episodes():
 def test_init_stores_parameters_only(name):
     det = get_detector(name, **FAST[name])
     assert not [a for a in vars(det) if a.endswith("_")]
-    params = det.get_params()
+    params = det.get_params(deep=False)
     assert params == {k: getattr(det, k) for k in params}
     for k, v in FAST[name].items():
         assert params[k] == v
     clone = type(det)(**params)
-    assert clone.get_params() == params
-    det.set_params(window_s=0.02)
-    assert det.window_s == 0.02
+    assert clone.get_params() == det.get_params()
+    det.set_params(evaluator__window_s=0.02)
+    assert det.get_params()["evaluator__window_s"] == 0.02
     with pytest.raises(ValueError, match="unknown parameter"):
         det.set_params(no_such_thing=1)
     with pytest.raises(RuntimeError, match="not fitted"):
@@ -106,10 +106,10 @@ def test_threshold_comes_from_calibration_episodes_only(name, fitted, kit):
     det = fitted[name]
     info = det.design_info_
     episodes = kit.calibration_episodes(3, seed=0)
-    warm = int(round(det.warmup_s * kit.sample_rate_hz))
+    warm = int(round(det.evaluator_.warmup_s * kit.sample_rate_hz))
     maxima = [det.score(ep).scores[warm:].max() for ep in episodes]
     np.testing.assert_allclose(maxima, info["calibration_episode_max_scores"], rtol=1e-12)
-    thr, _ = calibrate_threshold(maxima, det.target_false_alarm)
+    thr, _ = calibrate_threshold(maxima, det.evaluator_.target_false_alarm)
     assert det.threshold_ == pytest.approx(thr, rel=1e-12)
     for ep in episodes:  # the calibration episodes themselves never alarm
         assert not det.score(ep).alarms.any()
@@ -117,7 +117,7 @@ def test_threshold_comes_from_calibration_episodes_only(name, fitted, kit):
 
 def test_fit_is_deterministic(kit, fitted):
     a = fitted["uio"]
-    b = get_detector("uio", n_calibration=3).fit(kit)
+    b = get_detector("uio", evaluator__n_calibration=3).fit(kit)
     np.testing.assert_array_equal(a.E_, b.E_)
     assert a.threshold_ == b.threshold_
 

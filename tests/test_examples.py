@@ -22,7 +22,7 @@ if str(REPO_ROOT) not in sys.path:
     sys.path.insert(0, str(REPO_ROOT))
 
 from examples.custom_detector import SynchronousChangeDetector  # noqa: E402
-from rotorfdi_bench.detectors import BaseDetector, get_detector  # noqa: E402
+from rotorfdi_bench.detectors import BaseDetector, ResidualEvaluator, get_detector  # noqa: E402
 from rotorfdi_bench.episodes.designkit import DesignKit  # noqa: E402
 from rotorfdi_bench.episodes.recording import Frame  # noqa: E402
 from rotorfdi_bench.episodes.assembly import make_episode, make_episodes  # noqa: E402
@@ -30,6 +30,11 @@ from rotorfdi_bench.episodes.scenario import Scenario  # noqa: E402
 from rotorfdi_bench.harness.suites import load_suite  # noqa: E402
 
 PATH = "examples.custom_detector:SynchronousChangeDetector"
+
+
+def _det(**params) -> SynchronousChangeDetector:
+    """The example detector with (nested) parameters on top of its own defaults."""
+    return SynchronousChangeDetector().set_params(**params)
 N_CAL = 4  # calibration episodes in these tests (the suite uses 10)
 
 
@@ -45,7 +50,7 @@ def kit(scenario):
 
 @pytest.fixture(scope="module")
 def fitted(kit):
-    return SynchronousChangeDetector(n_calibration=N_CAL, calibration_seed=1).fit(kit)
+    return _det(evaluator__n_calibration=N_CAL, evaluator__calibration_seed=1).fit(kit)
 
 
 @pytest.fixture(scope="module")
@@ -63,22 +68,25 @@ def healthy(scenario):
 
 # ---- parameters --------------------------------------------------------------------------
 def test_init_only_stores_params_and_round_trips():
-    det = SynchronousChangeDetector(demod_cutoff_hz=12.0, window_s=0.02, n_calibration=3)
+    det = SynchronousChangeDetector(
+        demod_cutoff_hz=12.0, evaluator=ResidualEvaluator(window_s=0.02, n_calibration=3)
+    )
     params = det.get_params()
-    assert set(vars(det)) == set(params)  # no work and no hidden state in __init__
-    assert params["demod_cutoff_hz"] == 12.0 and params["n_calibration"] == 3
-    clone = SynchronousChangeDetector(**params)
+    assert set(vars(det)) == set(det.get_params(deep=False))  # no work, no hidden state
+    assert params["demod_cutoff_hz"] == 12.0 and params["evaluator__n_calibration"] == 3
+    clone = SynchronousChangeDetector(**det.get_params(deep=False))
     assert clone.get_params() == params
     assert get_detector(PATH, **params).get_params() == params
     assert isinstance(get_detector(PATH), BaseDetector)
-    assert clone.set_params(window_s=0.03) is clone and clone.window_s == 0.03
+    assert clone.set_params(evaluator__window_s=0.03) is clone
+    assert clone.get_params()["evaluator__window_s"] == 0.03
     with pytest.raises(ValueError, match="unknown parameter"):
         clone.set_params(no_such_param=1)
     assert repr(det).startswith("SynchronousChangeDetector(demod_cutoff_hz=12.0")
 
 
 def test_fit_returns_self_and_learned_attributes(kit, fitted):
-    det = SynchronousChangeDetector(n_calibration=N_CAL, calibration_seed=1)
+    det = _det(evaluator__n_calibration=N_CAL, evaluator__calibration_seed=1)
     assert det.fit(kit) is det
     learned = {k for k in vars(det) if not k.startswith("_")} - set(det.get_params())
     assert learned and all(k.endswith("_") for k in learned)
@@ -86,8 +94,9 @@ def test_fit_returns_self_and_learned_attributes(kit, fitted):
     assert np.isfinite(det.threshold_) and det.threshold_ > 0
     # deterministic fit; the parameters are untouched by fitting
     assert det.threshold_ == fitted.threshold_
-    assert det.get_params() == SynchronousChangeDetector(n_calibration=N_CAL,
-                                                         calibration_seed=1).get_params()
+    assert det.get_params() == _det(
+        evaluator__n_calibration=N_CAL, evaluator__calibration_seed=1
+    ).get_params()
     # auto cut-off: min(25 Hz, half the 47 Hz running speed)
     assert det.demod_cutoff_hz_ == pytest.approx(0.5 * 295.31 / (2 * np.pi))
     assert det.design_info_["n_calibration"] == N_CAL
@@ -200,14 +209,13 @@ def test_smaller_fault_still_detected(fitted, scenario):
 
 def test_bad_parameters_name_the_parameter(kit):
     with pytest.raises(ValueError, match="warmup_s"):
-        SynchronousChangeDetector(warmup_s=0.1, baseline_end_s=0.2, n_calibration=1).fit(kit)
+        _det(evaluator__warmup_s=0.1, baseline_end_s=0.2, evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="baseline_start_s"):
-        SynchronousChangeDetector(baseline_start_s=0.2, baseline_end_s=0.1,
-                                  n_calibration=1).fit(kit)
+        _det(baseline_start_s=0.2, baseline_end_s=0.1, evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="demod_cutoff_hz"):
-        SynchronousChangeDetector(demod_cutoff_hz=6000.0, n_calibration=1).fit(kit)
+        _det(demod_cutoff_hz=6000.0, evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="demod_order"):
-        SynchronousChangeDetector(demod_order=0, n_calibration=1).fit(kit)
+        _det(demod_order=0, evaluator__n_calibration=1).fit(kit)
 
 
 # ---- through the harness by its module:Class string ------------------------------------------

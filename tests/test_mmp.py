@@ -197,13 +197,24 @@ def test_problem_validation(small):
         replace(prob, delta=-1.0)
 
 
+DESIGN_MMP_8 = [
+    "design",
+    "mmp",
+    "--sensors",
+    "8",
+    "--json",
+    "--param",
+    "evaluator__n_calibration=2",
+]
+
+
 @pytest.mark.slow
 def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
     """``rotorfdi-bench design mmp --sensors 8 --json``: verified design with the keys."""
     from rotorfdi_bench.cli.main import main
 
     monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path))
-    assert main(["design", "mmp", "--sensors", "8", "--json", "--param", "n_calibration=2"]) == 0
+    assert main(DESIGN_MMP_8) == 0
     info = json.loads(capsys.readouterr().out)
     for key in ("design_time_s", "gamma", "solver_status", "verified", "poles_re_im"):
         assert key in info
@@ -213,7 +224,7 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
     assert info["hinf_max_over_grid"] <= info["gamma"] * 1.01
     assert info["lmi_size"] == 70 and info["n_vertices"] == 2
     # second design comes from the disk cache with the same gamma
-    assert main(["design", "mmp", "--sensors", "8", "--json", "--param", "n_calibration=2"]) == 0
+    assert main(DESIGN_MMP_8) == 0
     info2 = json.loads(capsys.readouterr().out)
     assert info2["from_cache"] is True and info2["gamma"] == info["gamma"]
 
@@ -222,11 +233,17 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
 def test_identified_model_grid_design(tmp_path):
     """Case (iii): identified models at 3 speeds as LMI vertices; verified on the
     piecewise-linear family between them."""
+    from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
     from rotorfdi_bench.detectors.mmp import MMPDetector
     from rotorfdi_bench.episodes.designkit import DesignKit
 
     kit = DesignKit("quick")
-    det = MMPDetector(model="identified", n_grid=3, n_calibration=2, cache_dir=str(tmp_path))
+    det = MMPDetector(
+        model="identified",
+        n_grid=3,
+        evaluator=ResidualEvaluator(n_calibration=2),
+        cache_dir=str(tmp_path),
+    )
     det.fit(kit)
     info = det.design_info_
     omax = kit.max_speed_rad_s

@@ -4,28 +4,36 @@ Every detector is a residual generator plus the shared residual evaluation of
 :mod:`rotorfdi_bench.detectors.evaluation`:
 
 * ``__init__(**params)`` stores parameters only (no work, no validation beyond types);
-* ``fit(kit)`` designs from a :class:`~rotorfdi_bench.episodes.designkit.DesignKit` (only its
-  public API) and calibrates the threshold on ``kit.calibration_episodes`` (fault-free,
-  never test data); returns ``self``. Fitting is deterministic;
+* ``fit(kit)`` designs from a design kit (only the API of the
+  :class:`~rotorfdi_bench.detectors.kit.DesignKit` Protocol) and fits the evaluator
+  (speed table on the kit's fault-free recordings, threshold on
+  ``kit.calibration_episodes``: fault-free, never test data); returns ``self``. Fitting
+  is deterministic;
 * ``reset()`` starts a new episode; ``update(frame)`` processes a block of samples and
   returns ``(score, alarm)`` = (largest score in the block, any alarm in the block);
 * ``score(recording)`` processes a whole episode and returns a :class:`DetectionResult`
   whose per-sample alarms equal those of streaming ``reset()`` + ``update(frame)``;
-* learned attributes end in ``_``: ``threshold_``, ``design_info_``, ``evaluator_``.
+* learned attributes end in ``_``: ``threshold_``, ``design_info_``, ``evaluator_``;
+* the evaluation is the component parameter ``evaluator`` (nested parameters
+  ``evaluator__window_s``, ...).
 
 Detectors are looked up by name in :mod:`rotorfdi_bench.detectors.registry`.
 """
 
 from __future__ import annotations
 
+import copy
 import inspect
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 
 from ..episodes.recording import Frame, Recording
 from .evaluation import ResidualEvaluator
+from .kit import DesignKit
 
 __all__ = ["BaseDetector", "DetectionResult"]
 
@@ -59,7 +67,7 @@ class DetectionResult:
 
 
 class BaseDetector:
-    """Base class: residual generation by a subclass, evaluation shared.
+    """Base class: residual generation by a subclass, evaluation by a shared component.
 
     Subclasses implement
 
@@ -67,22 +75,23 @@ class BaseDetector:
     * ``_generator_reset()``;
     * ``_generator_process(frame) -> (k, n_r) residuals`` (stateful, block-exact).
 
-    Common parameters (every subclass accepts them)
-    -----------------------------------------------
-    window_s : float
-        RMS window (s).
-    warmup_s : float
-        No alarms before this time in an episode (s).
-    target_false_alarm : float
-        Per-episode false-alarm probability the threshold is calibrated to.
-    evaluation : {"rms", "cusum"}
-    cusum_drift : float
-    n_calibration : int
-        Number of fault-free calibration episodes from the kit (>= 1).
-    calibration_seed : int
+    Common parameter (every subclass accepts it)
+    --------------------------------------------
+    evaluator : ResidualEvaluator or None
+        The residual evaluation (normalisation, windowed RMS or CUSUM, threshold
+        calibration; see :mod:`rotorfdi_bench.detectors.evaluation`). None = the
+        default ``ResidualEvaluator(**evaluator_defaults)``. It is never modified: ``fit``
+        works on an unfitted copy, stored as ``evaluator_`` (available to ``_design``,
+        fitted after it). Its parameters are reachable as nested
+        parameters, ``get_params()["evaluator__window_s"]`` and
+        ``set_params(evaluator__window_s=0.02)`` (scikit-learn semantics).
     """
 
     name = "base"
+
+    #: Parameters of the evaluator used when ``evaluator`` is None (a subclass may set
+    #: its own defaults, e.g. a shorter window); empty = ``ResidualEvaluator()``.
+    evaluator_defaults: Mapping[str, object] = MappingProxyType({})
 
     # ---- scikit-learn style parameter handling ---------------------------------------
     @classmethod
@@ -96,44 +105,60 @@ class BaseDetector:
             not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
         ]
 
-    def get_params(self, deep: bool = False) -> dict:
-        """Constructor parameters as a dict."""
-        return {name: getattr(self, name) for name in self._param_names()}
+    def _component(self, name: str):
+        """The object behind parameter ``name`` (the default evaluator for None)."""
+        value = getattr(self, name)
+        if value is None and name == "evaluator":
+            return ResidualEvaluator(**self.evaluator_defaults)
+        return value
 
-    def set_params(self, **params) -> "BaseDetector":
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor parameters; with ``deep`` also ``evaluator__<name>`` of the evaluator."""
+        out = {name: getattr(self, name) for name in self._param_names()}
+        if deep:
+            for name in list(out):
+                comp = self._component(name)
+                if hasattr(comp, "get_params") and not isinstance(comp, type):
+                    for key, value in comp.get_params(deep=True).items():
+                        out[f"{name}__{key}"] = value
+        return out
+
+    def set_params(self, **params) -> BaseDetector:
+        """Set parameters, nested ones as ``evaluator__window_s=...``; returns ``self``.
+
+        A nested parameter is set on a copy of the component (a ``ResidualEvaluator()``
+        when ``evaluator`` is None), so an evaluator shared with another detector is
+        never changed behind its back.
+        """
         valid = set(self._param_names())
+        nested: dict[str, dict] = {}
         for key, value in params.items():
-            if key not in valid:
+            head, sep, sub = key.partition("__")
+            if head not in valid:
                 raise ValueError(
                     f"unknown parameter {key!r} for {type(self).__name__}; valid: {sorted(valid)}"
                 )
-            setattr(self, key, value)
+            if sep:
+                nested.setdefault(head, {})[sub] = value
+            else:
+                setattr(self, key, value)
+        for head, sub_params in nested.items():
+            comp = self._component(head)
+            if not hasattr(comp, "set_params"):
+                raise ValueError(
+                    f"parameter {head!r} of {type(self).__name__} has no nested parameters "
+                    f"(got {sorted(sub_params)})"
+                )
+            comp = comp.clone() if hasattr(comp, "clone") else copy.deepcopy(comp)
+            setattr(self, head, comp.set_params(**sub_params))
         return self
 
     def __repr__(self) -> str:
-        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params(deep=False).items())
         return f"{type(self).__name__}({args})"
 
-    def _init_evaluation(
-        self,
-        window_s,
-        warmup_s,
-        target_false_alarm,
-        evaluation,
-        cusum_drift,
-        n_calibration,
-        calibration_seed,
-    ) -> None:
-        self.window_s = window_s
-        self.warmup_s = warmup_s
-        self.target_false_alarm = target_false_alarm
-        self.evaluation = evaluation
-        self.cusum_drift = cusum_drift
-        self.n_calibration = n_calibration
-        self.calibration_seed = calibration_seed
-
     # ---- subclass hooks ------------------------------------------------------------------
-    def _design(self, kit) -> dict:  # pragma: no cover - abstract
+    def _design(self, kit: DesignKit) -> dict:  # pragma: no cover - abstract
         raise NotImplementedError
 
     def _generator_reset(self) -> None:  # pragma: no cover - abstract
@@ -143,34 +168,35 @@ class BaseDetector:
         raise NotImplementedError
 
     # ---- contract ----------------------------------------------------------------------
-    def fit(self, kit) -> "BaseDetector":
-        """Design from ``kit`` and calibrate the threshold on its fault-free episodes."""
-        if int(self.n_calibration) < 1:
-            raise ValueError(f"n_calibration must be an integer >= 1, got {self.n_calibration!r}")
+    def _residual_of(self, rec: Recording) -> np.ndarray:
+        """Residuals of a whole recording from a generator reset."""
+        self._check_recording(rec)
+        self._generator_reset()
+        return self._generator_process(rec.frame(0, rec.n_samples))
+
+    def fit(self, kit: DesignKit) -> BaseDetector:
+        """Design from ``kit``, then fit the evaluation (speed table from kit recordings,
+        threshold on the kit's fault-free calibration episodes)."""
+        comp = self._component("evaluator")
+        if not isinstance(comp, ResidualEvaluator):
+            raise ValueError(f"evaluator must be a ResidualEvaluator or None, got {comp!r}")
+        for attr in ("threshold_", "design_info_"):  # a failed refit must not look fitted
+            self.__dict__.pop(attr, None)
+        evaluator = comp.clone()
         t0 = time.perf_counter()
         self.sample_rate_hz_ = float(kit.sample_rate_hz)
         self.n_sensors_ = int(kit.n_sensors)
+        # unfitted until fit_kit below; a design may read its parameters (warm-up, ...)
+        self.evaluator_ = evaluator
         info = dict(self._design(kit))
         t_design = time.perf_counter() - t0
-        evaluator = ResidualEvaluator(
-            self.window_s, self.warmup_s, self.target_false_alarm, self.evaluation, self.cusum_drift
-        )
-        episodes = kit.calibration_episodes(
-            int(self.n_calibration), seed=int(self.calibration_seed)
-        )
-        residuals = []
-        for rec in episodes:
-            self._check_recording(rec)
-            self._generator_reset()
-            residuals.append(self._generator_process(rec.frame(0, rec.n_samples)))
-        evaluator.fit(residuals, self.sample_rate_hz_)
-        self.evaluator_ = evaluator
+        evaluator.fit_kit(kit, self._residual_of)
         self.threshold_ = float(evaluator.threshold_)
         info.setdefault("design_time_s", t_design)
         info["detector"] = self.name
         info["n_sensors"] = self.n_sensors_
         info["sample_rate_hz"] = self.sample_rate_hz_
-        info["n_calibration"] = len(episodes)
+        info["n_calibration"] = int(evaluator.n_calibration_)
         info["calibration_episode_max_scores"] = [float(v) for v in evaluator.calibration_maxima_]
         info.update(evaluator.info())
         info["fit_time_s"] = time.perf_counter() - t0
@@ -179,7 +205,7 @@ class BaseDetector:
         return self
 
     def _check_fitted(self) -> None:
-        if not hasattr(self, "evaluator_"):
+        if not hasattr(self, "threshold_"):
             raise RuntimeError(f"{type(self).__name__} is not fitted; call fit(kit) first")
 
     def _check_recording(self, rec) -> None:
@@ -207,7 +233,7 @@ class BaseDetector:
         if y.ndim != 2 or y.shape[1] != self.n_sensors_:
             raise ValueError(f"frame.y must have shape (k, {self.n_sensors_}), got {y.shape}")
         r = self._generator_process(frame)
-        s, a = self.evaluator_.process(r)
+        s, a = self.evaluator_.process(r, frame.speed_rad_s)
         return s, a, r
 
     def update(self, frame: Frame) -> tuple[float, bool]:

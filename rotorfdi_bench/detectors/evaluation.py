@@ -1,11 +1,20 @@
-"""Residual evaluation shared by all detectors.
+"""Residual evaluation shared by all detectors: one component, :class:`ResidualEvaluator`.
 
 A residual generator turns measurements into residual channels r_c(k). The
 evaluation maps them to one score per sample and an alarm flag:
 
-1. normalisation by fault-free statistics: ``q(k) = mean_c (r_c(k) / s_c)^2`` with
-   s_c the RMS of channel c over the fault-free calibration episodes (after the
-   warm-up), so a healthy score is about 1 whatever the residual units;
+1. normalisation by fault-free statistics, ``q(k) = mean_c (r_c(k) / s_c(k))^2``, so that
+   a healthy score is about 1 whatever the residual units, with s_c(k) given by
+   ``normalisation``:
+
+   * ``"global"``: s_c is one number per channel, the RMS of channel c over the
+     fault-free calibration episodes (after the warm-up);
+   * ``"speed"``: s_c(k) = S_c(Omega_m(k)), a table over the measured tachometer speed
+     Omega_m learned from **design-kit data only** (see below);
+   * ``"auto"`` (default): ``"speed"`` when the kit's speed range has a width
+     (speed_max > speed_min: episodes run at different or varying speeds), else
+     ``"global"``. The choice is stored as ``normalisation_``;
+
 2. windowed RMS over a rectangular window of ``window_s`` seconds,
    ``score(k) = sqrt(mean_{j = k-W+1..k} q(j))`` (the window starts zero-padded);
 3. optionally a one-sided CUSUM on the windowed RMS,
@@ -13,7 +22,29 @@ evaluation maps them to one score per sample and an alarm flag:
 4. alarm when the score exceeds ``threshold_``; no alarm during the first
    ``warmup_s`` seconds of an episode (observer transient).
 
-The threshold is calibrated on fault-free calibration episodes only (never on test
+Speed table (``normalisation="speed"``)
+---------------------------------------
+* Bins: ``n_speed_bins`` bin centres Omega_j = linspace(speed_min, speed_max) of the
+  kit's speed range (rad/s), equally spaced.
+* Data: at every Omega_j, ``n_speed_draws`` fault-free kit recordings
+  (``kit.fault_free_recording(Omega_j, speed_recording_s, seed=5000 + d)``: the design
+  branch, independent rig-variation draws d) are run through the detector's residual
+  generator; the first ``speed_settle_s`` seconds (generator transient) are dropped.
+* Statistic: S_c(Omega_j) = RMS of channel c over the kept samples of all draws at
+  Omega_j.
+* Smoothing: S_c(Omega_j) <- max(S_c(Omega_{j-1}), S_c(Omega_j), S_c(Omega_{j+1}))
+  (edge bins use their one neighbour), because a resonance peak between two bin
+  centres, or a rig whose resonance is shifted, must not meet a too small scale.
+* Interpolation: linear in the measured speed between bin centres.
+* Outside the calibrated range [Omega_0, Omega_last] the edge bin's value is used
+  (clamped, no extrapolation).
+* A channel scale never drops below 1e-12 times the largest value of its table
+  (an identically zero channel must not divide by zero).
+
+The calibration episodes never enter the speed table: they are used for the threshold
+only, which keeps the table and the threshold estimated on disjoint data.
+
+Threshold: calibrated on the fault-free calibration episodes only (never on test
 labels) to a target per-episode false-alarm probability p (default 1 %): each
 calibration episode contributes its maximum post-warm-up score m_i. If there are at
 least 1/p episodes the threshold is the empirical (1 - p) quantile of the m_i;
@@ -23,16 +54,31 @@ otherwise a Gumbel law is fitted to the m_i by moments
 
 Block-wise processing gives bit-identical scores to processing a whole episode at
 once (every window sum is taken over the same samples in the same order).
+
+Parameters follow scikit-learn: ``get_params`` / ``set_params``; a detector holds its
+evaluator as the parameter ``evaluator`` (nested names ``evaluator__window_s``, ...).
 """
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Callable, Sequence
+
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-__all__ = ["ResidualEvaluator", "calibrate_threshold"]
+from ..episodes.recording import Recording
+from .kit import DesignKit
+
+__all__ = ["ResidualEvaluator", "calibrate_threshold", "NORMALISATIONS", "SPEED_SEED_BASE"]
 
 _EULER_GAMMA = 0.5772156649015329
+
+#: Allowed values of ``ResidualEvaluator(normalisation=...)``.
+NORMALISATIONS = ("auto", "global", "speed")
+
+#: Design-branch seed of draw d of the speed-table recordings: ``SPEED_SEED_BASE + d``.
+SPEED_SEED_BASE = 5000
 
 
 def calibrate_threshold(episode_maxima, target_false_alarm: float) -> tuple[float, str]:
@@ -66,6 +112,11 @@ def calibrate_threshold(episode_maxima, target_false_alarm: float) -> tuple[floa
     return float(max(thr, m.max())), "gumbel"
 
 
+def _check_int(name: str, value, lo: int) -> None:
+    if isinstance(value, bool) or int(value) != value or value < lo:
+        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
+
+
 class ResidualEvaluator:
     """Normalised windowed-RMS (optionally CUSUM) evaluation with a calibrated threshold.
 
@@ -80,48 +131,220 @@ class ResidualEvaluator:
     method : {"rms", "cusum"}
     cusum_drift : float
         Allowed drift of the normalised RMS above 1 before the CUSUM grows (>= 0).
+    n_calibration : int
+        Fault-free calibration episodes taken from the kit for the threshold (>= 1).
+    calibration_seed : int
+        Seed of those episodes (>= 0).
+    normalisation : {"auto", "global", "speed"}
+        Channel scales: one per channel, or a table over the measured speed (module doc).
+    n_speed_bins : int
+        Bin centres of the speed table over the kit's speed range (>= 2).
+    n_speed_draws : int
+        Fault-free kit recordings (rig-variation draws) per bin centre (>= 1).
+    speed_recording_s : float
+        Duration of each of those recordings (s, > ``speed_settle_s``).
+    speed_settle_s : float
+        Start of each recording left out of the statistic (s, >= 0).
     """
 
     def __init__(
-        self, window_s=0.05, warmup_s=0.2, target_false_alarm=0.01, method="rms", cusum_drift=0.5
+        self,
+        window_s: float = 0.05,
+        warmup_s: float = 0.25,
+        target_false_alarm: float = 0.01,
+        method: str = "rms",
+        cusum_drift: float = 0.5,
+        n_calibration: int = 10,
+        calibration_seed: int = 0,
+        normalisation: str = "auto",
+        n_speed_bins: int = 40,
+        n_speed_draws: int = 2,
+        speed_recording_s: float = 0.5,
+        speed_settle_s: float = 0.25,
     ):
-        if not window_s > 0:
-            raise ValueError(f"window_s must be > 0 s, got {window_s!r}")
-        if not warmup_s >= 0:
-            raise ValueError(f"warmup_s must be >= 0 s, got {warmup_s!r}")
-        if method not in ("rms", "cusum"):
-            raise ValueError(f"method must be 'rms' or 'cusum', got {method!r}")
-        if not cusum_drift >= 0:
-            raise ValueError(f"cusum_drift must be >= 0, got {cusum_drift!r}")
-        if not 0.0 < target_false_alarm < 1.0:
-            raise ValueError(f"target_false_alarm must lie in (0, 1), got {target_false_alarm!r}")
-        self.window_s = float(window_s)
-        self.warmup_s = float(warmup_s)
-        self.target_false_alarm = float(target_false_alarm)
+        self.window_s = window_s
+        self.warmup_s = warmup_s
+        self.target_false_alarm = target_false_alarm
         self.method = method
-        self.cusum_drift = float(cusum_drift)
-        self.scale_ = None
-        self.threshold_ = np.inf
-        self.sample_rate_hz = None
+        self.cusum_drift = cusum_drift
+        self.n_calibration = n_calibration
+        self.calibration_seed = calibration_seed
+        self.normalisation = normalisation
+        self.n_speed_bins = n_speed_bins
+        self.n_speed_draws = n_speed_draws
+        self.speed_recording_s = speed_recording_s
+        self.speed_settle_s = speed_settle_s
+        self._validate()  # a bad value fails where it is written, not at fit time
+
+    # -- parameters (scikit-learn) -------------------------------------------------------
+    @classmethod
+    def _param_names(cls) -> list[str]:
+        return [p for p in inspect.signature(cls.__init__).parameters if p != "self"]
+
+    def get_params(self, deep: bool = True) -> dict:
+        """Constructor parameters as a dict (``deep`` has nothing to expand here)."""
+        return {name: getattr(self, name) for name in self._param_names()}
+
+    def set_params(self, **params) -> ResidualEvaluator:
+        """Set constructor parameters; unknown names raise ``ValueError``."""
+        valid = set(self._param_names())
+        for key, value in params.items():
+            if key not in valid:
+                raise ValueError(
+                    f"unknown parameter {key!r} for ResidualEvaluator; valid: {sorted(valid)}"
+                )
+            setattr(self, key, value)
+        self._validate()
+        return self
+
+    def clone(self) -> ResidualEvaluator:
+        """An unfitted copy with the same parameters."""
+        return type(self)(**self.get_params())
+
+    def __eq__(self, other: object) -> bool:
+        # a parameter object: equal when the parameters are (fitted state is not compared),
+        # so that get_params() of two identically configured detectors compare equal
+        if type(other) is not type(self):
+            return NotImplemented
+        return self.get_params() == other.get_params()
+
+    __hash__ = None  # mutable parameters: not hashable
+
+    def __repr__(self) -> str:
+        args = ", ".join(f"{k}={v!r}" for k, v in self.get_params().items())
+        return f"{type(self).__name__}({args})"
+
+    def _validate(self) -> None:
+        if not self.window_s > 0:
+            raise ValueError(f"window_s must be > 0 s, got {self.window_s!r}")
+        if not self.warmup_s >= 0:
+            raise ValueError(f"warmup_s must be >= 0 s, got {self.warmup_s!r}")
+        if self.method not in ("rms", "cusum"):
+            raise ValueError(f"method must be 'rms' or 'cusum', got {self.method!r}")
+        if not self.cusum_drift >= 0:
+            raise ValueError(f"cusum_drift must be >= 0, got {self.cusum_drift!r}")
+        if not 0.0 < self.target_false_alarm < 1.0:
+            raise ValueError(
+                f"target_false_alarm must lie in (0, 1), got {self.target_false_alarm!r}"
+            )
+        _check_int("n_calibration", self.n_calibration, 1)
+        _check_int("calibration_seed", self.calibration_seed, 0)
+        if self.normalisation not in NORMALISATIONS:
+            raise ValueError(
+                f"normalisation must be one of {NORMALISATIONS}, got {self.normalisation!r}"
+            )
+        _check_int("n_speed_bins", self.n_speed_bins, 2)
+        _check_int("n_speed_draws", self.n_speed_draws, 1)
+        if not self.speed_settle_s >= 0:
+            raise ValueError(f"speed_settle_s must be >= 0 s, got {self.speed_settle_s!r}")
+        if not self.speed_recording_s > self.speed_settle_s:
+            raise ValueError(
+                f"speed_recording_s must be > speed_settle_s = {self.speed_settle_s} s, "
+                f"got {self.speed_recording_s!r}"
+            )
 
     # -- configuration ------------------------------------------------------------------
     def _setup(self, sample_rate_hz: float) -> None:
-        self.sample_rate_hz = float(sample_rate_hz)
-        self.window_n_ = max(1, int(round(self.window_s * self.sample_rate_hz)))
-        self.warmup_n_ = int(round(self.warmup_s * self.sample_rate_hz))
+        self.sample_rate_hz_ = float(sample_rate_hz)
+        self.window_n_ = max(1, int(round(float(self.window_s) * self.sample_rate_hz_)))
+        self.warmup_n_ = int(round(float(self.warmup_s) * self.sample_rate_hz_))
 
-    def fit(self, calibration_residuals, sample_rate_hz: float) -> "ResidualEvaluator":
+    def resolve_normalisation(self, speed_range_rad_s: tuple[float, float]) -> str:
+        """``"global"`` or ``"speed"``: the normalisation used for a kit with this range."""
+        if self.normalisation != "auto":
+            return str(self.normalisation)
+        lo, hi = (float(v) for v in speed_range_rad_s)
+        return "speed" if hi > lo else "global"
+
+    def speed_bins_rad_s(self, speed_range_rad_s: tuple[float, float]) -> np.ndarray:
+        """Bin centres (rad/s) of the speed table for a kit's speed range."""
+        lo, hi = (float(v) for v in speed_range_rad_s)
+        return np.unique(np.linspace(lo, hi, int(self.n_speed_bins)))
+
+    def fit_kit(
+        self, kit: DesignKit, residual_of: Callable[[Recording], np.ndarray]
+    ) -> ResidualEvaluator:
+        """Fit from a design kit: speed table (if any) from kit recordings, then threshold.
+
+        Parameters
+        ----------
+        kit : DesignKit
+        residual_of : callable
+            Recording -> (n, k) residuals of the detector's generator from a reset.
+        """
+        self._validate()
+        mode = self.resolve_normalisation(kit.speed_range_rad_s)
+        reference = None
+        if mode == "speed":
+            reference = []
+            for om in self.speed_bins_rad_s(kit.speed_range_rad_s):
+                for d in range(int(self.n_speed_draws)):
+                    rec = kit.fault_free_recording(
+                        float(om),
+                        duration_s=float(self.speed_recording_s),
+                        seed=SPEED_SEED_BASE + d,
+                    )
+                    reference.append((float(om), np.asarray(residual_of(rec), dtype=float)))
+        episodes = kit.calibration_episodes(
+            int(self.n_calibration), seed=int(self.calibration_seed)
+        )
+        residuals = [np.asarray(residual_of(rec), dtype=float) for rec in episodes]
+        speeds = [np.asarray(rec.speed_rad_s, dtype=float) for rec in episodes]
+        return self.fit(residuals, kit.sample_rate_hz, speeds, reference, normalisation=mode)
+
+    def fit(
+        self,
+        calibration_residuals: Sequence[np.ndarray],
+        sample_rate_hz: float,
+        calibration_speeds: Sequence[np.ndarray] | None = None,
+        reference: Sequence[tuple[float, np.ndarray]] | None = None,
+        normalisation: str | None = None,
+    ) -> ResidualEvaluator:
         """Fit channel scales and the threshold from fault-free residuals.
 
         Parameters
         ----------
         calibration_residuals : list of (n_i, k) ndarrays
-            Residuals of the fault-free calibration episodes.
+            Residuals of the fault-free calibration episodes (threshold; the global scale).
         sample_rate_hz : float
+        calibration_speeds : list of (n_i,) ndarrays or None
+            Measured speeds (rad/s) of those episodes; needed for ``"speed"``.
+        reference : list of (bin centre rad/s, (n, k) residuals) or None
+            Fault-free design-kit residuals at the bin centres; needed for ``"speed"``.
+        normalisation : {"global", "speed"} or None
+            Overrides ``self.normalisation`` (None: ``"auto"`` means ``"global"`` here,
+            since no kit speed range is known).
         """
+        self._validate()
         self._setup(sample_rate_hz)
+        mode = normalisation or self.normalisation
+        mode = "global" if mode == "auto" else mode
         if len(calibration_residuals) == 0:
             raise ValueError("calibration_residuals must hold at least one episode")
+        if mode == "speed":
+            if reference is None or calibration_speeds is None:
+                raise ValueError("normalisation='speed' needs reference and calibration_speeds")
+            self._fit_speed_table(reference)
+        else:
+            self._fit_global_scale(calibration_residuals)
+        self.normalisation_ = mode
+        self.threshold_ = np.inf
+        maxima = []
+        for i, r in enumerate(calibration_residuals):
+            self.reset()
+            om = None if calibration_speeds is None else calibration_speeds[i]
+            s, _ = self.process(np.asarray(r, dtype=float), om)
+            post = s[self.warmup_n_ :]
+            maxima.append(float(post.max()) if post.size else np.nan)
+        self.calibration_maxima_ = np.asarray(maxima)
+        self.threshold_, self.threshold_method_ = calibrate_threshold(
+            self.calibration_maxima_, float(self.target_false_alarm)
+        )
+        self.n_calibration_ = len(calibration_residuals)
+        self.reset()
+        return self
+
+    def _fit_global_scale(self, calibration_residuals: Sequence[np.ndarray]) -> None:
         tails = [np.asarray(r, dtype=float)[self.warmup_n_ :] for r in calibration_residuals]
         tails = [t for t in tails if t.shape[0] > 0]
         if not tails:
@@ -129,39 +352,70 @@ class ResidualEvaluator:
                 "calibration episodes are shorter than the warm-up "
                 f"({self.warmup_s} s); use longer episodes or a shorter warmup_s"
             )
-        stacked = np.vstack(tails)
-        scale = np.sqrt(np.mean(stacked**2, axis=0))
+        scale = np.sqrt(np.mean(np.vstack(tails) ** 2, axis=0))
         # a channel that is identically zero (e.g. perfectly decoupled) must not divide by 0
         floor = max(float(scale.max()) * 1e-12, np.finfo(float).tiny)
         self.scale_ = np.maximum(scale, floor)
-        self.threshold_ = np.inf
-        maxima = []
-        for r in calibration_residuals:
-            self.reset()
-            s, _ = self.process(np.asarray(r, dtype=float))
-            post = s[self.warmup_n_ :]
-            maxima.append(float(post.max()) if post.size else np.nan)
-        self.calibration_maxima_ = np.asarray(maxima)
-        self.threshold_, self.threshold_method_ = calibrate_threshold(
-            self.calibration_maxima_, self.target_false_alarm
-        )
-        self.reset()
-        return self
+        self.speed_bins_rad_s_ = None
+        self.speed_scale_ = None
+
+    def _fit_speed_table(self, reference: Sequence[tuple[float, np.ndarray]]) -> None:
+        skip = int(round(float(self.speed_settle_s) * self.sample_rate_hz_))
+        bins = np.unique([float(om) for om, _ in reference])
+        sums, counts = None, np.zeros(bins.size)
+        for om, r in reference:
+            tail = np.asarray(r, dtype=float)[skip:]
+            if tail.shape[0] == 0:
+                raise ValueError(
+                    f"speed-table recordings ({self.speed_recording_s} s) are not longer than "
+                    f"speed_settle_s = {self.speed_settle_s} s"
+                )
+            j = int(np.searchsorted(bins, float(om)))
+            if sums is None:
+                sums = np.zeros((bins.size, tail.shape[1]))
+            sums[j] += np.sum(tail**2, axis=0)
+            counts[j] += tail.shape[0]
+        table = np.sqrt(sums / counts[:, None])
+        if bins.size > 1:  # max over each bin and its neighbours
+            padded = np.pad(table, ((1, 1), (0, 0)), mode="edge")
+            table = np.maximum(np.maximum(padded[:-2], padded[1:-1]), padded[2:])
+        floor = np.maximum(table.max(axis=0) * 1e-12, np.finfo(float).tiny)
+        self.speed_bins_rad_s_ = bins
+        self.speed_scale_ = np.maximum(table, floor[None, :])
+        self.scale_ = self.speed_scale_.max(axis=0)  # summary only (info, tests)
+
+    def scale_at(self, speed_rad_s: np.ndarray | None, k: int) -> np.ndarray:
+        """Channel scales s_c(k) for ``k`` samples at the measured speeds (k, n_channels)."""
+        if getattr(self, "normalisation_", "global") != "speed":
+            return np.broadcast_to(self.scale_, (k, self.scale_.size))
+        if speed_rad_s is None:
+            raise ValueError("normalisation='speed' needs the measured speed of every sample")
+        om = np.asarray(speed_rad_s, dtype=float).reshape(-1)
+        if om.size != k:
+            raise ValueError(f"speed_rad_s has {om.size} samples, residuals have {k}")
+        bins, tab = self.speed_bins_rad_s_, self.speed_scale_
+        if bins.size == 1:
+            return np.broadcast_to(tab[0], (k, tab.shape[1]))
+        # np.interp clamps to the edge values outside [bins[0], bins[-1]]
+        return np.column_stack([np.interp(om, bins, tab[:, c]) for c in range(tab.shape[1])])
 
     # -- streaming ------------------------------------------------------------------------
     def reset(self) -> None:
         """Start a new episode."""
-        self._buffer = np.zeros(self.window_n_ - 1) if self.sample_rate_hz else None
+        fitted = hasattr(self, "window_n_")
+        self._buffer = np.zeros(self.window_n_ - 1) if fitted else None
         self._count = 0
         self._cusum = 0.0
 
-    def process(self, residuals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Scores and alarms of a block of residuals (k, n_channels)."""
-        if self.scale_ is None:
+    def process(
+        self, residuals: np.ndarray, speed_rad_s: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Scores and alarms of a block of residuals (k, n_channels) at measured speeds (k,)."""
+        if getattr(self, "scale_", None) is None:
             raise RuntimeError("ResidualEvaluator is not fitted")
         r = np.asarray(residuals, dtype=float)
         k = r.shape[0]
-        q = np.mean((r / self.scale_) ** 2, axis=1)
+        q = np.mean((r / self.scale_at(speed_rad_s, k)) ** 2, axis=1)
         ext = np.concatenate([self._buffer, q])
         wn = self.window_n_
         rms = np.sqrt(sliding_window_view(ext, wn).sum(axis=1) / wn) if k else np.empty(0)
@@ -169,7 +423,7 @@ class ResidualEvaluator:
         if self.method == "cusum":
             scores = np.empty(k)
             g = self._cusum
-            inc = rms - 1.0 - self.cusum_drift
+            inc = rms - 1.0 - float(self.cusum_drift)
             for j in range(k):
                 g = g + inc[j]
                 if g < 0.0:
@@ -184,12 +438,19 @@ class ResidualEvaluator:
         return scores, alarms
 
     def info(self) -> dict:
+        """Facts of the fitted evaluation for ``design_info_`` (JSON-safe)."""
+        scale = getattr(self, "scale_", None)
+        table = getattr(self, "speed_scale_", None)
+        bins = getattr(self, "speed_bins_rad_s_", None)
         return {
             "evaluation": self.method,
-            "window_s": self.window_s,
-            "warmup_s": self.warmup_s,
-            "target_false_alarm": self.target_false_alarm,
-            "threshold": float(self.threshold_),
+            "normalisation": getattr(self, "normalisation_", None),
+            "window_s": float(self.window_s),
+            "warmup_s": float(self.warmup_s),
+            "target_false_alarm": float(self.target_false_alarm),
+            "threshold": float(getattr(self, "threshold_", np.inf)),
             "threshold_method": getattr(self, "threshold_method_", None),
-            "channel_scale": None if self.scale_ is None else [float(s) for s in self.scale_],
+            "channel_scale": None if scale is None else [float(s) for s in scale],
+            "speed_bins_rad_s": None if bins is None else [float(v) for v in bins],
+            "speed_scale": None if table is None else [[float(v) for v in row] for row in table],
         }

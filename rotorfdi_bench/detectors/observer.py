@@ -58,7 +58,9 @@ class ObserverDetector(BaseDetector):
     ----------
     force_noise : float
         Modal force process-noise intensity (N s^0.5 per sqrt(kg)); larger = faster filter.
-    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
     """
 
     name = "observer"
@@ -66,24 +68,10 @@ class ObserverDetector(BaseDetector):
     def __init__(
         self,
         force_noise=1.0,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.force_noise = force_noise
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
         if not float(self.force_noise) > 0:

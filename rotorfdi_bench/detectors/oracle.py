@@ -49,7 +49,9 @@ class OracleDetector(BaseDetector):
     scale_settle_s : float
         Start of each of those recordings skipped before the RMS (s); each lasts
         ``scale_settle_s + 0.2`` s.
-    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
 
     Notes
     -----
@@ -81,13 +83,7 @@ class OracleDetector(BaseDetector):
         gain_grid_points=12,
         n_scale_speeds=24,
         scale_settle_s=0.3,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.force_noise = force_noise
         self.identification_speeds_hz = identification_speeds_hz
@@ -95,15 +91,7 @@ class OracleDetector(BaseDetector):
         self.gain_grid_points = gain_grid_points
         self.n_scale_speeds = n_scale_speeds
         self.scale_settle_s = scale_settle_s
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
         if not float(self.speed_step_rad_s) > 0:

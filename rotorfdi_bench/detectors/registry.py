@@ -162,6 +162,8 @@ def get_detector(name_or_path: str, *, allow_import: bool = True, **params):
     """Instantiate a detector by built-in name, entry-point name or ``module:Class``.
 
     ``allow_import=False`` refuses ``module:Class`` paths (see :func:`detector_class`).
+    ``params`` are constructor parameters; names with ``__`` are nested parameters
+    (``evaluator__window_s=0.02``), applied with ``set_params`` after construction.
 
     Raises
     ------
@@ -170,7 +172,18 @@ def get_detector(name_or_path: str, *, allow_import: bool = True, **params):
         path, an object that is not a detector class, or bad parameters.
     """
     cls = detector_class(name_or_path, allow_import=allow_import)
+    # nested parameters (``evaluator__window_s``) go through set_params after construction
+    flat = {k: v for k, v in params.items() if "__" not in k}
+    nested = {k: v for k, v in params.items() if "__" in k}
     try:
-        return cls(**params)
+        det = cls(**flat)
     except TypeError as exc:
         raise ValueError(f"bad parameters for detector {name_or_path!r}: {exc}") from exc
+    if nested:
+        if not hasattr(det, "set_params"):
+            raise ValueError(
+                f"detector {name_or_path!r} has no set_params for the nested parameters "
+                f"{sorted(nested)}"
+            )
+        det.set_params(**nested)
+    return det

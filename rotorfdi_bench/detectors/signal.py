@@ -66,7 +66,9 @@ class SignalDetector(BaseDetector):
         (>= 2): their mean is P_ref, their spread sigma_P.
     reference_duration_s : float
         Length of each reference recording (s).
-    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
     """
 
     name = "signal"
@@ -77,27 +79,13 @@ class SignalDetector(BaseDetector):
         n_reference_speeds=40,
         n_reference_draws=3,
         reference_duration_s=0.15,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.demod_cutoff_hz = demod_cutoff_hz
         self.n_reference_speeds = n_reference_speeds
         self.n_reference_draws = n_reference_draws
         self.reference_duration_s = reference_duration_s
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
         fs = float(kit.sample_rate_hz)

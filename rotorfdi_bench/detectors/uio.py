@@ -340,9 +340,9 @@ class UIODetector(BaseDetector):
         Explicit observer poles (1/s).
     pole_shift, far_left_factor : float
         Paper pole rule.
-    window_s, warmup_s, target_false_alarm, evaluation, cusum_drift, n_calibration,
-    calibration_seed :
-        See :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
     """
 
     name = "uio"
@@ -358,13 +358,7 @@ class UIODetector(BaseDetector):
         poles=None,
         pole_shift=10.0,
         far_left_factor=5.0,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.n_directions = n_directions
         self.speeds_hz = speeds_hz
@@ -375,15 +369,7 @@ class UIODetector(BaseDetector):
         self.poles = poles
         self.pole_shift = pole_shift
         self.far_left_factor = far_left_factor
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())

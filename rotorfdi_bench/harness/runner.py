@@ -4,7 +4,8 @@ Work flow of :func:`run_suite`:
 
 1. Every detector is built from its :class:`DetectorSpec` and fitted **once** on the
    suite's design kit ``DesignKit(scenario)``; detectors with the parameters
-   ``n_calibration`` / ``calibration_seed`` get the suite's calibration count and seed.
+   ``n_calibration`` / ``calibration_seed`` (built-ins: ``evaluator__n_calibration`` /
+   ``evaluator__calibration_seed``) get the suite's calibration count and seed.
    Thresholds therefore come from fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
    The calibration episodes are simulated once and shared by all fits (the kit

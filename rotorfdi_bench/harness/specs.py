@@ -85,9 +85,10 @@ def with_suite_calibration(spec: DetectorSpec, det, suite: Suite,
                            factory: Callable) -> tuple[DetectorSpec, object]:
     """Give the suite's calibration count and seed to detectors that take them.
 
-    A detector whose ``get_params()`` has ``n_calibration`` / ``calibration_seed``
-    (every built-in) gets ``suite.n_calibration_episodes`` / ``suite.calibration_seed``
-    unless the suite's ``[detectors.<name>]`` table or the caller set them.
+    A detector whose ``get_params()`` has ``n_calibration`` / ``calibration_seed``, or the
+    nested ``evaluator__n_calibration`` / ``evaluator__calibration_seed`` (every built-in),
+    gets ``suite.n_calibration_episodes`` / ``suite.calibration_seed`` unless the suite's
+    ``[detectors.<name>]`` table or the caller set them.
 
     Returns
     -------
@@ -99,11 +100,12 @@ def with_suite_calibration(spec: DetectorSpec, det, suite: Suite,
     except Exception:
         return spec, det
     inject = {}
-    if ("n_calibration" in params and "n_calibration" not in spec.params
-            and suite.n_calibration_episodes > 0):
-        inject["n_calibration"] = suite.n_calibration_episodes
-    if "calibration_seed" in params and "calibration_seed" not in spec.params:
-        inject["calibration_seed"] = suite.calibration_seed
+    for prefix in ("", "evaluator__"):
+        n_key, seed_key = prefix + "n_calibration", prefix + "calibration_seed"
+        if n_key in params and n_key not in spec.params and suite.n_calibration_episodes > 0:
+            inject[n_key] = suite.n_calibration_episodes
+        if seed_key in params and seed_key not in spec.params:
+            inject[seed_key] = suite.calibration_seed
     if not inject:
         return spec, det
     spec = DetectorSpec(spec.label, spec.name, {**spec.params, **inject}, spec.allow_import)

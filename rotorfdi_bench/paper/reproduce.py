@@ -169,6 +169,7 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     Returns the summary dict.
     """
     from ..episodes.designkit import DesignKit
+    from ..detectors.evaluation import ResidualEvaluator
     from ..detectors.mmp import MMPDetector
     from ..detectors.uio import UIODetector
     from ..sim.faults import disc_fault_unbalance
@@ -211,9 +212,11 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     summary["fig6_output_ratio_sensor7_median"] = float(np.median(A1[:, 6] / A0[:, 6]))
     log("figure 6 done")
 
-    uio8 = UIODetector(n_calibration=2).fit(kit8)
+    # only the residual generators are used here: a small global evaluation suffices
+    fast = ResidualEvaluator(n_calibration=2, normalisation="global")
+    uio8 = UIODetector(evaluator=fast).fit(kit8)
     log("UIO 8 sensors designed")
-    mmp8 = MMPDetector(n_calibration=2).fit(kit8)
+    mmp8 = MMPDetector(evaluator=fast).fit(kit8)
     log("MMP 8 sensors designed")
     for det, fig, title in (
         (uio8, "fig7_uio_residuals", "Fig. 7 UIO"),
@@ -249,10 +252,10 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     kit4 = DesignKit(sc4)
     # paper Sec. 5: 2-column E from 47 Hz data, first 4 modes, all poles 10x further left
     uio4 = UIODetector(
-        n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9, n_calibration=2
+        n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9, evaluator=fast
     ).fit(kit4)
     log("UIO 4 sensors designed")
-    mmp4 = MMPDetector(n_directions=2, speeds_hz=[47.0], n_calibration=2).fit(kit4)
+    mmp4 = MMPDetector(n_directions=2, speeds_hz=[47.0], evaluator=fast).fit(kit4)
     log("MMP 4 sensors designed")
     t = ep0.t_s
     sel = (t >= 0.2) & (t <= 0.4)

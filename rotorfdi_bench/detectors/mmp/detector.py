@@ -48,7 +48,9 @@ class MMPDetector(BaseDetector):
     cache : bool
         Use the on-disk design cache.
     cache_dir : str or None
-    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
     """
 
     name = "mmp"
@@ -69,13 +71,7 @@ class MMPDetector(BaseDetector):
         verify_points=41,
         cache=True,
         cache_dir=None,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.model = model
         self.n_grid = n_grid
@@ -91,15 +87,7 @@ class MMPDetector(BaseDetector):
         self.verify_points = verify_points
         self.cache = cache
         self.cache_dir = cache_dir
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def problem(self, kit) -> tuple[MMPProblem, callable, dict]:
         """The :class:`MMPProblem` of this configuration for ``kit`` (also used by the CLI)."""
