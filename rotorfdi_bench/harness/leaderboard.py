@@ -15,7 +15,10 @@ Files written by :func:`write_outputs` (all atomically):
     ``design_info_["design_time_s"]`` if it reports one); ``score_time_per_sample_s``
     is the total wall time of ``score(recording)`` divided by the number of samples
     scored. ``seed`` is the first test seed of the suite (episode ``k`` has seed
-    ``seed + k``). ``error`` holds a fit failure or the first episode error.
+    ``seed + k``). ``evaluation`` is the residual normalisation the detector's
+    evaluator used (``design_info_["normalisation"]``: ``global`` or ``speed``, see
+    docs/SCORING.md; empty for a detector that does not report one). ``error`` holds a
+    fit failure or the first episode error.
 ``leaderboard_by_speed_band.csv`` / ``leaderboard_by_fault_type.csv``
     The same aggregates per speed band (of ``speed_hz``: the speed at the onset for
     faulty episodes, the mean speed otherwise) and per fault type.
@@ -60,8 +63,8 @@ LEADERBOARD_COLUMNS = (
     # extras
     "n_faulty", "n_fault_free", "n_errors", "false_alarm_rate_fault_free", "fa_rate_target",
     "delay_median_at_fa_s", "detection_rate_at_fa", "nab_standard", "nab_low_fp", "nab_low_fn",
-    "threshold", "design_info_time_s", "calibration_seed", "n_calibration_episodes",
-    "warmup_s", "suite_hash", "detector_class", "error",
+    "threshold", "evaluation", "design_info_time_s", "calibration_seed",
+    "n_calibration_episodes", "warmup_s", "suite_hash", "detector_class", "error",
 )
 
 #: Per-episode table columns.
@@ -82,7 +85,7 @@ TIMING_COLUMNS = ("design_time_s", "design_info_time_s", "score_time_per_sample_
 MARKDOWN_COLUMNS = (
     "suite", "detector", "n_episodes", "detection_rate", "false_alarm_rate",
     "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_fa_s",
-    "nab_standard", "design_time_s", "score_time_per_sample_s",
+    "nab_standard", "evaluation", "design_time_s", "score_time_per_sample_s",
 )
 
 
@@ -154,6 +157,7 @@ def build_leaderboard(rows: Sequence[dict], manifest: dict, suite: Suite, *, out
         n_samples = sum(int(r["n_samples"]) for r in ok)
         t_score = sum(float(r["score_time_s"]) for r in ok)
         thr = meta.get("threshold")
+        evaluation = (meta.get("design_info") or {}).get("normalisation")
         row = {
             **head, **agg,
             "n_episodes": len(ok),
@@ -165,6 +169,7 @@ def build_leaderboard(rows: Sequence[dict], manifest: dict, suite: Suite, *, out
             "seed": suite.test_seed_start,
             "threshold": thr if isinstance(thr, (int, float)) else
             (json.dumps(thr) if thr is not None else math.nan),
+            "evaluation": evaluation if isinstance(evaluation, str) else "",
             "calibration_seed": suite.calibration_seed,
             "n_calibration_episodes": suite.n_calibration_episodes,
             "warmup_s": suite.warmup_s,
