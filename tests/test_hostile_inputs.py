@@ -236,3 +236,61 @@ def test_atomic_write_does_not_call_umask(tmp_path, monkeypatch):
     atomic_write_bytes(tmp_path / "x.bin", b"data")
     assert (tmp_path / "x.bin").read_bytes() == b"data"
     assert not list(tmp_path.glob(".*.tmp"))
+
+
+def _damage(path: Path, how: str) -> None:
+    row = json.loads(path.read_text())
+    if how == "truncated":
+        path.write_text(path.read_text()[: len(path.read_text()) // 2])
+    elif how == "missing_key":
+        row.pop("status")
+        path.write_text(json.dumps(row))
+    elif how == "version_99":
+        row["result_version"] = 99
+        path.write_text(json.dumps(row))
+    elif how == "edited":
+        row["detected"] = not row.get("detected")
+        row["auc"] = 1.0
+        path.write_text(json.dumps(row))
+    elif how == "foreign":
+        other = path.with_name("000000.json")
+        shutil.copy(other, path)
+
+
+@pytest.mark.parametrize("how", ["truncated", "missing_key", "version_99", "edited",
+                                 "foreign"])
+def test_bad_result_file_is_named_set_aside_and_recomputed(tmp_path, how):
+    first, _ = _fake_run(tmp_path)
+    ref = first.episodes.drop(columns=["score_time_s"])
+    bad = next((tmp_path / "run" / "results").glob("*/000003.json"))
+    _damage(bad, how)
+    again, msgs = _fake_run(tmp_path)
+    assert (again.n_computed, again.n_reused) == (1, 3)
+    assert any(str(bad) in m and "moved to" in m for m in msgs), msgs
+    assert list((tmp_path / "run" / "quarantine" / "results").rglob("000003.json"))
+    import pandas as pd
+
+    pd.testing.assert_frame_equal(again.episodes.drop(columns=["score_time_s"]), ref)
+
+
+def test_leaderboard_recompute_names_and_sets_aside_bad_files(tmp_path, capsys):
+    _fake_run(tmp_path)
+    bad = next((tmp_path / "run" / "results").glob("*/000002.json"))
+    _damage(bad, "truncated")
+    rc = cli_main(["leaderboard", "--recompute", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert rc == 0 and str(bad) in err and "recomputed by the next run" in err
+    import pandas as pd
+
+    board = pd.read_csv(tmp_path / "run" / "leaderboard.csv")
+    assert board.loc[0, "n_episodes"] == 3
+    again, _ = _fake_run(tmp_path)
+    assert (again.n_computed, again.n_reused) == (1, 3)
+
+
+def test_damaged_manifest_is_named(tmp_path, capsys):
+    _fake_run(tmp_path)
+    manifest = tmp_path / "run" / "run.json"
+    manifest.write_text(manifest.read_text()[:40])
+    rc = cli_main(["leaderboard", "--recompute", str(tmp_path / "run")])
+    assert rc == 2 and f"{manifest} is damaged" in capsys.readouterr().err

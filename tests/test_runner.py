@@ -245,6 +245,7 @@ def test_workers_and_executors_give_identical_results(tmp_path):
             a = json.loads(f.read_text())
             b = json.loads((tmp_path / "pool" / "results" / key_dir.name / f.name).read_text())
             a.pop("score_time_s"), b.pop("score_time_s")
+            a.pop("content_sha256"), b.pop("content_sha256")  # hashes the timing too
             assert a == b
 
 

@@ -196,14 +196,17 @@ def _csv_bytes(df: pd.DataFrame) -> bytes:
 
 
 def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None = None,
-                  fit_errors: dict | None = None, extra_rows: Sequence[dict] = ()):
+                  fit_errors: dict | None = None, extra_rows: Sequence[dict] = (), log=None):
     """(Re)build ``episodes.csv``, ``leaderboard.csv`` and the breakdowns from the results.
+
+    Only intact result files are read (:meth:`RunDir.valid_results`); damaged or foreign
+    ones are named through ``log`` (default: stderr) and moved to ``quarantine/``.
 
     Returns
     -------
     board, episodes : DataFrames
     """
-    rd = RunDir(out_dir)
+    rd = RunDir(out_dir, log=log)
     if manifest is None:
         manifest = rd.manifest()
     if suite is None:

@@ -8,7 +8,9 @@ Layout of a run directory ``OUT`` (all files written atomically)::
     designs/<key>.json                    its design metadata (threshold, design_info, times,
                                           pickle_hmac: the pickle's tag)
     designs/<key>.fit_error.json          why its fit failed (removed by a later success)
-    results/<key>/<episode:06d>.json      one scored (detector, test episode) pair
+    results/<key>/<episode:06d>.json      one scored (detector, test episode) pair, with
+                                          result_version and content_sha256 (checked on read)
+    quarantine/results/<key>/...          result files set aside as damaged or foreign
     examples/<key>/<episode:06d>.npz      decimated example traces for the report
     episodes.csv, leaderboard.csv,        tables rebuilt from the result files
     leaderboard_by_speed_band.csv, leaderboard_by_fault_type.csv
@@ -23,16 +25,18 @@ from __future__ import annotations
 import json
 import os
 import pickle
+import sys
 import time
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from ..utils.integrity import sign, verify
-from ..utils.jsonio import atomic_write_bytes, write_json
+from ..utils.integrity import sha256_hex, sign, verify
+from ..utils.jsonio import atomic_write_bytes, canonical_json, json_safe, write_json
 from .identity import source_hash
 from .suites import Suite
 
-__all__ = ["RunDir", "RESULT_VERSION", "TABLE_FILES", "load_manifest", "load_results"]
+__all__ = ["RunDir", "RESULT_VERSION", "TABLE_FILES", "RESULT_REQUIRED_KEYS",
+           "load_manifest", "load_results", "result_content_hash", "seal_result"]
 
 #: Format version of the per-episode result files (bump on incompatible change).
 RESULT_VERSION = 1
@@ -44,6 +48,51 @@ TABLE_FILES = {
     "by_fault_type": "leaderboard_by_fault_type.csv",
 }
 
+#: Keys every stored result file has (any status).
+RESULT_REQUIRED_KEYS = ("episode", "seed", "detector_key", "status", "error",
+                        "result_version", "content_sha256")
+
+
+def result_content_hash(row: dict) -> str:
+    """SHA-256 of the canonical JSON of a result row without its ``content_sha256``."""
+    body = {k: v for k, v in row.items() if k != "content_sha256"}
+    return sha256_hex(canonical_json(body).encode())
+
+
+def seal_result(row: dict) -> dict:
+    """``row`` as it reads back from JSON, with ``result_version`` and ``content_sha256``.
+
+    The hash is taken of the JSON round trip (numpy scalars become Python numbers), so
+    that the reader recomputes exactly the same text.
+    """
+    sealed = json.loads(json.dumps({**row, "result_version": RESULT_VERSION},
+                                   default=json_safe))
+    sealed.pop("content_sha256", None)
+    sealed["content_sha256"] = result_content_hash(sealed)
+    return sealed
+
+
+def _result_problem(path: Path, key: str) -> tuple[dict | None, str]:
+    """The row of a result file and ``""``, or ``None`` and what is wrong with it."""
+    try:
+        row = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        return None, f"not readable JSON ({exc})"
+    if not isinstance(row, dict):
+        return None, f"not a JSON object (a {type(row).__name__})"
+    if row.get("result_version") != RESULT_VERSION:
+        return None, (f"result_version {row.get('result_version')!r}, this version reads "
+                      f"{RESULT_VERSION}")
+    missing = [k for k in RESULT_REQUIRED_KEYS if k not in row]
+    if missing:
+        return None, f"missing keys {missing}"
+    if row["detector_key"] != key or row["episode"] != int(path.stem):
+        return None, (f"belongs to detector {row['detector_key']!r} episode "
+                      f"{row['episode']!r}, not to {key!r} episode {int(path.stem)}")
+    if row["content_sha256"] != result_content_hash(row):
+        return None, "content hash mismatch (edited or damaged)"
+    return row, ""
+
 
 class RunDir:
     """Paths and file access of one run directory (see the module docstring).
@@ -54,8 +103,14 @@ class RunDir:
         The run directory (``--out``); need not exist yet.
     """
 
-    def __init__(self, root: str | os.PathLike):
+    def __init__(self, root: str | os.PathLike, log: Callable[[str], None] | None = None):
         self.root = Path(root)
+        self.log = log if log is not None else _stderr
+
+    @property
+    def quarantine_dir(self) -> Path:
+        """Where damaged or foreign files are moved (never read again)."""
+        return self.root / "quarantine"
 
     # -- paths -----------------------------------------------------------------------
     @property
@@ -99,22 +154,26 @@ class RunDir:
         return self.manifest_path.is_file()
 
     def manifest(self) -> dict:
-        """``run.json`` (ValueError if the directory is not a run directory)."""
+        """``run.json`` (ValueError if the directory is not a run directory or it is damaged)."""
         if not self.is_run():
             raise ValueError(f"{self.root} is not a run directory (no run.json)")
-        return json.loads(self.manifest_path.read_text())
+        data = _read_json_object(self.manifest_path)
+        if data is None:
+            raise ValueError(f"{self.manifest_path} is damaged (not a JSON object); the run "
+                             "directory cannot be used: delete it or use another --out")
+        return data
 
     def design_meta(self, key: str) -> dict:
-        """Design metadata of ``key`` (empty if it was never designed here)."""
+        """Design metadata of ``key`` (empty if it was never designed here or is damaged)."""
         p = self.design_meta_path(key)
-        return json.loads(p.read_text()) if p.is_file() else {}
+        return (_read_json_object(p) or {}) if p.is_file() else {}
 
     def fit_error(self, key: str) -> str | None:
         """Stored fit error message of ``key``; None if no fit error is stored."""
         p = self.fit_error_path(key)
         if not p.is_file():
             return None
-        return json.loads(p.read_text()).get("error", "fit failed")
+        return str((_read_json_object(p) or {}).get("error", "fit failed"))
 
     def store_design(self, key: str, blob: bytes, meta: dict) -> None:
         """Write a fitted detector's pickle and its metadata, signed with the machine key.
@@ -157,30 +216,58 @@ class RunDir:
             return None
         return blob
 
-    def stored_result_indices(self, key: str) -> set[int]:
-        """Episode indices of ``key`` that have a result file."""
+    def valid_results(self, key: str) -> dict[int, dict]:
+        """``{episode: row}`` of the intact result files of ``key``.
+
+        A file that is not valid JSON, has another ``result_version``, lacks a required
+        key (:data:`RESULT_REQUIRED_KEYS`), belongs to another detector or episode, or
+        whose ``content_sha256`` does not match its content is named in the log and
+        moved to ``quarantine/``; it then counts as missing (a run recomputes it).
+        """
         d = self.results_dir(key)
+        out: dict[int, dict] = {}
         if not d.is_dir():
-            return set()
-        out = set()
-        for p in d.glob("*.json"):
-            if p.stem.isdigit():
-                out.add(int(p.stem))
+            return out
+        for p in sorted(d.glob("*.json")):
+            if not p.stem.isdigit():
+                continue
+            row, problem = _result_problem(p, key)
+            if row is None:
+                self.set_aside(p, problem, "the pair is recomputed by the next run")
+            else:
+                out[int(p.stem)] = row
         return out
 
+    def stored_result_indices(self, key: str) -> set[int]:
+        """Episode indices of ``key`` that have an intact result file."""
+        return set(self.valid_results(key))
+
     def results(self, keys: Iterable[str] | None = None) -> list[dict]:
-        """All stored per-episode results, in (key, episode) order (``keys``: only those)."""
+        """All intact per-episode results, in (key, episode) order (``keys``: only those)."""
         root = self.root / "results"
         rows: list[dict] = []
         if not root.is_dir():
             return rows
-        dirs = [root / k for k in keys] if keys is not None else sorted(root.iterdir())
-        for d in dirs:
-            if not d.is_dir():
-                continue
-            for p in sorted(d.glob("*.json")):
-                rows.append(json.loads(p.read_text()))
+        keys = list(keys) if keys is not None else sorted(
+            p.name for p in root.iterdir() if p.is_dir())
+        for key in keys:
+            rows.extend(row for _, row in sorted(self.valid_results(key).items()))
         return rows
+
+    def set_aside(self, path: Path, problem: str, consequence: str) -> Path:
+        """Move ``path`` below ``quarantine/`` (same relative path) and log why."""
+        try:
+            rel = path.relative_to(self.root)
+        except ValueError:
+            rel = Path(path.name)
+        dest = self.quarantine_dir / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        if dest.exists():
+            dest = dest.with_name(f"{dest.name}.{time.strftime('%Y%m%dT%H%M%S')}."
+                                  f"{os.getpid()}")
+        os.replace(path, dest)
+        self.log(f"warning: {path}: {problem}; moved to {dest}; {consequence}")
+        return dest
 
     # -- writing ---------------------------------------------------------------------
     def remove_stale_tmp(self) -> None:
@@ -206,7 +293,7 @@ class RunDir:
 
         code = source_hash()
         if self.manifest_path.is_file():
-            old = json.loads(self.manifest_path.read_text())
+            old = self.manifest()
             if old.get("source_hash") not in (None, code) and log is not None:
                 log(f"warning: the rotorfdi_bench sources changed since {self.root} was "
                     f"started (source hash {old.get('source_hash')} -> {code}); stored designs "
@@ -245,6 +332,19 @@ class RunDir:
         if manifest != old:
             write_json(self.manifest_path, manifest)
         return manifest
+
+
+def _stderr(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _read_json_object(path: Path) -> dict | None:
+    """The JSON object in ``path``; None if it is unreadable or not an object."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None
+    return data if isinstance(data, dict) else None
 
 
 def _unlink_quietly(p: Path) -> None:

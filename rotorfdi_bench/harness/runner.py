@@ -49,7 +49,7 @@ from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
 from .episode_cache import ScenarioSource
 from .executors import make_executor
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
-from .rundir import RESULT_VERSION, RunDir
+from .rundir import RESULT_VERSION, RunDir, seal_result
 from .specs import (
     DetectorSpec,
     default_detector_factory,
@@ -198,7 +198,7 @@ def _store_row(rd: RunDir, row: dict) -> bool:
     persist = row.pop("persist", True)
     example = row.pop("_example", None)
     row["detector_key"] = key
-    row["result_version"] = RESULT_VERSION
+    row.update(seal_result(row))  # result_version and content_sha256, checked on reading
     if example is not None:
         atomic_write_bytes(rd.example_path(key, row["episode"]), npz_bytes(example))
     if persist:
@@ -293,7 +293,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     if source is None:
         source = ScenarioSource.from_suite(suite, cache_dir=episode_cache)
         source.validate()
-    rd = RunDir(out_dir)
+    rd = RunDir(out_dir, log=log)
     rd.root.mkdir(parents=True, exist_ok=True)
     rd.remove_stale_tmp()
     entries, specs, build_errors = _detector_entries(specs, suite, detector_factory, log)
@@ -321,6 +321,6 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
 
     board, episodes = lb.write_outputs(rd.root, manifest=manifest, suite=suite,
                                        fit_errors=_fit_errors(rd, entries, blobs, build_errors),
-                                       extra_rows=transient_rows)
+                                       extra_rows=transient_rows, log=log)
     return RunResult(rd.root, board, episodes, n_computed, n_reused, n_fits,
                      time.perf_counter() - t_start)
