@@ -294,3 +294,57 @@ def test_damaged_manifest_is_named(tmp_path, capsys):
     manifest.write_text(manifest.read_text()[:40])
     rc = cli_main(["leaderboard", "--recompute", str(tmp_path / "run")])
     assert rc == 2 and f"{manifest} is damaged" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def quick_scenario_dict():
+    return load_suite("quick").scenario
+
+
+def _counting_source(tmp_path, monkeypatch, scenario):
+    import rotorfdi_bench.episodes.assembly as scen
+    from rotorfdi_bench.harness.episode_cache import ScenarioSource
+
+    calls = []
+    real = scen.make_episodes
+
+    def counting(scenario, seeds):
+        calls.append(list(seeds))
+        return real(scenario, seeds)
+
+    monkeypatch.setattr(scen, "make_episodes", counting)
+    return ScenarioSource(scenario, cache_dir=tmp_path / "ep-cache"), calls
+
+
+def test_edited_cached_episode_labels_are_never_read(tmp_path, monkeypatch,
+                                                     quick_scenario_dict):
+    import dataclasses
+
+    from rotorfdi_bench.episodes.recording import Recording
+
+    src, calls = _counting_source(tmp_path, monkeypatch, quick_scenario_dict)
+    seed = next(s for s in range(100, 140)
+                if src.episodes([s])[0].truth.fault_type != "none")
+    original = src.episodes([seed])[0]
+    assert len(calls) == seed - 100 + 1  # the last call was served from the cache
+    path = src._cache_path(seed)
+    forged = dataclasses.replace(original, truth=dataclasses.replace(
+        original.truth, onset_s=original.truth.onset_s + 0.2))
+    forged.save_npz(path)
+    assert Recording.load_npz(path).truth.onset_s != original.truth.onset_s
+    n_calls = len(calls)
+    again = src.episodes([seed])[0]
+    assert len(calls) == n_calls + 1  # regenerated, not read
+    assert again.truth.onset_s == original.truth.onset_s
+    # the rewritten entry is trusted again
+    src.episodes([seed])
+    assert len(calls) == n_calls + 1
+
+
+def test_episode_cache_of_another_machine_is_regenerated(tmp_path, monkeypatch,
+                                                         quick_scenario_dict):
+    src, calls = _counting_source(tmp_path, monkeypatch, quick_scenario_dict)
+    src.episodes([101])
+    monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "other-machine"))
+    src.episodes([101])
+    assert calls == [[101], [101]]

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..utils.jsonio import canonical_json
+from ..utils.integrity import sign, verify
+from ..utils.jsonio import atomic_write_bytes, canonical_json
 from .identity import source_hash
 from .suites import Suite
 
@@ -30,7 +32,10 @@ class ScenarioSource:
         If given, simulated episodes are cached as ``cache_dir/<cache_key>/<seed>.npz``
         and reused. :attr:`cache_key` hashes the resolved scenario (defaults included)
         and the package sources, so a changed scenario or simulator never reads stale
-        episodes.
+        episodes. Each file has a tag ``<seed>.npz.hmac`` (HMAC-SHA256 under this
+        machine's key, :mod:`rotorfdi_bench.utils.integrity`): an episode (and so its
+        labels) is read only if the tag matches its bytes; an edited, damaged, untagged
+        or foreign one is simulated again and rewritten.
     """
 
     def __init__(self, scenario: dict, cache_dir: str | os.PathLike | None = None):
@@ -75,28 +80,53 @@ class ScenarioSource:
             return None
         return Path(self.cache_dir) / self.cache_key / f"{int(seed)}.npz"
 
-    def episodes(self, seeds: Sequence[int]) -> list:
-        """Recordings (with truth) of ``seeds``, batched; cached ones are loaded."""
+    def _purpose(self, seed: int) -> str:
+        return f"episode:{self.cache_key}:{int(seed)}"
+
+    def _load_cached(self, seed: int):
+        """The cached recording of ``seed`` if its tag verifies, else None."""
         from ..episodes.recording import Recording
+
+        p = self._cache_path(seed)
+        if p is None or not p.is_file():
+            return None
+        try:
+            data = p.read_bytes()
+            tag = p.with_name(p.name + ".hmac").read_text().strip()
+        except OSError:
+            return None
+        if not verify(data, self._purpose(seed), tag):
+            return None  # edited, damaged or written elsewhere: never read its labels
+        try:
+            return Recording.load_npz(io.BytesIO(data))
+        except Exception:  # tagged but unreadable (e.g. an old format): simulate again
+            return None
+
+    def _store(self, seed: int, rec) -> None:
+        p = self._cache_path(seed)
+        if p is None:
+            return
+        rec.save_npz(p)
+        data = p.read_bytes()
+        atomic_write_bytes(p.with_name(p.name + ".hmac"),
+                           sign(data, self._purpose(seed)).encode())
+
+    def episodes(self, seeds: Sequence[int]) -> list:
+        """Recordings (with truth) of ``seeds``, batched; verified cached ones are loaded."""
         from ..episodes.assembly import make_episodes
 
         out: dict[int, object] = {}
         missing = []
         for s in seeds:
-            p = self._cache_path(s)
-            if p is not None and p.is_file():
-                try:
-                    out[s] = Recording.load_npz(p)
-                    continue
-                except Exception:  # corrupt cache entry: simulate again
-                    pass
-            missing.append(int(s))
+            rec = self._load_cached(int(s))
+            if rec is not None:
+                out[int(s)] = rec
+            else:
+                missing.append(int(s))
         if missing:
             for s, rec in zip(missing, make_episodes(self.scenario, missing), strict=False):
                 out[s] = rec
-                p = self._cache_path(s)
-                if p is not None:
-                    rec.save_npz(p)
+                self._store(s, rec)
         return [out[int(s)] for s in seeds]
 
     def design_kit(self):
