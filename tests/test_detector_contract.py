@@ -87,13 +87,16 @@ def test_score_equals_streaming(name, fitted, episodes):
         s, al, _ = det.update_block(faulty.frame(a, b))
         scores.append(s)
         alarms.append(al)
-    np.testing.assert_array_equal(np.concatenate(scores), res.scores)
+    # linear generators are evaluated by block lifting: equal to rounding (1e-12 of the
+    # episode's score scale), not bit for bit
+    scale = np.abs(res.scores).max()
+    np.testing.assert_allclose(np.concatenate(scores), res.scores, rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_array_equal(np.concatenate(alarms), res.alarms)
     # update(): (largest score, any alarm) per frame
     det.reset()
     for a, b in zip(bounds[:-1], bounds[1:], strict=True):
         s, al = det.update(faulty.frame(a, b))
-        assert s == res.scores[a:b].max()
+        assert s == pytest.approx(res.scores[a:b].max(), rel=1e-12, abs=1e-12 * scale)
         assert al == bool(res.alarms[a:b].any())
     if res.alarms.any():
         assert res.first_alarm_s == np.flatnonzero(res.alarms)[0] / faulty.sample_rate_hz

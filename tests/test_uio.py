@@ -140,7 +140,8 @@ def test_block_processing_is_exact(design8):
     whole = gen.filter.process(v)
     gen.filter.reset()
     parts = [gen.filter.process(v[a:b]) for a, b in ((0, 1), (1, 100), (100, 101), (101, 900))]
-    np.testing.assert_array_equal(np.vstack(parts), whole)
+    # block lifting groups the sums by block: equal to rounding, not bit for bit
+    np.testing.assert_allclose(np.vstack(parts), whole, rtol=0, atol=1e-12 * np.abs(whole).max())
 
 
 def test_existence_rank_condition_fails_with_too_few_sensors():

@@ -53,7 +53,12 @@ otherwise a Gumbel law is fitted to the m_i by moments
 ``mu - beta ln(-ln(1 - p))`` is used, never below the largest observed m_i.
 
 Block-wise processing gives bit-identical scores to processing a whole episode at
-once (every window sum is taken over the same samples in the same order).
+once: every window sum is taken over the same samples in the same order, whatever the
+block boundaries. The window sums cost O(1) per sample (not O(W)): the padded sample
+axis is cut into chunks of W samples aligned to the episode start, and the window
+ending at sample k is the suffix of the previous chunk plus the prefix of k's chunk,
+both running sums of non-negative terms (relative rounding error <= W eps, no
+cancellation).
 
 Parameters follow scikit-learn: ``get_params`` / ``set_params``; a detector holds its
 evaluator as the parameter ``evaluator`` (nested names ``evaluator__window_s``, ...).
@@ -65,7 +70,6 @@ import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from ..episodes.recording import Recording
 from .kit import DesignKit
@@ -403,9 +407,50 @@ class ResidualEvaluator:
     def reset(self) -> None:
         """Start a new episode."""
         fitted = hasattr(self, "window_n_")
-        self._buffer = np.zeros(self.window_n_ - 1) if fitted else None
+        # q history from a chunk boundary: positions are sample index + W, the first W
+        # positions (one chunk) being the zero padding in front of the episode
+        self._history = np.zeros(self.window_n_) if fitted else None
         self._count = 0
         self._cusum = 0.0
+
+    def _mean_square(self, r: np.ndarray, speed_rad_s) -> np.ndarray:
+        """q = mean_c (r_c / s_c)^2 per sample, summed channel by channel in a fixed
+        order (identical for every row whatever the block length; faster than a
+        reduction along the short channel axis)."""
+        columns = r.T
+        n_ch = columns.shape[0]
+        if getattr(self, "normalisation_", "global") != "speed":
+            weights = 1.0 / (self.scale_**2 * n_ch)
+            q = np.square(columns[0]) * weights[0]
+            for c in range(1, n_ch):
+                q += np.square(columns[c]) * weights[c]
+            return q
+        scales = self.scale_at(speed_rad_s, r.shape[0]).T
+        q = np.square(columns[0] / scales[0])
+        for c in range(1, n_ch):
+            q += np.square(columns[c] / scales[c])
+        return q / n_ch
+
+    def _window_sums(self, q: np.ndarray) -> np.ndarray:
+        """Sums of q over the W samples ending at each new sample (zero-padded start)."""
+        wn = self.window_n_
+        ext = np.concatenate([self._history, q])
+        start = self._count + wn - self._history.size  # position of ext[0]: a chunk start
+        n_chunks = -(-ext.size // wn)
+        chunks = np.zeros((n_chunks, wn))
+        chunks.reshape(-1)[: ext.size] = ext
+        prefix = np.cumsum(chunks, axis=1).reshape(-1)  # sequential sums within a chunk
+        suffix = np.cumsum(chunks[:, ::-1], axis=1)[:, ::-1].reshape(-1)  # sum chunk[o:]
+        h, k = self._history.size, q.size  # h >= wn: the previous chunk is complete
+        # window ending at ext index e: prefix[e] + suffix[e - wn + 1] (rest of the
+        # previous chunk), except at a chunk's last sample, where the window is the chunk
+        sums = prefix[h : h + k] + suffix[h - wn + 1 : h - wn + 1 + k]
+        last = (wn - 1 - h % wn) % wn
+        sums[last::wn] = prefix[h + last : h + k : wn]
+        next_pos = self._count + wn + k
+        keep_from = wn * (next_pos // wn - 1) - start
+        self._history = ext[keep_from:]
+        return sums
 
     def process(
         self, residuals: np.ndarray, speed_rad_s: np.ndarray | None = None
@@ -415,11 +460,8 @@ class ResidualEvaluator:
             raise RuntimeError("ResidualEvaluator is not fitted")
         r = np.asarray(residuals, dtype=float)
         k = r.shape[0]
-        q = np.mean((r / self.scale_at(speed_rad_s, k)) ** 2, axis=1)
-        ext = np.concatenate([self._buffer, q])
-        wn = self.window_n_
-        rms = np.sqrt(sliding_window_view(ext, wn).sum(axis=1) / wn) if k else np.empty(0)
-        self._buffer = ext[len(ext) - (wn - 1) :] if wn > 1 else np.empty(0)
+        q = self._mean_square(r, speed_rad_s)
+        rms = np.sqrt(self._window_sums(q) / self.window_n_) if k else np.empty(0)
         if self.method == "cusum":
             scores = np.empty(k)
             g = self._cusum

@@ -3,8 +3,9 @@
 * :func:`foh_discretize` - exact triangle-hold (first-order-hold) discretisation of
   a continuous residual generator, so that sampled sinusoidal inputs are handled
   with an error of order (Omega T)^2 instead of the (Omega T) of a zero-order hold.
-* :class:`DiscreteFilter` - a streaming state-space filter whose block-wise
-  processing is identical to processing the whole signal at once.
+* :class:`DiscreteFilter` - a streaming state-space filter evaluated with
+  matrix-matrix products (block lifting); block-wise processing equals processing the
+  whole signal at once to rounding (not bit for bit).
 * :func:`hinf_norm_sweep` - H-infinity norm by a frequency sweep with local
   refinement around the peak (independent check of LMI bounds).
 * :func:`steady_state_gain` - complex gain C (i w I - A)^-1 B + D.
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.linalg as sla
+
+from ..utils.lifted import LiftedStateSpace, real_modal_basis
 
 __all__ = [
     "modal_scaling",
@@ -109,9 +112,38 @@ def foh_discretize(A, B, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
 class DiscreteFilter:
     """Streaming triangle-hold realisation of r = C_r x + D_r v, x' = A_r x + B_r v.
 
-    ``process(v)`` accepts a block (k, m) and returns (k, p); consecutive blocks give
-    bit-identical results to one call on the concatenated signal (the recursion is
-    evaluated sample by sample in the same order in both cases).
+    ``process(v)`` accepts a block (k, m) and returns (k, p). The triangle-hold recursion
+    x_j = Phi x_{j-1} + Gamma_a v_{j-1} + Gamma_b v_j, r_j = C x_j + D v_j is evaluated in
+    the equivalent standard form of the shifted state xt_j = x_j - Gamma_b v_j,
+
+    .. math::
+
+        \\tilde x_{j+1} = \\Phi \\tilde x_j + (\\Phi \\Gamma_b + \\Gamma_a) v_j, \\qquad
+        r_j = C \\tilde x_j + (D + C \\Gamma_b) v_j,
+
+    with matrix-matrix products (:class:`~rotorfdi_bench.utils.lifted.LiftedStateSpace`,
+    about 100 times faster than a sample loop). Results equal the sample-by-sample
+    recursion to rounding (relative differences of order 1e-14 for a well-conditioned
+    generator; they grow with the generator's own condition, see ``method_``), and
+    consecutive blocks equal one call on the concatenated signal to the same accuracy:
+    **not bit for bit**, because the lifting groups the sums by block.
+
+    Coordinates (``method_``): ``"lifted"`` in the given state coordinates when the powers
+    of Phi stay bounded (transient growth max_i ||Phi^i|| <= ``MAX_GROWTH``, see
+    :meth:`~rotorfdi_bench.utils.lifted.LiftedStateSpace.growth`); else ``"lifted_modal"``
+    in real modal coordinates, where Phi is normal, when the eigenvector matrix has a
+    condition number <= ``MAX_MODAL_CONDITION``; else ``"lifted"`` again when the growth
+    is <= ``MAX_GROWTH_FALLBACK``; else ``"loop"`` (the sample recursion in Python).
+    In modal coordinates the system is exact for a Phi perturbed by about cond(T) eps
+    (relative; T the eigenvector basis), not eps as in the sample recursion, so results
+    differ from it by up to cond(T) eps times the generator's sensitivity; streaming and
+    whole-signal results share T and agree to eps. A generator with a large growth is
+    ill-conditioned itself: its float64 sample
+    recursion then also differs from an exact (extended precision) evaluation by more
+    than 1e-12 (the UIO of ``paper-8sensor``: 1.5e-6 of a channel's RMS, and 1e-4 between
+    two exactly similar realisations; the MMP of ``quick``: 1.3e-11), and the lifted
+    result is exact only to that accuracy; streaming and whole-signal results, which share
+    the coordinates, agree much better (1e-14 to 2e-12 of a channel's RMS, measured).
 
     Parameters
     ----------
@@ -124,6 +156,14 @@ class DiscreteFilter:
         (e.g. an estimate consistent with the first measurement).
     """
 
+    #: Largest transient growth max_i ||Phi^i|| accepted for lifting in the given coordinates
+    #: (above it, modal coordinates round better: there Phi is normal).
+    MAX_GROWTH = 2.0
+    #: Largest condition number of the real modal basis accepted instead.
+    MAX_MODAL_CONDITION = 1e8
+    #: Largest growth accepted for lifting in the given coordinates without a modal basis.
+    MAX_GROWTH_FALLBACK = 100.0
+
     def __init__(self, A, B, C, D, dt_s: float, x0_from_first=None):
         self.Phi, self.Ga, self.Gb = foh_discretize(A, B, dt_s)
         self.C = np.asarray(C, dtype=float)
@@ -133,62 +173,54 @@ class DiscreteFilter:
         self.n_states = self.Phi.shape[0]
         self.n_inputs = self.Ga.shape[1]
         self.n_outputs = self.C.shape[0]
+        self._choose_realization()
         self.reset()
 
+    def _choose_realization(self) -> None:
+        B_std = self.Phi @ self.Gb + self.Ga
+        D_std = self.D + self.C @ self.Gb
+        system = LiftedStateSpace(self.Phi, B_std, self.C, D_std)
+        growth = system.growth()
+        self._T = self._T_inv = None
+        self.method_ = "lifted"
+        if not growth <= self.MAX_GROWTH:
+            modal = real_modal_basis(self.Phi)
+            cond = np.inf if modal is None else float(np.linalg.cond(modal[0]))
+            if cond <= self.MAX_MODAL_CONDITION:
+                T, Fm = modal
+                T_inv = np.linalg.inv(T)
+                system = LiftedStateSpace(Fm, T_inv @ B_std, self.C @ T, D_std)
+                self._T, self._T_inv = T, T_inv
+                self.method_ = "lifted_modal"
+            elif not growth <= self.MAX_GROWTH_FALLBACK:
+                self.method_ = "loop"
+        self._system = system
+        self.growth_ = growth
+
     def reset(self) -> None:
-        self._x = None
-        self._v_prev = None
+        self._z = None  # shifted state x_j - Gamma_b v_j in the chosen coordinates
 
     @property
     def poles_discrete(self) -> np.ndarray:
         return np.linalg.eigvals(self.Phi)
 
     def process(self, v: np.ndarray) -> np.ndarray:
-        """Filter a block of inputs (k, m) -> outputs (k, p).
-
-        Every sample is computed with the same matrix-vector products whatever the block
-        boundaries, so block-wise and whole-signal processing agree bit for bit.
-        """
+        """Filter a block of inputs (k, m) -> outputs (k, p) (streaming: the state carries
+        over to the next call; equal to whole-signal processing to rounding)."""
         v = np.asarray(v, dtype=float)
         if v.ndim != 2 or v.shape[1] != self.n_inputs:
             raise ValueError(f"input block must have shape (k, {self.n_inputs}), got {v.shape}")
-        k = v.shape[0]
-        n, m = self.n_states, self.n_inputs
-        out = np.empty((k, self.n_outputs))
-        if k == 0:
-            return out
-        if not hasattr(self, "_M1"):
-            self._M1 = np.hstack([self.Phi, self.Ga, self.Gb])
-            self._M2 = np.hstack([self.C, self.D])
-        M1, M2 = self._M1, self._M2
-        w = np.empty(n + 2 * m)  # [x_{j-1}; v_{j-1}; v_j]
-        wo = np.empty(n + m)  # [x_j; v_j]
-        start = 0
-        if self._x is None:
-            x = (
-                np.zeros(n)
+        if v.shape[0] == 0:
+            return np.empty((0, self.n_outputs))
+        if self._z is None:
+            x0 = (
+                np.zeros(self.n_states)
                 if self.x0_from_first is None
                 else np.asarray(self.x0_from_first(v[0]), dtype=float)
             )
-            wo[:n] = x
-            wo[n:] = v[0]
-            out[0] = M2 @ wo
-            start = 1
-            v_prev = v[0]
-        else:
-            x = self._x
-            v_prev = self._v_prev
-        for j in range(start, k):
-            w[:n] = x
-            w[n : n + m] = v_prev
-            w[n + m :] = v[j]
-            x = M1 @ w
-            wo[:n] = x
-            wo[n:] = v[j]
-            out[j] = M2 @ wo
-            v_prev = v[j]
-        self._x = x
-        self._v_prev = np.array(v[-1], copy=True)
+            z = x0 - self.Gb @ v[0]
+            self._z = z if self._T_inv is None else self._T_inv @ z
+        out, self._z = self._system.simulate(self._z, v, samplewise=self.method_ == "loop")
         return out
 
 

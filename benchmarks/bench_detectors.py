@@ -1,0 +1,150 @@
+"""Scoring throughput of every built-in detector against scipy.signal.dlsim, in one run.
+
+Workload: one fault-free recording of the ``paper-8sensor`` design kit, 1 s at 10 kHz
+(10 000 samples of 8 sensors) at a constant speed (``--speed-hz``, default 64 Hz).
+Every built-in detector is fitted on the kit (MMP from the design cache when present),
+then ``score(recording)`` is timed (best of ``--repeat``).
+
+Reference, measured in the same run: :func:`scipy.signal.dlsim` of the same
+discretised residual generator (for a linear generator the standard form
+x_{j+1} = Phi x_j + (Phi Gamma_b + Gamma_a) v_j, r_j = C x_j + (D + C Gamma_b) v_j of its
+triangle-hold discretisation, driven by the same v = [u; y]; for the speed-scheduled
+oracle the matrices of the recording's speed). ``speedup_vs_dlsim`` is the ratio of the
+whole ``score()`` rate (residual generation plus evaluation) to the dlsim rate;
+``max_rel_diff_vs_dlsim`` compares their residuals (max abs difference / max abs). The
+signal detector has no state-space generator (demodulation by lfilter): no dlsim ratio.
+
+Rates are time samples per second (a sample = one instant of all 8 sensors). BLAS runs
+single-threaded (set before numpy is imported). Targets (issue 14): >= 10 M samples/s
+and >= 100x dlsim for the linear detectors, >= 5 M samples/s for signal.
+
+Usage::
+
+    python benchmarks/bench_detectors.py --json
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+import scipy.signal as ss  # noqa: E402
+
+LINEAR_TARGET_SAMPLES_PER_S = 10e6
+LINEAR_TARGET_SPEEDUP = 100.0
+SIGNAL_TARGET_SAMPLES_PER_S = 5e6
+
+
+def _best(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _dlsim_problem(det, rec):
+    """(system, inputs, x0, residual of the detector's own generator) for dlsim, or None."""
+    frame = rec.frame(0, rec.n_samples)
+    gen = getattr(det, "generator_", None)
+    if gen is not None and hasattr(gen, "filter"):
+        f = gen.filter
+        u = np.zeros((rec.n_samples, gen.n_u))
+        v = np.hstack([u, rec.y])
+        x0 = np.zeros(f.n_states) if f.x0_from_first is None else f.x0_from_first(v[0])
+        system = (f.Phi, f.Phi @ f.Gb + f.Ga, f.C, f.D + f.C @ f.Gb, f.dt_s)
+        det._generator_reset()
+        return system, v, x0 - f.Gb @ v[0], det._generator_process(frame)
+    if hasattr(det, "_Phi") and hasattr(det, "_grid"):  # speed-scheduled oracle
+        om = float(np.median(rec.speed_rad_s))
+        i = int(np.clip(np.rint(om / det.speed_step_rad_s), 0, len(det._grid) - 1))
+        Phi, Ga, Gb, C = det._Phi[i], det._Ga[i], det._Gb[i], det._C
+        w = (rec.speed_rad_s**2)[:, None] * np.column_stack(
+            [np.cos(rec.angle_rad), np.sin(rec.angle_rad)]
+        )
+        v = np.hstack([np.zeros((rec.n_samples, det._n_u)), rec.y, w])
+        p = C.shape[0]
+        D = np.zeros((p, v.shape[1]))
+        D[:, det._n_u : det._n_u + p] = np.eye(p)  # r = y - C x
+        system = (Phi, Phi @ Gb + Ga, -C, D - C @ Gb, 1.0 / rec.sample_rate_hz)
+        return system, v, np.zeros(Phi.shape[0]), None
+    return None
+
+
+def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict:
+    from rotorfdi_bench.detectors import BUILTIN_DETECTORS, get_detector
+    from rotorfdi_bench.episodes.designkit import DesignKit
+
+    kit = DesignKit("paper-8sensor")
+    rec = kit.fault_free_recording(2 * np.pi * speed_hz, duration_s=1.0, seed=7).without_truth()
+    out = {
+        "suite_kit": "paper-8sensor",
+        "n_samples": rec.n_samples,
+        "n_sensors": rec.n_sensors,
+        "sample_rate_hz": rec.sample_rate_hz,
+        "speed_hz": speed_hz,
+        "detectors": {},
+    }
+    for name in sorted(BUILTIN_DETECTORS):
+        det = get_detector(name, n_calibration=2).fit(kit)
+        t_score = _best(lambda det=det: det.score(rec), repeat)
+        entry = {"samples_per_s": rec.n_samples / t_score, "score_time_s": t_score}
+        gen = getattr(det, "generator_", None)
+        if gen is not None and hasattr(gen, "filter"):
+            entry["method"] = gen.filter.method_
+            entry["n_states"] = gen.filter.n_states
+        problem = _dlsim_problem(det, rec)
+        if problem is not None:
+            system, v, x0, r_own = problem
+            t_dlsim = _best(lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), dlsim_repeat)
+            entry["dlsim_samples_per_s"] = rec.n_samples / t_dlsim
+            entry["speedup_vs_dlsim"] = t_dlsim / t_score
+            if r_own is not None:
+                _, r_ref, _ = ss.dlsim(system, v, x0=x0)
+                entry["max_rel_diff_vs_dlsim"] = float(
+                    np.max(np.abs(r_own - r_ref)) / np.max(np.abs(r_ref))
+                )
+            entry["meets_target"] = bool(
+                entry["samples_per_s"] >= LINEAR_TARGET_SAMPLES_PER_S
+                and entry["speedup_vs_dlsim"] >= LINEAR_TARGET_SPEEDUP
+            )
+        else:
+            entry["speedup_vs_dlsim"] = None
+            entry["meets_target"] = bool(entry["samples_per_s"] >= SIGNAL_TARGET_SAMPLES_PER_S)
+        out["detectors"][name] = entry
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--speed-hz", type=float, default=64.0, help="recording speed (Hz)")
+    ap.add_argument("--repeat", type=int, default=20, help="score() repetitions (best counts)")
+    args = ap.parse_args(argv)
+    if not args.speed_hz > 0:
+        ap.error(f"--speed-hz must be > 0 Hz, got {args.speed_hz}")
+    if args.repeat < 1:
+        ap.error(f"--repeat must be >= 1, got {args.repeat}")
+    res = run(args.speed_hz, args.repeat)
+    if args.json:
+        print(json.dumps(res, indent=2))
+    else:
+        for name, e in res["detectors"].items():
+            ratio = e["speedup_vs_dlsim"]
+            print(
+                f"{name:10s} {e['samples_per_s'] / 1e6:8.2f} M samples/s  "
+                + (f"{ratio:7.1f}x dlsim" if ratio is not None else "  (no dlsim)")
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,203 @@
+"""Block-lifted state-space evaluation against the plain sample recursion.
+
+References: the sample recursion written out here (float64), the same recursion in
+extended precision (numpy.longdouble), and exact identities (modal basis, window sums).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.lib.stride_tricks import sliding_window_view
+
+from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
+from rotorfdi_bench.detectors.lti import DiscreteFilter, LinearInitialState, foh_discretize
+from rotorfdi_bench.utils.lifted import LiftedStateSpace, real_modal_basis
+
+
+def _stable_system(rng, n=12, m=5, p=4, radius=0.97):
+    F = rng.standard_normal((n, n))
+    F *= radius / np.max(np.abs(np.linalg.eigvals(F)))
+    return F, rng.standard_normal((n, m)), rng.standard_normal((p, n)), rng.standard_normal((p, m))
+
+
+def _recursion(F, B, C, D, x0, U, dtype=float):
+    """x_{j+1} = F x_j + B u_j, y_j = C x_j + D u_j, one sample at a time."""
+    F, B, C, D, U = (np.asarray(M, dtype=dtype) for M in (F, B, C, D, U))
+    x = np.asarray(x0, dtype=dtype)
+    Y = np.empty((U.shape[0], C.shape[0]), dtype=dtype)
+    for j in range(U.shape[0]):
+        Y[j] = C @ x + D @ U[j]
+        x = F @ x + B @ U[j]
+    return Y.astype(float), x.astype(float)
+
+
+def _rel(a, b):
+    return float(np.max(np.abs(a - b)) / np.max(np.abs(b)))
+
+
+@pytest.mark.parametrize("N", [1, 7, 63, 64, 65, 1000, 4097])
+@pytest.mark.parametrize("L", [2, 16, 31])
+def test_lifted_equals_sample_recursion(N, L):
+    rng = np.random.default_rng(N + 1000 * L)
+    F, B, C, D = _stable_system(rng)
+    x0 = rng.standard_normal(F.shape[0])
+    U = rng.standard_normal((N, B.shape[1]))
+    Y, x_end = LiftedStateSpace(F, B, C, D, block_length=L).simulate(x0, U)
+    Y_ref, x_ref = _recursion(F, B, C, D, x0, U)
+    assert Y.shape == Y_ref.shape
+    assert _rel(Y, Y_ref) <= 1e-12
+    assert _rel(x_end, x_ref) <= 1e-12
+
+
+def test_lifted_is_as_accurate_as_the_recursion_vs_extended_precision():
+    rng = np.random.default_rng(5)
+    F, B, C, D = _stable_system(rng, n=16, m=10, p=8, radius=0.999)
+    x0 = rng.standard_normal(16)
+    U = rng.standard_normal((6000, 10))
+    exact, _ = _recursion(F, B, C, D, x0, U, dtype=np.longdouble)
+    plain, _ = _recursion(F, B, C, D, x0, U)
+    lifted, _ = LiftedStateSpace(F, B, C, D).simulate(x0, U)
+    assert _rel(lifted, exact) <= max(10 * _rel(plain, exact), 1e-13)
+
+
+def test_long_signal_with_fast_poles_stays_finite_and_exact():
+    """Powers of F underflow after a few levels (flushed to zero, no subnormals)."""
+    rng = np.random.default_rng(6)
+    F, B, C, D = _stable_system(rng, radius=0.2)
+    U = rng.standard_normal((20_000, B.shape[1]))
+    sys_ = LiftedStateSpace(F, B, C, D, block_length=8)
+    Y, x_end = sys_.simulate(np.ones(F.shape[0]), U)
+    Y_ref, x_ref = _recursion(F, B, C, D, np.ones(F.shape[0]), U)
+    assert np.isfinite(Y).all()
+    assert _rel(Y, Y_ref) <= 1e-12
+    assert _rel(x_end, x_ref) <= 1e-12
+    deepest = sys_._levels[-1]["P"]
+    tiny = deepest[(deepest != 0) & (np.abs(deepest) < 1e-150)]
+    assert tiny.size == 0
+
+
+def test_lifted_rejects_bad_shapes():
+    F = np.eye(3)
+    with pytest.raises(ValueError, match="D must have shape"):
+        LiftedStateSpace(F, np.ones((3, 2)), np.ones((1, 3)), np.ones((2, 2)))
+    with pytest.raises(ValueError, match="inconsistent shapes"):
+        LiftedStateSpace(F, np.ones((2, 2)), np.ones((1, 3)), np.ones((1, 2)))
+    with pytest.raises(ValueError, match="block_length"):
+        LiftedStateSpace(F, np.ones((3, 2)), np.ones((1, 3)), np.ones((1, 2)), block_length=1)
+    with pytest.raises(ValueError, match=r"U must have shape \(N, 2\)"):
+        LiftedStateSpace(F, np.ones((3, 2)), np.ones((1, 3)), np.ones((1, 2))).simulate(
+            np.zeros(3), np.ones((5, 3))
+        )
+
+
+def test_real_modal_basis_block_diagonalises():
+    rng = np.random.default_rng(7)
+    F, *_ = _stable_system(rng, n=9)
+    T, Fm = real_modal_basis(F)
+    assert np.allclose(np.linalg.solve(T, F @ T), Fm, atol=1e-12 * np.abs(F).max())
+    # 2 x 2 blocks are normal: the powers of Fm never grow
+    assert np.linalg.norm(Fm, 2) <= np.max(np.abs(np.linalg.eigvals(F))) * (1 + 1e-12)
+    assert np.allclose(
+        np.sort_complex(np.linalg.eigvals(Fm)), np.sort_complex(np.linalg.eigvals(F))
+    )
+    # a Jordan block is defective: no modal basis
+    assert real_modal_basis(np.array([[0.5, 1.0], [0.0, 0.5]])) is None
+
+
+# ---- the triangle-hold filter ------------------------------------------------------------------
+def _triangle_hold_recursion(filt, v, x0):
+    """x_j = Phi x_{j-1} + Ga v_{j-1} + Gb v_j, r_j = C x_j + D v_j (the defining form)."""
+    x = np.asarray(x0, dtype=float)
+    out = np.empty((v.shape[0], filt.n_outputs))
+    out[0] = filt.C @ x + filt.D @ v[0]
+    for j in range(1, v.shape[0]):
+        x = filt.Phi @ x + filt.Ga @ v[j - 1] + filt.Gb @ v[j]
+        out[j] = filt.C @ x + filt.D @ v[j]
+    return out
+
+
+def _continuous_system(rng, n=10, m=4, p=3, nonnormal=0.0):
+    """Stable oscillatory A (poles -20..-5 +- i 100..2000 rad/s), optionally non-normal."""
+    lam_re = -rng.uniform(5.0, 20.0, n // 2)
+    lam_im = rng.uniform(100.0, 2000.0, n // 2)
+    A = np.zeros((n, n))
+    for k in range(n // 2):
+        A[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] = [[lam_re[k], lam_im[k]], [-lam_im[k], lam_re[k]]]
+    S = np.eye(n) + nonnormal * np.triu(rng.standard_normal((n, n)), 1)
+    A = S @ A @ np.linalg.inv(S)
+    return A, rng.standard_normal((n, m)), rng.standard_normal((p, n)), rng.standard_normal((p, m))
+
+
+def test_filter_equals_triangle_hold_recursion_and_streams():
+    rng = np.random.default_rng(8)
+    A, B, C, D = _continuous_system(rng)
+    M0 = rng.standard_normal((A.shape[0], B.shape[1]))
+    filt = DiscreteFilter(A, B, C, D, 1e-4, LinearInitialState(M0))
+    assert filt.method_ == "lifted"
+    v = rng.standard_normal((5000, B.shape[1]))
+    whole = filt.process(v)
+    ref = _triangle_hold_recursion(filt, v, M0 @ v[0])
+    assert _rel(whole, ref) <= 1e-12
+    filt.reset()
+    cuts = [0, 1, 2, 100, 101, 2000, 4999, 5000]
+    parts = np.vstack([filt.process(v[a:b]) for a, b in zip(cuts[:-1], cuts[1:], strict=True)])
+    assert _rel(parts, whole) <= 1e-12
+    assert filt.process(v[:0]).shape == (0, C.shape[0])
+
+
+def test_non_normal_filter_uses_modal_coordinates():
+    """Strong transient growth: lifted in modal coordinates, where Phi is normal; streaming
+    equals whole-signal processing, and both are as exact as the float64 recursion."""
+    rng = np.random.default_rng(9)
+    A, B, C, D = _continuous_system(rng, nonnormal=3.0)  # growth 6e3, cond(T) 1e4
+    filt = DiscreteFilter(A, B, C, D, 1e-4)
+    assert filt.growth_ > filt.MAX_GROWTH
+    assert filt.method_ == "lifted_modal"
+    v = rng.standard_normal((3000, B.shape[1]))
+    whole = filt.process(v)
+    x0 = np.zeros(A.shape[0])
+    plain = _triangle_hold_recursion(filt, v, x0)
+    Phi, Ga, Gb = foh_discretize(A, B, 1e-4)
+    ld = np.longdouble
+    P, Ga_l, Gb_l, C_l, D_l, v_l = (np.asarray(M, dtype=ld) for M in (Phi, Ga, Gb, C, D, v))
+    x = np.zeros(A.shape[0], dtype=ld)
+    exact = np.empty((v.shape[0], C.shape[0]), dtype=ld)
+    exact[0] = D_l @ v_l[0]
+    for j in range(1, v.shape[0]):
+        x = P @ x + Ga_l @ v_l[j - 1] + Gb_l @ v_l[j]
+        exact[j] = C_l @ x + D_l @ v_l[j]
+    exact = exact.astype(float)
+    # documented accuracy of the modal path: the eigendecomposition perturbs Phi by about
+    # cond(T) eps (relative); the plain recursion rounds at eps per step
+    cond = np.linalg.cond(filt._T)
+    assert _rel(plain, exact) <= 1e-12
+    assert _rel(whole, exact) <= max(10 * _rel(plain, exact), 100 * cond * np.finfo(float).eps)
+    assert _rel(whole, exact) <= 1e-10
+    filt.reset()
+    parts = np.vstack([filt.process(v[a:b]) for a, b in ((0, 333), (333, 334), (334, 3000))])
+    assert _rel(parts, whole) <= 1e-12
+
+
+# ---- windowed RMS evaluation ---------------------------------------------------------------------
+@pytest.mark.parametrize("window_n", [1, 3, 50, 500])
+def test_window_sums_equal_direct_sums_and_are_block_exact(window_n):
+    rng = np.random.default_rng(window_n)
+    fs = 10_000.0
+    ev = ResidualEvaluator(window_s=window_n / fs, warmup_s=0.0)
+    ev.fit([rng.standard_normal((2000, 3))], fs)
+    assert ev.window_n_ == window_n
+    r = rng.standard_normal((4321, 3)) * np.array([1.0, 5.0, 0.1])
+    whole, _ = ev.process(r)
+    q = np.mean((r / ev.scale_) ** 2, axis=1)
+    direct = np.sqrt(
+        sliding_window_view(np.concatenate([np.zeros(window_n - 1), q]), window_n).sum(axis=1)
+        / window_n
+    )
+    assert np.max(np.abs(whole - direct) / direct) <= 1e-13
+    ev.reset()
+    cuts = sorted({0, 1, 2, window_n, window_n + 1, 1700, 4321})
+    parts = np.concatenate(
+        [ev.process(r[a:b])[0] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    )
+    np.testing.assert_array_equal(parts, whole)
