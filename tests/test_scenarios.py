@@ -10,13 +10,14 @@ import pytest
 from rotorfdi_bench.episodes import assembly as A
 from rotorfdi_bench.episodes import sampling as R
 from rotorfdi_bench.episodes import scenario as S
+from rotorfdi_bench.episodes.builtin import builtin_suite_names
 from rotorfdi_bench.physics.rotor import Unbalance
 from rotorfdi_bench.sim.faults import FAULT_TYPES
 
 QUICK = S.get_scenario("quick")
 
 
-@pytest.mark.parametrize("name", sorted(S.SCENARIOS))
+@pytest.mark.parametrize("name", builtin_suite_names())
 def test_builtin_round_trip(name):
     sc = S.get_scenario(name)
     d = sc.to_dict()

@@ -121,3 +121,129 @@ def test_profile_override_and_detector_params(tmp_path):
     assert s.profiles["standard"].fp_weight == 0.11
     assert s.params_for("uio") == {"window_s": 0.02} and s.params_for("mmp") == {}
     assert s.suite_hash != Suite.from_dict(_minimal()).suite_hash
+
+
+# -- built-in scenarios are the suites' [scenario] tables (no second copy) ---------------
+@pytest.mark.parametrize("name", sorted(REQUIRED_SUITES))
+def test_builtin_scenario_is_the_suite_scenario(name):
+    from rotorfdi_bench.episodes.builtin import builtin_suite_names
+    from rotorfdi_bench.episodes.scenario import get_scenario
+
+    assert name in list_suites() and name in builtin_suite_names()
+    assert get_scenario(name) == load_suite(name).build_scenario()
+
+
+def test_same_seed_same_episode_through_name_or_suite():
+    from rotorfdi_bench.episodes.assembly import make_episode
+    from rotorfdi_bench.episodes.scenario import Scenario, get_scenario
+
+    suite = load_suite("quick")
+    a = make_episode(get_scenario("quick"), suite.test_seeds()[0])
+    b = make_episode(Scenario.from_dict(suite.scenario), suite.test_seeds()[0])
+    assert (a.y == b.y).all() and a.truth.fault_type == b.truth.fault_type
+
+
+def test_builtin_suites_are_the_package_data_files():
+    from pathlib import Path
+
+    import rotorfdi_bench
+    from rotorfdi_bench.episodes.builtin import builtin_suite_names
+
+    on_disk = Path(rotorfdi_bench.__file__).parent / "harness" / "suites"
+    assert builtin_suite_names() == sorted(p.stem for p in on_disk.glob("*.toml"))
+
+
+def test_builtin_scenarios_do_not_import_the_harness():
+    import subprocess
+    import sys
+
+    code = ("import sys; from rotorfdi_bench.episodes.scenario import get_scenario; "
+            "get_scenario('quick'); get_scenario({'base': 'runup'}); "
+            "print([m for m in sys.modules if m.startswith('rotorfdi_bench.harness')])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def test_suite_scenarios_hold_no_copy_of_the_rig_geometry():
+    import dataclasses
+
+    from rotorfdi_bench.physics.rig import PAPER_RIG_GEOMETRY
+
+    def numbers_in(values):
+        for v in values:
+            if isinstance(v, (tuple, list)):
+                yield from numbers_in(v)
+            elif isinstance(v, (int, float)) and not isinstance(v, bool):
+                yield float(v)
+
+    geometry = set(numbers_in(dataclasses.astuple(PAPER_RIG_GEOMETRY)))
+    assert PAPER_RIG_GEOMETRY.left_disc_position_m in geometry
+    for name in REQUIRED_SUITES:
+        table = load_suite(name).scenario
+        assert not geometry.intersection(numbers_in(table.values())), name
+    t = load_suite("testrig-4sensor")
+    assert t.scenario["fault_position_m"] == "left_disc"
+    assert t.build_scenario().fault_position_m == PAPER_RIG_GEOMETRY.left_disc_position_m
+
+
+def _write_suite(path, name, test_start=900000):
+    path.write_text(f'[suite]\nname = "{name}"\nversion = "1"\nn_test_episodes = 2\n'
+                    f'[seeds]\ntest_start = {test_start}\ncalibration = 0\n'
+                    '[scenario]\nbase = "quick"\nduration_s = 0.5\n')
+
+
+def test_user_suites_add_to_the_builtin_ones(tmp_path, monkeypatch):
+    from rotorfdi_bench.episodes.scenario import get_scenario
+
+    user, other = tmp_path / "user", tmp_path / "other"
+    user.mkdir()
+    other.mkdir()
+    _write_suite(user / "extra.toml", "extra")
+    _write_suite(other / "more.toml", "more")
+    import os
+
+    monkeypatch.setenv("ROTORFDI_BENCH_SUITES", f"{user}{os.pathsep}{other}")
+    assert REQUIRED_SUITES | {"extra", "more"} <= set(list_suites())
+    extra = load_suite("extra")
+    assert extra.name == "extra" and extra.build_scenario().duration_s == 0.5
+    assert load_suite("more").test_seeds()[0] == 900000
+    assert load_suite("quick").build_scenario() == get_scenario("quick")  # built-ins still there
+    with pytest.raises(ValueError, match="scenario must be one of"):
+        get_scenario("extra")  # a user suite never becomes a built-in scenario
+    # an identical copy of a built-in is harmless, a different one is ambiguous
+    from rotorfdi_bench.episodes.builtin import builtin_suite_file
+
+    (user / "quick.toml").write_bytes(builtin_suite_file("quick").read_bytes())
+    assert load_suite("quick").build_scenario() == get_scenario("quick")
+    _write_suite(user / "quick.toml", "quick")
+    with pytest.raises(ValueError, match="quick.*built in"):
+        load_suite("quick")
+    _write_suite(user / "bad.toml", "wrong-name")
+    with pytest.raises(ValueError, match="must match file name"):
+        load_suite("bad")
+
+
+def test_bad_toml_is_a_value_error_naming_the_file(tmp_path):
+    p = tmp_path / "broken.toml"
+    p.write_text("[suite\nname = 1\n")
+    with pytest.raises(ValueError, match="broken.toml"):
+        load_suite(p)
+
+
+def test_toml_reader_falls_back_to_tomli(monkeypatch):
+    """On Python < 3.11 the same parser comes from tomli (declared for those versions)."""
+    import importlib
+    import sys
+
+    import tomllib
+
+    import rotorfdi_bench.utils.tomlio as tomlio
+
+    monkeypatch.setattr(sys, "version_info", (3, 10, 0))
+    monkeypatch.setitem(sys.modules, "tomli", tomllib)  # stands in for the tomli package
+    try:
+        fallback = importlib.reload(tomlio)
+        assert fallback._toml is tomllib and fallback.loads_toml("a = 1") == {"a": 1}
+    finally:
+        monkeypatch.undo()
+        importlib.reload(tomlio)

@@ -11,8 +11,9 @@
   sample_rate_hz, n_sensors`` (onset_s empty for fault-free episodes);
 * ``DIR/scenario.json``: the scenario (:meth:`Scenario.to_dict`).
 
-NAME is a built-in scenario (:data:`rotorfdi_bench.episodes.scenario.SCENARIOS`) or a
-TOML file with a ``[scenario]`` table. Every file is written atomically. An
+NAME is a suite (a built-in one, whose ``[scenario]`` table is the built-in
+scenario NAME, or a user suite of ``$ROTORFDI_BENCH_SUITES``) or a TOML file with a
+``[scenario]`` table (read by the suites loader). Every file is written atomically. An
 interrupted run resumes: episode files already present are kept (they are
 complete, being written atomically) unless ``--overwrite``; the index is
 rebuilt from all episode files at the end.
@@ -49,23 +50,14 @@ INDEX_COLUMNS = (
 
 
 def _load_scenario(name: str):
-    from ..episodes.scenario import SCENARIOS, Scenario, get_scenario
+    """The scenario of ``--scenario``: a suite name or a TOML file with a ``[scenario]`` table."""
+    from ..episodes.scenario import Scenario
+    from ..harness.suites import load_scenario_table
 
-    if name in SCENARIOS:
-        return get_scenario(name)
-    path = Path(name)
-    if path.suffix == ".toml" and path.is_file():
-        import tomllib
-
-        with open(path, "rb") as fh:
-            data = tomllib.load(fh)
-        if "scenario" not in data or not isinstance(data["scenario"], dict):
-            raise ValueError(f"--scenario file {name} has no [scenario] table")
-        return Scenario.from_dict(data["scenario"])
-    raise ValueError(
-        f"--scenario must be one of {sorted(SCENARIOS)} or a .toml file with a "
-        f"[scenario] table, got {name!r}"
-    )
+    try:
+        return Scenario.from_dict(load_scenario_table(name))
+    except ValueError as exc:
+        raise ValueError(f"--scenario {name!r}: {exc}") from exc
 
 
 def _row(path: Path, rec) -> dict:
@@ -175,7 +167,7 @@ def register(subparsers) -> None:
     p.add_argument(
         "--scenario",
         required=True,
-        help="built-in scenario name or TOML file with a [scenario] table",
+        help="suite name (its [scenario] table) or TOML file with a [scenario] table",
     )
     p.add_argument("--episodes", type=int, required=True, help="number of episodes N (>= 1)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")

@@ -4,7 +4,9 @@ A :class:`Scenario` is a flat, TOML-friendly description (only str, int,
 float, bool, lists and one table of floats); :meth:`Scenario.from_dict`
 validates it and :meth:`Scenario.to_dict` round-trips. A benchmark suite file
 may hold it as a ``[scenario]`` table (optionally ``base = "NAME"`` to start
-from a built-in scenario of :data:`SCENARIOS`).
+from a built-in scenario). The built-in scenarios are the ``[scenario]`` tables of
+the built-in suites (:mod:`rotorfdi_bench.episodes.builtin`): ``get_scenario("quick")``
+is the scenario of the ``quick`` suite.
 
 Episodes are drawn from a scenario by :mod:`rotorfdi_bench.episodes.sampling`
 (seeds and random components) and assembled and simulated by
@@ -43,7 +45,9 @@ Faults: with probability ``fault_free_probability`` [0.5] none; else a type
   ``fault_magnitudes`` or :data:`rotorfdi_bench.sim.faults.DEFAULT_MAGNITUDES`.
   Parameters: ``fault_disc`` (left/right/random), ``fault_angle_deg``
   (disc fault, relative to the disc's initial unbalance; paper: 90),
-  ``fault_position_m`` (shaft fault; < 0: U(0, L)), ``fault_sensor`` (< 0:
+  ``fault_position_m`` (shaft fault, m; < 0: U(0, L); or a name of
+  :data:`FAULT_POSITIONS`, e.g. ``"left_disc"``, for that station of
+  :data:`~rotorfdi_bench.physics.rig.PAPER_RIG_GEOMETRY`), ``fault_sensor`` (< 0:
   random), ``fault_bearing`` (active/passive/random).
 """
 
@@ -63,22 +67,34 @@ from ..sim.faults import (
     DEFAULT_MAGNITUDES,
     FAULT_TYPES,
     FAULT_UNITS,
-    SENSOR_FAULTS,
     check_fault_type,
 )
 from ..sim.integrators import TruthSystem, check_sample_rate, highest_mode_hz
 from ..sim.measurement import MeasurementChain
+from .builtin import builtin_scenario_table, builtin_suite_names
 
 __all__ = [
     "Scenario",
-    "SCENARIOS",
     "SPEED_PROFILES",
+    "FAULT_POSITIONS",
     "get_scenario",
     "parse_truth_model",
     "build_truth_model",
 ]
 
 SPEED_PROFILES = ("constant", "runup", "coastdown", "steps", "fluctuating")
+#: Names accepted by ``fault_position_m``: the axial position (m) of that rig station,
+#: read from the named attribute of :data:`~rotorfdi_bench.physics.rig.PAPER_RIG_GEOMETRY`.
+FAULT_POSITIONS = {"left_disc": "left_disc_position_m", "right_disc": "right_disc_position_m"}
+
+
+def _named_position(name: str) -> float:
+    if name not in FAULT_POSITIONS:
+        raise ValueError(
+            f"fault_position_m must be a position in m or one of {sorted(FAULT_POSITIONS)}, "
+            f"got {name!r}"
+        )
+    return float(getattr(PAPER_RIG_GEOMETRY, FAULT_POSITIONS[name]))
 
 
 def _as_tuple(v) -> tuple:
@@ -157,6 +173,8 @@ class Scenario:
             "fault_magnitudes",
             {str(k): float(v) for k, v in dict(self.fault_magnitudes).items()},
         )
+        if isinstance(self.fault_position_m, str):
+            object.__setattr__(self, "fault_position_m", _named_position(self.fault_position_m))
         self.validate()
 
     # -- validation ---------------------------------------------------------------------
@@ -281,14 +299,7 @@ class Scenario:
         ``base = "NAME"`` starts from the built-in scenario NAME; other keys
         override its fields. Unknown keys raise ValueError.
         """
-        data = dict(data)
-        base = data.pop("base", None)
-        merged: dict[str, Any] = {}
-        if base is not None:
-            if base not in SCENARIOS:
-                raise ValueError(f"base must be one of {sorted(SCENARIOS)}, got {base!r}")
-            merged.update(SCENARIOS[base])
-        merged.update(data)
+        merged = _merge_base(data)
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(merged) - names)
         if unknown:
@@ -330,106 +341,38 @@ class Scenario:
         return paper_rig_config(self.n_sensors, modal_damping_ratio=self.modal_damping_ratio)
 
 
-#: Built-in scenarios (overrides of the :class:`Scenario` defaults). Each equals the
-#: ``[scenario]`` table of the benchmark suite of the same name (tests/test_suite_scenarios.py),
-#: so ``gymnasium.make(..., scenario=NAME)`` and ``DesignKit(NAME)`` see the suite's episodes.
-SCENARIOS: dict[str, dict[str, Any]] = {
-    "paper-8sensor": {
-        "name": "paper-8sensor",
-        "description": "Simulation study (paper Sec. 4.3): 8 sensors, constant speeds 0-150 Hz, "
-        "added left-disc unbalance as large as the initial one, orthogonal (+41 %).",
-        "n_sensors": 8,
-        "duration_s": 1.0,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.7,
-        "speed_min_rad_s": 30.0,
-        "speed_max_rad_s": 940.0,
-        "fault_types": ["disc_unbalance"],
-        "fault_disc": "left",
-        "fault_angle_deg": 90.0,
-    },
-    "testrig-4sensor": {
-        "name": "testrig-4sensor",
-        "description": "Test-rig study (paper Sec. 5): 4 sensors, 300 Hz low-pass, speeds around "
-        "the first resonance (47 Hz), 14.3 g mm added at the left disc.",
-        "n_sensors": 4,
-        "lowpass_hz": 300.0,
-        "speed_min_rad_s": 295.31,
-        "speed_max_rad_s": 295.31,
-        "duration_s": 1.0,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.7,
-        "fault_types": ["shaft_unbalance"],
-        "fault_position_m": PAPER_RIG_GEOMETRY.left_disc_position_m,
-        "fault_magnitudes": {"shaft_unbalance": 14.3},
-    },
-    "runup": {
-        "name": "runup",
-        "description": "Linear run-up 0 -> 800 rad/s through both resonances (47 Hz, 108 Hz).",
-        "n_sensors": 8,
-        "speed_profile": "runup",
-        "speed_min_rad_s": 0.0,
-        "speed_max_rad_s": 800.0,
-        "duration_s": 1.0,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.7,
-    },
-    "sensor-faults": {
-        "name": "sensor-faults",
-        "description": "Sensor bias, drift, gain, frozen value, noise increase; constant speed.",
-        "n_sensors": 8,
-        "duration_s": 1.0,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.7,
-        "fault_free_probability": 0.4,
-        "ramp_min_s": 0.1,
-        "ramp_max_s": 0.2,
-        "fault_types": list(SENSOR_FAULTS),
-        "incipient_probability": 0.3,
-    },
-    "mixed": {
-        "name": "mixed",
-        "description": "All fault types, abrupt or incipient, on a fluctuating speed.",
-        "n_sensors": 8,
-        "duration_s": 1.0,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.7,
-        "fault_free_probability": 0.3,
-        "ramp_min_s": 0.1,
-        "ramp_max_s": 0.2,
-        "fault_types": list(FAULT_TYPES),
-        "speed_profile": "fluctuating",
-        "speed_min_rad_s": 150.0,
-        "speed_max_rad_s": 850.0,
-        "incipient_probability": 0.3,
-        "magnitude_scale_min": 0.5,
-        "magnitude_scale_max": 1.5,
-    },
-    "quick": {
-        "name": "quick",
-        "description": "Short 4-sensor episodes for tests and demos.",
-        "n_sensors": 4,
-        "duration_s": 0.6,
-        "onset_min_s": 0.3,
-        "onset_max_s": 0.4,
-        "speed_min_rad_s": 295.31,
-        "speed_max_rad_s": 295.31,
-        "fault_types": ["disc_unbalance"],
-        "fault_disc": "left",
-        "fault_angle_deg": 90.0,
-    },
-}
+def _merge_base(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` on top of the built-in scenario its ``base`` names (and that one's base...)."""
+    layers = [dict(data)]
+    base = layers[0].pop("base", None)
+    seen: list[str] = []
+    while base is not None:
+        if base in seen:
+            raise ValueError(f"base {base!r} refers back to itself (chain {seen + [base]})")
+        seen.append(base)
+        try:
+            table = builtin_scenario_table(base)
+        except ValueError:
+            raise ValueError(f"base must be one of {builtin_suite_names()}, got {base!r}") from None
+        base = table.pop("base", None)
+        layers.append(table)
+    merged: dict[str, Any] = {}
+    for layer in reversed(layers):
+        merged.update(layer)
+    return merged
 
 
 def get_scenario(name_or_dict: str | dict | Scenario) -> Scenario:
-    """Scenario from a built-in name, a dict (see :meth:`Scenario.from_dict`) or a Scenario."""
+    """Scenario from a built-in name, a dict (see :meth:`Scenario.from_dict`) or a Scenario.
+
+    A built-in name is that of a built-in suite; its scenario is the suite's ``[scenario]``
+    table (:mod:`rotorfdi_bench.episodes.builtin`).
+    """
     if isinstance(name_or_dict, Scenario):
         return name_or_dict
     if isinstance(name_or_dict, dict):
         return Scenario.from_dict(name_or_dict)
-    if name_or_dict not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name_or_dict!r}")
-    return Scenario.from_dict(SCENARIOS[name_or_dict])
+    return Scenario.from_dict(builtin_scenario_table(name_or_dict))
 
 
 # ----------------------------------------------------------------------------------------

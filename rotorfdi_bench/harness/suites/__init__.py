@@ -1,5 +1,10 @@
 """Benchmark suites: versioned TOML files in ``rotorfdi_bench/harness/suites/``.
 
+The built-in suites ship with the package as package data (read through
+:mod:`rotorfdi_bench.episodes.builtin`, whose built-in scenarios are their
+``[scenario]`` tables); ``$ROTORFDI_BENCH_SUITES`` names further directories of
+user suites (:func:`user_suite_dirs`). :func:`load_suite` takes a name or a path.
+
 A suite fixes everything a result depends on besides the detector: the scenario
 distribution (a ``[scenario]`` table given to
 :meth:`rotorfdi_bench.episodes.scenario.Scenario.from_dict`), the test episode seeds,
@@ -54,18 +59,20 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import tomllib
-
+from ...episodes.builtin import builtin_suite_file, builtin_suite_names
 from ...utils.jsonio import canonical_json
+from ...utils.tomlio import read_toml
 from ..scoring import SCORING_PROFILES, ScoringProfile
 
 __all__ = [
     "Suite",
     "load_suite",
     "list_suites",
-    "suites_dir",
     "check_suite_name",
     "SUITE_NAME_RE",
+    "user_suite_dirs",
+    "read_suite_tables",
+    "load_scenario_table",
     "DEFAULT_SPEED_BANDS_HZ",
 ]
 
@@ -97,18 +104,87 @@ def check_suite_name(name, where: str = "") -> str:
     return name
 
 
-def suites_dir() -> Path:
-    """Directory of the built-in suites (``$ROTORFDI_BENCH_SUITES`` overrides it)."""
-    env = os.environ.get("ROTORFDI_BENCH_SUITES")
-    if env:
-        return Path(env)
-    return Path(__file__).resolve().parent
+def user_suite_dirs() -> list[Path]:
+    """Directories of user suites: ``$ROTORFDI_BENCH_SUITES`` (``os.pathsep``-separated).
+
+    They add suites to the built-in ones; a user suite may not reuse the name of a
+    built-in suite with different content (:func:`load_suite` raises), so a name always
+    means one suite.
+    """
+    env = os.environ.get("ROTORFDI_BENCH_SUITES", "")
+    return [Path(d) for d in env.split(os.pathsep) if d]
+
+
+def _user_suite_files() -> dict[str, list[Path]]:
+    found: dict[str, list[Path]] = {}
+    for d in user_suite_dirs():
+        if d.is_dir():
+            for p in sorted(d.glob("*.toml")):
+                found.setdefault(p.stem, []).append(p)
+    return found
 
 
 def list_suites() -> list[str]:
-    """Names of the suites in :func:`suites_dir`."""
-    d = suites_dir()
-    return sorted(p.stem for p in d.glob("*.toml")) if d.is_dir() else []
+    """Names of the built-in suites and of the user suites (:func:`user_suite_dirs`), sorted."""
+    return sorted(set(builtin_suite_names()) | set(_user_suite_files()))
+
+
+def _named_suite_file(name: str):
+    """The one file of the suite ``name`` (a built-in Traversable or a user Path)."""
+    candidates = list(_user_suite_files().get(name, []))
+    if name in builtin_suite_names():
+        builtin = builtin_suite_file(name)
+        clash = [p for p in candidates if p.read_bytes() != builtin.read_bytes()]
+        if clash:
+            raise ValueError(f"suite {name!r} is built in and also defined differently in "
+                             f"{clash[0]} ($ROTORFDI_BENCH_SUITES); rename the user suite")
+        return builtin
+    if len(candidates) > 1:
+        raise ValueError(f"suite {name!r} is defined in several $ROTORFDI_BENCH_SUITES "
+                         f"directories: {', '.join(map(str, candidates))}")
+    if not candidates:
+        dirs = ", ".join(map(str, user_suite_dirs())) or "none"
+        raise ValueError(f"suite {name!r} not found (built-in suites and "
+                         f"$ROTORFDI_BENCH_SUITES directories: {dirs}); "
+                         f"available: {', '.join(list_suites()) or 'none'}")
+    return candidates[0]
+
+
+def _is_path_like(text: str) -> bool:
+    """Whether ``text`` is written as a path: it holds a separator or ends in ``.toml``."""
+    seps = {os.sep} | ({os.altsep} if os.altsep else set())
+    return text.endswith(".toml") or any(sep in text for sep in seps)
+
+
+def _as_path(name_or_path: str | os.PathLike) -> Path | None:
+    """Path of a suite given as a path (a PathLike, or text that looks like one), else None."""
+    text = os.fspath(name_or_path)
+    if isinstance(name_or_path, os.PathLike) or _is_path_like(text):
+        return Path(text)
+    return None
+
+
+def read_suite_tables(name_or_path: str | os.PathLike) -> tuple[dict, str]:
+    """Parsed TOML tables and source of a suite given by name or by path to a TOML file.
+
+    A plain name (``quick``) is always a built-in or user suite (:func:`list_suites`): a
+    file ``./quick`` in the working directory is never read in its place. A path must
+    look like one: contain a separator (``./quick``, ``dir/x``) or end in ``.toml``.
+    The tables are not validated (see :meth:`Suite.from_dict`); a file given by path
+    may hold a ``[scenario]`` table only (``rotorfdi-bench generate`` reads such files).
+    """
+    path = _as_path(name_or_path)
+    if path is not None:
+        if not path.is_file():
+            raise ValueError(f"suite file {str(name_or_path)!r} not found; "
+                             f"available suites: {', '.join(list_suites()) or 'none'}")
+        return read_toml(path), str(path)
+    text = os.fspath(name_or_path)
+    if not SUITE_NAME_RE.fullmatch(text):
+        raise ValueError(f"suite {text!r}: not a suite name ({SUITE_NAME_RULE}) nor a "
+                         "path (a path contains a separator or ends in .toml)")
+    source = _named_suite_file(text)
+    return read_toml(source), str(source)
 
 
 def _check_int(value, name: str, lo: int) -> int:
@@ -286,35 +362,22 @@ class Suite:
             raise ValueError(f"suite {self.name!r} [scenario]: {exc}") from exc
 
 
-def _is_path_like(text: str) -> bool:
-    """Whether ``text`` is written as a path: it holds a separator or ends in ``.toml``."""
-    seps = {os.sep} | ({os.altsep} if os.altsep else set())
-    return text.endswith(".toml") or any(sep in text for sep in seps)
-
-
 def load_suite(name_or_path: str | os.PathLike) -> Suite:
-    """Load a built-in suite by name, or a suite file by path.
+    """Load a suite by name (built-in or user suite, see :func:`list_suites`) or by path.
 
-    A plain name (``quick``) is always the built-in ``rotorfdi_bench/harness/suites/NAME.toml``:
-    a file ``./quick`` in the working directory is never read in its place. A path must
-    look like one: contain a separator (``./quick``, ``dir/x``) or end in ``.toml``.
+    See :func:`read_suite_tables` for how a name differs from a path.
     """
-    text = os.fspath(name_or_path)
-    if isinstance(name_or_path, os.PathLike) or _is_path_like(text):
-        path = Path(text)
-    else:
-        if not SUITE_NAME_RE.fullmatch(text):
-            raise ValueError(f"suite {text!r}: not a suite name ({SUITE_NAME_RULE}) nor a "
-                             "path (a path contains a separator or ends in .toml)")
-        path = suites_dir() / f"{text}.toml"
-    if not path.is_file():
-        raise ValueError(f"suite {str(name_or_path)!r} not found (looked for {path}); "
-                         f"available: {', '.join(list_suites()) or 'none'}")
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"suite file {path}: {exc}") from exc
-    suite = Suite.from_dict(data, path=str(path))
-    if suite.name != path.stem and path.parent == suites_dir():
-        raise ValueError(f"suite file {path} declares name {suite.name!r}; must match file name")
+    data, source = read_suite_tables(name_or_path)
+    suite = Suite.from_dict(data, path=source)
+    if _as_path(name_or_path) is None and suite.name != os.fspath(name_or_path):
+        raise ValueError(f"suite file {source} declares name {suite.name!r}; must match file name")
     return suite
+
+
+def load_scenario_table(name_or_path: str | os.PathLike) -> dict:
+    """The ``[scenario]`` table of a suite (by name) or of any TOML file (by path)."""
+    data, source = read_suite_tables(name_or_path)
+    table = data.get("scenario")
+    if not isinstance(table, Mapping):
+        raise ValueError(f"{source} has no [scenario] table")
+    return dict(table)
