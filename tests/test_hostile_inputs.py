@@ -348,3 +348,75 @@ def test_episode_cache_of_another_machine_is_regenerated(tmp_path, monkeypatch,
     monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "other-machine"))
     src.episodes([101])
     assert calls == [[101], [101]]
+
+
+@pytest.fixture(scope="module")
+def mmp_problem():
+    from test_mmp import SIGMA
+
+    from rotorfdi_bench.detectors.mmp import MMPProblem
+    from rotorfdi_bench.physics.rig import paper_rig
+    from rotorfdi_bench.physics.rotor import Unbalance
+    from rotorfdi_bench.physics.statespace import modal_state_space
+
+    nom = modal_state_space(paper_rig(4), 2)
+    E = nom.unbalance_input([Unbalance(0.0665, 1.5e-5, 0.4), Unbalance(0.283, 1.2e-5, 2.0)])
+    E = E * 300.0**2
+    p = nom.C.shape[0]
+    Dd = np.hstack([np.zeros((p, 2)), SIGMA * np.eye(p)])
+    omegas = np.array([0.0, 1000.0])
+    prob = MMPProblem([nom.A(o) for o in omegas], nom.A(500.0), nom.B, nom.C, E,
+                      nom.disc_fault_input("left"), Dd, omegas)
+    return nom, prob
+
+
+def _mmp_verifier(nom, prob):
+    from rotorfdi_bench.detectors.mmp import verify_mmp
+
+    return lambda d: verify_mmp(prob, d, np.linspace(0, 1000, 5), nom.A)
+
+
+@pytest.mark.parametrize("how", ["truncated", "edited_gain", "foreign"])
+def test_bad_mmp_cache_entry_is_reported_set_aside_recomputed(tmp_path, monkeypatch,
+                                                              mmp_problem, how):
+    from rotorfdi_bench.detectors.mmp import cached_design_mmp
+
+    nom, prob = mmp_problem
+    ok = _mmp_verifier(nom, prob)
+    d1, hit1, key = cached_design_mmp(prob, tmp_path / "mmp", verify_design=ok)
+    path = tmp_path / "mmp" / f"{key}.npz"
+    if how == "truncated":
+        path.write_bytes(path.read_bytes()[:200])
+    elif how == "edited_gain":
+        with np.load(path) as z:
+            arrays = dict(z)
+        arrays["L"] = arrays["L"] * 50
+        np.savez(path, **arrays)
+    else:
+        monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "other-machine"))
+    with pytest.warns(RuntimeWarning, match=f"{path}.*moved to.*recomputed"):
+        d2, hit2, _ = cached_design_mmp(prob, tmp_path / "mmp", verify_design=ok)
+    assert (hit1, hit2) == (False, False)
+    np.testing.assert_allclose(d2.L, d1.L, rtol=1e-6, atol=1e-12 * np.abs(d1.L).max())
+    assert list((tmp_path / "mmp" / "quarantine").iterdir())
+    _, hit3, _ = cached_design_mmp(prob, tmp_path / "mmp", verify_design=ok)
+    assert hit3  # the recomputed entry is trusted
+
+
+def test_mmp_design_failing_verification_is_a_fit_error(tmp_path, mmp_problem):
+    from rotorfdi_bench.detectors.mmp import cached_design_mmp
+
+    nom, prob = mmp_problem
+
+    def failing(d):
+        return {"observer_stable": True, "poles_in_region": False, "hinf_bound_holds": True,
+                "verification_message": "poles outside the region"}
+
+    with pytest.raises(ValueError, match=r"failed its verification.*poles_in_region"):
+        cached_design_mmp(prob, tmp_path / "mmp", verify_design=failing)
+    assert not list((tmp_path / "mmp").glob("*.npz"))  # never cached
+    # a valid cached entry that no longer verifies is set aside, then the fresh one fails
+    cached_design_mmp(prob, tmp_path / "mmp", verify_design=_mmp_verifier(nom, prob))
+    with pytest.warns(RuntimeWarning, match="fails the verification"):
+        with pytest.raises(ValueError, match="failed its verification"):
+            cached_design_mmp(prob, tmp_path / "mmp", verify_design=failing)

@@ -3,75 +3,143 @@
 A design is stored as an ``.npz`` file (no pickle: ``allow_pickle=False`` on load) named
 ``<digest>.npz`` in :func:`default_cache_dir`; the digest (:meth:`MMPProblem.digest`)
 covers every matrix of the problem, the pole region, the solver settings and the
-algorithm version, so a changed input never returns a stale design. Unreadable files
-are ignored (the design is recomputed and rewritten atomically).
+algorithm version, so a changed input never returns a stale design.
+
+Integrity: an entry stores whether the design passed its independent verification
+(``checks_passed``) and an HMAC-SHA256 tag of its content under this machine's key
+(:mod:`rotorfdi_bench.utils.integrity`). An entry that is damaged (e.g. a truncated
+``.npz``), untagged, edited or written on another machine is reported with its path
+(a warning), moved to ``<cache>/quarantine/`` and recomputed; so is one that does not
+pass the verification again when the caller gives one (``verify_design``; the MMP
+detector always does). A freshly computed design that fails the verification is an
+error (never cached, never used).
 """
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
+from ...utils.integrity import cache_root, sign, verify
 from ...utils.jsonio import atomic_write_bytes
 from .problem import MMPDesign, MMPProblem, design_mmp
 
-__all__ = ["default_cache_dir", "cached_design_mmp"]
+__all__ = ["default_cache_dir", "cached_design_mmp", "failed_checks", "HARD_CHECKS"]
+
+
+#: Arrays of an entry, in the order they are hashed.
+_ARRAYS = ("L", "V", "L_ref", "V_ref")
+#: Verification results that must hold for a design to be used (``verify_mmp`` keys).
+HARD_CHECKS = ("observer_stable", "poles_in_region", "hinf_bound_holds")
 
 
 def default_cache_dir() -> Path:
-    """``$ROTORFDI_BENCH_CACHE/mmp`` or ``~/.cache/rotorfdi_bench/mmp``."""
-    root = os.environ.get("ROTORFDI_BENCH_CACHE")
-    base = Path(root) if root else Path.home() / ".cache" / "rotorfdi_bench"
-    return base / "mmp"
+    """``<cache root>/mmp``: ``$ROTORFDI_BENCH_CACHE``, ``$XDG_CACHE_HOME/rotorfdi_bench``
+    or ``~/.cache/rotorfdi_bench`` (:func:`rotorfdi_bench.utils.integrity.cache_root`)."""
+    return cache_root() / "mmp"
 
 
-def _save_design(path: Path, design: MMPDesign) -> None:
+def failed_checks(check: dict) -> list[str]:
+    """The :data:`HARD_CHECKS` that a ``verify_mmp`` result does not pass."""
+    return [name for name in HARD_CHECKS if not check.get(name, False)]
+
+
+def _content(design: MMPDesign, checks_passed: bool) -> bytes:
+    """Canonical bytes of an entry's content (what its tag covers)."""
+    h = hashlib.sha256()
+    for name in _ARRAYS:
+        a = np.ascontiguousarray(getattr(design, name), dtype=float)
+        h.update(f"{name}{a.shape}".encode())
+        h.update(a.tobytes())
+    meta = {"gamma": float(design.gamma), "status": str(design.solver_status),
+            "info": design.info, "checks_passed": bool(checks_passed)}
+    h.update(json.dumps(meta, sort_keys=True, default=str).encode())
+    return h.digest()
+
+
+def _save_design(path: Path, key: str, design: MMPDesign, checks_passed: bool) -> None:
     buf = io.BytesIO()
     np.savez(
         buf,
-        L=design.L,
-        V=design.V,
-        L_ref=design.L_ref,
-        V_ref=design.V_ref,
+        **{name: getattr(design, name) for name in _ARRAYS},
         gamma=np.array(design.gamma),
         status=np.array(design.solver_status),
         info=np.array(json.dumps(design.info)),
+        checks_passed=np.array(bool(checks_passed)),
+        tag=np.array(sign(_content(design, checks_passed), f"mmp:{key}")),
     )
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _load_design(path: Path) -> MMPDesign | None:
+def _load_design(path: Path, key: str) -> tuple[MMPDesign | None, str]:
+    """The design of an entry and ``""``, or None and what is wrong with the entry."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            return MMPDesign(
-                z["L"],
-                z["V"],
-                z["L_ref"],
-                z["V_ref"],
-                float(z["gamma"]),
-                str(z["status"]),
-                json.loads(str(z["info"])),
-            )
-    except (OSError, ValueError, KeyError):
-        return None
+            design = MMPDesign(*(np.asarray(z[name], dtype=float) for name in _ARRAYS),
+                               float(z["gamma"]), str(z["status"]),
+                               json.loads(str(z["info"])))
+            checks_passed, tag = bool(z["checks_passed"]), str(z["tag"])
+    except Exception as exc:  # a damaged zip raises BadZipFile, EOFError, ...
+        return None, f"unreadable ({type(exc).__name__}: {exc})"
+    if not verify(_content(design, checks_passed), f"mmp:{key}", tag):
+        return None, "content tag mismatch (edited, damaged or written on another machine)"
+    return design, ""
 
 
-def cached_design_mmp(prob: MMPProblem, cache_dir=None, use_cache: bool = True, **solver_kw):
+def _set_aside(path: Path, problem: str) -> None:
+    dest = path.parent / "quarantine" / f"{path.name}.{os.getpid()}.{time.time_ns()}"
+    try:
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, dest)
+        where = f"moved to {dest}"
+    except OSError as exc:
+        where = f"could not be moved ({exc})"
+    warnings.warn(f"MMP design cache entry {path}: {problem}; {where}; the design is "
+                  "recomputed", RuntimeWarning, stacklevel=3)
+
+
+def cached_design_mmp(prob: MMPProblem, cache_dir=None, use_cache: bool = True,
+                      verify_design=None, **solver_kw):
     """:func:`design_mmp` with a disk cache keyed by the SHA-256 of all inputs.
 
-    Returns ``(design, from_cache, key)``.
+    Parameters
+    ----------
+    verify_design : callable(MMPDesign) -> dict, optional
+        Independent verification (``verify_mmp`` of the problem); a design passes when
+        every :data:`HARD_CHECKS` entry of its result is true. A cached design is
+        verified again; one that fails is set aside and recomputed.
+
+    Returns
+    -------
+    design, from_cache, key
+
+    Raises
+    ------
+    ValueError
+        A freshly computed design fails the verification (naming the failed checks).
     """
     key = prob.digest(solver_kw)
     path = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"{key}.npz"
     if use_cache and path.exists():
-        design = _load_design(path)
+        design, problem = _load_design(path, key)
+        check = verify_design(design) if design is not None and verify_design else None
+        if design is not None and check is not None and failed_checks(check):
+            design, problem = None, f"fails the verification ({failed_checks(check)})"
         if design is not None:
             return design, True, key
+        _set_aside(path, problem)
     design = design_mmp(prob, **solver_kw)
+    check = verify_design(design) if verify_design else None
+    if check is not None and failed_checks(check):
+        raise ValueError(f"MMP design failed its verification: {failed_checks(check)} false "
+                         f"({check.get('verification_message', '')}); not used, not cached")
     if use_cache:
-        _save_design(path, design)
+        _save_design(path, key, design, checks_passed=check is not None)
     return design, False, key

@@ -153,9 +153,17 @@ class MMPDetector(BaseDetector):
     def _design(self, kit) -> dict:
         t0 = time.perf_counter()
         prob, A_of, est_info = self.problem(kit)
-        design, from_cache, key = cached_design_mmp(prob, self.cache_dir, bool(self.cache))
         omax = float(kit.max_speed_rad_s)
-        check = verify_mmp(prob, design, np.linspace(0.0, omax, int(self.verify_points)), A_of)
+        grid = np.linspace(0.0, omax, int(self.verify_points))
+        checks = []  # the cache verifies cached and fresh designs; a failed one raises
+
+        def verify_design(d):
+            checks.append(verify_mmp(prob, d, grid, A_of))
+            return checks[-1]
+
+        design, from_cache, key = cached_design_mmp(prob, self.cache_dir, bool(self.cache),
+                                                    verify_design=verify_design)
+        check = checks[-1]
         self.problem_ = prob
         self.design_ = design
         self.L_, self.V_ = design.L, design.V
