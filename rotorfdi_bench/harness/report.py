@@ -81,9 +81,16 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     if not dets:
         raise ValueError(f"{run_dir}: no scored episodes to report on")
     title = f"suite {suite.name} v{suite.version}"
-    written = []
+    return [  # one figure at a time: each is saved before the next is drawn
+        _save(_delay_vs_fa_figure(dets, title), out / "delay_vs_false_alarm.png"),
+        _save(_roc_figure(dets, title), out / "roc.png"),
+        _save(_speed_band_figure(dets, suite, title), out / "detection_rate_by_speed_band.png"),
+        _save(_examples_figure(run_dir, dets, suite, title), out / "example_residuals.png"),
+    ]
 
-    # -- delay vs false-alarm rate ----------------------------------------------------
+
+def _delay_vs_fa_figure(dets: dict, title: str):
+    """Median delay and detection rate over the false-alarm rate of a threshold sweep."""
     fig = _figure(7, 7)
     ax, ax_rate = fig.add_subplot(2, 1, 1), fig.add_subplot(2, 1, 2)
     for label, rows in dets.values():
@@ -111,9 +118,12 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
         a.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    written.append(_save(fig, out / "delay_vs_false_alarm.png"))
+    return fig
 
-    # -- ROC ------------------------------------------------------------------------------
+
+
+def _roc_figure(dets: dict, title: str):
+    """Episode ROC (maximum healthy score of fault-free vs maximum fault score of faulty)."""
     fig = _figure(5.5, 5)
     ax = fig.add_subplot()
     for label, rows in dets.values():
@@ -130,9 +140,12 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     fig.tight_layout()
-    written.append(_save(fig, out / "roc.png"))
+    return fig
 
-    # -- detection rate per speed band ------------------------------------------------------
+
+
+def _speed_band_figure(dets: dict, suite: Suite, title: str):
+    """Detection rate per speed band (speed at the onset), one bar per detector."""
     tables = {key: breakdown_by_speed_band(rows, suite.speed_bands_hz,
                                            fa_rate_target=suite.fa_rate_target)
               for key, (_, rows) in dets.items()}
@@ -158,39 +171,47 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    written.append(_save(fig, out / "detection_rate_by_speed_band.png"))
+    return fig
 
-    # -- example traces -----------------------------------------------------------------------
+
+
+def _draw_examples(ex_dir: Path, rows: list, ax, ax_r) -> tuple[list, bool]:
+    """Scores of the chosen example episodes on ``ax``, residuals of the first on ``ax_r``."""
+    files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
+    by_ep = {r["episode"]: r for r in rows}
+    chosen = _pick_examples(files, by_ep)
+    drew_resid = False
+    for f in chosen:
+        ep = int(f.stem)
+        with np.load(f) as z:
+            t, s = z["t_s"], z["scores"]
+            resid = z["residuals"] if "residuals" in z.files else None
+        r = by_ep.get(ep, {})
+        ft = r.get("fault_type", "?")
+        line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")
+        onset = r.get("onset_s")
+        has_onset = onset is not None and not _isnan(onset)
+        if has_onset:
+            ax.axvline(onset, color=line.get_color(), ls="--", lw=0.8)
+        # residual channels of the first (preferably faulty) example
+        if resid is not None and not drew_resid:
+            ax_r.plot(t, resid, lw=0.6)
+            if has_onset:
+                ax_r.axvline(onset, color="k", ls="--", lw=0.8)
+            ax_r.set_title(f"residual channels, episode {ep} ({ft})", fontsize=8)
+            drew_resid = True
+    return chosen, drew_resid
+
+
+def _examples_figure(run_dir: Path, dets: dict, suite: Suite, title: str):
+    """Example residuals (left) and scores with threshold (right) for every detector."""
     keys = list(dets)
     fig = _figure(12, 2.2 * len(keys) + 0.8)
     for i, key in enumerate(keys):
         label, rows = dets[key]
         ax_r = fig.add_subplot(len(keys), 2, 2 * i + 1)
         ax = fig.add_subplot(len(keys), 2, 2 * i + 2)
-        ex_dir = RunDir(run_dir).examples_dir(key)
-        files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
-        by_ep = {r["episode"]: r for r in rows}
-        chosen = _pick_examples(files, by_ep)
-        drew_resid = False
-        for f in chosen:
-            ep = int(f.stem)
-            with np.load(f) as z:
-                t, s = z["t_s"], z["scores"]
-                resid = z["residuals"] if "residuals" in z.files else None
-            r = by_ep.get(ep, {})
-            ft = r.get("fault_type", "?")
-            line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")
-            onset = r.get("onset_s")
-            has_onset = onset is not None and not _isnan(onset)
-            if has_onset:
-                ax.axvline(onset, color=line.get_color(), ls="--", lw=0.8)
-            # residual channels of the first (preferably faulty) example
-            if resid is not None and not drew_resid:
-                ax_r.plot(t, resid, lw=0.6)
-                if has_onset:
-                    ax_r.axvline(onset, color="k", ls="--", lw=0.8)
-                ax_r.set_title(f"residual channels, episode {ep} ({ft})", fontsize=8)
-                drew_resid = True
+        chosen, drew_resid = _draw_examples(RunDir(run_dir).examples_dir(key), rows, ax, ax_r)
         thr = _threshold(run_dir, key)
         if thr is not None:
             ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold")
@@ -211,8 +232,7 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
         a.set_xlabel("time (s); dashed: fault onset; grey: warm-up (not scored)")
     fig.suptitle(f"{title}: example residuals (left) and detector scores (right)")
     fig.tight_layout()
-    written.append(_save(fig, out / "example_residuals.png"))
-    return written
+    return fig
 
 
 def _isnan(v) -> bool:
