@@ -1,6 +1,7 @@
 """Design time of the model-matching observer (MMP) for the 8-sensor rig.
 
-Target (issue 4): <= 30 s on the 2-core reference machine, cache disabled.
+Target (issue 4): <= 30 s on the 2-core reference machine, cache disabled (issue 14
+asks for <= 5 s; ``mmp_design_s`` and ``uio_design_s`` are the keys it names).
 Measured in one run:
 
 * ``mmp``: :func:`rotorfdi_bench.detectors.mmp.design_mmp` on the problem of
@@ -85,6 +86,9 @@ def main(argv=None) -> int:
         "estimation_time_s": t_estimation,
         "verification_time_s": t_verify,
         "uio_design_time_s": t_uio,
+        # issue 14 names
+        "mmp_design_s": min(times),
+        "uio_design_s": t_uio,
     }
     if args.reference:
         t0 = time.perf_counter()

@@ -94,7 +94,10 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict
         "detectors": {},
     }
     for name in sorted(BUILTIN_DETECTORS):
-        det = get_detector(name, n_calibration=2).fit(kit)
+        det = get_detector(name)
+        if "evaluator__n_calibration" in det.get_params():  # scoring speed does not depend on it
+            det.set_params(evaluator__n_calibration=2)
+        det.fit(kit)
         t_score = _best(lambda det=det: det.score(rec), repeat)
         entry = {"samples_per_s": rec.n_samples / t_score, "score_time_s": t_score}
         gen = getattr(det, "generator_", None)

@@ -5,6 +5,12 @@ Measured in one run on the same episodes of a suite:
 * ``simulation``: ``make_episodes`` (batched) of the test episodes;
 * per detector: ``fit(kit)`` wall time, then ``score(recording)`` over the episodes
   (one process), as episodes/s and samples/s;
+* ``io``: writing every episode once (``Recording.save_npz``, what the episode cache
+  does) and reading it back (``load_npz``), plus one JSON result file per episode and
+  detector;
+* ``pipeline``: these stages in one process, one after the other, as the runner does
+  them: ``episodes_per_s`` = episodes / (simulation + design + scoring + io wall time)
+  and ``wall_time_share`` of each stage (shares sum to 1);
 * optionally (``--runner``) the whole :func:`rotorfdi_bench.harness.runner.run_suite` with
   1 and with ``--workers`` processes (designs included), and the speed-up ratio.
 
@@ -35,9 +41,14 @@ def main(argv=None) -> int:
 
     import dataclasses
 
-    from rotorfdi_bench.episodes.designkit import DesignKit
-    from rotorfdi_bench.harness.runner import default_detector_factory, parse_detector_list, run_suite
     from rotorfdi_bench.episodes.assembly import make_episodes
+    from rotorfdi_bench.episodes.designkit import DesignKit
+    from rotorfdi_bench.harness.runner import (
+        default_detector_factory,
+        parse_detector_list,
+        run_suite,
+    )
+    from rotorfdi_bench.harness.specs import with_suite_calibration
     from rotorfdi_bench.harness.suites import load_suite
 
     suite = load_suite(args.suite)
@@ -61,10 +72,8 @@ def main(argv=None) -> int:
     for spec in specs:
         entry = {}
         try:
-            spec = dataclasses.replace(spec, params={
-                "n_calibration": suite.n_calibration_episodes,
-                "calibration_seed": suite.calibration_seed, **spec.params})
             det = default_detector_factory(spec)
+            spec, det = with_suite_calibration(spec, det, suite, default_detector_factory)
             t0 = time.perf_counter()
             det.fit(kit)
             entry["design_time_s"] = time.perf_counter() - t0
@@ -74,10 +83,21 @@ def main(argv=None) -> int:
                 det.score(r)
             dt = time.perf_counter() - t0
             entry.update(episodes_per_s=n / dt, samples_per_s=n_samples / dt,
-                         score_time_per_sample_s=dt / n_samples)
+                         score_time_s=dt, score_time_per_sample_s=dt / n_samples)
         except Exception as exc:  # report and go on: a benchmark of the others is still useful
             entry["error"] = f"{type(exc).__name__}: {exc}"
         result["detectors"][spec.label] = entry
+
+    t_io = _io_time(recs, result["detectors"])
+    t_design = sum(e.get("design_time_s", 0.0) for e in result["detectors"].values())
+    t_score = sum(e.get("score_time_s", 0.0) for e in result["detectors"].values())
+    stages = {"simulation": t_sim, "design": t_design, "scoring": t_score, "io": t_io}
+    total = sum(stages.values())
+    result["pipeline"] = {
+        "episodes_per_s": n / total,
+        "wall_time_s": stages,
+        "wall_time_share": {k: v / total for k, v in stages.items()},
+    }
 
     if args.runner:
         times = {}
@@ -103,9 +123,31 @@ def main(argv=None) -> int:
             else:
                 print(f"  {name:10s} design {e['design_time_s']:7.2f} s   "
                       f"{e['episodes_per_s']:8.1f} episodes/s   {e['samples_per_s']:.3g} samples/s")
+        pipe = result["pipeline"]
+        print(f"  pipeline {pipe['episodes_per_s']:.2f} episodes/s, shares "
+              + ", ".join(f"{k} {v:.0%}" for k, v in pipe["wall_time_share"].items()))
         if "runner" in result:
             print("  runner:", json.dumps(result["runner"]))
     return 0
+
+
+def _io_time(recs, detectors: dict) -> float:
+    """Wall time to write and read every episode (npz) and one result JSON per episode
+    and detector, in a temporary directory."""
+    import os
+
+    from rotorfdi_bench.episodes.recording import Recording
+
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as d:
+        for i, rec in enumerate(recs):
+            path = os.path.join(d, f"episode_{i}.npz")
+            rec.save_npz(path)
+            Recording.load_npz(path)
+            for name in detectors:
+                with open(os.path.join(d, f"{name}_{i}.json"), "w") as f:
+                    json.dump({"episode": i, "detector": name, "scores_max": 0.0}, f)
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":

@@ -37,10 +37,10 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 import scipy.signal as ss  # noqa: E402
 
-from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
 from rotorfdi_bench.episodes.assembly import truth_state_space  # noqa: E402
 from rotorfdi_bench.episodes.sampling import rig_unbalances  # noqa: E402
 from rotorfdi_bench.episodes.scenario import Scenario  # noqa: E402
+from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
 from rotorfdi_bench.sim.integrators import (  # noqa: E402
     ConstantSpeed,
     TruthSystem,

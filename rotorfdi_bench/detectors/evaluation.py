@@ -400,8 +400,12 @@ class ResidualEvaluator:
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
             return np.broadcast_to(tab[0], (k, tab.shape[1]))
-        # np.interp clamps to the edge values outside [bins[0], bins[-1]]
-        return np.column_stack([np.interp(om, bins, tab[:, c]) for c in range(tab.shape[1])])
+        # linear interpolation as np.interp (slope * (x - x_j) + f_j), all channels with
+        # one bin search; clamped to the edge values outside [bins[0], bins[-1]]
+        x = np.clip(om, bins[0], bins[-1])
+        j = np.clip(np.searchsorted(bins, x, side="right") - 1, 0, bins.size - 2)
+        slope = np.diff(tab, axis=0) / np.diff(bins)[:, None]
+        return slope[j] * (x - bins[j])[:, None] + tab[j]
 
     # -- streaming ------------------------------------------------------------------------
     def reset(self) -> None:
