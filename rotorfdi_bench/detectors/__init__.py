@@ -54,7 +54,7 @@ _LAZY = {
 }
 
 
-def __getattr__(name):  # lazy: importing the package must not import cvxpy
+def __getattr__(name: str) -> type:  # lazy: importing the package must not import cvxpy
     if name in _LAZY:
         import importlib
 

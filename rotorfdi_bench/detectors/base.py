@@ -105,7 +105,7 @@ class BaseDetector:
             not in (inspect.Parameter.VAR_KEYWORD, inspect.Parameter.VAR_POSITIONAL)
         ]
 
-    def _component(self, name: str):
+    def _component(self, name: str) -> object:
         """The object behind parameter ``name`` (the default evaluator for None)."""
         value = getattr(self, name)
         if value is None and name == "evaluator":
@@ -123,7 +123,7 @@ class BaseDetector:
                         out[f"{name}__{key}"] = value
         return out
 
-    def set_params(self, **params) -> BaseDetector:
+    def set_params(self, **params: object) -> BaseDetector:
         """Set parameters, nested ones as ``evaluator__window_s=...``; returns ``self``.
 
         A nested parameter is set on a copy of the component (a ``ResidualEvaluator()``
@@ -208,7 +208,7 @@ class BaseDetector:
         if not hasattr(self, "threshold_"):
             raise RuntimeError(f"{type(self).__name__} is not fitted; call fit(kit) first")
 
-    def _check_recording(self, rec) -> None:
+    def _check_recording(self, rec: Recording) -> None:
         if abs(float(rec.sample_rate_hz) - self.sample_rate_hz_) > 1e-9 * self.sample_rate_hz_:
             raise ValueError(
                 f"recording sample_rate_hz {rec.sample_rate_hz} differs from the "

@@ -42,11 +42,17 @@ sigma_q / sigma_{q+1} among the sigma_q >= rel_threshold * sigma_1 (default 0.05
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .lti import modal_scaling, zoh_input_matrix
+
+if TYPE_CHECKING:  # annotations only
+    from .kit import DesignKit
 
 __all__ = [
     "input_basis",
@@ -93,7 +99,9 @@ def input_basis(n_states: int, kind: str = "position", n_modes: int | None = Non
     return S
 
 
-def deconvolution_history(A, C, y, dt_s, S) -> np.ndarray:
+def deconvolution_history(
+    A: ArrayLike, C: ArrayLike, y: ArrayLike, dt_s: float, S: np.ndarray
+) -> np.ndarray:
     """Deconvolution (11)-(14): d1(k) history (k_max, n) of a recording with u = 0.
 
     Parameters
@@ -127,7 +135,14 @@ def deconvolution_history(A, C, y, dt_s, S) -> np.ndarray:
 
 
 def augmented_observer_history(
-    A, C, y, dt_s, omega_rad_s, S, pole_shift=10.0, disturbance_damping=0.1
+    A: ArrayLike,
+    C: ArrayLike,
+    y: ArrayLike,
+    dt_s: float,
+    omega_rad_s: float,
+    S: np.ndarray,
+    pole_shift: float = 10.0,
+    disturbance_damping: float = 0.1,
 ) -> np.ndarray:
     """Augmented observer (17)-(18): d1(t_k) history (k, n) at one constant speed.
 
@@ -222,7 +237,12 @@ def count_significant(
     return int(np.argmax(ratios)) + 1
 
 
-def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD, n_samples=None):
+def select_directions(
+    M: ArrayLike,
+    n_directions: int | str = "auto",
+    rel_threshold: float = DEFAULT_REL_THRESHOLD,
+    n_samples: int | None = None,
+) -> tuple[np.ndarray, np.ndarray, int]:
     """SVD selection (15)-(16) of a vector set M (n, k).
 
     Returns
@@ -255,13 +275,17 @@ def select_directions(M, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOL
     return U * s[:q], s, q
 
 
-def discrete_to_continuous_input(A, E_disc, dt_s) -> np.ndarray:
+def discrete_to_continuous_input(A: ArrayLike, E_disc: ArrayLike, dt_s: float) -> np.ndarray:
     """Continuous input matrix E with ZOH equivalence: E_disc = (int_0^T e^{At} dt) E."""
     _, Gamma = zoh_input_matrix(A, dt_s)
     return np.linalg.solve(Gamma, np.asarray(E_disc, dtype=float))
 
 
-def combine_estimates(estimates, n_directions="auto", rel_threshold=DEFAULT_REL_THRESHOLD):
+def combine_estimates(
+    estimates: Sequence[np.ndarray],
+    n_directions: int | str = "auto",
+    rel_threshold: float = DEFAULT_REL_THRESHOLD,
+) -> tuple[np.ndarray, np.ndarray, int]:
     """Stack per-speed matrices E_M = [E_1 ... E_N] (40) and select directions again.
 
     The singular values are divided by sqrt(N), N the number of estimates, so that
@@ -272,7 +296,7 @@ def combine_estimates(estimates, n_directions="auto", rel_threshold=DEFAULT_REL_
     return select_directions(EM, n_directions, rel_threshold, n_samples=len(estimates))
 
 
-def min_or(value, cap: int):
+def min_or(value: int | str, cap: int) -> int | str:
     """``min(value, cap)`` for an integer, ``cap`` for "auto"."""
     return cap if isinstance(value, str) else min(int(value), cap)
 
@@ -317,8 +341,8 @@ class UnknownInputEstimate:
 
 
 def estimate_unknown_input_matrix(
-    kit,
-    speeds_rad_s,
+    kit: DesignKit,
+    speeds_rad_s: ArrayLike,
     *,
     method: str = "observer",
     design_model: str = "zero_speed",

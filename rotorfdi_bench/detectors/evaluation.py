@@ -70,6 +70,7 @@ import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..episodes.recording import Recording
 from .kit import DesignKit
@@ -85,7 +86,7 @@ NORMALISATIONS = ("auto", "global", "speed")
 SPEED_SEED_BASE = 5000
 
 
-def calibrate_threshold(episode_maxima, target_false_alarm: float) -> tuple[float, str]:
+def calibrate_threshold(episode_maxima: ArrayLike, target_false_alarm: float) -> tuple[float, str]:
     """Threshold with per-episode false-alarm probability ``target_false_alarm``.
 
     Parameters
@@ -116,7 +117,7 @@ def calibrate_threshold(episode_maxima, target_false_alarm: float) -> tuple[floa
     return float(max(thr, m.max())), "gumbel"
 
 
-def _check_int(name: str, value, lo: int) -> None:
+def _check_int(name: str, value: object, lo: int) -> None:
     if isinstance(value, bool) or int(value) != value or value < lo:
         raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
 
@@ -189,7 +190,7 @@ class ResidualEvaluator:
         """Constructor parameters as a dict (``deep`` has nothing to expand here)."""
         return {name: getattr(self, name) for name in self._param_names()}
 
-    def set_params(self, **params) -> ResidualEvaluator:
+    def set_params(self, **params: object) -> ResidualEvaluator:
         """Set constructor parameters; unknown names raise ``ValueError``."""
         valid = set(self._param_names())
         for key, value in params.items():

@@ -15,8 +15,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
 
 from ..utils.lifted import LiftedStateSpace, real_modal_basis
 
@@ -67,7 +74,9 @@ def zoh_input_matrix(A: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray
     return Md[:n, :n], Md[:n, n:]
 
 
-def foh_discretize(A, B, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def foh_discretize(
+    A: ArrayLike, B: ArrayLike, dt_s: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Triangle-hold discretisation of x' = A x + B v.
 
     For an input that is linear between samples the state obeys exactly
@@ -164,7 +173,15 @@ class DiscreteFilter:
     #: Largest growth accepted for lifting in the given coordinates without a modal basis.
     MAX_GROWTH_FALLBACK = 100.0
 
-    def __init__(self, A, B, C, D, dt_s: float, x0_from_first=None):
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        D: ArrayLike,
+        dt_s: float,
+        x0_from_first: Callable[[np.ndarray], np.ndarray] | None = None,
+    ):
         self.Phi, self.Ga, self.Gb = foh_discretize(A, B, dt_s)
         self.C = np.asarray(C, dtype=float)
         self.D = np.asarray(D, dtype=float)
@@ -224,7 +241,9 @@ class DiscreteFilter:
         return out
 
 
-def frequency_response(A, B, C, D, omegas_rad_s) -> np.ndarray:
+def frequency_response(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, omegas_rad_s: ArrayLike
+) -> np.ndarray:
     """G(i w) for every w, shape (len(w), p, m), via an eigendecomposition of A when it is
     well conditioned, else by direct solves."""
     A = np.asarray(A, dtype=float)
@@ -245,7 +264,9 @@ def frequency_response(A, B, C, D, omegas_rad_s) -> np.ndarray:
     return G + D[None]
 
 
-def steady_state_gain(A, B, C, D, omega_rad_s: float) -> np.ndarray:
+def steady_state_gain(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike, omega_rad_s: float
+) -> np.ndarray:
     """Complex gain C (i w I - A)^-1 B + D at one frequency w (rad/s)."""
     n = np.asarray(A).shape[0]
     G = np.asarray(C) @ np.linalg.solve(1j * omega_rad_s * np.eye(n) - np.asarray(A), np.asarray(B))
@@ -253,7 +274,14 @@ def steady_state_gain(A, B, C, D, omega_rad_s: float) -> np.ndarray:
 
 
 def hinf_norm_sweep(
-    A, B, C, D, w_min=1e-1, w_max=None, n_grid=400, refine=True
+    A: ArrayLike,
+    B: ArrayLike,
+    C: ArrayLike,
+    D: ArrayLike,
+    w_min: float = 1e-1,
+    w_max: float | None = None,
+    n_grid: int = 400,
+    refine: bool = True,
 ) -> tuple[float, float]:
     """H-infinity norm of a stable system by a log frequency sweep plus golden refinement.
 
@@ -287,7 +315,9 @@ def hinf_norm_sweep(
     return best, w_best
 
 
-def balance_realization(A, B, C, sweeps: int = 60):
+def balance_realization(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, sweeps: int = 60
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Diagonal similarity x_b = f * x equalising row norms of [A, B] and column norms of
     [A; C] (Osborne-type iteration, diagonal of A excluded). Returns (A_b, B_b, C_b, f)."""
     A = np.array(A, dtype=float)
@@ -314,17 +344,17 @@ def balance_realization(A, B, C, sweeps: int = 60):
 
 
 class _ScaledInitial:
-    def __init__(self, fn, scale, offset):
+    def __init__(self, fn: Callable[[np.ndarray], np.ndarray], scale: np.ndarray, offset: int):
         self.fn, self.scale, self.offset = fn, scale, offset
 
-    def __call__(self, v):
+    def __call__(self, v: np.ndarray) -> np.ndarray:
         return self.scale * self.fn(np.asarray(v)[self.offset :])
 
 
 class LinearInitialState:
     """Picklable initial-state map ``x0 = scale * (M @ y0)`` (M (n, p), scale (n,))."""
 
-    def __init__(self, M, scale=None, offset: int = 0):
+    def __init__(self, M: ArrayLike, scale: np.ndarray | None = None, offset: int = 0):
         self.M = np.asarray(M, dtype=float)
         self.scale = None if scale is None else np.asarray(scale, dtype=float)
         self.offset = int(offset)
@@ -342,7 +372,17 @@ class LinearResidualGenerator:
     matches the first measurement), else 0.
     """
 
-    def __init__(self, A, B_u, B_y, C, D_u, D_y, dt_s, x0_of_y=None):
+    def __init__(
+        self,
+        A: ArrayLike,
+        B_u: ArrayLike,
+        B_y: ArrayLike,
+        C: ArrayLike,
+        D_u: ArrayLike,
+        D_y: ArrayLike,
+        dt_s: float,
+        x0_of_y: Callable[[np.ndarray], np.ndarray] | None = None,
+    ):
         B = np.hstack([np.asarray(B_u, dtype=float), np.asarray(B_y, dtype=float)])
         D = np.hstack([np.asarray(D_u, dtype=float), np.asarray(D_y, dtype=float)])
         self.n_u = np.asarray(B_u).shape[1]
@@ -370,7 +410,7 @@ class LinearResidualGenerator:
     def reset(self) -> None:
         self.filter.reset()
 
-    def process(self, frame) -> np.ndarray:
+    def process(self, frame: Frame) -> np.ndarray:
         u = np.asarray(frame.u, dtype=float).reshape(len(frame.y), -1)
         if u.shape[1] != self.n_u:
             if u.shape[1] == 0 or not np.any(u):

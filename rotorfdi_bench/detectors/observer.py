@@ -9,17 +9,31 @@ sigma_n^2 (:func:`kalman_gain`, also used by the oracle).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from .base import BaseDetector
 from .estimation import input_basis
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
+    from .evaluation import ResidualEvaluator
+    from .kit import DesignKit
+
 __all__ = ["ObserverDetector", "kalman_gain"]
 
 
-def kalman_gain(A, C, force_noise: float, noise_std_m: float, n_modes: int | None = None):
+def kalman_gain(
+    A: ArrayLike,
+    C: ArrayLike,
+    force_noise: float,
+    noise_std_m: float,
+    n_modes: int | None = None,
+) -> np.ndarray:
     """Continuous steady-state Kalman gain with process noise on the modal force rows."""
     A = np.asarray(A, dtype=float)
     C = np.asarray(C, dtype=float)
@@ -39,20 +53,15 @@ def kalman_gain(A, C, force_noise: float, noise_std_m: float, n_modes: int | Non
 class ObserverDetector(BaseDetector):
     """Kalman-filter residual on the non-rotating model, no decoupling.
 
-    Limitation (honest, measured on ``paper-8sensor``): the healthy residual is the
-    unmodelled unbalance response and gyroscopic effect, so its level depends strongly
-    on the speed; the episode maxima of the score are a mixture, about 0.45 below
-    40 Hz, 1-2 at 90-150 Hz and 2.5-8.5 in the narrow bands around the critical speeds
-    (46-47 Hz and 104-116 Hz). 20 calibration episodes (the suite's) drawn from the
-    same speed distribution usually miss those bands (in the suite's draw none lies in
-    either), the moment-fitted Gumbel law then extrapolates the bulk (threshold 2.52,
-    largest calibration maximum 1.99), and the test false-alarm rate is 9/138 = 6.5 % of
-    the fault-free episodes instead of 1 %; every false-alarm episode is at a critical
-    speed, where the score oscillates around the threshold with the 1x residual (hence
-    the many events per hour). The calibration episodes do cover the test distribution
-    (same speed profile and rig variation, disjoint seeds) and the shared threshold
-    logic does what it documents; the mismatch is a property of this residual (a
-    heavy speed-dependent tail) combined with a small calibration set, not a bug.
+    Limitation: the healthy residual is the unmodelled unbalance response and
+    gyroscopic effect, so its level depends strongly on the speed and is largest in the
+    narrow bands around the critical speeds. With one global scale per channel a
+    threshold calibrated on a small set of fault-free episodes that happens to miss
+    those bands extrapolates the bulk and false-alarms at the critical speeds; the
+    speed-scheduled normalisation of the shared evaluation
+    (``evaluator__normalisation="speed"``, the default where the speed varies) divides
+    by the healthy level at the measured speed instead. The current figures are in the
+    published leaderboards (``benchmarks/leaderboard``), not here.
 
     Parameters
     ----------
@@ -67,13 +76,13 @@ class ObserverDetector(BaseDetector):
 
     def __init__(
         self,
-        force_noise=1.0,
-        evaluator=None,
+        force_noise: float = 1.0,
+        evaluator: ResidualEvaluator | None = None,
     ):
         self.force_noise = force_noise
         self.evaluator = evaluator
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         if not float(self.force_noise) > 0:
             raise ValueError(f"force_noise must be > 0, got {self.force_noise!r}")
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
@@ -102,5 +111,5 @@ class ObserverDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self.generator_.reset()
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         return self.generator_.process(frame)

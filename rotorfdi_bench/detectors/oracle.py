@@ -15,6 +15,9 @@ speeds). An upper reference: it knows A_g and measures the speed.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .base import BaseDetector
@@ -22,6 +25,11 @@ from .estimation import input_basis
 from .lti import foh_discretize
 from .observer import kalman_gain
 from .signal import synchronous_phasor
+
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
+    from .evaluation import ResidualEvaluator
+    from .kit import DesignKit
 
 __all__ = ["OracleDetector"]
 
@@ -55,20 +63,19 @@ class OracleDetector(BaseDetector):
 
     Notes
     -----
-    Speed-dependent normalisation (fixes near-zero detection on ``runup`` and
-    ``mixed``): the healthy residual is dominated by the nominal model's mismatch to
-    the episode's varied rig, which scales with the unbalance response and is ~30 times
-    larger at the second critical speed (~110 Hz) than at 50-90 Hz. With a single
-    channel scale (shared evaluation) and the threshold set by the healthy maxima at
-    the critical speed, a fault that raised the residual from 0.2 to 4-5 um at
-    400-560 rad/s scored 3-4 against a threshold of 6.4 on ``runup``. Dividing by
-    sigma_c(Omega) makes the healthy score about 1 at every speed (that fault then
-    scores 11-14 against 4.6).
+    Speed-dependent normalisation: the healthy residual is dominated by the nominal
+    model's mismatch to the episode's varied rig, which scales with the unbalance
+    response and is an order of magnitude larger at the second critical speed than
+    between the critical speeds. With a single channel scale and the threshold set by
+    the healthy maxima at the critical speed, a fault between them would stay below the
+    threshold; dividing by sigma_c(Omega) makes the healthy score about 1 at every speed.
+    (The shared evaluation's ``"speed"`` normalisation does the same for every detector;
+    here it sees an already normalised residual.)
 
     The phi'' terms of the unbalance forcing are neglected: on ``runup``
-    (phi'' = 800 rad/s^2) the healthy residual stays at the noise level (0.1-0.2 um)
-    up to 400 rad/s, where phi''/phi'^2 < 3 %; the large healthy residuals come from
-    the rig mismatch at the second critical speed, not from phi''. Scheduling uses
+    (phi'' = 800 rad/s^2) phi''/phi'^2 stays below a few % above the first critical
+    speed, and the large healthy residuals come from the rig mismatch at the second
+    critical speed, not from phi''. Scheduling uses
     the speed at the start of each sample interval (1 rad/s table step), which is
     exact to O(phi'' T) for the run-up rates of the suites.
     """
@@ -77,13 +84,13 @@ class OracleDetector(BaseDetector):
 
     def __init__(
         self,
-        force_noise=0.01,
-        identification_speeds_hz=None,
-        speed_step_rad_s=1.0,
-        gain_grid_points=12,
-        n_scale_speeds=24,
-        scale_settle_s=0.3,
-        evaluator=None,
+        force_noise: float = 0.01,
+        identification_speeds_hz: Sequence[float] | None = None,
+        speed_step_rad_s: float = 1.0,
+        gain_grid_points: int = 12,
+        n_scale_speeds: int = 24,
+        scale_settle_s: float = 0.3,
+        evaluator: ResidualEvaluator | None = None,
     ):
         self.force_noise = force_noise
         self.identification_speeds_hz = identification_speeds_hz
@@ -93,7 +100,7 @@ class OracleDetector(BaseDetector):
         self.scale_settle_s = scale_settle_s
         self.evaluator = evaluator
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         if not float(self.speed_step_rad_s) > 0:
             raise ValueError(f"speed_step_rad_s must be > 0 rad/s, got {self.speed_step_rad_s!r}")
         nom = kit.nominal_model()
@@ -129,7 +136,7 @@ class OracleDetector(BaseDetector):
         ]
         dt = 1.0 / float(kit.sample_rate_hz)
         Bin = None
-        self._Phi, self._Ga, self._Gb = [], [], []
+        self.Phi_, self.Ga_, self.Gb_ = [], [], []
         worst = -np.inf
         for om in grid:
             L = gains[int(np.argmin(np.abs(ggrid - om)))]
@@ -137,18 +144,17 @@ class OracleDetector(BaseDetector):
             worst = max(worst, float(np.max(np.linalg.eigvals(Acl).real)))
             Bin = np.hstack([B, L, E_u])
             Phi, Ga, Gb = foh_discretize(Acl, Bin, dt)
-            self._Phi.append(Phi)
-            self._Ga.append(Ga)
-            self._Gb.append(Gb)
-        self._Phi = np.array(self._Phi)
-        self._Ga = np.array(self._Ga)
-        self._Gb = np.array(self._Gb)
-        self._grid = grid
-        self._C = C
-        self._Cpinv = np.linalg.pinv(C)
-        self._n_u = B.shape[1]
-        self._n = n
-        self._A0, self._Ag = nom.A0.copy(), nom.Ag.copy()
+            self.Phi_.append(Phi)
+            self.Ga_.append(Ga)
+            self.Gb_.append(Gb)
+        self.Phi_ = np.array(self.Phi_)
+        self.Ga_ = np.array(self.Ga_)
+        self.Gb_ = np.array(self.Gb_)
+        self.speed_grid_rad_s_ = grid
+        self.C_ = C
+        self.n_inputs_ = B.shape[1]
+        self.n_states_ = n
+        self.A0_, self.Ag_ = nom.A0.copy(), nom.Ag.copy()
         self._set_residual_scale(kit)
         return {
             "model": "physical, speed scheduled",
@@ -157,7 +163,7 @@ class OracleDetector(BaseDetector):
             "scale_speeds_hz": [float(s / (2 * np.pi)) for s in self.scale_speeds_rad_s_],
         }
 
-    def _set_residual_scale(self, kit) -> None:
+    def _set_residual_scale(self, kit: DesignKit) -> None:
         """Healthy residual RMS per channel as a function of speed, sigma_c(Omega).
 
         The healthy residual is not white noise: the nominal model misses the episode's
@@ -177,7 +183,7 @@ class OracleDetector(BaseDetector):
         grid = np.unique(np.linspace(lo, hi, n_sp)) if n_sp > 1 else np.array([0.5 * (lo + hi)])
         noise = max(float(kit.noise_std_m), 1e-12)
         self.scale_speeds_rad_s_ = np.ones(1)
-        self.residual_scale_ = np.ones((1, self._C.shape[0]))
+        self.residual_scale_ = np.ones((1, self.C_.shape[0]))
         fs = float(kit.sample_rate_hz)
         skip = int(round(float(self.scale_settle_s) * fs))
         table = []
@@ -203,13 +209,13 @@ class OracleDetector(BaseDetector):
         self._v_prev = None
         self._i_prev = None
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         r = self._raw_residual(frame)
         if r.shape[0] == 0:
             return r
         return r / self._scale_at(np.asarray(frame.speed_rad_s, dtype=float))
 
-    def _raw_residual(self, frame) -> np.ndarray:
+    def _raw_residual(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
         k = y.shape[0]
         if k == 0:
@@ -217,17 +223,19 @@ class OracleDetector(BaseDetector):
         om = np.asarray(frame.speed_rad_s, dtype=float)
         phi = np.asarray(frame.angle_rad, dtype=float)
         u = np.asarray(frame.u, dtype=float).reshape(k, -1)
-        if u.shape[1] != self._n_u:
-            u = np.zeros((k, self._n_u))
+        if u.shape[1] != self.n_inputs_:
+            u = np.zeros((k, self.n_inputs_))
         w = (om**2)[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
         v = np.hstack([u, y, w])
-        idx = np.clip(np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self._grid) - 1)
+        idx = np.clip(
+            np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self.speed_grid_rad_s_) - 1
+        )
         start = 0
         if self._x is None:
             # periodic healthy steady state at the first speed and angle (model based)
             X = (
                 np.linalg.solve(
-                    1j * om[0] * np.eye(self._n) - (self._A0 + om[0] * self._Ag),
+                    1j * om[0] * np.eye(self.n_states_) - (self.A0_ + om[0] * self.Ag_),
                     self.E_u_ @ np.array([1.0, -1.0j]),
                 )
                 * om[0] ** 2
@@ -237,8 +245,8 @@ class OracleDetector(BaseDetector):
             vp, ip = v[0], idx[0]
         else:
             x, vp, ip = self._x, self._v_prev, self._i_prev
-        Phi, Ga, Gb = self._Phi, self._Ga, self._Gb
-        C = self._C
+        Phi, Ga, Gb = self.Phi_, self.Ga_, self.Gb_
+        C = self.C_
         out = np.empty_like(y)
         if start:
             out[0] = y[0] - C @ x

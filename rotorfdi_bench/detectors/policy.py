@@ -13,9 +13,14 @@ cos/sin, so mod 2 pi changes nothing. This module does not import the environmen
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..episodes.recording import Frame
+
+if TYPE_CHECKING:  # annotations only
+    from .base import BaseDetector
 
 __all__ = ["DetectorPolicy"]
 
@@ -33,7 +38,7 @@ class DetectorPolicy:
         Actuator inputs of the model (zeros are fed).
     """
 
-    def __init__(self, detector, include_angle: bool = True, n_inputs: int = 2):
+    def __init__(self, detector: BaseDetector, include_angle: bool = True, n_inputs: int = 2):
         self.detector = detector
         self.include_angle = bool(include_angle)
         self.n_inputs = int(n_inputs)

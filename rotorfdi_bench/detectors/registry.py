@@ -15,6 +15,11 @@ class (:func:`check_detector_class`), never an arbitrary callable such as
 from __future__ import annotations
 
 import importlib
+from types import ModuleType
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # annotations only
+    from .base import BaseDetector
 
 __all__ = [
     "get_detector",
@@ -39,7 +44,7 @@ BUILTIN_DETECTORS = {
 }
 
 
-def _import_user_module(module_name: str):
+def _import_user_module(module_name: str) -> ModuleType:
     """Import ``module_name``; like ``python -m``, also look in the current directory.
 
     Console scripts do not put the working directory on ``sys.path``, so a user's
@@ -60,7 +65,7 @@ def _import_user_module(module_name: str):
         return importlib.import_module(module_name)
 
 
-def _load_object(path: str):
+def _load_object(path: str) -> object:
     module_name, _, attr = path.partition(":")
     if not module_name or not attr:
         raise ValueError(f"detector path must look like 'package.module:Class', got {path!r}")
@@ -103,7 +108,7 @@ def is_registered(name: str) -> bool:
 _CONTRACT_METHODS = ("fit", "score")
 
 
-def check_detector_class(obj, what: str) -> type:
+def check_detector_class(obj: object, what: str) -> type:
     """``obj`` if it is a detector class, else a ValueError naming ``what``.
 
     A detector class is a :class:`~rotorfdi_bench.detectors.base.BaseDetector`
@@ -112,14 +117,17 @@ def check_detector_class(obj, what: str) -> type:
     """
     from .base import BaseDetector
 
-    if isinstance(obj, type) and (issubclass(obj, BaseDetector) or all(
-            callable(getattr(obj, m, None)) for m in _CONTRACT_METHODS)):
+    if isinstance(obj, type) and (
+        issubclass(obj, BaseDetector)
+        or all(callable(getattr(obj, m, None)) for m in _CONTRACT_METHODS)
+    ):
         return obj
     kind = "a class" if isinstance(obj, type) else f"a {type(obj).__name__}"
     raise ValueError(
         f"detector {what!r} is {kind}, not a detector class: it must be a BaseDetector "
         f"subclass or a class with the methods {', '.join(_CONTRACT_METHODS)}; refused "
-        "without calling it")
+        "without calling it"
+    )
 
 
 def detector_class(name_or_path: str, *, allow_import: bool = True) -> type:
@@ -154,11 +162,12 @@ def detector_class(name_or_path: str, *, allow_import: bool = True) -> type:
         raise ValueError(
             f"detector {name_or_path!r}: a module:Class plug-in is imported (its code runs) "
             "only when given on the command line (--detector MODULE:CLASS), never from a "
-            f"data file; registered detectors: {', '.join(available_detectors())}")
+            f"data file; registered detectors: {', '.join(available_detectors())}"
+        )
     return check_detector_class(_load_object(name_or_path), name_or_path)
 
 
-def get_detector(name_or_path: str, *, allow_import: bool = True, **params):
+def get_detector(name_or_path: str, *, allow_import: bool = True, **params: object) -> BaseDetector:
     """Instantiate a detector by built-in name, entry-point name or ``module:Class``.
 
     ``allow_import=False`` refuses ``module:Class`` paths (see :func:`detector_class`).

@@ -15,10 +15,17 @@ two grid neighbours), so that the score means the same at every speed.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.signal import butter, lfilter, lfilter_zi
 
 from .base import BaseDetector
+
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
+    from .evaluation import ResidualEvaluator
+    from .kit import DesignKit
 
 __all__ = ["SignalDetector", "synchronous_phasor"]
 
@@ -31,16 +38,15 @@ def synchronous_phasor(y: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
 class SignalDetector(BaseDetector):
     """Synchronous 1x amplitude and phase per sensor against a healthy reference.
 
-    Limitation (honest, measured): the reference is a *population* of rigs, not the
+    Limitation: the reference is a *population* of rigs, not the
     episode's rig. Each episode has a few % bearing-stiffness/mass/damping variation;
     near a critical speed this moves the resonance by about its half-power bandwidth
     (1 % modal damping), so the healthy 1x phasor of one rig differs from the mean of
-    the kit's rigs by as much as a fault does. On ``quick`` (47 Hz, the first critical
-    speed) the healthy phasor phase spans about 100 degrees over rigs and the RMS
-    rig-to-rig spread is 63 % of |P_ref|, while the paper's +41 % orthogonal fault
-    changes P by 30-70 % of |P|: a table-based 1x detector cannot separate them there
-    (AUC about 0.5 whatever the demodulation or normalisation). Away from the
-    critical speeds the spread is small and the detector works. A 1x detector that
+    the kit's rigs by as much as a fault does. At a critical speed (``quick`` runs at
+    the first one) the rig-to-rig spread of the healthy phasor is of the order of the
+    change the paper's +41 % orthogonal fault causes, so a table-based 1x detector
+    cannot separate them there whatever the demodulation or normalisation. Away from
+    the critical speeds the spread is small and the detector works. A 1x detector that
     takes its reference from the episode's own healthy start
     (``examples/custom_detector.py``) has no rig mismatch, but assumes a healthy start
     at constant speed. At the lowest speeds the 2x image at 2 f (f the running speed)
@@ -49,9 +55,9 @@ class SignalDetector(BaseDetector):
     speed the reference is quasi-static: after a fast passage through a critical speed
     (``runup``: 800 rad/s^2) the rotor rings at its natural frequency, which the
     demodulated phasor shows as a beat that no constant-speed reference contains; on
-    ``runup`` the healthy score reaches about 2 just above the first critical speed
-    (320-440 rad/s), where sigma_P is small, and the threshold calibrated on the
-    run-up calibration episodes includes it.
+    ``runup`` this raises the healthy score just above the first critical speed, where
+    sigma_P is small, and the threshold calibrated on the run-up calibration episodes
+    includes it.
 
     Parameters
     ----------
@@ -75,11 +81,11 @@ class SignalDetector(BaseDetector):
 
     def __init__(
         self,
-        demod_cutoff_hz=5.0,
-        n_reference_speeds=40,
-        n_reference_draws=3,
-        reference_duration_s=0.15,
-        evaluator=None,
+        demod_cutoff_hz: float = 5.0,
+        n_reference_speeds: int = 40,
+        n_reference_draws: int = 3,
+        reference_duration_s: float = 0.15,
+        evaluator: ResidualEvaluator | None = None,
     ):
         self.demod_cutoff_hz = demod_cutoff_hz
         self.n_reference_speeds = n_reference_speeds
@@ -87,7 +93,7 @@ class SignalDetector(BaseDetector):
         self.reference_duration_s = reference_duration_s
         self.evaluator = evaluator
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         fs = float(kit.sample_rate_hz)
         if not 0 < float(self.demod_cutoff_hz) < 0.5 * fs:
             raise ValueError(
@@ -109,7 +115,7 @@ class SignalDetector(BaseDetector):
         )
         n_draws = max(int(self.n_reference_draws), int(self.n_reference_speeds) // speeds.size)
         self.b_, self.a_ = butter(2, float(self.demod_cutoff_hz) / (0.5 * fs))
-        self._zi0 = lfilter_zi(self.b_, self.a_)
+        self.zi0_ = lfilter_zi(self.b_, self.a_)
         means, spreads = [], []
         for i, om in enumerate(speeds):
             draws, demod = [], []
@@ -123,7 +129,7 @@ class SignalDetector(BaseDetector):
                 # the online demodulator's output on this healthy recording (started at
                 # its own steady state): what the residual sees, 2x ripple and noise included
                 prod = 2.0 * rec.y * np.exp(-1j * rec.angle_rad)[:, None]
-                ph, _ = lfilter(self.b_, self.a_, prod, axis=0, zi=self._zi0[:, None] * P)
+                ph, _ = lfilter(self.b_, self.a_, prod, axis=0, zi=self.zi0_[:, None] * P)
                 demod.append(ph[k0:])
             draws = np.array(draws)  # (n_draws, p): one rig variation draw each
             mean = draws.mean(axis=0)
@@ -160,7 +166,7 @@ class SignalDetector(BaseDetector):
             )
         return out
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
         if y.shape[0] == 0:
             return np.empty((0, 2 * y.shape[1]))
@@ -169,7 +175,7 @@ class SignalDetector(BaseDetector):
             # start the demodulation filter in the healthy steady state of the first speed:
             # no start-up transient, and no information beyond the healthy reference
             start = self._reference(np.asarray(frame.speed_rad_s[:1], dtype=float))[0]
-            self._zi = self._zi0[:, None] * start[None, :]
+            self._zi = self.zi0_[:, None] * start[None, :]
             self._zi_ref = self._zi.copy()
         ph, self._zi = lfilter(self.b_, self.a_, prod, axis=0, zi=self._zi)
         om = np.asarray(frame.speed_rad_s, dtype=float)

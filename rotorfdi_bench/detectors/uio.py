@@ -26,15 +26,23 @@ unknown inputs), and is discretised for the sample rate with a triangle hold.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 from scipy.signal import place_poles
 
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
+
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
+    from .evaluation import ResidualEvaluator
+    from .kit import DesignKit
 
 __all__ = [
     "UIODesign",
@@ -52,7 +60,9 @@ def _rank(M: np.ndarray, rtol: float = 1e-9) -> int:
     return int(np.sum(s > rtol * s[0])) if s.size and s[0] > 0 else 0
 
 
-def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.ndarray]:
+def check_uio_existence(
+    A: ArrayLike, C: ArrayLike, E: ArrayLike, rtol: float = 1e-9
+) -> tuple[np.ndarray, np.ndarray]:
     """Check the UIO existence conditions; return (H, T).
 
     Raises
@@ -95,8 +105,12 @@ def check_uio_existence(A, C, E, rtol: float = 1e-9) -> tuple[np.ndarray, np.nda
 
 
 def default_uio_poles(
-    A, TA, pole_shift: float = 10.0, far_left_factor: float = 5.0, n_place: int | None = None
-):
+    A: np.ndarray,
+    TA: np.ndarray,
+    pole_shift: float = 10.0,
+    far_left_factor: float = 5.0,
+    n_place: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """Paper's rule: (kept far-left eigenvalues of TA, target poles for the others).
 
     ``n_place`` (default: n minus the far-left count) targets are the plant poles of
@@ -117,7 +131,9 @@ def default_uio_poles(
     return kept, target
 
 
-def unobservable_modes(TA, C, scale: float, rtol: float = 1e-10) -> np.ndarray:
+def unobservable_modes(
+    TA: np.ndarray, C: np.ndarray, scale: float, rtol: float = 1e-10
+) -> np.ndarray:
     """Eigenvalues of TA that fail the PBH rank test with C (relative to ``scale``)."""
     lam = np.linalg.eigvals(TA)
     n = TA.shape[0]
@@ -129,7 +145,12 @@ def unobservable_modes(TA, C, scale: float, rtol: float = 1e-10) -> np.ndarray:
     return np.asarray(out, dtype=complex)
 
 
-def _partial_place(Acl: np.ndarray, C: np.ndarray, keep_mask_fn, target: np.ndarray) -> np.ndarray:
+def _partial_place(
+    Acl: np.ndarray,
+    C: np.ndarray,
+    keep_mask_fn: Callable[[float, float], bool],
+    target: np.ndarray,
+) -> np.ndarray:
     """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``.
 
     Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
@@ -195,7 +216,13 @@ class UIODesign:
 
 
 def design_uio(
-    A, B, C, E, poles=None, pole_shift: float = 10.0, far_left_factor: float = 5.0
+    A: ArrayLike,
+    B: ArrayLike,
+    C: ArrayLike,
+    E: ArrayLike,
+    poles: ArrayLike | None = None,
+    pole_shift: float = 10.0,
+    far_left_factor: float = 5.0,
 ) -> UIODesign:
     """Design the UIO (19)-(24).
 
@@ -238,16 +265,16 @@ def design_uio(
     unobs = unobservable_modes(TA, Cs, max(np.linalg.norm(As, 2), 1.0))
     limit = -far_left_factor * np.abs(np.linalg.eigvals(As)).max()
 
-    def is_unobservable(z):
+    def is_unobservable(z: complex) -> bool:
         return unobs.size > 0 and bool(np.min(np.abs(unobs - z)) <= 1e-7 * max(1.0, abs(z)))
 
     if poles is None:
 
-        def keep_fn(re, im):
+        def keep_fn(re: float, im: float) -> bool:
             return bool(re < limit) or is_unobservable(complex(re, im))
     else:
 
-        def keep_fn(re, im):
+        def keep_fn(re: float, im: float) -> bool:
             return is_unobservable(complex(re, im))
 
     _, _, n_kept = sla.schur(TA.T, output="real", sort=keep_fn)
@@ -288,12 +315,12 @@ def design_uio(
     return design
 
 
-def _sorted(p):
+def _sorted(p: ArrayLike) -> np.ndarray:
     p = np.asarray(p)
     return p[np.lexsort((p.imag, p.real))]
 
 
-def _pole_match_error(a, b) -> float:
+def _pole_match_error(a: ArrayLike, b: ArrayLike) -> float:
     a = list(np.asarray(a, dtype=complex))
     worst = 0.0
     for z in np.asarray(b, dtype=complex):
@@ -303,14 +330,14 @@ def _pole_match_error(a, b) -> float:
     return float(worst)
 
 
-def default_estimation_speeds(kit, n: int = 5) -> np.ndarray:
+def default_estimation_speeds(kit: DesignKit, n: int = 5) -> np.ndarray:
     """n constant speeds (rad/s) covering the kit's speed range (lowest at 10 % of max)."""
     lo, hi = (float(v) for v in kit.speed_range_rad_s)
     lo = max(lo, 0.1 * hi)
     return np.linspace(lo, hi, n)
 
 
-def estimation_speeds_rad_s(kit, speeds_hz=None) -> np.ndarray:
+def estimation_speeds_rad_s(kit: DesignKit, speeds_hz: Sequence[float] | None = None) -> np.ndarray:
     """Speeds (rad/s) of the fault-free estimation recordings: ``speeds_hz`` given in Hz,
     or :func:`default_estimation_speeds` when None."""
     if speeds_hz is None:
@@ -349,16 +376,16 @@ class UIODetector(BaseDetector):
 
     def __init__(
         self,
-        n_directions="auto",
-        speeds_hz=None,
-        estimation="observer",
-        n_modes=None,
-        rel_threshold=DEFAULT_REL_THRESHOLD,
-        estimation_duration_s=0.5,
-        poles=None,
-        pole_shift=10.0,
-        far_left_factor=5.0,
-        evaluator=None,
+        n_directions: int | str = "auto",
+        speeds_hz: Sequence[float] | None = None,
+        estimation: str = "observer",
+        n_modes: int | None = None,
+        rel_threshold: float = DEFAULT_REL_THRESHOLD,
+        estimation_duration_s: float = 0.5,
+        poles: ArrayLike | None = None,
+        pole_shift: float = 10.0,
+        far_left_factor: float = 5.0,
+        evaluator: ResidualEvaluator | None = None,
     ):
         self.n_directions = n_directions
         self.speeds_hz = speeds_hz
@@ -371,7 +398,7 @@ class UIODetector(BaseDetector):
         self.far_left_factor = far_left_factor
         self.evaluator = evaluator
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
         speeds = estimation_speeds_rad_s(kit, self.speeds_hz)
         est = estimate_unknown_input_matrix(
@@ -412,5 +439,5 @@ class UIODetector(BaseDetector):
     def _generator_reset(self) -> None:
         self.generator_.reset()
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         return self.generator_.process(frame)

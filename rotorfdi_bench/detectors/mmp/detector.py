@@ -10,14 +10,22 @@ x_hat' = A_n x_hat + B u + L (y - C x_hat), r = V (y - C x_hat).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..base import BaseDetector
 from ..estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
 from ..uio import estimation_speeds_rad_s
 from .cache import cached_design_mmp
 from .problem import MMPProblem, verify_mmp
+
+if TYPE_CHECKING:  # annotations only
+    from ...episodes.recording import Frame
+    from ..evaluation import ResidualEvaluator
+    from ..kit import DesignKit
 
 __all__ = ["MMPDetector"]
 
@@ -57,21 +65,21 @@ class MMPDetector(BaseDetector):
 
     def __init__(
         self,
-        model="physical",
-        n_grid=3,
-        nominal_speed_rad_s=None,
-        dd="noise",
-        n_directions=2,
-        speeds_hz=None,
-        estimation="observer",
-        rel_threshold=DEFAULT_REL_THRESHOLD,
-        estimation_duration_s=0.5,
-        delta=15.0,
-        radius=1e5,
-        verify_points=41,
-        cache=True,
-        cache_dir=None,
-        evaluator=None,
+        model: str = "physical",
+        n_grid: int = 3,
+        nominal_speed_rad_s: float | None = None,
+        dd: str | float | ArrayLike = "noise",
+        n_directions: int | str = 2,
+        speeds_hz: Sequence[float] | None = None,
+        estimation: str = "observer",
+        rel_threshold: float = DEFAULT_REL_THRESHOLD,
+        estimation_duration_s: float = 0.5,
+        delta: float = 15.0,
+        radius: float = 1e5,
+        verify_points: int = 41,
+        cache: bool = True,
+        cache_dir: str | None = None,
+        evaluator: ResidualEvaluator | None = None,
     ):
         self.model = model
         self.n_grid = n_grid
@@ -89,7 +97,7 @@ class MMPDetector(BaseDetector):
         self.cache_dir = cache_dir
         self.evaluator = evaluator
 
-    def problem(self, kit) -> tuple[MMPProblem, callable, dict]:
+    def problem(self, kit: DesignKit) -> tuple[MMPProblem, Callable[[float], np.ndarray], dict]:
         """The :class:`MMPProblem` of this configuration for ``kit`` (also used by the CLI)."""
         if self.model not in ("physical", "identified"):
             raise ValueError(f"model must be 'physical' or 'identified', got {self.model!r}")
@@ -110,7 +118,8 @@ class MMPDetector(BaseDetector):
             A_vertices = [np.asarray(kit.identified_model(om)[0], dtype=float) for om in omegas]
             A_n = np.asarray(kit.identified_model(om_n)[0], dtype=float)
 
-            def A_of(om):  # piecewise-linear interpolation between identified models
+            # piecewise-linear interpolation between identified models
+            def A_of(om: float) -> np.ndarray:
                 i = int(np.clip(np.searchsorted(omegas, om) - 1, 0, len(omegas) - 2))
                 t = (om - omegas[i]) / (omegas[i + 1] - omegas[i])
                 return (1 - t) * A_vertices[i] + t * A_vertices[i + 1]
@@ -150,7 +159,7 @@ class MMPDetector(BaseDetector):
         self.estimate_ = est
         return prob, A_of, est.info()
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         t0 = time.perf_counter()
         prob, A_of, est_info = self.problem(kit)
         omax = float(kit.max_speed_rad_s)
@@ -190,5 +199,5 @@ class MMPDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self.generator_.reset()
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         return self.generator_.process(frame)

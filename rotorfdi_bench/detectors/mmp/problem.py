@@ -45,10 +45,12 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from ..lti import LinearInitialState, LinearResidualGenerator, hinf_norm_sweep, modal_scaling
 
@@ -146,7 +148,9 @@ class MMPProblem:
         return h.hexdigest()
 
 
-def reference_design(A_n, C, E_ext, Dd):
+def reference_design(
+    A_n: ArrayLike, C: np.ndarray, E_ext: np.ndarray, Dd: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Step 1 (31)-(32): (L*, V*, Y) of the optimal nominal fault detection observer."""
     A_n = np.asarray(A_n, dtype=float)
     Q = Dd @ Dd.T
@@ -161,7 +165,19 @@ def reference_design(A_n, C, E_ext, Dd):
     return L, V, Y
 
 
-def augmented_system(A_G, A_n, B, C, E_ext, F, Dd, L, V, Lref, Vref):
+def augmented_system(
+    A_G: np.ndarray,
+    A_n: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    E_ext: np.ndarray,
+    F: np.ndarray,
+    Dd: np.ndarray,
+    L: np.ndarray,
+    V: np.ndarray,
+    Lref: np.ndarray,
+    Vref: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """(A_xiw, B_xiw, C_xiw, D_xiw) of (35) at one speed, w = [u; f; d], xi = r - r_ref."""
     n = A_n.shape[0]
     p = C.shape[0]
@@ -195,7 +211,9 @@ class MMPDesign:
     solver_status: str
     info: dict = field(default_factory=dict)
 
-    def residual_generator(self, A_n, B, C, dt_s) -> LinearResidualGenerator:
+    def residual_generator(
+        self, A_n: np.ndarray, B: np.ndarray, C: np.ndarray, dt_s: float
+    ) -> LinearResidualGenerator:
         """r = V (y - C x_hat), x_hat' = (A_n - L C) x_hat + B u + L y, triangle hold."""
         p = C.shape[0]
         Cpinv = np.linalg.pinv(C)
@@ -211,7 +229,7 @@ class MMPDesign:
         )
 
 
-def _scalings(prob: MMPProblem):
+def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
     """State scale vector s (x_s = s * x), output unit s_y (m) and time unit 1/w0."""
     An = np.asarray(prob.A_nominal, dtype=float)
     d = modal_scaling(np.asarray(prob.A_vertices[0], dtype=float))
@@ -241,7 +259,7 @@ def design_mmp(
     n = prob.A_nominal.shape[0]
     p = prob.C.shape[0]
 
-    def sa(A):
+    def sa(A: np.ndarray) -> np.ndarray:
         return Ssc * A / s[None, :] / w0
 
     An = sa(prob.A_nominal)
@@ -368,7 +386,11 @@ def design_mmp(
 
 
 def verify_mmp(
-    prob: MMPProblem, design: MMPDesign, omega_grid_rad_s, A_of_omega, rtol: float = 1e-2
+    prob: MMPProblem,
+    design: MMPDesign,
+    omega_grid_rad_s: ArrayLike,
+    A_of_omega: Callable[[float], np.ndarray],
+    rtol: float = 1e-2,
 ) -> dict:
     """Independent check of a design (no LMI involved).
 
