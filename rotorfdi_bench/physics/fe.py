@@ -28,6 +28,7 @@ sections.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -238,7 +239,19 @@ def timoshenko_element(
     mass, stiffness, gyroscopic : (8, 8) ndarrays
         ``mass`` and ``stiffness`` are symmetric; ``gyroscopic`` is
         skew-symmetric and multiplies the spin speed Omega (rad/s).
+        Fresh copies of memoised matrices (the shaft of every episode's varied rig is
+        the same, so its elements are computed once per process).
     """
+    mass, stiffness, gyro = _timoshenko_element_memo(
+        float(length_m), float(outer_diameter_m), float(inner_diameter_m), material
+    )
+    return mass.copy(), stiffness.copy(), gyro.copy()
+
+
+@functools.lru_cache(maxsize=4096)
+def _timoshenko_element_memo(
+    length_m: float, outer_diameter_m: float, inner_diameter_m: float, material: Material
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     m4, k4, g4 = timoshenko_plane_matrices(length_m, outer_diameter_m, inner_diameter_m, material)
     mass = np.zeros((8, 8))
     stiffness = np.zeros((8, 8))
