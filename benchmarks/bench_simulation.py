@@ -41,12 +41,9 @@ from rotorfdi_bench.episodes.assembly import truth_state_space  # noqa: E402
 from rotorfdi_bench.episodes.sampling import rig_unbalances  # noqa: E402
 from rotorfdi_bench.episodes.scenario import Scenario  # noqa: E402
 from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
-from rotorfdi_bench.sim.integrators import (  # noqa: E402
-    ConstantSpeed,
-    TruthSystem,
-    simulate,
-    simulate_batch,
-)
+from rotorfdi_bench.sim.integrators import simulate, simulate_batch  # noqa: E402
+from rotorfdi_bench.sim.profiles import ConstantSpeed  # noqa: E402
+from rotorfdi_bench.sim.system import TruthSystem  # noqa: E402
 
 
 def _best(fn, repeat: int) -> float:

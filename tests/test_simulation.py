@@ -8,11 +8,19 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from rotorfdi_bench.sim import integrators as sim
-from rotorfdi_bench.sim.faults import bearing_stiffness_change
 from rotorfdi_bench.physics.rig import paper_rig
 from rotorfdi_bench.physics.rotor import Unbalance
 from rotorfdi_bench.physics.statespace import modal_state_space
+from rotorfdi_bench.sim import integrators as sim
+from rotorfdi_bench.sim.faults import bearing_stiffness_change
+from rotorfdi_bench.sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed
+from rotorfdi_bench.sim.system import (
+    FaultTiming,
+    TruthSystem,
+    check_sample_rate,
+    highest_mode_hz,
+    steady_state,
+)
 
 FS = 10_000.0
 
@@ -87,8 +95,8 @@ def rel_err(y, yr):
 
 def test_constant_speed_matches_solve_ivp(truth):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
-    prof = sim.ConstantSpeed(300.0, 0.7)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
+    prof = ConstantSpeed(300.0, 0.7)
     n = 1500
     x0 = np.zeros(ss.n_states)  # transient plus forced response
     res = sim.simulate(system, prof, n, FS, x0=x0)
@@ -99,8 +107,8 @@ def test_constant_speed_matches_solve_ivp(truth):
 
 def test_steady_start_is_periodic_response(truth):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
-    prof = sim.ConstantSpeed(650.0, 1.1)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
+    prof = ConstantSpeed(650.0, 1.1)
     res = sim.simulate(system, prof, 3000, FS)
     t = np.arange(3000) / FS
     X = np.linalg.solve(
@@ -124,12 +132,12 @@ class _Level:
 @pytest.mark.parametrize("ramp_samples", [0, 400])
 def test_unbalance_fault_matches_solve_ivp(truth, ramp_samples):
     ss, E, EF = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF)
-    prof = sim.ConstantSpeed(400.0)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF)
+    prof = ConstantSpeed(400.0)
     n, on = 1500, 300
-    timing = sim.FaultTiming(on, ramp_samples)
+    timing = FaultTiming(on, ramp_samples)
     res = sim.simulate(system, prof, n, FS, timing=timing)
-    x0 = sim.steady_state(system, 400.0, 0.0)
+    x0 = steady_state(system, 400.0, 0.0)
     yr = reference(ss, E, prof, n, x0, EF=EF, level=_Level(on / FS, ramp_samples / FS))
     err = rel_err(res.y, yr)
     print(f"unbalance fault (ramp {ramp_samples}) relative error: {err:.2e}")
@@ -142,24 +150,24 @@ def test_unbalance_fault_matches_solve_ivp(truth, ramp_samples):
 def test_bearing_fault_matches_solve_ivp(truth):
     ss, E, _ = truth
     dA = bearing_stiffness_change(ss, "passive", 0.3)
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, dA_fault=dA)
-    prof = sim.ConstantSpeed(500.0)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, dA_fault=dA)
+    prof = ConstantSpeed(500.0)
     n, on = 1200, 400
-    res = sim.simulate(system, prof, n, FS, timing=sim.FaultTiming(on, 0))
+    res = sim.simulate(system, prof, n, FS, timing=FaultTiming(on, 0))
     yr = reference(
-        ss, E, prof, n, sim.steady_state(system, 500.0, 0.0), dA=dA, b_level=_Level(on / FS, 0)
+        ss, E, prof, n, steady_state(system, 500.0, 0.0), dA=dA, b_level=_Level(on / FS, 0)
     )
     assert rel_err(res.y, yr) < 1e-6
 
 
 def _runup_error(truth, duration_s, top=800.0):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
-    prof = sim.PiecewiseLinearSpeed((0.0, duration_s), (0.0, top))
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
+    prof = PiecewiseLinearSpeed((0.0, duration_s), (0.0, top))
     n = int(duration_s * FS)
     acc = top / duration_s
     # quasi-static start (the constant acceleration term of w): no ringing of the kHz modes
-    x0 = sim.steady_state(system, 0.0, 0.0, acc)
+    x0 = steady_state(system, 0.0, 0.0, acc)
     res = sim.simulate(system, prof, n, FS, x0=x0)
 
     def motion(t):  # analytic linear run-up (t <= duration_s)
@@ -184,9 +192,9 @@ def test_runup_one_second_through_both_resonances(truth):
 
 def test_variable_path_matches_exact_at_constant_speed(truth):
     ss, E, EF = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF)
-    prof = sim.ConstantSpeed(350.0, 0.2)
-    timing = sim.FaultTiming(500, 300)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF)
+    prof = ConstantSpeed(350.0, 0.2)
+    timing = FaultTiming(500, 300)
     a = sim.simulate(system, prof, 2000, FS, timing=timing, method="exact")
     b = sim.simulate(system, prof, 2000, FS, timing=timing, method="variable")
     assert rel_err(b.y, a.y) < 1e-6
@@ -194,11 +202,11 @@ def test_variable_path_matches_exact_at_constant_speed(truth):
 
 def test_actuator_input_zoh(truth):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros_like(E))
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros_like(E))
     n = 400
     rng = np.random.default_rng(1)
     u = np.repeat(rng.normal(0, 10, (n // 50, 2)), 50, axis=0)  # piecewise constant volts
-    res = sim.simulate(system, sim.ConstantSpeed(200.0), n, FS, u=u, x0=np.zeros(ss.n_states))
+    res = sim.simulate(system, ConstantSpeed(200.0), n, FS, u=u, x0=np.zeros(ss.n_states))
     # exact ZOH recursion as reference
     import scipy.linalg as sla
 
@@ -218,13 +226,13 @@ def test_actuator_input_zoh(truth):
 
 def test_batch_identical_to_single(truth):
     ss, E, EF = truth
-    systems = [sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF) for _ in range(3)]
+    systems = [TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF) for _ in range(3)]
     profiles = [
-        sim.ConstantSpeed(300.0),
-        sim.PiecewiseLinearSpeed((0, 0.05), (100, 200)),
-        sim.ConstantSpeed(310.0),
+        ConstantSpeed(300.0),
+        PiecewiseLinearSpeed((0, 0.05), (100, 200)),
+        ConstantSpeed(310.0),
     ]
-    timings = [sim.FaultTiming(100, 0), sim.FaultTiming(200, 50), sim.FaultTiming()]
+    timings = [FaultTiming(100, 0), FaultTiming(200, 50), FaultTiming()]
     batch = sim.simulate_batch(systems, profiles, 500, FS, timings=timings)
     for s, p, t, b in zip(systems, profiles, timings, batch, strict=True):
         one = sim.simulate(s, p, 500, FS, timing=t)
@@ -233,39 +241,39 @@ def test_batch_identical_to_single(truth):
 
 def test_sample_rate_too_low(truth):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
-    f = sim.highest_mode_hz(system)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
+    f = highest_mode_hz(system)
     assert 4000 < f < 5000  # ~4.6 kHz highest retained mode
     with pytest.raises(ValueError, match="sample_rate_hz"):
-        sim.check_sample_rate(2 * f * 0.99, f)
-    sim.check_sample_rate(FS, f)
+        check_sample_rate(2 * f * 0.99, f)
+    check_sample_rate(FS, f)
 
 
 def test_profiles():
-    p = sim.PiecewiseLinearSpeed((0.5, 1.5), (100.0, 300.0), phase_rad=0.3)
+    p = PiecewiseLinearSpeed((0.5, 1.5), (100.0, 300.0), phase_rad=0.3)
     t = np.linspace(0, 2, 20001)
     phi, om, al = p.evaluate(t)
     assert phi[0] == pytest.approx(0.3)
     np.testing.assert_allclose(np.gradient(phi, t)[1:-1], om[1:-1], atol=0.2)
     assert om[0] == 100 and om[-1] == 300 and al[10000] == pytest.approx(200.0)
     rng = np.random.default_rng(0)
-    f = sim.FluctuatingSpeed.random(rng, 500.0, 5.0, 2.0)
+    f = FluctuatingSpeed.random(rng, 500.0, 5.0, 2.0)
     phi, om, al = f.evaluate(t)
     assert phi[0] == pytest.approx(0.0)
     np.testing.assert_allclose(np.gradient(phi, t)[1:-1], om[1:-1], atol=1e-3)
     np.testing.assert_allclose(np.gradient(om, t)[1:-1], al[1:-1], rtol=1e-3, atol=1e-2)
     with pytest.raises(ValueError, match="times_s"):
-        sim.PiecewiseLinearSpeed((1.0, 0.5), (1.0, 2.0))
+        PiecewiseLinearSpeed((1.0, 0.5), (1.0, 2.0))
     with pytest.raises(ValueError, match="omega_rad_s"):
-        sim.ConstantSpeed(-1.0)
+        ConstantSpeed(-1.0)
 
 
 def test_bad_inputs(truth):
     ss, E, _ = truth
-    system = sim.TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
+    system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)
     with pytest.raises(ValueError, match="n_samples"):
-        sim.simulate(system, sim.ConstantSpeed(1.0), 0, FS)
+        sim.simulate(system, ConstantSpeed(1.0), 0, FS)
     with pytest.raises(ValueError, match="u must have shape"):
-        sim.simulate(system, sim.ConstantSpeed(1.0), 10, FS, u=np.ones((3, 2)))
+        sim.simulate(system, ConstantSpeed(1.0), 10, FS, u=np.ones((3, 2)))
     with pytest.raises(ValueError, match="method"):
-        sim.simulate(system, sim.ConstantSpeed(1.0), 10, FS, method="rk4")
+        sim.simulate(system, ConstantSpeed(1.0), 10, FS, method="rk4")

@@ -7,7 +7,7 @@
 1. :func:`build_episode_spec` draws the random components
    (:mod:`rotorfdi_bench.episodes.sampling`), builds the episode's perturbed
    truth model (:func:`truth_state_space`, cached per rig config) and the
-   :class:`~rotorfdi_bench.sim.integrators.TruthSystem` with the unbalance and
+   :class:`~rotorfdi_bench.sim.system.TruthSystem` with the unbalance and
    fault inputs;
 2. the specs are simulated together (:func:`~rotorfdi_bench.sim.integrators.simulate_batch`,
    identical to one by one) and passed through the scenario's measurement chain.
@@ -34,7 +34,9 @@ from ..sim.faults import (
     bearing_stiffness_change,
     fault_unbalance_input,
 )
-from ..sim.integrators import FaultTiming, SpeedProfile, TruthSystem, simulate_batch
+from ..sim.integrators import simulate_batch
+from ..sim.profiles import SpeedProfile
+from ..sim.system import FaultTiming, TruthSystem
 from .recording import GroundTruth, Recording
 from .sampling import (
     component_generators,

@@ -37,7 +37,7 @@ from ..sim.faults import (
     Fault,
     check_fault_type,
 )
-from ..sim.integrators import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
+from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
 from .scenario import SPEED_PROFILES, Scenario
 
 __all__ = [

@@ -69,8 +69,8 @@ from ..sim.faults import (
     FAULT_UNITS,
     check_fault_type,
 )
-from ..sim.integrators import TruthSystem, check_sample_rate, highest_mode_hz
 from ..sim.measurement import MeasurementChain
+from ..sim.system import TruthSystem, check_sample_rate, highest_mode_hz
 from .builtin import builtin_scenario_table, builtin_suite_names
 
 __all__ = [

@@ -19,7 +19,7 @@ magnitude over ``ramp_s``) and type-specific parameters.
   changes the truth model A itself. Unit: relative loss in [0, 1) (0.2).
 
 Unbalance and bearing faults change the truth dynamics (see
-:mod:`rotorfdi_bench.sim.integrators`); sensor faults act on the sensed signal
+:mod:`rotorfdi_bench.sim.system`); sensor faults act on the sensed signal
 before the measurement noise and the optional low-pass filter. For an
 incipient fault the effect is scaled by the level r(t) = clip((t - t_on) /
 ramp_s, 0, 1) (drift: the offset d (t - t_on) is scaled the same way; frozen

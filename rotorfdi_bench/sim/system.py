@@ -1,0 +1,209 @@
+"""Truth system of one episode, fault timing, simulation result and shared numerics.
+
+The truth dynamics of one episode are
+
+.. math::
+
+    \\dot x = \\bigl(A_0 + r_b(t)\\,\\Delta A + \\Omega(t) A_g\\bigr) x + B u
+              + E_D\\, w(t) + r(t)\\, E_F\\, w(t), \\qquad y = C x,
+
+    w = \\begin{bmatrix} \\dot\\phi^2 \\cos\\phi + \\ddot\\phi \\sin\\phi \\\\
+                         \\dot\\phi^2 \\sin\\phi - \\ddot\\phi \\cos\\phi \\end{bmatrix},
+
+with phi the rotation angle (rad), Omega = phi' (rad/s), E_D the input of the
+rig's initial unbalance layout, E_F the input of an added-unbalance fault with
+fault level r(t) in [0, 1], and Delta A the change of the system matrix caused
+by a bearing-stiffness fault with level r_b(t) (see :class:`TruthSystem`).
+Samples are taken at t_k = k h, h = 1 / sample_rate_hz; u is held constant
+over each sample interval (zero-order hold).
+
+The two simulation paths (:mod:`rotorfdi_bench.sim.exact` at constant speed,
+:mod:`rotorfdi_bench.sim.variable` at variable speed) share the types here and
+:func:`expm_balanced`; :mod:`rotorfdi_bench.sim.integrators` is the public entry.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as sla
+
+__all__ = [
+    "TruthSystem",
+    "FaultTiming",
+    "SimulationResult",
+    "highest_mode_hz",
+    "check_sample_rate",
+    "steady_state",
+    "expm_balanced",
+]
+
+
+def expm_balanced(M: np.ndarray) -> np.ndarray:
+    """expm of one (m, m) or a stack (k, m, m) of matrices, with diagonal balancing.
+
+    Rotor matrices mix positions and velocities (||h A|| ~ h omega_max^2), which
+    makes scaling-and-squaring slow; the similarity D^-1 M D (D a power-of-two
+    diagonal from :func:`scipy.linalg.matrix_balance`, exact in floating point)
+    brings the norm to ~ h omega_max without changing the result.
+    """
+    ref = M if M.ndim == 2 else M[0]
+    _, (scale, _) = sla.matrix_balance(ref, permute=False, separate=True)
+    Mb = M * (1.0 / scale)[:, None] * scale[None, :]
+    ex = sla.expm(Mb)
+    return ex * scale[:, None] * (1.0 / scale)[None, :]
+
+
+@dataclass
+class TruthSystem:
+    """Matrices of one episode's truth model (see the module docstring).
+
+    Attributes
+    ----------
+    A0, Ag : (n, n) ndarray
+        Healthy non-rotating system matrix (1/s) and gyroscopic part (per rad/s).
+    B : (n, n_u) ndarray
+        Actuator input per V.
+    C : (n_y, n) ndarray
+        Sensor displacement rows (m).
+    E_unbalance : (n, 2) ndarray
+        Input E_D of the initial unbalance layout (driven by w).
+    E_fault : (n, 2) ndarray or None
+        Input of an added unbalance (fault), driven by r(t) w(t).
+    dA_fault : (n, n) ndarray or None
+        Change of A0 at full fault level (bearing-stiffness loss), scaled by r_b(t).
+    """
+
+    A0: np.ndarray
+    Ag: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    E_unbalance: np.ndarray
+    E_fault: np.ndarray | None = None
+    dA_fault: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.A0 = np.asarray(self.A0, dtype=float)
+        n = self.A0.shape[0]
+        self.Ag = np.asarray(self.Ag, dtype=float)
+        self.B = np.asarray(self.B, dtype=float).reshape(n, -1)
+        self.C = np.asarray(self.C, dtype=float)
+        self.E_unbalance = np.asarray(self.E_unbalance, dtype=float).reshape(n, 2)
+        if self.E_fault is not None:
+            self.E_fault = np.asarray(self.E_fault, dtype=float).reshape(n, 2)
+        if self.dA_fault is not None:
+            self.dA_fault = np.asarray(self.dA_fault, dtype=float).reshape(n, n)
+
+    @property
+    def n_states(self) -> int:
+        return self.A0.shape[0]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.B.shape[1]
+
+    def key(self) -> tuple:
+        """Identity key (object ids) used to share tabulated matrices within a batch."""
+        return (
+            id(self.A0),
+            id(self.Ag),
+            id(self.B),
+            id(self.C),
+            id(self.E_unbalance),
+            id(self.E_fault),
+            id(self.dA_fault),
+        )
+
+
+@dataclass(frozen=True)
+class FaultTiming:
+    """When a fault acts: level 0 before ``onset_index``, then a linear ramp to 1.
+
+    Attributes
+    ----------
+    onset_index : int
+        First sample with the fault active (>= n_samples: never).
+    ramp_samples : int
+        Samples of the incipient ramp (0: abrupt).
+    """
+
+    onset_index: int = 2**62
+    ramp_samples: int = 0
+
+    def level(self, t_s: np.ndarray, h: float) -> np.ndarray:
+        """Fault level r(t) in [0, 1] at times t_s (abrupt: right-continuous step)."""
+        t = np.asarray(t_s, dtype=float)
+        t_on = self.onset_index * h
+        if self.ramp_samples == 0:
+            return (t >= t_on - 1e-12 * h).astype(float)
+        return np.clip((t - t_on) / (self.ramp_samples * h), 0.0, 1.0)
+
+
+@dataclass
+class SimulationResult:
+    """Noise-free sampled response.
+
+    Attributes
+    ----------
+    y : (n_samples, n_y) ndarray
+        Sensor displacements, m.
+    angle_rad, speed_rad_s : (n_samples,) ndarray
+        Exact rotation angle and speed at the samples.
+    x_final : (n,) ndarray
+        State at t = n_samples h.
+    fault_level : (n_samples,) ndarray
+        r(t_k) in [0, 1].
+    """
+
+    y: np.ndarray
+    angle_rad: np.ndarray
+    speed_rad_s: np.ndarray
+    x_final: np.ndarray
+    fault_level: np.ndarray
+
+
+def highest_mode_hz(system: TruthSystem, omega_rad_s: float = 0.0) -> float:
+    """Largest damped natural frequency |Im lambda| / (2 pi) of A(Omega), Hz."""
+    ev = np.linalg.eigvals(system.A0 + omega_rad_s * system.Ag)
+    return float(np.abs(ev.imag).max() / (2.0 * np.pi))
+
+
+def check_sample_rate(sample_rate_hz: float, highest_hz: float) -> None:
+    """ValueError unless the highest mode lies below the Nyquist frequency."""
+    if not np.isfinite(sample_rate_hz) or sample_rate_hz <= 0:
+        raise ValueError(f"sample_rate_hz must be a finite number > 0 Hz, got {sample_rate_hz!r}")
+    if highest_hz >= 0.5 * sample_rate_hz:
+        raise ValueError(
+            f"sample_rate_hz={sample_rate_hz:g} is too low: the truth model's highest mode "
+            f"({highest_hz:.1f} Hz) must lie below the Nyquist frequency; use sample_rate_hz > "
+            f"{2.0 * highest_hz:.0f} Hz (or a smaller truth model)"
+        )
+
+
+def steady_state(
+    system: TruthSystem,
+    omega_rad_s: float,
+    phi_rad: float,
+    alpha_rad_s2: float = 0.0,
+    fault_level: float = 0.0,
+    bearing_level: float = 0.0,
+) -> np.ndarray:
+    """Periodic (synchronous) steady state at constant Omega, evaluated at angle phi.
+
+    ``X = (i Omega I - A)^-1 (E_D + r E_F) (Omega^2 - i alpha) [1, -i]^T``,
+    ``x = Re(X e^{i phi})``; with alpha != 0 this is the quasi-steady state.
+    """
+    A = system.A0 + omega_rad_s * system.Ag
+    if system.dA_fault is not None and bearing_level:
+        A = A + bearing_level * system.dA_fault
+    E = system.E_unbalance.copy()
+    if system.E_fault is not None and fault_level:
+        E = E + fault_level * system.E_fault
+    rhs = E @ np.array([1.0, -1.0j]) * (omega_rad_s**2 - 1j * alpha_rad_s2)
+    X = np.linalg.solve(1j * omega_rad_s * np.eye(A.shape[0]) - A, rhs)
+    return np.real(X * np.exp(1j * phi_rad))
