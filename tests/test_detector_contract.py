@@ -292,3 +292,83 @@ def test_fitted_detector_pickles(name, fitted, episodes):
     a, b = det.score(rec), clone.score(rec)
     np.testing.assert_array_equal(a.scores, b.scores)
     np.testing.assert_array_equal(a.alarms, b.alarms)
+
+
+# ---- no label leaks: exactly what a detector sees -----------------------------------------
+#: Attributes of the recording a detector scores, and its meta keys (none: the provenance,
+#: scenario name + episode seed, would let a detector rebuild the episode and its label).
+DETECTOR_VISIBLE_FIELDS = {
+    "sample_rate_hz",
+    "y",
+    "speed_rad_s",
+    "angle_rad",
+    "u",
+    "sensor_names",
+    "truth",
+    "meta",
+}
+DETECTOR_VISIBLE_META_KEYS: set = set()
+FRAME_FIELDS = {"y", "speed_rad_s", "angle_rad", "u", "t_s"}
+
+
+class SpyDetector:
+    """Records what the runner hands to ``score`` (class attribute: in-process runs only)."""
+
+    seen: list = []
+
+    def get_params(self, deep=True):
+        return {}
+
+    def fit(self, kit):
+        self.threshold_ = 1.0
+        self.design_info_ = {}
+        return self
+
+    def score(self, rec):
+        SpyDetector.seen.append((set(vars(rec)), set(rec.meta), rec.truth))
+        n = rec.n_samples
+        return _SpyResult(np.zeros(n), np.zeros(n, bool), float("nan"))
+
+
+class _SpyResult:
+    def __init__(self, scores, alarms, first_alarm_s):
+        self.scores, self.alarms, self.first_alarm_s = scores, alarms, first_alarm_s
+
+
+def test_without_truth_keeps_exactly_the_measured_signals(episodes):
+    import dataclasses
+
+    faulty = episodes[0]
+    assert faulty.truth is not None and "seed" in faulty.meta  # the full episode has both
+    rec = faulty.without_truth()
+    assert {f.name for f in dataclasses.fields(rec)} == DETECTOR_VISIBLE_FIELDS
+    assert set(vars(rec)) == DETECTOR_VISIBLE_FIELDS
+    assert rec.truth is None and set(rec.meta) == DETECTOR_VISIBLE_META_KEYS
+    assert set(vars(rec.frame(0, 10))) == FRAME_FIELDS
+    np.testing.assert_array_equal(rec.y, faulty.y)
+
+
+def test_runner_shows_detectors_exactly_these_fields(tmp_path):
+    import dataclasses
+
+    from rotorfdi_bench.harness.runner import run_suite
+    from rotorfdi_bench.harness.specs import DetectorSpec
+    from rotorfdi_bench.harness.suites import load_suite
+
+    suite = dataclasses.replace(
+        load_suite("quick"), n_test_episodes=3, n_calibration_episodes=1, n_examples=0
+    )
+    SpyDetector.seen.clear()
+    run_suite(
+        suite,
+        [DetectorSpec("spy", "spy")],
+        tmp_path / "run",
+        workers=1,
+        progress=False,
+        detector_factory=lambda spec: SpyDetector(),
+    )
+    assert len(SpyDetector.seen) == 3
+    for fields, meta_keys, truth in SpyDetector.seen:
+        assert fields == DETECTOR_VISIBLE_FIELDS
+        assert meta_keys == DETECTOR_VISIBLE_META_KEYS
+        assert truth is None

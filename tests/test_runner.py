@@ -108,7 +108,8 @@ class MeanShiftDetector:
 
     def score(self, rec):
         assert rec.truth is None, "runner leaked the truth"
-        if self.fail_on_seed is not None and rec.meta.get("seed") == self.fail_on_seed:
+        # detectors see no seed (without_truth drops meta): recognise the episode by its data
+        if self.fail_on_seed is not None and np.array_equal(rec.y, _episode(self.fail_on_seed).y):
             raise RuntimeError(f"boom on seed {self.fail_on_seed}")
         if self.sleep_s:
             time.sleep(self.sleep_s)

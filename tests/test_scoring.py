@@ -204,20 +204,20 @@ def test_aggregate_hand_computed():
     # alpha 0.5: floor(3) = 3 may reach tau -> tau just above the 4th largest, 1.0
     # delays: ep0 0.0 (2.0), ep1 0.3 (4.0), ep2 0.0 (1.5), ep3 0.2 (2.2) -> median 0.1
     assert agg["detection_rate_at_fa"] == pytest.approx(1.0)
-    assert agg["delay_median_at_fa_s"] == pytest.approx(0.1)
+    assert agg["delay_median_at_test_fa_s"] == pytest.approx(0.1)
 
 
 def test_aggregate_at_fa_uses_pre_onset_segments_too():
     agg = sc.aggregate(_hand_set(), fa_rate_target=0.0)
     # tau just above 3.5: ep0 at 0.1 (5.0), ep1 at 0.3 (4.0), others never
     assert agg["detection_rate_at_fa"] == pytest.approx(0.5)
-    assert agg["delay_median_at_fa_s"] == pytest.approx(0.2)
+    assert agg["delay_median_at_test_fa_s"] == pytest.approx(0.2)
     # alpha 1/6: one of the 6 healthy segments may reach tau -> just above 2.5 (ep1's
     # pre-onset maximum); with fault-free episodes only it would be above 1.0
     agg = sc.aggregate(_hand_set(), fa_rate_target=1 / 6)
     # ep0: 5.0 at 0.1; ep1: 4.0 at 0.3; ep2 never; ep3: 3.0 at 0.5 -> 3/4, median 0.3
     assert agg["detection_rate_at_fa"] == pytest.approx(0.75)
-    assert agg["delay_median_at_fa_s"] == pytest.approx(0.3)
+    assert agg["delay_median_at_test_fa_s"] == pytest.approx(0.3)
 
 
 def test_nab_score_hand_computed_and_limits():

@@ -133,7 +133,14 @@ class Recording:
         return self.n_samples / self.sample_rate_hz
 
     def without_truth(self) -> "Recording":
-        """Copy without labels (what detectors receive)."""
+        """Copy without labels and without provenance (what detectors receive).
+
+        ``truth`` is None and ``meta`` is empty: the provenance (scenario name, episode
+        seed, rig seed, drawn speed-profile parameters) would let a detector rebuild the
+        episode with ``make_episode(scenario, seed)`` and read its label. What remains
+        are the measured signals: ``sample_rate_hz``, ``y``, ``speed_rad_s``,
+        ``angle_rad``, ``u`` and ``sensor_names``.
+        """
         return Recording(
             self.sample_rate_hz,
             self.y,
@@ -142,7 +149,7 @@ class Recording:
             self.u,
             self.sensor_names,
             None,
-            dict(self.meta),
+            {},
         )
 
     def frame(self, start: int, stop: int) -> Frame:

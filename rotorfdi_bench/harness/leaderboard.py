@@ -62,7 +62,7 @@ LEADERBOARD_COLUMNS = (
     "package_version", "seed",
     # extras
     "n_faulty", "n_fault_free", "n_errors", "false_alarm_rate_fault_free", "fa_rate_target",
-    "delay_median_at_fa_s", "detection_rate_at_fa", "nab_standard", "nab_low_fp", "nab_low_fn",
+    "delay_median_at_test_fa_s", "detection_rate_at_fa", "nab_standard", "nab_low_fp", "nab_low_fn",
     "threshold", "evaluation", "design_info_time_s", "calibration_seed",
     "n_calibration_episodes", "warmup_s", "suite_hash", "detector_class", "error",
 )
@@ -84,7 +84,7 @@ TIMING_COLUMNS = ("design_time_s", "design_info_time_s", "score_time_per_sample_
 #: Columns of the markdown table printed by ``rotorfdi-bench leaderboard``.
 MARKDOWN_COLUMNS = (
     "suite", "detector", "n_episodes", "detection_rate", "false_alarm_rate",
-    "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_fa_s",
+    "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_test_fa_s",
     "nab_standard", "evaluation", "design_time_s", "score_time_per_sample_s",
 )
 

@@ -53,13 +53,17 @@ Aggregates (:func:`aggregate`), over the episodes that were scored without error
   alarm exactly when its maximum is ``>= tau``, so this ROC is the one of the
   detector's alarm rule swept over all thresholds. NaN without positives or
   negatives.
-* ``delay_median_at_fa_s`` and ``detection_rate_at_fa``: delay and detection rate
+* ``delay_median_at_test_fa_s`` and ``detection_rate_at_fa``: delay and detection rate
   when the detector's threshold is replaced by ``tau_alpha``, the smallest
   threshold at which the ``false_alarm_rate`` would be at most ``alpha``
   (``alpha`` = ``fa_rate_target``, default 5 %): at most ``floor(alpha n_h)`` of the
   ``n_h`` episodes with a non-empty healthy segment have ``max_score_healthy >= tau_alpha``.
   This compares detectors at the same false-alarm rate; it is an evaluation
-  device computed on test data and never feeds back into a detector.
+  device computed on test data and never feeds back into a detector. It is a
+  **label-tuned reference, not a detector's result**: ``tau_alpha`` is chosen with
+  the test labels (the healthy segments of the test episodes), which no deployed
+  detector could do; hence the ``test`` in the name. A detector's own result is
+  ``delay_median_s`` at its calibrated threshold.
 * ``nab_<profile>``: a NAB-like normalised score for each :class:`ScoringProfile`.
   Raw ``S = sum_faulty [detected] A_tp 2^(-delay / t_half) - [missed] A_fn
   - A_fp * sum_all n_false_alarms``; normalised ``100 (S - S_null) / (S_perfect - S_null)``

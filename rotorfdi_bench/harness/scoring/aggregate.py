@@ -34,7 +34,7 @@ AGGREGATE_COLUMNS = (
     "n_episodes", "n_faulty", "n_fault_free", "detection_rate", "missed_rate",
     "false_alarm_rate", "false_alarm_rate_fault_free", "false_alarms_per_hour",
     "delay_mean_s", "delay_median_s", "delay_p90_s", "auc", "fa_rate_target",
-    "delay_median_at_fa_s", "detection_rate_at_fa",
+    "delay_median_at_test_fa_s", "detection_rate_at_fa",
 )
 
 
@@ -50,9 +50,10 @@ def aggregate(episodes: Iterable, *, fa_rate_target: float = 0.05,
     ----------
     episodes : iterable of :class:`EpisodeScore` or mappings with the same keys
         (e.g. ``DataFrame.to_dict("records")``); ``score_records`` is optional
-        (without it the ``*_at_fa`` columns are NaN).
+        (without it the label-tuned ``delay_median_at_test_fa_s`` / ``detection_rate_at_fa``
+        columns are NaN).
     fa_rate_target : float
-        ``alpha`` of ``delay_median_at_fa_s`` / ``detection_rate_at_fa``.
+        ``alpha`` of ``delay_median_at_test_fa_s`` / ``detection_rate_at_fa``.
     profiles : dict of :class:`ScoringProfile`, optional
         Default :data:`SCORING_PROFILES`; adds a column ``nab_<name>`` each.
     """
@@ -111,10 +112,10 @@ def aggregate(episodes: Iterable, *, fa_rate_target: float = 0.05,
     fa_pop = max_h[has_healthy]  # the false_alarm_rate population
     if have_records and n_faulty and non_nan_scores(fa_pop).size:
         _, med, rate = delay_vs_fa_curve(fa_pop, records, [fa_rate_target])
-        out["delay_median_at_fa_s"] = float(med[0])
+        out["delay_median_at_test_fa_s"] = float(med[0])
         out["detection_rate_at_fa"] = float(rate[0])
     else:
-        out["delay_median_at_fa_s"] = out["detection_rate_at_fa"] = math.nan
+        out["delay_median_at_test_fa_s"] = out["detection_rate_at_fa"] = math.nan
     for name, prof in profiles.items():
         out[f"nab_{name}"] = nab_score(detected[is_faulty], delay[is_faulty],
                                        int(n_fa.sum()), n_faulty, prof)
