@@ -420,3 +420,28 @@ def test_mmp_design_failing_verification_is_a_fit_error(tmp_path, mmp_problem):
     with pytest.warns(RuntimeWarning, match="fails the verification"):
         with pytest.raises(ValueError, match="failed its verification"):
             cached_design_mmp(prob, tmp_path / "mmp", verify_design=failing)
+
+
+def test_caches_honour_xdg_cache_home(tmp_path, monkeypatch):
+    from rotorfdi_bench.detectors.mmp import default_cache_dir
+    from rotorfdi_bench.utils.integrity import cache_root
+
+    monkeypatch.delenv("ROTORFDI_BENCH_CACHE")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_root() == tmp_path / "xdg" / "rotorfdi_bench"
+    assert default_cache_dir() == tmp_path / "xdg" / "rotorfdi_bench" / "mmp"
+
+
+def test_cache_command_reports_size_and_clears_keeping_the_key(tmp_path, capsys):
+    from rotorfdi_bench.utils.integrity import KEY_FILE_NAME, cache_root, sign
+
+    tag = sign(b"design", "t")
+    (cache_root() / "mmp").mkdir(parents=True)
+    (cache_root() / "mmp" / "a.npz").write_bytes(b"x" * 1000)
+    assert cli_main(["cache"]) == 0
+    out = capsys.readouterr().out
+    assert str(cache_root()) in out and "mmp: 1 file(s)" in out
+    assert cli_main(["cache", "--clear"]) == 0
+    assert "1 file(s)" in capsys.readouterr().out
+    assert not (cache_root() / "mmp").exists()
+    assert (cache_root() / KEY_FILE_NAME).is_file() and sign(b"design", "t") == tag

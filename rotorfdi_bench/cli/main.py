@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     "rotorfdi_bench.cli.data",  # generate
     "rotorfdi_bench.cli.detectors",  # design, reproduce
     "rotorfdi_bench.cli.bench",  # run, leaderboard, report
+    "rotorfdi_bench.cli.cache",  # cache
 )
 
 
