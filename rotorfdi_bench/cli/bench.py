@@ -13,9 +13,13 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
 import time
+
+from ..harness.executors import DEFAULT_TASK_TIMEOUT_S
 
 __all__ = ["register"]
 
@@ -27,6 +31,17 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {v}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}"
+                                         ) from None
+    if not 0 < v < float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number of seconds > 0, got {v}")
     return v
 
 
@@ -58,6 +73,11 @@ def register(subparsers) -> None:
     p.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
                    help="only the first N test episodes (a smaller suite: its results are not "
                         "comparable with the full suite's)")
+    p.add_argument("--task-timeout", type=_positive_float, default=DEFAULT_TASK_TIMEOUT_S,
+                   metavar="S",
+                   help="time limit of one task (a detector fit, or the scoring of a few "
+                        f"episodes) in s (default {DEFAULT_TASK_TIMEOUT_S:g}); a task over it "
+                        "gives error rows, retried by the next run")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=_cmd_run)
 
@@ -82,6 +102,23 @@ def register(subparsers) -> None:
     p.set_defaults(func=_cmd_report)
 
 
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM ends a run like Ctrl-C: workers stopped, finished results kept, exit 130."""
+    def on_term(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        previous = signal.signal(signal.SIGTERM, on_term)
+    except ValueError:  # not the main thread: leave the default
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def _cmd_run(args) -> int:
     from ..harness.leaderboard import to_markdown
     from ..harness.runner import parse_detector_list, run_suite
@@ -96,9 +133,11 @@ def _cmd_run(args) -> int:
     out = args.out or os.path.join("runs", suite.name)
     t0 = time.perf_counter()
     try:
-        res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
-                        progress=not args.no_progress, episode_cache=args.episode_cache,
-                        log=lambda msg: print(msg, file=sys.stderr, flush=True))
+        with _sigterm_as_interrupt():
+            res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
+                            progress=not args.no_progress, episode_cache=args.episode_cache,
+                            log=lambda msg: print(msg, file=sys.stderr, flush=True),
+                            task_timeout_s=args.task_timeout)
     except KeyboardInterrupt:
         print(f"\ninterrupted: completed episodes are kept in {out}; run the same command "
               "again to resume", file=sys.stderr)

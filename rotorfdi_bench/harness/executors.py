@@ -7,10 +7,13 @@ All three have the same small interface:
 ``share(blobs) -> dict``
     Handles of large inputs used by many tasks (the fitted detectors); identity
     except on dask, where they are scattered once to every worker.
-``map_unordered(fn, [(tag, args), ...])``
-    Yields ``(tag, fn(*args))`` as the tasks finish, in any order.
-``close()``
-    Release the workers.
+``map_unordered(fn, [(tag, args), ...], timeout_s=None)``
+    Yields ``(tag, fn(*args))`` as the tasks finish, in any order; a task that runs
+    longer than ``timeout_s`` or whose worker process dies yields a
+    :class:`TaskFailure` instead (the pool executor is rebuilt and goes on). On dask
+    the limit is not enforced (the scheduler's own worker management applies).
+``close(abort=False)``
+    Release the workers; ``abort=True`` stops them at once (interrupts).
 
 Each result depends only on its task's arguments, never on the executor. For that
 every task body runs under :func:`task_thread_limits` (one BLAS / OpenMP thread): the
@@ -27,14 +30,19 @@ from __future__ import annotations
 
 import contextlib
 import multiprocessing as mp
+import signal
 import threading
+import time
 from collections.abc import Iterator
 
 __all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor",
-           "task_thread_limits", "TASK_THREADS"]
+           "task_thread_limits", "TASK_THREADS", "TaskFailure", "TaskTimeout",
+           "DEFAULT_TASK_TIMEOUT_S"]
 
 #: BLAS / OpenMP threads of every fit and scoring task, in every executor.
 TASK_THREADS = 1
+#: Default time limit of one task (one fit, or the scoring of a few episodes), s.
+DEFAULT_TASK_TIMEOUT_S = 1800.0
 
 @contextlib.contextmanager
 def task_thread_limits() -> Iterator[None]:
@@ -72,8 +80,39 @@ def task_thread_limits() -> Iterator[None]:
         yield
 
 
+class TaskTimeout(BaseException):
+    """Raised inside an in-process task that exceeded its time limit.
+
+    A ``BaseException``, so that a detector's ``except Exception`` cannot swallow it;
+    the task functions turn it into an error row or a fit error.
+    """
+
+
+class TaskFailure:
+    """Result of a task that did not return: it timed out or its worker process died.
+
+    The runner turns it into fit errors or error rows of the task's episodes.
+    """
+
+    def __init__(self, message: str):
+        self.message = message
+
+    def __repr__(self) -> str:
+        return f"TaskFailure({self.message!r})"
+
+
+def _timeout_message(timeout_s: float) -> str:
+    return (f"task exceeded the time limit of {timeout_s:g} s (--task-timeout); its "
+            "worker was stopped")
+
+
 class SerialExecutor:
-    """Run every task in the calling process, one after the other (``workers=1``)."""
+    """Run every task in the calling process, one after the other (``workers=1``).
+
+    The time limit uses ``SIGALRM`` (POSIX, main thread only): the task gets a
+    :class:`TaskTimeout` raised at the next Python bytecode; code stuck inside one
+    C call cannot be interrupted in-process (use ``workers >= 2`` for a hard limit).
+    """
 
     n_parallel = 1
 
@@ -81,44 +120,168 @@ class SerialExecutor:
         """Handles of large task inputs (identity here; scattered once on dask)."""
         return blobs
 
-    def map_unordered(self, fn, arg_list):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
+        use_alarm = (timeout_s is not None and hasattr(signal, "setitimer")
+                     and threading.current_thread() is threading.main_thread())
         for tag, args in arg_list:
-            yield tag, fn(*args)
+            if not use_alarm:
+                yield tag, fn(*args)
+                continue
 
-    def close(self) -> None:
+            def on_alarm(signum, frame):
+                raise TaskTimeout(_timeout_message(timeout_s))
+
+            previous = signal.signal(signal.SIGALRM, on_alarm)
+            signal.setitimer(signal.ITIMER_REAL, timeout_s)
+            try:
+                result = fn(*args)
+            except TaskTimeout as exc:  # raised outside the task's own handlers
+                result = TaskFailure(str(exc))
+            finally:
+                signal.setitimer(signal.ITIMER_REAL, 0)
+                signal.signal(signal.SIGALRM, previous)
+            yield tag, result
+
+    def close(self, abort: bool = False) -> None:
+        pass
+
+
+def _pool_worker_start() -> None:
+    """Pool worker start: leave Ctrl-C to the main process, die with it (Linux).
+
+    SIGTERM gets its default action again (a forked worker inherits the handler of the
+    main process, which turns SIGTERM into KeyboardInterrupt): the pool is stopped with
+    SIGTERM, and a worker then simply ends.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    try:  # PR_SET_PDEATHSIG: SIGTERM when the parent dies, even by kill -9
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)
+    except (OSError, AttributeError):
         pass
 
 
 class PoolExecutor:
-    """A local process pool of ``workers`` processes (forked where the OS allows)."""
+    """A local process pool of ``workers`` processes (forked where the OS allows).
+
+    Supervised: at most ``workers`` tasks are in flight, so each task's time limit
+    counts from its start. A task over its limit gets a :class:`TaskFailure`; the pool
+    is then stopped (its workers killed) and rebuilt, and the other tasks that were
+    running are submitted again. When a worker dies (a crash, ``os._exit``, the OOM
+    killer) every running task fails with ``BrokenProcessPool``; the pool is rebuilt
+    and those tasks run again one at a time, so the one that kills its worker again is
+    identified and gets a :class:`TaskFailure`; the others complete.
+    """
 
     def __init__(self, workers: int):
+        self.n_parallel = workers
+        self.pool = self._new_pool()
+
+    def _new_pool(self):
         from concurrent.futures import ProcessPoolExecutor
 
         # fork: workers inherit the imported package (fast start, no re-import per worker)
         ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
-        self.pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
-        self.n_parallel = workers
+        return ProcessPoolExecutor(max_workers=self.n_parallel, mp_context=ctx,
+                                   initializer=_pool_worker_start)
+
+    def _kill_pool(self) -> None:
+        """Stop every worker process now (running tasks are lost) and drop the pool."""
+        procs = list((getattr(self.pool, "_processes", None) or {}).values())
+        for p in procs:
+            if p.is_alive():
+                p.terminate()
+        for p in procs:
+            p.join(timeout=5)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout=5)
+        self.pool.shutdown(wait=False, cancel_futures=True)
+
+    def _restart(self) -> None:
+        self._kill_pool()
+        self.pool = self._new_pool()
 
     def share(self, blobs: dict) -> dict:
         return blobs
 
-    def map_unordered(self, fn, arg_list):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
+        from collections import deque
         from concurrent.futures import FIRST_COMPLETED, wait
+        from concurrent.futures.process import BrokenProcessPool
 
-        futures = {self.pool.submit(fn, *args): tag for tag, args in arg_list}
-        pending = set(futures)
+        todo = deque(arg_list)
+        suspects: deque = deque()  # tasks that were running when a worker died
+        running: dict = {}  # future -> (tag, args, start time, alone)
         try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            while todo or suspects or running:
+                try:
+                    if suspects:  # isolate: one suspect at a time, nothing else
+                        if not running:
+                            tag, args = suspects[0]
+                            running[self.pool.submit(fn, *args)] = (
+                                tag, args, time.monotonic(), True)
+                            suspects.popleft()
+                    else:
+                        while todo and len(running) < self.n_parallel:
+                            tag, args = todo[0]
+                            running[self.pool.submit(fn, *args)] = (
+                                tag, args, time.monotonic(), self.n_parallel == 1)
+                            todo.popleft()
+                except BrokenProcessPool:  # broke since the last wait: its futures tell
+                    if not running:
+                        self._restart()
+                        continue
+                wait_s = None
+                if timeout_s is not None:
+                    first = min(t0 for _, _, t0, _ in running.values())
+                    wait_s = max(0.0, first + timeout_s - time.monotonic())
+                done, _ = wait(list(running), timeout=wait_s, return_when=FIRST_COMPLETED)
+                broken = []
                 for f in done:
-                    yield futures[f], f.result()
+                    tag, args, _, alone = running.pop(f)
+                    try:
+                        result = f.result()
+                    except BrokenProcessPool:
+                        broken.append((tag, args, alone))
+                        continue
+                    except BaseException as exc:  # e.g. SystemExit out of a task
+                        result = TaskFailure(f"task raised {type(exc).__name__}: {exc}")
+                    yield tag, result
+                if broken:
+                    broken += [(tag, args, alone) for tag, args, _, alone in running.values()]
+                    running.clear()
+                    self._restart()
+                    if len(broken) == 1 and broken[0][2]:
+                        yield broken[0][0], TaskFailure(
+                            "the worker process running this task died (crash, os._exit "
+                            "or killed); the pool was rebuilt")
+                    else:
+                        suspects.extend((tag, args) for tag, args, _ in broken)
+                    continue
+                if timeout_s is None:
+                    continue
+                now = time.monotonic()
+                overdue = [f for f, (_, _, t0, _) in running.items() if now - t0 >= timeout_s]
+                if overdue:
+                    for f in overdue:
+                        yield running.pop(f)[0], TaskFailure(_timeout_message(timeout_s))
+                    for tag, args, _, _ in running.values():  # innocent: run them again
+                        todo.appendleft((tag, args))
+                    running.clear()
+                    self._restart()
         finally:
-            for f in pending:
+            for f in running:
                 f.cancel()
 
-    def close(self) -> None:
-        self.pool.shutdown(wait=True, cancel_futures=True)
+    def close(self, abort: bool = False) -> None:
+        """Release the workers; ``abort``: kill them now (interrupt, SIGTERM, error)."""
+        if abort:
+            self._kill_pool()
+        else:
+            self.pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _import_distributed():
@@ -182,7 +345,7 @@ class DaskExecutor:
         futures = self.client.scatter([blobs[k] for k in keys], broadcast=True)
         return dict(zip(keys, futures, strict=True))
 
-    def map_unordered(self, fn, arg_list):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
         tags = {}
         futures = []
         for tag, args in arg_list:
@@ -197,7 +360,7 @@ class DaskExecutor:
                 if not f.done():
                     f.cancel()
 
-    def close(self) -> None:
+    def close(self, abort: bool = False) -> None:
         if self._own_client:
             self.client.close()
         if self._own_cluster is not None:

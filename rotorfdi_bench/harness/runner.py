@@ -47,7 +47,7 @@ from pathlib import Path
 
 from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
 from .episode_cache import ScenarioSource
-from .executors import make_executor
+from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
 from .rundir import RESULT_VERSION, RunDir, seal_result
 from .specs import (
@@ -129,7 +129,8 @@ def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable
 
 
 def _fit_designs(rd: RunDir, executor, to_fit: list[str], spec_by_key: dict, factory: Callable,
-                 source, suite: Suite, log) -> tuple[dict[str, bytes], int]:
+                 source, suite: Suite, log, timeout_s: float | None = None
+                 ) -> tuple[dict[str, bytes], int]:
     """Fit the detectors ``to_fit`` on the executor; store designs or fit errors.
 
     Returns the pickled designs by key and the number of fits run.
@@ -145,8 +146,10 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[str], spec_by_key: dict, fac
         kit_arg = source
     tasks = [(key, (factory, spec_by_key[key], kit_arg)) for key in to_fit]
     n_fits = 0
-    for key, res in executor.map_unordered(fit_task, tasks):
+    for key, res in executor.map_unordered(fit_task, tasks, timeout_s):
         n_fits += 1
+        if isinstance(res, TaskFailure):
+            res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
         err_path = rd.fit_error_path(key)
         if res["ok"]:
             rd.store_design(key, res["blob"],
@@ -206,17 +209,31 @@ def _store_row(rd: RunDir, row: dict) -> bool:
     return persist
 
 
+def _failure_rows(chunk: list, message: str) -> list[dict]:
+    """Error rows of every (episode, detector) of a task that did not return (retried)."""
+    return [{"episode": int(index), "seed": int(seed), "detector_key": key,
+             "status": "error", "error": message, "persist": False}
+            for index, seed, keys in chunk for key in keys]
+
+
 def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, name: str,
-                 progress: bool) -> tuple[int, list[dict]]:
-    """Run the scoring tasks, store rows as they arrive; returns (count, transient rows)."""
+                 progress: bool, timeout_s: float | None = None) -> tuple[int, list[dict]]:
+    """Run the scoring tasks, store rows as they arrive; returns (count, transient rows).
+
+    A task that times out or whose worker dies gives error rows for its episodes; they
+    are not stored (the next run computes them again).
+    """
     from tqdm.auto import tqdm
 
     bar = tqdm(total=n_pairs, desc=f"{name}", unit="ep", disable=not progress or n_pairs == 0,
                file=sys.stderr, dynamic_ncols=True)
+    chunk_by_tag = {tag: args[2] for tag, args in tasks}
     n_computed = n_err = 0
     transient_rows = []
     try:
-        for _, rows in executor.map_unordered(score_task, tasks):
+        for tag, rows in executor.map_unordered(score_task, tasks, timeout_s):
+            if isinstance(rows, TaskFailure):
+                rows = _failure_rows(chunk_by_tag[tag], rows.message)
             for row in rows:
                 if row.get("status") != "ok":
                     n_err += 1
@@ -253,7 +270,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
               workers: int | None = None, dask=None, progress: bool = True,
               detector_factory: Callable = default_detector_factory, source=None,
               episode_cache: str | os.PathLike | None = None,
-              episodes_per_task: int | None = None, log=None) -> RunResult:
+              episodes_per_task: int | None = None, log=None,
+              task_timeout_s: float | None = DEFAULT_TASK_TIMEOUT_S) -> RunResult:
     """Run (or resume) ``detectors`` on ``suite``, writing everything under ``out_dir``.
 
     Parameters
@@ -280,6 +298,11 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         Episodes per worker task (default: the suite's, else automatic).
     log : callable(str), optional
         Receives one-line status messages (default: print to stderr when ``progress``).
+    task_timeout_s : float or None
+        Time limit of one task in s (a fit, or the scoring of one task's episodes;
+        default :data:`~.executors.DEFAULT_TASK_TIMEOUT_S`, None: no limit). A task over
+        it gives fit errors or error rows (not stored: retried by the next run); its
+        worker is stopped and the pool rebuilt.
 
     Returns
     -------
@@ -290,6 +313,10 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     t_start = time.perf_counter()
     log = log or _stderr_log(progress)
     workers, specs = _check_run_args(workers, detectors)
+    if task_timeout_s is not None and not (isinstance(task_timeout_s, (int, float))
+                                           and 0 < task_timeout_s < math.inf):
+        raise ValueError(f"task_timeout_s (--task-timeout) must be a finite number > 0 s "
+                         f"or None, got {task_timeout_s!r}")
     if source is None:
         source = ScenarioSource.from_suite(suite, cache_dir=episode_cache)
         source.validate()
@@ -306,7 +333,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     executor = make_executor(workers, dask)
     try:
         fitted, n_fits = _fit_designs(rd, executor, [k for k in buildable if k not in blobs],
-                                      spec_by_key, detector_factory, source, suite, log)
+                                      spec_by_key, detector_factory, source, suite, log,
+                                      task_timeout_s)
         blobs.update(fitted)
         seeds = suite.test_seeds()
         items, n_reused = _pending_items(rd, blobs, len(seeds), seeds)
@@ -315,9 +343,11 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
             log(f"resuming: {n_reused} result(s) already in {rd.root}, {n_pairs} to compute")
         tasks = _score_tasks(executor, items, blobs, source, suite, episodes_per_task)
         n_computed, transient_rows = _run_scoring(rd, executor, tasks, n_pairs, suite.name,
-                                                  progress)
-    finally:
-        executor.close()
+                                                  progress, task_timeout_s)
+    except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
+        executor.close(abort=True)
+        raise
+    executor.close()
 
     board, episodes = lb.write_outputs(rd.root, manifest=manifest, suite=suite,
                                        fit_errors=_fit_errors(rd, entries, blobs, build_errors),

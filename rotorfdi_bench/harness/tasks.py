@@ -22,6 +22,8 @@ import numpy as np
 
 from ..utils.jsonio import json_safe
 from .executors import task_thread_limits
+from .executors import TaskTimeout
+from .isolation import checked_output, detector_input
 from .scoring import score_episode
 from .specs import DetectorSpec
 from .suites import Suite
@@ -29,6 +31,8 @@ from .suites import Suite
 __all__ = ["fit_task", "score_task", "prepared_kit", "error_text", "npz_bytes",
            "EXAMPLE_POINTS"]
 
+#: What a detector may raise and get an error row for (not KeyboardInterrupt: the user).
+DETECTOR_FAILURES = (Exception, SystemExit, TaskTimeout)
 #: Maximum number of points of a stored example trace.
 EXAMPLE_POINTS = 2000
 
@@ -103,7 +107,7 @@ def _fit(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
             "threshold": json_safe(thr),
             "design_info": json_safe(info),
         }
-    except Exception as exc:
+    except DETECTOR_FAILURES as exc:  # SystemExit in a fit, the time limit: fit errors
         return {"ok": False, "error": error_text(exc),
                 "traceback": traceback.format_exc(limit=8),
                 "design_time_s": time.perf_counter() - t0}
@@ -174,23 +178,25 @@ def _example_trace(rec, res, scores: np.ndarray, alarms: np.ndarray) -> dict:
 
 
 def _score_one(det, rec, rec_in, base: dict, warmup_s: float, keep_example: bool) -> dict:
-    """Score one episode with one detector: the episode row (and its example trace)."""
+    """Score one episode with one detector: the episode row (and its example trace).
+
+    The detector gets its own read-only, finite copy of ``rec_in``
+    (:func:`~.isolation.detector_input`); its output is checked
+    (:func:`~.isolation.checked_output`).
+    """
+    det_in, n_nonfinite = detector_input(rec_in)
     t0 = time.perf_counter()
-    res = det.score(rec_in)
+    res = det.score(det_in)
     dt = time.perf_counter() - t0
-    n = rec.n_samples
-    alarms = np.asarray(res.alarms)
-    scores = np.asarray(res.scores, dtype=float)
-    if alarms.shape != (n,) or scores.shape != (n,):
-        raise ValueError(f"DetectionResult alarms/scores must have shape ({n},), got "
-                         f"{alarms.shape} / {scores.shape}")
-    ep = score_episode(alarms.astype(bool), rec.sample_rate_hz, onset_s=base["onset_s"],
+    alarms, scores = checked_output(res, rec.n_samples)
+    ep = score_episode(alarms, rec.sample_rate_hz, onset_s=base["onset_s"],
                        fault_type=base["fault_type"], scores=scores, warmup_s=warmup_s)
     row = dict(base)
     row.update(ep.to_dict())
     row["score_time_s"] = dt
     row["status"] = "ok"
     row["error"] = ""
+    row["n_nonfinite_samples"] = n_nonfinite
     row["reported_first_alarm_s"] = json_safe(getattr(res, "first_alarm_s", None))
     if keep_example:
         row["_example"] = _example_trace(rec, res, scores, alarms)
@@ -252,7 +258,7 @@ def _score_items(source, detectors: dict, items: list, warmup_s: float,
             try:
                 det = _load_detector(key, detectors[key])
                 row = _score_one(det, rec, rec_in, base, warmup_s, index in example_episodes)
-            except Exception as exc:
+            except DETECTOR_FAILURES as exc:  # SystemExit too: never a silent end of the run
                 row = {**base, "status": "error", "error": error_text(exc),
                        "traceback": traceback.format_exc(limit=6)}
             row["detector_key"] = key
