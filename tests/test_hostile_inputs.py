@@ -450,7 +450,7 @@ def test_cache_command_reports_size_and_clears_keeping_the_key(tmp_path, capsys)
 # ----------------------------------------------------------------------------------------
 # 3. detectors cannot hurt each other or the run
 # ----------------------------------------------------------------------------------------
-from test_runner import MeanShiftDetector, _Result  # noqa: E402
+from test_runner import MeanShiftDetector, _episode, _Result  # noqa: E402
 
 
 class WriterDetector(MeanShiftDetector):
@@ -473,7 +473,7 @@ class HostileDetector(MeanShiftDetector):
 
     def score(self, rec):
         res = super().score(rec)
-        if rec.meta.get("seed") != self.seed:
+        if not np.array_equal(rec.y, _episode(self.seed).y):  # detectors see no seed
             return res
         if self.mode == "nan":
             res.scores[5] = np.nan
