@@ -63,18 +63,14 @@ def _dlsim_problem(det, rec):
         system = (f.Phi, f.Phi @ f.Gb + f.Ga, f.C, f.D + f.C @ f.Gb, f.dt_s)
         det._generator_reset()
         return system, v, x0 - f.Gb @ v[0], det._generator_process(frame)
-    if hasattr(det, "_Phi") and hasattr(det, "_grid"):  # speed-scheduled oracle
-        om = float(np.median(rec.speed_rad_s))
-        i = int(np.clip(np.rint(om / det.speed_step_rad_s), 0, len(det._grid) - 1))
-        Phi, Ga, Gb, C = det._Phi[i], det._Ga[i], det._Gb[i], det._C
-        w = (rec.speed_rad_s**2)[:, None] * np.column_stack(
-            [np.cos(rec.angle_rad), np.sin(rec.angle_rad)]
-        )
-        v = np.hstack([np.zeros((rec.n_samples, det._n_u)), rec.y, w])
-        p = C.shape[0]
-        D = np.zeros((p, v.shape[1]))
-        D[:, det._n_u : det._n_u + p] = np.eye(p)  # r = y - C x
-        system = (Phi, Phi @ Gb + Ga, -C, D - C @ Gb, 1.0 / rec.sample_rate_hz)
+    sched = getattr(det, "filter_", None)
+    if sched is not None and hasattr(sched, "Phi"):  # speed-scheduled oracle
+        om = rec.speed_rad_s
+        w = (om**2)[:, None] * np.column_stack([np.cos(rec.angle_rad), np.sin(rec.angle_rad)])
+        v = np.hstack([np.zeros((rec.n_samples, det.n_inputs_)), rec.y, w])
+        i = int(np.clip(np.rint(np.median(om) / det.speed_step_rad_s), 0, len(sched.Phi) - 1))
+        Phi, Ga, Gb = sched.Phi[i], sched.Ga[i], sched.Gb[i]
+        system = (Phi, Phi @ Gb + Ga, sched.C, sched.D + sched.C @ Gb, 1.0 / rec.sample_rate_hz)
         return system, v, np.zeros(Phi.shape[0]), None
     return None
 

@@ -80,7 +80,9 @@ def test_oracle_streaming_blocks_and_pickle(runup_oracle):
         scores.append(s)
         alarms.append(al)
     np.testing.assert_array_equal(np.concatenate(alarms), whole.alarms)
-    np.testing.assert_array_equal(np.concatenate(scores), whole.scores)
+    # block-lifted per run of equal speed index: equal to rounding, not bit for bit
+    scale = np.abs(whole.scores).max()
+    np.testing.assert_allclose(np.concatenate(scores), whole.scores, rtol=1e-12, atol=1e-12 * scale)
 
 
 def test_signal_pools_the_reference_at_a_constant_speed():

@@ -201,3 +201,46 @@ def test_window_sums_equal_direct_sums_and_are_block_exact(window_n):
         [ev.process(r[a:b])[0] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
     )
     np.testing.assert_array_equal(parts, whole)
+
+
+# ---- speed-scheduled filter ---------------------------------------------------------------------
+def test_scheduled_filter_equals_scheduled_recursion_and_streams():
+    from rotorfdi_bench.detectors.scheduled import ScheduledDiscreteFilter
+
+    rng = np.random.default_rng(11)
+    A, B, C, D = _continuous_system(rng)
+    tables = [foh_discretize(A * (1.0 + 0.05 * i), B, 1e-4) for i in range(4)]
+    Phi, Ga, Gb = (np.array([t[j] for t in tables]) for j in range(3))
+    # long runs (lifted) and short runs (sample recursion), as at constant speed / run-up
+    idx = np.concatenate([np.zeros(700), np.ones(5), [2, 3, 2], np.full(900, 3), [1]]).astype(int)
+    v = rng.standard_normal((idx.size, B.shape[1]))
+    x0 = rng.standard_normal(A.shape[0])
+    ref = np.empty((idx.size, C.shape[0]))
+    x = x0
+    ref[0] = C @ x + D @ v[0]
+    for j in range(1, idx.size):
+        i = idx[j - 1]
+        x = Phi[i] @ x + Ga[i] @ v[j - 1] + Gb[i] @ v[j]
+        ref[j] = C @ x + D @ v[j]
+    filt = ScheduledDiscreteFilter(Phi, Ga, Gb, C, D)
+    whole = filt.process(v, idx, x0)
+    assert _rel(whole, ref) <= 1e-12
+    filt.reset()
+    cuts = [0, 1, 2, 300, 702, 705, 706, 1200, idx.size]
+    parts = np.vstack(
+        [filt.process(v[a:b], idx[a:b], x0) for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
+    )
+    assert _rel(parts, whole) <= 1e-12
+    with pytest.raises(ValueError, match="idx must lie in"):
+        filt.process(v[:3], np.array([0, 1, 9]))
+
+
+def test_interp_columns_is_np_interp_bit_for_bit():
+    from rotorfdi_bench.utils.interp import interp_columns
+
+    rng = np.random.default_rng(12)
+    xp = np.sort(rng.uniform(0.0, 1000.0, 40))
+    table = rng.random((40, 5)) + 0.5
+    x = np.concatenate([rng.uniform(-100.0, 1100.0, 5000), xp])
+    ref = np.column_stack([np.interp(x, xp, table[:, c]) for c in range(5)])
+    np.testing.assert_array_equal(interp_columns(x, xp, table), ref)

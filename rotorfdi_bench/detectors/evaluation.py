@@ -73,6 +73,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..episodes.recording import Recording
+from ..utils.interp import interp_columns
 from .kit import DesignKit
 
 __all__ = ["ResidualEvaluator", "calibrate_threshold", "NORMALISATIONS", "SPEED_SEED_BASE"]
@@ -401,12 +402,8 @@ class ResidualEvaluator:
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
             return np.broadcast_to(tab[0], (k, tab.shape[1]))
-        # linear interpolation as np.interp (slope * (x - x_j) + f_j), all channels with
-        # one bin search; clamped to the edge values outside [bins[0], bins[-1]]
-        x = np.clip(om, bins[0], bins[-1])
-        j = np.clip(np.searchsorted(bins, x, side="right") - 1, 0, bins.size - 2)
-        slope = np.diff(tab, axis=0) / np.diff(bins)[:, None]
-        return slope[j] * (x - bins[j])[:, None] + tab[j]
+        # np.interp per channel (clamped at the edges), all channels with one bin search
+        return interp_columns(om, bins, tab)
 
     # -- streaming ------------------------------------------------------------------------
     def reset(self) -> None:

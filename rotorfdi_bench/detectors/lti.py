@@ -25,7 +25,7 @@ from numpy.typing import ArrayLike
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
 
-from ..utils.lifted import LiftedStateSpace, real_modal_basis
+from ..utils.lifted import lifted_realization
 
 __all__ = [
     "modal_scaling",
@@ -196,23 +196,15 @@ class DiscreteFilter:
     def _choose_realization(self) -> None:
         B_std = self.Phi @ self.Gb + self.Ga
         D_std = self.D + self.C @ self.Gb
-        system = LiftedStateSpace(self.Phi, B_std, self.C, D_std)
-        growth = system.growth()
-        self._T = self._T_inv = None
-        self.method_ = "lifted"
-        if not growth <= self.MAX_GROWTH:
-            modal = real_modal_basis(self.Phi)
-            cond = np.inf if modal is None else float(np.linalg.cond(modal[0]))
-            if cond <= self.MAX_MODAL_CONDITION:
-                T, Fm = modal
-                T_inv = np.linalg.inv(T)
-                system = LiftedStateSpace(Fm, T_inv @ B_std, self.C @ T, D_std)
-                self._T, self._T_inv = T, T_inv
-                self.method_ = "lifted_modal"
-            elif not growth <= self.MAX_GROWTH_FALLBACK:
-                self.method_ = "loop"
-        self._system = system
-        self.growth_ = growth
+        self._system, self._T, self._T_inv, self.method_, self.growth_ = lifted_realization(
+            self.Phi,
+            B_std,
+            self.C,
+            D_std,
+            max_growth=self.MAX_GROWTH,
+            max_modal_condition=self.MAX_MODAL_CONDITION,
+            max_growth_fallback=self.MAX_GROWTH_FALLBACK,
+        )
 
     def reset(self) -> None:
         self._z = None  # shifted state x_j - Gamma_b v_j in the chosen coordinates

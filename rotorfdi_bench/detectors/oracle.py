@@ -20,10 +20,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..utils.interp import interp_columns
 from .base import BaseDetector
 from .estimation import input_basis
 from .lti import foh_discretize
 from .observer import kalman_gain
+from .scheduled import ScheduledDiscreteFilter
 from .signal import synchronous_phasor
 
 if TYPE_CHECKING:  # annotations only
@@ -155,6 +157,10 @@ class OracleDetector(BaseDetector):
         self.n_inputs_ = B.shape[1]
         self.n_states_ = n
         self.A0_, self.Ag_ = nom.A0.copy(), nom.Ag.copy()
+        # r = y - C x as C_r x + D_r v with v = [u, y, w]
+        p = C.shape[0]
+        D_r = np.hstack([np.zeros((p, self.n_inputs_)), np.eye(p), np.zeros((p, E_u.shape[1]))])
+        self.filter_ = ScheduledDiscreteFilter(self.Phi_, self.Ga_, self.Gb_, -C, D_r)
         self._set_residual_scale(kit)
         return {
             "model": "physical, speed scheduled",
@@ -202,12 +208,12 @@ class OracleDetector(BaseDetector):
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
-        return np.column_stack([np.interp(om, sp, tab[:, j]) for j in range(tab.shape[1])])
+        return interp_columns(om, sp, tab)
 
     def _generator_reset(self) -> None:
-        self._x = None
-        self._v_prev = None
-        self._i_prev = None
+        self._started = False
+        if hasattr(self, "filter_"):
+            self.filter_.reset()
 
     def _generator_process(self, frame: Frame) -> np.ndarray:
         r = self._raw_residual(frame)
@@ -230,8 +236,8 @@ class OracleDetector(BaseDetector):
         idx = np.clip(
             np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self.speed_grid_rad_s_) - 1
         )
-        start = 0
-        if self._x is None:
+        x0 = None
+        if not self._started:
             # periodic healthy steady state at the first speed and angle (model based)
             X = (
                 np.linalg.solve(
@@ -240,21 +246,9 @@ class OracleDetector(BaseDetector):
                 )
                 * om[0] ** 2
             )
-            x = (X * np.exp(1j * phi[0])).real
-            start = 1
-            vp, ip = v[0], idx[0]
-        else:
-            x, vp, ip = self._x, self._v_prev, self._i_prev
-        Phi, Ga, Gb = self.Phi_, self.Ga_, self.Gb_
-        C = self.C_
-        out = np.empty_like(y)
-        if start:
-            out[0] = y[0] - C @ x
-        for j in range(start, k):
-            # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed;
-            # per-sample products only, so block-wise processing is bit-identical
-            x = Phi[ip] @ x + Ga[ip] @ vp + Gb[ip] @ v[j]
-            out[j] = y[j] - C @ x
-            vp, ip = v[j], idx[j]
-        self._x, self._v_prev, self._i_prev = x, vp, ip
-        return out
+            x0 = (X * np.exp(1j * phi[0])).real
+            self._started = True
+        # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed
+        # (block-lifted per run of equal speed index: equal to the sample recursion and
+        # streaming equal to whole-episode processing to rounding, not bit for bit)
+        return self.filter_.process(v, idx, x0)

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["LiftedStateSpace", "real_modal_basis"]
+__all__ = ["LiftedStateSpace", "real_modal_basis", "lifted_realization"]
 
 #: Entries of the powers of F below this are set to 0: their products with states
 #: underflow into subnormal numbers, whose arithmetic is up to 100 times slower, and they
@@ -262,3 +262,43 @@ def real_modal_basis(F, max_condition: float = 1e10):
         Fm[k : k + s, k : k + s] = blk
         k += s
     return T, Fm
+
+
+def lifted_realization(
+    F,
+    B,
+    C,
+    D,
+    max_growth: float = 2.0,
+    max_modal_condition: float = 1e8,
+    max_growth_fallback: float = 100.0,
+):
+    """Coordinates in which to lift x_{j+1} = F x_j + B u_j, y_j = C x_j + D u_j.
+
+    The given coordinates when the transient growth max_i ||F^i|| is <= ``max_growth``;
+    else real modal coordinates (:func:`real_modal_basis`, F normal there) when their
+    basis has a condition number <= ``max_modal_condition``; else the given coordinates
+    when the growth is <= ``max_growth_fallback``; else the plain sample recursion.
+
+    Returns
+    -------
+    system : LiftedStateSpace
+        In the chosen coordinates z = T^{-1} x.
+    T, T_inv : ndarrays or None
+        Modal basis and its inverse (None: the given coordinates).
+    method : {"lifted", "lifted_modal", "loop"}
+    growth : float
+        max_i ||F^i|| in the given coordinates.
+    """
+    system = LiftedStateSpace(F, B, C, D)
+    growth = system.growth()
+    if growth <= max_growth:
+        return system, None, None, "lifted", growth
+    modal = real_modal_basis(F)
+    cond = np.inf if modal is None else float(np.linalg.cond(modal[0]))
+    if cond <= max_modal_condition:
+        T, Fm = modal
+        T_inv = np.linalg.inv(T)
+        return LiftedStateSpace(Fm, T_inv @ B, C @ T, D), T, T_inv, "lifted_modal", growth
+    method = "lifted" if growth <= max_growth_fallback else "loop"
+    return system, None, None, method, growth

@@ -1,0 +1,115 @@
+"""Triangle-hold residual filter with matrices scheduled per sample interval (speed).
+
+:class:`ScheduledDiscreteFilter` evaluates
+
+.. math::
+
+    x_j = \\Phi_i x_{j-1} + \\Gamma_{a,i} v_{j-1} + \\Gamma_{b,i} v_j, \\qquad
+    r_j = C x_j + D v_j, \\qquad i = \\mathrm{idx}_{j-1},
+
+the table entry i of each interval being that of its starting sample (e.g. its
+measured speed on a speed grid). Every run of equal indices is evaluated like
+:class:`~rotorfdi_bench.detectors.lti.DiscreteFilter`: the standard form of the shifted
+state x_j - Gamma_b v_j, lifted with matrix-matrix products in the coordinates
+:func:`~rotorfdi_bench.utils.lifted.lifted_realization` chooses for that entry (cached
+per entry). A constant-speed signal is one run; runs shorter than a few lifting blocks
+(fast run-ups) fall back to the sample recursion. Results equal the sample recursion,
+and streaming equals whole-signal processing, to rounding (not bit for bit).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..utils.lifted import lifted_realization
+
+__all__ = ["ScheduledDiscreteFilter"]
+
+
+class ScheduledDiscreteFilter:
+    """Streaming speed-scheduled triangle-hold filter (see the module docstring).
+
+    Parameters
+    ----------
+    Phi, Ga, Gb : (n_table, n, n), (n_table, n, m), (n_table, n, m) array_like
+        Discrete matrices of every table entry.
+    C : (p, n) array_like
+    D : (p, m) array_like
+    """
+
+    def __init__(self, Phi, Ga, Gb, C, D):
+        self.Phi = np.asarray(Phi, dtype=float)
+        self.Ga = np.asarray(Ga, dtype=float)
+        self.Gb = np.asarray(Gb, dtype=float)
+        self.C = np.asarray(C, dtype=float)
+        self.D = np.asarray(D, dtype=float)
+        n_table, n = self.Phi.shape[:2]
+        m = self.Ga.shape[2]
+        if self.Gb.shape != self.Ga.shape or self.Ga.shape[:2] != (n_table, n):
+            raise ValueError(
+                f"Phi {self.Phi.shape}, Ga {self.Ga.shape}, Gb {self.Gb.shape} must be "
+                "(n_table, n, n), (n_table, n, m), (n_table, n, m)"
+            )
+        if self.C.shape[1] != n or self.D.shape != (self.C.shape[0], m):
+            raise ValueError(f"C {self.C.shape} must be (p, {n}) and D {self.D.shape} (p, {m})")
+        self._entries: dict[int, tuple] = {}
+        self.reset()
+
+    def reset(self) -> None:
+        """Start a new episode."""
+        self._x = self._v = self._i = None
+
+    def _entry(self, i: int) -> tuple:
+        if i not in self._entries:
+            B_std = self.Phi[i] @ self.Gb[i] + self.Ga[i]
+            D_std = self.D + self.C @ self.Gb[i]
+            system, T, T_inv, method, _ = lifted_realization(self.Phi[i], B_std, self.C, D_std)
+            self._entries[i] = (system, T, T_inv, method == "loop")
+        return self._entries[i]
+
+    def process(self, v, idx, x0=None) -> np.ndarray:
+        """Outputs (k, p) for inputs v (k, m) and table indices idx (k,).
+
+        ``x0`` is the state at the first sample of an episode (zeros if None); it is
+        ignored once the filter runs (after the first non-empty block since a reset).
+        """
+        v = np.asarray(v, dtype=float)
+        idx = np.asarray(idx).astype(np.int64).reshape(-1)
+        k = v.shape[0]
+        if v.ndim != 2 or v.shape[1] != self.Ga.shape[2]:
+            raise ValueError(f"v must have shape (k, {self.Ga.shape[2]}), got {v.shape}")
+        if idx.size != k:
+            raise ValueError(f"idx must have one entry per sample ({k}), got {idx.size}")
+        if k and (idx.min() < 0 or idx.max() >= self.Phi.shape[0]):
+            raise ValueError(f"idx must lie in [0, {self.Phi.shape[0] - 1}]")
+        out = np.empty((k, self.C.shape[0]))
+        if k == 0:
+            return out
+        new = out
+        if self._x is None:
+            x = np.zeros(self.Phi.shape[1]) if x0 is None else np.asarray(x0, dtype=float)
+            out[0] = self.C @ x + self.D @ v[0]
+            self._x, self._v, self._i = x, v[0].copy(), int(idx[0])
+            v, idx, new = v[1:], idx[1:], out[1:]
+            if v.shape[0] == 0:
+                return out
+        # positions 0 (the last known sample) .. len(v); interval p -> p + 1 uses iext[p]
+        vext = np.vstack([self._v[None, :], v])
+        iext = np.concatenate([[self._i], idx])
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(iext[:-1])) + 1, [v.shape[0]]])
+        rows = np.empty((v.shape[0] + 1, self.C.shape[0]))
+        x = self._x
+        for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
+            i = int(iext[p0])
+            system, T, T_inv, loop = self._entry(i)
+            z = x - self.Gb[i] @ vext[p0]
+            if T_inv is not None:
+                z = T_inv @ z
+            rows[p0:p1], z = system.simulate(z, vext[p0:p1], samplewise=loop)
+            if T is not None:
+                z = T @ z
+            x = z + self.Gb[i] @ vext[p1]
+        rows[-1] = self.C @ x + self.D @ vext[-1]
+        new[:] = rows[1:]
+        self._x, self._v, self._i = x, vext[-1].copy(), int(iext[-1])
+        return out

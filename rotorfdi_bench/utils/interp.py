@@ -1,0 +1,28 @@
+"""Piecewise-linear interpolation of a table with several columns at once."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["interp_columns"]
+
+
+def interp_columns(x, xp, table) -> np.ndarray:
+    """``np.interp(x, xp, table[:, c])`` for every column c, with one bin search.
+
+    Same formula as :func:`numpy.interp` (slope * (x - xp_j) + table_j, the values
+    clamped to the edge rows outside [xp[0], xp[-1]]), bit for bit; ``xp`` increasing,
+    at least two points. Returns (len(x), n_columns).
+    """
+    x = np.asarray(x, dtype=float).reshape(-1)
+    xp = np.asarray(xp, dtype=float)
+    table = np.asarray(table, dtype=float)
+    if xp.ndim != 1 or xp.size < 2 or table.shape[0] != xp.size:
+        raise ValueError(
+            f"xp must be 1-D with >= 2 points and table have one row per point, got xp "
+            f"{xp.shape}, table {table.shape}"
+        )
+    xc = np.clip(x, xp[0], xp[-1])
+    j = np.clip(np.searchsorted(xp, xc, side="right") - 1, 0, xp.size - 2)
+    slope = np.diff(table, axis=0) / np.diff(xp)[:, None]
+    return slope[j] * (xc - xp[j])[:, None] + table[j]
