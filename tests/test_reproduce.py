@@ -70,3 +70,17 @@ def test_findings(outdir):
     data = np.genfromtxt(outdir / "fig6_outputs.csv", delimiter=",", names=True)
     ratio = data["sensor1_faulty"] / data["sensor1_fault_free"]
     assert np.all((ratio > 0.1) & (ratio < 10))
+
+
+@pytest.mark.slow
+def test_rig_fault_ratio_table_per_rig(outdir):
+    with open(outdir / "rig_fault_ratios.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    suites = {"paper-8sensor": 5, "paper-hidden": 5, "testrig-4sensor": 5}
+    assert {r["suite"] for r in rows} == set(suites)
+    for name, n in suites.items():
+        assert [r["rig"] for r in rows if r["suite"] == name] == [str(i) for i in range(n)]
+    assert all(float(r["ratio_min"]) <= float(r["ratio_median"]) <= float(r["ratio_max"])
+               for r in rows)
+    summary = json.loads((outdir / "summary.json").read_text())
+    assert set(summary["rig_fault_ratio_median"]) == set(suites)

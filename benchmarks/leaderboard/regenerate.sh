@@ -1,35 +1,65 @@
 #!/usr/bin/env bash
 # Re-run every suite with every built-in detector and refresh the published tables in
-# benchmarks/leaderboard/ (per suite: leaderboard.csv, the breakdowns, episodes.csv;
-# report PNGs for quick and paper-8sensor; LEADERBOARD.md with all suites).
-# Usage: bash benchmarks/leaderboard/regenerate.sh   (WORKERS=2 RUNS=runs/publish by default)
+# benchmarks/leaderboard/ (per suite: leaderboard.csv, the breakdowns incl. per rig,
+# episodes.csv, run.json; report PNGs for quick, paper-8sensor and paper-hidden;
+# LEADERBOARD.md with all suites and the per-rig tables; the output of
+# `rotorfdi-bench reproduce` (CSV/JSON/PNG) in benchmarks/leaderboard/reproduce/).
+# Usage: bash benchmarks/leaderboard/regenerate.sh
+#   WORKERS=2 RUNS=runs/publish by default; SUITES="quick paper-8sensor" for a subset;
+#   DETECTORS=uio,mmp to restrict (default: every built-in detector of the package);
+#   REPRODUCE=0 to skip the reproduction.
+# Per-suite wall times go to stderr and to $RUNS/timings.txt. Runs resume: re-running after
+# an interruption computes only what is missing (delete $RUNS for a clean run).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 BIN="${ROTORFDI_BENCH:-rotorfdi-bench}"
+BIN_PATH="$(command -v "$BIN")" || { echo "regenerate.sh: $BIN not found (set ROTORFDI_BENCH)" >&2; exit 2; }
+PY="${PYTHON:-$(dirname "$BIN_PATH")/python}"
 RUNS="${RUNS:-runs/publish}"
 WORKERS="${WORKERS:-2}"
-DETECTORS="uio,mmp,observer,signal,oracle"
-SUITES="${SUITES:-quick paper-8sensor testrig-4sensor runup sensor-faults mixed}"
+DETECTORS="${DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS as B; print(",".join(B))')}"
+SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed}"
+REPRODUCE="${REPRODUCE:-1}"
 COMMIT="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+mkdir -p "$RUNS"
+: > "$RUNS/timings.txt"
+t_all=$(date +%s)
 for s in $SUITES; do
   start=$(date +%s)
   "$BIN" run --suite "$s" --detectors "$DETECTORS" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
-  echo "$s: $(( $(date +%s) - start )) s wall" >&2
+  echo "$s: $(( $(date +%s) - start )) s wall" | tee -a "$RUNS/timings.txt" >&2
   mkdir -p "benchmarks/leaderboard/$s"
   cp "$RUNS/$s"/leaderboard*.csv "$RUNS/$s/episodes.csv" "$RUNS/$s/run.json" "benchmarks/leaderboard/$s/"
   case "$s" in
-    quick|paper-8sensor) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
+    quick|paper-8sensor|paper-hidden) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
   esac
 done
+if [ "$REPRODUCE" != "0" ]; then
+  start=$(date +%s)
+  "$BIN" reproduce --out "$RUNS/reproduce" --quiet
+  mkdir -p benchmarks/leaderboard/reproduce
+  cp "$RUNS/reproduce"/*.csv "$RUNS/reproduce"/*.json "$RUNS/reproduce"/*.png benchmarks/leaderboard/reproduce/
+  echo "reproduce: $(( $(date +%s) - start )) s wall" | tee -a "$RUNS/timings.txt" >&2
+fi
+echo "total: $(( $(date +%s) - t_all )) s wall" | tee -a "$RUNS/timings.txt" >&2
 dirs=""
 for s in $SUITES; do dirs="$dirs benchmarks/leaderboard/$s"; done
 {
   echo "# Published leaderboards"
   echo
-  echo "Regenerate: \`bash benchmarks/leaderboard/regenerate.sh\` (every suite, every built-in"
-  echo "detector, \`--workers $WORKERS\`); columns in docs/SCORING.md. Runs started at commit $COMMIT."
+  echo "Regenerate: \`bash benchmarks/leaderboard/regenerate.sh\` (every suite, detectors"
+  echo "$DETECTORS, \`--workers $WORKERS\`); columns in docs/SCORING.md. Runs started at commit $COMMIT."
+  echo "Each suite runs on several rigs (unbalance layouts); rates and AUC pool all rigs, the"
+  echo "\`*_rig_min\` / \`*_rig_max\` columns give their range over the rigs."
   echo
+  # shellcheck disable=SC2086
   "$BIN" leaderboard $dirs
+  for s in $SUITES; do
+    echo
+    echo "## $s: per rig"
+    echo
+    "$BIN" leaderboard "benchmarks/leaderboard/$s" --by rig
+  done
   if [ -d benchmarks/leaderboard/mixed ]; then
     echo
     echo "## mixed: per fault type (each row with all fault-free episodes as negatives)"

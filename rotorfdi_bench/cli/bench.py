@@ -89,7 +89,7 @@ def register(subparsers) -> None:
                         "concatenated in the given order)")
     p.add_argument("--format", choices=("markdown", "csv"), default="markdown")
     p.add_argument("--all-columns", action="store_true", help="every column, not the summary")
-    p.add_argument("--by", choices=("speed_band", "fault_type"), default=None,
+    p.add_argument("--by", choices=("speed_band", "fault_type", "rig"), default=None,
                    help="print a breakdown table instead (run directory only)")
     p.add_argument("--recompute", action="store_true",
                    help="rebuild the tables from the per-episode results first "
@@ -181,7 +181,8 @@ def _cmd_leaderboard(args) -> int:
         df = pd.concat(frames, ignore_index=True)
         cols = None if args.all_columns else [
             "suite", "detector", args.by, "n_episodes", "n_faulty", "detection_rate",
-            "false_alarm_rate", "delay_median_s", "auc"]
+            "false_alarm_rate", "delay_median_s", "auc"] + (["threshold"] if args.by == "rig"
+                                                            else [])
     else:
         df = pd.concat([read_leaderboard(d) for d in dirs], ignore_index=True)
         cols = None if args.all_columns else list(MARKDOWN_COLUMNS)

@@ -101,6 +101,8 @@ def _run_reproduce(args) -> int:
     )
     if not args.quiet:
         print(json.dumps(summary["ratios"], indent=2))
+        print("raw amplitude ratio of the fault per rig (median over speeds and sensors):")
+        print(json.dumps(summary["rig_fault_ratio_median"], indent=2))
         print(f"written to {args.out}")
     return 0
 

@@ -79,7 +79,7 @@ def component_generators(seed_seq: np.random.SeedSequence) -> list[np.random.Gen
 
 @functools.lru_cache(maxsize=64)
 def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
-    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, n_sensors) = scenario_key
+    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, n_sensors, left_share_max) = scenario_key
     rng = np.random.default_rng(np.random.SeedSequence(int(rig_seed), spawn_key=(0x52494721,)))
     cfg = paper_rig_config(n_sensors)
     out = []
@@ -91,12 +91,27 @@ def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
         z = rng.uniform(0.0, cfg.length_m)
         me = rng.uniform(0.0, 2.0 * shaft_g_mm)
         out.append(Unbalance(float(z), me * 1e-6, rng.uniform(0.0, 2.0 * np.pi)))
-    return tuple(out)
+    left = next(i for i, d in enumerate(cfg.discs) if d.name == "left")
+    return tuple(_cap_share(out, left, float(left_share_max)))
+
+
+def _cap_share(layout: list[Unbalance], i: int, share_max: float) -> list[Unbalance]:
+    """``layout`` with unbalance ``i`` reduced (angle kept) to the share ``share_max`` of
+    the total m e if it carries more; no random draw (the other draws stay as they are)."""
+    total = sum(u.magnitude_kg_m for u in layout)
+    me_i = layout[i].magnitude_kg_m
+    if share_max >= 1.0 or me_i <= share_max * total:
+        return layout
+    capped = share_max / (1.0 - share_max) * (total - me_i)
+    out = list(layout)
+    out[i] = dataclasses.replace(layout[i], magnitude_kg_m=capped)
+    return out
 
 
 def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
     """Initial unbalance layout of the scenario's rig, drawn from ``rig_seed`` alone (the
-    distribution is documented in :mod:`rotorfdi_bench.episodes.scenario`)."""
+    distribution, including the cap ``left_disc_unbalance_share_max`` of the left disc's
+    share, is documented in :mod:`rotorfdi_bench.episodes.scenario`)."""
     return list(
         _rig_unbalances_cached(
             (
@@ -106,6 +121,7 @@ def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
                 scenario.unbalance_shaft_max_count,
                 scenario.unbalance_shaft_g_mm,
                 scenario.n_sensors,
+                scenario.left_disc_unbalance_share_max,
             )
         )
     )

@@ -22,6 +22,12 @@ Initial unbalance layout (belongs to the rig, drawn from ``rig_seed``):
   positions U(0, L), m e ~ U(0, 2 ``unbalance_shaft_g_mm``) [mean 2 g mm],
   angle U(0, 2 pi). Expected total about 30 g mm on the discs and 3 g mm on
   the shaft; the paper's test-rig fault is 14.3 g mm on the left disc.
+  ``left_disc_unbalance_share_max`` [1] caps the left disc's share of the total
+  initial unbalance T = sum of all m e (discs and shaft, in g mm): a drawn layout
+  whose left-disc m e_L exceeds that share ``c`` gets m e_L = c / (1 - c) (T - m e_L)
+  (angle kept), so the left disc carries exactly ``c`` of the total; the other draws
+  are unchanged. ``c = 0.25`` is the paper's Fig. 6 situation (the left-disc fault,
+  relative to that disc's initial unbalance, almost invisible in the raw signals).
 Rig-to-rig variation (per episode): bearing stiffnesses x (1 + e),
   e ~ N(0, ``variation_bearing_stiffness``^2) [3 %], disc masses and inertias
   x (1 + N(0, ``variation_disc_mass``^2)) [2 %], modal damping ratio
@@ -123,6 +129,7 @@ class Scenario:
     unbalance_disc_spread: float = 0.3
     unbalance_shaft_max_count: int = 3
     unbalance_shaft_g_mm: float = 2.0
+    left_disc_unbalance_share_max: float = 1.0
     # rig-to-rig variation per episode (relative std)
     variation_bearing_stiffness: float = 0.03
     variation_disc_mass: float = 0.02
@@ -210,6 +217,7 @@ class Scenario:
         number("unbalance_disc_spread", 0.0, 1.0)
         number("unbalance_shaft_max_count", 0, 100, integer=True)
         number("unbalance_shaft_g_mm", 0.0)
+        number("left_disc_unbalance_share_max", 0.0, 1.0, lo_open=True)
         for nm in ("variation_bearing_stiffness", "variation_disc_mass", "variation_damping"):
             number(nm, 0.0, 0.3)
         number("duration_s", 0.0, lo_open=True)

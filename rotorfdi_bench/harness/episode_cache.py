@@ -20,8 +20,8 @@ class ScenarioSource:
     """Episodes and design kit of a suite scenario (picklable; built lazily in workers).
 
     This is the runner's episode-source protocol: ``episodes(seeds)`` and
-    ``design_kit()``. The calibration episodes are not configured here: the runner
-    asks the kit for the suite's count and seed (``kit.calibration_episodes(n, seed)``)
+    ``design_kit()`` (and, for suites with several rigs, ``for_rig(rig_seed)``). The
+    calibration episodes are not configured here: the runner asks the kit for the suite's count and seed (``kit.calibration_episodes(n, seed)``)
     and detectors get them as their parameters.
 
     Parameters
@@ -48,6 +48,10 @@ class ScenarioSource:
     def from_suite(cls, suite: Suite, cache_dir=None) -> "ScenarioSource":
         """Source of ``suite.scenario``."""
         return cls(suite.scenario, cache_dir)
+
+    def for_rig(self, rig_seed: int) -> "ScenarioSource":
+        """The source of the same scenario on another rig (``rig_seed`` replaced)."""
+        return type(self)({**self.scenario_dict, "rig_seed": int(rig_seed)}, self.cache_dir)
 
     def __getstate__(self):
         state = dict(self.__dict__)

@@ -17,11 +17,22 @@ Files written by :func:`write_outputs` (all atomically):
     scored. ``seed`` is the first test seed of the suite (episode ``k`` has seed
     ``seed + k``). ``evaluation`` is the residual normalisation the detector's
     evaluator used (``design_info_["normalisation"]``: ``global`` or ``speed``, see
-    docs/SCORING.md; empty for a detector that does not report one). ``error`` holds a
-    fit failure or the first episode error.
+    docs/SCORING.md; empty for a detector that does not report one; with several rigs
+    the distinct values of the rigs' fits joined by ``/``). ``error`` holds a fit
+    failure or the first episode error.
+    Several rigs (:mod:`rotorfdi_bench.harness.rigs`): the aggregates pool the episodes
+    of all rigs (each scored by the detector fitted on its rig); ``n_rigs`` rigs were
+    scored; ``detection_rate_rig_min`` / ``detection_rate_rig_max`` and ``auc_rig_min`` /
+    ``auc_rig_max`` are the range of the per-rig detection rate and AUC;
+    ``design_time_s`` / ``design_info_time_s`` are means over the rigs' fits, and
+    ``threshold`` is the single rig's threshold, or the JSON list of the thresholds of
+    rigs 0, 1, ... when there are several.
 ``leaderboard_by_speed_band.csv`` / ``leaderboard_by_fault_type.csv``
     The same aggregates per speed band (of ``speed_hz``: the speed at the onset for
     faulty episodes, the mean speed otherwise) and per fault type.
+``leaderboard_by_rig.csv``
+    Per detector and rig: :data:`~rotorfdi_bench.harness.rigs.RIG_TABLE_COLUMNS` (``rig``
+    is the rig's ``rig_seed``), the aggregates of that rig's episodes alone.
 """
 
 from __future__ import annotations
@@ -36,6 +47,13 @@ import numpy as np
 import pandas as pd
 
 from ..utils.jsonio import atomic_write_bytes
+from .rigs import (
+    active_rigs,
+    fit_error_messages,
+    per_rig_aggregates,
+    rig_spread,
+    rig_table_rows,
+)
 from .rundir import RunDir, load_manifest, load_results
 from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
 from .suites import Suite
@@ -65,11 +83,13 @@ LEADERBOARD_COLUMNS = (
     "delay_median_at_test_fa_s", "detection_rate_at_fa", "nab_standard", "nab_low_fp", "nab_low_fn",
     "threshold", "evaluation", "design_info_time_s", "calibration_seed",
     "n_calibration_episodes", "warmup_s", "suite_hash", "detector_class", "error",
+    "n_rigs", "detection_rate_rig_min", "detection_rate_rig_max", "auc_rig_min", "auc_rig_max",
 )
 
 #: Per-episode table columns.
 EPISODE_COLUMNS = (
-    "suite", "suite_version", "detector", "params_hash", "episode", "seed", "status", "error",
+    "suite", "suite_version", "detector", "params_hash", "episode", "seed", "rig", "status",
+    "error",
     "fault_type", "onset_s", "magnitude", "speed_hz", "speed_band", "speed_mean_hz",
     "speed_min_hz", "speed_max_hz", "n_samples", "sample_rate_hz", "duration_s", "horizon_s",
     "first_alarm_s", "detection_time_s", "detection_delay_s", "detected", "missed",
@@ -85,12 +105,9 @@ TIMING_COLUMNS = ("design_time_s", "design_info_time_s", "score_time_per_sample_
 MARKDOWN_COLUMNS = (
     "suite", "detector", "n_episodes", "detection_rate", "false_alarm_rate",
     "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc", "delay_median_at_test_fa_s",
-    "nab_standard", "evaluation", "design_time_s", "score_time_per_sample_s",
+    "nab_standard", "evaluation", "detection_rate_rig_min", "detection_rate_rig_max",
+    "auc_rig_min", "auc_rig_max", "design_time_s", "score_time_per_sample_s",
 )
-
-
-def _nan(v):
-    return math.nan if v is None else v
 
 
 def episodes_table(rows: Sequence[dict], manifest: dict, suite: Suite) -> pd.DataFrame:
@@ -129,64 +146,111 @@ def _agg_kwargs(suite: Suite) -> dict:
     return {"fa_rate_target": suite.fa_rate_target, "profiles": suite.profiles}
 
 
+def _design_metas(rd: RunDir | None, key: str, suite: Suite) -> dict[int, dict]:
+    """``{rig_seed: stored design meta}`` of ``key`` over the active rigs."""
+    metas = {}
+    if rd is not None:
+        for rig in active_rigs(suite):
+            meta = rd.design_meta(key, rig.rig_seed)
+            if meta:
+                metas[rig.rig_seed] = meta
+    return metas
+
+
+def _mean_of(metas: dict, name: str) -> float:
+    vals = [float(m[name]) for m in metas.values() if isinstance(m.get(name), (int, float))]
+    return float(np.mean(vals)) if vals else math.nan
+
+
+def _threshold_cell(metas: dict, suite: Suite):
+    """The single rig's threshold, or the JSON list of the rigs' thresholds (rig order)."""
+    thr = [metas.get(r.rig_seed, {}).get("threshold") for r in active_rigs(suite)]
+    if suite.n_rigs == 1:
+        t = thr[0] if thr else None
+        return t if isinstance(t, (int, float)) else (json.dumps(t) if t is not None
+                                                      else math.nan)
+    return json.dumps(thr) if any(t is not None for t in thr) else math.nan
+
+
+def _evaluation(metas: dict) -> str:
+    """The rigs' ``design_info["normalisation"]`` values (distinct, ``/``-joined)."""
+    found = []
+    for m in metas.values():
+        v = (m.get("design_info") or {}).get("normalisation")
+        if isinstance(v, str) and v not in found:
+            found.append(v)
+    return "/".join(found)
+
+
+def _board_row(head: dict, d: dict, ok: list, errs: list, metas: dict, suite: Suite,
+               pkg: str, fit_error: str | None) -> dict:
+    """One leaderboard row (see the module docstring for the columns)."""
+    agg = aggregate(ok, **_agg_kwargs(suite))
+    per_rig = per_rig_aggregates(ok, aggregate, **_agg_kwargs(suite))
+    n_samples = sum(int(r["n_samples"]) for r in ok)
+    t_score = sum(float(r["score_time_s"]) for r in ok)
+    missing = suite.n_test_episodes - len(ok) - len(errs)
+    return {
+        **head, **agg,
+        "n_episodes": len(ok),
+        "n_errors": len(errs) + (max(missing, 0) if fit_error else 0),
+        "design_time_s": _mean_of(metas, "design_time_s"),
+        "design_info_time_s": _mean_of(metas, "design_info_time_s"),
+        "score_time_per_sample_s": t_score / n_samples if n_samples else math.nan,
+        "package_version": pkg,
+        "seed": suite.test_seed_start,
+        "threshold": _threshold_cell(metas, suite),
+        "evaluation": _evaluation(metas),
+        "calibration_seed": suite.calibration_seed,
+        "n_calibration_episodes": suite.n_calibration_episodes,
+        "warmup_s": suite.warmup_s,
+        "suite_hash": suite.suite_hash,
+        "detector_class": d.get("class", ""),
+        "error": fit_error or (errs[0].get("error", "") if errs else ""),
+        "n_rigs": len(per_rig),
+        **rig_spread(per_rig),
+    }
+
+
 def build_leaderboard(rows: Sequence[dict], manifest: dict, suite: Suite, *, out_dir=None,
                       fit_errors: dict | None = None):
     """Leaderboard and breakdown DataFrames from per-episode result rows.
 
     Returns
     -------
-    board, by_speed_band, by_fault_type : DataFrames
+    board, by_speed_band, by_fault_type, by_rig : DataFrames
     """
     fit_errors = fit_errors or {}
     by_key: dict[str, list] = {}
     for r in rows:
         by_key.setdefault(r["detector_key"], []).append(r)
-    board, by_band, by_type = [], [], []
+    board, by_band, by_type, by_rig = [], [], [], []
     pkg = manifest.get("package_version", "")
+    rd = RunDir(out_dir) if out_dir is not None else None
     for d in manifest["detectors"]:
         key = d["key"]
         rs = by_key.get(key, [])
         ok = [r for r in rs if r.get("status") == "ok"]
         errs = [r for r in rs if r.get("status") != "ok"]
-        meta = RunDir(out_dir).design_meta(key) if out_dir is not None else {}
-        if not rs and key not in fit_errors and not meta:
+        metas = _design_metas(rd, key, suite)
+        if not rs and key not in fit_errors and not metas:
             continue  # detector of the manifest never run in this directory
         head = {"suite": suite.name, "suite_version": suite.version, "detector": d["label"],
                 "params_hash": d["params_hash"]}
-        agg = aggregate(ok, **_agg_kwargs(suite))
-        n_samples = sum(int(r["n_samples"]) for r in ok)
-        t_score = sum(float(r["score_time_s"]) for r in ok)
-        thr = meta.get("threshold")
-        evaluation = (meta.get("design_info") or {}).get("normalisation")
-        row = {
-            **head, **agg,
-            "n_episodes": len(ok),
-            "n_errors": len(errs) + (suite.n_test_episodes if key in fit_errors and not rs else 0),
-            "design_time_s": _nan(meta.get("design_time_s")),
-            "design_info_time_s": _nan(meta.get("design_info_time_s")),
-            "score_time_per_sample_s": t_score / n_samples if n_samples else math.nan,
-            "package_version": pkg,
-            "seed": suite.test_seed_start,
-            "threshold": thr if isinstance(thr, (int, float)) else
-            (json.dumps(thr) if thr is not None else math.nan),
-            "evaluation": evaluation if isinstance(evaluation, str) else "",
-            "calibration_seed": suite.calibration_seed,
-            "n_calibration_episodes": suite.n_calibration_episodes,
-            "warmup_s": suite.warmup_s,
-            "suite_hash": suite.suite_hash,
-            "detector_class": d.get("class", ""),
-            "error": fit_errors.get(key) or (errs[0].get("error", "") if errs else ""),
-        }
-        board.append(row)
+        board.append(_board_row(head, d, ok, errs, metas, suite, pkg, fit_errors.get(key)))
         if ok:
             for b in breakdown_by_speed_band(ok, suite.speed_bands_hz, **_agg_kwargs(suite)):
                 by_band.append({**head, **b})
             for b in breakdown_by_fault_type(ok, **_agg_kwargs(suite)):
                 by_type.append({**head, **b})
+            per_rig = per_rig_aggregates(ok, aggregate, **_agg_kwargs(suite))
+            thresholds = {seed: m.get("threshold") for seed, m in metas.items()}
+            by_rig.extend(rig_table_rows(head, suite, per_rig, thresholds))
     cols = list(LEADERBOARD_COLUMNS)
     extra = sorted({k for r in board for k in r} - set(cols))
     board_df = pd.DataFrame.from_records(board, columns=cols + extra)
-    return board_df, pd.DataFrame.from_records(by_band), pd.DataFrame.from_records(by_type)
+    return (board_df, pd.DataFrame.from_records(by_band), pd.DataFrame.from_records(by_type),
+            pd.DataFrame.from_records(by_rig))
 
 
 def _csv_bytes(df: pd.DataFrame) -> bytes:
@@ -211,22 +275,21 @@ def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None 
         manifest = rd.manifest()
     if suite is None:
         suite = Suite.from_dict(manifest["suite_data"], path=manifest.get("suite_path", ""))
-    if fit_errors is None:
-        fit_errors = {}
-        for d in manifest["detectors"]:
-            message = rd.fit_error(d["key"])
-            if message is not None and not rd.design_pickle(d["key"]).is_file():
-                fit_errors[d["key"]] = message
     keys = [d["key"] for d in manifest["detectors"]]
+    if fit_errors is None:  # failed: a stored fit error and no design on that rig
+        fit_errors = fit_error_messages(
+            keys, suite, lambda key, seed: (rd.design_pickle(key, seed).is_file()
+                                            or rd.fit_error(key, seed) is None), rd.fit_error)
     rows = rd.results(keys) + list(extra_rows)
     episodes = episodes_table(rows, manifest, suite)
-    board, by_band, by_type = build_leaderboard(rows, manifest, suite, out_dir=rd.root,
-                                                fit_errors=fit_errors)
+    board, by_band, by_type, by_rig = build_leaderboard(rows, manifest, suite, out_dir=rd.root,
+                                                        fit_errors=fit_errors)
     atomic_write_bytes(rd.table_path("episodes"),
                        _csv_bytes(episodes.drop(columns="detector_key")))
     atomic_write_bytes(rd.table_path("leaderboard"), _csv_bytes(board))
     atomic_write_bytes(rd.table_path("by_speed_band"), _csv_bytes(by_band))
     atomic_write_bytes(rd.table_path("by_fault_type"), _csv_bytes(by_type))
+    atomic_write_bytes(rd.table_path("by_rig"), _csv_bytes(by_rig))
     return board, episodes
 
 

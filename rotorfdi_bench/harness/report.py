@@ -66,8 +66,9 @@ def _by_detector(run_dir: Path, manifest: dict):
     return out
 
 
-def _threshold(run_dir: Path, key: str):
-    thr = RunDir(run_dir).design_meta(key).get("threshold")
+def _threshold(run_dir: Path, key: str, rig):
+    """Calibrated threshold of ``key`` on ``rig`` (the ``rig`` of a result row)."""
+    thr = RunDir(run_dir).design_meta(key, rig).get("threshold")
     return float(thr) if isinstance(thr, (int, float)) else None
 
 
@@ -212,9 +213,12 @@ def _examples_figure(run_dir: Path, dets: dict, suite: Suite, title: str):
         ax_r = fig.add_subplot(len(keys), 2, 2 * i + 1)
         ax = fig.add_subplot(len(keys), 2, 2 * i + 2)
         chosen, drew_resid = _draw_examples(RunDir(run_dir).examples_dir(key), rows, ax, ax_r)
-        thr = _threshold(run_dir, key)
-        if thr is not None:
-            ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold")
+        by_ep = {r["episode"]: r for r in rows}
+        # one line per rig threshold of the examples shown (each rig has its own design)
+        thresholds = {_threshold(run_dir, key, by_ep.get(int(f.stem), {}).get("rig"))
+                      for f in chosen}
+        for j, thr in enumerate(sorted(t for t in thresholds if t is not None)):
+            ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold" if j == 0 else None)
         ax.set_ylabel("score")
         ax_r.set_ylabel(label)
         for a in (ax, ax_r):

@@ -3,21 +3,24 @@
 Layout of a run directory ``OUT`` (all files written atomically)::
 
     run.json                              manifest: suite, detectors (label, key, ...), versions
-    designs/<key>.pkl                     fitted detector (pickle; reused on resume only if
-                                          signed by this machine, see stored_design)
-    designs/<key>.json                    its design metadata (threshold, design_info, times,
-                                          pickle_hmac: the pickle's tag)
-    designs/<key>.fit_error.json          why its fit failed (removed by a later success)
-    results/<key>/<episode:06d>.json      one scored (detector, test episode) pair, with
+    designs/<key>.rig<R>.pkl              detector fitted on rig R (pickle; reused on resume
+                                          only if signed by this machine, see stored_design)
+    designs/<key>.rig<R>.json             its design metadata (threshold, design_info, times,
+                                          rig, pickle_hmac: the pickle's tag)
+    designs/<key>.rig<R>.fit_error.json   why its fit failed (removed by a later success)
+    results/<key>/<episode:06d>.json      one scored (detector, test episode) pair with its
+                                          ``rig`` (reused only on the same rig),
                                           result_version and content_sha256 (checked on read)
     quarantine/results/<key>/...          result files set aside as damaged or foreign
     examples/<key>/<episode:06d>.npz      decimated example traces for the report
     episodes.csv, leaderboard.csv,        tables rebuilt from the result files
-    leaderboard_by_speed_band.csv, leaderboard_by_fault_type.csv
+    leaderboard_by_speed_band.csv, leaderboard_by_fault_type.csv, leaderboard_by_rig.csv
     report/                               report figures (default place)
 
-``<key>`` is :func:`rotorfdi_bench.harness.identity.detector_key`. Nothing else in the
-package builds these paths.
+``<key>`` is :func:`rotorfdi_bench.harness.identity.detector_key`, ``<R>`` the rig's
+``rig_seed`` (:mod:`rotorfdi_bench.harness.rigs`; the methods called without ``rig`` use
+the rig-less names ``designs/<key>.pkl`` etc.). Nothing else in the package builds
+these paths.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ TABLE_FILES = {
     "leaderboard": "leaderboard.csv",
     "by_speed_band": "leaderboard_by_speed_band.csv",
     "by_fault_type": "leaderboard_by_fault_type.csv",
+    "by_rig": "leaderboard_by_rig.csv",
 }
 
 #: Keys every stored result file has (any status).
@@ -117,14 +121,19 @@ class RunDir:
     def manifest_path(self) -> Path:
         return self.root / "run.json"
 
-    def design_pickle(self, key: str) -> Path:
-        return self.root / "designs" / f"{key}.pkl"
+    @staticmethod
+    def design_name(key: str, rig: int | None = None) -> str:
+        """``<key>.rig<R>`` (``<key>`` without a rig): the stem of a design's files."""
+        return key if rig is None else f"{key}.rig{int(rig)}"
 
-    def design_meta_path(self, key: str) -> Path:
-        return self.root / "designs" / f"{key}.json"
+    def design_pickle(self, key: str, rig: int | None = None) -> Path:
+        return self.root / "designs" / f"{self.design_name(key, rig)}.pkl"
 
-    def fit_error_path(self, key: str) -> Path:
-        return self.root / "designs" / f"{key}.fit_error.json"
+    def design_meta_path(self, key: str, rig: int | None = None) -> Path:
+        return self.root / "designs" / f"{self.design_name(key, rig)}.json"
+
+    def fit_error_path(self, key: str, rig: int | None = None) -> Path:
+        return self.root / "designs" / f"{self.design_name(key, rig)}.fit_error.json"
 
     def results_dir(self, key: str) -> Path:
         return self.root / "results" / key
@@ -163,31 +172,33 @@ class RunDir:
                              "directory cannot be used: delete it or use another --out")
         return data
 
-    def design_meta(self, key: str) -> dict:
-        """Design metadata of ``key`` (empty if it was never designed here or is damaged)."""
-        p = self.design_meta_path(key)
+    def design_meta(self, key: str, rig: int | None = None) -> dict:
+        """Design metadata of ``key`` on ``rig`` (empty if it was never designed here or is
+        damaged)."""
+        p = self.design_meta_path(key, rig)
         return (_read_json_object(p) or {}) if p.is_file() else {}
 
-    def fit_error(self, key: str) -> str | None:
-        """Stored fit error message of ``key``; None if no fit error is stored."""
-        p = self.fit_error_path(key)
+    def fit_error(self, key: str, rig: int | None = None) -> str | None:
+        """Stored fit error message of ``key`` on ``rig``; None if no fit error is stored."""
+        p = self.fit_error_path(key, rig)
         if not p.is_file():
             return None
         return str((_read_json_object(p) or {}).get("error", "fit failed"))
 
-    def store_design(self, key: str, blob: bytes, meta: dict) -> None:
+    def store_design(self, key: str, blob: bytes, meta: dict, rig: int | None = None) -> None:
         """Write a fitted detector's pickle and its metadata, signed with the machine key.
 
         The metadata gets ``pickle_hmac``, the HMAC-SHA256 tag of the pickle
         (:func:`rotorfdi_bench.utils.integrity.sign`); the pickle is written first, so a
         crash in between leaves an unsigned pickle, which is never loaded.
         """
-        atomic_write_bytes(self.design_pickle(key), blob)
-        write_json(self.design_meta_path(key),
-                   {**meta, "pickle_hmac": sign(blob, f"design:{key}")})
+        name = self.design_name(key, rig)
+        atomic_write_bytes(self.design_pickle(key, rig), blob)
+        write_json(self.design_meta_path(key, rig),
+                   {**meta, "pickle_hmac": sign(blob, f"design:{name}")})
 
-    def stored_design(self, key: str, log: Callable[[str], None] | None = None
-                      ) -> bytes | None:
+    def stored_design(self, key: str, log: Callable[[str], None] | None = None,
+                      rig: int | None = None) -> bytes | None:
         """Bytes of a stored fitted detector, or None (the detector is then fitted again).
 
         Unpickling runs code named in the file, so a pickle is loaded only if its
@@ -196,15 +207,15 @@ class RunDir:
         unread (and ``log`` is told why). A signed one that fails to unpickle (for
         example because the detector class changed) is fitted again too.
         """
-        pkl = self.design_pickle(key)
-        if not (pkl.is_file() and self.design_meta_path(key).is_file()):
+        pkl = self.design_pickle(key, rig)
+        if not (pkl.is_file() and self.design_meta_path(key, rig).is_file()):
             return None
         blob = pkl.read_bytes()
         try:
-            tag = self.design_meta(key).get("pickle_hmac")
+            tag = self.design_meta(key, rig).get("pickle_hmac")
         except (OSError, ValueError, AttributeError):
             tag = None
-        if not verify(blob, f"design:{key}", tag):
+        if not verify(blob, f"design:{self.design_name(key, rig)}", tag):
             if log is not None:
                 log(f"  {pkl}: not signed by this machine (received from elsewhere, written "
                     "by an older version or edited); not unpickled, the design will be "
@@ -241,6 +252,15 @@ class RunDir:
     def stored_result_indices(self, key: str) -> set[int]:
         """Episode indices of ``key`` that have an intact result file."""
         return set(self.valid_results(key))
+
+    def stored_result_rigs(self, key: str) -> dict[int, int | None]:
+        """``{episode index: rig}`` of the intact result files of ``key`` (``rig`` None if
+        the row has none)."""
+        out: dict[int, int | None] = {}
+        for k, row in self.valid_results(key).items():
+            rig = row.get("rig")
+            out[k] = int(rig) if isinstance(rig, int) and not isinstance(rig, bool) else None
+        return out
 
     def results(self, keys: Iterable[str] | None = None) -> list[dict]:
         """All intact per-episode results, in (key, episode) order (``keys``: only those)."""

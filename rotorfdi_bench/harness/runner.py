@@ -1,27 +1,32 @@
-"""Benchmark runner: fit each detector once per suite, score the test episodes in parallel.
+"""Benchmark runner: fit each detector once per rig, score the test episodes in parallel.
 
 Work flow of :func:`run_suite`:
 
-1. Every detector is built from its :class:`DetectorSpec` and fitted **once** on the
-   suite's design kit ``DesignKit(scenario)``; detectors with the parameters
-   ``n_calibration`` / ``calibration_seed`` (built-ins: ``evaluator__n_calibration`` /
-   ``evaluator__calibration_seed``) get the suite's calibration count and seed.
-   Thresholds therefore come from fault-free calibration episodes only; the
+1. Every detector is built from its :class:`DetectorSpec` and fitted **once per rig** of
+   the suite (:mod:`rotorfdi_bench.harness.rigs`; one rig unless the suite sets
+   ``n_rigs``) on that rig's design kit ``DesignKit(scenario with the rig's rig_seed)``;
+   detectors with the parameters ``n_calibration`` / ``calibration_seed`` (built-ins:
+   ``evaluator__n_calibration`` / ``evaluator__calibration_seed``) get the suite's
+   calibration count and the rig's calibration seed.
+   Thresholds therefore come from the rig's fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
-   The calibration episodes are simulated once and shared by all fits (the kit
-   memoises them); fits run in parallel on the executor; a fitted detector is pickled to
-   ``OUT/designs/<key>.pkl`` (with ``<key>.json`` holding the pickle's HMAC tag under
-   this machine's key), so a resumed run reuses the very same design; a pickle without
-   this machine's tag (a received run directory) is never unpickled but refitted.
-2. The test episodes ``make_episode(scenario, test_start + k)`` are split into tasks of
-   a few episodes; a task simulates its episodes (batched) and scores them with every
-   detector still missing a result. A detector that raises on an episode gives an
-   error row (``status = "error"`` and the message) and the run goes on.
+   The calibration episodes of a rig are simulated once (one task per rig, in parallel)
+   and shared by all fits on that rig (the kit memoises them); fits run in parallel on
+   the executor; a fitted detector is pickled to ``OUT/designs/<key>.rig<R>.pkl`` (with
+   its ``.json`` holding the pickle's HMAC tag under this machine's key), so a resumed
+   run reuses the very same design; a pickle without this machine's tag (a received run
+   directory) is never unpickled but refitted.
+2. The test episodes of each rig (``make_episode(rig scenario, test_start + k)``) are
+   split into tasks of a few episodes; a task simulates its episodes (batched) and
+   scores them with every detector (fitted on that rig) still missing a result. A
+   detector that raises on an episode gives an error row (``status = "error"`` and the
+   message) and the run goes on.
 3. The main process writes one small JSON file per (detector, episode),
-   ``OUT/results/<key>/<episode>.json``, atomically as results arrive. After a crash
-   or ``kill -9`` a re-run with the same arguments finds them and computes only the
-   rest. Finally ``episodes.csv``, ``leaderboard.csv`` and the breakdown tables are
-   (re)built from these files (:mod:`rotorfdi_bench.harness.leaderboard`).
+   ``OUT/results/<key>/<episode>.json`` (with the episode's ``rig``), atomically as
+   results arrive. After a crash or ``kill -9`` a re-run with the same arguments finds
+   them and computes only the rest (a stored result counts only for the same rig).
+   Finally ``episodes.csv``, ``leaderboard.csv`` and the breakdown tables are (re)built
+   from these files (:mod:`rotorfdi_bench.harness.leaderboard`).
 
 Executors (:mod:`rotorfdi_bench.harness.executors`): in-process (``workers=1``), a
 local process pool (``workers=N``, the default) or dask.distributed (``dask="local"``
@@ -49,6 +54,13 @@ from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
+from .rigs import (
+    episode_rig_seeds,
+    fit_error_messages,
+    prepared_rig_kit,
+    rig_sources,
+    rig_specs,
+)
 from .rundir import RESULT_VERSION, RunDir, seal_result
 from .specs import (
     DetectorSpec,
@@ -57,7 +69,7 @@ from .specs import (
     with_suite_calibration,
 )
 from .suites import Suite
-from .tasks import EXAMPLE_POINTS, error_text, fit_task, npz_bytes, prepared_kit, score_task
+from .tasks import EXAMPLE_POINTS, error_text, fit_task, npz_bytes, score_task
 
 __all__ = [
     "DetectorSpec",
@@ -128,78 +140,112 @@ def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable
     return entries, final_specs, build_errors
 
 
-def _fit_designs(rd: RunDir, executor, to_fit: list[str], spec_by_key: dict, factory: Callable,
-                 source, suite: Suite, log, timeout_s: float | None = None
-                 ) -> tuple[dict[str, bytes], int]:
-    """Fit the detectors ``to_fit`` on the executor; store designs or fit errors.
+def _prepare_kits(executor, rigs: list[int], sources: dict, suite: Suite, log,
+                  timeout_s: float | None = None) -> dict:
+    """The design kit of each rig in ``rigs`` with its calibration episodes simulated
+    (one executor task per rig); a rig whose kit fails gets its source instead (each fit
+    then fails with its own error row)."""
+    tasks = [(r, (sources[r], suite.rig_suite(r))) for r in rigs]
+    kits = {}
+    for r, res in executor.map_unordered(prepared_rig_kit, tasks, timeout_s):
+        kit, err = (None, res.message) if isinstance(res, TaskFailure) else res
+        if err is not None:
+            log(f"  design kit of rig {suite.rigs()[r].rig_seed}: {err}")
+            kit = sources[r]
+        kits[r] = kit
+    return kits
 
-    Returns the pickled designs by key and the number of fits run.
+
+def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
+                 factory: Callable, sources: dict, suite: Suite, log,
+                 timeout_s: float | None = None) -> tuple[dict[tuple[str, int], bytes], int]:
+    """Fit the (detector key, rig index) pairs ``to_fit``; store designs or fit errors.
+
+    Returns the pickled designs by (key, rig index) and the number of fits run.
     """
-    blobs: dict[str, bytes] = {}
+    blobs: dict[tuple[str, int], bytes] = {}
     if not to_fit:
         return blobs, 0
-    log(f"fitting {len(to_fit)} detector(s) on the {suite.name} design kit ...")
-    try:
-        kit_arg = prepared_kit(source, suite)
-    except Exception as exc:  # each fit then fails with its own error row
-        log(f"  design kit: {error_text(exc)}")
-        kit_arg = source
-    tasks = [(key, (factory, spec_by_key[key], kit_arg)) for key in to_fit]
+    rigs = suite.rigs()
+    log(f"fitting {len(to_fit)} detector design(s) on the {suite.name} design kit"
+        + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
+    kits = _prepare_kits(executor, sorted({r for _, r in to_fit}), sources, suite, log,
+                         timeout_s)
+    tasks = [((key, r), (factory, fit_specs[key, r], kits[r])) for key, r in to_fit]
     n_fits = 0
-    for key, res in executor.map_unordered(fit_task, tasks, timeout_s):
+    for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s):
         n_fits += 1
         if isinstance(res, TaskFailure):
             res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
-        err_path = rd.fit_error_path(key)
+        rig = rigs[r]
+        where = f" (rig {rig.rig_seed})" if suite.n_rigs > 1 else ""
+        err_path = rd.fit_error_path(key, rig.rig_seed)
         if res["ok"]:
-            rd.store_design(key, res["blob"],
-                            {k: v for k, v in res.items() if k not in ("blob", "ok")})
+            meta = {k: v for k, v in res.items() if k not in ("blob", "ok")}
+            meta.update(rig=rig.rig_seed, rig_index=rig.index,
+                        calibration_seed=rig.calibration_seed)
+            rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
             if err_path.exists():
                 err_path.unlink()
-            blobs[key] = res["blob"]
-            log(f"  {spec_by_key[key].label}: designed in {res['design_time_s']:.2f} s")
+            blobs[key, r] = res["blob"]
+            log(f"  {fit_specs[key, r].label}{where}: designed in {res['design_time_s']:.2f} s")
         else:
-            write_json(err_path, res)
-            log(f"  {spec_by_key[key].label}: fit FAILED: {res['error']}")
+            write_json(err_path, {**res, "rig": rig.rig_seed})
+            log(f"  {fit_specs[key, r].label}{where}: fit FAILED: {res['error']}")
     return blobs, n_fits
 
 
-def _pending_items(rd: RunDir, keys, n_episodes: int, seeds: list[int]
-                   ) -> tuple[list[tuple[int, int, list[str]]], int]:
-    """``(episode index, seed, [keys without a result])`` per episode, and the reused count."""
+def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite
+                   ) -> tuple[dict[int, list[tuple[int, int, list[str]]]], int]:
+    """Per rig index, ``(episode index, seed, [keys without a result on that rig])``;
+    and the number of reused results. A stored result counts only if its ``rig`` is the
+    episode's rig; a detector without a design on a rig scores none of its episodes."""
+    seeds = suite.test_seeds()
+    rig_seeds = episode_rig_seeds(suite)
     pending: dict[int, list[str]] = {}
     n_reused = 0
     for key in keys:
-        have = rd.stored_result_indices(key)
-        for k in range(n_episodes):
-            if k in have:
+        have = rd.stored_result_rigs(key)
+        for k in range(len(seeds)):
+            if have.get(k) == rig_seeds[k]:
                 n_reused += 1
-            else:
+            elif (key, suite.rig_of_episode(k)) in blobs:
                 pending.setdefault(k, []).append(key)
-    return [(k, seeds[k], sorted(pending[k])) for k in sorted(pending)], n_reused
+    items: dict[int, list] = {}
+    for k in sorted(pending):
+        items.setdefault(suite.rig_of_episode(k), []).append((k, seeds[k], sorted(pending[k])))
+    return items, n_reused
 
 
-def _score_tasks(executor, items: list, blobs: dict, source, suite: Suite,
+def _score_tasks(executor, items: dict[int, list], blobs: dict, sources: dict, suite: Suite,
                  episodes_per_task: int | None) -> list:
-    """Tasks of a few episodes each (default size: about 4 tasks per parallel worker)."""
+    """Tasks of a few episodes of one rig each (default size: about 4 tasks per parallel
+    worker over all rigs)."""
+    n_items = sum(len(v) for v in items.values())
     per_task = episodes_per_task or suite.episodes_per_task
     if not per_task:
-        per_task = int(min(16, max(1, math.ceil(len(items) / (4 * executor.n_parallel)))))
+        per_task = int(min(16, max(1, math.ceil(n_items / (4 * executor.n_parallel)))))
     examples = frozenset(range(suite.n_examples))
-    shared = executor.share({k: blobs[k] for k in sorted({k for _, _, ks in items for k in ks})})
     tasks = []
-    for i in range(0, len(items), per_task):
-        chunk = items[i:i + per_task]
-        task_blobs = {k: shared[k] for _, _, keys in chunk for k in keys}
-        tasks.append((chunk[0][0], (source, task_blobs, chunk, suite.warmup_s, examples)))
+    for r in sorted(items):
+        rig_items = items[r]
+        keys = sorted({k for _, _, ks in rig_items for k in ks})
+        shared = executor.share({k: blobs[k, r] for k in keys})
+        for i in range(0, len(rig_items), per_task):
+            chunk = rig_items[i:i + per_task]
+            task_blobs = {k: shared[k] for _, _, ks in chunk for k in ks}
+            tasks.append((chunk[0][0], (sources[r], task_blobs, chunk, suite.warmup_s,
+                                        examples)))
     return tasks
 
 
-def _store_row(rd: RunDir, row: dict) -> bool:
-    """Write one result row (and its example trace); False if it is not to be persisted."""
+def _store_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> bool:
+    """Write one result row (and its example trace), with the episode's ``rig``; False if
+    it is not to be persisted."""
     key = row.pop("detector_key")
     persist = row.pop("persist", True)
     example = row.pop("_example", None)
+    row["rig"] = rig_seeds[int(row["episode"])]
     row["detector_key"] = key
     row.update(seal_result(row))  # result_version and content_sha256, checked on reading
     if example is not None:
@@ -216,7 +262,7 @@ def _failure_rows(chunk: list, message: str) -> list[dict]:
             for index, seed, keys in chunk for key in keys]
 
 
-def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, name: str,
+def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, suite: Suite,
                  progress: bool, timeout_s: float | None = None) -> tuple[int, list[dict]]:
     """Run the scoring tasks, store rows as they arrive; returns (count, transient rows).
 
@@ -225,8 +271,9 @@ def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, name: str,
     """
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=n_pairs, desc=f"{name}", unit="ep", disable=not progress or n_pairs == 0,
-               file=sys.stderr, dynamic_ncols=True)
+    rig_seeds = episode_rig_seeds(suite)
+    bar = tqdm(total=n_pairs, desc=f"{suite.name}", unit="ep",
+               disable=not progress or n_pairs == 0, file=sys.stderr, dynamic_ncols=True)
     chunk_by_tag = {tag: args[2] for tag, args in tasks}
     n_computed = n_err = 0
     transient_rows = []
@@ -237,7 +284,7 @@ def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, name: str,
             for row in rows:
                 if row.get("status") != "ok":
                     n_err += 1
-                if not _store_row(rd, row):  # simulation failure: reported, retried next run
+                if not _store_row(rd, row, rig_seeds):  # simulation failure: retried next run
                     transient_rows.append(row)
                 n_computed += 1
                 bar.update(1)
@@ -247,15 +294,14 @@ def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, name: str,
     return n_computed, transient_rows
 
 
-def _fit_errors(rd: RunDir, entries: list[dict], blobs: dict,
+def _fit_errors(rd: RunDir, entries: list[dict], blobs: dict, suite: Suite,
                 build_errors: dict[str, str]) -> dict[str, str]:
     """``{key: message}`` of detectors without a design (construction or fit failure)."""
-    out = {}
-    for e in entries:
-        if e["label"] in build_errors:
-            out[e["key"]] = build_errors[e["label"]]
-        elif e["key"] not in blobs:
-            out[e["key"]] = rd.fit_error(e["key"]) or "fit failed"
+    out = {e["key"]: build_errors[e["label"]] for e in entries if e["label"] in build_errors}
+    index_of = {r.rig_seed: r.index for r in suite.rigs()}
+    out.update(fit_error_messages(
+        [e["key"] for e in entries if e["label"] not in build_errors], suite,
+        lambda key, seed: (key, index_of[seed]) in blobs, rd.fit_error))
     return out
 
 
@@ -317,32 +363,34 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
                                            and 0 < task_timeout_s < math.inf):
         raise ValueError(f"task_timeout_s (--task-timeout) must be a finite number > 0 s "
                          f"or None, got {task_timeout_s!r}")
-    if source is None:
-        source = ScenarioSource.from_suite(suite, cache_dir=episode_cache)
-        source.validate()
+    sources = rig_sources(suite, source, episode_cache)
     rd = RunDir(out_dir, log=log)
     rd.root.mkdir(parents=True, exist_ok=True)
     rd.remove_stale_tmp()
-    entries, specs, build_errors = _detector_entries(specs, suite, detector_factory, log)
+    entries, _, build_errors = _detector_entries(specs, suite, detector_factory, log)
     manifest = rd.update_manifest(suite, entries, log)
-    spec_by_key = {e["key"]: s for e, s in zip(entries, specs, strict=True)}
-    buildable = [e["key"] for e in entries if e["label"] not in build_errors]
-    blobs = {key: blob for key in buildable
-             if (blob := rd.stored_design(key, log)) is not None}
+    fit_specs = {}  # (key, rig index) -> the spec fitted on that rig
+    for e, spec in zip(entries, specs, strict=True):
+        if e["label"] not in build_errors:
+            for r, rig_spec in rig_specs(spec, suite, detector_factory).items():
+                fit_specs[e["key"], r] = rig_spec
+    rig_seed_of = {r.index: r.rig_seed for r in suite.rigs()}
+    blobs = {unit: blob for unit in fit_specs
+             if (blob := rd.stored_design(unit[0], log, rig=rig_seed_of[unit[1]])) is not None}
 
     executor = make_executor(workers, dask)
     try:
-        fitted, n_fits = _fit_designs(rd, executor, [k for k in buildable if k not in blobs],
-                                      spec_by_key, detector_factory, source, suite, log,
+        fitted, n_fits = _fit_designs(rd, executor, [u for u in fit_specs if u not in blobs],
+                                      fit_specs, detector_factory, sources, suite, log,
                                       task_timeout_s)
         blobs.update(fitted)
-        seeds = suite.test_seeds()
-        items, n_reused = _pending_items(rd, blobs, len(seeds), seeds)
-        n_pairs = sum(len(keys) for _, _, keys in items)
+        keys = [e["key"] for e in entries if e["label"] not in build_errors]
+        items, n_reused = _pending_items(rd, keys, blobs, suite)
+        n_pairs = sum(len(ks) for rig_items in items.values() for _, _, ks in rig_items)
         if n_reused:
             log(f"resuming: {n_reused} result(s) already in {rd.root}, {n_pairs} to compute")
-        tasks = _score_tasks(executor, items, blobs, source, suite, episodes_per_task)
-        n_computed, transient_rows = _run_scoring(rd, executor, tasks, n_pairs, suite.name,
+        tasks = _score_tasks(executor, items, blobs, sources, suite, episodes_per_task)
+        n_computed, transient_rows = _run_scoring(rd, executor, tasks, n_pairs, suite,
                                                   progress, task_timeout_s)
     except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
         executor.close(abort=True)
@@ -350,7 +398,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     executor.close()
 
     board, episodes = lb.write_outputs(rd.root, manifest=manifest, suite=suite,
-                                       fit_errors=_fit_errors(rd, entries, blobs, build_errors),
+                                       fit_errors=_fit_errors(rd, entries, blobs, suite,
+                                                              build_errors),
                                        extra_rows=transient_rows, log=log)
     return RunResult(rd.root, board, episodes, n_computed, n_reused, n_fits,
                      time.perf_counter() - t_start)

@@ -10,6 +10,11 @@
   ``fig11_mmp_47hz.{png,csv}`` - 47 Hz time series (t = 0.2..0.4 s), 4 sensors;
 * ``residual_ratios.csv`` - ``detector, n_sensors, omega_hz, channel, ratio``:
   steady-state residual amplitude with fault / without fault;
+* ``rig_fault_ratios.csv`` - per rig of the suites :data:`RIG_RATIO_SUITES`
+  (:data:`rotorfdi_bench.paper.visibility.RIG_RATIO_COLUMNS`): the raw amplitude ratio
+  of the suite's fault at the sensors (with / without, steady state at the operating
+  speeds; median, min, max) and the left disc's share of the initial unbalance
+  (:mod:`rotorfdi_bench.paper.visibility`);
 * ``summary.json`` - design facts and ratio statistics.
 
 Setup (paper Secs. 4.3 and 5):
@@ -41,7 +46,11 @@ import numpy as np
 
 from ..utils.jsonio import atomic_write_bytes
 
-__all__ = ["reproduce", "steady_state_outputs", "ratio_summary"]
+__all__ = ["reproduce", "steady_state_outputs", "ratio_summary", "rig_ratio_table",
+           "RIG_RATIO_SUITES"]
+
+#: Suites whose raw fault visibility is reported per rig (the paper's fault studies).
+RIG_RATIO_SUITES = ("paper-8sensor", "paper-hidden", "testrig-4sensor")
 
 #: Speeds of the steady-state curves, Hz.
 DEFAULT_FREQS_HZ = np.linspace(1.0, 150.0, 150)
@@ -161,6 +170,20 @@ def ratio_summary(rows) -> dict:
             "share_above_1": float(np.mean(v > 1.0)),
         }
     return summary
+
+
+def rig_ratio_table(suites=RIG_RATIO_SUITES) -> tuple[bytes, dict]:
+    """``rig_fault_ratios.csv`` bytes and ``{suite: {rig: median ratio}}`` of ``suites``."""
+    from ..harness.suites import load_suite
+    from .visibility import RIG_RATIO_COLUMNS, rig_fault_ratios
+
+    rows, summary = [], {}
+    for name in suites:
+        for r in rig_fault_ratios(load_suite(name)):
+            rows.append([r[c] if isinstance(r[c], (float, np.floating)) else str(r[c])
+                         for c in RIG_RATIO_COLUMNS])
+            summary.setdefault(name, {})[str(r["rig"])] = r["ratio_median"]
+    return _csv_bytes(list(RIG_RATIO_COLUMNS), rows), summary
 
 
 def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
@@ -315,6 +338,9 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
         ),
     )
     summary["ratios"] = ratio_summary(ratio_rows)
+    table, summary["rig_fault_ratio_median"] = rig_ratio_table()
+    atomic_write_bytes(out / "rig_fault_ratios.csv", table)
+    log("raw fault ratios per rig done")
     summary["elapsed_s"] = time.perf_counter() - t_start
     atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
     log("done")
