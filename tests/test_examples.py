@@ -232,9 +232,10 @@ def test_runs_through_the_runner_by_import_path(tmp_path):
     assert row["n_faulty"] >= 1 and row["n_fault_free"] >= 1
     assert row["detection_rate"] == 1.0 and row["false_alarm_rate"] == 0.0
     assert row["detector_class"] == "examples.custom_detector.SynchronousChangeDetector"
-    # the runner gave the detector the suite's calibration count and seed
-    designs = list((tmp_path / "run" / "designs").glob("*.json"))
-    assert len(designs) == 1 and '"n_calibration": 3' in designs[0].read_text()
+    # the runner gave the detector the suite's calibration count and seed (one design per rig)
+    designs = sorted((tmp_path / "run" / "designs").glob("*.json"))
+    assert len(designs) == suite.n_rigs == 2
+    assert all('"n_calibration": 3' in d.read_text() for d in designs)
 
 
 def test_cli_command_of_the_readme(tmp_path):

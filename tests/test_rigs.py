@@ -19,7 +19,7 @@ import pytest
 from rotorfdi_bench.episodes.recording import GroundTruth, Recording
 from rotorfdi_bench.harness.leaderboard import build_leaderboard
 from rotorfdi_bench.harness.rigs import rig_spread
-from rotorfdi_bench.harness.rundir import RunDir
+from rotorfdi_bench.harness.rundir import RunDir, seal_result
 from rotorfdi_bench.harness.runner import DetectorSpec, run_suite
 from rotorfdi_bench.harness.scoring import aggregate
 from rotorfdi_bench.harness.suites import Rig, Suite, load_suite
@@ -223,7 +223,9 @@ def test_resume_reuses_results_of_the_same_rig_only(tmp_path):
     p = rd.result_path(key, 4)  # episode 4 is on rig 8
     row = json.loads(p.read_text())
     assert row["rig"] == 8
-    p.write_text(json.dumps({**row, "rig": 9}))  # a result of another rig is not reused
+    # an intact (sealed) result of another rig is not reused
+    p.write_text(json.dumps(seal_result({**row, "rig": 9})))
+    assert rd.stored_result_rigs(key)[4] == 9
     rd.design_pickle(key, 9).unlink()  # nor is a missing design of one rig kept missing
     third = run_suite(suite, [DetectorSpec("d", "d")], out, **kw)
     assert (third.n_fits, third.n_computed, third.n_reused) == (1, 1, 11)
