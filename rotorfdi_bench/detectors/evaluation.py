@@ -427,10 +427,10 @@ class ResidualEvaluator:
             for c in range(1, n_ch):
                 q += np.square(columns[c]) * weights[c]
             return q
-        scales = self.scale_at(speed_rad_s, r.shape[0]).T
-        q = np.square(columns[0] / scales[0])
+        ratio_sq = np.square(r / self.scale_at(speed_rad_s, r.shape[0])).T
+        q = ratio_sq[0].copy()
         for c in range(1, n_ch):
-            q += np.square(columns[c] / scales[c])
+            q += ratio_sq[c]
         return q / n_ch
 
     def _window_sums(self, q: np.ndarray) -> np.ndarray:

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.signal import butter, lfilter, lfilter_zi
 
+from ..utils.interp import interp_columns
 from .base import BaseDetector
 
 if TYPE_CHECKING:  # annotations only
@@ -159,12 +160,12 @@ class SignalDetector(BaseDetector):
     def _reference(self, omega: np.ndarray) -> np.ndarray:
         sp = self.reference_speeds_rad_s_
         ref = self.reference_phasors_
-        out = np.empty((omega.size, ref.shape[1]), dtype=complex)
-        for j in range(ref.shape[1]):
-            out[:, j] = np.interp(omega, sp, ref[:, j].real) + 1j * np.interp(
-                omega, sp, ref[:, j].imag
-            )
-        return out
+        p = ref.shape[1]
+        if sp.size == 1:
+            return np.broadcast_to(ref[0], (omega.size, p)).copy()
+        # np.interp of the real and imaginary parts, all sensors with one bin search
+        parts = interp_columns(omega, sp, np.hstack([ref.real, ref.imag]))
+        return parts[:, :p] + 1j * parts[:, p:]
 
     def _generator_process(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
@@ -177,11 +178,11 @@ class SignalDetector(BaseDetector):
             start = self._reference(np.asarray(frame.speed_rad_s[:1], dtype=float))[0]
             self._zi = self.zi0_[:, None] * start[None, :]
             self._zi_ref = self._zi.copy()
-        ph, self._zi = lfilter(self.b_, self.a_, prod, axis=0, zi=self._zi)
+        ph, self._zi = _lowpass_complex(self.b_, self.a_, prod, self._zi)
         om = np.asarray(frame.speed_rad_s, dtype=float)
         # the reference goes through the same low-pass: at variable speed both sides
         # then lag alike (identical to P_ref(Omega) at constant speed)
-        ref, self._zi_ref = lfilter(self.b_, self.a_, self._reference(om), axis=0, zi=self._zi_ref)
+        ref, self._zi_ref = _lowpass_complex(self.b_, self.a_, self._reference(om), self._zi_ref)
         res = (ph - ref) / self._spread(om)
         return np.hstack([res.real, res.imag])
 
@@ -189,4 +190,13 @@ class SignalDetector(BaseDetector):
         sp, tab = self.reference_speeds_rad_s_, self.reference_spread_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (omega.size, tab.shape[1]))
-        return np.column_stack([np.interp(omega, sp, tab[:, j]) for j in range(tab.shape[1])])
+        return interp_columns(omega, sp, tab)
+
+
+def _lowpass_complex(b, a, x: np.ndarray, zi: np.ndarray):
+    """``lfilter(b, a, x, axis=0, zi=zi)`` of complex x with real b, a, bit for bit, as one
+    real filter of [Re x, Im x] (the real and imaginary parts never mix; a real filter is
+    faster than scipy's complex one)."""
+    p = x.shape[1]
+    out, zf = lfilter(b, a, np.hstack([x.real, x.imag]), axis=0, zi=np.hstack([zi.real, zi.imag]))
+    return out[:, :p] + 1j * out[:, p:], zf[:, :p] + 1j * zf[:, p:]
