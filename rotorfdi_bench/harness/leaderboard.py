@@ -335,7 +335,8 @@ def _fmt(v, col: str) -> str:
         return str(int(v))
     if isinstance(v, (float, np.floating)):
         v = float(v)
-        if col.endswith("_rate") or col in ("auc", "detection_rate_at_fa"):
+        if (col.endswith("_rate") or col in ("auc", "detection_rate_at_fa")
+                or col.endswith(("_rig_min", "_rig_max"))):
             return f"{v:.3f}"
         if col.startswith("nab_"):
             return f"{v:.1f}"
