@@ -589,7 +589,8 @@ except ImportError:  # pragma: no cover - detectors not importable
 
 
 def probe_factory(spec: DetectorSpec):
-    return ThreadProbeObserver(**spec.params)
+    """The probe with the spec's parameters (nested ``evaluator__*`` ones included)."""
+    return ThreadProbeObserver().set_params(**spec.params)
 
 
 def test_task_thread_limits_sets_one_thread_and_restores_in_the_main_thread():
@@ -665,7 +666,11 @@ def _thread_probe_main(tmp: str) -> None:
     for kind, path in out.items():
         rd = RunDir(path)
         (entry,) = rd.manifest()["detectors"]
-        summary[kind] = rd.design_meta(entry["key"])["design_info"]["fit_threads"]
+        meta = rd.design_meta(entry["key"])
+        if "design_info" not in meta:  # the fit failed: say why
+            raise AssertionError(f"{kind}: no design; leaderboard error: "
+                                 f"{pd.read_csv(path / 'leaderboard.csv')['error'].iloc[0]}")
+        summary[kind] = meta["design_info"]["fit_threads"]
     print("SUMMARY " + json.dumps(summary))
 
 
