@@ -25,30 +25,16 @@ Usage::
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse  # noqa: E402
 import json  # noqa: E402
-import time  # noqa: E402
 
+import _timing  # noqa: I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
 import scipy.signal as ss  # noqa: E402
 
 LINEAR_TARGET_SAMPLES_PER_S = 10e6
 LINEAR_TARGET_SPEEDUP = 100.0
 SIGNAL_TARGET_SAMPLES_PER_S = 5e6
-
-
-def _best(fn, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def _dlsim_problem(det, rec):
@@ -94,7 +80,7 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict
         if "evaluator__n_calibration" in det.get_params():  # scoring speed does not depend on it
             det.set_params(evaluator__n_calibration=2)
         det.fit(kit)
-        t_score = _best(lambda det=det: det.score(rec), repeat)
+        t_score = _timing.best_time(lambda det=det: det.score(rec), repeat)
         entry = {"samples_per_s": rec.n_samples / t_score, "score_time_s": t_score}
         gen = getattr(det, "generator_", None)
         if gen is not None and hasattr(gen, "filter"):
@@ -103,7 +89,9 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict
         problem = _dlsim_problem(det, rec)
         if problem is not None:
             system, v, x0, r_own = problem
-            t_dlsim = _best(lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), dlsim_repeat)
+            t_dlsim = _timing.best_time(
+                lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), dlsim_repeat
+            )
             entry["dlsim_samples_per_s"] = rec.n_samples / t_dlsim
             entry["speedup_vs_dlsim"] = t_dlsim / t_score
             if r_own is not None:

@@ -26,15 +26,11 @@ Usage::
 
 from __future__ import annotations
 
-import os
-
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse  # noqa: E402
 import json  # noqa: E402
 import time  # noqa: E402
 
+import _timing  # noqa: F401,I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
 
 RESET_TARGET_MS = 5.0

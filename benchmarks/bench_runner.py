@@ -63,7 +63,9 @@ def main(argv=None) -> int:
     t_sim = time.perf_counter() - t0
     n_samples = sum(r.n_samples for r in recs)
     result = {
-        "suite": suite.name, "suite_version": suite.version, "n_episodes": n,
+        "suite": suite.name,
+        "suite_version": suite.version,
+        "n_episodes": n,
         "samples_per_episode": recs[0].n_samples,
         "simulation": {"episodes_per_s": n / t_sim, "samples_per_s": n_samples / t_sim},
         "detectors": {},
@@ -82,8 +84,12 @@ def main(argv=None) -> int:
             for r in inputs:
                 det.score(r)
             dt = time.perf_counter() - t0
-            entry.update(episodes_per_s=n / dt, samples_per_s=n_samples / dt,
-                         score_time_s=dt, score_time_per_sample_s=dt / n_samples)
+            entry.update(
+                episodes_per_s=n / dt,
+                samples_per_s=n_samples / dt,
+                score_time_s=dt,
+                score_time_per_sample_s=dt / n_samples,
+            )
         except Exception as exc:  # report and go on: a benchmark of the others is still useful
             entry["error"] = f"{type(exc).__name__}: {exc}"
         result["detectors"][spec.label] = entry
@@ -114,18 +120,24 @@ def main(argv=None) -> int:
         print(json.dumps(result, indent=1))
     else:
         sim = result["simulation"]
-        print(f"{suite.name}: {n} episodes x {result['samples_per_episode']} samples; "
-              f"simulation {sim['episodes_per_s']:.1f} episodes/s, "
-              f"{sim['samples_per_s']:.3g} samples/s")
+        print(
+            f"{suite.name}: {n} episodes x {result['samples_per_episode']} samples; "
+            f"simulation {sim['episodes_per_s']:.1f} episodes/s, "
+            f"{sim['samples_per_s']:.3g} samples/s"
+        )
         for name, e in result["detectors"].items():
             if "error" in e:
                 print(f"  {name:10s} ERROR {e['error']}")
             else:
-                print(f"  {name:10s} design {e['design_time_s']:7.2f} s   "
-                      f"{e['episodes_per_s']:8.1f} episodes/s   {e['samples_per_s']:.3g} samples/s")
+                print(
+                    f"  {name:10s} design {e['design_time_s']:7.2f} s   "
+                    f"{e['episodes_per_s']:8.1f} episodes/s   {e['samples_per_s']:.3g} samples/s"
+                )
         pipe = result["pipeline"]
-        print(f"  pipeline {pipe['episodes_per_s']:.2f} episodes/s, shares "
-              + ", ".join(f"{k} {v:.0%}" for k, v in pipe["wall_time_share"].items()))
+        print(
+            f"  pipeline {pipe['episodes_per_s']:.2f} episodes/s, shares "
+            + ", ".join(f"{k} {v:.0%}" for k, v in pipe["wall_time_share"].items())
+        )
         if "runner" in result:
             print("  runner:", json.dumps(result["runner"]))
     return 0

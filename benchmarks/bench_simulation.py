@@ -22,18 +22,10 @@ single_speedup >= 5.
 
 from __future__ import annotations
 
-import os
-
-# Single-threaded BLAS for all three methods, set before numpy loads: the comparison
-# measures the algorithms, and multi-threaded OpenBLAS on small (34 x 34) matrices
-# only adds synchronisation (badly so on a shared 2-core machine).
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
 import argparse  # noqa: E402
 import json  # noqa: E402
-import time  # noqa: E402
 
+import _timing  # noqa: I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
 import scipy.signal as ss  # noqa: E402
 
@@ -44,15 +36,6 @@ from rotorfdi_bench.physics.rig import paper_rig_config  # noqa: E402
 from rotorfdi_bench.sim.integrators import simulate, simulate_batch  # noqa: E402
 from rotorfdi_bench.sim.profiles import ConstantSpeed  # noqa: E402
 from rotorfdi_bench.sim.system import TruthSystem  # noqa: E402
-
-
-def _best(fn, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
 
 
 def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 10_000.0) -> dict:
@@ -66,11 +49,15 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
     w = omega**2 * np.column_stack([np.cos(omega * t), np.sin(omega * t)])
     lti = (model.A(omega), E, model.C, np.zeros((n_y, 2)))
 
-    t_lsim = _best(lambda: ss.lsim(lti, w, t), repeat)
-    t_single = _best(lambda: simulate(system, ConstantSpeed(omega), n_samples, fs), repeat)
+    t_lsim = _timing.best_time(lambda: ss.lsim(lti, w, t), repeat)
+    t_single = _timing.best_time(
+        lambda: simulate(system, ConstantSpeed(omega), n_samples, fs), repeat
+    )
     speeds = np.linspace(100.0, 900.0, batch)
     profiles = [ConstantSpeed(float(s)) for s in speeds]
-    t_batch = _best(lambda: simulate_batch([system] * batch, profiles, n_samples, fs), repeat)
+    t_batch = _timing.best_time(
+        lambda: simulate_batch([system] * batch, profiles, n_samples, fs), repeat
+    )
 
     lsim_rate = n_samples * n_y / t_lsim
     single_rate = n_samples * n_y / t_single
