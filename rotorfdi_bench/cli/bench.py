@@ -164,13 +164,15 @@ def _cmd_leaderboard(args) -> int:
     import pandas as pd
 
     from ..harness.leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
+    from ..harness.rundir import RunDir
 
     dirs = [Path(d) for d in args.dir]
     if args.recompute:
         for d in dirs:
             if not (d / "run.json").is_file():
                 raise ValueError(f"--recompute needs run directories (with run.json): {d}")
-            write_outputs(d)
+            with RunDir(d).lock("leaderboard --recompute"):
+                write_outputs(d)
     if args.by:
         frames = []
         for d in dirs:

@@ -3,6 +3,7 @@
 Layout of a run directory ``OUT`` (all files written atomically)::
 
     run.json                              manifest: suite, detectors (label, key, ...), versions
+    .lock                                 held (flock) by the one process running in OUT
     designs/<key>.rig<R>.pkl              detector fitted on rig R (pickle; reused on resume
                                           only if signed by this machine, see stored_design)
     designs/<key>.rig<R>.json             its design metadata (threshold, design_info, times,
@@ -25,6 +26,7 @@ these paths.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
@@ -290,6 +292,38 @@ class RunDir:
         return dest
 
     # -- writing ---------------------------------------------------------------------
+    @contextlib.contextmanager
+    def lock(self, what: str = "run"):
+        """Hold the run directory's lock (``OUT/.lock``, an exclusive ``flock``).
+
+        One process at a time writes a run directory: a second ``run`` (or
+        ``leaderboard --recompute``) on the same directory fails at once with a
+        ValueError naming the holder. The lock is released when the block ends or the
+        process dies (the kernel drops it; nothing stale stays behind).
+        """
+        try:
+            import fcntl
+        except ImportError:  # pragma: no cover - not POSIX: no locking
+            yield
+            return
+        self.root.mkdir(parents=True, exist_ok=True)
+        path = self.root / ".lock"
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
+                raise ValueError(
+                    f"--out {self.root} is in use by another process ({holder}); wait until "
+                    "it has finished, or use another --out") from None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"pid {os.getpid()} {what} since "
+                          f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n".encode(), 0)
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
     def remove_stale_tmp(self) -> None:
         """Delete temporary files of atomic writes interrupted by a crash (never read)."""
         for sub in ("results", "designs", "examples"):

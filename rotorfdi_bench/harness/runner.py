@@ -354,8 +354,6 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     -------
     RunResult
     """
-    from . import leaderboard as lb
-
     t_start = time.perf_counter()
     log = log or _stderr_log(progress)
     workers, specs = _check_run_args(workers, detectors)
@@ -365,8 +363,18 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
                          f"or None, got {task_timeout_s!r}")
     sources = rig_sources(suite, source, episode_cache)
     rd = RunDir(out_dir, log=log)
-    rd.root.mkdir(parents=True, exist_ok=True)
-    rd.remove_stale_tmp()
+    with rd.lock("run"):  # one process per run directory; stale temp files are its own
+        rd.remove_stale_tmp()
+        return _run_locked(rd, suite, specs, workers, dask, detector_factory, sources,
+                           episodes_per_task, progress, log, task_timeout_s, t_start)
+
+
+def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detector_factory,
+                sources, episodes_per_task, progress: bool, log, task_timeout_s,
+                t_start: float) -> RunResult:
+    """The body of :func:`run_suite` under the directory lock: fit, score, write tables."""
+    from . import leaderboard as lb
+
     entries, _, build_errors = _detector_entries(specs, suite, detector_factory, log)
     manifest = rd.update_manifest(suite, entries, log)
     fit_specs = {}  # (key, rig index) -> the spec fitted on that rig
