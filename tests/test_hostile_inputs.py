@@ -680,11 +680,11 @@ def test_second_run_on_a_locked_out_fails_clearly(tmp_path, capsys):
 
     _fake_run(tmp_path)
     with RunDir(tmp_path / "run").lock("run"):
-        with pytest.raises(ValueError, match=r"--out .*run is in use by another process "
+        with pytest.raises(ValueError, match=r"--out .*run is in use by this process "
                                              rf"\(pid {os.getpid()} run since"):
             _fake_run(tmp_path)
         assert cli_main(["leaderboard", "--recompute", str(tmp_path / "run")]) == 2
-        assert "is in use by another process" in capsys.readouterr().err
+        assert "is in use by this process" in capsys.readouterr().err
     again, _ = _fake_run(tmp_path)  # released
     assert again.n_reused == 4
 

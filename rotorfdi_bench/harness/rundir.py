@@ -100,6 +100,10 @@ def _result_problem(path: Path, key: str) -> tuple[dict | None, str]:
     return row, ""
 
 
+#: Run-directory locks held by this process: lock path -> who holds it.
+_HELD_LOCKS: dict[str, str] = {}
+
+
 class RunDir:
     """Paths and file access of one run directory (see the module docstring).
 
@@ -294,12 +298,15 @@ class RunDir:
     # -- writing ---------------------------------------------------------------------
     @contextlib.contextmanager
     def lock(self, what: str = "run"):
-        """Hold the run directory's lock (``OUT/.lock``, an exclusive ``flock``).
+        """Hold the run directory's lock (``OUT/.lock``).
 
         One process at a time writes a run directory: a second ``run`` (or
         ``leaderboard --recompute``) on the same directory fails at once with a
-        ValueError naming the holder. The lock is released when the block ends or the
-        process dies (the kernel drops it; nothing stale stays behind).
+        ValueError naming the holder. The lock is a POSIX record lock (``lockf``): the
+        kernel drops it when the process ends, however it ends (nothing stale stays),
+        and forked pool workers do not inherit it (a resume right after ``kill -9``
+        is not blocked by dying workers); a second lock from the same process is
+        refused by a per-process registry.
         """
         try:
             import fcntl
@@ -308,19 +315,27 @@ class RunDir:
             return
         self.root.mkdir(parents=True, exist_ok=True)
         path = self.root / ".lock"
+        ident = os.path.realpath(path)
+        if ident in _HELD_LOCKS:
+            raise ValueError(f"--out {self.root} is in use by this process "
+                             f"({_HELD_LOCKS[ident]}); use another --out")
         fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666)
         try:
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:  # EACCES or EAGAIN: held by another process
                 holder = os.pread(fd, 200, 0).decode(errors="replace").strip() or "unknown"
                 raise ValueError(
                     f"--out {self.root} is in use by another process ({holder}); wait until "
                     "it has finished, or use another --out") from None
             os.ftruncate(fd, 0)
-            os.pwrite(fd, f"pid {os.getpid()} {what} since "
-                          f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}\n".encode(), 0)
-            yield
+            _HELD_LOCKS[ident] = (f"pid {os.getpid()} {what} since "
+                                  f"{time.strftime('%Y-%m-%dT%H:%M:%SZ', time.gmtime())}")
+            os.pwrite(fd, (_HELD_LOCKS[ident] + "\n").encode(), 0)
+            try:
+                yield
+            finally:
+                del _HELD_LOCKS[ident]
         finally:
             os.close(fd)  # releases the lock
 
