@@ -1,4 +1,9 @@
-"""Model-matching observer: reference (31)-(33), LMIs (36)-(41), verification, cache."""
+"""Model-matching observer: reference (31)-(33), LMIs (36)-(41), verification, cache.
+
+The small problem is designed over a narrow band (495-505 rad/s) around its nominal
+speed: over 0-1000 rad/s problem (34) of this 4-state model is degenerate (gamma equals
+||G_ref||_inf, which the zero filter achieves), which the verification must report.
+"""
 
 from __future__ import annotations
 
@@ -14,6 +19,7 @@ from rotorfdi_bench.detectors.mmp import (
     cached_design_mmp,
     design_mmp,
     reference_design,
+    reference_hinf_norm,
     verify_mmp,
 )
 from rotorfdi_bench.physics.rig import paper_rig
@@ -21,20 +27,20 @@ from rotorfdi_bench.physics.rotor import Unbalance
 from rotorfdi_bench.physics.statespace import modal_state_space
 
 SIGMA = 1e-7  # sensor noise, m
+BAND = (495.0, 505.0)  # design speed range of the small problem, rad/s
 
 
-@pytest.fixture(scope="module")
-def small():
+def _small_problem(omegas, nominal=500.0):
     """2 modal DOF (4 states), 4 sensors: a small but physical MMP problem."""
     nom = modal_state_space(paper_rig(4), 2)
     E = nom.unbalance_input([Unbalance(0.0665, 1.5e-5, 0.4), Unbalance(0.283, 1.2e-5, 2.0)])
     E = E * 300.0**2  # unit-RMS d ~ unbalance force at 300 rad/s
     p = nom.C.shape[0]
     Dd = np.hstack([np.zeros((p, 2)), SIGMA * np.eye(p)])
-    omegas = np.array([0.0, 1000.0])
+    omegas = np.asarray(omegas, dtype=float)
     prob = MMPProblem(
         [nom.A(o) for o in omegas],
-        nom.A(500.0),
+        nom.A(nominal),
         nom.B,
         nom.C,
         E,
@@ -43,6 +49,11 @@ def small():
         omegas,
     )
     return nom, prob
+
+
+@pytest.fixture(scope="module")
+def small():
+    return _small_problem(BAND)
 
 
 @pytest.fixture(scope="module")
@@ -67,9 +78,8 @@ def _interconnection_hinf(prob, design, omega, n_grid=3000):
     """||G_{r - r_ref, w}|| by a dense sweep of an independently built interconnection
     [x; x_hat; x_ref] (observer state instead of the error used by (35))."""
     n, p = prob.A_nominal.shape[0], prob.C.shape[0]
-    AG = prob.A_vertices[0] + omega / prob.omegas_rad_s[-1] * (
-        prob.A_vertices[-1] - prob.A_vertices[0]
-    )
+    lo, hi = prob.omegas_rad_s[0], prob.omegas_rad_s[-1]
+    AG = prob.A_vertices[0] + (omega - lo) / (hi - lo) * (prob.A_vertices[-1] - prob.A_vertices[0])
     Lr, Vr = design.L_ref, design.V_ref
     L, V = design.L, design.V
     B, F, E, Dd, C, An = prob.B, prob.F, prob.E_ext, prob.Dd, prob.C, prob.A_nominal
@@ -97,14 +107,17 @@ def _interconnection_hinf(prob, design, omega, n_grid=3000):
 def test_design_is_verified_and_bound_holds(small, small_design):
     nom, prob = small
     d = small_design
-    assert d.solver_status in ("optimal", "optimal_inaccurate")
-    check = verify_mmp(prob, d, np.linspace(0, 1000, 21), nom.A)
+    assert d.solver_status == "optimal"
+    check = verify_mmp(prob, d, np.linspace(*BAND, 21), nom.A)
     assert check["verified"], check
+    assert check["degenerate"] is False and check["verification_message"] == "verified"
+    # not the trivial solution: well below the zero filter's ||G_ref||
+    assert check["gamma_over_gref"] < 0.5
     poles = np.linalg.eigvals(prob.A_nominal - d.L @ prob.C)
     assert np.max(poles.real) < -15.0 * 0.99
     assert np.max(np.abs(poles)) < 1e5 * 1.01
     # independent interconnection and dense sweep at a few speeds inside the interval
-    for om in (0.0, 250.0, 1000.0):
+    for om in (BAND[0], 497.5, BAND[1]):
         g = _interconnection_hinf(prob, d, om)
         assert g <= d.gamma * (1 + 1e-2)
     # the LMI bound is not vacuous: within a factor of the achieved worst case
@@ -159,11 +172,61 @@ def test_verification_rejects_a_bad_design(small, small_design):
     from dataclasses import replace
 
     bad = replace(small_design, L=np.zeros_like(small_design.L))  # open loop: slow poles
-    check = verify_mmp(prob, bad, np.linspace(0, 1000, 5), nom.A)
+    check = verify_mmp(prob, bad, np.linspace(*BAND, 5), nom.A)
     assert not check["poles_in_region"]
     assert not check["verified"]
     worse = replace(small_design, gamma=0.5 * small_design.gamma)  # claims too small a bound
-    assert not verify_mmp(prob, worse, np.linspace(0, 1000, 11), nom.A)["hinf_bound_holds"]
+    assert not verify_mmp(prob, worse, np.linspace(*BAND, 11), nom.A)["hinf_bound_holds"]
+    # a bound no better than the zero filter's is degenerate, whatever else holds
+    g_ref = reference_hinf_norm(prob, small_design)
+    trivial = replace(small_design, gamma=g_ref)
+    check = verify_mmp(prob, trivial, np.linspace(*BAND, 5), nom.A)
+    assert check["degenerate"] and check["hinf_bound_holds"] and not check["verified"]
+    assert "degenerate" in check["verification_message"]
+    inaccurate = replace(small_design, solver_status="optimal_inaccurate")
+    check = verify_mmp(prob, inaccurate, np.linspace(*BAND, 5), nom.A)
+    assert check["verified"] and check["verification_margin_rel"] >= -check["verify_rtol"]
+
+
+def test_reference_norm_is_that_of_the_zero_filter(small, small_design):
+    """V = 0 makes xi = -r_ref, so ||G_xi_w|| = ||G_ref||_inf at every speed."""
+    from dataclasses import replace
+
+    nom, prob = small
+    zero = replace(small_design, V=np.zeros_like(small_design.V))
+    A, B, C, D = augmented_system(
+        nom.A(500.0), prob.A_nominal, prob.B, prob.C, prob.E_ext, prob.F, prob.Dd,
+        zero.L, zero.V, zero.L_ref, zero.V_ref,
+    )
+    from rotorfdi_bench.detectors.lti import hinf_norm_sweep
+
+    g, _ = hinf_norm_sweep(A, B, C, D, n_grid=600)
+    assert g == pytest.approx(reference_hinf_norm(prob, small_design), rel=1e-3)
+
+
+def test_single_vertex_at_the_nominal_speed_matches_the_reference():
+    """Analytical limit: at Omega = Omega_n, L = L*, V = V* gives xi = 0. The LMI finds a
+    gamma near 0 (the paper's coordinates with the block-diagonal P of (37) gave
+    gamma = ||G_ref||_inf here: they cannot certify the cancellation)."""
+    nom, prob = _small_problem([500.0])
+    d = design_mmp(prob)
+    check = verify_mmp(prob, d, [500.0], nom.A)
+    assert d.solver_status == "optimal" and check["verified"], check
+    assert d.gamma < 0.05 * check["gref_hinf"]
+    def poles(L):
+        z = np.linalg.eigvals(prob.A_nominal - L @ prob.C)
+        return z[np.argsort(z.imag)]
+
+    np.testing.assert_allclose(poles(d.L), poles(d.L_ref), rtol=0.02)
+
+
+def test_whole_range_of_the_small_model_is_reported_degenerate():
+    nom, prob = _small_problem([0.0, 1000.0])
+    d = design_mmp(prob)
+    check = verify_mmp(prob, d, np.linspace(0.0, 1000.0, 11), nom.A)
+    assert check["degenerate"] is True and check["verified"] is False
+    assert check["gamma_over_gref"] >= 0.999
+    assert "degenerate" in check["verification_message"]
 
 
 def test_cache_roundtrip_and_key(small, tmp_path):
@@ -219,6 +282,9 @@ def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
     for key in ("design_time_s", "gamma", "solver_status", "verified", "poles_re_im"):
         assert key in info
     assert info["verified"] is True
+    assert info["degenerate"] is False and info["gamma"] < 0.999 * info["gref_hinf"]
+    assert info["solver_status"] == "optimal"
+    assert info["dd_m"] in [row["dd_m"] for row in info["dd_criterion"]]
     assert info["from_cache"] is False
     assert info["pole_max_real"] < -15.0 * 0.99 and info["pole_max_modulus"] < 1e5 * 1.01
     assert info["hinf_max_over_grid"] <= info["gamma"] * 1.01
@@ -246,10 +312,22 @@ def test_identified_model_grid_design(tmp_path):
     )
     det.fit(kit)
     info = det.design_info_
-    omax = kit.max_speed_rad_s
+    lo, hi = info["speed_range_rad_s"]
+    np.testing.assert_allclose([lo, hi], [0.95 * 295.31, 1.05 * 295.31], rtol=1e-12)
     assert info["n_vertices"] == 3
-    np.testing.assert_allclose(info["vertices_rad_s"], [0.0, omax / 2, omax], rtol=1e-12)
+    np.testing.assert_allclose(info["vertices_rad_s"], [lo, (lo + hi) / 2, hi], rtol=1e-12)
     assert info["verified"] is True
+    assert info["degenerate"] is False and info["solver_status"] == "optimal"
+    # not a near-zero filter: the modelled fault response at the operating speed is of
+    # the order of the reference filter's (the degenerate designs had 1e-5..1e-3 of it)
+    from rotorfdi_bench.detectors.riccati import modelled_fault_gain
+
+    prob = det.problem_
+    A_G = kit.identified_model(295.31)[0]
+    args = (prob.A_nominal, A_G, prob.C, prob.F)
+    g_mmp = modelled_fault_gain(*args, det.design_.L, det.design_.V, 295.31)
+    g_ref = modelled_fault_gain(*args, det.design_.L_ref, det.design_.V_ref, 295.31)
+    assert 0.1 < np.linalg.norm(g_mmp) / np.linalg.norm(g_ref) < 10.0
     with pytest.raises(ValueError, match="n_grid"):
         MMPDetector(model="identified", n_grid=1).fit(kit)
     with pytest.raises(ValueError, match="model"):

@@ -1,11 +1,11 @@
 """``rotorfdi-bench design`` and ``rotorfdi-bench reproduce``.
 
 * ``design NAME --sensors 4|8 [--scenario S] [--param key=value ...] [--no-cache] [--json]``
-  fits a detector (``uio``, ``mmp``, ``observer``, ``signal``, ``oracle``, an entry-point
+  fits a detector (``uio``, ``mmp``, ``riccati``, ``observer``, ``signal``, ``oracle``, an entry-point
   name or ``module:Class``) on the design kit of the scenario (default:
   ``paper-8sensor`` for 8 sensors, ``testrig-4sensor`` for 4) and prints its
   ``design_info_`` (with ``design_time_s``; MMP adds ``gamma``, ``solver_status``,
-  ``verified``) and ``threshold``.
+  ``verified``, ``degenerate``; ``null`` for other detectors) and ``threshold``.
 * ``reproduce --out DIR`` writes the paper's Figures 6-11 (PNG + CSV),
   ``residual_ratios.csv`` and ``summary.json`` (see :mod:`rotorfdi_bench.paper.reproduce`).
 """
@@ -60,6 +60,7 @@ def design_info(
     info.setdefault("gamma", None)
     info.setdefault("solver_status", None)
     info.setdefault("verified", None)
+    info.setdefault("degenerate", None)
     return info
 
 
@@ -82,6 +83,7 @@ def _run_design(args) -> int:
             "gamma",
             "solver_status",
             "verified",
+            "degenerate",
             "n_directions",
             "threshold",
         )
@@ -114,7 +116,7 @@ def register(subparsers) -> None:
         description="Fit a detector on a scenario's design kit.",
     )
     p.add_argument(
-        "detector", help="uio, mmp, observer, signal, oracle, an entry point or module:Class"
+        "detector", help="uio, mmp, riccati, observer, signal, oracle, an entry point or module:Class"
     )
     p.add_argument(
         "--sensors", type=int, choices=(4, 8), default=8, help="sensor layout (default 8)"

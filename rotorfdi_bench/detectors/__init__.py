@@ -7,11 +7,13 @@ Built-in detectors (see :func:`get_detector`):
 ``observer``  Kalman residual on the zero-speed model, no decoupling (baseline)
 ``signal``    synchronous 1x amplitude/phase against a healthy reference (baseline)
 ``oracle``    speed-scheduled observer with the modelled gyroscopic matrix (upper reference)
+``riccati``   the MMP's step-1 reference observer, eq. (31), on its own (Kalman-type, E from data)
 
 Modules: :mod:`.base` (contract), :mod:`.registry` (names, entry points),
 :mod:`.evaluation` (residual evaluation and threshold), :mod:`.lti` (discretisation,
 filters, norms), :mod:`.estimation` (E from fault-free data), one module per detector
-(:mod:`.uio`, :mod:`.mmp` package, :mod:`.observer`, :mod:`.signal`, :mod:`.oracle`) and
+(:mod:`.uio`, :mod:`.mmp` package, :mod:`.riccati`, :mod:`.observer`, :mod:`.signal`,
+:mod:`.oracle`) and
 :mod:`.policy` (a detector as a Gymnasium policy).
 
 Detectors import the physics, the recording types and the design kit API only, never
@@ -43,6 +45,7 @@ __all__ = [
     "ObserverDetector",
     "SignalDetector",
     "OracleDetector",
+    "RiccatiDetector",
 ]
 
 _LAZY = {
@@ -51,6 +54,7 @@ _LAZY = {
     "ObserverDetector": "observer",
     "SignalDetector": "signal",
     "OracleDetector": "oracle",
+    "RiccatiDetector": "riccati",
 }
 
 

@@ -41,6 +41,7 @@ BUILTIN_DETECTORS = {
     "observer": "rotorfdi_bench.detectors.observer:ObserverDetector",
     "signal": "rotorfdi_bench.detectors.signal:SignalDetector",
     "oracle": "rotorfdi_bench.detectors.oracle:OracleDetector",
+    "riccati": "rotorfdi_bench.detectors.riccati:RiccatiDetector",
 }
 
 

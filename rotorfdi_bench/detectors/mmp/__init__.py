@@ -2,6 +2,7 @@
 
 * :mod:`.problem` - the design problem: reference (31)-(33), model matching LMIs
   (34)-(41) solved with cvxpy + clarabel, and the independent verification;
+* :mod:`.verify` - the independent verification (stability, region, bound, degeneracy);
 * :mod:`.cache` - the on-disk design cache;
 * :mod:`.detector` - :class:`MMPDetector`, the detector built on them.
 """
@@ -16,8 +17,8 @@ from .problem import (
     augmented_system,
     design_mmp,
     reference_design,
-    verify_mmp,
 )
+from .verify import reference_hinf_norm, verify_mmp
 
 __all__ = [
     "MMPProblem",
@@ -25,6 +26,7 @@ __all__ = [
     "reference_design",
     "design_mmp",
     "verify_mmp",
+    "reference_hinf_norm",
     "augmented_system",
     "cached_design_mmp",
     "MMPDetector",

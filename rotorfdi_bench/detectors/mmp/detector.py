@@ -1,10 +1,15 @@
 """Model-matching fault detection observer (``mmp``, paper Secs. 3.2.2, 3.3, 4.2).
 
 :class:`MMPDetector` assembles the :class:`~.problem.MMPProblem` of a design kit
-(model family, estimated E, Dd), solves it through the design cache
+(model family over the design speed range, estimated E, Dd chosen by the criterion of
+:mod:`~rotorfdi_bench.detectors.riccati`), solves it through the design cache
 (:func:`~.cache.cached_design_mmp`), verifies the design independently
-(:func:`~.problem.verify_mmp`) and runs the residual generator (27):
-x_hat' = A_n x_hat + B u + L (y - C x_hat), r = V (y - C x_hat).
+(:func:`~.verify.verify_mmp`, including the degeneracy check) and runs the residual
+generator (27): x_hat' = A_n x_hat + B u + L (y - C x_hat), r = V (y - C x_hat).
+
+A degenerate design (gamma >= 0.999 ||G_ref||_inf, see :mod:`.verify`) is still used
+as the detector's filter, but reported with ``verified: false``; the step-1 reference
+filter alone is the ``riccati`` detector.
 """
 
 from __future__ import annotations
@@ -17,10 +22,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..base import BaseDetector
-from ..estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
-from ..uio import estimation_speeds_rad_s
+from ..estimation import DEFAULT_REL_THRESHOLD
+from ..riccati import PAPER_TESTRIG_FAULT_G_MM, reference_knowledge
 from .cache import cached_design_mmp
-from .problem import MMPProblem, verify_mmp
+from .problem import MMPProblem
+from .verify import verify_mmp
 
 if TYPE_CHECKING:  # annotations only
     from ...episodes.recording import Frame
@@ -36,14 +42,24 @@ class MMPDetector(BaseDetector):
     Parameters
     ----------
     model : {"physical", "identified"}
-        Physical model A_G(Omega) = A + Omega A_g (vertices 0 and Omega_max) or
-        identified models at ``n_grid`` speeds (grid vertices).
+        Physical model A_G(Omega) = A + Omega A_g (vertices at the ends of the design
+        speed range) or identified models at ``n_grid`` speeds (grid vertices).
     n_grid : int
         Grid size for ``model="identified"`` (>= 2).
+    speed_range : {"operating", "whole"} or (lo, hi)
+        Design speed range (rad/s): the scenario's operating range widened to at least
+        +-``speed_band`` around its centre, [0, Omega_max] (the paper), or explicit
+        (:func:`~rotorfdi_bench.detectors.riccati.design_speed_range`).
+    speed_band : float
+        Relative half-width of the band around the operating speed.
     nominal_speed_rad_s : float or None
-        Speed of the nominal model A_n; None = Omega_max / 2 (paper).
-    dd : "noise", float or (p, n_d) array
-        Disturbance output matrix Dd (see module docstring).
+        Speed of the nominal model A_n; None = centre of the design range (the paper's
+        Omega_max / 2 for the whole range).
+    dd : "auto", "noise", float or (p, n_d) array
+        Disturbance output matrix Dd; "auto" = the fault-to-healthy residual criterion
+        (:mod:`~rotorfdi_bench.detectors.riccati`).
+    design_fault_g_mm : float
+        Design fault U_f (g mm) of that criterion (paper's test-rig fault, 14.3 g mm).
     n_directions : int or "auto"
         Columns of E (paper: 2, the unbalance forces; the gyroscopic effect is modelled).
     speeds_hz : sequence of float or None
@@ -67,8 +83,11 @@ class MMPDetector(BaseDetector):
         self,
         model: str = "physical",
         n_grid: int = 3,
+        speed_range: str | Sequence[float] = "operating",
+        speed_band: float = 0.05,
         nominal_speed_rad_s: float | None = None,
-        dd: str | float | ArrayLike = "noise",
+        dd: str | float | ArrayLike = "auto",
+        design_fault_g_mm: float = PAPER_TESTRIG_FAULT_G_MM,
         n_directions: int | str = 2,
         speeds_hz: Sequence[float] | None = None,
         estimation: str = "observer",
@@ -83,8 +102,11 @@ class MMPDetector(BaseDetector):
     ):
         self.model = model
         self.n_grid = n_grid
+        self.speed_range = speed_range
+        self.speed_band = speed_band
         self.nominal_speed_rad_s = nominal_speed_rad_s
         self.dd = dd
+        self.design_fault_g_mm = design_fault_g_mm
         self.n_directions = n_directions
         self.speeds_hz = speeds_hz
         self.estimation = estimation
@@ -98,80 +120,72 @@ class MMPDetector(BaseDetector):
         self.evaluator = evaluator
 
     def problem(self, kit: DesignKit) -> tuple[MMPProblem, Callable[[float], np.ndarray], dict]:
-        """The :class:`MMPProblem` of this configuration for ``kit`` (also used by the CLI)."""
+        """The :class:`MMPProblem` of this configuration for ``kit`` (also used by the CLI).
+
+        Returns ``(problem, A_of_omega, info)``: the model family Omega -> A_G(Omega) the
+        design claims to cover, and the design facts (estimation, range, Dd choice).
+        """
         if self.model not in ("physical", "identified"):
             raise ValueError(f"model must be 'physical' or 'identified', got {self.model!r}")
-        nom = kit.nominal_model()
-        omax = float(kit.max_speed_rad_s)
-        om_n = 0.5 * omax if self.nominal_speed_rad_s is None else float(self.nominal_speed_rad_s)
-        if not 0 <= om_n <= omax:
-            raise ValueError(f"nominal_speed_rad_s must lie in [0, {omax}] rad/s, got {om_n!r}")
+        if self.model == "identified" and (int(self.n_grid) != self.n_grid or self.n_grid < 2):
+            raise ValueError(f"n_grid must be an integer >= 2, got {self.n_grid!r}")
+        know = reference_knowledge(
+            kit,
+            speed_range=self.speed_range,
+            speed_band=self.speed_band,
+            nominal_speed_rad_s=self.nominal_speed_rad_s,
+            dd=self.dd,
+            n_directions=self.n_directions,
+            speeds_hz=self.speeds_hz,
+            estimation=self.estimation,
+            rel_threshold=self.rel_threshold,
+            estimation_duration_s=self.estimation_duration_s,
+            design_fault_g_mm=self.design_fault_g_mm,
+        )
+        lo, hi = know.speed_range_rad_s
         if self.model == "physical":
-            omegas = np.array([0.0, omax])
-            A_vertices = [nom.A(om) for om in omegas]
-            A_n = nom.A(om_n)
-            A_of = nom.A
+            omegas = np.array([lo, hi]) if hi > lo else np.array([lo])
+            A_of = kit.nominal_model().A
         else:
-            if int(self.n_grid) < 2:
-                raise ValueError(f"n_grid must be an integer >= 2, got {self.n_grid!r}")
-            omegas = np.linspace(0.0, omax, int(self.n_grid))
-            A_vertices = [np.asarray(kit.identified_model(om)[0], dtype=float) for om in omegas]
-            A_n = np.asarray(kit.identified_model(om_n)[0], dtype=float)
+            omegas = np.linspace(lo, hi, int(self.n_grid)) if hi > lo else np.array([lo])
+            grid = [np.asarray(kit.identified_model(om)[0], dtype=float) for om in omegas]
 
-            # piecewise-linear interpolation between identified models
-            def A_of(om: float) -> np.ndarray:
+            def A_of(om: float) -> np.ndarray:  # piecewise-linear interpolation between identified models
+                if len(omegas) == 1:
+                    return grid[0]
                 i = int(np.clip(np.searchsorted(omegas, om) - 1, 0, len(omegas) - 2))
                 t = (om - omegas[i]) / (omegas[i + 1] - omegas[i])
-                return (1 - t) * A_vertices[i] + t * A_vertices[i + 1]
+                return (1 - t) * grid[i] + t * grid[i + 1]
 
-        speeds = estimation_speeds_rad_s(kit, self.speeds_hz)
-        est = estimate_unknown_input_matrix(
-            kit,
-            speeds,
-            method=self.estimation,
-            design_model="physical",
-            basis="force",
-            n_directions=self.n_directions,
-            rel_threshold=self.rel_threshold,
-            duration_s=self.estimation_duration_s,
-            settle_s=min(0.2, 0.5 * self.estimation_duration_s),
-        )
-        E = est.E
-        p = nom.C.shape[0]
-        if isinstance(self.dd, str):
-            if self.dd != "noise":
-                raise ValueError(
-                    f"dd must be 'noise', a noise level in m or an array, got {self.dd!r}"
-                )
-            Dd = np.hstack([np.zeros((p, E.shape[1])), float(kit.noise_std_m) * np.eye(p)])
-        elif np.isscalar(self.dd):
-            if not float(self.dd) > 0:
-                raise ValueError(f"dd as a noise level must be > 0 m, got {self.dd!r}")
-            Dd = np.hstack([np.zeros((p, E.shape[1])), float(self.dd) * np.eye(p)])
-        else:
-            Dd = np.asarray(self.dd, dtype=float)
-        B = np.asarray(kit.zero_speed_model()[1], dtype=float)
-        C = np.asarray(nom.C, dtype=float)
-        F = np.asarray(kit.fault_input("left"), dtype=float)
         prob = MMPProblem(
-            A_vertices, A_n, B, C, E, F, Dd, omegas, float(self.delta), float(self.radius)
+            [np.asarray(A_of(om), dtype=float) for om in omegas],
+            know.A_n,
+            know.B,
+            know.C,
+            know.E,
+            know.F,
+            know.Dd,
+            omegas,
+            float(self.delta),
+            float(self.radius),
         )
-        self.estimate_ = est
-        return prob, A_of, est.info()
+        self.estimate_ = know.estimate
+        return prob, A_of, know.info
 
     def _design(self, kit: DesignKit) -> dict:
         t0 = time.perf_counter()
-        prob, A_of, est_info = self.problem(kit)
-        omax = float(kit.max_speed_rad_s)
-        grid = np.linspace(0.0, omax, int(self.verify_points))
+        prob, A_of, problem_info = self.problem(kit)
+        lo, hi = problem_info["speed_range_rad_s"]
+        grid = np.linspace(lo, hi, int(self.verify_points))
         checks = []  # the cache verifies cached and fresh designs; a failed one raises
 
         def verify_design(d):
             checks.append(verify_mmp(prob, d, grid, A_of))
             return checks[-1]
 
-        design, from_cache, key = cached_design_mmp(prob, self.cache_dir, bool(self.cache),
-                                                    verify_design=verify_design)
+        design, from_cache, key = cached_design_mmp(
+            prob, self.cache_dir, bool(self.cache), verify_design=verify_design
+        )
         check = checks[-1]
         self.problem_ = prob
         self.design_ = design
@@ -179,20 +193,16 @@ class MMPDetector(BaseDetector):
         self.generator_ = design.residual_generator(
             prob.A_nominal, prob.B, prob.C, 1.0 / kit.sample_rate_hz
         )
-        info = dict(est_info)
+        info = dict(problem_info)
         info.update(design.info)
         info.update(check)
         info["design_time_s"] = design.info["design_time_s"]
         info["from_cache"] = from_cache
         info["cache_key"] = key
         info["model"] = self.model
-        info["nominal_speed_rad_s"] = float(
-            0.5 * omax if self.nominal_speed_rad_s is None else self.nominal_speed_rad_s
-        )
         info["vertices_rad_s"] = [float(o) for o in prob.omegas_rad_s]
         info["delta"] = prob.delta
         info["radius"] = prob.radius
-        info["dd"] = self.dd if isinstance(self.dd, (str, float, int)) else "array"
         info["total_design_time_s"] = time.perf_counter() - t0
         return info
 

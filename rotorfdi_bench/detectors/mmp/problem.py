@@ -5,17 +5,15 @@ Residual generator (27): x_hat' = A_n x_hat + B u + L (y - C x_hat), r = V (y - 
 Disturbance channel and Dd
 --------------------------
 The plant (6) with unknown inputs d: x' = A_G(Omega) x + B u + E d + F f,
-y = C x + Dd d. The reference solution (31) needs Q = Dd Dd^T invertible, which a
-q-column E with q < p cannot provide by itself. The choice documented here (and the
-default, ``dd="noise"``) is the standard one of the cited unified solution: d is
-extended by the sensor noise, d = [d_E; v], E_ext = [E, 0], Dd = [0, sigma_n I_p]
-with sigma_n = the kit's noise std (m) and E scaled so that d_E has unit RMS (see
-:mod:`~rotorfdi_bench.detectors.estimation`). Then E Dd^T = 0, Q = sigma_n^2 I and
-(31)-(32) reduce to the steady-state Kalman filter with process noise E E^T.
-``dd`` may also be a float (sigma_n in m) or an explicit (p, n_d) array, n_d >= q
-(E is padded with zero columns to n_d).
+y = C x + Dd d, d = [d_E; v] extended by a sensor-noise channel, E_ext = [E, 0],
+Dd = [0, sigma I_p] (E scaled so that d_E has unit RMS, see
+:mod:`~rotorfdi_bench.detectors.estimation`). Then E Dd^T = 0, Q = sigma^2 I and
+(31)-(32) reduce to the steady-state Kalman filter with process noise E E^T. How sigma
+is chosen (``dd="auto"``, the fault-to-healthy residual criterion) is documented in
+:mod:`~rotorfdi_bench.detectors.riccati`; an explicit (p, n_d) array, n_d >= q, is
+also accepted (E is padded with zero columns to n_d).
 
-Step 1 - reference (31)-(33) on the nominal model A_n = A_G(Omega_max / 2):
+Step 1 - reference (31)-(33) on the nominal model A_n = A_G(Omega_n) (centre of the range):
 L* = (E Dd^T + Y C^T) Q^-1, V* = Q^-1/2, Y >= 0 stabilising solution of
 Y At^T + At Y - Y C^T Q^-1 C Y + E (I - Dd^T Q^-1 Dd) E^T = 0, At = A_n - E Dd^T Q^-1 C;
 A_ref = A_n - L* C, B_ref,f = F, B_ref,d = E - L* Dd, C_ref = V* C, D_ref,d = V* Dd.
@@ -24,19 +22,40 @@ Step 2 - model matching (34)-(39), (41): minimise gamma over P11, P22, P23, P33,
 X = P11 L and V subject to the bounded-real LMI (38c) at every vertex Omega_i, with the
 structured P of (37), plus the pole region (41): He(P11 A_n - X C) + 2 delta P11 < 0 and
 [[-r P11, P11 A_n - X C], [*, -r P11]] < 0 (delta = 15 /s, r = 1e5 /s). The physical
-model is affine in Omega, so the vertices 0 and Omega_max bound the whole range; an
-identified model uses a grid of identified A_G(Omega_i).
+model is affine in Omega, so the two ends of the design speed range bound the whole
+range; an identified model uses a grid of identified A_G(Omega_i).
+
+Coordinates of the LMI (a similarity of (35), so every norm is the same): the state is
+[eps; x_ref; x] with eps = (x - x_hat) - x_ref, where (35) uses [x - x_hat; x_ref; x]:
+
+    eps' = (A_n - L C) eps + (L* - L) C x_ref + Delta A(Omega) x + (L* - L) Dd d,
+    xi   = V C eps + (V - V*) C x_ref + (V - V*) Dd d.
+
+With P11 decoupled from the x_ref block as (37) requires, the paper's coordinates cannot
+certify that r cancels r_ref: the block-diagonal storage bounds the two paths
+separately, so the LMI optimum was gamma = ||G_ref||_inf (the zero filter V = 0) even at
+Omega = Omega_n, where L = L*, V = V* gives xi = 0. In the coordinates above the
+cancellation is structural and X = P11 L keeps every block linear
+(P11 (L* - L) = P11 L* - X); at a single vertex Omega = Omega_n the optimum is gamma
+close to 0 (tests).
 
 Numerics: the LMIs are posed on an equivalent scaled model - modal positions times
 their natural frequency, a common state factor balancing input and output matrices,
-outputs in units of sigma_n, and time in units of 1/w0 (w0 the geometric mean of the
-plant's modal frequencies). State similarity and time scaling leave every H-infinity
-norm unchanged (inputs B/w0), and V absorbs the output unit, so gamma is the same.
-Clarabel (via cvxpy) exploits the block sparsity through its chordal decomposition.
+outputs in units of the RMS of Dd, and time in units of 1/w0 (w0 the geometric mean of
+the plant's modal frequencies); in the LMI the plant states are further scaled to unit
+peak gain from w (:func:`_plant_block_scale`), without which the lightly damped plant's
+storage block is about 1e-3 of the others and the solver tolerance let the certified
+gamma come out a few % below the true norm. State similarity and time scaling leave
+every H-infinity norm unchanged (inputs B/w0), and V absorbs the output unit, so gamma
+is the same. Clarabel (via cvxpy) is asked for a relative gap of 1e-4; a solve that
+is only ``optimal_inaccurate`` is retried with a larger regularisation and a looser
+gap, and the best solve is kept (:data:`_SOLVER_SETTINGS`); cvxpy's warning for an
+inaccurate solve is recorded in ``solver_attempts`` instead of being raised.
 
-Every design is verified independently of the solver: observer stable, its poles in
-the region (real part < -delta, modulus < r, relative tolerance), and the H-infinity
-norm of G_xi_w(s, Omega) by a frequency sweep on a fine Omega grid <= gamma (1 + tol).
+Every design is verified independently of the solver (:mod:`.verify`): observer stable,
+its poles in the region, the H-infinity norm of G_xi_w(s, Omega) by a frequency sweep on
+a fine Omega grid <= gamma (1 + tol), and gamma clearly below ||G_ref||_inf (else the
+design is degenerate).
 Designs are cached on disk (:mod:`.cache`) keyed by :meth:`MMPProblem.digest`.
 """
 
@@ -45,26 +64,24 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-from collections.abc import Callable
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-import scipy.linalg as sla
-from numpy.typing import ArrayLike
 
-from ..lti import LinearInitialState, LinearResidualGenerator, hinf_norm_sweep, modal_scaling
+from ..lti import LinearResidualGenerator, hinf_norm_sweep, modal_scaling
+from ..riccati import observer_residual_generator, reference_design
 
 __all__ = [
     "MMPProblem",
     "MMPDesign",
     "reference_design",
     "design_mmp",
-    "verify_mmp",
     "augmented_system",
 ]
 
 #: Bump when the design algorithm changes (invalidates cached designs).
-_ALGORITHM_VERSION = "mmp-3"
+_ALGORITHM_VERSION = "mmp-4"
 
 
 @dataclass
@@ -148,23 +165,6 @@ class MMPProblem:
         return h.hexdigest()
 
 
-def reference_design(
-    A_n: ArrayLike, C: np.ndarray, E_ext: np.ndarray, Dd: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Step 1 (31)-(32): (L*, V*, Y) of the optimal nominal fault detection observer."""
-    A_n = np.asarray(A_n, dtype=float)
-    Q = Dd @ Dd.T
-    Qi = np.linalg.inv(Q)
-    At = A_n - E_ext @ Dd.T @ Qi @ C
-    Wd = E_ext @ (np.eye(Dd.shape[1]) - Dd.T @ Qi @ Dd) @ E_ext.T
-    Wd = 0.5 * (Wd + Wd.T)
-    Y = sla.solve_continuous_are(At.T, C.T, Wd, Q)
-    L = (E_ext @ Dd.T + Y @ C.T) @ Qi
-    w, U = np.linalg.eigh(Qi)
-    V = U @ np.diag(np.sqrt(w)) @ U.T
-    return L, V, Y
-
-
 def augmented_system(
     A_G: np.ndarray,
     A_n: np.ndarray,
@@ -215,18 +215,7 @@ class MMPDesign:
         self, A_n: np.ndarray, B: np.ndarray, C: np.ndarray, dt_s: float
     ) -> LinearResidualGenerator:
         """r = V (y - C x_hat), x_hat' = (A_n - L C) x_hat + B u + L y, triangle hold."""
-        p = C.shape[0]
-        Cpinv = np.linalg.pinv(C)
-        return LinearResidualGenerator(
-            A_n - self.L @ C,
-            B,
-            self.L,
-            -self.V @ C,
-            np.zeros((p, B.shape[1])),
-            self.V,
-            dt_s,
-            x0_of_y=LinearInitialState(Cpinv),
-        )
+        return observer_residual_generator(A_n, B, C, self.L, self.V, dt_s)
 
 
 def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
@@ -241,6 +230,32 @@ def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
     Bs = d[:, None] * np.hstack([prob.B, prob.F, prob.E_ext]) / w0
     c = float(np.sqrt(np.linalg.norm(Cs, 2) / max(np.linalg.norm(Bs, 2), 1e-300)))
     return c * d, s_y, w0
+
+
+#: Clarabel settings tried in turn until a solve is "optimal" (tol_gap_rel relative to the
+#: first); the best solve is kept (optimal over optimal_inaccurate).
+_SOLVER_SETTINGS = (
+    # Clarabel's default static regularisation (1e-8) and 1e-7 stop with a numerical
+    # error in the first factorisations on the 8-sensor problem; 1e-6 solves to optimal
+    {"tol_gap_rel": 1e-4, "static_regularization_constant": 1e-6},
+    {"tol_gap_rel": 1e-3, "static_regularization_constant": 1e-5},
+)
+
+
+def _plant_block_scale(A_vertices, B_w) -> float:
+    """Factor k of the plant states in the LMI (x_tilde = k x): 1 / the largest peak gain
+    ||(sI - A_G,i)^-1 B_w||_inf over the vertices.
+
+    The lightly damped plant (1 % modal damping) has a peak gain of order 1 / (2 zeta)
+    from w to x; unscaled, its storage block P33 comes out about 1e-3 of the others and
+    the solver's feasibility tolerance then corresponds to a bound a few % too small
+    (the independent sweep exceeded gamma). With unit peak gain the blocks are balanced.
+    """
+    n = A_vertices[0].shape[0]
+    peak = max(
+        hinf_norm_sweep(A, B_w, np.eye(n), None, n_grid=200)[0] for A in A_vertices
+    )
+    return 1.0 / peak if np.isfinite(peak) and peak > 0 else 1.0
 
 
 def design_mmp(
@@ -272,7 +287,6 @@ def design_mmp(
     Lref_s, Vref_s, _ = reference_design(An, Cs, Es, Dds)
     Aref = An - Lref_s @ Cs
     Bref_f, Bref_d = Fs, Es - Lref_s @ Dds
-    Cref, Dref_d = Vref_s @ Cs, Vref_s @ Dds
     nu, nf, nd = Bs.shape[1], Fs.shape[1], Dds.shape[1]
     nw = nu + nf + nd
     Z = np.zeros
@@ -293,22 +307,28 @@ def design_mmp(
         M11 + M11.T + 2 * delta_s * P11 << 0,
         cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
     ]
-    Cxi = cp.hstack([V @ Cs, -Cref, Z((p, n))])
-    Dxi = cp.hstack([Z((p, nu + nf)), V @ Dds - Dref_d])
+    # coordinates [eps; x_ref; x], eps = (x - x_hat) - x_ref (see the module docstring):
+    # the e-x_ref cancellation is then structural and the block-diagonal P of (37) can
+    # certify it; with X = P11 L the coupling P11 (L* - L) = P11 L* - X stays linear
+    Kc = P11 @ Lref_s - X
+    Cxi = cp.hstack([V @ Cs, (V - Vref_s) @ Cs, Z((p, n))])
+    Dxi = cp.hstack([Z((p, nu + nf)), (V - Vref_s) @ Dds])
+    kx = _plant_block_scale(Avs, np.hstack([Bs, Fs, Es]))
+    Bx, Fx, Ex = kx * Bs, kx * Fs, kx * Es
     for AG in Avs:
-        dA = AG - An
+        dA = (AG - An) / kx
         blk = cp.bmat(
             [
-                [M11, Z((n, n)), P11 @ dA],
+                [M11, Kc @ Cs, P11 @ dA],
                 [Z((n, n)), P22 @ Aref, P23 @ AG],
                 [Z((n, n)), P23.T @ Aref, P33 @ AG],
             ]
         )
         X12 = cp.bmat(
             [
-                [Z((n, nu)), P11 @ Fs, P11 @ Es - X @ Dds],
-                [P23 @ Bs, P22 @ Bref_f + P23 @ Fs, P22 @ Bref_d + P23 @ Es],
-                [P33 @ Bs, P23.T @ Bref_f + P33 @ Fs, P23.T @ Bref_d + P33 @ Es],
+                [Z((n, nu)), Z((n, nf)), Kc @ Dds],
+                [P23 @ Bx, P22 @ Bref_f + P23 @ Fx, P22 @ Bref_d + P23 @ Ex],
+                [P33 @ Bx, P23.T @ Bref_f + P33 @ Fx, P23.T @ Bref_d + P33 @ Ex],
             ]
         )
         lmi = cp.bmat(
@@ -321,51 +341,58 @@ def design_mmp(
         cons.append(lmi << 0)
     problem = cp.Problem(cp.Minimize(gamma), cons)
     t_build = time.perf_counter() - t0
-    attempts = []
-    status = "not_solved"
-    # gamma is verified independently afterwards, so a relative gap of 1e-4 is ample; on a
-    # numerical failure near convergence retry once with a looser tolerance
-    # (a slightly larger static regularisation than Clarabel's default 1e-8 avoids
-    # NumericalError stalls seen on some rigs near convergence)
-    settings = (
-        {"tol_gap_rel": tol_gap_rel, "static_regularization_constant": 1e-7},
-        {"tol_gap_rel": 10.0 * tol_gap_rel, "static_regularization_constant": 1e-6},
-        {"tol_gap_rel": 10.0 * tol_gap_rel, "equilibrate_max_iter": 50},
-    )
-    for opts in settings:
-        tol = opts["tol_gap_rel"]
+    attempts, best = [], None
+    variables = (P11, X, V, gamma)
+    for opts in _SOLVER_SETTINGS:
+        tol = opts["tol_gap_rel"] * tol_gap_rel / _SOLVER_SETTINGS[0]["tol_gap_rel"]
         extra = {k: v for k, v in opts.items() if k != "tol_gap_rel"}
-        try:
-            problem.solve(
-                solver="CLARABEL",
-                verbose=verbose,
-                tol_gap_rel=tol,
-                tol_gap_abs=tol,
-                tol_feas=tol_feas,
-                max_iter=max_iter,
-                **extra,
-            )
-            status = str(problem.status)
-            attempts.append({**opts, "status": status})
-            if X.value is not None and gamma.value is not None:
+        # cvxpy warns (UserWarning) on an inaccurate solution: the status is recorded and
+        # decided on here and in the verification instead
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            try:
+                problem.solve(
+                    solver="CLARABEL",
+                    verbose=verbose,
+                    tol_gap_rel=tol,
+                    tol_gap_abs=tol,
+                    tol_feas=tol_feas,
+                    max_iter=max_iter,
+                    **extra,
+                )
+                status = str(problem.status)
+            except cp.error.SolverError as exc:
+                status = f"solver_error: {exc}"
+        stats = problem.solver_stats
+        attempts.append(
+            {
+                **opts,
+                "tol_gap_rel": tol,
+                "status": status,
+                "iterations": int(stats.num_iters) if stats and stats.num_iters else None,
+            }
+        )
+        if status in ("optimal", "optimal_inaccurate") and all(
+            v.value is not None for v in variables
+        ):
+            if best is None or status == "optimal":
+                best = (status, [np.array(v.value, dtype=float) for v in variables], stats)
+            if status == "optimal":
                 break
-        except cp.error.SolverError as exc:
-            attempts.append({**opts, "status": f"solver_error: {exc}"})
-            status = "solver_error"
-    if X.value is None or gamma.value is None:
+    if best is None:
         raise ValueError(
-            f"MMP LMI solve failed (status {status}); the problem may be infeasible "
+            f"MMP LMI solve failed (attempts {attempts}); the problem may be infeasible "
             "for this pole region (delta, radius) or badly scaled"
         )
-    L_s = np.linalg.solve(P11.value, X.value)
+    status, (P11v, Xv, Vv, gv), stats = best
+    L_s = np.linalg.solve(P11v, Xv)
     # back to physical units: x_s = s * x, y_s = y / s_y, t_s = w0 t
     L = w0 * (L_s / s[:, None]) / s_y
-    Vphys = V.value / s_y
+    Vphys = Vv / s_y
     Lref = w0 * (Lref_s / s[:, None]) / s_y
     Vref = Vref_s / s_y
-    stats = problem.solver_stats
     info = {
-        "gamma": float(gamma.value),
+        "gamma": float(gv),
         "solver": "CLARABEL",
         "solver_status": status,
         "solver_attempts": attempts,
@@ -382,67 +409,4 @@ def design_mmp(
         },
     }
     info["design_time_s"] = time.perf_counter() - t0
-    return MMPDesign(L, Vphys, Lref, Vref, float(gamma.value), status, info)
-
-
-def verify_mmp(
-    prob: MMPProblem,
-    design: MMPDesign,
-    omega_grid_rad_s: ArrayLike,
-    A_of_omega: Callable[[float], np.ndarray],
-    rtol: float = 1e-2,
-) -> dict:
-    """Independent check of a design (no LMI involved).
-
-    Parameters
-    ----------
-    omega_grid_rad_s : array_like
-        Fine speed grid (rad/s) for the H-infinity sweep.
-    A_of_omega : callable
-        Omega -> A_G(Omega) (the model family the design claims to cover).
-    rtol : float
-        Relative tolerance on the pole region and on ||G_xi_w|| <= gamma.
-    """
-    An = prob.A_nominal
-    poles = np.linalg.eigvals(An - design.L @ prob.C)
-    stable = bool(np.max(poles.real) < 0)
-    in_region = bool(
-        np.max(poles.real) <= -prob.delta * (1 - rtol)
-        and np.max(np.abs(poles)) <= prob.radius * (1 + rtol)
-    )
-    worst, worst_omega = 0.0, float("nan")
-    norms = []
-    for om in np.asarray(omega_grid_rad_s, dtype=float):
-        A, B, C, D = augmented_system(
-            A_of_omega(om),
-            An,
-            prob.B,
-            prob.C,
-            prob.E_ext,
-            prob.F,
-            prob.Dd,
-            design.L,
-            design.V,
-            design.L_ref,
-            design.V_ref,
-        )
-        g, _ = hinf_norm_sweep(A, B, C, D, n_grid=300)
-        norms.append(g)
-        if g > worst:
-            worst, worst_omega = g, float(om)
-    bound_ok = bool(worst <= design.gamma * (1 + rtol))
-    return {
-        "verified": bool(stable and in_region and bound_ok),
-        "observer_stable": stable,
-        "poles_in_region": in_region,
-        "hinf_max_over_grid": float(worst),
-        "hinf_worst_omega_rad_s": worst_omega,
-        "hinf_bound_holds": bound_ok,
-        "verify_rtol": rtol,
-        "verify_grid_points": int(len(norms)),
-        "poles_re_im": [
-            [float(z.real), float(z.imag)] for z in poles[np.lexsort((poles.imag, poles.real))]
-        ],
-        "pole_max_real": float(np.max(poles.real)),
-        "pole_max_modulus": float(np.max(np.abs(poles))),
-    }
+    return MMPDesign(L, Vphys, Lref, Vref, float(gv), status, info)
