@@ -25,6 +25,7 @@ FAST = {
     "signal": {"n_reference_speeds": 8},
     "oracle": {"speed_step_rad_s": 4.0, "gain_grid_points": 4},
     "mmp": {},
+    "riccati": {},
 }
 
 

@@ -18,7 +18,8 @@ from rotorfdi_bench.detectors.riccati import (
     reference_design_scaled,
 )
 from rotorfdi_bench.episodes.designkit import DesignKit
-from rotorfdi_bench.episodes.scenario import get_scenario, make_episode
+from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.scenario import get_scenario
 from rotorfdi_bench.physics.rig import paper_rig
 from rotorfdi_bench.physics.rotor import Unbalance
 from rotorfdi_bench.physics.statespace import modal_state_space
@@ -40,7 +41,7 @@ def kit():
 
 @pytest.fixture(scope="module")
 def fitted(kit):
-    return RiccatiDetector(n_calibration=3).fit(kit)
+    return get_detector("riccati", evaluator__n_calibration=3).fit(kit)
 
 
 def test_scaled_reference_is_the_kalman_filter(small):
@@ -132,17 +133,17 @@ def test_riccati_separates_the_disc_fault(fitted):
 
 
 def test_fit_is_deterministic(fitted, kit):
-    again = RiccatiDetector(n_calibration=3).fit(kit)
+    again = get_detector("riccati", evaluator__n_calibration=3).fit(kit)
     np.testing.assert_array_equal(again.L_, fitted.L_)
     assert again.threshold_ == fitted.threshold_
 
 
 def test_bad_parameters_are_rejected(kit):
     with pytest.raises(ValueError, match="dd"):
-        RiccatiDetector(dd="loud", n_calibration=1).fit(kit)
+        get_detector("riccati", dd="loud", evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="dd noise level"):
-        RiccatiDetector(dd=-1.0, n_calibration=1).fit(kit)
+        get_detector("riccati", dd=-1.0, evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="nominal_speed_rad_s"):
-        RiccatiDetector(nominal_speed_rad_s=900.0, n_calibration=1).fit(kit)
+        get_detector("riccati", nominal_speed_rad_s=900.0, evaluator__n_calibration=1).fit(kit)
     with pytest.raises(ValueError, match="design_fault_g_mm"):
-        RiccatiDetector(design_fault_g_mm=0.0, n_calibration=1).fit(kit)
+        get_detector("riccati", design_fault_g_mm=0.0, evaluator__n_calibration=1).fit(kit)

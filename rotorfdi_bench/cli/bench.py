@@ -2,7 +2,7 @@
 
 ::
 
-    rotorfdi-bench run --suite quick --detectors uio,mmp,observer,signal,oracle --out runs/quick
+    rotorfdi-bench run --suite quick --detectors uio,mmp,riccati,observer,signal,oracle --out runs/quick
     rotorfdi-bench run --suite paper-8sensor --detector mypkg.mod:MyDetector --workers 2
     rotorfdi-bench run --suite mixed --dask local            # dask.distributed LocalCluster
     rotorfdi-bench run --suite mixed --dask tcp://scheduler:8786
@@ -55,7 +55,7 @@ def register(subparsers) -> None:
                    help="suite name (rotorfdi_bench/harness/suites/NAME.toml) or path to a suite TOML")
     p.add_argument("--detectors", default=None,
                    help="comma-separated detector names (default: the suite's list), "
-                        "e.g. uio,mmp,observer,signal,oracle")
+                        "e.g. uio,mmp,riccati,observer,signal,oracle")
     p.add_argument("--detector", action="append", default=[], metavar="MODULE:CLASS",
                    help="additional detector by import path (repeatable); without "
                         "--detectors only these are run")

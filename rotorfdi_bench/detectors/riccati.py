@@ -396,7 +396,9 @@ class RiccatiDetector(BaseDetector):
     estimation : {"observer", "deconvolution"}
     rel_threshold, estimation_duration_s : see
         :func:`~rotorfdi_bench.detectors.estimation.estimate_unknown_input_matrix`.
-    (remaining) : see :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
+    evaluator : ResidualEvaluator or None
+        Residual evaluation (None: the default); see
+        :class:`~rotorfdi_bench.detectors.base.BaseDetector`.
     """
 
     name = "riccati"
@@ -413,13 +415,7 @@ class RiccatiDetector(BaseDetector):
         estimation="observer",
         rel_threshold=DEFAULT_REL_THRESHOLD,
         estimation_duration_s=0.5,
-        window_s=0.05,
-        warmup_s=0.25,
-        target_false_alarm=0.01,
-        evaluation="rms",
-        cusum_drift=0.5,
-        n_calibration=10,
-        calibration_seed=0,
+        evaluator=None,
     ):
         self.speed_range = speed_range
         self.speed_band = speed_band
@@ -431,15 +427,7 @@ class RiccatiDetector(BaseDetector):
         self.estimation = estimation
         self.rel_threshold = rel_threshold
         self.estimation_duration_s = estimation_duration_s
-        self._init_evaluation(
-            window_s,
-            warmup_s,
-            target_false_alarm,
-            evaluation,
-            cusum_drift,
-            n_calibration,
-            calibration_seed,
-        )
+        self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
         know = reference_knowledge(

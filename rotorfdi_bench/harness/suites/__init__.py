@@ -18,7 +18,7 @@ settings. File layout::
     n_test_episodes = 40
     n_calibration_episodes = 8      # per rig
     n_rigs = 5                      # rigs (unbalance layouts); default 1
-    detectors = ["uio", "mmp", "observer", "signal", "oracle"]   # default set
+    detectors = ["uio", "mmp", "riccati", "observer", "signal", "oracle"]   # default set
 
     [seeds]
     test_start = 100000             # test episode k has seed test_start + k
@@ -277,7 +277,7 @@ class Suite:
     test_seed_start: int
     calibration_seed: int
     description: str = ""
-    detectors: tuple = ("uio", "mmp", "observer", "signal", "oracle")
+    detectors: tuple = ("uio", "mmp", "riccati", "observer", "signal", "oracle")
     detector_params: dict = field(default_factory=dict)
     warmup_s: float = 0.0
     fa_rate_target: float = 0.05
