@@ -271,6 +271,16 @@ class ReferenceKnowledge:
     Dd: np.ndarray
     estimate: UnknownInputEstimate
     info: dict
+    recordings: list
+    settle_s: float
+    fault_kg_m: float
+
+    def criterion(self, kit, L, V) -> dict:
+        """:func:`fault_to_healthy_ratio` of the observer (L, V) on the design recordings."""
+        return fault_to_healthy_ratio(
+            kit, self.A_n, self.B, self.C, self.F, L, V, self.recordings, self.settle_s,
+            self.fault_kg_m,
+        )
 
     @property
     def E_ext(self) -> np.ndarray:
@@ -327,20 +337,19 @@ def reference_knowledge(
     info = dict(est.info())
     info["speed_range_rad_s"] = [lo, hi]
     info["nominal_speed_rad_s"] = om_n
+    if not float(design_fault_g_mm) > 0:
+        raise ValueError(f"design_fault_g_mm must be > 0 g mm, got {design_fault_g_mm!r}")
+    fault_kg_m = float(design_fault_g_mm) * 1e-6
+    info["design_fault_g_mm"] = float(design_fault_g_mm)
+    # the recordings E was estimated from (same speeds, duration and seeds: memoised)
+    recs = [
+        kit.fault_free_recording(float(om), duration_s=estimation_duration_s, seed=i)
+        for i, om in enumerate(speeds)
+    ]
     if isinstance(dd, str):
         if dd == "auto":
-            if not float(design_fault_g_mm) > 0:
-                raise ValueError(f"design_fault_g_mm must be > 0 g mm, got {design_fault_g_mm!r}")
-            # the recordings E was estimated from (same speeds, duration and seeds: memoised)
-            recs = [
-                kit.fault_free_recording(float(om), duration_s=estimation_duration_s, seed=i)
-                for i, om in enumerate(speeds)
-            ]
-            level, table = select_dd_level(
-                kit, A_n, B, C, E, F, recs, settle_s, float(design_fault_g_mm) * 1e-6
-            )
+            level, table = select_dd_level(kit, A_n, B, C, E, F, recs, settle_s, fault_kg_m)
             info["dd_criterion"] = table
-            info["design_fault_g_mm"] = float(design_fault_g_mm)
         elif dd == "noise":
             level = float(kit.noise_std_m)
         else:
@@ -367,6 +376,9 @@ def reference_knowledge(
         Dd=Dd,
         estimate=est,
         info=info,
+        recordings=recs,
+        settle_s=settle_s,
+        fault_kg_m=fault_kg_m,
     )
 
 
@@ -453,6 +465,7 @@ class RiccatiDetector(BaseDetector):
         info["pole_max_real"] = float(np.max(poles.real))
         info["pole_max_modulus"] = float(np.max(np.abs(poles)))
         info["observer_stable"] = bool(np.max(poles.real) < 0)
+        info["fault_to_healthy_ratio"] = know.criterion(kit, L, V)
         return info
 
     def _generator_reset(self) -> None:

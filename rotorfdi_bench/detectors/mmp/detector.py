@@ -170,6 +170,7 @@ class MMPDetector(BaseDetector):
             float(self.radius),
         )
         self.estimate_ = know.estimate
+        self.knowledge_ = know
         return prob, A_of, know.info
 
     def _design(self, kit: DesignKit) -> dict:
@@ -203,6 +204,11 @@ class MMPDetector(BaseDetector):
         info["vertices_rad_s"] = [float(o) for o in prob.omegas_rad_s]
         info["delta"] = prob.delta
         info["radius"] = prob.radius
+        # the Dd criterion of the designed filter and of its reference (31), same data
+        info["fault_to_healthy_ratio"] = self.knowledge_.criterion(kit, design.L, design.V)
+        info["reference_fault_to_healthy_ratio"] = self.knowledge_.criterion(
+            kit, design.L_ref, design.V_ref
+        )
         info["total_design_time_s"] = time.perf_counter() - t0
         return info
 
