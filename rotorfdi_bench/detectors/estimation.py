@@ -47,9 +47,11 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from .lti import modal_scaling, zoh_input_matrix
+from .numerics import assign_observer_poles, modal_pairs, pole_target_matrix
 
 if TYPE_CHECKING:  # annotations only
     from .kit import DesignKit
@@ -151,18 +153,19 @@ def augmented_observer_history(
     A_d = [[0, Omega I_m], [-Omega I_m, 0]] (x_d = [c; s], d1 = S c). A Luenberger
     observer is placed by pole placement on the (modally scaled) augmented pair:
     plant poles with ``pole_shift`` times their real part, oscillator poles at
-    -max(disturbance_damping Omega, 30/s) (1 + 0.03 j) +- i Omega, j = 0..m-1
-    (distinct, as pole placement requires). It is run with a triangle hold on y.
+    -max(disturbance_damping Omega, 30/s) (1 + 0.03 j) +- i Omega, j = 0..m-1.
+    The placement is canonical and smooth in the data
+    (:func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles`: target blocks on
+    the modal pairs of the plant and the (c_j, s_j) pairs of the oscillator); the
+    repeated plant poles of the isotropic rotor made ``scipy.signal.place_poles`` pick
+    its eigenvectors by round-off (1e-12 on the data changed E by 5e-5, the UIO
+    threshold by 0.1 %). It is run with a triangle hold on y.
 
     Returns
     -------
     d1 : (k, n) ndarray
         Continuous-time unknown-input signal S c(t_k).
     """
-    import warnings
-
-    from scipy.signal import place_poles
-
     from .lti import DiscreteFilter
 
     A = np.asarray(A, dtype=float)
@@ -174,21 +177,20 @@ def augmented_observer_history(
     Ad = np.kron(np.array([[0.0, om], [-om, 0.0]]), np.eye(m))
     Aa = np.block([[A, np.hstack([S, np.zeros((n, m))])], [np.zeros((2 * m, n)), Ad]])
     Ca = np.hstack([C, np.zeros((C.shape[0], 2 * m))])
-    scale = np.concatenate([modal_scaling(A), np.ones(2 * m)])
+    plant_scale = modal_scaling(A)
+    scale = np.concatenate([plant_scale, np.ones(2 * m)])
     As = (scale[:, None] * Aa) / scale[None, :]
     Cs = Ca / scale[None, :]
     lam = np.linalg.eigvals(A)
     beta = max(disturbance_damping * om, 30.0)
-    target = np.concatenate(
-        [
-            pole_shift * lam.real + 1j * lam.imag,
-            [-beta * (1.0 + 0.03 * j) + sgn * 1j * om for j in range(m) for sgn in (1.0, -1.0)],
-        ]
+    plant_target = pole_shift * lam.real + 1j * lam.imag
+    osc_target = [-beta * (1.0 + 0.03 * j) + sgn * 1j * om for j in range(m) for sgn in (1.0, -1.0)]
+    modal = n % 2 == 0 and not np.all(plant_scale == 1.0)
+    Lam = sla.block_diag(
+        pole_target_matrix(plant_target, n, modal_pairs(n) if modal else None),
+        pole_target_matrix(osc_target, 2 * m, [(j, m + j) for j in range(m)]),
     )
-    with warnings.catch_warnings():  # YT robustness iterations: poles are exact anyway
-        warnings.simplefilter("ignore")
-        res = place_poles(As.T, Cs.T, target, maxiter=1)
-    L = res.gain_matrix.T
+    L = assign_observer_poles(As, Cs, Lam).K
     achieved = np.linalg.eigvals(As - L @ Cs)
     if np.max(achieved.real) >= 0:
         raise ValueError(
@@ -268,9 +270,12 @@ def select_directions(
         q = int(n_directions)
         if not 1 <= q <= s.size:
             raise ValueError(f"n_directions must be in [1, {s.size}], got {n_directions!r}")
-    # deterministic signs: largest entry of each direction positive
+    # deterministic signs: the first entry (in state order) of at least half the largest
+    # magnitude is positive. Not simply the largest entry: the isotropic rotor gives
+    # x/y entries of equal magnitude, and a round-off-level tie must not flip a column
     U = U[:, :q]
-    sign = np.sign(U[np.argmax(np.abs(U), axis=0), np.arange(q)])
+    big = np.abs(U) >= 0.5 * np.abs(U).max(axis=0)
+    sign = np.sign(U[np.argmax(big, axis=0), np.arange(q)])
     U = U * np.where(sign == 0, 1.0, sign)
     return U * s[:q], s, q
 

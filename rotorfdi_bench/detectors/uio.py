@@ -18,6 +18,16 @@ plant poles (lowest modulus first), imaginary parts unchanged, i.e. "a region 10
 times further left than the poles of the original system". Explicit ``poles`` override.
 Kept poles are left untouched by a partial placement on an ordered real Schur form.
 
+The placement is exact *and* canonical
+(:func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles`): with several outputs
+the poles do not fix K_1, and the isotropic rotor repeats every target pole, which made
+``scipy.signal.place_poles`` resolve the freedom by round-off (a 1e-12 change of the
+model changed K_1 by 130 % and the threshold by 0.3 %). The residual generator is
+realised in the eigenvector coordinates of the placement (F = Lambda exactly) and then
+balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in the
+design coordinates the error dynamics of the 8-sensor UIO (gains ~1e13) are so
+non-normal that the residual was computed to about 1e-4 only.
+
 The detector (:class:`UIODetector`) designs on the zero-speed model A = A_G(0) with
 E estimated from the kit's fault-free recordings (gyroscopic effect and unbalances as
 unknown inputs), and is discretised for the sample rate with a triangle hold.
@@ -25,7 +35,6 @@ unknown inputs), and is discretised for the sample rate with a triangle hold.
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -33,11 +42,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import ArrayLike
-from scipy.signal import place_poles
 
 from .base import BaseDetector
 from .estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
+from .numerics import (
+    PoleAssignment,
+    assign_observer_poles,
+    balanced_realization,
+    modal_pairs,
+    pole_target_matrix,
+)
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
@@ -145,17 +160,16 @@ def unobservable_modes(
     return np.asarray(out, dtype=complex)
 
 
-def _partial_place(
+def _place_free(
     Acl: np.ndarray,
     C: np.ndarray,
     keep_mask_fn: Callable[[float, float], bool],
     target: np.ndarray,
-) -> np.ndarray:
-    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``.
-
-    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
-    eigenvalues first, and only the trailing block is placed.
-    """
+    pairs: list[tuple[int, int]] | None = None,
+) -> tuple[np.ndarray, PoleAssignment | None]:
+    """(K1, assignment or None): see :func:`_partial_place`; the assignment (eigenvector
+    coordinates of F, :class:`~rotorfdi_bench.detectors.numerics.PoleAssignment`) is
+    returned when nothing is kept (it then lives in the given coordinates)."""
     n = Acl.shape[0]
     At = Acl.T
     Ct = C.T
@@ -167,14 +181,38 @@ def _partial_place(
         Ar = Ts[sdim:, sdim:]
         Br = (Z.T @ Ct)[sdim:]
         Zr = Z[:, sdim:]
+        pairs = None
     if Ar.shape[0] != target.size:
         raise ValueError(f"{target.size} target poles given for {Ar.shape[0]} free poles")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = place_poles(Ar, Br, target, maxiter=1)
-    Kr = res.gain_matrix  # u = -Kr zr
-    Kdual = Kr @ Zr.T  # acts on the original dual state
-    return Kdual.T
+    try:
+        Lam = pole_target_matrix(target, Ar.shape[0], pairs)
+    except ValueError:  # e.g. an odd number of real targets: consecutive pairs
+        Lam = pole_target_matrix(target, Ar.shape[0], None)
+    # observer form of the reduced dual pair: A_r^T - Kr^T B_r^T has the targets
+    placed = assign_observer_poles(Ar.T, Br.T, Lam)
+    K1 = (placed.K.T @ Zr.T).T  # acts on the original state
+    return K1, (placed if sdim == 0 else None)
+
+
+def _partial_place(
+    Acl: np.ndarray,
+    C: np.ndarray,
+    keep_mask_fn: Callable[[float, float], bool],
+    target: np.ndarray,
+    pairs: list[tuple[int, int]] | None = None,
+) -> np.ndarray:
+    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``.
+
+    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
+    eigenvalues first, and only the trailing block is placed, by
+    :func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles` (canonical
+    eigenvectors: the result is a smooth function of Acl and C). ``pairs`` are the state
+    pairs of the target blocks (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs`
+    in modal coordinates) when nothing is kept; with kept modes the free part lives in
+    Schur coordinates and gets consecutive pairs (the Schur basis of the free part is
+    not canonical if it holds repeated eigenvalues; no built-in kit keeps a mode).
+    """
+    return _place_free(Acl, C, keep_mask_fn, target, pairs)[0]
 
 
 @dataclass
@@ -193,6 +231,8 @@ class UIODesign:
     kept_poles: np.ndarray
     target_poles: np.ndarray
     info: dict = field(default_factory=dict)
+    #: eigenvector coordinates of F (xi = X^T z, F = X^-T Lambda X^T) when no mode is kept
+    assignment: PoleAssignment | None = None
 
     def decoupling_error(self) -> float:
         """||(I - HC) E|| / ||E|| (spectral norms)."""
@@ -201,17 +241,31 @@ class UIODesign:
     def residual_generator(self, dt_s: float) -> LinearResidualGenerator:
         """r = (I - C H) y - C z, z' = F z + T B u + K y, triangle hold at ``dt_s``."""
         p = self.C.shape[0]
-        Cpinv = np.linalg.pinv(self.C)
-        H = self.H
+        x0_map = np.linalg.pinv(self.C) - self.H  # z0 = x0 - H y0 with x0 = C^+ y0
+        F, TB, K, Cr = self.F, self.TB, self.K, -self.C
+        if self.assignment is not None:
+            # the same input-output map in xi = X^T z: xi' = Lambda xi + X^T TB u
+            # + (W^T + Lambda X^T H) y (X^T K1 = W^T), r = (I - CH) y - C X^-T xi. Exact
+            # poles, and none of the cancellations of the ~1e13 gains in F z + K y
+            X, W, Lam = self.assignment.X, self.assignment.W, self.assignment.target_matrix
+            F, TB, K = Lam, X.T @ TB, W.T + Lam @ (X.T @ self.H)
+            Cr = -np.linalg.solve(X, self.C.T).T
+            x0_map = X.T @ x0_map
+        # balanced coordinates (round-off, see the module doc)
+        balanced = balanced_realization(F, np.hstack([TB, K]), Cr)
+        if balanced is not None:
+            F, B, Cr, T, _ = balanced
+            TB, K = B[:, : TB.shape[1]], B[:, TB.shape[1] :]
+            x0_map = T @ x0_map
         return LinearResidualGenerator(
-            self.F,
-            self.TB,
-            self.K,
-            -self.C,
+            F,
+            TB,
+            K,
+            Cr,
             np.zeros((p, self.TB.shape[1])),
-            np.eye(p) - self.C @ H,
+            np.eye(p) - self.C @ self.H,
             dt_s,
-            x0_of_y=LinearInitialState(Cpinv - H),
+            x0_of_y=LinearInitialState(x0_map),
         )
 
 
@@ -293,13 +347,14 @@ def design_uio(
         if np.any(target.real >= 0):
             raise ValueError("poles must all have negative real parts (1/s)")
     kept = np.array([z for z in lam_ta if keep_fn(z.real, z.imag)], dtype=complex)
-    K1 = _partial_place(TA, Cs, keep_fn, target)
+    modal = n % 2 == 0 and not np.all(sc == 1.0)
+    K1, placed = _place_free(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
     F = TA - K1 @ Cs
     achieved = np.linalg.eigvals(F)
     if np.max(achieved.real) >= 0:
         raise ValueError("UIO pole placement failed: F is not stable")
     K = K1 + F @ H
-    design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target)
+    design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target, assignment=placed)
     want = np.concatenate([kept, target])
     err = _pole_match_error(achieved, want)
     design.info = {
@@ -310,6 +365,8 @@ def design_uio(
         "kept_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(kept)],
         "ta_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(lam_ta)],
         "pole_placement_rel_error": err,
+        # cond(X) of F = X^-T Lambda X^T (robustness of the placement; None if modes kept)
+        "placement_eigenvector_condition": None if placed is None else placed.eigenvector_condition,
         "stable": bool(np.max(achieved.real) < 0),
     }
     return design

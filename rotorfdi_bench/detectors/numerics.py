@@ -1,0 +1,254 @@
+"""Deterministic, well-conditioned building blocks for observer designs.
+
+Why this module exists (issue 8, measured): the UIO threshold changed with the BLAS
+thread count because two steps of the design amplified round-off by about 1e11:
+
+1. **Pole placement with repeated poles.** The rotor is isotropic at zero speed, so
+   every target pole of the paper's rule appears twice (x and y planes).
+   ``scipy.signal.place_poles`` (Yang-Tits) starts from one eigenvector per pole built
+   from the same kernel for both copies, i.e. from a *singular* eigenvector matrix,
+   and the round-off decides how the degeneracy is resolved: a relative perturbation
+   of 1e-12 of (TA, C) changed the UIO gain K1 by 130 % (the poles were still exact,
+   the eigenvectors were not the same). :func:`assign_observer_poles` replaces it by
+   a smooth, canonical choice.
+2. **An ill-conditioned realisation.** The UIO of ``paper-8sensor`` has gains of
+   about 1e13 (weakly observable modes of TA are moved); its error dynamics F are
+   highly non-normal in the design coordinates (eigenvector condition ~1e8), so
+   the sample recursion computed the residual with only about 4 correct digits
+   (1e-12 on y changed the residual by 1.4e-4). The same input-output map is well
+   conditioned (Hankel singular values within a factor 20): realised in the
+   eigenvector coordinates of the placement (F = Lambda exactly, the huge gains never
+   cancel) and balanced (:func:`balanced_realization`), the residual is computed to
+   about 1e-11.
+
+Pole assignment (:func:`assign_observer_poles`). For the observer gain K of
+F = A - K C with prescribed eigenvalues, work on the dual: every
+closed-loop eigenvector matrix X and gain G = K^T obey the Sylvester equation
+
+.. math::
+
+    A^T X - X \\Lambda^T = C^T W, \\qquad G = W X^{-1}, \\qquad
+    F = X^{-T} \\Lambda X^{T},
+
+for a real ``target_matrix`` Lambda with the target eigenvalues and any W (p, n)
+that makes X invertible. X depends linearly on W, so the admissible eigenvector
+matrices form a linear subspace. The choice: the X of that subspace closest (Frobenius)
+to the identity - F as close as possible to Lambda in the design coordinates - then
+``n_refine`` steps that replace the reference by the orthogonal polar factor of X and
+project again (alternating projections between the subspace and the orthogonal
+matrices; they lower cond(X), i.e. make the placement robust). Every step is a smooth
+function of (A, C): a least-squares projection and a polar factor, no eigenvector
+choice, no iteration count that depends on the data. Repeated targets need no special
+case: repeated 2 x 2 blocks in Lambda.
+
+:func:`pole_target_matrix` builds Lambda in modal coordinates: a target pair
+sigma +- i omega_d on the state pair (i, n/2 + i) (modal position i scaled by its
+natural frequency, modal velocity i) as ``[[0, w], [-w, 2 sigma]]`` with
+w = |sigma + i omega_d|, the form of the scaled plant's own modal block
+``[[0, omega], [-omega, -2 zeta omega]]``; with the target rule "plant poles with
+10 times the real part" X = I would be exact for a plant-like error dynamics.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import scipy.linalg as sla
+
+__all__ = [
+    "PoleAssignment",
+    "pole_target_matrix",
+    "modal_pairs",
+    "assign_observer_poles",
+    "balanced_realization",
+    "DEFAULT_REFINE_STEPS",
+]
+
+#: Refinement steps of :func:`assign_observer_poles` (measured on the UIO of
+#: ``paper-8sensor``: cond(X) 1.6e8 without, 1.9e7 after 6 steps, the gain 10 times
+#: smaller, and the eigenvalues of F computed to 1e-8 instead of 1e-6 relative; on the
+#: 4-sensor kits cond(X) stays about 1e3 either way).
+DEFAULT_REFINE_STEPS = 6
+
+
+def modal_pairs(n_states: int) -> list[tuple[int, int]]:
+    """State index pairs (i, n/2 + i) of x = [eta; eta'] (modal position, velocity)."""
+    if n_states % 2:
+        raise ValueError(f"n_states must be even for modal pairs, got {n_states}")
+    half = n_states // 2
+    return [(i, half + i) for i in range(half)]
+
+
+def _target_blocks(target) -> tuple[list[tuple[complex, complex]], list[float]]:
+    """Conjugate pairs (sorted by modulus) and real targets (descending) of ``target``."""
+    t = np.asarray(target, dtype=complex).ravel()
+    upper = t[t.imag > 0]
+    lower = t[t.imag < 0]
+    if not np.allclose(np.sort_complex(upper), np.sort_complex(np.conj(lower)), rtol=1e-12):
+        raise ValueError("target poles must come in complete complex-conjugate pairs")
+    pairs = [(z, np.conj(z)) for z in sorted(upper, key=lambda z: (abs(z), z.imag))]
+    reals = sorted(t[t.imag == 0].real.tolist(), reverse=True)
+    return pairs, reals
+
+
+def pole_target_matrix(target, n_states: int, pairs=None) -> np.ndarray:
+    """Real (n, n) matrix whose eigenvalues are ``target``, block by block.
+
+    Parameters
+    ----------
+    target : (n,) array_like of complex
+        Target eigenvalues (1/s); complex ones in conjugate pairs.
+    n_states : int
+    pairs : list of (int, int) or None
+        State index pairs that receive the 2 x 2 blocks, in order of increasing target
+        modulus (e.g. :func:`modal_pairs`). None: consecutive pairs (0, 1), (2, 3), ...
+        and a trailing 1 x 1 block for an odd number of real targets.
+
+    Returns
+    -------
+    Lambda : (n, n) ndarray
+        Complex pair sigma +- i omega_d -> ``[[0, w], [-w, 2 sigma]]``, w the modulus;
+        two real targets a, b < 0 -> ``[[0, w], [-w, a + b]]``, w = sqrt(a b) (the same
+        companion-like form); otherwise a diagonal block.
+    """
+    t = np.asarray(target, dtype=complex).ravel()
+    if t.size != n_states:
+        raise ValueError(f"{t.size} target poles given for {n_states} states")
+    conj_pairs, reals = _target_blocks(t)
+    blocks: list[tuple[complex, complex] | tuple[float]] = list(conj_pairs)
+    reals = list(reals)
+    while len(reals) >= 2:
+        blocks.append((reals.pop(0) + 0j, reals.pop(0) + 0j))
+    single = reals[0] if reals else None
+    blocks.sort(key=lambda zz: abs(zz[0] * zz[1]))
+    if pairs is None:
+        pairs = [(2 * k, 2 * k + 1) for k in range(len(blocks))]
+    elif single is not None:
+        raise ValueError("an odd number of real target poles cannot fill state pairs")
+    if len(pairs) != len(blocks):
+        raise ValueError(f"{len(blocks)} target blocks for {len(pairs)} state pairs")
+    Lam = np.zeros((n_states, n_states))
+    for (i, j), (z1, z2) in zip(pairs, blocks, strict=True):
+        trace, det = float((z1 + z2).real), float((z1 * z2).real)
+        if det > 0 and (z1.imag != 0 or trace < 0):
+            w = np.sqrt(det)
+            Lam[i, j], Lam[j, i], Lam[j, j] = w, -w, trace
+        else:  # two real targets of which one is >= 0: diagonal block
+            Lam[i, i], Lam[j, j] = z1.real, z2.real
+    if single is not None:
+        Lam[n_states - 1, n_states - 1] = single
+    return Lam
+
+
+class PoleAssignment(NamedTuple):
+    """Result of :func:`assign_observer_poles`: F = A - K C = X^-T Lambda X^T, K^T X = W."""
+
+    K: np.ndarray
+    X: np.ndarray
+    W: np.ndarray
+    target_matrix: np.ndarray
+    eigenvector_condition: float
+
+
+def assign_observer_poles(
+    A, C, target_matrix, n_refine: int = DEFAULT_REFINE_STEPS
+) -> PoleAssignment:
+    """Observer gain K with eig(A - K C) = eig(``target_matrix``), canonical and robust.
+
+    See the module docstring for the parametrisation and the choice of eigenvectors.
+
+    Parameters
+    ----------
+    A : (n, n) ndarray
+        System matrix (1/s), in the coordinates whose identity is the reference.
+    C : (p, n) ndarray
+        Output matrix (full row rank).
+    target_matrix : (n, n) ndarray
+        Real Lambda with the target eigenvalues, none of them an eigenvalue of A.
+    n_refine : int
+        Alternating-projection steps towards an orthogonal eigenvector matrix (>= 0).
+
+    Returns
+    -------
+    PoleAssignment
+        K (n, p); X, W (n, n), (p, n) with A^T X - X Lambda^T = C^T W and K^T X = W; so
+        xi = X^T e obeys xi' = Lambda xi + W^T (C e) for e' = (A - K C) e; cond(X).
+
+    Raises
+    ------
+    ValueError
+        A target is (numerically) an eigenvalue of A - such a mode must be kept, not
+        placed - or no invertible eigenvector matrix exists (pair not observable).
+    """
+    A = np.asarray(A, dtype=float)
+    C = np.asarray(C, dtype=float)
+    Lam = np.asarray(target_matrix, dtype=float)
+    n, p = A.shape[0], C.shape[0]
+    if Lam.shape != (n, n) or C.shape[1] != n:
+        raise ValueError(f"shapes A {A.shape}, C {C.shape}, target_matrix {Lam.shape} differ")
+    if int(n_refine) != n_refine or n_refine < 0:
+        raise ValueError(f"n_refine must be an integer >= 0, got {n_refine!r}")
+    # column-major vec: (I kron A^T - Lambda kron I) vec X = (I kron C^T) vec W
+    lam_a, mu = np.linalg.eigvals(A), np.linalg.eigvals(Lam)
+    gap = np.abs(lam_a[:, None] - mu[None, :]) / np.maximum(np.abs(mu), 1.0)[None, :]
+    if gap.min() <= 1e-9:
+        raise ValueError("a target pole coincides with an eigenvalue of A (keep that mode)")
+    sylvester = np.kron(np.eye(n), A.T) - np.kron(Lam, np.eye(n))
+    basis = np.linalg.solve(sylvester, np.kron(np.eye(n), C.T))  # vec X = basis vec W
+    Q, R = np.linalg.qr(basis)
+    reference = np.eye(n)
+    for step in range(int(n_refine) + 1):
+        w = sla.solve_triangular(R, Q.T @ reference.ravel(order="F"))
+        X = (basis @ w).reshape(n, n, order="F")
+        if step < n_refine:
+            U, _, Vt = np.linalg.svd(X)
+            reference = U @ Vt  # orthogonal polar factor of X
+    cond = float(np.linalg.cond(X))
+    if not cond < 1e14:
+        raise ValueError(
+            f"pole assignment failed: eigenvector matrix singular (cond {cond:.3g}); "
+            "the pair (A, C) is not observable enough for these targets"
+        )
+    W = w.reshape(p, n, order="F")
+    G = np.linalg.solve(X.T, W.T).T  # G = W X^-1
+    return PoleAssignment(G.T, X, W, Lam, cond)
+
+
+def _psd_factor(P: np.ndarray) -> np.ndarray:
+    """L with L L^T = P for a symmetric positive semidefinite P (eigenvalues clipped at 0)."""
+    w, V = np.linalg.eigh(0.5 * (P + P.T))
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def balanced_realization(A, B, C, rtol: float = 1e-10):
+    """Gramian-balanced realisation of a stable (A, B, C) (square-root method).
+
+    With P, Q the controllability and observability Gramians
+    (A P + P A^T + B B^T = 0, A^T Q + Q A + C^T C = 0), P = L_c L_c^T, Q = L_o L_o^T and
+    L_o^T L_c = U Sigma V^T, the state transform x_b = T x, T = Sigma^-1/2 U^T L_o^T,
+    makes both Gramians equal to Sigma (the Hankel singular values). It is a
+    similarity: the input-output map is unchanged; round-off in a simulation is then
+    governed by the system, not by its coordinates.
+
+    Returns
+    -------
+    (A_b, B_b, C_b, T, T_inv) or None
+        None when A is not stable or the smallest Hankel singular value is below
+        ``rtol`` times the largest (a nearly non-minimal system: the transform would
+        be singular); keep the given realisation then.
+    """
+    A = np.asarray(A, dtype=float)
+    B = np.asarray(B, dtype=float)
+    C = np.asarray(C, dtype=float)
+    if np.max(np.linalg.eigvals(A).real) >= 0:
+        return None
+    P = sla.solve_continuous_lyapunov(A, -B @ B.T)
+    Qo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
+    Lc, Lo = _psd_factor(P), _psd_factor(Qo)
+    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
+    if not hsv[-1] > rtol * hsv[0]:
+        return None
+    T = (U.T @ Lo.T) / np.sqrt(hsv)[:, None]
+    T_inv = np.linalg.inv(T)
+    return T @ A @ T_inv, T @ B, C @ T_inv, T, T_inv

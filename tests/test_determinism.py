@@ -1,0 +1,79 @@
+"""Same leaderboard on every executor and BLAS thread count (issue 8, section 1).
+
+The real CLI (``python -m rotorfdi_bench.cli run --suite quick --detectors <all built-in>``)
+runs in subprocesses with ``--workers 1``, ``--workers 2``, ``--dask local`` and with
+``OPENBLAS_NUM_THREADS=1`` (versus unset); the ``leaderboard.csv`` files must be
+identical in every non-timing column (values compared exactly, as written to the CSV).
+
+Speed: the runs share an episode cache and the MMP design cache (both keyed by the
+exact inputs, so a run whose inputs differed in one bit would simulate / solve again
+and still be compared), so only the first run pays for simulation and the LMI solve;
+fitting and scoring of every detector is repeated by every run.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS
+from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS
+
+#: (label, extra CLI arguments, environment changes; None = remove the variable)
+RUNS = (
+    ("workers1", ["--workers", "1"], {"OPENBLAS_NUM_THREADS": None}),
+    ("workers2", ["--workers", "2"], {"OPENBLAS_NUM_THREADS": None}),
+    ("dask_local", ["--dask", "local", "--workers", "2"], {"OPENBLAS_NUM_THREADS": None}),
+    ("openblas1", ["--workers", "1"], {"OPENBLAS_NUM_THREADS": "1"}),
+)
+
+
+def _run_cli(out, extra, env_changes, caches):
+    env = dict(os.environ)
+    for key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        env.pop(key, None)  # only OPENBLAS_NUM_THREADS is varied, the rest default
+    for key, value in env_changes.items():
+        if value is None:
+            env.pop(key, None)
+        else:
+            env[key] = value
+    env["ROTORFDI_BENCH_CACHE"] = str(caches / "design")
+    env["XDG_CACHE_HOME"] = str(caches / "xdg")
+    cmd = [
+        sys.executable, "-m", "rotorfdi_bench.cli", "run", "--suite", "quick",
+        "--detectors", ",".join(sorted(BUILTIN_DETECTORS)), "--out", str(out),
+        "--episode-cache", str(caches / "episodes"), "--no-progress", *extra,
+    ]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=env)
+
+
+@pytest.mark.slow
+def test_quick_leaderboard_identical_across_executors_and_blas_threads(tmp_path):
+    pytest.importorskip("dask.distributed")
+    caches = tmp_path / "caches"
+    boards = {}
+    for label, extra, env_changes in RUNS:
+        out = tmp_path / label
+        r = _run_cli(out, extra, env_changes, caches)
+        assert r.returncode == 0, f"{label}: {r.stderr[-3000:]}"
+        board = pd.read_csv(out / "leaderboard.csv", dtype=str, keep_default_na=False)
+        boards[label] = board.drop(columns=[c for c in TIMING_COLUMNS if c in board.columns])
+    reference = boards["workers1"]
+    assert sorted(reference["detector"]) == sorted(BUILTIN_DETECTORS)
+    assert (reference["n_episodes"].astype(int) > 0).all()
+    if "error" in reference.columns:
+        assert (reference["error"] == "").all(), reference["error"].tolist()
+    for label, board in boards.items():
+        assert list(board.columns) == list(reference.columns), label
+        # exact comparison of the CSV text of every non-timing cell
+        rows, cols = board.ne(reference).to_numpy().nonzero()
+        cells = [
+            f"{board['detector'].iloc[i]}.{board.columns[j]}: "
+            f"{reference.iat[i, j]} != {board.iat[i, j]}"
+            for i, j in zip(rows, cols, strict=True)
+        ]
+        assert not cells, f"{label} differs from workers1: {cells}"
