@@ -131,3 +131,78 @@ def test_threshold_insensitive_to_1e12_perturbation(quick_kit, name):
         thr_p = _threshold(name, PerturbedKit(quick_kit, PERTURBATION, seed))
         rel = abs(thr_p / thr - 1.0)
         assert rel < TOLERANCE, f"{name}: threshold {thr!r} -> {thr_p!r} (rel {rel:.3g})"
+
+
+# ---- the building blocks of the fix (rotorfdi_bench.detectors.numerics) ----------------
+def _isotropic_pair(seed: int = 3):
+    """A random observable pair whose eigenvalues are all double (like the rotor at rest)."""
+    from rotorfdi_bench.detectors.numerics import modal_pairs
+
+    rng = np.random.default_rng(seed)
+    w = np.array([40.0, 90.0, 150.0])
+    n = 12
+    A = np.zeros((n, n))
+    for k, (i, j) in enumerate(modal_pairs(n)):
+        om = w[k // 2]
+        A[i, j], A[j, i], A[j, j] = om, -om, -0.02 * om
+    C = rng.standard_normal((3, n))
+    return A, C
+
+
+def test_assign_observer_poles_exact_repeated_targets_and_smooth():
+    from rotorfdi_bench.detectors.numerics import (
+        assign_observer_poles,
+        modal_pairs,
+        pole_target_matrix,
+    )
+
+    A, C = _isotropic_pair()
+    lam = np.linalg.eigvals(A)
+    target = 10 * lam.real + 1j * lam.imag  # every target twice
+    Lam = pole_target_matrix(target, A.shape[0], modal_pairs(A.shape[0]))
+    np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(Lam)), np.sort_complex(target))
+    placed = assign_observer_poles(A, C, Lam)
+    got = np.linalg.eigvals(A - placed.K @ C)
+    for z in target:
+        assert np.min(np.abs(got - z)) <= 1e-9 * abs(z)
+    # the documented relations: A^T X - X Lambda^T = C^T W, K^T X = W
+    np.testing.assert_allclose(A.T @ placed.X - placed.X @ Lam.T, C.T @ placed.W, atol=1e-9)
+    np.testing.assert_allclose(placed.K.T @ placed.X, placed.W, atol=1e-9 * np.abs(placed.W).max())
+    # smooth in the data: 1e-12 on (A, C) moves K by far less than 1e-6 (place_poles: ~1)
+    rng = np.random.default_rng(0)
+    A2 = A * (1 + 1e-12 * rng.standard_normal(A.shape))
+    C2 = C * (1 + 1e-12 * rng.standard_normal(C.shape))
+    K2 = assign_observer_poles(A2, C2, Lam).K
+    assert np.linalg.norm(K2 - placed.K) <= 1e-8 * np.linalg.norm(placed.K)
+
+
+def test_assign_observer_poles_rejects_a_target_on_an_open_loop_pole():
+    from rotorfdi_bench.detectors.numerics import assign_observer_poles, pole_target_matrix
+
+    A, C = _isotropic_pair()
+    lam = np.linalg.eigvals(A)
+    with pytest.raises(ValueError, match="coincides"):
+        assign_observer_poles(A, C, pole_target_matrix(lam, A.shape[0]))
+
+
+def test_balanced_realization_same_response_equal_diagonal_gramians():
+    import scipy.linalg as sla
+
+    from rotorfdi_bench.detectors.lti import steady_state_gain
+    from rotorfdi_bench.detectors.numerics import balanced_realization
+
+    rng = np.random.default_rng(5)
+    n = 6
+    A = rng.standard_normal((n, n)) - 4 * np.eye(n)
+    S = np.diag(10.0 ** np.arange(n))  # badly scaled coordinates
+    A = S @ A @ np.linalg.inv(S)
+    B, C = S @ rng.standard_normal((n, 2)), rng.standard_normal((3, n)) @ np.linalg.inv(S)
+    Ab, Bb, Cb, T, T_inv = balanced_realization(A, B, C)
+    P = sla.solve_continuous_lyapunov(Ab, -Bb @ Bb.T)
+    Q = sla.solve_continuous_lyapunov(Ab.T, -Cb.T @ Cb)
+    np.testing.assert_allclose(P, Q, atol=1e-9 * np.abs(P).max())
+    np.testing.assert_allclose(P, np.diag(np.diag(P)), atol=1e-9 * np.abs(P).max())
+    for om in (0.3, 3.0, 30.0):
+        g0 = steady_state_gain(A, B, C, None, om)
+        np.testing.assert_allclose(steady_state_gain(Ab, Bb, Cb, None, om), g0, rtol=1e-9)
+    assert balanced_realization(np.diag([1.0, -1.0]), np.ones((2, 1)), np.ones((1, 2))) is None

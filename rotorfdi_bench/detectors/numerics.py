@@ -194,13 +194,25 @@ def assign_observer_poles(
     gap = np.abs(lam_a[:, None] - mu[None, :]) / np.maximum(np.abs(mu), 1.0)[None, :]
     if gap.min() <= 1e-9:
         raise ValueError("a target pole coincides with an eigenvalue of A (keep that mode)")
-    sylvester = np.kron(np.eye(n), A.T) - np.kron(Lam, np.eye(n))
-    basis = np.linalg.solve(sylvester, np.kron(np.eye(n), C.T))  # vec X = basis vec W
-    Q, R = np.linalg.qr(basis)
+    # the columns of X couple only within the blocks of Lambda: one small Sylvester
+    # system per block, (I kron A^T - Lambda_bb kron I) vec X_b = (I kron C^T) vec W_b
+    blocks = _diagonal_blocks(Lam)
+    bases = []
+    for idx in blocks:
+        m = idx.size
+        sylvester = np.kron(np.eye(m), A.T) - np.kron(Lam[np.ix_(idx, idx)], np.eye(n))
+        basis = np.linalg.solve(sylvester, np.kron(np.eye(m), C.T))  # vec X_b = basis vec W_b
+        Q, R = np.linalg.qr(basis)
+        bases.append((idx, basis, Q, R))
+    X = np.empty((n, n))
+    W = np.empty((p, n))
     reference = np.eye(n)
     for step in range(int(n_refine) + 1):
-        w = sla.solve_triangular(R, Q.T @ reference.ravel(order="F"))
-        X = (basis @ w).reshape(n, n, order="F")
+        for idx, basis, Q, R in bases:
+            # least-squares projection of the reference columns onto the admissible ones
+            w = sla.solve_triangular(R, Q.T @ reference[:, idx].ravel(order="F"))
+            X[:, idx] = (basis @ w).reshape(n, idx.size, order="F")
+            W[:, idx] = w.reshape(p, idx.size, order="F")
         if step < n_refine:
             U, _, Vt = np.linalg.svd(X)
             reference = U @ Vt  # orthogonal polar factor of X
@@ -210,9 +222,27 @@ def assign_observer_poles(
             f"pole assignment failed: eigenvector matrix singular (cond {cond:.3g}); "
             "the pair (A, C) is not observable enough for these targets"
         )
-    W = w.reshape(p, n, order="F")
     G = np.linalg.solve(X.T, W.T).T  # G = W X^-1
     return PoleAssignment(G.T, X, W, Lam, cond)
+
+
+def _diagonal_blocks(M: np.ndarray) -> list[np.ndarray]:
+    """Index sets of the diagonal blocks of M (connected components of its pattern)."""
+    n = M.shape[0]
+    coupled = (M != 0) | (M.T != 0)
+    label = -np.ones(n, dtype=int)
+    for start in range(n):
+        if label[start] >= 0:
+            continue
+        label[start] = start
+        stack = [start]
+        while stack:
+            i = stack.pop()
+            for j in np.flatnonzero(coupled[i]):
+                if label[j] < 0:
+                    label[j] = start
+                    stack.append(j)
+    return [np.flatnonzero(label == root) for root in np.unique(label)]
 
 
 def _psd_factor(P: np.ndarray) -> np.ndarray:
