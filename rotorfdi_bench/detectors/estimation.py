@@ -158,8 +158,7 @@ def augmented_observer_history(
     (:func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles`: target blocks on
     the modal pairs of the plant and the (c_j, s_j) pairs of the oscillator); the
     repeated plant poles of the isotropic rotor made ``scipy.signal.place_poles`` pick
-    its eigenvectors by round-off (1e-12 on the data changed E by 5e-5, the UIO
-    threshold by 0.1 %). It is run with a triangle hold on y.
+    its eigenvectors by round-off. It is run with a triangle hold on y.
 
     Returns
     -------

@@ -1,25 +1,23 @@
 """Deterministic, well-conditioned building blocks for observer designs.
 
-Why this module exists (issue 8, measured): the UIO threshold changed with the BLAS
-thread count because two steps of the design amplified round-off by about 1e11:
+Why this module exists (issue 8): two steps of the UIO design amplified round-off so
+much that its threshold changed with the BLAS thread count.
 
 1. **Pole placement with repeated poles.** The rotor is isotropic at zero speed, so
-   every target pole of the paper's rule appears twice (x and y planes).
-   ``scipy.signal.place_poles`` (Yang-Tits) starts from one eigenvector per pole built
-   from the same kernel for both copies, i.e. from a *singular* eigenvector matrix,
-   and the round-off decides how the degeneracy is resolved: a relative perturbation
-   of 1e-12 of (TA, C) changed the UIO gain K1 by 130 % (the poles were still exact,
-   the eigenvectors were not the same). :func:`assign_observer_poles` replaces it by
-   a smooth, canonical choice.
-2. **An ill-conditioned realisation.** The UIO of ``paper-8sensor`` has gains of
-   about 1e13 (weakly observable modes of TA are moved); its error dynamics F are
-   highly non-normal in the design coordinates (eigenvector condition ~1e8), so
-   the sample recursion computed the residual with only about 4 correct digits
-   (1e-12 on y changed the residual by 1.4e-4). The same input-output map is well
-   conditioned (Hankel singular values within a factor 20): realised in the
-   eigenvector coordinates of the placement (F = Lambda exactly, the huge gains never
-   cancel) and balanced (:func:`balanced_realization`), the residual is computed to
-   about 1e-11.
+   every target pole of the paper's rule appears twice (x and y planes). With several
+   outputs the poles do not determine the gain; ``scipy.signal.place_poles``
+   (Yang-Tits) starts from one eigenvector per pole built from the same kernel for
+   both copies, i.e. from a *singular* eigenvector matrix, and round-off decides how
+   the degeneracy is resolved: the poles stay exact, the eigenvectors (and the
+   residual) do not. :func:`assign_observer_poles` replaces it by a smooth, canonical
+   choice.
+2. **An ill-conditioned realisation.** A UIO that moves weakly observable modes of TA
+   has very large gains, and its error dynamics F are highly non-normal in the design
+   coordinates: the sample recursion z' = F z + K y then loses most significant
+   digits to cancellation. The input-output map itself is well conditioned (Hankel
+   singular values of similar size): realised in the eigenvector coordinates of the
+   placement (F = Lambda exactly, the large gains never cancel) and balanced
+   (:func:`balanced_realization`), the residual keeps its accuracy.
 
 Pole assignment (:func:`assign_observer_poles`). For the observer gain K of
 F = A - K C with prescribed eigenvalues, work on the dual: every
@@ -65,10 +63,10 @@ __all__ = [
     "DEFAULT_REFINE_STEPS",
 ]
 
-#: Refinement steps of :func:`assign_observer_poles` (measured on the UIO of
-#: ``paper-8sensor``: cond(X) 1.6e8 without, 1.9e7 after 6 steps, the gain 10 times
-#: smaller, and the eigenvalues of F computed to 1e-8 instead of 1e-6 relative; on the
-#: 4-sensor kits cond(X) stays about 1e3 either way).
+#: Refinement steps of :func:`assign_observer_poles`: a fixed count (a data-dependent
+#: stopping rule would make the result jump); enough to bring cond(X) of the 8-sensor
+#: UIO within a factor of about 10 of what Yang-Tits reaches, and to compute its poles
+#: to the accuracy the tests require.
 DEFAULT_REFINE_STEPS = 6
 
 

@@ -21,12 +21,11 @@ Kept poles are left untouched by a partial placement on an ordered real Schur fo
 The placement is exact *and* canonical
 (:func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles`): with several outputs
 the poles do not fix K_1, and the isotropic rotor repeats every target pole, which made
-``scipy.signal.place_poles`` resolve the freedom by round-off (a 1e-12 change of the
-model changed K_1 by 130 % and the threshold by 0.3 %). The residual generator is
+``scipy.signal.place_poles`` resolve the freedom by round-off. The residual generator is
 realised in the eigenvector coordinates of the placement (F = Lambda exactly) and then
 balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in the
-design coordinates the error dynamics of the 8-sensor UIO (gains ~1e13) are so
-non-normal that the residual was computed to about 1e-4 only.
+design coordinates the error dynamics of the 8-sensor UIO (very large gains) are so
+non-normal that the sample recursion loses most significant digits.
 
 The detector (:class:`UIODetector`) designs on the zero-speed model A = A_G(0) with
 E estimated from the kit's fault-free recordings (gyroscopic effect and unbalances as
