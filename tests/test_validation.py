@@ -87,3 +87,71 @@ def test_state_space_shape_errors_name_the_matrix(rig4):
     with pytest.raises(ValueError, match=r"C must have shape \(n_outputs, 16\)"):
         validate_state_space(m.A0, m.Ag, m.B, m.C[:, :3])
     assert STEEL.poisson_ratio == pytest.approx(0.3)
+
+
+# -- the shared helpers (rotorfdi_bench.utils.validation) ---------------------------------
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda V: V.check_positive("length_m", -0.1, "m"),
+         "length_m must be a finite number > 0 m, got -0.1"),
+        (lambda V: V.check_nonnegative("noise_std_m", float("nan"), "m"),
+         "noise_std_m must be a finite number >= 0 m, got nan"),
+        (lambda V: V.check_range("zeta", 1.5, 0.0, 1.0, hi_open=True),
+         "zeta must lie in [0, 1), got 1.5"),
+        (lambda V: V.check_range("p", 0.75, -1.0, 0.5, lo_open=True, hi_open=True),
+         "p must lie in (-1, 0.5), got 0.75"),
+        (lambda V: V.check_range("inner_diameter_m", 0.02, 0.0, 0.01, hi_open=True, unit="m",
+                                 hi_name="outer_diameter_m"),
+         "inner_diameter_m must lie in [0, outer_diameter_m=0.01) m, got 0.02"),
+        (lambda V: V.check_range("x", 5.0, hi=4.0), "x must be a finite number <= 4, got 5.0"),
+        (lambda V: V.check_int("n_modes", 0, 1, 72),
+         "n_modes must be an integer in [1, 72], got 0"),
+        (lambda V: V.check_int("n", 2.5, 1), "n must be an integer >= 1, got 2.5"),
+        (lambda V: V.check_int("n", True, 0), "n must be an integer >= 0, got True"),
+        (lambda V: V.check_finite("angle_rad", float("inf"), "rad"),
+         "angle_rad must be a finite number rad, got inf"),
+        (lambda V: V.check_nonnegative("width_m", "0.1", "m"),
+         "width_m must be a finite number >= 0 m, got '0.1'"),
+        (lambda V: V.check_choice("direction", "z", ("x", "y")),
+         "direction must be one of ('x', 'y'), got 'z'"),
+        (lambda V: V.check_choice("disc", [1], {"left", "right"}), "disc must be one of"),
+    ],
+)
+def test_validation_helpers_name_parameter_range_and_value(call, message):
+    from rotorfdi_bench.utils import validation as V
+
+    with pytest.raises(ValueError) as err:
+        call(V)
+    assert str(err.value).startswith(message)
+
+
+def test_validation_helpers_return_the_checked_value():
+    import numpy as np
+
+    from rotorfdi_bench.utils import validation as V
+
+    assert V.check_int("n", 3.0, 1) == 3 and isinstance(V.check_int("n", np.int64(3), 1), int)
+    assert V.check_range("x", np.float64(0.25), 0, 1) == 0.25
+    assert V.check_range("x", 1.0, 0, 1) == 1.0 and V.check_range("x", 0, 0, 1) == 0.0
+    with pytest.raises(ValueError):
+        V.check_range("x", 1.0, 0, 1, hi_open=True)
+    with pytest.raises(ValueError):
+        V.check_range("x", 0.0, 0, 1, lo_open=True)
+    assert V.check_choice("n_sensors", 4, (4, 8)) == 4
+
+
+def test_scenario_errors_name_value_and_range():
+    from rotorfdi_bench.episodes.scenario import get_scenario
+
+    quick = get_scenario("quick")
+    with pytest.raises(ValueError, match=r"speed_max_rad_s must be a finite number >= "
+                                         r"speed_min_rad_s=500 rad/s, got 400.0"):
+        quick.replace(speed_min_rad_s=500.0, speed_max_rad_s=400.0)
+    with pytest.raises(ValueError, match=r"variation_damping must lie in \[0, 0.3\], got -0.1"):
+        quick.replace(variation_damping=-0.1)
+    with pytest.raises(ValueError, match=r"nominal_modes must be an integer in \[1, 72\], got 2.5"):
+        quick.replace(nominal_modes=2.5)
+    with pytest.raises(ValueError, match=r"fault_position_m must be a position in m or one of "
+                                         r"\['left_disc', 'right_disc'\], got 'middle'"):
+        quick.replace(fault_position_m="middle")

@@ -96,14 +96,12 @@ def generate(
     from ..episodes.recording import Recording
     from ..episodes.scenario import get_scenario
     from ..utils.jsonio import atomic_write_bytes
+    from ..utils.validation import check_int
 
     scenario = get_scenario(scenario)
-    if int(n_episodes) != n_episodes or n_episodes < 1:
-        raise ValueError(f"--episodes must be an integer >= 1, got {n_episodes!r}")
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"--seed must be an integer >= 0, got {seed!r}")
-    if int(batch_size) != batch_size or batch_size < 1:
-        raise ValueError(f"--batch-size must be an integer >= 1, got {batch_size!r}")
+    check_int("--episodes", n_episodes, 1)
+    check_int("--seed", seed, 0)
+    check_int("--batch-size", batch_size, 1)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     scenario_json = (json.dumps(scenario.to_dict(), indent=2, sort_keys=True) + "\n").encode()

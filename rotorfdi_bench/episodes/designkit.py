@@ -29,6 +29,7 @@ import numpy as np
 
 from ..physics.rig import paper_rig_config
 from ..physics.statespace import RotorStateSpace, modal_state_space
+from ..utils.validation import check_int, check_nonnegative, check_positive
 from .assembly import make_branch_episodes
 from .recording import Recording
 from .sampling import BRANCH_CALIBRATION, BRANCH_DESIGN
@@ -109,8 +110,7 @@ class DesignKit:
         Stands for a model identified at that operating point (case iii);
         identification is taken as exact on the nominal rig.
         """
-        if not np.isfinite(omega_rad_s) or omega_rad_s < 0:
-            raise ValueError(f"omega_rad_s must be a finite speed >= 0 rad/s, got {omega_rad_s!r}")
+        check_nonnegative("omega_rad_s", omega_rad_s, "rad/s")
         m = self.nominal_model()
         return m.A(omega_rad_s), m.B.copy(), m.C.copy()
 
@@ -128,12 +128,9 @@ class DesignKit:
         measurement chain as the scenario's episodes; seeds from the design
         branch (never equal to a test episode).
         """
-        if not np.isfinite(omega_rad_s) or omega_rad_s < 0:
-            raise ValueError(f"omega_rad_s must be a finite speed >= 0 rad/s, got {omega_rad_s!r}")
-        if not np.isfinite(duration_s) or duration_s <= 0:
-            raise ValueError(f"duration_s must be a finite duration > 0 s, got {duration_s!r}")
-        if int(seed) != seed or seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        check_nonnegative("omega_rad_s", omega_rad_s, "rad/s")
+        check_positive("duration_s", duration_s, "s")
+        check_int("seed", seed, 0)
         overrides = {
             "speed_profile": "constant",
             "speed_min_rad_s": float(omega_rad_s),
@@ -151,10 +148,8 @@ class DesignKit:
 
     def calibration_episodes(self, n: int, seed: int = 0) -> list[Recording]:
         """``n`` fault-free episodes of the scenario (for thresholds), disjoint from test seeds."""
-        if int(n) != n or n < 0:
-            raise ValueError(f"n must be an integer >= 0, got {n!r}")
-        if int(seed) != seed or seed < 0:
-            raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+        check_int("n", n, 0)
+        check_int("seed", seed, 0)
         return self._episodes(
             BRANCH_CALIBRATION, int(seed), list(range(int(n))), {"fault_type": "none"}
         )

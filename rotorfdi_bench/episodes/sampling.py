@@ -38,6 +38,7 @@ from ..sim.faults import (
     check_fault_type,
 )
 from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
+from ..utils.validation import check_int, check_nonnegative, check_range
 from .scenario import SPEED_PROFILES, Scenario
 
 __all__ = [
@@ -64,8 +65,7 @@ def episode_seed_sequence(
 ) -> np.random.SeedSequence:
     """Root SeedSequence of an episode: test episodes ``SeedSequence(seed)``; design-kit
     branches ``SeedSequence(seed, spawn_key=(branch, index))`` (disjoint streams)."""
-    if int(seed) != seed or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    check_int("seed", seed, 0)
     if branch is None:
         return np.random.SeedSequence(int(seed))
     return np.random.SeedSequence(int(seed), spawn_key=(int(branch), int(index)))
@@ -208,11 +208,8 @@ def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) ->
         return Fault()
     onset = scenario.onset_min_s + (scenario.onset_max_s - scenario.onset_min_s) * u[2]
     if "onset_s" in overrides:
-        onset = float(overrides["onset_s"])
-        if not 0.0 <= onset < scenario.duration_s:
-            raise ValueError(
-                f"onset_s must lie in [0, duration_s={scenario.duration_s}) s, got {onset!r}"
-            )
+        onset = check_range("onset_s", overrides["onset_s"], 0.0, scenario.duration_s,
+                            hi_open=True, unit="s", hi_name="duration_s")
     onset = round(onset * scenario.sample_rate_hz) / scenario.sample_rate_hz
     ramp = 0.0
     if u[3] < scenario.incipient_probability:
@@ -225,11 +222,8 @@ def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) ->
         scenario.magnitude_scale_min
         + (scenario.magnitude_scale_max - scenario.magnitude_scale_min) * u[5]
     )
-    magnitude = float(overrides.get("magnitude", base * scale))
-    if not np.isfinite(magnitude) or magnitude < 0:
-        raise ValueError(
-            f"magnitude must be a finite number >= 0 ({FAULT_UNITS[ftype]}), got {magnitude!r}"
-        )
+    magnitude = check_nonnegative("magnitude", overrides.get("magnitude", base * scale),
+                                  f"({FAULT_UNITS[ftype]})")
     params: dict[str, Any] = {"unit": FAULT_UNITS[ftype], "ramp_s": ramp}
     if ftype == "disc_unbalance":
         disc = scenario.fault_disc

@@ -77,6 +77,7 @@ from ..sim.faults import (
 )
 from ..sim.measurement import MeasurementChain
 from ..sim.system import TruthSystem, check_sample_rate, highest_mode_hz
+from ..utils.validation import check_choice, check_nonnegative, check_range
 from .builtin import builtin_scenario_table, builtin_suite_names
 
 __all__ = [
@@ -186,57 +187,48 @@ class Scenario:
 
     # -- validation ---------------------------------------------------------------------
     def validate(self) -> None:
-        """Raise ValueError naming the first bad parameter and its allowed range."""
+        """Raise ValueError naming the first bad parameter, its value and its allowed range."""
+        self._validate_rig()
+        self._validate_episode_and_measurement()
+        self._validate_fault_draw()
+        self._validate_fault_parameters()
+        self._validate_numerics()
 
-        def number(name, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise ValueError(f"{name} must be a number, got {v!r}")
-            if integer and int(v) != v:
-                raise ValueError(f"{name} must be an integer, got {v!r}")
-            if not np.isfinite(v):
-                raise ValueError(f"{name} must be finite, got {v!r}")
-            bad = (lo is not None and (v <= lo if lo_open else v < lo)) or (
-                hi is not None and (v >= hi if hi_open else v > hi)
-            )
-            if bad:
-                lb = "(" if lo_open else "["
-                rb = ")" if hi_open else "]"
-                raise ValueError(
-                    f"{name} must lie in {lb}{lo if lo is not None else '-inf'}, "
-                    f"{hi if hi is not None else 'inf'}{rb}, got {v!r}"
-                )
+    def _num(self, name: str, lo=None, hi=None, **kw) -> None:
+        check_range(name, getattr(self, name), lo, hi, **kw)
 
-        if self.n_sensors not in SENSOR_COUNTS:
-            raise ValueError(f"n_sensors must be one of {SENSOR_COUNTS}, got {self.n_sensors!r}")
+    def _validate_rig(self) -> None:
+        check_choice("n_sensors", self.n_sensors, SENSOR_COUNTS)
         parse_truth_model(self.truth_model)
-        number("nominal_modes", 1, 72, integer=True)
-        number("rig_seed", 0, integer=True)
-        number("modal_damping_ratio", 0.0, 1.0, hi_open=True)
-        number("unbalance_disc_g_mm", 0.0)
-        number("unbalance_disc_spread", 0.0, 1.0)
-        number("unbalance_shaft_max_count", 0, 100, integer=True)
-        number("unbalance_shaft_g_mm", 0.0)
-        number("left_disc_unbalance_share_max", 0.0, 1.0, lo_open=True)
+        self._num("nominal_modes", 1, 72, integer=True)
+        self._num("rig_seed", 0, integer=True)
+        self._num("modal_damping_ratio", 0.0, 1.0, hi_open=True)
+        self._num("unbalance_disc_g_mm", 0.0, unit="g mm")
+        self._num("unbalance_disc_spread", 0.0, 1.0)
+        self._num("unbalance_shaft_max_count", 0, 100, integer=True)
+        self._num("unbalance_shaft_g_mm", 0.0, unit="g mm")
+        self._num("left_disc_unbalance_share_max", 0.0, 1.0, lo_open=True)
         for nm in ("variation_bearing_stiffness", "variation_disc_mass", "variation_damping"):
-            number(nm, 0.0, 0.3)
-        number("duration_s", 0.0, lo_open=True)
-        number("sample_rate_hz", 0.0, lo_open=True)
-        if self.speed_profile not in SPEED_PROFILES:
-            raise ValueError(
-                f"speed_profile must be one of {SPEED_PROFILES}, got {self.speed_profile!r}"
-            )
-        number("speed_min_rad_s", 0.0)
-        number("speed_max_rad_s", self.speed_min_rad_s)
-        number("speed_step_count", 1, integer=True)
-        number("speed_step_transition_s", 0.0, lo_open=True)
-        number("fluctuation_std_rad_s", 0.0)
-        number("fluctuation_bandwidth_hz", 0.0, lo_open=True)
-        number("noise_std_m", 0.0)
-        number("lowpass_hz", 0.0, 0.5 * self.sample_rate_hz, hi_open=True)
-        number("lowpass_order", 1, 8, integer=True)
-        number("tach_speed_noise_std_rad_s", 0.0)
-        number("tach_angle_noise_std_rad", 0.0)
+            self._num(nm, 0.0, 0.3)
+
+    def _validate_episode_and_measurement(self) -> None:
+        self._num("duration_s", 0.0, lo_open=True, unit="s")
+        self._num("sample_rate_hz", 0.0, lo_open=True, unit="Hz")
+        check_choice("speed_profile", self.speed_profile, SPEED_PROFILES)
+        self._num("speed_min_rad_s", 0.0, unit="rad/s")
+        self._num("speed_max_rad_s", self.speed_min_rad_s, unit="rad/s", lo_name="speed_min_rad_s")
+        self._num("speed_step_count", 1, integer=True)
+        self._num("speed_step_transition_s", 0.0, lo_open=True, unit="s")
+        self._num("fluctuation_std_rad_s", 0.0, unit="rad/s")
+        self._num("fluctuation_bandwidth_hz", 0.0, lo_open=True, unit="Hz")
+        self._num("noise_std_m", 0.0, unit="m")
+        self._num("lowpass_hz", 0.0, 0.5 * self.sample_rate_hz, hi_open=True, unit="Hz",
+                  hi_name="Nyquist sample_rate_hz/2")
+        self._num("lowpass_order", 1, 8, integer=True)
+        self._num("tach_speed_noise_std_rad_s", 0.0, unit="rad/s")
+        self._num("tach_angle_noise_std_rad", 0.0, unit="rad")
+
+    def _validate_fault_draw(self) -> None:
         if not self.fault_types:
             raise ValueError(f"fault_types must list at least one of {FAULT_TYPES}")
         for ft in self.fault_types:
@@ -251,36 +243,30 @@ class Scenario:
                 raise ValueError(
                     f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}"
                 )
-        number("fault_free_probability", 0.0, 1.0)
-        number("onset_min_s", 0.0)
-        number("onset_max_s", self.onset_min_s)
+        self._num("fault_free_probability", 0.0, 1.0)
+        self._num("onset_min_s", 0.0, unit="s")
+        self._num("onset_max_s", self.onset_min_s, unit="s", lo_name="onset_min_s")
         if self.onset_max_s >= self.duration_s and self.fault_free_probability < 1.0:
             raise ValueError(
                 f"onset_max_s must lie before the horizon duration_s={self.duration_s} s, "
                 f"got {self.onset_max_s!r}"
             )
-        number("incipient_probability", 0.0, 1.0)
-        number("ramp_min_s", 0.0)
-        number("ramp_max_s", self.ramp_min_s)
-        number("magnitude_scale_min", 0.0)
-        number("magnitude_scale_max", self.magnitude_scale_min)
+        self._num("incipient_probability", 0.0, 1.0)
+        self._num("ramp_min_s", 0.0, unit="s")
+        self._num("ramp_max_s", self.ramp_min_s, unit="s", lo_name="ramp_min_s")
+        self._num("magnitude_scale_min", 0.0)
+        self._num("magnitude_scale_max", self.magnitude_scale_min, lo_name="magnitude_scale_min")
+
+    def _validate_fault_parameters(self) -> None:
         for k, v in self.fault_magnitudes.items():
             check_fault_type(k, "fault_magnitudes key", allow_none=False)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(
-                    f"fault_magnitudes[{k!r}] must be >= 0 ({FAULT_UNITS[k]}), got {v!r}"
-                )
-        if self.fault_disc not in ("left", "right", "random"):
-            raise ValueError(
-                f"fault_disc must be 'left', 'right' or 'random', got {self.fault_disc!r}"
-            )
-        number("fault_angle_deg")
-        number("fault_position_m", hi=PAPER_RIG_GEOMETRY.shaft_length_m)
-        number("fault_sensor", hi=self.n_sensors - 1, integer=True)
-        if self.fault_bearing not in ("active", "passive", "random"):
-            raise ValueError(
-                f"fault_bearing must be 'active', 'passive' or 'random', got {self.fault_bearing!r}"
-            )
+            check_nonnegative(f"fault_magnitudes[{k!r}]", v, f"({FAULT_UNITS[k]})")
+        check_choice("fault_disc", self.fault_disc, ("left", "right", "random"))
+        self._num("fault_angle_deg", unit="deg")
+        self._num("fault_position_m", hi=PAPER_RIG_GEOMETRY.shaft_length_m, unit="m",
+                  hi_name="shaft length")
+        self._num("fault_sensor", hi=self.n_sensors - 1, integer=True)
+        check_choice("fault_bearing", self.fault_bearing, ("active", "passive", "random"))
         if "bearing_stiffness" in self.fault_types:
             base = self.fault_magnitudes.get(
                 "bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"]
@@ -290,8 +276,10 @@ class Scenario:
                     "bearing_stiffness magnitude (relative loss) times magnitude_scale_max "
                     f"must stay below 1, got {base * self.magnitude_scale_max!r}"
                 )
-        number("grid_step_rad_s", 0.0, lo_open=True)
-        number("bearing_ramp_stages", 1, integer=True)
+
+    def _validate_numerics(self) -> None:
+        self._num("grid_step_rad_s", 0.0, lo_open=True, unit="rad/s")
+        self._num("bearing_ramp_stages", 1, integer=True)
         if self.n_samples < 1:
             raise ValueError("duration_s * sample_rate_hz must give at least one sample")
         check_sample_rate(

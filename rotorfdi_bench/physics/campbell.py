@@ -26,6 +26,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
+from ..utils.validation import check_int
 from .fe import DOF_PER_NODE
 from .rotor import RotorModel
 from .statespace import RotorStateSpace
@@ -118,8 +119,7 @@ def campbell_diagram(model: RotorStateSpace, speeds_rad_s, n_branches: int = 8) 
     if speeds.ndim != 1 or speeds.size < 1 or np.any(np.diff(speeds) <= 0) or speeds[0] < 0:
         raise ValueError("speeds_rad_s must be a 1-D increasing array of speeds >= 0 rad/s")
     max_branches = model.n_states // 2
-    if not 1 <= n_branches <= max_branches:
-        raise ValueError(f"n_branches must lie in [1, {max_branches}], got {n_branches}")
+    check_int("n_branches", n_branches, 1, max_branches)
     # Track extra branches: a branch from higher up (e.g. a backward branch
     # falling with speed) may enter the lowest n_branches and must not steal
     # the identity of a tracked one.

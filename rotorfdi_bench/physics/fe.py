@@ -33,6 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..utils.validation import check_positive, check_range
+
 __all__ = [
     "DOF_PER_NODE",
     "X_PLANE",
@@ -51,13 +53,6 @@ DOF_PER_NODE = 4
 X_PLANE = np.array([0, 2, 4, 6])
 #: Local DOF indices of the y-z plane within an 8-DOF element: [y1, phi_y1, y2, phi_y2].
 Y_PLANE = np.array([1, 3, 5, 7])
-
-
-def _positive(name: str, value: float, unit: str) -> float:
-    value = float(value)
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-    return value
 
 
 @dataclass(frozen=True)
@@ -82,9 +77,9 @@ class Material:
     name: str = "material"
 
     def __post_init__(self) -> None:
-        _positive("youngs_modulus_pa", self.youngs_modulus_pa, "Pa")
-        _positive("shear_modulus_pa", self.shear_modulus_pa, "Pa")
-        _positive("density_kg_m3", self.density_kg_m3, "kg/m^3")
+        check_positive("youngs_modulus_pa", self.youngs_modulus_pa, "Pa")
+        check_positive("shear_modulus_pa", self.shear_modulus_pa, "Pa")
+        check_positive("density_kg_m3", self.density_kg_m3, "kg/m^3")
         nu = self.poisson_ratio
         if not -1.0 < nu < 0.5:
             raise ValueError(
@@ -101,8 +96,7 @@ class Material:
         name: str = "material",
     ) -> "Material":
         """Build from E, Poisson ratio nu in (-1, 0.5) and rho."""
-        if not -1.0 < float(poisson_ratio) < 0.5:
-            raise ValueError(f"poisson_ratio must lie in (-1, 0.5), got {poisson_ratio!r}")
+        check_range("poisson_ratio", poisson_ratio, -1.0, 0.5, lo_open=True, hi_open=True)
         shear = float(youngs_modulus_pa) / (2.0 * (1.0 + float(poisson_ratio)))
         return cls(float(youngs_modulus_pa), shear, float(density_kg_m3), name)
 
@@ -166,11 +160,10 @@ def timoshenko_plane_matrices(
         \\begin{bmatrix} 12 & 6L & -12 & 6L \\\\ & (4+\\Phi)L^2 & -6L & (2-\\Phi)L^2 \\\\
         & & 12 & -6L \\\\ \\text{sym} & & & (4+\\Phi)L^2 \\end{bmatrix}.
     """
-    L = _positive("length_m", length_m, "m")
-    do = _positive("outer_diameter_m", outer_diameter_m, "m")
-    di = float(inner_diameter_m)
-    if not 0.0 <= di < do:
-        raise ValueError(f"inner_diameter_m must lie in [0, outer_diameter_m={do}) m, got {di!r}")
+    L = check_positive("length_m", length_m, "m")
+    do = check_positive("outer_diameter_m", outer_diameter_m, "m")
+    di = check_range("inner_diameter_m", inner_diameter_m, 0.0, do, hi_open=True, unit="m",
+                     hi_name="outer_diameter_m")
     E, G, rho = material.youngs_modulus_pa, material.shear_modulus_pa, material.density_kg_m3
     area = np.pi / 4.0 * (do**2 - di**2)
     inertia = np.pi / 64.0 * (do**4 - di**4)

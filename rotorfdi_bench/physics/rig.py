@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
+from ..utils.validation import check_choice, check_range
 from .fe import STEEL, Material
 from .rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSection
 
@@ -91,8 +92,7 @@ PAPER_RIG_GEOMETRY = RigGeometry()
 
 
 def _sensors(geom: RigGeometry, n_sensors: int) -> tuple[Sensor, ...]:
-    if n_sensors not in SENSOR_COUNTS:
-        raise ValueError(f"n_sensors must be one of {SENSOR_COUNTS}, got {n_sensors!r}")
+    check_choice("n_sensors", n_sensors, SENSOR_COUNTS)
     planes = [
         geom.left_disc_position_m + geom.sensor_offset_m,
         geom.right_disc_position_m - geom.sensor_offset_m,
@@ -135,8 +135,7 @@ def paper_rig_config(
         ),
     )
     k_act = g.active_bearing_stiffness_n_m
-    if not 0.0 < g.stack_fraction <= 1.0:
-        raise ValueError(f"stack_fraction must lie in (0, 1], got {g.stack_fraction!r}")
+    check_range("stack_fraction", g.stack_fraction, 0.0, 1.0, lo_open=True)
     active = ActiveBearing(
         0.0, g.stack_fraction * k_act, (1.0 - g.stack_fraction) * k_act, name="active_bearing"
     )

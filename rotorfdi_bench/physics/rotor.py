@@ -16,11 +16,20 @@ convention.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
 
+from ..utils.validation import (
+    check_choice,
+    check_finite,
+    check_int,
+    check_nonnegative,
+    check_positive,
+    check_range,
+)
 from .fe import (
     DOF_PER_NODE,
     STEEL,
@@ -47,19 +56,15 @@ DIRECTIONS = ("x", "y")
 _DIR_INDEX = {"x": 0, "y": 1}
 
 
-def _check_positive(name: str, value: float, unit: str) -> None:
-    if not np.isfinite(value) or value <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0 {unit}, got {value!r}")
-
-
-def _check_nonnegative(name: str, value: float, unit: str) -> None:
-    if not np.isfinite(value) or value < 0.0:
-        raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {value!r}")
-
-
-def _check_direction(name: str, value: str) -> None:
-    if value not in DIRECTIONS:
-        raise ValueError(f"{name} must be one of {DIRECTIONS}, got {value!r}")
+def _check_on_shaft(position_m: float, length_m: float, prefix: str, what: str = "position_m"):
+    """ValueError unless ``position_m`` lies on the shaft [0, length_m] (1e-12 relative slack)."""
+    try:
+        ok = math.isfinite(position_m) and 0.0 <= position_m <= length_m * (1 + 1e-12)
+    except TypeError:  # not a number
+        ok = False
+    if not ok:
+        raise ValueError(f"{prefix}{what} must lie on the shaft, in [0, {length_m:g}] m, "
+                         f"got {position_m!r}")
 
 
 @dataclass(frozen=True)
@@ -89,17 +94,11 @@ class ShaftSection:
     n_elements: int = 1
 
     def __post_init__(self) -> None:
-        _check_positive("ShaftSection.length_m", self.length_m, "m")
-        _check_positive("ShaftSection.outer_diameter_m", self.outer_diameter_m, "m")
-        if not 0.0 <= self.inner_diameter_m < self.outer_diameter_m:
-            raise ValueError(
-                "ShaftSection.inner_diameter_m must lie in [0, outer_diameter_m="
-                f"{self.outer_diameter_m}) m, got {self.inner_diameter_m!r}"
-            )
-        if int(self.n_elements) != self.n_elements or self.n_elements < 1:
-            raise ValueError(
-                f"ShaftSection.n_elements must be an integer >= 1, got {self.n_elements!r}"
-            )
+        check_positive("ShaftSection.length_m", self.length_m, "m")
+        check_positive("ShaftSection.outer_diameter_m", self.outer_diameter_m, "m")
+        check_range("ShaftSection.inner_diameter_m", self.inner_diameter_m, 0.0,
+                    self.outer_diameter_m, hi_open=True, unit="m", hi_name="outer_diameter_m")
+        check_int("ShaftSection.n_elements", self.n_elements, 1)
 
 
 @dataclass(frozen=True)
@@ -127,10 +126,10 @@ class Disc:
     name: str = "disc"
 
     def __post_init__(self) -> None:
-        _check_nonnegative("Disc.position_m", self.position_m, "m")
-        _check_positive("Disc.mass_kg", self.mass_kg, "kg")
-        _check_nonnegative("Disc.polar_inertia_kg_m2", self.polar_inertia_kg_m2, "kg m^2")
-        _check_nonnegative("Disc.diametral_inertia_kg_m2", self.diametral_inertia_kg_m2, "kg m^2")
+        check_nonnegative("Disc.position_m", self.position_m, "m")
+        check_positive("Disc.mass_kg", self.mass_kg, "kg")
+        check_nonnegative("Disc.polar_inertia_kg_m2", self.polar_inertia_kg_m2, "kg m^2")
+        check_nonnegative("Disc.diametral_inertia_kg_m2", self.diametral_inertia_kg_m2, "kg m^2")
 
     @classmethod
     def from_geometry(
@@ -147,14 +146,11 @@ class Disc:
         ``m = rho pi/4 (D^2 - d^2) w``, ``I_p = m (R^2 + r^2) / 2``,
         ``I_d = I_p / 2 + m w^2 / 12``.
         """
-        _check_positive("outer_diameter_m", outer_diameter_m, "m")
-        _check_positive("width_m", width_m, "m")
-        _check_positive("density_kg_m3", density_kg_m3, "kg/m^3")
-        if not 0.0 <= bore_diameter_m < outer_diameter_m:
-            raise ValueError(
-                f"bore_diameter_m must lie in [0, outer_diameter_m={outer_diameter_m}) m, "
-                f"got {bore_diameter_m!r}"
-            )
+        check_positive("outer_diameter_m", outer_diameter_m, "m")
+        check_positive("width_m", width_m, "m")
+        check_positive("density_kg_m3", density_kg_m3, "kg/m^3")
+        check_range("bore_diameter_m", bore_diameter_m, 0.0, outer_diameter_m, hi_open=True,
+                    unit="m", hi_name="outer_diameter_m")
         mass = density_kg_m3 * np.pi / 4.0 * (outer_diameter_m**2 - bore_diameter_m**2) * width_m
         r2 = (outer_diameter_m / 2.0) ** 2 + (bore_diameter_m / 2.0) ** 2
         polar = mass * r2 / 2.0
@@ -163,7 +159,7 @@ class Disc:
 
     def scaled(self, factor: float) -> "Disc":
         """Copy with mass and inertias multiplied by ``factor`` (> 0)."""
-        _check_positive("factor", factor, "")
+        check_positive("factor", factor, "")
         return dataclasses.replace(
             self,
             mass_kg=self.mass_kg * factor,
@@ -194,15 +190,14 @@ class Bearing:
     name: str = "bearing"
 
     def __post_init__(self) -> None:
-        _check_nonnegative("Bearing.position_m", self.position_m, "m")
-        _check_positive("Bearing.kxx", self.kxx, "N/m")
-        _check_positive("Bearing.kyy", self.kyy, "N/m")
+        check_nonnegative("Bearing.position_m", self.position_m, "m")
+        check_positive("Bearing.kxx", self.kxx, "N/m")
+        check_positive("Bearing.kyy", self.kyy, "N/m")
         for attr in ("kxy", "kyx", "cxy", "cyx"):
-            if not np.isfinite(getattr(self, attr)):
-                raise ValueError(f"Bearing.{attr} must be finite, got {getattr(self, attr)!r}")
-        _check_nonnegative("Bearing.cxx", self.cxx, "N s/m")
-        _check_nonnegative("Bearing.cyy", self.cyy, "N s/m")
-        _check_nonnegative("Bearing.mass_kg", self.mass_kg, "kg")
+            check_finite(f"Bearing.{attr}", getattr(self, attr))
+        check_nonnegative("Bearing.cxx", self.cxx, "N s/m")
+        check_nonnegative("Bearing.cyy", self.cyy, "N s/m")
+        check_nonnegative("Bearing.mass_kg", self.mass_kg, "kg")
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -242,13 +237,13 @@ class ActiveBearing:
     name: str = "active_bearing"
 
     def __post_init__(self) -> None:
-        _check_nonnegative("ActiveBearing.position_m", self.position_m, "m")
-        _check_positive("ActiveBearing.stack_stiffness_n_m", self.stack_stiffness_n_m, "N/m")
-        _check_nonnegative("ActiveBearing.preload_stiffness_n_m", self.preload_stiffness_n_m, "N/m")
-        _check_nonnegative("ActiveBearing.damping_n_s_m", self.damping_n_s_m, "N s/m")
-        _check_positive("ActiveBearing.free_stroke_m", self.free_stroke_m, "m")
-        _check_positive("ActiveBearing.max_voltage_v", self.max_voltage_v, "V")
-        _check_nonnegative("ActiveBearing.mass_kg", self.mass_kg, "kg")
+        check_nonnegative("ActiveBearing.position_m", self.position_m, "m")
+        check_positive("ActiveBearing.stack_stiffness_n_m", self.stack_stiffness_n_m, "N/m")
+        check_nonnegative("ActiveBearing.preload_stiffness_n_m", self.preload_stiffness_n_m, "N/m")
+        check_nonnegative("ActiveBearing.damping_n_s_m", self.damping_n_s_m, "N s/m")
+        check_positive("ActiveBearing.free_stroke_m", self.free_stroke_m, "m")
+        check_positive("ActiveBearing.max_voltage_v", self.max_voltage_v, "V")
+        check_nonnegative("ActiveBearing.mass_kg", self.mass_kg, "kg")
 
     @property
     def stiffness_n_m(self) -> float:
@@ -275,8 +270,8 @@ class Sensor:
     direction: str
 
     def __post_init__(self) -> None:
-        _check_nonnegative("Sensor.position_m", self.position_m, "m")
-        _check_direction("Sensor.direction", self.direction)
+        check_nonnegative("Sensor.position_m", self.position_m, "m")
+        check_choice("Sensor.direction", self.direction, DIRECTIONS)
 
 
 @dataclass(frozen=True)
@@ -296,10 +291,9 @@ class Unbalance:
     angle_rad: float = 0.0
 
     def __post_init__(self) -> None:
-        _check_nonnegative("Unbalance.position_m", self.position_m, "m")
-        _check_nonnegative("Unbalance.magnitude_kg_m", self.magnitude_kg_m, "kg m")
-        if not np.isfinite(self.angle_rad):
-            raise ValueError(f"Unbalance.angle_rad must be finite, got {self.angle_rad!r}")
+        check_nonnegative("Unbalance.position_m", self.position_m, "m")
+        check_nonnegative("Unbalance.magnitude_kg_m", self.magnitude_kg_m, "kg m")
+        check_finite("Unbalance.angle_rad", self.angle_rad, "rad")
 
     @property
     def complex_kg_m(self) -> complex:
@@ -338,19 +332,12 @@ class RotorConfig:
             object.__setattr__(self, attr, tuple(getattr(self, attr)))
         if not self.sections:
             raise ValueError("sections must contain at least one ShaftSection")
-        if not 0.0 <= self.modal_damping_ratio < 1.0:
-            raise ValueError(
-                f"modal_damping_ratio must lie in [0, 1), got {self.modal_damping_ratio!r}"
-            )
-        _check_positive("max_element_length_m", self.max_element_length_m, "m")
+        check_range("modal_damping_ratio", self.modal_damping_ratio, 0.0, 1.0, hi_open=True)
+        check_positive("max_element_length_m", self.max_element_length_m, "m")
         length = self.length_m
         for kind in ("discs", "bearings", "active_bearings", "sensors"):
             for comp in getattr(self, kind):
-                if not 0.0 <= comp.position_m <= length * (1 + 1e-12):
-                    raise ValueError(
-                        f"{type(comp).__name__} {comp.name!r}: position_m must lie on the shaft, "
-                        f"in [0, {length:g}] m, got {comp.position_m!r}"
-                    )
+                _check_on_shaft(comp.position_m, length, f"{type(comp).__name__} {comp.name!r}: ")
         if not self.bearings and not self.active_bearings:
             raise ValueError(
                 "bearings: a rotor needs at least one bearing (free-free is not supported)"
@@ -484,25 +471,16 @@ class RotorModel:
     def disc(self, name_or_index: str | int) -> Disc:
         """Disc by name or index."""
         if isinstance(name_or_index, (int, np.integer)):
-            if not 0 <= name_or_index < len(self.config.discs):
-                raise ValueError(
-                    f"disc index must lie in [0, {len(self.config.discs) - 1}], got {name_or_index}"
-                )
+            check_int("disc index", name_or_index, 0, len(self.config.discs) - 1)
             return self.config.discs[name_or_index]
-        for d in self.config.discs:
-            if d.name == name_or_index:
-                return d
-        raise ValueError(
-            f"disc must be one of {[d.name for d in self.config.discs]}, got {name_or_index!r}"
-        )
+        names = [d.name for d in self.config.discs]
+        check_choice("disc", name_or_index, names)
+        return self.config.discs[names.index(name_or_index)]
 
     # -- geometry helpers ---------------------------------------------------------------
     def _check_position(self, position_m: float, what: str = "position_m") -> float:
         length = self.config.length_m
-        if not np.isfinite(position_m) or not 0.0 <= position_m <= length * (1 + 1e-12):
-            raise ValueError(
-                f"{what} must lie on the shaft, in [0, {length:g}] m, got {position_m!r}"
-            )
+        _check_on_shaft(position_m, length, "", what)
         return float(min(position_m, length))
 
     def node_index(self, position_m: float) -> int:
@@ -532,7 +510,7 @@ class RotorModel:
 
     def displacement_row(self, position_m: float, direction: str) -> np.ndarray:
         """Row vector r with ``r @ q`` = displacement (m) in ``direction`` at ``position_m``."""
-        _check_direction("direction", direction)
+        check_choice("direction", direction, DIRECTIONS)
         e, N = self._interpolation(position_m)
         row = np.zeros(self.n_dof)
         d = _DIR_INDEX[direction]

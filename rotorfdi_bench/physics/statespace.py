@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
+from ..utils.validation import check_choice, check_int
 from .fe import DOF_PER_NODE
 from .rotor import RotorModel, Unbalance
 
@@ -169,8 +170,7 @@ class RotorStateSpace:
 
     def translations(self, states: np.ndarray, direction: str) -> np.ndarray:
         """FE translations in x or y (m) at all nodes from a state (n,) or states (n, k)."""
-        if direction not in ("x", "y"):
-            raise ValueError(f"direction must be 'x' or 'y', got {direction!r}")
+        check_choice("direction", direction, ("x", "y"))
         half = self.n_states // 2
         q = self.position_basis @ np.asarray(states)[:half]
         start = 0 if direction == "x" else 1
@@ -187,9 +187,7 @@ def modal_state_space(rotor: RotorModel, n_modes: int = 8) -> RotorStateSpace:
     n_modes : int
         Number of modal DOF, in [1, rotor.n_dof]. The paper uses 8 (16 states).
     """
-    if int(n_modes) != n_modes or not 1 <= n_modes <= rotor.n_dof:
-        raise ValueError(f"n_modes must be an integer in [1, {rotor.n_dof}], got {n_modes!r}")
-    n_modes = int(n_modes)
+    n_modes = check_int("n_modes", n_modes, 1, rotor.n_dof)
     _, phi_all = rotor.undamped_modes()
     phi = phi_all[:, :n_modes]
     K_r = phi.T @ rotor.K @ phi

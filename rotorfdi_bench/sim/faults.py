@@ -37,6 +37,7 @@ import numpy as np
 
 from ..physics.rotor import Unbalance
 from ..physics.statespace import RotorStateSpace
+from ..utils.validation import check_choice, check_int, check_nonnegative, check_range
 
 __all__ = [
     "FAULT_TYPES",
@@ -82,10 +83,8 @@ FAULT_UNITS = {
 
 
 def check_fault_type(name: str, what: str = "fault_type", allow_none: bool = True) -> str:
-    allowed = (("none",) if allow_none else ()) + FAULT_TYPES
-    if name not in allowed:
-        raise ValueError(f"{what} must be one of {allowed}, got {name!r}")
-    return name
+    """``name`` if it is a fault type (or ``"none"`` when ``allow_none``); ``what`` names it."""
+    return check_choice(what, name, (("none",) if allow_none else ()) + FAULT_TYPES)
 
 
 @dataclass(frozen=True)
@@ -117,20 +116,12 @@ class Fault:
     def __post_init__(self) -> None:
         check_fault_type(self.fault_type)
         if self.fault_type != "none":
-            if not np.isfinite(self.magnitude) or self.magnitude < 0:
-                raise ValueError(
-                    f"magnitude of {self.fault_type} must be a finite number >= 0 "
-                    f"({FAULT_UNITS[self.fault_type]}), got {self.magnitude!r}"
-                )
-            if not np.isfinite(self.onset_s) or self.onset_s < 0:
-                raise ValueError(f"onset_s must be a finite time >= 0 s, got {self.onset_s!r}")
-            if not np.isfinite(self.ramp_s) or self.ramp_s < 0:
-                raise ValueError(f"ramp_s must be a finite duration >= 0 s, got {self.ramp_s!r}")
-            if self.fault_type == "bearing_stiffness" and not self.magnitude < 1.0:
-                raise ValueError(
-                    f"magnitude of bearing_stiffness (relative loss) must lie in [0, 1), "
-                    f"got {self.magnitude!r}"
-                )
+            unit = f"({FAULT_UNITS[self.fault_type]})"
+            hi = 1.0 if self.fault_type == "bearing_stiffness" else None  # a loss below 100 %
+            check_range(f"magnitude of {self.fault_type}", self.magnitude, 0.0, hi, hi_open=True,
+                        unit=unit)
+            check_nonnegative("onset_s", self.onset_s, "s")
+            check_nonnegative("ramp_s", self.ramp_s, "s")
 
     @property
     def is_faulty(self) -> bool:
@@ -188,7 +179,7 @@ def fault_unbalance_input(
             float(fault.params.get("angle_rad", 0.0)),
         )
     else:
-        raise ValueError(f"fault_type must be one of {UNBALANCE_FAULTS}, got {fault.fault_type!r}")
+        check_choice("fault_type", fault.fault_type, UNBALANCE_FAULTS)
     return model.unbalance_input([ub])
 
 
@@ -215,9 +206,8 @@ def bearing_stiffness_change(model: RotorStateSpace, bearing: str, loss: float) 
         k = brg.stiffness
         z = brg.position_m
     else:
-        raise ValueError(f"fault bearing must be 'active' or 'passive', got {bearing!r}")
-    if not 0.0 <= loss < 1.0:
-        raise ValueError(f"bearing stiffness loss must lie in [0, 1), got {loss!r}")
+        check_choice("fault bearing", bearing, ("active", "passive"))
+    check_range("bearing stiffness loss", loss, 0.0, 1.0, hi_open=True)
     P = model.rotor.point_force_matrix(z)
     dK = -loss * P @ k @ P.T
     half = model.n_states // 2
@@ -236,13 +226,10 @@ def apply_sensor_fault(
     ``rng`` draws the extra noise of ``sensor_noise`` (always the same number
     of draws, so other components are unaffected).
     """
-    if fault.fault_type not in SENSOR_FAULTS:
-        raise ValueError(f"fault_type must be one of {SENSOR_FAULTS}, got {fault.fault_type!r}")
+    check_choice("fault_type", fault.fault_type, SENSOR_FAULTS)
     y = np.array(y, dtype=float, copy=True)
     n = y.shape[0]
-    j = int(fault.params.get("sensor", 0))
-    if not 0 <= j < y.shape[1]:
-        raise ValueError(f"fault sensor must be an index in [0, {y.shape[1] - 1}], got {j}")
+    j = check_int("fault sensor", fault.params.get("sensor", 0), 0, y.shape[1] - 1)
     k0 = int(round(fault.onset_s * sample_rate_hz))
     t = np.arange(n) / sample_rate_hz
     t_on = k0 / sample_rate_hz

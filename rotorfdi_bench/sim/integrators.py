@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..utils.validation import check_choice, check_int, check_positive
 from .exact import exact_signature, simulate_exact_group
 from .profiles import SpeedProfile
 from .system import FaultTiming, SimulationResult, TruthSystem, steady_state
@@ -33,10 +34,8 @@ __all__ = ["simulate", "simulate_batch"]
 def _check_common(
     system: TruthSystem, n_samples: int, sample_rate_hz: float, u
 ) -> np.ndarray | None:
-    if int(n_samples) != n_samples or n_samples < 1:
-        raise ValueError(f"n_samples must be an integer >= 1, got {n_samples!r}")
-    if not np.isfinite(sample_rate_hz) or sample_rate_hz <= 0:
-        raise ValueError(f"sample_rate_hz must be a finite number > 0 Hz, got {sample_rate_hz!r}")
+    check_int("n_samples", n_samples, 1)
+    check_positive("sample_rate_hz", sample_rate_hz, "Hz")
     if u is None:
         return None
     u = np.asarray(u, dtype=float)
@@ -61,14 +60,9 @@ def _prepare(
 ):
     timing = timing or FaultTiming()
     u = _check_common(system, n_samples, sample_rate_hz, u)
-    if method not in ("auto", "exact", "variable"):
-        raise ValueError(f"method must be 'auto', 'exact' or 'variable', got {method!r}")
-    if not grid_step_rad_s > 0:
-        raise ValueError(f"grid_step_rad_s must be > 0 rad/s, got {grid_step_rad_s!r}")
-    if int(bearing_ramp_stages) != bearing_ramp_stages or bearing_ramp_stages < 1:
-        raise ValueError(
-            f"bearing_ramp_stages must be an integer >= 1, got {bearing_ramp_stages!r}"
-        )
+    check_choice("method", method, ("auto", "exact", "variable"))
+    check_positive("grid_step_rad_s", grid_step_rad_s, "rad/s")
+    check_int("bearing_ramp_stages", bearing_ramp_stages, 1)
     exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
     if exact and not profile.is_constant:
         raise ValueError("method='exact' needs a constant speed profile")

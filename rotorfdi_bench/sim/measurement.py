@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal as ss
 
+from ..utils.validation import check_int, check_nonnegative
 from .faults import SENSOR_FAULTS, Fault, apply_sensor_fault
 
 __all__ = ["MeasurementChain", "DEFAULT_NOISE_STD_M", "DEFAULT_SAMPLE_RATE_HZ"]
@@ -64,11 +65,8 @@ class MeasurementChain:
             ("speed_noise_std_rad_s", "rad/s"),
             ("angle_noise_std_rad", "rad"),
         ):
-            v = getattr(self, name)
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be a finite number >= 0 {unit}, got {v!r}")
-        if int(self.lowpass_order) != self.lowpass_order or self.lowpass_order < 1:
-            raise ValueError(f"lowpass_order must be an integer >= 1, got {self.lowpass_order!r}")
+            check_nonnegative(name, getattr(self, name), unit)
+        check_int("lowpass_order", self.lowpass_order, 1)
 
     def check(self, sample_rate_hz: float) -> None:
         if self.lowpass_hz and not self.lowpass_hz < 0.5 * sample_rate_hz:

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..utils.validation import check_nonnegative, check_positive
+
 __all__ = ["SpeedProfile", "ConstantSpeed", "PiecewiseLinearSpeed", "FluctuatingSpeed"]
 
 
@@ -57,10 +59,7 @@ class ConstantSpeed(SpeedProfile):
     is_constant: bool = field(default=True, init=False)
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.omega_rad_s) or self.omega_rad_s < 0.0:
-            raise ValueError(
-                f"omega_rad_s must be a finite number >= 0 rad/s, got {self.omega_rad_s!r}"
-            )
+        check_nonnegative("omega_rad_s", self.omega_rad_s, "rad/s")
 
     def evaluate(self, t_s):
         t = np.asarray(t_s, dtype=float)
@@ -183,10 +182,8 @@ class FluctuatingSpeed(SpeedProfile):
         ``std * sqrt(2 / n)``, so the variance is std^2. The amplitude sum is
         capped so that the speed stays non-negative.
         """
-        if not std_rad_s >= 0.0:
-            raise ValueError(f"fluctuation_std_rad_s must be >= 0 rad/s, got {std_rad_s!r}")
-        if not bandwidth_hz > 0.0:
-            raise ValueError(f"fluctuation_bandwidth_hz must be > 0 Hz, got {bandwidth_hz!r}")
+        check_nonnegative("fluctuation_std_rad_s", std_rad_s, "rad/s")
+        check_positive("fluctuation_bandwidth_hz", bandwidth_hz, "Hz")
         f = rng.uniform(0.0, bandwidth_hz, n_components)
         f = np.maximum(f, 1e-3 * bandwidth_hz)
         th = rng.uniform(0.0, 2.0 * np.pi, n_components)

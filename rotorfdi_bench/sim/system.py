@@ -29,6 +29,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ..utils.validation import check_positive
+
 __all__ = [
     "TruthSystem",
     "FaultTiming",
@@ -175,8 +177,7 @@ def highest_mode_hz(system: TruthSystem, omega_rad_s: float = 0.0) -> float:
 
 def check_sample_rate(sample_rate_hz: float, highest_hz: float) -> None:
     """ValueError unless the highest mode lies below the Nyquist frequency."""
-    if not np.isfinite(sample_rate_hz) or sample_rate_hz <= 0:
-        raise ValueError(f"sample_rate_hz must be a finite number > 0 Hz, got {sample_rate_hz!r}")
+    check_positive("sample_rate_hz", sample_rate_hz, "Hz")
     if highest_hz >= 0.5 * sample_rate_hz:
         raise ValueError(
             f"sample_rate_hz={sample_rate_hz:g} is too low: the truth model's highest mode "

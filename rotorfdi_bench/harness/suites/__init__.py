@@ -82,6 +82,7 @@ from pathlib import Path
 from ...episodes.builtin import builtin_suite_file, builtin_suite_names
 from ...utils.jsonio import canonical_json
 from ...utils.tomlio import read_toml
+from ...utils.validation import check_int, check_nonnegative, check_range
 from ..scoring import SCORING_PROFILES, ScoringProfile
 
 __all__ = [
@@ -208,12 +209,6 @@ def read_suite_tables(name_or_path: str | os.PathLike) -> tuple[dict, str]:
     return read_toml(source), str(source)
 
 
-def _check_int(value, name: str, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
-
-
 @dataclass(frozen=True)
 class Rig:
     """One rig of a suite (see "Rigs" in the module docstring).
@@ -312,17 +307,16 @@ class Suite:
             if not isinstance(s.get(key), str) or not s.get(key):
                 raise ValueError(f"[suite] {key} must be a non-empty string{where}")
         check_suite_name(s["name"], where)
-        n_test = _check_int(s.get("n_test_episodes"), "[suite] n_test_episodes", 1)
-        n_cal = _check_int(s.get("n_calibration_episodes", 0),
-                           "[suite] n_calibration_episodes", 0)
+        n_test = check_int("[suite] n_test_episodes", s.get("n_test_episodes"), 1)
+        n_cal = check_int("[suite] n_calibration_episodes", s.get("n_calibration_episodes", 0), 0)
         if "test_start" not in seeds or "calibration" not in seeds:
             raise ValueError(f"[seeds] needs test_start and calibration{where}")
-        n_rigs = _check_int(s.get("n_rigs", 1), "[suite] n_rigs", 1)
+        n_rigs = check_int("[suite] n_rigs", s.get("n_rigs", 1), 1)
         if n_rigs > n_test:
             raise ValueError(f"[suite] n_rigs must lie in [1, n_test_episodes={n_test}] (every "
                              f"rig needs a test episode), got {n_rigs}{where}")
-        test_start = _check_int(seeds["test_start"], "[seeds] test_start", 0)
-        cal = _check_int(seeds["calibration"], "[seeds] calibration", 0)
+        test_start = check_int("[seeds] test_start", seeds["test_start"], 0)
+        cal = check_int("[seeds] calibration", seeds["calibration"], 0)
         n_reserved = max(n_cal, n_rigs, 1)
         if cal < test_start + n_test and test_start < cal + n_reserved:
             raise ValueError(
@@ -335,17 +329,13 @@ class Suite:
         if not isinstance(det_params, Mapping) or not all(
                 isinstance(v, Mapping) for v in det_params.values()):
             raise ValueError(f"[detectors.<name>] entries must be tables{where}")
-        warmup = float(scoring.get("warmup_s", 0.0))
-        if not warmup >= 0:
-            raise ValueError(f"[scoring] warmup_s must be >= 0 s, got {warmup!r}{where}")
-        fa = float(scoring.get("fa_rate_target", 0.05))
-        if not 0 <= fa <= 1:
-            raise ValueError(f"[scoring] fa_rate_target must be in [0, 1], got {fa!r}{where}")
+        warmup = check_nonnegative("[scoring] warmup_s", scoring.get("warmup_s", 0.0), "s")
+        fa = check_range("[scoring] fa_rate_target", scoring.get("fa_rate_target", 0.05), 0, 1)
         bands = tuple(float(b) for b in scoring.get("speed_bands_hz", DEFAULT_SPEED_BANDS_HZ))
         if len(bands) < 2 or any(b <= a for a, b in zip(bands, bands[1:], strict=False)):
             raise ValueError(f"[scoring] speed_bands_hz must be >= 2 increasing edges in Hz, "
                              f"got {list(bands)}{where}")
-        n_ex = _check_int(scoring.get("n_examples", 4), "[scoring] n_examples", 0)
+        n_ex = check_int("[scoring] n_examples", scoring.get("n_examples", 4), 0)
         profiles = dict(SCORING_PROFILES)
         for pname, pdata in dict(scoring.get("profiles", {})).items():
             if not isinstance(pdata, Mapping):
@@ -353,7 +343,7 @@ class Suite:
             base = profiles.get(pname, ScoringProfile(pname)).__dict__ | dict(pdata)
             base["name"] = pname
             profiles[pname] = ScoringProfile.from_dict(base)
-        ept = _check_int(s.get("episodes_per_task", 0), "[suite] episodes_per_task", 0)
+        ept = check_int("[suite] episodes_per_task", s.get("episodes_per_task", 0), 0)
         return cls(
             name=s["name"], version=s["version"], description=str(s.get("description", "")),
             scenario=dict(data["scenario"]), n_test_episodes=n_test, n_calibration_episodes=n_cal,
@@ -382,7 +372,7 @@ class Suite:
     def base_rig_seed(self) -> int:
         """``rig_seed`` of the ``[scenario]`` table after defaults (rig 0's seed)."""
         if "rig_seed" in self.scenario:
-            return _check_int(self.scenario["rig_seed"], "[scenario] rig_seed", 0)
+            return check_int("[scenario] rig_seed", self.scenario["rig_seed"], 0)
         if "base" in self.scenario:  # the base scenario's rig
             return int(self.build_scenario().rig_seed)
         from ...episodes.scenario import Scenario
