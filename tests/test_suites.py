@@ -124,7 +124,7 @@ def test_profile_override_and_detector_params(tmp_path):
 
 
 # -- built-in scenarios are the suites' [scenario] tables (no second copy) ---------------
-@pytest.mark.parametrize("name", sorted(REQUIRED_SUITES))
+@pytest.mark.parametrize("name", sorted(REQUIRED_SUITES | set(list_suites())))
 def test_builtin_scenario_is_the_suite_scenario(name):
     from rotorfdi_bench.episodes.builtin import builtin_suite_names
     from rotorfdi_bench.episodes.scenario import get_scenario
@@ -178,7 +178,7 @@ def test_suite_scenarios_hold_no_copy_of_the_rig_geometry():
 
     geometry = set(numbers_in(dataclasses.astuple(PAPER_RIG_GEOMETRY)))
     assert PAPER_RIG_GEOMETRY.left_disc_position_m in geometry
-    for name in REQUIRED_SUITES:
+    for name in list_suites():
         table = load_suite(name).scenario
         assert not geometry.intersection(numbers_in(table.values())), name
     t = load_suite("testrig-4sensor")
