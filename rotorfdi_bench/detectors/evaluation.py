@@ -415,7 +415,7 @@ class ResidualEvaluator:
         self._count = 0
         self._cusum = 0.0
 
-    def _mean_square(self, r: np.ndarray, speed_rad_s) -> np.ndarray:
+    def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
         """q = mean_c (r_c / s_c)^2 per sample, summed channel by channel in a fixed
         order (identical for every row whatever the block length; faster than a
         reduction along the short channel axis)."""

@@ -23,6 +23,7 @@ import json
 import os
 import time
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -58,8 +59,12 @@ def _content(design: MMPDesign, checks_passed: bool) -> bytes:
         a = np.ascontiguousarray(getattr(design, name), dtype=float)
         h.update(f"{name}{a.shape}".encode())
         h.update(a.tobytes())
-    meta = {"gamma": float(design.gamma), "status": str(design.solver_status),
-            "info": design.info, "checks_passed": bool(checks_passed)}
+    meta = {
+        "gamma": float(design.gamma),
+        "status": str(design.solver_status),
+        "info": design.info,
+        "checks_passed": bool(checks_passed),
+    }
     h.update(json.dumps(meta, sort_keys=True, default=str).encode())
     return h.digest()
 
@@ -82,9 +87,12 @@ def _load_design(path: Path, key: str) -> tuple[MMPDesign | None, str]:
     """The design of an entry and ``""``, or None and what is wrong with the entry."""
     try:
         with np.load(path, allow_pickle=False) as z:
-            design = MMPDesign(*(np.asarray(z[name], dtype=float) for name in _ARRAYS),
-                               float(z["gamma"]), str(z["status"]),
-                               json.loads(str(z["info"])))
+            design = MMPDesign(
+                *(np.asarray(z[name], dtype=float) for name in _ARRAYS),
+                float(z["gamma"]),
+                str(z["status"]),
+                json.loads(str(z["info"])),
+            )
             checks_passed, tag = bool(z["checks_passed"]), str(z["tag"])
     except Exception as exc:  # a damaged zip raises BadZipFile, EOFError, ...
         return None, f"unreadable ({type(exc).__name__}: {exc})"
@@ -101,12 +109,20 @@ def _set_aside(path: Path, problem: str) -> None:
         where = f"moved to {dest}"
     except OSError as exc:
         where = f"could not be moved ({exc})"
-    warnings.warn(f"MMP design cache entry {path}: {problem}; {where}; the design is "
-                  "recomputed", RuntimeWarning, stacklevel=3)
+    warnings.warn(
+        f"MMP design cache entry {path}: {problem}; {where}; the design is recomputed",
+        RuntimeWarning,
+        stacklevel=3,
+    )
 
 
-def cached_design_mmp(prob: MMPProblem, cache_dir=None, use_cache: bool = True,
-                      verify_design=None, **solver_kw):
+def cached_design_mmp(
+    prob: MMPProblem,
+    cache_dir: str | os.PathLike | None = None,
+    use_cache: bool = True,
+    verify_design: Callable[[MMPDesign], dict] | None = None,
+    **solver_kw: object,
+) -> tuple[MMPDesign, bool, str]:
     """:func:`design_mmp` with a disk cache keyed by the SHA-256 of all inputs.
 
     Parameters
@@ -138,8 +154,10 @@ def cached_design_mmp(prob: MMPProblem, cache_dir=None, use_cache: bool = True,
     design = design_mmp(prob, **solver_kw)
     check = verify_design(design) if verify_design else None
     if check is not None and failed_checks(check):
-        raise ValueError(f"MMP design failed its verification: {failed_checks(check)} false "
-                         f"({check.get('verification_message', '')}); not used, not cached")
+        raise ValueError(
+            f"MMP design failed its verification: {failed_checks(check)} false "
+            f"({check.get('verification_message', '')}); not used, not cached"
+        )
     if use_cache:
         _save_design(path, key, design, checks_passed=check is not None)
     return design, False, key

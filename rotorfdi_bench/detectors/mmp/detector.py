@@ -25,7 +25,7 @@ from ..base import BaseDetector
 from ..estimation import DEFAULT_REL_THRESHOLD
 from ..riccati import PAPER_TESTRIG_FAULT_G_MM, reference_knowledge
 from .cache import cached_design_mmp
-from .problem import MMPProblem
+from .problem import MMPDesign, MMPProblem
 from .verify import verify_mmp
 
 if TYPE_CHECKING:  # annotations only
@@ -180,7 +180,7 @@ class MMPDetector(BaseDetector):
         grid = np.linspace(lo, hi, int(self.verify_points))
         checks = []  # the cache verifies cached and fresh designs; a failed one raises
 
-        def verify_design(d):
+        def verify_design(d: MMPDesign) -> dict:
             checks.append(verify_mmp(prob, d, grid, A_of))
             return checks[-1]
 
