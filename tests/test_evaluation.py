@@ -236,3 +236,28 @@ def test_detectors_do_not_import_the_concrete_design_kit():
         for node in ast.walk(tree):
             if isinstance(node, ast.ImportFrom) and node.module:
                 assert not node.module.endswith("designkit"), f"{path} imports {node.module}"
+
+
+def test_runner_presimulates_the_default_speed_table_recordings():
+    """The runner simulates the default evaluator's kit recordings once per suite."""
+    from types import SimpleNamespace
+
+    from rotorfdi_bench.harness.tasks import prepared_kit
+
+    kit = FakeKit()
+    source = SimpleNamespace(design_kit=lambda: kit)
+    prepared_kit(source, SimpleNamespace(n_calibration_episodes=2, calibration_seed=0))
+    ev = ResidualEvaluator()
+    expected = {
+        ("design", float(om), ev.speed_recording_s, SPEED_SEED_BASE + d)
+        for om in ev.speed_bins_rad_s(kit.speed_range_rad_s)
+        for d in range(ev.n_speed_draws)
+    }
+    assert {c for c in kit.calls if c[0] == "design"} == expected
+    # a constant-speed kit needs none
+    const = FakeKit(300.0, 300.0)
+    prepared_kit(
+        SimpleNamespace(design_kit=lambda: const),
+        SimpleNamespace(n_calibration_episodes=0, calibration_seed=0),
+    )
+    assert not [c for c in const.calls if c[0] == "design"]

@@ -267,6 +267,26 @@ class ResidualEvaluator:
         lo, hi = (float(v) for v in speed_range_rad_s)
         return np.unique(np.linspace(lo, hi, int(self.n_speed_bins)))
 
+    def speed_recordings(self, kit: DesignKit) -> list[tuple[float, Recording]]:
+        """(bin centre rad/s, fault-free kit recording) pairs of the speed table.
+
+        Empty when the normalisation for this kit is ``"global"``. The kit memoises its
+        recordings, so calling this beforehand (the runner does, once per suite) lets
+        every detector fitted from that kit share one simulation.
+        """
+        if self.resolve_normalisation(kit.speed_range_rad_s) != "speed":
+            return []
+        return [
+            (
+                float(om),
+                kit.fault_free_recording(
+                    float(om), duration_s=float(self.speed_recording_s), seed=SPEED_SEED_BASE + d
+                ),
+            )
+            for om in self.speed_bins_rad_s(kit.speed_range_rad_s)
+            for d in range(int(self.n_speed_draws))
+        ]
+
     def fit_kit(
         self, kit: DesignKit, residual_of: Callable[[Recording], np.ndarray]
     ) -> ResidualEvaluator:
@@ -282,15 +302,10 @@ class ResidualEvaluator:
         mode = self.resolve_normalisation(kit.speed_range_rad_s)
         reference = None
         if mode == "speed":
-            reference = []
-            for om in self.speed_bins_rad_s(kit.speed_range_rad_s):
-                for d in range(int(self.n_speed_draws)):
-                    rec = kit.fault_free_recording(
-                        float(om),
-                        duration_s=float(self.speed_recording_s),
-                        seed=SPEED_SEED_BASE + d,
-                    )
-                    reference.append((float(om), np.asarray(residual_of(rec), dtype=float)))
+            reference = [
+                (om, np.asarray(residual_of(rec), dtype=float))
+                for om, rec in self.speed_recordings(kit)
+            ]
         episodes = kit.calibration_episodes(
             int(self.n_calibration), seed=int(self.calibration_seed)
         )

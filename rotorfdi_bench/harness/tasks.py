@@ -20,6 +20,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..detectors.evaluation import ResidualEvaluator
 from ..utils.jsonio import json_safe
 from .executors import task_thread_limits
 from .executors import TaskTimeout
@@ -62,12 +63,16 @@ def prepared_kit(source, suite: Suite):
     """The design kit with the suite's calibration episodes already simulated.
 
     The kit memoises its episodes, so the detectors fitted from (a pickled copy of)
-    this kit share one simulation of the calibration set instead of one each.
+    this kit share one simulation of the calibration set instead of one each; likewise
+    the fault-free recordings of the default evaluator's speed table (suites whose speed
+    varies, :meth:`ResidualEvaluator.speed_recordings`).
     """
     with task_thread_limits():
         kit = source.design_kit()
         if suite.n_calibration_episodes > 0 and hasattr(kit, "calibration_episodes"):
             kit.calibration_episodes(suite.n_calibration_episodes, seed=suite.calibration_seed)
+        if hasattr(kit, "fault_free_recording") and hasattr(kit, "speed_range_rad_s"):
+            ResidualEvaluator().speed_recordings(kit)
     return kit
 
 
