@@ -20,6 +20,7 @@ import sys
 import time
 
 from ..harness.executors import DEFAULT_TASK_TIMEOUT_S
+from .paths import output_dir
 
 __all__ = ["register"]
 
@@ -59,7 +60,7 @@ def register(subparsers) -> None:
     p.add_argument("--detector", action="append", default=[], metavar="MODULE:CLASS",
                    help="additional detector by import path (repeatable); without "
                         "--detectors only these are run")
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, type=output_dir,
                    help="run directory (default runs/<suite>); existing runs are resumed")
     p.add_argument("--workers", type=_positive_int, default=None,
                    help="worker processes (default: CPU count; 1 = in-process); with "
@@ -67,7 +68,7 @@ def register(subparsers) -> None:
     p.add_argument("--dask", default=None, metavar="ADDRESS",
                    help="run on dask.distributed: 'local' (LocalCluster) or a scheduler address "
                         "(needs the optional extra: pip install 'rotorfdi-bench[dask]')")
-    p.add_argument("--episode-cache", default=None, metavar="DIR",
+    p.add_argument("--episode-cache", default=None, metavar="DIR", type=output_dir,
                    help="cache simulated episodes here (keyed by the resolved scenario, the "
                         "package sources and the seed)")
     p.add_argument("--max-episodes", type=_positive_int, default=None, metavar="N",
@@ -98,7 +99,8 @@ def register(subparsers) -> None:
 
     p = subparsers.add_parser("report", help="write PNG plots of a run directory")
     p.add_argument("dir", help="run directory")
-    p.add_argument("--out", default=None, help="output directory (default DIR/report)")
+    p.add_argument("--out", default=None, type=output_dir,
+                   help="output directory (default DIR/report)")
     p.set_defaults(func=_cmd_report)
 
 

@@ -28,6 +28,8 @@ import math
 import os
 from pathlib import Path
 
+from .paths import output_dir
+
 __all__ = ["register", "generate", "INDEX_COLUMNS"]
 
 INDEX_COLUMNS = (
@@ -169,7 +171,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--episodes", type=int, required=True, help="number of episodes N (>= 1)")
     p.add_argument("--seed", type=int, default=0, help="first episode seed S (default 0)")
-    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--out", required=True, type=output_dir, help="output directory")
     p.add_argument(
         "--batch-size",
         type=int,

@@ -17,6 +17,7 @@ import json
 import numpy as np
 
 from ..utils.jsonio import json_safe
+from .paths import output_dir
 
 __all__ = ["register", "design_info", "DEFAULT_SCENARIOS"]
 
@@ -139,7 +140,7 @@ def register(subparsers) -> None:
         help="reproduce the paper's figures 6-11",
         description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.",
     )
-    r.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    r.add_argument("--out", required=True, type=output_dir, metavar="DIR", help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.add_argument(
         "--n-speeds",

@@ -11,7 +11,7 @@ import argparse
 import importlib
 import sys
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "USER_ERRORS"]
 
 #: Modules contributing subcommands, in help order.
 COMMAND_MODULES = (
@@ -21,6 +21,16 @@ COMMAND_MODULES = (
     "rotorfdi_bench.cli.bench",  # run, leaderboard, report
     "rotorfdi_bench.cli.cache",  # cache
 )
+
+
+#: Errors that mean bad input or a bad place, not a bug: one line and exit code 2.
+#: ValueError covers the package's validation errors (each names the parameter, the
+#: value and the allowed range; TOML and JSON decode errors are ValueErrors too); the
+#: OSError subclasses are paths that do not exist, are of the wrong kind or may not be
+#: written (their message names the path). Anything else (TypeError, KeyError, ...) is
+#: a bug and keeps its traceback.
+USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryError,
+               IsADirectoryError, PermissionError)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except ValueError as exc:  # bad user input: one clear line, no traceback
+    except USER_ERRORS as exc:  # bad user input: one clear line, no traceback
         print(f"rotorfdi-bench {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
+
+from .paths import png_file
 
 __all__ = ["register", "model_summary"]
 
@@ -119,6 +122,7 @@ def _run(args) -> int:
         )
         ax.set_ylim(0, 250)
         fig.tight_layout()
+        Path(args.campbell).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(args.campbell, dpi=120)
         plt.close(fig)
         s["campbell_png"] = str(args.campbell)
@@ -141,5 +145,6 @@ def register(subparsers) -> None:
         "--sensors", type=int, choices=(4, 8), default=4, help="sensor layout (default 4)"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--campbell", metavar="FILE.png", help="also write a Campbell diagram PNG")
+    p.add_argument("--campbell", metavar="FILE.png", type=png_file,
+                   help="also write a Campbell diagram PNG (a file name ending in .png)")
     p.set_defaults(func=_run)

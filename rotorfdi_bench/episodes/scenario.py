@@ -66,7 +66,7 @@ from typing import Any
 
 import numpy as np
 
-from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
+from ..physics.rig import MAX_SPEED_RAD_S, PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
 from ..physics.rotor import RotorConfig, RotorModel
 from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 from ..sim.faults import (
@@ -87,7 +87,14 @@ __all__ = [
     "get_scenario",
     "parse_truth_model",
     "build_truth_model",
+    "MAX_DURATION_S",
+    "MAX_SAMPLES",
 ]
+
+#: Longest episode, s (a bound against typos such as 1e9; long enough for slow run-ups).
+MAX_DURATION_S = 3600.0
+#: Most samples per episode (memory: 8 sensors x 8 B x 2e7 = 1.3 GB of y alone).
+MAX_SAMPLES = 20_000_000
 
 SPEED_PROFILES = ("constant", "runup", "coastdown", "steps", "fluctuating")
 #: Names accepted by ``fault_position_m``: the axial position (m) of that rig station,
@@ -212,11 +219,13 @@ class Scenario:
             self._num(nm, 0.0, 0.3)
 
     def _validate_episode_and_measurement(self) -> None:
-        self._num("duration_s", 0.0, lo_open=True, unit="s")
+        self._num("duration_s", 0.0, MAX_DURATION_S, lo_open=True, unit="s")
         self._num("sample_rate_hz", 0.0, lo_open=True, unit="Hz")
         check_choice("speed_profile", self.speed_profile, SPEED_PROFILES)
-        self._num("speed_min_rad_s", 0.0, unit="rad/s")
-        self._num("speed_max_rad_s", self.speed_min_rad_s, unit="rad/s", lo_name="speed_min_rad_s")
+        # the rig model is validated up to MAX_SPEED_RAD_S
+        self._num("speed_min_rad_s", 0.0, MAX_SPEED_RAD_S, unit="rad/s")
+        self._num("speed_max_rad_s", self.speed_min_rad_s, MAX_SPEED_RAD_S, unit="rad/s",
+                  lo_name="speed_min_rad_s")
         self._num("speed_step_count", 1, integer=True)
         self._num("speed_step_transition_s", 0.0, lo_open=True, unit="s")
         self._num("fluctuation_std_rad_s", 0.0, unit="rad/s")
@@ -239,7 +248,8 @@ class Scenario:
                     f"fault_weights must have one weight per fault type "
                     f"({len(self.fault_types)}), got {len(self.fault_weights)}"
                 )
-            if any(w < 0 for w in self.fault_weights) or sum(self.fault_weights) <= 0:
+            if (not all(np.isfinite(self.fault_weights)) or any(w < 0 for w in self.fault_weights)
+                    or sum(self.fault_weights) <= 0):
                 raise ValueError(
                     f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}"
                 )
@@ -280,8 +290,9 @@ class Scenario:
     def _validate_numerics(self) -> None:
         self._num("grid_step_rad_s", 0.0, lo_open=True, unit="rad/s")
         self._num("bearing_ramp_stages", 1, integer=True)
-        if self.n_samples < 1:
-            raise ValueError("duration_s * sample_rate_hz must give at least one sample")
+        if not 1 <= self.n_samples <= MAX_SAMPLES:
+            raise ValueError(f"duration_s * sample_rate_hz must give 1 to {MAX_SAMPLES} samples "
+                             f"per episode, got {self.n_samples}")
         check_sample_rate(
             self.sample_rate_hz,
             _highest_mode_hz(self.n_sensors, self.truth_model, self.speed_max_rad_s),

@@ -68,6 +68,10 @@ def rig_sources(suite: Suite, source, cache_dir) -> dict[int, object]:
                for r in rigs}
         for s in out.values():
             s.validate()
+            duration = s.scenario.duration_s
+            if not suite.warmup_s < duration:  # else nothing would be scored
+                raise ValueError(f"[scoring] warmup_s must lie in [0, duration_s) = [0, "
+                                 f"{duration:g}) s of the scenario, got {suite.warmup_s!r}")
         return out
     if suite.n_rigs == 1:
         return {0: source}

@@ -98,6 +98,9 @@ __all__ = [
     "DEFAULT_SPEED_BANDS_HZ",
 ]
 
+#: Upper bounds of the episode counts (guards against typos such as 1e9 episodes).
+MAX_TEST_EPISODES = 1_000_000
+MAX_CALIBRATION_EPISODES = 100_000
 #: Default speed bands (Hz) of the breakdown tables.
 DEFAULT_SPEED_BANDS_HZ = (0.0, 25.0, 50.0, 75.0, 100.0, 125.0, 150.0, 175.0)
 
@@ -307,8 +310,10 @@ class Suite:
             if not isinstance(s.get(key), str) or not s.get(key):
                 raise ValueError(f"[suite] {key} must be a non-empty string{where}")
         check_suite_name(s["name"], where)
-        n_test = check_int("[suite] n_test_episodes", s.get("n_test_episodes"), 1)
-        n_cal = check_int("[suite] n_calibration_episodes", s.get("n_calibration_episodes", 0), 0)
+        n_test = check_int("[suite] n_test_episodes", s.get("n_test_episodes"), 1,
+                           MAX_TEST_EPISODES)
+        n_cal = check_int("[suite] n_calibration_episodes", s.get("n_calibration_episodes", 0), 0,
+                          MAX_CALIBRATION_EPISODES)
         if "test_start" not in seeds or "calibration" not in seeds:
             raise ValueError(f"[seeds] needs test_start and calibration{where}")
         n_rigs = check_int("[suite] n_rigs", s.get("n_rigs", 1), 1)
@@ -331,15 +336,26 @@ class Suite:
             raise ValueError(f"[detectors.<name>] entries must be tables{where}")
         warmup = check_nonnegative("[scoring] warmup_s", scoring.get("warmup_s", 0.0), "s")
         fa = check_range("[scoring] fa_rate_target", scoring.get("fa_rate_target", 0.05), 0, 1)
-        bands = tuple(float(b) for b in scoring.get("speed_bands_hz", DEFAULT_SPEED_BANDS_HZ))
+        raw_bands = scoring.get("speed_bands_hz", DEFAULT_SPEED_BANDS_HZ)
+        if isinstance(raw_bands, (str, bytes)) or not isinstance(raw_bands, (list, tuple)):
+            raise ValueError(f"[scoring] speed_bands_hz must be a list of numbers (Hz), got "
+                             f"{raw_bands!r}{where}")
+        bands = tuple(check_nonnegative("[scoring] speed_bands_hz entries", b, "Hz")
+                      for b in raw_bands)
         if len(bands) < 2 or any(b <= a for a, b in zip(bands, bands[1:], strict=False)):
             raise ValueError(f"[scoring] speed_bands_hz must be >= 2 increasing edges in Hz, "
                              f"got {list(bands)}{where}")
         n_ex = check_int("[scoring] n_examples", scoring.get("n_examples", 4), 0)
         profiles = dict(SCORING_PROFILES)
+        if not isinstance(scoring.get("profiles", {}), Mapping):
+            raise ValueError(f"[scoring] profiles must be a table, got "
+                             f"{scoring['profiles']!r}{where}")
         for pname, pdata in dict(scoring.get("profiles", {})).items():
             if not isinstance(pdata, Mapping):
                 raise ValueError(f"[scoring.profiles.{pname}] must be a table{where}")
+            for k, v in pdata.items():
+                if k != "name":
+                    check_nonnegative(f"[scoring.profiles.{pname}] {k}", v)
             base = profiles.get(pname, ScoringProfile(pname)).__dict__ | dict(pdata)
             base["name"] = pname
             profiles[pname] = ScoringProfile.from_dict(base)
