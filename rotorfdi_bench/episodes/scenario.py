@@ -222,10 +222,10 @@ class Scenario:
         self._num("duration_s", 0.0, MAX_DURATION_S, lo_open=True, unit="s")
         self._num("sample_rate_hz", 0.0, lo_open=True, unit="Hz")
         check_choice("speed_profile", self.speed_profile, SPEED_PROFILES)
+        self._num("speed_min_rad_s", 0.0, unit="rad/s")
+        self._num("speed_max_rad_s", self.speed_min_rad_s, unit="rad/s", lo_name="speed_min_rad_s")
         # the rig model is validated up to MAX_SPEED_RAD_S
-        self._num("speed_min_rad_s", 0.0, MAX_SPEED_RAD_S, unit="rad/s")
-        self._num("speed_max_rad_s", self.speed_min_rad_s, MAX_SPEED_RAD_S, unit="rad/s",
-                  lo_name="speed_min_rad_s")
+        self._num("speed_max_rad_s", hi=MAX_SPEED_RAD_S, unit="rad/s")
         self._num("speed_step_count", 1, integer=True)
         self._num("speed_step_transition_s", 0.0, lo_open=True, unit="s")
         self._num("fluctuation_std_rad_s", 0.0, unit="rad/s")

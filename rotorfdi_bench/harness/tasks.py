@@ -22,8 +22,7 @@ import numpy as np
 
 from ..detectors.evaluation import ResidualEvaluator
 from ..utils.jsonio import json_safe
-from .executors import task_thread_limits
-from .executors import TaskTimeout
+from .executors import TaskTimeout, task_thread_limits
 from .isolation import checked_output, detector_input
 from .scoring import score_episode
 from .specs import DetectorSpec
