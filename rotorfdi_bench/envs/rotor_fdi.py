@@ -14,6 +14,18 @@ __all__ = ["RotorFDIEnv"]
 _SEED_LIMIT = 2**63 - 1
 
 
+def check_seed(seed, name: str = "seed") -> int:
+    """``seed`` as int if it is an integer in ``[0, 2**63 - 1]``, else a ValueError.
+
+    Episode seeds are drawn in that range and stored as 64-bit integers (numpy
+    ``int64``), so a larger seed would overflow later with an unclear error.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not (
+            0 <= int(seed) <= _SEED_LIMIT):
+        raise ValueError(f"{name} must be an integer in [0, 2**63 - 1], got {seed!r}")
+    return int(seed)
+
+
 class RotorFDIEnv(Env):
     """
     ## Description
@@ -138,26 +150,34 @@ class RotorFDIEnv(Env):
         self.observation_space = spaces.Box(*observation_bounds(cfg), dtype=np.float64)
         self._batch = EpisodeBatch(cfg, 1)
         self._started = False
+        self._ended = False  # terminated or truncated: step() raises until reset()
 
     @property
     def scenario(self):
         return self.config.scenario
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            seed = check_seed(seed)
         super().reset(seed=seed)
         episode_seed = (
-            int(seed) if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
+            seed if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
         )
         self._batch.load([0], [episode_seed], options)
         self._started = True
+        self._ended = False
         return self._batch.observation()[0].copy(), self._batch.info(0)
 
     def step(self, action):
         if not self._started:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError("the episode has ended (terminated or truncated); call reset() "
+                               "before step()")
         if not self.action_space.contains(action):
             raise ValueError(f"action must be in {self.action_space}, got {action!r}")
         reward, terminated, truncated = self._batch.step(np.array([0]), np.array([int(action)]))
+        self._ended = bool(terminated[0] or truncated[0])
         obs = self._batch.observation()[0].copy()
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._batch.info(0)
 

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._core import EnvConfig, EpisodeBatch, observation_bounds
-from .rotor_fdi import _SEED_LIMIT, RotorFDIEnv
+from .rotor_fdi import _SEED_LIMIT, RotorFDIEnv, check_seed
 
 __all__ = ["RotorFDIVectorEnv"]
 
@@ -60,9 +60,13 @@ class RotorFDIVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
         if seed is None:
             seeds = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            check_seed(int(seed) + self.num_envs - 1, f"seed + num_envs - 1 (seed={seed!r})")
+            seeds = [check_seed(int(seed) + i) for i in range(self.num_envs)]
         else:
+            if not isinstance(seed, (list, tuple)):
+                raise ValueError(f"seed must be None, an integer in [0, 2**63 - 1] or a list of "
+                                 f"num_envs={self.num_envs} of them, got {seed!r}")
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(
@@ -71,7 +75,8 @@ class RotorFDIVectorEnv(VectorEnv):
         episode_seeds = []
         for i, s in enumerate(seeds):
             if s is not None:
-                self._rngs[i] = seeding.np_random(int(s))[0]
+                s = check_seed(s, f"seed[{i}]")
+                self._rngs[i] = seeding.np_random(s)[0]
                 episode_seeds.append(int(s))
             else:
                 episode_seeds.append(int(self._rngs[i].integers(0, _SEED_LIMIT)))
@@ -83,7 +88,15 @@ class RotorFDIVectorEnv(VectorEnv):
     def step(self, actions):
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        actions = np.asarray(actions, dtype=np.int64).reshape(self.num_envs)
+        raw = np.asarray(actions)
+        if raw.dtype == np.bool_ or not np.issubdtype(raw.dtype, np.integer):
+            raise ValueError(f"actions must be integers in [0, {self.single_action_space.n - 1}] "
+                             f"(dtype {raw.dtype} is not cast: 0.5 is not action 0), "
+                             f"got {actions!r}")
+        if raw.size != self.num_envs:
+            raise ValueError(f"actions must have num_envs={self.num_envs} entries, got "
+                             f"{raw.size}")
+        actions = raw.astype(np.int64).reshape(self.num_envs)
         if np.any(actions < 0) or np.any(actions >= self.single_action_space.n):
             raise ValueError(
                 f"actions must lie in [0, {self.single_action_space.n - 1}], got {actions}"
