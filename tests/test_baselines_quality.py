@@ -18,8 +18,8 @@ import pytest
 from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.detectors.oracle import OracleDetector
 from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
-from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.scenario import get_scenario
 
 # runup test seeds (suite test_start 400000): 400000 fault-free, 400002 left-disc fault
@@ -34,7 +34,8 @@ def runup_oracle():
         speed_step_rad_s=4.0,
         gain_grid_points=6,
         n_scale_speeds=24,
-        evaluator=ResidualEvaluator(n_calibration=4, calibration_seed=4),
+        # the oracle normalises by speed itself (tested here); global evaluation on top
+        evaluator=ResidualEvaluator(n_calibration=4, calibration_seed=4, normalisation="global"),
     ).fit(kit)
     return kit, det
 

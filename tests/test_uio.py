@@ -200,7 +200,10 @@ def test_partial_placement_keeps_far_left_poles():
 def test_uio_detector_fits_on_kit(kit8):
     from rotorfdi_bench.detectors import get_detector
 
-    det = get_detector("uio", evaluator__n_calibration=2).fit(kit8)
+    # the design is under test here; a global evaluation keeps the fit short
+    det = get_detector("uio", evaluator__n_calibration=2, evaluator__normalisation="global").fit(
+        kit8
+    )
     info = det.design_info_
     assert info["n_directions"] == 6 and info["verified"] is True
     assert info["rank_CE"] == info["rank_E"] == 6

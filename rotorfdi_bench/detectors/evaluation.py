@@ -25,13 +25,18 @@ evaluation maps them to one score per sample and an alarm flag:
 Speed table (``normalisation="speed"``)
 ---------------------------------------
 * Bins: ``n_speed_bins`` bin centres Omega_j = linspace(speed_min, speed_max) of the
-  kit's speed range (rad/s), equally spaced.
+  kit's speed range (rad/s), equally spaced. The default (120) makes the spacing over the
+  paper's 30-940 rad/s range (7.6 rad/s) about half the half-power bandwidth
+  2 zeta Omega of the second critical speed (1 % modal damping: ~14 rad/s at 678 rad/s),
+  so that the neighbour maximum below widens a resonance peak by one bin only.
 * Data: at every Omega_j, ``n_speed_draws`` fault-free kit recordings
   (``kit.fault_free_recording(Omega_j, speed_recording_s, seed=5000 + d)``: the design
   branch, independent rig-variation draws d) are run through the detector's residual
   generator; the first ``speed_settle_s`` seconds (generator transient) are dropped.
 * Statistic: S_c(Omega_j) = RMS of channel c over the kept samples of all draws at
-  Omega_j.
+  Omega_j. Several draws (default 3) are needed because near a critical speed the
+  healthy residual depends on the rig variation (a shifted resonance), not only on
+  the speed.
 * Smoothing: S_c(Omega_j) <- max(S_c(Omega_{j-1}), S_c(Omega_j), S_c(Omega_{j+1}))
   (edge bins use their one neighbour), because a resonance peak between two bin
   centres, or a rig whose resonance is shifted, must not meet a too small scale.
@@ -70,52 +75,19 @@ import inspect
 from collections.abc import Callable, Sequence
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from ..episodes.recording import Recording
 from ..utils.interp import interp_columns
 from .kit import DesignKit
+from .threshold import calibrate_threshold
 
 __all__ = ["ResidualEvaluator", "calibrate_threshold", "NORMALISATIONS", "SPEED_SEED_BASE"]
-
-_EULER_GAMMA = 0.5772156649015329
 
 #: Allowed values of ``ResidualEvaluator(normalisation=...)``.
 NORMALISATIONS = ("auto", "global", "speed")
 
 #: Design-branch seed of draw d of the speed-table recordings: ``SPEED_SEED_BASE + d``.
 SPEED_SEED_BASE = 5000
-
-
-def calibrate_threshold(episode_maxima: ArrayLike, target_false_alarm: float) -> tuple[float, str]:
-    """Threshold with per-episode false-alarm probability ``target_false_alarm``.
-
-    Parameters
-    ----------
-    episode_maxima : array_like
-        Maximum score of each fault-free calibration episode.
-    target_false_alarm : float
-        Probability in (0, 1).
-
-    Returns
-    -------
-    threshold, method : float, str
-        ``method`` is ``"empirical"`` or ``"gumbel"``.
-    """
-    m = np.asarray(episode_maxima, dtype=float)
-    m = m[np.isfinite(m)]
-    if m.size == 0:
-        raise ValueError("episode_maxima must contain at least one finite value")
-    p = float(target_false_alarm)
-    if not 0.0 < p < 1.0:
-        raise ValueError(f"target_false_alarm must lie in (0, 1), got {target_false_alarm!r}")
-    if m.size >= int(np.ceil(1.0 / p)):
-        return float(np.quantile(m, 1.0 - p, method="higher")), "empirical"
-    s = float(np.std(m, ddof=1)) if m.size > 1 else 0.1 * abs(float(m[0]))
-    beta = s * np.sqrt(6.0) / np.pi
-    mu = float(np.mean(m)) - _EULER_GAMMA * beta
-    thr = mu - beta * np.log(-np.log(1.0 - p))
-    return float(max(thr, m.max())), "gumbel"
 
 
 def _check_int(name: str, value: object, lo: int) -> None:
@@ -163,8 +135,8 @@ class ResidualEvaluator:
         n_calibration: int = 10,
         calibration_seed: int = 0,
         normalisation: str = "auto",
-        n_speed_bins: int = 40,
-        n_speed_draws: int = 2,
+        n_speed_bins: int = 120,
+        n_speed_draws: int = 3,
         speed_recording_s: float = 0.5,
         speed_settle_s: float = 0.25,
     ):
