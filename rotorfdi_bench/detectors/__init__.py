@@ -11,7 +11,8 @@ Built-in detectors (see :func:`get_detector`):
 
 Modules: :mod:`.base` (contract), :mod:`.registry` (names, entry points),
 :mod:`.evaluation` (residual evaluation and threshold), :mod:`.lti` (discretisation,
-filters, norms), :mod:`.estimation` (E from fault-free data), one module per detector
+filters, norms), :mod:`.numerics` (canonical pole assignment, balanced realisation),
+:mod:`.estimation` (E from fault-free data), one module per detector
 (:mod:`.uio`, :mod:`.mmp` package, :mod:`.riccati`, :mod:`.observer`, :mod:`.signal`,
 :mod:`.oracle`) and
 :mod:`.policy` (a detector as a Gymnasium policy).
