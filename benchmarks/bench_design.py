@@ -67,7 +67,7 @@ def main(argv=None) -> int:
         statuses.append(design.solver_status)
         gammas.append(design.gamma)
     t0 = time.perf_counter()
-    check = verify_mmp(prob, design, np.linspace(0.0, kit.max_speed_rad_s, 41), A_of)
+    check = verify_mmp(prob, design, np.linspace(0.0, kit.speed_max_rad_s, 41), A_of)
     t_verify = time.perf_counter() - t0
     t0 = time.perf_counter()
     uio = UIODetector(n_calibration=1).fit(kit)

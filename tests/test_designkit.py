@@ -40,7 +40,7 @@ def test_attributes(kit):
     assert kit.n_sensors == 4 and kit.sensor_names == ("s1", "s2", "s3", "s4")
     assert kit.sample_rate_hz == 10_000.0
     assert kit.speed_range_rad_s == (sc.speed_min_rad_s, sc.speed_max_rad_s)
-    assert kit.max_speed_rad_s == sc.speed_max_rad_s
+    assert kit.speed_max_rad_s == sc.speed_max_rad_s
     assert kit.noise_std_m == sc.noise_std_m and kit.lowpass_hz == 0.0
 
 
@@ -106,3 +106,39 @@ def test_kit_hands_out_copies(kit):
     assert np.abs(b[0].y).max() > 0
     # prefix property: episode i depends on (seed, i) only
     np.testing.assert_array_equal(kit.calibration_episodes(1, seed=5)[0].y, b[0].y)
+
+
+def test_shared_model_arrays_are_read_only():
+    """Kits of one rig share the nominal model: writing into it must fail, not corrupt others."""
+    a, b = DesignKit("quick"), DesignKit("quick")
+    m = a.nominal_model()
+    assert m is b.nominal_model()  # one cached model
+    before = m.A0.copy()
+    arrays = {"A0": m.A0, "Ag": m.Ag, "B": m.B, "C": m.C, "force_map": m.force_map,
+              "position_basis": m.position_basis, "rotor.M": m.rotor.M, "rotor.K": m.rotor.K,
+              "rotor.Cq": m.rotor.Cq, "modes": m.rotor.undamped_modes()[1]}
+    for name, arr in arrays.items():
+        assert not arr.flags.writeable, name
+        with pytest.raises(ValueError, match="read-only"):
+            arr[(0,) * arr.ndim] = 1.0
+    np.testing.assert_array_equal(b.nominal_model().A0, before)
+    # what the kit hands out for modification is a fresh, writeable array
+    A, B, C = a.identified_model(100.0)
+    F = a.fault_input("left")
+    for arr in (A, B, C, F):
+        assert arr.flags.writeable
+    A[0, 0] = B[0, 0] = C[0, 0] = F[0, 0] = 123.0
+    np.testing.assert_array_equal(b.nominal_model().A0, before)
+    assert b.identified_model(100.0)[1][0, 0] != 123.0
+
+
+def test_cached_truth_models_are_read_only():
+    from rotorfdi_bench.episodes.assembly import truth_state_space
+
+    sc = S.get_scenario("quick")
+    model = truth_state_space(sc.nominal_config(), sc.truth_model)
+    assert model is truth_state_space(sc.nominal_config(), sc.truth_model)
+    with pytest.raises(ValueError, match="read-only"):
+        model.A0[0, 0] = 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        model.rotor.K[0, 0] = 0.0

@@ -113,7 +113,7 @@ def test_paper_finding_whole_range_needs_six_directions(kit8):
     """Paper Sec. 4: 8 sensors, 5 speeds over the range -> 6 significant directions,
     with a clear drop after the 6th singular value (gyroscopic moments of 2 discs = 4,
     plus 2 for the unbalance forces)."""
-    speeds = np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5)
+    speeds = np.linspace(0.1 * kit8.speed_max_rad_s, kit8.speed_max_rad_s, 5)
     est = estimate_unknown_input_matrix(kit8, speeds)
     s = est.singular_values / est.singular_values[0]
     assert est.n_directions == 6
@@ -129,7 +129,7 @@ def test_paper_finding_narrow_range_needs_two_directions(kit8):
     assert s[1] / s[2] > 10.0  # singular-value drop after the 2nd
     # and the 2 narrow-range directions lie (nearly) in the span of the whole-range 6
     whole = estimate_unknown_input_matrix(
-        kit8, np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5)
+        kit8, np.linspace(0.1 * kit8.speed_max_rad_s, kit8.speed_max_rad_s, 5)
     )
     Q = np.linalg.qr(whole.E)[0]
     resid = est.E - Q @ (Q.T @ est.E)
@@ -137,7 +137,7 @@ def test_paper_finding_narrow_range_needs_two_directions(kit8):
 
 
 def test_deconvolution_on_kit_finds_six(kit8):
-    speeds = np.linspace(0.1 * kit8.max_speed_rad_s, kit8.max_speed_rad_s, 5)
+    speeds = np.linspace(0.1 * kit8.speed_max_rad_s, kit8.speed_max_rad_s, 5)
     est = estimate_unknown_input_matrix(
         kit8, speeds, method="deconvolution", duration_s=0.6, settle_s=0.3
     )

@@ -23,7 +23,7 @@ class FakeKit:
     n_sensors = 2
     sensor_names = ("a", "b")
     sample_rate_hz = FS
-    max_speed_rad_s = 300.0
+    speed_max_rad_s = 300.0
     noise_std_m = 1e-7
     lowpass_hz = 0.0
 

@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from rotorfdi_bench.sim import faults as F
-from rotorfdi_bench.sim.measurement import MeasurementChain
 from rotorfdi_bench.physics.rig import paper_rig, paper_rig_config
 from rotorfdi_bench.physics.rotor import Unbalance
 from rotorfdi_bench.physics.statespace import full_state_space, modal_state_space
+from rotorfdi_bench.sim import faults as F
+from rotorfdi_bench.sim.measurement import MeasurementChain
 
 LEFT = 0.0665
 
@@ -141,7 +141,7 @@ def test_measurement_chain():
         1.0, abs=0.01
     )  # 50 Hz passes
     assert np.std(y[tail, 1]) / np.std(clean[tail, 1]) < 0.03  # 2 kHz is attenuated (2nd order)
-    tach = MeasurementChain(speed_noise_std_rad_s=0.5, angle_noise_std_rad=0.01)
+    tach = MeasurementChain(tach_speed_noise_std_rad_s=0.5, tach_angle_noise_std_rad=0.01)
     _, sp, an = tach.measure(clean, np.full(t.size, 300.0), 300.0 * t, fs, np.random.default_rng(2))
     assert np.std(sp - 300.0) == pytest.approx(0.5, rel=0.05)
     assert np.std(an - 300.0 * t) == pytest.approx(0.01, rel=0.05)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rotorfdi_bench.physics.campbell import campbell_diagram, critical_speeds
-from rotorfdi_bench.physics.rig import MAX_SPEED_RAD_S, paper_rig
+from rotorfdi_bench.physics.rig import SPEED_MAX_RAD_S, paper_rig
 from rotorfdi_bench.physics.statespace import modal_state_space
 
 
@@ -15,7 +15,7 @@ def test_calibrated_frequencies(rig4, rig8):
         f = rig.natural_frequencies_hz()
         assert abs(f[0] - 39.0) <= 1.0 and abs(f[1] - 39.0) <= 1.0
         assert abs(f[2] - 97.0) <= 2.0 and abs(f[3] - 97.0) <= 2.0
-        crit = critical_speeds(rig, MAX_SPEED_RAD_S) / (2 * np.pi)
+        crit = critical_speeds(rig, SPEED_MAX_RAD_S) / (2 * np.pi)
         assert crit.size == 2
         assert abs(crit[0] - 47.0) <= 1.5
         assert abs(crit[1] - 108.0) <= 3.0
@@ -24,9 +24,9 @@ def test_calibrated_frequencies(rig4, rig8):
 def test_critical_speeds_agree_with_campbell_crossings(rig4):
     """Second method: 1x crossings of the tracked damped Campbell branches."""
     model = modal_state_space(rig4, 8)
-    diagram = campbell_diagram(model, np.linspace(0.0, MAX_SPEED_RAD_S, 401), n_branches=8)
+    diagram = campbell_diagram(model, np.linspace(0.0, SPEED_MAX_RAD_S, 401), n_branches=8)
     crossings = diagram.synchronous_crossings_hz(whirl=+1)
-    exact = critical_speeds(rig4, MAX_SPEED_RAD_S) / (2 * np.pi)
+    exact = critical_speeds(rig4, SPEED_MAX_RAD_S) / (2 * np.pi)
     np.testing.assert_allclose(crossings, exact, rtol=2e-3)
     # gyroscopic stiffening: forward critical speeds above the non-rotating frequencies
     assert exact[0] > rig4.natural_frequencies_hz()[0] * 1.1
@@ -34,7 +34,7 @@ def test_critical_speeds_agree_with_campbell_crossings(rig4):
 
 def test_backward_whirl_softens_forward_stiffens(rig4):
     model = modal_state_space(rig4, 8)
-    diagram = campbell_diagram(model, np.linspace(0.0, MAX_SPEED_RAD_S, 51), n_branches=8)
+    diagram = campbell_diagram(model, np.linspace(0.0, SPEED_MAX_RAD_S, 51), n_branches=8)
     for j in range(8):
         df = diagram.frequencies_hz[-1, j] - diagram.frequencies_hz[0, j]
         w = diagram.whirl[-1, j]

@@ -45,7 +45,7 @@ class PerturbedKit:
             "sensor_names",
             "sample_rate_hz",
             "speed_range_rad_s",
-            "max_speed_rad_s",
+            "speed_max_rad_s",
             "noise_std_m",
             "lowpass_hz",
         ):

@@ -23,16 +23,16 @@ def model_summary(n_sensors: int = 4) -> dict:
     """
     from ..physics.campbell import critical_speeds
     from ..physics.rig import (
-        MAX_SPEED_RAD_S,
         NOMINAL_MODAL_DOF,
         PAPER_RIG_GEOMETRY,
+        SPEED_MAX_RAD_S,
         TRUTH_MODAL_DOF,
         paper_rig,
     )
 
     rotor = paper_rig(n_sensors)
     f = rotor.natural_frequencies_hz()
-    crit = critical_speeds(rotor, MAX_SPEED_RAD_S) / (2 * np.pi)
+    crit = critical_speeds(rotor, SPEED_MAX_RAD_S) / (2 * np.pi)
     summary = rotor.summary()
     geom = {k: v for k, v in PAPER_RIG_GEOMETRY.__dict__.items() if k != "material"}
     return {
@@ -40,7 +40,7 @@ def model_summary(n_sensors: int = 4) -> dict:
         "natural_frequencies_hz": [round(float(x), 3) for x in f[f <= 1000.0]],
         "critical_speeds_hz": [round(float(x), 3) for x in crit],
         "critical_speeds_rad_s": [round(float(x) * 2 * np.pi, 2) for x in crit],
-        "max_speed_rad_s": MAX_SPEED_RAD_S,
+        "speed_max_rad_s": SPEED_MAX_RAD_S,
         "n_states_nominal": 2 * NOMINAL_MODAL_DOF,
         "n_states_truth": 2 * TRUTH_MODAL_DOF,
         "n_states_full_fe": 2 * rotor.n_dof,
@@ -70,7 +70,7 @@ def _print_text(s: dict) -> None:
     print(
         f"{s['rig']}: {s['shaft']['length_m'] * 1e3:.0f} mm x "
         f"{s['shaft']['diameter_m'] * 1e3:.0f} mm "
-        f"{s['shaft']['material']} shaft, speed range 0..{s['max_speed_rad_s']:.0f} rad/s"
+        f"{s['shaft']['material']} shaft, speed range 0..{s['speed_max_rad_s']:.0f} rad/s"
     )
     distinct = s["natural_frequencies_hz"][::2]
     print(
@@ -105,14 +105,14 @@ def _run(args) -> int:
         import matplotlib
 
         from ..physics.campbell import campbell_diagram, plot_campbell
-        from ..physics.rig import MAX_SPEED_RAD_S, NOMINAL_MODAL_DOF, paper_rig
+        from ..physics.rig import NOMINAL_MODAL_DOF, SPEED_MAX_RAD_S, paper_rig
         from ..physics.statespace import modal_state_space
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
         model = modal_state_space(paper_rig(args.sensors), NOMINAL_MODAL_DOF)
-        diagram = campbell_diagram(model, np.linspace(0.0, MAX_SPEED_RAD_S, 201), n_branches=8)
+        diagram = campbell_diagram(model, np.linspace(0.0, SPEED_MAX_RAD_S, 201), n_branches=8)
         fig, ax = plt.subplots(figsize=(7, 5))
         plot_campbell(
             diagram,

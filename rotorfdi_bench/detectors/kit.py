@@ -35,7 +35,7 @@ class DesignKit(Protocol):
         Sample rate of every recording, Hz.
     speed_range_rad_s : (float, float)
         Operating speed range of the scenario (lowest, highest), rad/s.
-    max_speed_rad_s : float
+    speed_max_rad_s : float
         Upper end of that range, rad/s.
     noise_std_m : float
         Displacement noise standard deviation, m.
@@ -47,7 +47,7 @@ class DesignKit(Protocol):
     sensor_names: tuple[str, ...]
     sample_rate_hz: float
     speed_range_rad_s: tuple[float, float]
-    max_speed_rad_s: float
+    speed_max_rad_s: float
     noise_std_m: float
     lowpass_hz: float
 

@@ -130,8 +130,8 @@ class OracleDetector(BaseDetector):
         self.E_u_ = E_u
         # tabulated discretisation over the speed range (with margin)
         step = float(self.speed_step_rad_s)
-        grid = np.arange(0.0, 1.1 * float(kit.max_speed_rad_s) + step, step)
-        ggrid = np.linspace(0.0, 1.1 * float(kit.max_speed_rad_s), int(self.gain_grid_points))
+        grid = np.arange(0.0, 1.1 * float(kit.speed_max_rad_s) + step, step)
+        ggrid = np.linspace(0.0, 1.1 * float(kit.speed_max_rad_s), int(self.gain_grid_points))
         gains = [
             kalman_gain(nom.A(om), C, float(self.force_noise), max(float(kit.noise_std_m), 1e-12))
             for om in ggrid

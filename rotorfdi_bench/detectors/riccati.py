@@ -147,7 +147,7 @@ def observer_residual_generator(A_n, B, C, L, V, dt_s) -> LinearResidualGenerato
 
 def design_speed_range(kit, speed_range="operating", speed_band=0.05) -> tuple[float, float]:
     """Design speed range (lo, hi) in rad/s (see the module docstring)."""
-    omax = float(kit.max_speed_rad_s)
+    omax = float(kit.speed_max_rad_s)
     if isinstance(speed_range, str):
         if speed_range == "whole":
             return 0.0, omax

@@ -62,9 +62,10 @@ __all__ = [
 def truth_state_space(config: RotorConfig, truth_model: str) -> RotorStateSpace:
     """Truth model of a (perturbed) rig config; cached, since configs are hashable.
 
-    ``truth_model`` is ``"full"`` (all FE DOF) or ``"modal<k>"`` (k modal DOF).
+    ``truth_model`` is ``"full"`` (all FE DOF) or ``"modal<k>"`` (k modal DOF). The model
+    is shared by every episode of the rig config, so its arrays are read-only.
     """
-    return build_truth_model(config.build(), truth_model)
+    return build_truth_model(config.build(), truth_model).make_read_only()
 
 
 @dataclass
@@ -159,6 +160,7 @@ def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.nda
     if len(_E_CACHE) > 128:
         _E_CACHE.clear()
     E = model.unbalance_input(list(unbalances))
+    E.flags.writeable = False  # shared by the episodes of this model and layout
     _E_CACHE[key] = (model, E)
     return E
 

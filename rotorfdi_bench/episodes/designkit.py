@@ -40,9 +40,10 @@ __all__ = ["DesignKit"]
 
 @functools.lru_cache(maxsize=16)
 def _nominal_model(n_sensors: int, n_modes: int, damping: float) -> RotorStateSpace:
-    return modal_state_space(
-        paper_rig_config(n_sensors, modal_damping_ratio=damping).build(), n_modes
-    )
+    # shared by every kit of the same rig: read-only, so no detector can alter another's
+    model = modal_state_space(paper_rig_config(n_sensors, modal_damping_ratio=damping).build(),
+                              n_modes)
+    return model.make_read_only()
 
 
 class DesignKit:
@@ -59,7 +60,7 @@ class DesignKit:
     sample_rate_hz : float
     speed_range_rad_s : (float, float)
         Operating speed range of the scenario, rad/s.
-    max_speed_rad_s : float
+    speed_max_rad_s : float
         Upper end of that range (the paper's nominal model for model matching
         is A_G(Omega_max / 2)).
     noise_std_m : float
@@ -74,7 +75,7 @@ class DesignKit:
         self.n_sensors = sc.n_sensors
         self.sample_rate_hz = float(sc.sample_rate_hz)
         self.speed_range_rad_s = (float(sc.speed_min_rad_s), float(sc.speed_max_rad_s))
-        self.max_speed_rad_s = float(sc.speed_max_rad_s)
+        self.speed_max_rad_s = float(sc.speed_max_rad_s)
         self.noise_std_m = float(sc.noise_std_m)
         self.lowpass_hz = float(sc.lowpass_hz)
         self.sensor_names = tuple(self.nominal_model().sensor_names)
@@ -96,7 +97,11 @@ class DesignKit:
 
     # -- models -------------------------------------------------------------------------
     def nominal_model(self) -> RotorStateSpace:
-        """Nominal reduced model (``nominal_modes`` modal DOF) of the nominal rig."""
+        """Nominal reduced model (``nominal_modes`` modal DOF) of the nominal rig.
+
+        The model is shared by every kit of the same rig, so its arrays are read-only
+        (``writeable=False``); copy one to modify it.
+        """
         sc = self.scenario
         return _nominal_model(sc.n_sensors, sc.nominal_modes, sc.modal_damping_ratio)
 

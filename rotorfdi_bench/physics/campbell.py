@@ -145,7 +145,7 @@ def campbell_diagram(model: RotorStateSpace, speeds_rad_s, n_branches: int = 8) 
 
 
 def critical_speeds(
-    rotor: RotorModel, max_speed_rad_s: float = np.inf, whirl: int | None = +1
+    rotor: RotorModel, speed_max_rad_s: float = np.inf, whirl: int | None = +1
 ) -> np.ndarray:
     """Undamped synchronous (1x) critical speeds in rad/s, ascending.
 
@@ -154,7 +154,7 @@ def critical_speeds(
     rotor : RotorModel
         FE model; K must be symmetric positive definite (no cross-coupled
         bearing stiffness).
-    max_speed_rad_s : float
+    speed_max_rad_s : float
         Return only speeds up to this value.
     whirl : {+1, -1, None}
         +1 forward-whirl crossings (the resonances an unbalance excites),
@@ -167,7 +167,7 @@ def critical_speeds(
     out = []
     for j in np.flatnonzero(mu > 0):
         omega = 1.0 / np.sqrt(mu[j])
-        if omega > max_speed_rad_s:
+        if omega > speed_max_rad_s:
             continue
         if whirl is None or whirl_direction(vec[:, j]) == whirl:
             out.append(omega)

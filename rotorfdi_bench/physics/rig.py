@@ -29,7 +29,7 @@ from .rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSecti
 __all__ = [
     "RigGeometry",
     "PAPER_RIG_GEOMETRY",
-    "MAX_SPEED_RAD_S",
+    "SPEED_MAX_RAD_S",
     "paper_rig_config",
     "paper_rig",
     "SENSOR_COUNTS",
@@ -38,7 +38,7 @@ __all__ = [
 ]
 
 #: Maximum motor speed of the rig, rad/s (250 W DC motor).
-MAX_SPEED_RAD_S = 1000.0
+SPEED_MAX_RAD_S = 1000.0
 #: Sensor layouts available.
 SENSOR_COUNTS = (4, 8)
 #: Modal DOF of the nominal model given to detector designers (16 states, as in the paper).

@@ -587,8 +587,27 @@ class RotorModel:
         flip = np.sign(phi[np.argmax(np.abs(phi), axis=0), np.arange(phi.shape[1])])
         phi = phi * np.where(flip == 0, 1.0, flip)
         omega = np.sqrt(np.clip(w2, 0.0, None))
+        if getattr(self, "_read_only", False):
+            omega.flags.writeable = phi.flags.writeable = False
         self._modes = (omega, phi)
         return self._modes
+
+    #: Arrays frozen by :meth:`make_read_only`.
+    _SHARED_ARRAYS = ("nodes_m", "M", "K", "G", "D_bearing", "D", "Bq", "Cq")
+
+    def make_read_only(self) -> "RotorModel":
+        """Set ``writeable=False`` on the model's arrays (and cached modes); return the model.
+
+        For models shared between users (cached truth models, the design kits' nominal
+        model): writing into one of their arrays then raises instead of silently changing
+        every other user's model. Derived arrays (e.g. ``A(omega)``) are new and writeable.
+        """
+        self._read_only = True
+        for name in self._SHARED_ARRAYS:
+            getattr(self, name).flags.writeable = False
+        for arr in getattr(self, "_modes", None) or ():
+            arr.flags.writeable = False
+        return self
 
     def _modal_damping(self) -> np.ndarray:
         zeta = self.config.modal_damping_ratio

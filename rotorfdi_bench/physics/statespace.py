@@ -120,6 +120,19 @@ class RotorStateSpace:
     def actuator_names(self) -> list[str]:
         return self.rotor.actuator_names
 
+    def make_read_only(self) -> "RotorStateSpace":
+        """Set ``writeable=False`` on A0, Ag, B, C, force_map, position_basis and the FE
+        model's arrays (:meth:`RotorModel.make_read_only`); return the model.
+
+        Cached models shared between users (design kits, episodes) are read-only, so a
+        detector that writes into ``kit.nominal_model().A0`` gets an error instead of
+        corrupting every other detector's kit; copy an array to modify it.
+        """
+        for arr in (self.A0, self.Ag, self.B, self.C, self.force_map, self.position_basis):
+            arr.flags.writeable = False
+        self.rotor.make_read_only()
+        return self
+
     # -- matrices -----------------------------------------------------------------------
     def A(self, omega_rad_s: float) -> np.ndarray:
         """System matrix A_G(Omega) = A0 + Omega Ag at spin speed Omega (rad/s)."""

@@ -26,12 +26,10 @@ import scipy.signal as ss
 from ..utils.validation import check_int, check_nonnegative
 from .faults import SENSOR_FAULTS, Fault, apply_sensor_fault
 
-__all__ = ["MeasurementChain", "DEFAULT_NOISE_STD_M", "DEFAULT_SAMPLE_RATE_HZ"]
+__all__ = ["MeasurementChain", "DEFAULT_NOISE_STD_M"]
 
 #: Default displacement noise std, m.
 DEFAULT_NOISE_STD_M = 1e-7
-#: Default sample rate, Hz.
-DEFAULT_SAMPLE_RATE_HZ = 10_000.0
 
 
 @dataclass(frozen=True)
@@ -46,24 +44,24 @@ class MeasurementChain:
         Cut-off of the low-pass in Hz; 0 disables it. Must lie below Nyquist.
     lowpass_order : int
         Butterworth order (>= 1).
-    speed_noise_std_rad_s : float
+    tach_speed_noise_std_rad_s : float
         Tachometer speed noise std, rad/s.
-    angle_noise_std_rad : float
+    tach_angle_noise_std_rad : float
         Tachometer angle noise std, rad.
     """
 
     noise_std_m: float = DEFAULT_NOISE_STD_M
     lowpass_hz: float = 0.0
     lowpass_order: int = 2
-    speed_noise_std_rad_s: float = 0.0
-    angle_noise_std_rad: float = 0.0
+    tach_speed_noise_std_rad_s: float = 0.0
+    tach_angle_noise_std_rad: float = 0.0
 
     def __post_init__(self) -> None:
         for name, unit in (
             ("noise_std_m", "m"),
             ("lowpass_hz", "Hz"),
-            ("speed_noise_std_rad_s", "rad/s"),
-            ("angle_noise_std_rad", "rad"),
+            ("tach_speed_noise_std_rad_s", "rad/s"),
+            ("tach_angle_noise_std_rad", "rad"),
         ):
             check_nonnegative(name, getattr(self, name), unit)
         check_int("lowpass_order", self.lowpass_order, 1)
@@ -122,6 +120,6 @@ class MeasurementChain:
             if k0 < n:
                 y[k0:, j] = y[k0, j]
         y = self.lowpass(y, sample_rate_hz)
-        speed = np.asarray(speed_rad_s, dtype=float) + self.speed_noise_std_rad_s * speed_noise
-        angle = np.asarray(angle_rad, dtype=float) + self.angle_noise_std_rad * angle_noise
+        speed = np.asarray(speed_rad_s, dtype=float) + self.tach_speed_noise_std_rad_s * speed_noise
+        angle = np.asarray(angle_rad, dtype=float) + self.tach_angle_noise_std_rad * angle_noise
         return y, speed, angle
