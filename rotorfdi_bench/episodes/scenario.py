@@ -66,7 +66,7 @@ from typing import Any
 
 import numpy as np
 
-from ..physics.rig import MAX_SPEED_RAD_S, PAPER_RIG_GEOMETRY, SENSOR_COUNTS, paper_rig_config
+from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, SPEED_MAX_RAD_S, paper_rig_config
 from ..physics.rotor import RotorConfig, RotorModel
 from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 from ..sim.faults import (
@@ -224,8 +224,8 @@ class Scenario:
         check_choice("speed_profile", self.speed_profile, SPEED_PROFILES)
         self._num("speed_min_rad_s", 0.0, unit="rad/s")
         self._num("speed_max_rad_s", self.speed_min_rad_s, unit="rad/s", lo_name="speed_min_rad_s")
-        # the rig model is validated up to MAX_SPEED_RAD_S
-        self._num("speed_max_rad_s", hi=MAX_SPEED_RAD_S, unit="rad/s")
+        # the rig model is validated up to SPEED_MAX_RAD_S
+        self._num("speed_max_rad_s", hi=SPEED_MAX_RAD_S, unit="rad/s")
         self._num("speed_step_count", 1, integer=True)
         self._num("speed_step_transition_s", 0.0, lo_open=True, unit="s")
         self._num("fluctuation_std_rad_s", 0.0, unit="rad/s")
