@@ -666,11 +666,14 @@ def _thread_probe_main(tmp: str) -> None:
     for kind, path in out.items():
         rd = RunDir(path)
         (entry,) = rd.manifest()["detectors"]
-        meta = rd.design_meta(entry["key"])
-        if "design_info" not in meta:  # the fit failed: say why
-            raise AssertionError(f"{kind}: no design; leaderboard error: "
-                                 f"{pd.read_csv(path / 'leaderboard.csv')['error'].iloc[0]}")
-        summary[kind] = meta["design_info"]["fit_threads"]
+        summary[kind] = []
+        for rig in suite.rigs():  # one design per rig
+            meta = rd.design_meta(entry["key"], rig=rig.rig_seed)
+            if "design_info" not in meta:  # the fit failed: say why
+                raise AssertionError(
+                    f"{kind}: no design on rig {rig.rig_seed}; leaderboard error: "
+                    f"{pd.read_csv(path / 'leaderboard.csv')['error'].iloc[0]}")
+            summary[kind] += meta["design_info"]["fit_threads"]
     print("SUMMARY " + json.dumps(summary))
 
 
