@@ -39,17 +39,6 @@ class PerturbedKit:
         self._kit = kit
         self.rel = float(rel)
         self._seed = int(seed)
-        for name in (
-            "scenario",
-            "n_sensors",
-            "sensor_names",
-            "sample_rate_hz",
-            "speed_range_rad_s",
-            "speed_max_rad_s",
-            "noise_std_m",
-            "lowpass_hz",
-        ):
-            setattr(self, name, getattr(kit, name))
         nominal = kit.nominal_model()
         self._nominal = dataclasses.replace(
             nominal,
@@ -58,6 +47,16 @@ class PerturbedKit:
             B=self._perturb(nominal.B, 0, 2),
             C=self._perturb(nominal.C, 0, 3),
         )
+
+    def __getattr__(self, name):
+        # plain attributes (sizes, rates, ranges) come from the kit; a data or model method
+        # this wrapper does not perturb must not slip through unperturbed
+        if name.startswith("_"):
+            raise AttributeError(name)
+        value = getattr(self._kit, name)
+        if callable(value):
+            raise AttributeError(f"PerturbedKit does not perturb {name}(); add it")
+        return value
 
     def _perturb(self, M, *key) -> np.ndarray:
         rng = np.random.default_rng(np.random.SeedSequence([self._seed, *key]))
