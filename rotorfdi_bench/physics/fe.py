@@ -159,6 +159,9 @@ def timoshenko_plane_matrices(
         K = \\frac{EI}{L^3 (1+\\Phi)}
         \\begin{bmatrix} 12 & 6L & -12 & 6L \\\\ & (4+\\Phi)L^2 & -6L & (2-\\Phi)L^2 \\\\
         & & 12 & -6L \\\\ \\text{sym} & & & (4+\\Phi)L^2 \\end{bmatrix}.
+
+    The matrices are written out entry by entry, in the layout of the references,
+    so that each can be checked against them; that is what makes the function long.
     """
     L = check_positive("length_m", length_m, "m")
     do = check_positive("outer_diameter_m", outer_diameter_m, "m")

@@ -206,8 +206,8 @@ def simulate_batch(
                 cache,
             )
     for group in groups.values():
-        # stacks of at most _STACK episodes: the working set stays cache-sized, which is
-        # several times faster than one huge stack
+        # stacks of at most _STACK episodes keep the working set cache-sized (one huge
+        # stack of matrices falls out of the CPU caches)
         for c in range(0, len(group), _STACK):
             idx = group[c : c + _STACK]
             items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
