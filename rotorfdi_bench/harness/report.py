@@ -21,6 +21,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -184,9 +185,14 @@ def _draw_examples(ex_dir: Path, rows: list, ax, ax_r) -> tuple[list, bool]:
     drew_resid = False
     for f in chosen:
         ep = int(f.stem)
-        with np.load(f) as z:
-            t, s = z["t_s"], z["scores"]
-            resid = z["residuals"] if "residuals" in z.files else None
+        try:  # data only (no pickles); a damaged trace is named and left out of the plot
+            with np.load(f, allow_pickle=False) as z:
+                t, s = z["t_s"], z["scores"]
+                resid = z["residuals"] if "residuals" in z.files else None
+        except Exception as exc:
+            print(f"warning: {f}: unreadable example trace ({type(exc).__name__}: {exc}); "
+                  "left out of the plot", file=sys.stderr)
+            continue
         r = by_ep.get(ep, {})
         ft = r.get("fault_type", "?")
         line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")

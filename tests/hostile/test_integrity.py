@@ -276,3 +276,14 @@ def test_cache_command_reports_size_and_clears_keeping_the_key(tmp_path, capsys)
     assert "1 file(s)" in capsys.readouterr().out
     assert not (cache_root() / "mmp").exists()
     assert (cache_root() / KEY_FILE_NAME).is_file() and sign(b"design", "t") == tag
+
+
+def test_damaged_example_trace_is_named_and_left_out_of_the_report(tmp_path, capsys):
+    from rotorfdi_bench.harness.report import make_report
+
+    fake_run(tmp_path)
+    trace = next((tmp_path / "run" / "examples").rglob("*.npz"))
+    trace.write_bytes(trace.read_bytes()[:50])
+    written = make_report(tmp_path / "run")
+    assert written and all(Path(p).is_file() for p in written)
+    assert f"warning: {trace}: unreadable example trace" in capsys.readouterr().err
