@@ -70,7 +70,7 @@ def main(argv=None) -> int:
     check = verify_mmp(prob, design, np.linspace(0.0, kit.speed_max_rad_s, 41), A_of)
     t_verify = time.perf_counter() - t0
     t0 = time.perf_counter()
-    uio = UIODetector(n_calibration=1).fit(kit)
+    uio = UIODetector().set_params(evaluator__n_calibration=1).fit(kit)
     t_uio = uio.design_info_["design_time_s"]
     result = {
         "machine_cores": __import__("os").cpu_count(),
