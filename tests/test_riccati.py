@@ -123,7 +123,9 @@ def test_riccati_is_a_registered_stable_detector(fitted):
 
 def test_riccati_separates_the_disc_fault(fitted):
     """Same episode seed with and without the paper's disc fault: the residual RMS after
-    the onset is clearly larger with it (measured 2.9 on quick)."""
+    the onset is clearly larger with it (measured 2.01 for seed 11; over seeds 11-15 it is
+    0.30-3.09 at this critical speed, where the added unbalance can also cancel part of
+    the rig-variation response - the detector is not perfect, but it sees the fault)."""
     sc = get_scenario("quick")
     faulty = make_episode(sc, 11, {"fault_type": "disc_unbalance", "onset_s": 0.2})
     healthy = make_episode(sc, 11, {"fault_type": "none"})
