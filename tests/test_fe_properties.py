@@ -85,3 +85,21 @@ def test_mesh_convergence_of_first_frequencies():
     assert np.all(diffs[-1] <= diffs[0] + 1e-12)
     np.testing.assert_allclose(freqs[2], freqs[3], rtol=5e-4)
     assert np.all(freqs[0] >= freqs[-1] - 1e-9)
+
+
+def test_component_nanometres_from_a_node_gives_a_definite_mass_matrix():
+    """Regression (found by Hypothesis): a disc 75 nm from the bearing node made a 7.5e-8 m
+    element whose mass matrix had a negative eigenvalue of round-off size."""
+    length = 0.3
+    cfg = RotorConfig(
+        sections=(ShaftSection(length, 0.01, 0.0, STEEL),),
+        discs=(Disc.from_geometry(7.5e-8, 0.1, 0.02, name="d0"),),
+        bearings=(Bearing(0.0, 1e6, 1e6),),
+        active_bearings=(ActiveBearing(length, 1e6, 0.0),),
+        sensors=(Sensor("a", 0.1, "x"), Sensor("b", 0.15, "y")),
+        max_element_length_m=length / 6,
+    )
+    r = cfg.build()
+    assert np.diff(r.nodes_m).min() >= 1e-5 * length
+    assert r.nodes_m[0] == 0.0 and r.nodes_m[-1] == length
+    assert np.linalg.eigvalsh(r.M).min() > 0.0

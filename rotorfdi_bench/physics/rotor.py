@@ -130,6 +130,25 @@ class RotorConfig:
         return RotorModel(self)
 
 
+#: Key points closer than this fraction of the shaft length share one node: an element of a
+#: few nanometres is numerically singular (its mass matrix loses definiteness to round-off),
+#: and components are attached to the nearest node anyway.
+_MIN_ELEMENT_FRACTION = 1e-5
+
+
+def _merge_close_points(points: list[float], min_gap_m: float) -> np.ndarray:
+    """Sorted key points with neighbours closer than ``min_gap_m`` merged (both ends kept)."""
+    merged = [points[0]]
+    for p in points[1:]:
+        if p - merged[-1] >= min_gap_m:
+            merged.append(p)
+        elif p == points[-1] and len(merged) > 1:
+            merged[-1] = p  # the shaft end wins over an interior point next to it
+    if merged[-1] != points[-1]:
+        merged.append(points[-1])
+    return np.array(merged)
+
+
 def _mesh(config: RotorConfig) -> tuple[np.ndarray, list[int]]:
     """Node positions (m) and, per element, the index of its shaft section."""
     breaks = np.concatenate([[0.0], np.cumsum([s.length_m for s in config.sections])])
@@ -138,7 +157,7 @@ def _mesh(config: RotorConfig) -> tuple[np.ndarray, list[int]]:
     for kind in ("discs", "bearings", "active_bearings", "sensors"):
         for comp in getattr(config, kind):
             points.add(round(min(max(comp.position_m, 0.0), length), 12))
-    key_points = np.array(sorted(points))
+    key_points = _merge_close_points(sorted(points), _MIN_ELEMENT_FRACTION * length)
     nodes = [key_points[0]]
     section_of_element = []
     for a, b in zip(key_points[:-1], key_points[1:], strict=True):
@@ -254,10 +273,14 @@ class RotorModel:
         return float(min(position_m, length))
 
     def node_index(self, position_m: float) -> int:
-        """Index of the node at ``position_m`` (must coincide with a node to 1e-9 m)."""
+        """Index of the node at ``position_m``.
+
+        The position must coincide with a node to within the mesher's merge distance
+        (``1e-5`` of the shaft length, at least 1e-9 m): key points closer than that share a node.
+        """
         z = self._check_position(position_m)
         i = int(np.argmin(np.abs(self.nodes_m - z)))
-        if abs(self.nodes_m[i] - z) > 1e-9:
+        if abs(self.nodes_m[i] - z) > max(1e-9, _MIN_ELEMENT_FRACTION * self.config.length_m):
             raise ValueError(f"position_m={position_m} is not a node of the mesh")
         return i
 
