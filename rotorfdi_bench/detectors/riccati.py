@@ -77,6 +77,8 @@ __all__ = [
     "select_dd_level",
     "ReferenceKnowledge",
     "reference_knowledge",
+    "reference_knowledge_of",
+    "REFERENCE_PARAMS",
     "RiccatiDetector",
     "PAPER_TESTRIG_FAULT_G_MM",
     "DD_CANDIDATE_DECADES",
@@ -381,6 +383,27 @@ def reference_knowledge(
         fault_kg_m=fault_kg_m,
     )
 
+#: Parameters of :func:`reference_knowledge` that the ``riccati`` and ``mmp`` detectors share
+#: (stored on the detector under the same names).
+REFERENCE_PARAMS = (
+    "speed_range",
+    "speed_band",
+    "nominal_speed_rad_s",
+    "dd",
+    "n_directions",
+    "speeds_hz",
+    "estimation",
+    "rel_threshold",
+    "estimation_duration_s",
+    "design_fault_g_mm",
+)
+
+
+def reference_knowledge_of(detector, kit) -> ReferenceKnowledge:
+    """:func:`reference_knowledge` with the :data:`REFERENCE_PARAMS` read from ``detector``."""
+    return reference_knowledge(kit, **{name: getattr(detector, name) for name in REFERENCE_PARAMS})
+
+
 
 class RiccatiDetector(BaseDetector):
     """Step-1 reference observer of the model-matching design (eq. (31)) as a detector.
@@ -442,19 +465,7 @@ class RiccatiDetector(BaseDetector):
         self.evaluator = evaluator
 
     def _design(self, kit) -> dict:
-        know = reference_knowledge(
-            kit,
-            speed_range=self.speed_range,
-            speed_band=self.speed_band,
-            nominal_speed_rad_s=self.nominal_speed_rad_s,
-            dd=self.dd,
-            n_directions=self.n_directions,
-            speeds_hz=self.speeds_hz,
-            estimation=self.estimation,
-            rel_threshold=self.rel_threshold,
-            estimation_duration_s=self.estimation_duration_s,
-            design_fault_g_mm=self.design_fault_g_mm,
-        )
+        know = reference_knowledge_of(self, kit)
         L, V = reference_design_scaled(know.A_n, know.C, know.E_ext, know.Dd)
         self.E_, self.L_, self.V_ = know.E, L, V
         self.generator_ = observer_residual_generator(

@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike
 
 from ..base import BaseDetector
 from ..estimation import DEFAULT_REL_THRESHOLD
-from ..riccati import PAPER_TESTRIG_FAULT_G_MM, reference_knowledge
+from ..riccati import PAPER_TESTRIG_FAULT_G_MM, reference_knowledge_of
 from .cache import cached_design_mmp
 from .problem import MMPDesign, MMPProblem
 from .verify import verify_mmp
@@ -129,19 +129,7 @@ class MMPDetector(BaseDetector):
             raise ValueError(f"model must be 'physical' or 'identified', got {self.model!r}")
         if self.model == "identified" and (int(self.n_grid) != self.n_grid or self.n_grid < 2):
             raise ValueError(f"n_grid must be an integer >= 2, got {self.n_grid!r}")
-        know = reference_knowledge(
-            kit,
-            speed_range=self.speed_range,
-            speed_band=self.speed_band,
-            nominal_speed_rad_s=self.nominal_speed_rad_s,
-            dd=self.dd,
-            n_directions=self.n_directions,
-            speeds_hz=self.speeds_hz,
-            estimation=self.estimation,
-            rel_threshold=self.rel_threshold,
-            estimation_duration_s=self.estimation_duration_s,
-            design_fault_g_mm=self.design_fault_g_mm,
-        )
+        know = reference_knowledge_of(self, kit)
         lo, hi = know.speed_range_rad_s
         if self.model == "physical":
             omegas = np.array([lo, hi]) if hi > lo else np.array([lo])
