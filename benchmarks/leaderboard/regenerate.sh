@@ -8,6 +8,9 @@
 #   WORKERS=2 RUNS=runs/publish by default; SUITES="quick paper-8sensor" for a subset;
 #   DETECTORS=uio,mmp to restrict (default: every built-in detector of the package);
 #   REPRODUCE=0 to skip the reproduction.
+#   CHECK=1: do not publish; re-run the suites and check with `rotorfdi-bench compare` that
+#   every non-timing cell of the published CSVs is reproduced exactly (exit 1 otherwise);
+#   runs go to a fresh temporary directory unless RUNS is set.
 # Per-suite wall times go to stderr and to $RUNS/timings.txt. Runs resume: re-running after
 # an interruption computes only what is missing (delete $RUNS for a clean run).
 set -euo pipefail
@@ -15,7 +18,14 @@ cd "$(dirname "$0")/../.."
 BIN="${ROTORFDI_BENCH:-rotorfdi-bench}"
 BIN_PATH="$(command -v "$BIN")" || { echo "regenerate.sh: $BIN not found (set ROTORFDI_BENCH)" >&2; exit 2; }
 PY="${PYTHON:-$(dirname "$BIN_PATH")/python}"
-RUNS="${RUNS:-runs/publish}"
+CHECK="${CHECK:-0}"
+if [ "$CHECK" != "0" ]; then
+  # a check computes everything afresh (a resumed run would compare the published files
+  # with themselves) unless RUNS names a directory on purpose
+  RUNS="${RUNS:-$(mktemp -d "${TMPDIR:-/tmp}/rotorfdi-check.XXXXXX")}"
+else
+  RUNS="${RUNS:-runs/publish}"
+fi
 WORKERS="${WORKERS:-2}"
 DETECTORS="${DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS as B; print(",".join(B))')}"
 SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed}"
@@ -24,16 +34,26 @@ COMMIT="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
 mkdir -p "$RUNS"
 : > "$RUNS/timings.txt"
 t_all=$(date +%s)
+failed=""
 for s in $SUITES; do
   start=$(date +%s)
   "$BIN" run --suite "$s" --detectors "$DETECTORS" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
   echo "$s: $(( $(date +%s) - start )) s wall" | tee -a "$RUNS/timings.txt" >&2
+  if [ "$CHECK" != "0" ]; then
+    "$BIN" compare "benchmarks/leaderboard/$s" "$RUNS/$s" || failed="$failed $s"
+    continue
+  fi
   mkdir -p "benchmarks/leaderboard/$s"
   cp "$RUNS/$s"/leaderboard*.csv "$RUNS/$s/episodes.csv" "$RUNS/$s/run.json" "benchmarks/leaderboard/$s/"
   case "$s" in
     quick|paper-8sensor|paper-hidden) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
   esac
 done
+if [ "$CHECK" != "0" ]; then
+  if [ -n "$failed" ]; then echo "regenerate.sh: not reproduced:$failed" >&2; exit 1; fi
+  echo "regenerate.sh: every published leaderboard of $SUITES reproduced exactly" >&2
+  exit 0
+fi
 if [ "$REPRODUCE" != "0" ]; then
   start=$(date +%s)
   "$BIN" reproduce --out "$RUNS/reproduce" --quiet

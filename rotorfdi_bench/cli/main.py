@@ -20,6 +20,7 @@ COMMAND_MODULES = (
     "rotorfdi_bench.cli.detectors",  # design, reproduce
     "rotorfdi_bench.cli.bench",  # run, leaderboard, report
     "rotorfdi_bench.cli.cache",  # cache
+    "rotorfdi_bench.cli.compare",  # compare
 )
 
 
