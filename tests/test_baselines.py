@@ -11,9 +11,9 @@ from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.detectors.observer import ObserverDetector, kalman_gain
 from rotorfdi_bench.detectors.oracle import OracleDetector
 from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
+from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.recording import Recording
-from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.scenario import get_scenario
 
 

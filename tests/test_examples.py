@@ -23,9 +23,9 @@ if str(REPO_ROOT) not in sys.path:
 
 from examples.custom_detector import SynchronousChangeDetector  # noqa: E402
 from rotorfdi_bench.detectors import BaseDetector, ResidualEvaluator, get_detector  # noqa: E402
+from rotorfdi_bench.episodes.assembly import make_episode, make_episodes  # noqa: E402
 from rotorfdi_bench.episodes.designkit import DesignKit  # noqa: E402
 from rotorfdi_bench.episodes.recording import Frame  # noqa: E402
-from rotorfdi_bench.episodes.assembly import make_episode, make_episodes  # noqa: E402
 from rotorfdi_bench.episodes.scenario import Scenario  # noqa: E402
 from rotorfdi_bench.harness.suites import load_suite  # noqa: E402
 

@@ -7,7 +7,14 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rotorfdi_bench.physics.fe import STEEL, timoshenko_element
-from rotorfdi_bench.physics.rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSection
+from rotorfdi_bench.physics.rotor import (
+    ActiveBearing,
+    Bearing,
+    Disc,
+    RotorConfig,
+    Sensor,
+    ShaftSection,
+)
 
 
 @st.composite

@@ -8,10 +8,10 @@ import math
 import numpy as np
 import pytest
 
-from rotorfdi_bench.cli.main import main
 from rotorfdi_bench.cli.data import INDEX_COLUMNS
-from rotorfdi_bench.episodes.recording import Recording
+from rotorfdi_bench.cli.main import main
 from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.recording import Recording
 
 
 def _index(path):

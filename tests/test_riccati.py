@@ -17,8 +17,8 @@ from rotorfdi_bench.detectors.riccati import (
     reference_design,
     reference_design_scaled,
 )
-from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.assembly import make_episode
+from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.scenario import get_scenario
 from rotorfdi_bench.physics.rig import paper_rig
 from rotorfdi_bench.physics.rotor import Unbalance

@@ -22,8 +22,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from rotorfdi_bench.harness.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
 from rotorfdi_bench.episodes.recording import GroundTruth, Recording
+from rotorfdi_bench.harness.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
 from rotorfdi_bench.harness.runner import DetectorSpec, run_suite
 from rotorfdi_bench.harness.suites import Suite
 
@@ -488,8 +488,8 @@ def test_real_cli_resume_after_kill_9(tmp_path):
 
 def test_episode_cache_round_trip(tmp_path):
     suite_file = _real_suite(tmp_path, 2)
-    from rotorfdi_bench.harness.runner import ScenarioSource
     from rotorfdi_bench.episodes.assembly import make_episode
+    from rotorfdi_bench.harness.runner import ScenarioSource
     from rotorfdi_bench.harness.suites import load_suite
 
     s = load_suite(suite_file)

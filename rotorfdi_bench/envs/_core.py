@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..sim.faults import FAULT_TYPES
-from ..episodes.recording import Recording
 from ..episodes.assembly import make_episodes
+from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
+from ..sim.faults import FAULT_TYPES
 
 __all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
 

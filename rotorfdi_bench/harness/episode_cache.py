@@ -21,8 +21,9 @@ class ScenarioSource:
 
     This is the runner's episode-source protocol: ``episodes(seeds)`` and
     ``design_kit()`` (and, for suites with several rigs, ``for_rig(rig_seed)``). The
-    calibration episodes are not configured here: the runner asks the kit for the suite's count and seed (``kit.calibration_episodes(n, seed)``)
-    and detectors get them as their parameters.
+    calibration episodes are not configured here: the runner asks the kit for the
+    suite's count and seed (``kit.calibration_episodes(n, seed)``) and detectors get
+    them as their parameters.
 
     Parameters
     ----------

@@ -191,15 +191,15 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
 
     Returns the summary dict.
     """
-    from ..episodes.designkit import DesignKit
     from ..detectors.evaluation import ResidualEvaluator
     from ..detectors.mmp import MMPDetector
     from ..detectors.uio import UIODetector
-    from ..sim.faults import disc_fault_unbalance
-    from ..physics.rotor import Unbalance
     from ..episodes.assembly import make_episode, truth_state_space
+    from ..episodes.designkit import DesignKit
     from ..episodes.sampling import rig_unbalances
     from ..episodes.scenario import get_scenario
+    from ..physics.rotor import Unbalance
+    from ..sim.faults import disc_fault_unbalance
 
     t_start = time.perf_counter()
     out = Path(out_dir)
