@@ -43,8 +43,11 @@ def test_check_env_isolation_variant():
             scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]},
         )
         check_env(env.unwrapped)
-    assert env.action_space == gym.spaces.Discrete(3)
-    assert env.unwrapped.fault_classes == ("disc_unbalance", "sensor_bias")
+    # location-level classes (issue 10): both discs and every sensor of the 4-sensor rig
+    assert env.action_space == gym.spaces.Discrete(7)
+    assert env.unwrapped.fault_classes == (
+        "unbalance_left_disc", "unbalance_right_disc", "sensor_1", "sensor_2", "sensor_3",
+        "sensor_4")
 
 
 def test_spaces_and_frames_match_make_episode():
@@ -121,17 +124,20 @@ def test_isolation_reward():
         frame_s=0.05,
         scenario_overrides={"fault_types": ["disc_unbalance", "sensor_bias"]},
     )
-    opts = {"fault_type": "sensor_bias", "onset_s": 0.2}
+    opts = {"fault_type": "sensor_bias", "onset_s": 0.2, "fault_params": {"sensor": 2}}
+    classes = env.unwrapped.fault_classes
     env.reset(seed=1, options=opts)
     for _ in range(5):
         env.step(0)
-    _, r_right, term, _, _ = env.step(2)  # frame ending 0.2999 s, class sensor_bias
+    # frame ending 0.2999 s, class sensor_3 (sensor index 2, 1-based class name)
+    _, r_right, term, _, _ = env.step(1 + classes.index("sensor_3"))
     assert term and r_right == pytest.approx(2.0 ** (-0.999))
-    env.reset(seed=1, options=opts)
-    for _ in range(5):
-        env.step(0)
-    _, r_wrong, *_ = env.step(1)
-    assert r_wrong == pytest.approx(0.5 * r_right)
+    for wrong in ("sensor_2", "unbalance_left_disc"):
+        env.reset(seed=1, options=opts)
+        for _ in range(5):
+            env.step(0)
+        _, r_wrong, *_ = env.step(1 + classes.index(wrong))
+        assert r_wrong == pytest.approx(0.5 * r_right)
 
 
 def test_info_ground_truth():

@@ -14,7 +14,7 @@ import numpy as np
 from ..episodes.assembly import make_episodes
 from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
-from ..sim.faults import FAULT_TYPES
+from ..sim.faults import isolation_class, scenario_isolation_classes
 
 __all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
 
@@ -110,8 +110,9 @@ class EnvConfig:
 
     @property
     def fault_classes(self) -> tuple[str, ...]:
-        """Isolation classes (action i + 1 <-> class i), in :data:`FAULT_TYPES` order."""
-        return tuple(f for f in FAULT_TYPES if f in self.scenario.fault_types)
+        """Isolation classes (action i + 1 <-> class i): the scenario's classes in
+        :data:`~rotorfdi_bench.sim.faults.ISOLATION_CLASSES` order."""
+        return scenario_isolation_classes(self.scenario.fault_types, self.scenario.n_sensors)
 
     @property
     def n_actions(self) -> int:
@@ -192,7 +193,8 @@ class EpisodeBatch:
             self.faulty[i] = tr.is_faulty
             self.fault_type[i] = tr.fault_type
             self.magnitude[i] = tr.magnitude
-            self.fault_class[i] = classes.index(tr.fault_type) if tr.fault_type in classes else -1
+            cls = isolation_class(tr.fault_type, tr.params)
+            self.fault_class[i] = classes.index(cls) if cls in classes else -1
             self.seed[i] = int(s)
             self.frame[i] = 0
             self.prev_alarm[i] = False

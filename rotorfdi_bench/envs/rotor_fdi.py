@@ -47,9 +47,15 @@ class RotorFDIEnv(Env):
 
     ``Discrete(2)``: 0 = no alarm, 1 = alarm. The isolation variant
     (``RotorFDIIsolation-v0`` or ``isolation=True``) has ``Discrete(1 + C)``:
-    0 = no alarm, i = alarm of fault class i - 1, the classes being the
-    scenario's ``fault_types`` in :data:`rotorfdi_bench.sim.faults.FAULT_TYPES`
-    order (``env.unwrapped.fault_classes``).
+    0 = no alarm, i = alarm of isolation class i - 1, the classes being those the
+    scenario's ``fault_types`` can produce (on its ``n_sensors`` sensors) in
+    :data:`rotorfdi_bench.sim.faults.ISOLATION_CLASSES` order
+    (``env.unwrapped.fault_classes``; see
+    :func:`~rotorfdi_bench.sim.faults.scenario_isolation_classes`): location-level
+    classes such as ``unbalance_left_disc``, ``sensor_3``, ``bearing_passive``. The
+    class of an episode's fault is
+    :func:`~rotorfdi_bench.sim.faults.isolation_class` of its ground truth, the same
+    that the benchmark's isolation scoring uses.
 
     ## Observation Space
 
@@ -132,6 +138,11 @@ class RotorFDIEnv(Env):
     ## Version History
 
     * v0: initial version (rotorfdi-bench 0.1).
+    * v0, isolation classes (rotorfdi-bench 0.1, issue 10): the isolation actions of
+      ``RotorFDIIsolation-v0`` name location-level classes of
+      :data:`~rotorfdi_bench.sim.faults.ISOLATION_CLASSES` (which disc, which sensor,
+      which bearing), no longer fault types. An agent trained on the fault-type actions
+      must be retrained; ``RotorFDI-v0`` (detection only) is unchanged.
     """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 100}

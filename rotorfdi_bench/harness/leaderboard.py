@@ -56,6 +56,7 @@ from .rigs import (
 )
 from .rundir import RunDir, load_manifest, load_results
 from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
+from .scoring.isolation import ISOLATION_EPISODE_COLUMNS, aggregate_isolation, confusion_table
 from .suites import Suite
 
 __all__ = [
@@ -84,6 +85,8 @@ LEADERBOARD_COLUMNS = (
     "threshold", "evaluation", "design_info_time_s", "calibration_seed",
     "n_calibration_episodes", "warmup_s", "suite_hash", "detector_class", "error",
     "n_rigs", "detection_rate_rig_min", "detection_rate_rig_max", "auc_rig_min", "auc_rig_max",
+    # isolation (docs/SCORING.md "Isolation"; empty for a detection-only detector)
+    "isolation_accuracy", "isolation_delay_median_s", "isolation_rate",
 )
 
 #: Per-episode table columns.
@@ -94,7 +97,7 @@ EPISODE_COLUMNS = (
     "speed_min_hz", "speed_max_hz", "n_samples", "sample_rate_hz", "duration_s", "horizon_s",
     "first_alarm_s", "detection_time_s", "detection_delay_s", "detected", "missed",
     "false_alarm", "n_false_alarms", "healthy_duration_s", "max_score_healthy",
-    "max_score_fault", "score_time_s", "fault_params",
+    "max_score_fault", "score_time_s", "fault_params", *ISOLATION_EPISODE_COLUMNS,
 )
 
 #: Columns that are wall-clock measurements (differ between otherwise identical runs).
@@ -191,7 +194,7 @@ def _board_row(head: dict, d: dict, ok: list, errs: list, metas: dict, suite: Su
     t_score = sum(float(r["score_time_s"]) for r in ok)
     missing = suite.n_test_episodes - len(ok) - len(errs)
     return {
-        **head, **agg,
+        **head, **agg, **aggregate_isolation(ok),
         "n_episodes": len(ok),
         "n_errors": len(errs) + (max(missing, 0) if fit_error else 0),
         "design_time_s": _mean_of(metas, "design_time_s"),
@@ -290,6 +293,7 @@ def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None 
     atomic_write_bytes(rd.table_path("by_speed_band"), _csv_bytes(by_band))
     atomic_write_bytes(rd.table_path("by_fault_type"), _csv_bytes(by_type))
     atomic_write_bytes(rd.table_path("by_rig"), _csv_bytes(by_rig))
+    atomic_write_bytes(rd.table_path("confusion"), _csv_bytes(confusion_table(episodes)))
     return board, episodes
 
 

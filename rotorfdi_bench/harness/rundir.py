@@ -52,6 +52,7 @@ TABLE_FILES = {
     "by_speed_band": "leaderboard_by_speed_band.csv",
     "by_fault_type": "leaderboard_by_fault_type.csv",
     "by_rig": "leaderboard_by_rig.csv",
+    "confusion": "confusion.csv",
 }
 
 #: Keys every stored result file has (any status).

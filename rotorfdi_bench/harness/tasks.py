@@ -24,7 +24,9 @@ from ..detectors.evaluation import ResidualEvaluator
 from ..utils.jsonio import json_safe
 from .executors import TaskTimeout, task_thread_limits
 from .isolation import checked_output, detector_input
+from ..sim.faults import isolation_class
 from .scoring import score_episode
+from .scoring.isolation import score_isolation
 from .specs import DetectorSpec
 from .suites import Suite
 
@@ -202,9 +204,23 @@ def _score_one(det, rec, rec_in, base: dict, warmup_s: float, keep_example: bool
     row["error"] = ""
     row["n_nonfinite_samples"] = n_nonfinite
     row["reported_first_alarm_s"] = json_safe(getattr(res, "first_alarm_s", None))
+    classes = getattr(res, "classes", None)
+    if classes is not None:  # an isolating detector (detection-only rows stay without)
+        row.update(_isolation_fields(classes, alarms, rec, base, warmup_s))
     if keep_example:
         row["_example"] = _example_trace(rec, res, scores, alarms)
     return row
+
+
+def _isolation_fields(classes, alarms: np.ndarray, rec, base: dict, warmup_s: float) -> dict:
+    """Isolation columns of an episode row (:func:`~.scoring.isolation.score_isolation`)."""
+    classes = np.asarray(classes, dtype=object)
+    if classes.shape != alarms.shape:
+        raise ValueError(f"IsolationResult classes must have shape {alarms.shape}, got "
+                         f"{classes.shape}")
+    true = isolation_class(base["fault_type"], base.get("fault_params") or {})
+    return score_isolation(alarms, classes, rec.sample_rate_hz, base["onset_s"], true,
+                           warmup_s)
 
 
 def _simulate(source, seeds: list[int]) -> tuple[dict, dict]:

@@ -26,6 +26,28 @@ ramp_s, 0, 1) (drift: the offset d (t - t_on) is scaled the same way; frozen
 and noise faults ignore the ramp for freezing, noise std is scaled). An
 incipient bearing fault changes A in a staircase of ``bearing_ramp_stages``
 equal steps (default 20) over the ramp.
+
+Isolation classes (where the fault is; the label an isolating detector reports):
+:data:`ISOLATION_CLASSES` is the one list used by the fault library, the isolation
+environment's action space, the runner and the isolation scoring.
+:func:`isolation_class` maps a fault (type and parameters) to its class:
+
+=====================  ======================================================
+class                  faults
+=====================  ======================================================
+unbalance_left_disc    ``disc_unbalance`` with ``disc="left"``
+unbalance_right_disc   ``disc_unbalance`` with ``disc="right"``
+unbalance_shaft        ``shaft_unbalance`` (any axial position)
+sensor_<i>             any sensor fault on sensor i (1-based, i <= 8); the sensor
+                       fault type is the optional second level,
+                       ``"sensor_3/sensor_bias"`` (:func:`isolation_label`)
+bearing_active         ``bearing_stiffness`` with ``bearing="active"``
+bearing_passive        ``bearing_stiffness`` with ``bearing="passive"`` (right)
+=====================  ======================================================
+
+A new fault type adds its rule to ``_ISOLATION_RULES`` (and, for a new location, its
+class to :data:`ISOLATION_CLASSES`); a fault type without a rule is refused by
+:func:`isolation_class` with a message naming it.
 """
 
 from __future__ import annotations
@@ -52,6 +74,12 @@ __all__ = [
     "fault_unbalance_input",
     "bearing_stiffness_change",
     "apply_sensor_fault",
+    "MAX_SENSORS",
+    "ISOLATION_CLASSES",
+    "isolation_class",
+    "isolation_label",
+    "top_level_class",
+    "scenario_isolation_classes",
 ]
 
 UNBALANCE_FAULTS = ("disc_unbalance", "shaft_unbalance")
@@ -255,3 +283,100 @@ def apply_sensor_fault(
         col = col + r * m * extra
     y[:, j] = col
     return y
+
+
+# -- isolation classes ----------------------------------------------------------------------
+#: Largest sensor count of a rig (sensor classes ``sensor_1`` .. ``sensor_8``).
+MAX_SENSORS = 8
+#: Location-level isolation classes, in action order of ``RotorFDIIsolation-v0``
+#: (action i + 1 <-> the i-th class of the scenario's classes, see
+#: :func:`scenario_isolation_classes`).
+ISOLATION_CLASSES = (
+    "unbalance_left_disc",
+    "unbalance_right_disc",
+    "unbalance_shaft",
+    *(f"sensor_{i}" for i in range(1, MAX_SENSORS + 1)),
+    "bearing_active",
+    "bearing_passive",
+)
+
+
+def _sensor_class(params: dict) -> str:
+    j = check_int("fault sensor", params.get("sensor", 0), 0, MAX_SENSORS - 1)
+    return f"sensor_{j + 1}"
+
+
+def _disc_class(params: dict) -> str:
+    disc = check_choice("fault disc", params.get("disc", "left"), ("left", "right"))
+    return f"unbalance_{disc}_disc"
+
+
+def _bearing_class(params: dict) -> str:
+    return "bearing_" + check_choice("fault bearing", params.get("bearing", "active"),
+                                     ("active", "passive"))
+
+
+#: fault type -> rule giving the class from the fault's parameters (defaults as in
+#: :func:`fault_unbalance_input`, :func:`apply_sensor_fault`, the scenario's fault draw).
+_ISOLATION_RULES = {
+    "disc_unbalance": _disc_class,
+    "shaft_unbalance": lambda params: "unbalance_shaft",
+    **{name: _sensor_class for name in SENSOR_FAULTS},
+    "bearing_stiffness": _bearing_class,
+}
+
+
+def isolation_class(fault_type: str, params: dict | None = None) -> str:
+    """Isolation class (a name of :data:`ISOLATION_CLASSES`) of a fault; ``"none"`` if healthy.
+
+    Parameters
+    ----------
+    fault_type : str
+        A fault type of :data:`FAULT_TYPES` or ``"none"``.
+    params : dict, optional
+        The fault's parameters (``disc``, ``sensor`` (0-based), ``bearing``), as in
+        :attr:`Fault.params` and the ground truth of a recording.
+    """
+    if fault_type == "none":
+        return "none"
+    rule = _ISOLATION_RULES.get(fault_type)
+    if rule is None:
+        raise ValueError(f"fault type {fault_type!r} has no isolation class; known: "
+                         f"{sorted(_ISOLATION_RULES)}")
+    return rule(dict(params or {}))
+
+
+def isolation_label(fault_type: str, params: dict | None = None) -> str:
+    """Class with the optional second level: ``"sensor_3/sensor_bias"`` for a sensor
+    fault, else the class itself (see :func:`top_level_class`)."""
+    cls = isolation_class(fault_type, params)
+    return f"{cls}/{fault_type}" if fault_type in SENSOR_FAULTS else cls
+
+
+def top_level_class(label: str) -> str:
+    """The location-level class of a label (the part before ``/``); a ValueError for a
+    label whose class is not in :data:`ISOLATION_CLASSES` (or ``"none"``)."""
+    cls = str(label).split("/", 1)[0]
+    return check_choice("isolation class", cls, ("none",) + ISOLATION_CLASSES)
+
+
+def scenario_isolation_classes(fault_types, n_sensors: int) -> tuple[str, ...]:
+    """The classes a scenario can produce, in :data:`ISOLATION_CLASSES` order.
+
+    Every class of its fault types (both discs for ``disc_unbalance``, both bearings for
+    ``bearing_stiffness``, ``sensor_1`` .. ``sensor_<n_sensors>`` for a sensor fault),
+    whatever a fixed disc, bearing or sensor parameter of the scenario.
+    """
+    n_sensors = check_int("n_sensors", n_sensors, 1, MAX_SENSORS)
+    reachable = set()
+    for name in fault_types:
+        check_fault_type(name, "fault_types entry", allow_none=False)
+        if name in SENSOR_FAULTS:
+            reachable.update(f"sensor_{i}" for i in range(1, n_sensors + 1))
+        elif name == "disc_unbalance":
+            reachable.update(("unbalance_left_disc", "unbalance_right_disc"))
+        elif name == "bearing_stiffness":
+            reachable.update(("bearing_active", "bearing_passive"))
+        else:
+            reachable.add(isolation_class(name, {}))
+    return tuple(c for c in ISOLATION_CLASSES if c in reachable)
