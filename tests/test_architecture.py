@@ -8,8 +8,9 @@ and checks it against :data:`ALLOWED`::
                             episodes < detectors < harness < paper < cli
 
 ``detectors`` never import ``envs`` and ``envs`` never import ``detectors``; ``utils``
-imports nothing from the package; the package root (``rotorfdi_bench/__init__.py``:
-version and Gymnasium registration) may be imported from every layer but ``utils``.
+imports nothing from the package. The package root (``rotorfdi_bench/__init__.py``:
+the public API, version and Gymnasium registration) sits on top: it may import every
+layer, and no layer imports it (the version is ``utils.version``).
 """
 
 from __future__ import annotations
@@ -28,15 +29,17 @@ _BELOW_ENVS = {"utils", "physics", "sim", "episodes"}
 #: Layer -> the layers its modules may import (its own layer is always allowed).
 ALLOWED: dict[str, set[str]] = {
     "utils": set(),
-    "physics": {"utils", ROOT},
-    "sim": {"utils", "physics", ROOT},
-    "episodes": {"utils", "physics", "sim", ROOT},
-    "envs": _BELOW_ENVS | {ROOT},
-    "detectors": _BELOW_ENVS | {ROOT},
-    "harness": _BELOW_ENVS | {"detectors", ROOT},
-    "paper": _BELOW_ENVS | {"detectors", "harness", ROOT},
-    "cli": _BELOW_ENVS | {"envs", "detectors", "harness", "paper", ROOT},
-    ROOT: set(),  # the root module imports nothing of the package at import time
+    "physics": {"utils"},
+    "sim": {"utils", "physics"},
+    "episodes": {"utils", "physics", "sim"},
+    "envs": _BELOW_ENVS,
+    "detectors": _BELOW_ENVS,
+    "harness": _BELOW_ENVS | {"detectors"},
+    "paper": _BELOW_ENVS | {"detectors", "harness"},
+    "cli": _BELOW_ENVS | {"envs", "detectors", "harness", "paper"},
+    # the root re-exports the public API (lazily: tests/test_public_api.py checks that
+    # ``import rotorfdi_bench`` loads no layer beyond utils)
+    ROOT: _BELOW_ENVS | {"envs", "detectors", "harness", "paper", "cli"},
 }
 
 
@@ -118,13 +121,13 @@ def _write(root: Path, rel: str, text: str = "") -> None:
 def fake_package(tmp_path):
     """A package with every layer and legal imports only."""
     pkg = tmp_path / "fakepkg"
-    _write(pkg, "__init__.py", "__version__ = '0'\n")
+    _write(pkg, "__init__.py", "from .utils.version import __version__\n")
     for layer in set(ALLOWED) - {ROOT}:
         _write(pkg, f"{layer}/__init__.py")
     _write(pkg, "physics/fe.py", "from ..utils import helpers\nimport fakepkg.utils\n")
     _write(pkg, "utils/helpers.py", "import json\n")
     _write(pkg, "harness/runner.py",
-           "from .. import __version__\nfrom ..detectors import base\n"
+           "from ..utils.version import __version__\nfrom ..detectors import base\n"
            "def f():\n    from fakepkg.episodes import x\n")
     _write(pkg, "detectors/base.py", "from . import other\nfrom ..episodes import recording\n")
     return pkg
@@ -137,6 +140,8 @@ def test_checker_accepts_legal_imports(fake_package):
 @pytest.mark.parametrize("rel, text, expected", [
     ("utils/bad.py", "from ..physics import fe\n", "utils imports physics"),
     ("utils/bad.py", "from .. import __version__\n", "utils imports <root>"),
+    ("harness/bad.py", "from .. import __version__\n", "harness imports <root>"),
+    ("cli/bad.py", "import fakepkg\n", "cli imports <root>"),
     ("detectors/bad.py", "from fakepkg.envs.core import Env\n", "detectors imports envs"),
     ("envs/bad.py", "import fakepkg.detectors.base\n", "envs imports detectors"),
     ("physics/bad.py", "def lazy():\n    from ..harness import runner\n",

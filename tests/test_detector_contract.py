@@ -106,6 +106,25 @@ def test_score_equals_streaming(name, fitted, episodes):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_decision_function_and_predict_are_the_scores_and_alarms(name, fitted, episodes):
+    """scikit-learn style aliases: scores and alarms of ``score``, labels never needed."""
+    det = fitted[name]
+    faulty = episodes[0]  # with truth: the aliases strip it before scoring
+    res = det.score(faulty.without_truth())
+    scores = det.decision_function(faulty)
+    alarms = det.predict(faulty)
+    assert scores.shape == alarms.shape == (faulty.n_samples,)
+    assert alarms.dtype == bool
+    np.testing.assert_array_equal(scores, res.scores)
+    np.testing.assert_array_equal(alarms, res.alarms)
+    # alarm rule from its definition: score above the threshold, after the warm-up
+    after_warmup = np.arange(faulty.n_samples) >= det.evaluator_.warmup_n_
+    np.testing.assert_array_equal(alarms, (scores > det.threshold_) & after_warmup)
+    with pytest.raises(RuntimeError, match="not fitted"):
+        get_detector(name, **FAST[name]).predict(faulty)
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_threshold_comes_from_calibration_episodes_only(name, fitted, kit):
     det = fitted[name]
     info = det.design_info_

@@ -35,7 +35,7 @@ USER_ERRORS = (ValueError, FileNotFoundError, FileExistsError, NotADirectoryErro
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .. import __version__
+    from ..utils.version import __version__
 
     parser = argparse.ArgumentParser(
         prog="rotorfdi-bench",

@@ -13,6 +13,8 @@ Every detector is a residual generator plus the shared residual evaluation of
   returns ``(score, alarm)`` = (largest score in the block, any alarm in the block);
 * ``score(recording)`` processes a whole episode and returns a :class:`DetectionResult`
   whose per-sample alarms equal those of streaming ``reset()`` + ``update(frame)``;
+  ``decision_function(recording)`` (its scores) and ``predict(recording)`` (its alarms)
+  are the scikit-learn style aliases;
 * learned attributes end in ``_``: ``threshold_``, ``design_info_``, ``evaluator_``;
 * the evaluation is the component parameter ``evaluator`` (nested parameters
   ``evaluator__window_s``, ...).
@@ -252,3 +254,38 @@ class BaseDetector:
         idx = np.flatnonzero(a)
         first = float(idx[0] / recording.sample_rate_hz) if idx.size else float("nan")
         return DetectionResult(s, a, first, r, self.threshold_)
+
+    # ---- scikit-learn style aliases ------------------------------------------------------
+    def decision_function(self, recording: Recording) -> np.ndarray:
+        """Per-sample scores of a whole episode (scikit-learn style alias of :meth:`score`).
+
+        Parameters
+        ----------
+        recording : Recording
+            The episode; its labels are stripped first (:meth:`Recording.without_truth`),
+            so a labelled recording may be passed without the detector seeing them.
+
+        Returns
+        -------
+        scores : (n_samples,) ndarray
+            ``score(recording).scores``: the evaluation statistic (dimensionless,
+            normalised windowed RMS or CUSUM) per sample; larger means more faulty.
+            A sample alarms where its score exceeds ``threshold_`` after the warm-up.
+        """
+        return self.score(recording.without_truth()).scores
+
+    def predict(self, recording: Recording) -> np.ndarray:
+        """Per-sample alarms of a whole episode (scikit-learn style alias of :meth:`score`).
+
+        Parameters
+        ----------
+        recording : Recording
+            The episode; its labels are stripped first, as in :meth:`decision_function`.
+
+        Returns
+        -------
+        alarms : (n_samples,) bool ndarray
+            ``score(recording).alarms``: True where the score exceeds ``threshold_``
+            after the warm-up; equal to streaming :meth:`update_block` from a reset.
+        """
+        return self.score(recording.without_truth()).alarms

@@ -69,6 +69,8 @@ __all__ = [
     "episodes_table",
     "build_leaderboard",
     "write_outputs",
+    "compute_tables",
+    "table_csv_bytes",
     "read_leaderboard",
     "to_markdown",
 ]
@@ -279,22 +281,38 @@ def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None 
     if suite is None:
         suite = Suite.from_dict(manifest["suite_data"], path=manifest.get("suite_path", ""))
     keys = [d["key"] for d in manifest["detectors"]]
-    if fit_errors is None:  # failed: a stored fit error and no design on that rig
+    rows = rd.results(keys) + list(extra_rows)
+    tables = compute_tables(rd, manifest, suite, rows, fit_errors)
+    for name, df in tables.items():
+        atomic_write_bytes(rd.table_path(name), table_csv_bytes(name, df))
+    return tables["leaderboard"], tables["episodes"]
+
+
+def compute_tables(rd: RunDir, manifest: dict, suite: Suite, rows: Sequence[dict],
+                   fit_errors: dict | None = None) -> dict[str, pd.DataFrame]:
+    """The tables of :data:`~rotorfdi_bench.harness.rundir.TABLE_FILES` from result rows.
+
+    ``fit_errors`` None: the stored fit errors of the run directory (a detector failed on
+    a rig with a stored fit error and no design). Returns ``{table name: DataFrame}``;
+    ``episodes`` keeps its ``detector_key`` column (:func:`table_csv_bytes` drops it).
+    """
+    keys = [d["key"] for d in manifest["detectors"]]
+    if fit_errors is None:
         fit_errors = fit_error_messages(
             keys, suite, lambda key, seed: (rd.design_pickle(key, seed).is_file()
                                             or rd.fit_error(key, seed) is None), rd.fit_error)
-    rows = rd.results(keys) + list(extra_rows)
-    episodes = episodes_table(rows, manifest, suite)
     board, by_band, by_type, by_rig = build_leaderboard(rows, manifest, suite, out_dir=rd.root,
                                                         fit_errors=fit_errors)
-    atomic_write_bytes(rd.table_path("episodes"),
-                       _csv_bytes(episodes.drop(columns="detector_key")))
-    atomic_write_bytes(rd.table_path("leaderboard"), _csv_bytes(board))
-    atomic_write_bytes(rd.table_path("by_speed_band"), _csv_bytes(by_band))
-    atomic_write_bytes(rd.table_path("by_fault_type"), _csv_bytes(by_type))
-    atomic_write_bytes(rd.table_path("by_rig"), _csv_bytes(by_rig))
-    atomic_write_bytes(rd.table_path("confusion"), _csv_bytes(confusion_table(episodes)))
-    return board, episodes
+    episodes = episodes_table(rows, manifest, suite)
+    return {"episodes": episodes, "leaderboard": board, "by_speed_band": by_band,
+            "by_fault_type": by_type, "by_rig": by_rig, "confusion": confusion_table(episodes)}
+
+
+def table_csv_bytes(name: str, df: pd.DataFrame) -> bytes:
+    """The bytes of table file ``name`` as :func:`write_outputs` writes it."""
+    if name == "episodes":
+        df = df.drop(columns="detector_key")
+    return _csv_bytes(df)
 
 
 def read_leaderboard(path) -> pd.DataFrame:

@@ -242,19 +242,35 @@ class RunDir:
         whose ``content_sha256`` does not match its content is named in the log and
         moved to ``quarantine/``; it then counts as missing (a run recomputes it).
         """
+        out, damaged = self.checked_results(key)
+        for p, problem in damaged:
+            self.set_aside(p, problem, "the pair is recomputed by the next run")
+        return out
+
+    def checked_results(self, key: str) -> tuple[dict[int, dict], list[tuple[Path, str]]]:
+        """The result files of ``key`` checked as :meth:`valid_results` does, read-only.
+
+        Returns
+        -------
+        intact : dict
+            ``{episode: row}`` of the intact result files.
+        damaged : list of (Path, str)
+            Every other result file and what is wrong with it (nothing is moved).
+        """
         d = self.results_dir(key)
         out: dict[int, dict] = {}
+        damaged: list[tuple[Path, str]] = []
         if not d.is_dir():
-            return out
+            return out, damaged
         for p in sorted(d.glob("*.json")):
             if not p.stem.isdigit():
                 continue
             row, problem = _result_problem(p, key)
             if row is None:
-                self.set_aside(p, problem, "the pair is recomputed by the next run")
+                damaged.append((p, problem))
             else:
                 out[int(p.stem)] = row
-        return out
+        return out, damaged
 
     def stored_result_indices(self, key: str) -> set[int]:
         """Episode indices of ``key`` that have an intact result file."""
@@ -359,7 +375,7 @@ class RunDir:
         other code supersedes its earlier entry (whose files stay on disk but leave the
         tables). A change of the package sources since the run was started is logged.
         """
-        from .. import __version__
+        from ..utils.version import __version__
 
         code = source_hash()
         if self.manifest_path.is_file():
