@@ -22,6 +22,8 @@ KW = {
         ("rotorfdi_bench:RotorFDI-v0", {}),
         ("rotorfdi_bench:RotorFDIIsolation-v0", {}),
         ("rotorfdi_bench:RotorFDI-v0", {"terminate_on_alarm": False}),
+        ("rotorfdi_bench:RotorFDI-v0",
+         {"flat_observation": True, "dtype": "float32", "normalize": True}),
     ],
 )
 def test_vector_env_matches_single_envs(env_id, extra):
@@ -56,7 +58,9 @@ def test_vector_env_matches_single_envs(env_id, extra):
         needs_reset = term | trunc
         n_episodes_done += int(needs_reset.sum())
     assert n_episodes_done >= n  # the comparison crossed episode boundaries
-    assert venv.observation_space.shape == (n, 500, 5)
+    frame = (500 * 5,) if extra.get("flat_observation") else (500, 5)
+    assert venv.observation_space.shape == (n, *frame)
+    assert obs.dtype == venv.single_observation_space.dtype == np.dtype(extra.get("dtype", "f8"))
 
 
 def test_vector_reset_seed_list_and_errors():

@@ -15,8 +15,15 @@ from ..episodes.assembly import make_episodes
 from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
 from ..sim.faults import isolation_class, scenario_isolation_classes
+from .spaces import OBSERVATION_DTYPES, FrameBox, column_bounds, column_scales
 
-__all__ = ["EnvConfig", "EpisodeBatch", "episode_observations", "observation_bounds"]
+__all__ = [
+    "EnvConfig",
+    "EpisodeBatch",
+    "episode_observations",
+    "observation_bounds",
+    "observation_space",
+]
 
 
 @dataclass(frozen=True)
@@ -34,6 +41,9 @@ class EnvConfig:
     fn_weight: float
     delay_half_life_s: float
     wrong_class_factor: float
+    flat_observation: bool = False
+    dtype: str = "float64"
+    normalize: bool = False
 
     @classmethod
     def build(
@@ -52,6 +62,9 @@ class EnvConfig:
         delay_half_life_s=0.1,
         wrong_class_factor=0.5,
         scenario_overrides=None,
+        flat_observation=False,
+        dtype="float64",
+        normalize=False,
     ) -> "EnvConfig":
         sc = get_scenario(scenario)
         changes = dict(scenario_overrides or {})
@@ -86,6 +99,10 @@ class EnvConfig:
             raise ValueError(f"delay_half_life_s must be > 0 s, got {delay_half_life_s!r}")
         if not 0.0 <= wrong_class_factor <= 1.0:
             raise ValueError(f"wrong_class_factor must lie in [0, 1], got {wrong_class_factor!r}")
+        dtype_name = _dtype_name(dtype)
+        for name, v in (("flat_observation", flat_observation), ("normalize", normalize)):
+            if not isinstance(v, (bool, np.bool_)):
+                raise ValueError(f"{name} must be True or False, got {v!r}")
         return cls(
             sc,
             int(frame_samples),
@@ -98,6 +115,9 @@ class EnvConfig:
             float(fn_weight),
             float(delay_half_life_s),
             float(wrong_class_factor),
+            bool(flat_observation),
+            dtype_name,
+            bool(normalize),
         )
 
     @property
@@ -119,33 +139,66 @@ class EnvConfig:
         return 1 + len(self.fault_classes) if self.isolation else 2
 
 
-#: Observation bounds: |displacement| <= 1 m, |speed| <= 1e4 rad/s, angle in [0, 2 pi].
-DISPLACEMENT_LIMIT_M = 1.0
-SPEED_LIMIT_RAD_S = 1e4
+def _dtype_name(dtype) -> str:
+    try:
+        name = np.dtype(dtype).name
+    except TypeError:
+        name = None
+    if name not in OBSERVATION_DTYPES:
+        raise ValueError(f"dtype must be one of {OBSERVATION_DTYPES}, got {dtype!r}")
+    return name
+
+
+def _column_names(cfg: EnvConfig) -> list[str]:
+    names = [f"s{i + 1}" for i in range(cfg.scenario.n_sensors)] + ["speed"]
+    return names + (["angle"] if cfg.include_angle else [])
 
 
 def observation_bounds(cfg: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) of one frame, shape (frame_samples, n_columns)."""
-    n_s = cfg.scenario.n_sensors
-    high = [DISPLACEMENT_LIMIT_M] * n_s + [SPEED_LIMIT_RAD_S]
-    low = [-DISPLACEMENT_LIMIT_M] * n_s + [-SPEED_LIMIT_RAD_S]
-    if cfg.include_angle:
-        high.append(2.0 * np.pi)
-        low.append(0.0)
+    """(low, high) of one observation as the agent sees it.
+
+    Shape (frame_samples, n_columns), or (frame_samples * n_columns,) sample-major
+    with ``flat_observation``; divided by the normalisation scales with ``normalize``.
+    """
+    low, high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
+    scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, cfg.normalize)
+    shape = _observation_shape(cfg)
     k = cfg.frame_samples
-    return np.tile(np.array(low), (k, 1)), np.tile(np.array(high), (k, 1))
+    return (np.tile(low / scales, (k, 1)).reshape(shape),
+            np.tile(high / scales, (k, 1)).reshape(shape))
+
+
+def _observation_shape(cfg: EnvConfig) -> tuple[int, ...]:
+    k, c = cfg.frame_samples, cfg.n_columns
+    return (k * c,) if cfg.flat_observation else (k, c)
+
+
+def observation_space(cfg: EnvConfig, num: int | None = None) -> FrameBox:
+    """The observation space of one environment, or of ``num`` batched ones."""
+    low, high = observation_bounds(cfg)
+    if num is not None:
+        low = np.broadcast_to(low, (num, *low.shape))
+        high = np.broadcast_to(high, (num, *high.shape))
+    dtype = np.dtype(cfg.dtype)  # bounds cast first: Box warns when it lowers the precision
+    return FrameBox(low.astype(dtype), high.astype(dtype), dtype, _column_names(cfg))
 
 
 def episode_observations(rec: Recording, cfg: EnvConfig) -> np.ndarray:
-    """(n_frames, frame_samples, n_columns) frames: sensors (m), speed (rad/s)[, angle (rad)]."""
+    """(n_frames, frame_samples, n_columns) raw frames: sensors (m), speed (rad/s)[, angle (rad)].
+
+    Always float64 in physical units; :meth:`EpisodeBatch.observation` applies the
+    dtype, normalisation and flattening options.
+    """
     k = cfg.frame_samples
     n = cfg.n_frames * k
-    cols = [rec.y[:n], rec.speed_rad_s[:n, None]]
+    obs = np.empty((n, cfg.n_columns))
+    obs[:, : cfg.scenario.n_sensors] = rec.y[:n]
+    obs[:, cfg.scenario.n_sensors] = rec.speed_rad_s[:n]
     if cfg.include_angle:
-        cols.append(np.mod(rec.angle_rad[:n], 2.0 * np.pi)[:, None])
-    obs = np.concatenate(cols, axis=1).reshape(cfg.n_frames, k, cfg.n_columns)
-    low, high = observation_bounds(cfg)
-    return np.clip(obs, low[0], high[0])  # physically never active; keeps obs in the space
+        obs[:, -1] = np.mod(rec.angle_rad[:n], 2.0 * np.pi)
+    low, high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
+    np.clip(obs, low, high, out=obs)  # physically never active; keeps obs in the space
+    return obs.reshape(cfg.n_frames, k, cfg.n_columns)
 
 
 #: Scenario fields that fix the spaces: not allowed as per-episode reset options.
@@ -171,6 +224,7 @@ class EpisodeBatch:
         self.detected = np.zeros(num, dtype=bool)
         self.delay_s = np.full(num, np.nan)
         self.n_false_alarms = np.zeros(num, dtype=np.int64)
+        self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
 
     # -- episodes -------------------------------------------------------------------
     def load(self, indices, seeds, options: dict | None = None) -> None:
@@ -203,8 +257,19 @@ class EpisodeBatch:
             self.n_false_alarms[i] = 0
 
     def observation(self, indices=None) -> np.ndarray:
+        """Current frames of the episodes ``indices`` (all by default), as the agent sees
+        them: a new array of the configured dtype, normalised and flattened if asked."""
         idx = np.arange(self.num) if indices is None else np.asarray(indices)
-        return self.obs[idx, self.frame[idx]]
+        frames = self.obs[idx, self.frame[idx]]
+        cfg = self.cfg
+        if cfg.normalize:
+            frames = frames / self._scales
+        out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already
+        return out.reshape(idx.size, *_observation_shape(cfg))
+
+    def raw_frames(self, i: int) -> np.ndarray:
+        """(frames so far, frame_samples, n_columns) physical frames of episode i (rendering)."""
+        return self.obs[i, : self.frame[i] + 1]
 
     def decision_time_s(self, frames: np.ndarray) -> np.ndarray:
         """Time (s) of the last sample of frame ``frames`` (when the agent decides on it)."""

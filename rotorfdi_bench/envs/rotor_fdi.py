@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from gymnasium import Env, spaces
 
-from ._core import EnvConfig, EpisodeBatch, observation_bounds
+from ._core import EnvConfig, EpisodeBatch, observation_space
 
 __all__ = ["RotorFDIEnv"]
 
@@ -59,16 +59,29 @@ class RotorFDIEnv(Env):
 
     ## Observation Space
 
-    ``Box(low, high, (frame_samples, n_sensors + 1), float64)`` (|displacement| <= 1 m,
-    |speed| <= 1e4 rad/s, angle in [0, 2 pi]): one frame of
-    consecutive samples (default 10 ms = 100 samples at 10 kHz; down to one
-    sample with ``frame_samples=1``):
+    ``FrameBox(shape=(frame_samples, n_sensors + 1), float64, ...)``, a
+    :class:`gymnasium.spaces.Box` (subclass with a compact repr, see
+    :mod:`rotorfdi_bench.envs.spaces`) with bounds |displacement| <= 1 m,
+    |speed| <= 1e4 rad/s, angle in [0, 2 pi]: one frame of consecutive samples
+    (default 10 ms = 100 samples at 10 kHz; down to one sample with
+    ``frame_samples=1``):
 
     | Column        | Observation                               | Unit  |
     |---------------|-------------------------------------------|-------|
     | 0..n_s-1      | displacement sensors s1..s<n_s> (noisy)   | m     |
     | n_s           | tachometer speed                          | rad/s |
     | n_s+1 (opt.)  | rotation angle mod 2 pi (``include_angle``) | rad |
+
+    Options for RL libraries (defaults keep the physical frame):
+
+    * ``flat_observation=True``: shape ``(frame_samples * n_columns,)``, sample-major
+      (``obs.reshape(frame_samples, n_columns)`` gives the frame back), the 1-D
+      vector that stable-baselines3 expects (its ``check_env`` passes without warnings);
+    * ``dtype="float32"``: observations (and the space) in float32;
+    * ``normalize=True``: columns divided by fixed scales -- displacement by
+      10 um (:data:`~rotorfdi_bench.envs.spaces.DISPLACEMENT_SCALE_M`), speed by
+      1000 rad/s (:data:`~rotorfdi_bench.envs.spaces.SPEED_SCALE_RAD_S`), angle by
+      2 pi -- so that all inputs are of order one; the bounds are divided alike.
 
     ## Rewards
 
@@ -104,15 +117,26 @@ class RotorFDIEnv(Env):
     * Truncation: after the decision on the last complete frame of the
       episode (``duration_s`` of the scenario; a trailing partial frame is dropped).
 
+    The registered ``max_episode_steps`` (so :class:`gymnasium.wrappers.TimeLimit` and
+    ``env.spec`` show the horizon) is 100, the number of frames with the defaults
+    (1 s episodes of ``paper-8sensor``, 10 ms frames). With a longer horizon (other
+    scenario, ``frame_s`` or ``frame_samples``) pass
+    ``max_episode_steps=env.unwrapped.n_frames`` (or -1 for none) to
+    ``gymnasium.make``: the environment truncates by itself at its last frame, a
+    TimeLimit of 100 would cut longer episodes short.
+
     ## Arguments
 
     ``gymnasium.make("rotorfdi_bench:RotorFDI-v0", scenario="paper-8sensor",
     rig_seed=None, frame_s=0.01, frame_samples=None, isolation=False,
     terminate_on_alarm=True, include_angle=False, warmup_s=0.0, tp_weight=1.0,
     fp_weight=0.11, fn_weight=1.0, delay_half_life_s=0.1, wrong_class_factor=0.5,
-    scenario_overrides=None)``. ``scenario`` is a built-in name, a dict for
-    :meth:`Scenario.from_dict` or a Scenario; ``rig_seed`` picks another rig
-    (initial unbalance layout). ``reset(options=...)`` takes per-episode
+    scenario_overrides=None, flat_observation=False, dtype="float64", normalize=False,
+    render_mode=None)``; ``render_mode`` is ``"ansi"`` (a status line) or
+    ``"rgb_array"`` (sensor traces of the frame and the orbit of the first sensor
+    plane; works with :class:`gymnasium.wrappers.RecordVideo`). ``scenario`` is a
+    built-in name, a dict for :meth:`Scenario.from_dict` or a Scenario; ``rig_seed``
+    picks another rig (initial unbalance layout). ``reset(options=...)`` takes per-episode
     overrides: Scenario fields and ``fault_type`` (name or ``"none"``),
     ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
 
@@ -145,7 +169,7 @@ class RotorFDIEnv(Env):
       must be retrained; ``RotorFDI-v0`` (detection only) is unchanged.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 100}
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -158,14 +182,20 @@ class RotorFDIEnv(Env):
         cfg = self.config
         self.fault_classes = cfg.fault_classes
         self.action_space = spaces.Discrete(cfg.n_actions)
-        self.observation_space = spaces.Box(*observation_bounds(cfg), dtype=np.float64)
+        self.observation_space = observation_space(cfg)
         self._batch = EpisodeBatch(cfg, 1)
+        self._renderer = None
         self._started = False
         self._ended = False  # terminated or truncated: step() raises until reset()
 
     @property
     def scenario(self):
         return self.config.scenario
+
+    @property
+    def n_frames(self) -> int:
+        """Steps of a full episode (complete frames of ``duration_s``)."""
+        return self.config.n_frames
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
@@ -193,10 +223,30 @@ class RotorFDIEnv(Env):
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._batch.info(0)
 
     def render(self):
+        """``ansi``: one status line; ``rgb_array``: (360, 800, 3) uint8 picture of the sensor
+        traces of the current frame and the orbit of the first sensor plane
+        (:mod:`rotorfdi_bench.envs.render`); None without a render mode."""
+        if self.render_mode is None:
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        info = self._batch.info(0)
+        status = (f"t={info['t_s']:.4f} s  alarms(false)={info['n_false_alarms']}  "
+                  f"detected={info['detected']}")
         if self.render_mode == "ansi":
-            info = self._batch.info(0)
-            return (
-                f"t={info['t_s']:.4f} s  alarms(false)={info['n_false_alarms']}  "
-                f"detected={info['detected']}"
+            return status
+        if self._renderer is None:
+            from ..physics.rig import paper_rig_config
+            from .render import FrameRenderer, orbit_pair
+
+            sensors = paper_rig_config(self.scenario.n_sensors).sensors
+            self._renderer = FrameRenderer(
+                [s.name for s in sensors], orbit_pair(sensors), self.scenario.sample_rate_hz
             )
-        return None
+        return self._renderer.draw(self._batch.raw_frames(0), info["t_s"], status)
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()

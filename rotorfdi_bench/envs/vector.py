@@ -10,7 +10,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._core import EnvConfig, EpisodeBatch, observation_bounds
+from ._core import EnvConfig, EpisodeBatch, observation_space
 from .rotor_fdi import _SEED_LIMIT, RotorFDIEnv, check_seed
 
 __all__ = ["RotorFDIVectorEnv"]
@@ -49,9 +49,9 @@ class RotorFDIVectorEnv(VectorEnv):
         cfg = self.config
         self.fault_classes = cfg.fault_classes
         self.single_action_space = spaces.Discrete(cfg.n_actions)
-        self.single_observation_space = spaces.Box(*observation_bounds(cfg), dtype=np.float64)
+        self.single_observation_space = observation_space(cfg)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.observation_space = observation_space(cfg, self.num_envs)
         self._batch = EpisodeBatch(cfg, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
