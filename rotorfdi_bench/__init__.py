@@ -56,11 +56,11 @@ _LAZY = {
     "LeaderboardTables": "rotorfdi_bench.harness.loading",
 }
 
-__all__ = ["__version__", "register_envs", "DEFAULT_MAX_EPISODE_STEPS", *_LAZY]
+__all__ = ["__version__", "register_envs", *_LAZY]
 
 #: Registered horizon of the environments: frames of the defaults (1 s of ``paper-8sensor``
 #: in 10 ms frames); a test checks it against the default environment.
-DEFAULT_MAX_EPISODE_STEPS = 100
+_MAX_EPISODE_STEPS = 100
 
 
 def __getattr__(name: str) -> object:
@@ -86,7 +86,7 @@ def register_envs() -> None:
             id="RotorFDI-v0",
             entry_point="rotorfdi_bench.envs.rotor_fdi:RotorFDIEnv",
             vector_entry_point="rotorfdi_bench.envs.vector:RotorFDIVectorEnv",
-            max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+            max_episode_steps=_MAX_EPISODE_STEPS,
         )
     if "RotorFDIIsolation-v0" not in registry:
         register(
@@ -94,7 +94,7 @@ def register_envs() -> None:
             entry_point="rotorfdi_bench.envs.rotor_fdi:RotorFDIEnv",
             vector_entry_point="rotorfdi_bench.envs.vector:RotorFDIVectorEnv",
             kwargs={"isolation": True},
-            max_episode_steps=DEFAULT_MAX_EPISODE_STEPS,
+            max_episode_steps=_MAX_EPISODE_STEPS,
         )
 
 

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import rotorfdi_bench
+import rotorfdi_bench  # noqa: F401  (registers the environments)
 from rotorfdi_bench.envs import RotorFDIEnv, RotorFDIVectorEnv
 from rotorfdi_bench.envs.render import HEIGHT, WIDTH, orbit_pair
 from rotorfdi_bench.envs.spaces import DISPLACEMENT_SCALE_M, SPEED_SCALE_RAD_S, FrameBox
@@ -77,9 +77,10 @@ def test_bad_space_options():
 
 
 def test_registered_horizon_is_the_default_episode():
+    n_frames = RotorFDIEnv().n_frames  # default scenario and frame length
+    assert n_frames == 100
     for env_id in ("RotorFDI-v0", "RotorFDIIsolation-v0"):
-        assert gym.spec(env_id).max_episode_steps == rotorfdi_bench.DEFAULT_MAX_EPISODE_STEPS
-    assert RotorFDIEnv().n_frames == rotorfdi_bench.DEFAULT_MAX_EPISODE_STEPS
+        assert gym.spec(env_id).max_episode_steps == n_frames
     env = gym.make("rotorfdi_bench:RotorFDI-v0", scenario="quick")
     assert env.spec.max_episode_steps == 100
     assert isinstance(env, gym.wrappers.TimeLimit)
