@@ -71,3 +71,71 @@ def test_atomic_write_failure_keeps_old_content(tmp_path, monkeypatch):
         atomic_write_bytes(target, b"new")
     assert target.read_bytes() == b"old"
     assert os.listdir(tmp_path) == ["out.csv"]
+
+
+def _assert_same_recording(back, rec):
+    assert back.sample_rate_hz == rec.sample_rate_hz and back.sensor_names == rec.sensor_names
+    for name in ("y", "speed_rad_s", "angle_rad", "u"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(rec, name), err_msg=name)
+    assert back.meta == rec.meta
+    if rec.truth is None:
+        assert back.truth is None
+    else:
+        np.testing.assert_array_equal(back.truth.fault_active, rec.truth.fault_active)
+        assert (back.truth.fault_type, back.truth.onset_s, back.truth.magnitude,
+                back.truth.params) == (rec.truth.fault_type, rec.truth.onset_s,
+                                       rec.truth.magnitude, rec.truth.params)
+
+
+def test_to_pandas_columns_units_index_and_labels():
+    rec = _recording()
+    df = rec.to_pandas()
+    assert list(df.columns) == ["s1_m", "s2_m", "s3_m", "s4_m", "speed_rad_s", "angle_rad",
+                                "u0_V", "u1_V", "fault_active", "fault_type"]
+    assert df.index.name == "t_s" and len(df) == rec.n_samples
+    np.testing.assert_allclose(np.diff(df.index), 1e-4, rtol=1e-9)  # 10 kHz: 0.1 ms steps
+    assert df.index[0] == 0.0
+    np.testing.assert_array_equal(df["s3_m"], rec.y[:, 2])
+    np.testing.assert_array_equal(df["u1_V"], rec.u[:, 1])
+    assert df["fault_active"].dtype == bool and df["fault_active"].sum() == 30
+    assert set(df["fault_type"]) == {"disc_unbalance"}
+    assert df.attrs["units"]["s1_m"] == "m" and df.attrs["units"]["speed_rad_s"] == "rad/s"
+    assert df.attrs["truth"]["onset_s"] == 0.002 and df.attrs["sample_rate_hz"] == 10_000.0
+    # the first faulty sample is at the onset time (label columns agree with the truth)
+    assert df.index[df["fault_active"].to_numpy()][0] == pytest.approx(20 / 10_000.0)
+    assert rec.to_frame is not None and list(rec.to_frame().columns) == list(df.columns)
+
+
+def test_to_pandas_without_truth_has_no_label_columns():
+    df = _recording().without_truth().to_pandas()
+    assert not {"fault_active", "fault_type"} & set(df.columns)
+    assert "truth" not in df.attrs and df.attrs["meta"] == {}
+
+
+@pytest.mark.parametrize("with_truth", [True, False])
+def test_pandas_round_trip(with_truth):
+    rec = _recording(with_truth=with_truth)
+    _assert_same_recording(Recording.from_pandas(rec.to_pandas()), rec)
+
+
+def test_from_pandas_rejects_foreign_frames():
+    df = _recording().to_pandas()
+    with pytest.raises(ValueError, match="lacks the signal columns"):
+        Recording.from_pandas(df.drop(columns="s2_m"))
+    resampled = df.iloc[::2].copy()
+    resampled.attrs = df.attrs
+    with pytest.raises(ValueError, match="sample times"):
+        Recording.from_pandas(resampled)
+    bare = df.copy()
+    bare.attrs = {}
+    with pytest.raises(ValueError, match="attrs lacks"):
+        Recording.from_pandas(bare)
+
+
+def test_simulated_episode_round_trips_through_pandas():
+    from rotorfdi_bench.episodes.assembly import make_episode
+
+    rec = make_episode("quick", 3, {"fault_type": "disc_unbalance", "onset_s": 0.3})
+    df = rec.to_pandas()
+    assert df.index[df["fault_active"].to_numpy()][0] == pytest.approx(0.3)
+    _assert_same_recording(Recording.from_pandas(df), rec)

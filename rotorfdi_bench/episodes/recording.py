@@ -157,6 +157,95 @@ class Recording:
         sl = slice(start, stop)
         return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], self.t_s[sl])
 
+    # -- pandas -----------------------------------------------------------------------
+    def signal_columns(self) -> dict[str, str]:
+        """``{column: unit}`` of the signal columns of :meth:`to_pandas`, in order.
+
+        ``<sensor>_m`` per sensor (displacement, m), ``speed_rad_s`` (rad/s),
+        ``angle_rad`` (rad) and ``u<j>_V`` per actuator input j = 0, 1, ... (V).
+        """
+        cols = {f"{name}_m": "m" for name in self.sensor_names}
+        cols.update(speed_rad_s="rad/s", angle_rad="rad")
+        cols.update({f"u{j}_V": "V" for j in range(self.u.shape[1])})
+        if len(cols) != self.n_sensors + 2 + self.u.shape[1]:
+            raise ValueError(f"sensor_names {self.sensor_names} give clashing column names")
+        return cols
+
+    def to_pandas(self):
+        """The recording as a :class:`pandas.DataFrame`, one row per sample.
+
+        Returns
+        -------
+        DataFrame
+            Index ``t_s``: sample time in s from the episode start. Columns
+            (:meth:`signal_columns`, unit in the name): ``<sensor>_m`` displacements
+            in m, ``speed_rad_s`` tachometer speed in rad/s, ``angle_rad`` rotation
+            angle in rad, ``u<j>_V`` actuator voltages in V; for a labelled recording
+            also the label columns ``fault_active`` (bool, from the onset on) and
+            ``fault_type`` (the episode's fault type on every row). A recording
+            without truth (:meth:`without_truth`, what detectors get) has no label
+            columns. ``DataFrame.attrs`` holds ``sample_rate_hz`` (Hz),
+            ``sensor_names``, ``units`` (column -> unit), ``meta`` and, when labelled,
+            ``truth`` (``fault_type``, ``onset_s`` in s, ``magnitude``, ``params``).
+            :meth:`from_pandas` inverts it.
+        """
+        import pandas as pd
+
+        units = self.signal_columns()
+        arrays = [self.y[:, i] for i in range(self.n_sensors)]
+        arrays += [self.speed_rad_s, self.angle_rad]
+        arrays += [self.u[:, j] for j in range(self.u.shape[1])]
+        data = dict(zip(units, arrays, strict=True))
+        attrs = {"sample_rate_hz": float(self.sample_rate_hz),
+                 "sensor_names": list(self.sensor_names), "units": dict(units),
+                 "meta": json.loads(json.dumps(self.meta, default=json_default))}
+        if self.truth is not None:
+            data["fault_active"] = np.asarray(self.truth.fault_active, dtype=bool)
+            data["fault_type"] = np.full(self.n_samples, self.truth.fault_type, dtype=object)
+            attrs["units"].update(fault_active="", fault_type="")
+            attrs["truth"] = _truth_dict(self.truth)
+        df = pd.DataFrame(data, index=pd.Index(self.t_s, name="t_s"))
+        df.attrs = attrs
+        return df
+
+    to_frame = to_pandas
+
+    @classmethod
+    def from_pandas(cls, df) -> "Recording":
+        """The recording of a DataFrame made by :meth:`to_pandas` (attrs included).
+
+        Raises
+        ------
+        ValueError
+            ``attrs`` lack ``sample_rate_hz`` or ``sensor_names``, a signal column is
+            missing, or the index is not the sample times ``k / sample_rate_hz`` s.
+        """
+        attrs = dict(df.attrs)
+        missing = [k for k in ("sample_rate_hz", "sensor_names") if k not in attrs]
+        if missing:
+            raise ValueError(f"df.attrs lacks {missing} (a frame made by Recording.to_pandas)")
+        fs = float(attrs["sample_rate_hz"])
+        names = tuple(str(s) for s in attrs["sensor_names"])
+        n_u = sum(1 for c in df.columns if str(c).startswith("u") and str(c).endswith("_V"))
+        probe = cls(fs, np.zeros((1, len(names))), [0.0], [0.0], np.zeros((1, n_u)), names)
+        absent = [c for c in probe.signal_columns() if c not in df.columns]
+        if absent:
+            raise ValueError(f"df lacks the signal columns {absent}")
+        t = np.asarray(df.index, dtype=float)
+        if not np.allclose(t, np.arange(len(df)) / fs, rtol=0.0, atol=1e-9 / fs):
+            raise ValueError(f"df.index must be the sample times k / {fs} s (t_s)")
+        truth = None
+        if "truth" in attrs and "fault_active" in df.columns:
+            info = attrs["truth"]
+            truth = GroundTruth(df["fault_active"].to_numpy(dtype=bool), str(info["fault_type"]),
+                                float(info["onset_s"]), float(info["magnitude"]),
+                                dict(info.get("params", {})))
+        y = df[[f"{s}_m" for s in names]].to_numpy(dtype=float)
+        u = df[[f"u{j}_V" for j in range(n_u)]].to_numpy(dtype=float).reshape(len(df), n_u)
+        return cls(fs, y, df["speed_rad_s"].to_numpy(dtype=float),
+                   df["angle_rad"].to_numpy(dtype=float), u, names, truth,
+                   dict(attrs.get("meta", {})))
+
     # -- persistence ------------------------------------------------------------------
     def save_npz(self, path: str | os.PathLike) -> None:
         """Write to ``path`` (.npz) atomically, truth included when present."""
@@ -171,17 +260,7 @@ class Recording:
         }
         if self.truth is not None:
             arrays["truth_fault_active"] = self.truth.fault_active
-            arrays["truth_json"] = np.array(
-                json.dumps(
-                    {
-                        "fault_type": self.truth.fault_type,
-                        "onset_s": self.truth.onset_s,
-                        "magnitude": self.truth.magnitude,
-                        "params": self.truth.params,
-                    },
-                    default=json_default,
-                )
-            )
+            arrays["truth_json"] = np.array(json.dumps(_truth_dict(self.truth)))
         import io
 
         buf = io.BytesIO()
@@ -211,3 +290,10 @@ class Recording:
                 truth,
                 json.loads(str(z["meta_json"])),
             )
+
+
+def _truth_dict(truth: GroundTruth) -> dict:
+    """The scalar labels of ``truth`` as plain JSON types (NaN onset kept as float)."""
+    info = {"fault_type": truth.fault_type, "onset_s": float(truth.onset_s),
+            "magnitude": float(truth.magnitude), "params": truth.params}
+    return json.loads(json.dumps(info, default=json_default))

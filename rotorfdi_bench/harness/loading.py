@@ -155,9 +155,10 @@ def load_leaderboard(run_dir: str | os.PathLike) -> LeaderboardTables:
     Returns
     -------
     LeaderboardTables
-        ``.leaderboard``, ``.by_speed_band``, ``.by_fault_type``, ``.by_rig`` and
-        ``.episodes`` and ``.confusion`` DataFrames (values as in the CSV files: rates in [0, 1], delays
-        and times in s, speeds in Hz), the manifest and whether the tables were
+        ``.leaderboard``, ``.by_speed_band``, ``.by_fault_type``, ``.by_rig``,
+        ``.episodes`` and ``.confusion`` DataFrames (values as in the CSV files: rates
+        in [0, 1], delays and times in s, speeds in Hz), the manifest and whether the
+        tables were
         verified against content-hashed result files (module docstring).
 
     Raises
