@@ -62,6 +62,7 @@ Contract checklist (scikit-learn style, see ``rotorfdi_bench/detectors/base.py``
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from types import MappingProxyType
 
 import numpy as np
@@ -74,6 +75,7 @@ from rotorfdi_bench.episodes.recording import Frame
 __all__ = ["SynchronousChangeDetector"]
 
 
+@dataclass(eq=False, repr=False)
 class SynchronousChangeDetector(BaseDetector):
     """Change of each sensor's 1x phasor against the episode's own healthy start.
 
@@ -116,20 +118,13 @@ class SynchronousChangeDetector(BaseDetector):
     # a short window reacts within a few revolutions; no alarm before the baseline ends
     evaluator_defaults = MappingProxyType({"window_s": 0.01, "warmup_s": 0.2})
 
-    def __init__(
-        self,
-        demod_cutoff_hz: float | None = None,
-        demod_order: int = 4,
-        baseline_start_s: float = 0.1,
-        baseline_end_s: float = 0.2,
-        evaluator: ResidualEvaluator | None = None,
-    ):
-        # store only: no validation, no work (scikit-learn contract; fit validates)
-        self.demod_cutoff_hz = demod_cutoff_hz
-        self.demod_order = demod_order
-        self.baseline_start_s = baseline_start_s
-        self.baseline_end_s = baseline_end_s
-        self.evaluator = evaluator
+    # parameters as dataclass fields: the generated __init__ only stores them, no
+    # validation, no work (scikit-learn contract; fit validates)
+    demod_cutoff_hz: float | None = None
+    demod_order: int = 4
+    baseline_start_s: float = 0.1
+    baseline_end_s: float = 0.2
+    evaluator: ResidualEvaluator | None = None
 
     # ---- design (called by BaseDetector.fit before the threshold calibration) ---------
     def _design(self, kit: DesignKit) -> dict:

@@ -171,3 +171,102 @@ def test_docs_show_the_same_layers(doc):
         assert layer_line in lines, (doc, layer_line)
     for layer in set(ALLOWED) - {ROOT}:
         assert any(ln.startswith(f"{layer}/") for ln in lines), (doc, layer)
+
+
+# ----------------------------------------------------------------------------------------
+# size rules (issue 9): modules < ~500 lines, functions < ~80 lines
+# ----------------------------------------------------------------------------------------
+#: Most lines of a module (the whole file).
+MAX_MODULE_LINES = 500
+#: Most lines of a function or method, from its ``def`` line to its last line, without its
+#: docstring (a long docstring is documentation, not size).
+MAX_FUNCTION_LINES = 80
+
+#: Functions allowed to be longer: ``"path/in/package.py::Qualified.name"`` -> a phrase
+#: their docstring must contain (the docstring says why the function is long).
+LONG_FUNCTIONS: dict[str, str] = {}
+
+#: Functions known to be over the limit whose split belongs to another open change; each
+#: entry must still be over the limit (remove it when the split lands).
+PENDING_SPLITS: dict[str, str] = {
+    "detectors/mmp/problem.py::design_mmp": "LMI assembly; split by the mmp helper (issue 9)",
+}
+
+
+def _docstring_lines(node: ast.AST) -> int:
+    body = getattr(node, "body", [])
+    if (body and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)):
+        return body[0].end_lineno - body[0].lineno + 1
+    return 0
+
+
+def function_sizes(package_dir: Path) -> dict[str, tuple[int, str]]:
+    """``"rel/path.py::Qual.name"`` -> (lines without the docstring, docstring) of every
+    function and method (nested ones too) below ``package_dir``."""
+    sizes: dict[str, tuple[int, str]] = {}
+
+    def visit(node: ast.AST, rel: str, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                qual = prefix + child.name
+                n = child.end_lineno - child.lineno + 1 - _docstring_lines(child)
+                sizes[f"{rel}::{qual}"] = (n, ast.get_docstring(child) or "")
+                visit(child, rel, qual + ".")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, rel, prefix + child.name + ".")
+
+    for path in sorted(package_dir.rglob("*.py")):
+        rel = path.relative_to(package_dir).as_posix()
+        visit(ast.parse(path.read_text(), filename=str(path)), rel, "")
+    return sizes
+
+
+def module_sizes(package_dir: Path) -> dict[str, int]:
+    """``"rel/path.py"`` -> number of lines of every module below ``package_dir``."""
+    return {path.relative_to(package_dir).as_posix(): len(path.read_text().splitlines())
+            for path in sorted(package_dir.rglob("*.py"))}
+
+
+def size_violations(package_dir: Path, long_functions: dict[str, str] = LONG_FUNCTIONS,
+                    pending: dict[str, str] = PENDING_SPLITS) -> list[str]:
+    """Modules and functions over the limits that no allow-list entry justifies."""
+    problems = [f"{rel}: {n} lines > {MAX_MODULE_LINES}"
+                for rel, n in module_sizes(package_dir).items() if n > MAX_MODULE_LINES]
+    sizes = function_sizes(package_dir)
+    for key, (n, doc) in sizes.items():
+        if n <= MAX_FUNCTION_LINES or key in pending:
+            continue
+        if key not in long_functions:
+            problems.append(f"{key}: {n} lines > {MAX_FUNCTION_LINES} (docstring excluded)")
+        elif long_functions[key] not in doc:
+            problems.append(f"{key}: {n} lines, its docstring does not say why "
+                            f"(expected {long_functions[key]!r})")
+    for key in [*long_functions, *pending]:
+        if key not in sizes or sizes[key][0] <= MAX_FUNCTION_LINES:
+            problems.append(f"{key}: allow-list entry no longer needed (remove it)")
+    return problems
+
+
+def test_modules_and_functions_stay_small():
+    assert size_violations(PACKAGE_DIR) == []
+
+
+def test_size_checker_reports_long_code(tmp_path):
+    pkg = tmp_path / "fakepkg"
+    short_body = "".join(f"    x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES - 2))
+    long_body = "".join(f"        x{i} = {i}\n" for i in range(MAX_FUNCTION_LINES))  # + def = 81
+    doc = '        """Long on purpose: the table below is written out."""\n'
+    long_doc = '    """Thirty lines of documentation.\n' + "    text\n" * 28 + '    """\n'
+    _write(pkg, "ok.py", "def short():\n" + long_doc + short_body + "    return x0\n")
+    assert size_violations(pkg, {}, {}) == []  # a long docstring does not count
+    _write(pkg, "a.py", "class K:\n    def long(self):\n" + long_body)
+    _write(pkg, "big.py", "x = 1\n" * (MAX_MODULE_LINES + 1))
+    problems = size_violations(pkg, {}, {})
+    assert [p.split(":")[0] for p in problems] == ["big.py", "a.py"]
+    assert "a.py::K.long: 81 lines" in problems[1]
+    # an allow-list entry needs the reason in the docstring, and goes stale when short
+    assert "does not say why" in size_violations(pkg, {"a.py::K.long": "written out"}, {})[1]
+    _write(pkg, "a.py", "class K:\n    def long(self):\n" + doc + long_body)
+    assert size_violations(pkg, {"a.py::K.long": "written out"}, {}) == ["big.py: 501 lines > 500"]
+    assert "no longer needed" in size_violations(pkg, {"ok.py::short": "x"}, {})[-1]

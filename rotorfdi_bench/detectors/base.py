@@ -71,7 +71,12 @@ class DetectionResult:
 class BaseDetector:
     """Base class: residual generation by a subclass, evaluation by a shared component.
 
-    Subclasses implement
+    Subclasses declare their parameters as the fields of a
+    ``@dataclass(eq=False, repr=False)`` (the generated ``__init__`` stores them and does
+    nothing else, as the contract asks; ``eq=False`` keeps identity comparison and
+    hashing, ``repr=False`` the ``repr`` below; class attributes without an annotation,
+    such as ``name``, are not parameters) or write such an ``__init__`` by hand, and
+    implement
 
     * ``_design(kit) -> dict``: build the residual generator, return design info;
     * ``_generator_reset()``;

@@ -57,6 +57,8 @@ if TYPE_CHECKING:  # annotations only
     from .kit import DesignKit
 
 __all__ = [
+    "default_estimation_speeds",
+    "estimation_speeds_rad_s",
     "input_basis",
     "deconvolution_history",
     "augmented_observer_history",
@@ -434,3 +436,18 @@ def estimate_unknown_input_matrix(
         per_speed_sv.append(sv)
     E, s, q = combine_estimates(per_speed, n_directions, rel_threshold)
     return UnknownInputEstimate(E, s, q, per_speed_sv, speeds, method, basis)
+
+
+def default_estimation_speeds(kit: DesignKit, n: int = 5) -> np.ndarray:
+    """n constant speeds (rad/s) covering the kit's speed range (lowest at 10 % of max)."""
+    lo, hi = (float(v) for v in kit.speed_range_rad_s)
+    lo = max(lo, 0.1 * hi)
+    return np.linspace(lo, hi, n)
+
+
+def estimation_speeds_rad_s(kit: DesignKit, speeds_hz: Sequence[float] | None = None) -> np.ndarray:
+    """Speeds (rad/s) of the fault-free estimation recordings: ``speeds_hz`` given in Hz,
+    or :func:`default_estimation_speeds` when None."""
+    if speeds_hz is None:
+        return default_estimation_speeds(kit)
+    return 2 * np.pi * np.asarray(speeds_hz, dtype=float)

@@ -9,6 +9,7 @@ sigma_n^2 (:func:`kalman_gain`, also used by the oracle).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -50,6 +51,7 @@ def kalman_gain(
     return (Ls / sc[:, None]) / noise_std_m
 
 
+@dataclass(eq=False, repr=False)
 class ObserverDetector(BaseDetector):
     """Kalman-filter residual on the non-rotating model, no decoupling.
 
@@ -74,13 +76,8 @@ class ObserverDetector(BaseDetector):
 
     name = "observer"
 
-    def __init__(
-        self,
-        force_noise: float = 1.0,
-        evaluator: ResidualEvaluator | None = None,
-    ):
-        self.force_noise = force_noise
-        self.evaluator = evaluator
+    force_noise: float = 1.0
+    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         if not float(self.force_noise) > 0:

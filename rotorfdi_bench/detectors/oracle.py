@@ -16,6 +16,7 @@ speeds). An upper reference: it knows A_g and measures the speed.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,6 +37,7 @@ if TYPE_CHECKING:  # annotations only
 __all__ = ["OracleDetector"]
 
 
+@dataclass(eq=False, repr=False)
 class OracleDetector(BaseDetector):
     """Speed-scheduled observer with the modelled gyroscopic matrix and unbalance forcing.
 
@@ -84,23 +86,13 @@ class OracleDetector(BaseDetector):
 
     name = "oracle"
 
-    def __init__(
-        self,
-        force_noise: float = 0.01,
-        identification_speeds_hz: Sequence[float] | None = None,
-        speed_step_rad_s: float = 1.0,
-        gain_grid_points: int = 12,
-        n_scale_speeds: int = 24,
-        scale_settle_s: float = 0.3,
-        evaluator: ResidualEvaluator | None = None,
-    ):
-        self.force_noise = force_noise
-        self.identification_speeds_hz = identification_speeds_hz
-        self.speed_step_rad_s = speed_step_rad_s
-        self.gain_grid_points = gain_grid_points
-        self.n_scale_speeds = n_scale_speeds
-        self.scale_settle_s = scale_settle_s
-        self.evaluator = evaluator
+    force_noise: float = 0.01
+    identification_speeds_hz: Sequence[float] | None = None
+    speed_step_rad_s: float = 1.0
+    gain_grid_points: int = 12
+    n_scale_speeds: int = 24
+    scale_settle_s: float = 0.3
+    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         if not float(self.speed_step_rad_s) > 0:

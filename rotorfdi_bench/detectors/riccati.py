@@ -52,19 +52,27 @@ defaults to the centre of the range (the paper's Omega_max / 2 for the whole ran
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 from .base import BaseDetector
 from .estimation import (
     DEFAULT_REL_THRESHOLD,
     UnknownInputEstimate,
     estimate_unknown_input_matrix,
+    estimation_speeds_rad_s,
 )
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
-from .uio import estimation_speeds_rad_s
+
+if TYPE_CHECKING:  # annotations only
+    from ..episodes.recording import Frame
+    from .evaluation import ResidualEvaluator
+    from .kit import DesignKit
 
 __all__ = [
     "reference_design",
@@ -405,6 +413,7 @@ def reference_knowledge_of(detector, kit) -> ReferenceKnowledge:
 
 
 
+@dataclass(eq=False, repr=False)
 class RiccatiDetector(BaseDetector):
     """Step-1 reference observer of the model-matching design (eq. (31)) as a detector.
 
@@ -438,33 +447,19 @@ class RiccatiDetector(BaseDetector):
 
     name = "riccati"
 
-    def __init__(
-        self,
-        speed_range="operating",
-        speed_band=0.05,
-        nominal_speed_rad_s=None,
-        dd="auto",
-        design_fault_g_mm=PAPER_TESTRIG_FAULT_G_MM,
-        n_directions=2,
-        speeds_hz=None,
-        estimation="observer",
-        rel_threshold=DEFAULT_REL_THRESHOLD,
-        estimation_duration_s=0.5,
-        evaluator=None,
-    ):
-        self.speed_range = speed_range
-        self.speed_band = speed_band
-        self.nominal_speed_rad_s = nominal_speed_rad_s
-        self.dd = dd
-        self.design_fault_g_mm = design_fault_g_mm
-        self.n_directions = n_directions
-        self.speeds_hz = speeds_hz
-        self.estimation = estimation
-        self.rel_threshold = rel_threshold
-        self.estimation_duration_s = estimation_duration_s
-        self.evaluator = evaluator
+    speed_range: str | Sequence[float] = "operating"
+    speed_band: float = 0.05
+    nominal_speed_rad_s: float | None = None
+    dd: str | float | ArrayLike = "auto"
+    design_fault_g_mm: float = PAPER_TESTRIG_FAULT_G_MM
+    n_directions: int | str = 2
+    speeds_hz: Sequence[float] | None = None
+    estimation: str = "observer"
+    rel_threshold: float = DEFAULT_REL_THRESHOLD
+    estimation_duration_s: float = 0.5
+    evaluator: ResidualEvaluator | None = None
 
-    def _design(self, kit) -> dict:
+    def _design(self, kit: DesignKit) -> dict:
         know = reference_knowledge_of(self, kit)
         L, V = reference_design_scaled(know.A_n, know.C, know.E_ext, know.Dd)
         self.E_, self.L_, self.V_ = know.E, L, V
@@ -482,5 +477,5 @@ class RiccatiDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self.generator_.reset()
 
-    def _generator_process(self, frame) -> np.ndarray:
+    def _generator_process(self, frame: Frame) -> np.ndarray:
         return self.generator_.process(frame)

@@ -15,6 +15,7 @@ two grid neighbours), so that the score means the same at every speed.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -36,6 +37,7 @@ def synchronous_phasor(y: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     return 2.0 * np.mean(np.asarray(y) * np.exp(-1j * np.asarray(angle_rad))[:, None], axis=0)
 
 
+@dataclass(eq=False, repr=False)
 class SignalDetector(BaseDetector):
     """Synchronous 1x amplitude and phase per sensor against a healthy reference.
 
@@ -80,19 +82,11 @@ class SignalDetector(BaseDetector):
 
     name = "signal"
 
-    def __init__(
-        self,
-        demod_cutoff_hz: float = 5.0,
-        n_reference_speeds: int = 40,
-        n_reference_draws: int = 3,
-        reference_duration_s: float = 0.15,
-        evaluator: ResidualEvaluator | None = None,
-    ):
-        self.demod_cutoff_hz = demod_cutoff_hz
-        self.n_reference_speeds = n_reference_speeds
-        self.n_reference_draws = n_reference_draws
-        self.reference_duration_s = reference_duration_s
-        self.evaluator = evaluator
+    demod_cutoff_hz: float = 5.0
+    n_reference_speeds: int = 40
+    n_reference_draws: int = 3
+    reference_duration_s: float = 0.15
+    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         fs = float(kit.sample_rate_hz)

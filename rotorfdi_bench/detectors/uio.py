@@ -43,7 +43,12 @@ import scipy.linalg as sla
 from numpy.typing import ArrayLike
 
 from .base import BaseDetector
-from .estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
+from .estimation import (  # the speed helpers are re-exported (public here before)
+    DEFAULT_REL_THRESHOLD,
+    default_estimation_speeds,
+    estimate_unknown_input_matrix,
+    estimation_speeds_rad_s,
+)
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 from .numerics import (
     PoleAssignment,
@@ -331,20 +336,7 @@ def design_uio(
             return is_unobservable(complex(re, im))
 
     _, _, n_kept = sla.schur(TA.T, output="real", sort=keep_fn)
-    n_place = n - n_kept
-    if poles is None:
-        _, target = default_uio_poles(As, TA, pole_shift, far_left_factor, n_place)
-    else:
-        target = np.asarray(poles, dtype=complex).ravel()
-        if target.size == n and n_kept:
-            raise ValueError(
-                f"poles must hold {n_place} values: {n_kept} modes of TA are "
-                "unobservable and stay where they are"
-            )
-        if target.size != n_place:
-            raise ValueError(f"poles must hold {n_place} values, got {target.size}")
-        if np.any(target.real >= 0):
-            raise ValueError("poles must all have negative real parts (1/s)")
+    target = _target_poles(poles, As, TA, pole_shift, far_left_factor, n_kept)
     kept = np.array([z for z in lam_ta if keep_fn(z.real, z.imag)], dtype=complex)
     modal = n % 2 == 0 and not np.all(sc == 1.0)
     K1, placed = _place_free(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
@@ -354,11 +346,37 @@ def design_uio(
         raise ValueError("UIO pole placement failed: F is not stable")
     K = K1 + F @ H
     design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target, assignment=placed)
-    want = np.concatenate([kept, target])
-    err = _pole_match_error(achieved, want)
-    design.info = {
-        "rank_E": _rank(Es),
-        "rank_CE": _rank(Cs @ Es),
+    design.info = _design_info(design, lam_ta)
+    return design
+
+
+def _target_poles(poles: ArrayLike | None, As: np.ndarray, TA: np.ndarray, pole_shift: float,
+                  far_left_factor: float, n_kept: int) -> np.ndarray:
+    """The ``n - n_kept`` poles (1/s) to place: the paper rule, or the given ``poles``."""
+    n = As.shape[0]
+    n_place = n - n_kept
+    if poles is None:
+        return default_uio_poles(As, TA, pole_shift, far_left_factor, n_place)[1]
+    target = np.asarray(poles, dtype=complex).ravel()
+    if target.size == n and n_kept:
+        raise ValueError(
+            f"poles must hold {n_place} values: {n_kept} modes of TA are "
+            "unobservable and stay where they are"
+        )
+    if target.size != n_place:
+        raise ValueError(f"poles must hold {n_place} values, got {target.size}")
+    if np.any(target.real >= 0):
+        raise ValueError("poles must all have negative real parts (1/s)")
+    return target
+
+
+def _design_info(design: UIODesign, lam_ta: np.ndarray) -> dict:
+    """Design facts of a placed UIO (ranks, decoupling, poles; ``lam_ta`` = eig(TA))."""
+    achieved, kept, placed = design.poles, design.kept_poles, design.assignment
+    err = _pole_match_error(achieved, np.concatenate([kept, design.target_poles]))
+    return {
+        "rank_E": _rank(design.E),
+        "rank_CE": _rank(design.C @ design.E),
         "decoupling_error": design.decoupling_error(),
         "poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(achieved)],
         "kept_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(kept)],
@@ -368,7 +386,6 @@ def design_uio(
         "placement_eigenvector_condition": None if placed is None else placed.eigenvector_condition,
         "stable": bool(np.max(achieved.real) < 0),
     }
-    return design
 
 
 def _sorted(p: ArrayLike) -> np.ndarray:
@@ -386,21 +403,7 @@ def _pole_match_error(a: ArrayLike, b: ArrayLike) -> float:
     return float(worst)
 
 
-def default_estimation_speeds(kit: DesignKit, n: int = 5) -> np.ndarray:
-    """n constant speeds (rad/s) covering the kit's speed range (lowest at 10 % of max)."""
-    lo, hi = (float(v) for v in kit.speed_range_rad_s)
-    lo = max(lo, 0.1 * hi)
-    return np.linspace(lo, hi, n)
-
-
-def estimation_speeds_rad_s(kit: DesignKit, speeds_hz: Sequence[float] | None = None) -> np.ndarray:
-    """Speeds (rad/s) of the fault-free estimation recordings: ``speeds_hz`` given in Hz,
-    or :func:`default_estimation_speeds` when None."""
-    if speeds_hz is None:
-        return default_estimation_speeds(kit)
-    return 2 * np.pi * np.asarray(speeds_hz, dtype=float)
-
-
+@dataclass(eq=False, repr=False)
 class UIODetector(BaseDetector):
     """Unknown input observer on the zero-speed model (gyroscopic effect as unknown input).
 
@@ -430,29 +433,16 @@ class UIODetector(BaseDetector):
 
     name = "uio"
 
-    def __init__(
-        self,
-        n_directions: int | str = "auto",
-        speeds_hz: Sequence[float] | None = None,
-        estimation: str = "observer",
-        n_modes: int | None = None,
-        rel_threshold: float = DEFAULT_REL_THRESHOLD,
-        estimation_duration_s: float = 0.5,
-        poles: ArrayLike | None = None,
-        pole_shift: float = 10.0,
-        far_left_factor: float = 5.0,
-        evaluator: ResidualEvaluator | None = None,
-    ):
-        self.n_directions = n_directions
-        self.speeds_hz = speeds_hz
-        self.estimation = estimation
-        self.n_modes = n_modes
-        self.rel_threshold = rel_threshold
-        self.estimation_duration_s = estimation_duration_s
-        self.poles = poles
-        self.pole_shift = pole_shift
-        self.far_left_factor = far_left_factor
-        self.evaluator = evaluator
+    n_directions: int | str = "auto"
+    speeds_hz: Sequence[float] | None = None
+    estimation: str = "observer"
+    n_modes: int | None = None
+    rel_threshold: float = DEFAULT_REL_THRESHOLD
+    estimation_duration_s: float = 0.5
+    poles: ArrayLike | None = None
+    pole_shift: float = 10.0
+    far_left_factor: float = 5.0
+    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())

@@ -40,11 +40,25 @@ from __future__ import annotations
 import io
 import json
 import time
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..utils.jsonio import atomic_write_bytes
+
+if TYPE_CHECKING:  # imported lazily at run time (matplotlib, detectors: heavy)
+    from matplotlib.figure import Figure
+
+    from ..detectors.base import BaseDetector
+    from ..detectors.evaluation import ResidualEvaluator
+    from ..detectors.lti import LinearResidualGenerator
+    from ..episodes.recording import Recording
+    from ..episodes.scenario import Scenario
+    from ..physics.rotor import Unbalance
+    from ..physics.statespace import RotorStateSpace
 
 __all__ = ["reproduce", "steady_state_outputs", "ratio_summary", "rig_ratio_table",
            "RIG_RATIO_SUITES"]
@@ -56,7 +70,8 @@ RIG_RATIO_SUITES = ("paper-8sensor", "paper-hidden", "testrig-4sensor")
 DEFAULT_FREQS_HZ = np.linspace(1.0, 150.0, 150)
 
 
-def steady_state_outputs(model, unbalances, omegas_rad_s) -> np.ndarray:
+def steady_state_outputs(model: RotorStateSpace, unbalances: Iterable[Unbalance],
+                         omegas_rad_s: ArrayLike) -> np.ndarray:
     """Complex steady-state outputs Y (len(omegas), p) of an unbalance layout."""
     ED = model.unbalance_input(list(unbalances))
     n = model.n_states
@@ -67,13 +82,14 @@ def steady_state_outputs(model, unbalances, omegas_rad_s) -> np.ndarray:
     return np.array(out)
 
 
-def _residual_amplitudes(gen, Y, omegas_rad_s) -> np.ndarray:
+def _residual_amplitudes(gen: LinearResidualGenerator, Y: np.ndarray,
+                         omegas_rad_s: ArrayLike) -> np.ndarray:
     return np.array(
         [np.abs(gen.gain_from_y(om) @ y) for om, y in zip(omegas_rad_s, Y, strict=True)]
     )
 
 
-def _csv_bytes(header: list[str], rows) -> bytes:
+def _csv_bytes(header: list[str], rows: Iterable[Sequence]) -> bytes:
     buf = io.StringIO()
     buf.write(",".join(header) + "\n")
     for row in rows:
@@ -81,7 +97,7 @@ def _csv_bytes(header: list[str], rows) -> bytes:
     return buf.getvalue().encode()
 
 
-def _png_bytes(fig) -> bytes:
+def _png_bytes(fig: Figure) -> bytes:
     import matplotlib.pyplot as plt
 
     buf = io.BytesIO()
@@ -90,7 +106,8 @@ def _png_bytes(fig) -> bytes:
     return buf.getvalue()
 
 
-def _freq_figure(freqs, amp0, amp1, channels, ylabel, title):
+def _freq_figure(freqs: np.ndarray, amp0: np.ndarray, amp1: np.ndarray, channels: list[int],
+                 ylabel: str, title: str) -> Figure:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,7 +126,8 @@ def _freq_figure(freqs, amp0, amp1, channels, ylabel, title):
     return fig
 
 
-def _time_figure(t, r0, r1, title, ylabel):
+def _time_figure(t: np.ndarray, r0: np.ndarray, r1: np.ndarray, title: str,
+                 ylabel: str) -> Figure:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -129,7 +147,8 @@ def _time_figure(t, r0, r1, title, ylabel):
     return fig
 
 
-def _freq_csv(freqs, amp0, amp1, channels, name):
+def _freq_csv(freqs: np.ndarray, amp0: np.ndarray, amp1: np.ndarray, channels: list[int],
+              name: str) -> bytes:
     header = ["omega_hz"]
     for ch in channels:
         header += [f"{name}{ch + 1}_fault_free", f"{name}{ch + 1}_faulty"]
@@ -142,7 +161,7 @@ def _freq_csv(freqs, amp0, amp1, channels, name):
     return _csv_bytes(header, rows)
 
 
-def _time_csv(t, r0, r1, name):
+def _time_csv(t: np.ndarray, r0: np.ndarray, r1: np.ndarray, name: str) -> bytes:
     k = r0.shape[1]
     header = (
         ["t_s"]
@@ -153,7 +172,7 @@ def _time_csv(t, r0, r1, name):
     return _csv_bytes(header, rows)
 
 
-def ratio_summary(rows) -> dict:
+def ratio_summary(rows: Iterable[tuple]) -> dict:
     """Median / min / max ratio and share above 2 per (detector, n_sensors)."""
     out: dict = {}
     for det, ns, _f, _ch, ratio in rows:
@@ -172,7 +191,7 @@ def ratio_summary(rows) -> dict:
     return summary
 
 
-def rig_ratio_table(suites=RIG_RATIO_SUITES) -> tuple[bytes, dict]:
+def rig_ratio_table(suites: Sequence[str] = RIG_RATIO_SUITES) -> tuple[bytes, dict]:
     """``rig_fault_ratios.csv`` bytes and ``{suite: {rig: median ratio}}`` of ``suites``."""
     from ..harness.suites import load_suite
     from .visibility import RIG_RATIO_COLUMNS, rig_fault_ratios
@@ -186,34 +205,64 @@ def rig_ratio_table(suites=RIG_RATIO_SUITES) -> tuple[bytes, dict]:
     return _csv_bytes(list(RIG_RATIO_COLUMNS), rows), summary
 
 
-def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
+def reproduce(out_dir: str | Path, freqs_hz: ArrayLike | None = None,
+              verbose: bool = False) -> dict:
     """Write all figures, CSVs, ``residual_ratios.csv`` and ``summary.json`` to ``out_dir``.
 
     Returns the summary dict.
     """
     from ..detectors.evaluation import ResidualEvaluator
-    from ..detectors.mmp import MMPDetector
-    from ..detectors.uio import UIODetector
-    from ..episodes.assembly import make_episode, truth_state_space
-    from ..episodes.designkit import DesignKit
-    from ..episodes.sampling import rig_unbalances
-    from ..episodes.scenario import get_scenario
-    from ..physics.rotor import Unbalance
-    from ..sim.faults import disc_fault_unbalance
 
     t_start = time.perf_counter()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     freqs = DEFAULT_FREQS_HZ if freqs_hz is None else np.asarray(freqs_hz, dtype=float)
-    omegas = 2 * np.pi * freqs
     summary: dict = {"paper": "Wang, Wahrburg, Rinderknecht 2012, IJRM 640794"}
-    ratio_rows = []
 
-    def log(msg):
+    def log(msg: str) -> None:
         if verbose:
             print(f"[reproduce {time.perf_counter() - t_start:6.1f} s] {msg}", flush=True)
 
-    # ---------------- 8 sensors, whole speed range (Figures 6-8) ----------------------
+    # only the residual generators are used here: a small global evaluation suffices
+    fast = ResidualEvaluator(n_calibration=2, normalisation="global")
+    facts8, rows8, left_disc_m = _whole_range_figures(out, freqs, fast, log)
+    summary.update(facts8)
+    facts4, rows4 = _testrig_figures(out, fast, left_disc_m, log)
+    summary.update(facts4)
+    ratio_rows = rows8 + rows4
+
+    atomic_write_bytes(
+        out / "residual_ratios.csv",
+        _csv_bytes(
+            ["detector", "n_sensors", "omega_hz", "channel", "ratio"],
+            [(d, str(n), f, str(c), r) for d, n, f, c, r in ratio_rows],
+        ),
+    )
+    summary["ratios"] = ratio_summary(ratio_rows)
+    table, summary["rig_fault_ratio_median"] = rig_ratio_table()
+    atomic_write_bytes(out / "rig_fault_ratios.csv", table)
+    log("raw fault ratios per rig done")
+    summary["elapsed_s"] = time.perf_counter() - t_start
+    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
+    log("done")
+    return summary
+
+
+def _whole_range_figures(out: Path, freqs: np.ndarray, evaluator: ResidualEvaluator,
+                         log: Callable[[str], None]) -> tuple[dict, list, float]:
+    """Figures 6-8 (8 sensors, whole speed range): summary entries, ratio rows and the
+    left disc's axial position (m)."""
+    from ..detectors.mmp import MMPDetector
+    from ..detectors.uio import UIODetector
+    from ..episodes.assembly import truth_state_space
+    from ..episodes.designkit import DesignKit
+    from ..episodes.sampling import rig_unbalances
+    from ..episodes.scenario import get_scenario
+    from ..sim.faults import disc_fault_unbalance
+
+    omegas = 2 * np.pi * freqs
+    summary: dict = {}
+    ratio_rows: list = []
     sc8 = get_scenario("paper-8sensor")
     kit8 = DesignKit(sc8)
     truth8 = truth_state_space(sc8.nominal_config(), sc8.truth_model)
@@ -235,11 +284,9 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     summary["fig6_output_ratio_sensor7_median"] = float(np.median(A1[:, 6] / A0[:, 6]))
     log("figure 6 done")
 
-    # only the residual generators are used here: a small global evaluation suffices
-    fast = ResidualEvaluator(n_calibration=2, normalisation="global")
-    uio8 = UIODetector(evaluator=fast).fit(kit8)
+    uio8 = UIODetector(evaluator=evaluator).fit(kit8)
     log("UIO 8 sensors designed")
-    mmp8 = MMPDetector(evaluator=fast).fit(kit8)
+    mmp8 = MMPDetector(evaluator=evaluator).fit(kit8)
     log("MMP 8 sensors designed")
     for det, fig, title in (
         (uio8, "fig7_uio_residuals", "Fig. 7 UIO"),
@@ -257,8 +304,20 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
                 ratio_rows.append((det.name, 8, float(f), ch + 1, float(ratio[i, ch])))
     summary["uio_8"] = _design_facts(uio8)
     summary["mmp_8"] = _design_facts(mmp8)
+    return summary, ratio_rows, left
 
-    # ---------------- 4 sensors at 47 Hz (Figures 9-11) --------------------------------
+
+def _testrig_figures(out: Path, evaluator: ResidualEvaluator, left_disc_m: float,
+                     log: Callable[[str], None]) -> tuple[dict, list]:
+    """Figures 9-11 (4 sensors at 47 Hz) and the 47 Hz ratios: summary entries and ratio
+    rows (``left_disc_m``: fault position, m, if the episode's fault names none)."""
+    from ..detectors.mmp import MMPDetector
+    from ..detectors.uio import UIODetector
+    from ..episodes.assembly import make_episode
+    from ..episodes.designkit import DesignKit
+    from ..episodes.scenario import get_scenario
+
+    summary: dict = {}
     sc4 = get_scenario("testrig-4sensor")
     om47 = 2 * np.pi * 47.0
     const = {
@@ -275,10 +334,10 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
     kit4 = DesignKit(sc4)
     # paper Sec. 5: 2-column E from 47 Hz data, first 4 modes, all poles 10x further left
     uio4 = UIODetector(
-        n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9, evaluator=fast
+        n_directions=2, speeds_hz=[47.0], n_modes=4, far_left_factor=1e9, evaluator=evaluator
     ).fit(kit4)
     log("UIO 4 sensors designed")
-    mmp4 = MMPDetector(n_directions=2, speeds_hz=[47.0], evaluator=fast).fit(kit4)
+    mmp4 = MMPDetector(n_directions=2, speeds_hz=[47.0], evaluator=evaluator).fit(kit4)
     log("MMP 4 sensors designed")
     t = ep0.t_s
     sel = (t >= 0.2) & (t <= 0.4)
@@ -304,19 +363,38 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
             out / f"{fig}.png",
             _png_bytes(_time_figure(t[sel], r0[sel], r1[sel], title, "Residual")),
         )
+    summary["uio_4"] = _design_facts(uio4)
+    summary["mmp_4"] = _design_facts(mmp4)
+    ratios = _ratios_47hz(sc4, (uio4, mmp4), ep0, ep1, left_disc_m)
+    summary["ratio_47hz_time_series_rms"], summary["output_ratio_47hz_4sensor"], ratio_rows = ratios
+    return summary, ratio_rows
+
+
+def _ratios_47hz(sc4: Scenario, detectors: Sequence[BaseDetector], ep0: Recording,
+                 ep1: Recording, left_disc_m: float) -> tuple[dict, list, list]:
+    """47 Hz ratios of the 4-sensor rig: time-series RMS ratio per detector, output ratio
+    per sensor and the ratio rows (noise-free steady state on the nominal truth with the
+    rig's unbalance layout plus the fault of ``ep1``)."""
+    from ..episodes.assembly import truth_state_space
+    from ..episodes.sampling import rig_unbalances
+    from ..physics.rotor import Unbalance
+
+    om47 = 2 * np.pi * 47.0
+    t = ep0.t_s
+    ratio_rows: list = []
     # noise-free steady-state ratios at 47 Hz on the nominal truth with the rig's layout
     truth4 = truth_state_space(sc4.nominal_config(), sc4.truth_model)
     layout4 = rig_unbalances(sc4)
     fp = ep1.truth.params
     added = Unbalance(
-        float(fp.get("position_m", left)),
+        float(fp.get("position_m", left_disc_m)),
         float(ep1.truth.magnitude) * 1e-6,
         float(fp.get("angle_rad", 0.0)),
     )
     Y40 = steady_state_outputs(truth4, layout4, [om47])
     Y41 = steady_state_outputs(truth4, [*layout4, added], [om47])
     ts_ratio = {}
-    for det in (uio4, mmp4):
+    for det in detectors:
         R0 = _residual_amplitudes(det.generator_, Y40, [om47])[0]
         R1 = _residual_amplitudes(det.generator_, Y41, [om47])[0]
         for ch in range(R0.size):
@@ -325,29 +403,10 @@ def reproduce(out_dir, freqs_hz=None, verbose: bool = False) -> dict:
         r0 = det.score(ep0.without_truth()).residuals[t >= 0.2]
         r1 = det.score(ep1.without_truth()).residuals[t >= 0.2]
         ts_ratio[det.name] = [float(v) for v in np.sqrt(np.mean(r1**2, 0) / np.mean(r0**2, 0))]
-    summary["uio_4"] = _design_facts(uio4)
-    summary["mmp_4"] = _design_facts(mmp4)
-    summary["ratio_47hz_time_series_rms"] = ts_ratio
-    summary["output_ratio_47hz_4sensor"] = [float(v) for v in np.abs(Y41[0]) / np.abs(Y40[0])]
-
-    atomic_write_bytes(
-        out / "residual_ratios.csv",
-        _csv_bytes(
-            ["detector", "n_sensors", "omega_hz", "channel", "ratio"],
-            [(d, str(n), f, str(c), r) for d, n, f, c, r in ratio_rows],
-        ),
-    )
-    summary["ratios"] = ratio_summary(ratio_rows)
-    table, summary["rig_fault_ratio_median"] = rig_ratio_table()
-    atomic_write_bytes(out / "rig_fault_ratios.csv", table)
-    log("raw fault ratios per rig done")
-    summary["elapsed_s"] = time.perf_counter() - t_start
-    atomic_write_bytes(out / "summary.json", json.dumps(summary, indent=2).encode())
-    log("done")
-    return summary
+    return ts_ratio, [float(v) for v in np.abs(Y41[0]) / np.abs(Y40[0])], ratio_rows
 
 
-def _design_facts(det) -> dict:
+def _design_facts(det: BaseDetector) -> dict:
     keys = (
         "n_directions",
         "singular_values_rel",
