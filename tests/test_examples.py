@@ -247,7 +247,7 @@ def test_cli_command_of_the_readme(tmp_path):
     out = tmp_path / "mine"
     proc = subprocess.run(
         cmd + ["run", "--suite", "quick", "--detector", PATH, "--out", str(out),
-               "--workers", "1", "--max-episodes", "2", "--no-progress"],
+               "--workers", "1", "--max-episodes", "2", "--no-progress", "--format", "markdown"],
         cwd=REPO_ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert PATH in proc.stdout and "| 2 |" in proc.stdout

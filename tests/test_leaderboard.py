@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import pandas as pd
@@ -11,12 +12,12 @@ from test_runner import SPECS, _run, make_suite
 from rotorfdi_bench.cli.main import main
 from rotorfdi_bench.harness.leaderboard import (
     LEADERBOARD_COLUMNS,
-    MARKDOWN_COLUMNS,
     read_leaderboard,
     to_markdown,
     write_outputs,
 )
 from rotorfdi_bench.harness.suites import Suite
+from rotorfdi_bench.harness.tables import SUMMARY_COLUMNS, header_of
 
 REQUIRED = ("suite, suite_version, detector, params_hash, n_episodes, detection_rate, "
             "missed_rate, false_alarm_rate, false_alarms_per_hour, delay_mean_s, "
@@ -53,17 +54,53 @@ def test_markdown_format():
 
 
 def test_leaderboard_command_prints_markdown(run_dir, capsys):
-    assert main(["leaderboard", str(run_dir)]) == 0
+    assert main(["leaderboard", str(run_dir), "--format", "markdown"]) == 0
     out = capsys.readouterr().out
     header = out.splitlines()[0]
     assert header.startswith("| suite | detector |")
-    assert [c.strip() for c in header.strip("|").split("|")] == list(MARKDOWN_COLUMNS)
+    board = pd.read_csv(run_dir / "leaderboard.csv")
+    shown = [c for c in SUMMARY_COLUMNS if c in board.columns or c.startswith("rig_spread")]
+    shown = [c for c in shown if c in board.columns and board[c].notna().any()
+             or c.startswith("rig_spread")]
+    assert [c.strip() for c in header.strip("|").split("|")] == [header_of(c) for c in shown]
+    assert "delay median [ms]" in header and "delay_median_s" not in header
     assert out.count("\n| fake | mean") == 2
     assert main(["leaderboard", str(run_dir), "--format", "csv", "--all-columns"]) == 0
     csv = capsys.readouterr().out
     assert csv.splitlines()[0].split(",")[:len(REQUIRED)] == REQUIRED
     assert main(["leaderboard", str(run_dir), "--by", "speed_band"]) == 0
     assert "0-50 Hz" in capsys.readouterr().out
+
+
+def test_leaderboard_text_table(run_dir, capsys):
+    """The default: title, aligned readable headers, delays in ms, a legend line."""
+    assert main(["leaderboard", str(run_dir)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == "suite fake v1"
+    board = pd.read_csv(run_dir / "leaderboard.csv")
+    rule = next(i for i, ln in enumerate(lines) if set(ln) <= {"-", " "} and ln)
+    rows = lines[rule + 1:rule + 1 + len(board)]
+    assert [r.split()[0] for r in rows] == list(board["detector"])
+    assert len({len(r) for r in lines[2:rule + 1 + len(board)]}) <= 3  # aligned columns
+    head = " ".join(lines[2:rule])
+    assert "[ms]" in head and "episodes" in head and "detection" in head
+    # a delay in ms, exactly the CSV value in s x 1000 with one decimal
+    d = board["delay_median_s"].iloc[0]
+    if d == d:
+        assert f"{d * 1e3:.1f}" in rows[0].split()
+    assert any(ln.startswith("legend: ") for ln in lines[rule:])
+    assert main(["leaderboard", str(run_dir), "--format", "json"]) == 0
+    records = json.loads(capsys.readouterr().out)
+    assert [r["detector"] for r in records] == list(board["detector"])
+    assert records[0]["detection_rate"] == pytest.approx(board["detection_rate"].iloc[0])
+
+
+def test_fault_type_breakdown_explains_counts(run_dir, capsys):
+    assert main(["leaderboard", str(run_dir), "--by", "fault_type"]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "fault-free" in out and "the 'none' row has the fault-free episodes alone" in out
+    df = pd.read_csv(run_dir / "leaderboard_by_fault_type.csv")
+    assert (df["n_episodes"] == df["n_faulty"] + df["n_fault_free"]).all()
 
 
 def test_leaderboard_of_missing_dir_is_one_line_error(tmp_path, capsys):
@@ -85,11 +122,12 @@ def test_recompute_rebuilds_identical_tables(run_dir):
 def test_several_dirs_in_given_order(tmp_path, capsys):
     _run(tmp_path / "a", workers=1, specs=SPECS[:1])
     _run(tmp_path / "b", suite=make_suite(n=10), workers=1, specs=SPECS[1:])
-    assert main(["leaderboard", str(tmp_path / "b"), str(tmp_path / "a")]) == 0
-    rows = [ln for ln in capsys.readouterr().out.splitlines()[2:]]
+    assert main(["leaderboard", str(tmp_path / "b"), str(tmp_path / "a"), "--format",
+                 "markdown"]) == 0
+    rows = [ln for ln in capsys.readouterr().out.splitlines()[2:] if ln.startswith("|")]
     assert [r.split("|")[2].strip() for r in rows] == ["mean-w5", "mean"]
     assert main(["leaderboard", str(tmp_path / "a"), str(tmp_path / "b"), "--by",
-                 "fault_type"]) == 0
+                 "fault_type", "--format", "markdown"]) == 0
     out = capsys.readouterr().out
     assert "| fake | mean | disc |" in out and "| fake | mean-w5 | none |" in out
 

@@ -420,7 +420,7 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
     for w in (1, 2):
         out = tmp_path / f"w{w}"
         r = _cli("run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
-                 "--workers", str(w), "--no-progress")
+                 "--workers", str(w), "--no-progress", "--format", "markdown")
         assert r.returncode == 0, r.stderr[-3000:]
         assert r.stdout.startswith("| suite | detector |")
         outs[w] = out
@@ -442,7 +442,7 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
         else:
             assert math.isnan(row["onset_s"])
     # the leaderboard command prints the same table
-    r = _cli("leaderboard", str(outs[2]))
+    r = _cli("leaderboard", str(outs[2]), "--format", "markdown")
     assert r.returncode == 0 and "| real-small | uio |" in r.stdout
 
 

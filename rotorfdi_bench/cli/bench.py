@@ -2,12 +2,12 @@
 
 ::
 
-    rotorfdi-bench run --suite quick --detectors uio,mmp,riccati,observer,signal,oracle --out runs/quick
+    rotorfdi-bench run --suite quick --out runs/quick      # the suite's detectors
     rotorfdi-bench run --suite paper-8sensor --detector mypkg.mod:MyDetector --workers 2
     rotorfdi-bench run --suite mixed --dask local            # dask.distributed LocalCluster
     rotorfdi-bench run --suite mixed --dask tcp://scheduler:8786
-    rotorfdi-bench leaderboard runs/quick                    # markdown table
-    rotorfdi-bench report runs/quick                         # PNG plots in runs/quick/report
+    rotorfdi-bench leaderboard runs/quick                    # readable table (--format ...)
+    rotorfdi-bench report runs/quick --html       # PNGs + index.html in runs/quick/report
 """
 
 from __future__ import annotations
@@ -20,6 +20,8 @@ import sys
 import time
 
 from ..harness.executors import DEFAULT_TASK_TIMEOUT_S
+from ..harness.tables import BREAKDOWNS
+from .options import add_command, add_format_option
 from .paths import output_dir
 
 __all__ = ["register"]
@@ -47,13 +49,15 @@ def _positive_float(text: str) -> float:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "run", help="run detectors on a benchmark suite (resumable)",
-        description="Fit each detector once on the suite's design kit, score the test "
-                    "episodes in parallel and write episodes.csv and leaderboard.csv to --out. "
-                    "Re-running with the same arguments resumes an interrupted run.")
+    p = add_command(
+        subparsers, "run", "run detectors on a benchmark suite (resumable)",
+        "Fit each detector once per rig on the suite's design kit, score the test "
+        "episodes in parallel, write episodes.csv and leaderboard.csv (and the breakdowns) "
+        "to --out and print the leaderboard once. Re-running with the same arguments "
+        "resumes an interrupted run.", _cmd_run)
     p.add_argument("--suite", required=True,
-                   help="suite name (rotorfdi_bench/harness/suites/NAME.toml) or path to a suite TOML")
+                   help="suite name (rotorfdi_bench/harness/suites/NAME.toml) or path to a "
+                        "suite TOML")
     p.add_argument("--detectors", default=None,
                    help="comma-separated detector names (default: the suite's list), "
                         "e.g. uio,mmp,riccati,observer,signal,oracle")
@@ -79,29 +83,42 @@ def register(subparsers) -> None:
                    help="time limit of one task (a detector fit, or the scoring of a few "
                         f"episodes) in s (default {DEFAULT_TASK_TIMEOUT_S:g}); a task over it "
                         "gives error rows, retried by the next run")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cmd_run)
+    p.add_argument("--no-progress", action="store_true",
+                   help="no progress display (by default: bars on a terminal, a status line "
+                        "every few seconds otherwise, on stderr)")
+    add_format_option(p)
 
-    p = subparsers.add_parser("leaderboard", help="print the leaderboard of run directories",
-                              description="Print leaderboard.csv of a run directory (or of "
-                                          "every run below a directory) as a markdown table.")
+    p = add_command(
+        subparsers, "leaderboard", "print the leaderboard of run directories",
+        "Print leaderboard.csv of a run directory (or of every run below a directory) "
+        "as a table with readable headers and units (--format for markdown, CSV or JSON), "
+        "or one of its breakdowns with --by.", _cmd_leaderboard)
     p.add_argument("dir", nargs="+",
                    help="run directory, leaderboard CSV, or directory of runs (several are "
                         "concatenated in the given order)")
-    p.add_argument("--format", choices=("markdown", "csv"), default="markdown")
-    p.add_argument("--all-columns", action="store_true", help="every column, not the summary")
-    p.add_argument("--by", choices=("speed_band", "fault_type", "rig"), default=None,
-                   help="print a breakdown table instead (run directory only)")
+    add_format_option(p, html=True)
+    p.add_argument("--all-columns", action="store_true",
+                   help="every column of the CSV, not the summary")
+    p.add_argument("--by", choices=BREAKDOWNS, default=None,
+                   help="print a breakdown table instead (run directory only): per speed "
+                        "band, per fault type (each row with all fault-free episodes as "
+                        "negatives) or per rig")
     p.add_argument("--recompute", action="store_true",
                    help="rebuild the tables from the per-episode results first "
                         "(also works on an interrupted run)")
-    p.set_defaults(func=_cmd_leaderboard)
 
-    p = subparsers.add_parser("report", help="write PNG plots of a run directory")
+    p = add_command(
+        subparsers, "report", "write the plots (PNG) and an HTML page of a run directory",
+        "Write the report PNGs of a run directory (delay vs false-alarm rate, ROC, "
+        "detection rate per speed band, example residuals); with --html also one "
+        "self-contained HTML page (tables and plots inline, no network needed).",
+        _cmd_report)
     p.add_argument("dir", help="run directory")
     p.add_argument("--out", default=None, type=output_dir,
                    help="output directory (default DIR/report)")
-    p.set_defaults(func=_cmd_report)
+    p.add_argument("--html", action="store_true",
+                   help="also write OUT/index.html: sortable tables, breakdowns and the "
+                        "plots in one file")
 
 
 @contextlib.contextmanager
@@ -121,10 +138,18 @@ def _sigterm_as_interrupt():
         signal.signal(signal.SIGTERM, previous)
 
 
+def _log(msg: str) -> None:
+    """A status line on stderr that does not break an active progress bar."""
+    from tqdm import tqdm
+
+    tqdm.write(msg, file=sys.stderr)
+    sys.stderr.flush()
+
+
 def _cmd_run(args) -> int:
-    from ..harness.leaderboard import to_markdown
     from ..harness.runner import parse_detector_list, run_suite
     from ..harness.suites import load_suite
+    from ..harness.tables import leaderboard_text
 
     suite = load_suite(args.suite)
     if args.max_episodes is not None and args.max_episodes < suite.n_test_episodes:
@@ -138,17 +163,18 @@ def _cmd_run(args) -> int:
         with _sigterm_as_interrupt():
             res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
                             progress=not args.no_progress, episode_cache=args.episode_cache,
-                            log=lambda msg: print(msg, file=sys.stderr, flush=True),
-                            task_timeout_s=args.task_timeout)
+                            log=_log, task_timeout_s=args.task_timeout)
     except KeyboardInterrupt:
         print(f"\ninterrupted: completed episodes are kept in {out}; run the same command "
               "again to resume", file=sys.stderr)
         return 130
     wall = time.perf_counter() - t0
-    sys.stdout.write(to_markdown(res.leaderboard))
-    print(f"\nsuite {suite.name} v{suite.version}: {len(specs)} detector(s), "
-          f"{suite.n_test_episodes} test episodes, {res.n_computed} computed, "
-          f"{res.n_reused} reused, wall time {wall:.1f} s; results in {out}", file=sys.stderr)
+    print(f"suite {suite.name} v{suite.version}: {len(specs)} detector(s), "
+          f"{suite.n_test_episodes} test episodes on {suite.n_rigs} rig(s), "
+          f"{res.n_computed} computed, {res.n_reused} reused, wall time {wall:.1f} s; "
+          f"results in {out}", file=sys.stderr, flush=True)
+    sys.stdout.write(leaderboard_text(res.leaderboard, args.format))
+    sys.stdout.flush()
     n_err = int(res.leaderboard["n_errors"].sum()) if len(res.leaderboard) else 0
     if n_err:
         print(f"warning: {n_err} error row(s); see the 'error' column of {out}/episodes.csv",
@@ -165,16 +191,25 @@ def _cmd_leaderboard(args) -> int:
 
     import pandas as pd
 
-    from ..harness.leaderboard import MARKDOWN_COLUMNS, read_leaderboard, to_markdown, write_outputs
+    from ..harness.leaderboard import read_leaderboard, write_outputs
     from ..harness.rundir import RunDir
+    from ..harness.tables import leaderboard_text
 
     dirs = [Path(d) for d in args.dir]
+    if args.format == "html" and (args.by or args.all_columns):
+        raise ValueError("--format html writes the whole page (leaderboard and every "
+                         "breakdown); leave out --by and --all-columns")
     if args.recompute:
         for d in dirs:
             if not (d / "run.json").is_file():
                 raise ValueError(f"--recompute needs run directories (with run.json): {d}")
             with RunDir(d).lock("leaderboard --recompute"):
                 write_outputs(d)
+    if args.format == "html":
+        from ..harness.html import leaderboard_page, read_suite_page
+
+        sys.stdout.write(leaderboard_page([read_suite_page(d) for d in dirs]))
+        return 0
     if args.by:
         frames = []
         for d in dirs:
@@ -183,24 +218,20 @@ def _cmd_leaderboard(args) -> int:
                 raise ValueError(f"{f} not found (is {d} a finished run directory?)")
             frames.append(pd.read_csv(f))
         df = pd.concat(frames, ignore_index=True)
-        cols = None if args.all_columns else [
-            "suite", "detector", args.by, "n_episodes", "n_faulty", "detection_rate",
-            "false_alarm_rate", "delay_median_s", "auc"] + (["threshold"] if args.by == "rig"
-                                                            else [])
     else:
         df = pd.concat([read_leaderboard(d) for d in dirs], ignore_index=True)
-        cols = None if args.all_columns else list(MARKDOWN_COLUMNS)
-    if args.format == "csv":
-        sys.stdout.write(df.to_csv(index=False, columns=[c for c in (cols or df.columns)
-                                                         if c in df.columns]))
-    else:
-        sys.stdout.write(to_markdown(df, cols))
+    sys.stdout.write(leaderboard_text(df, args.format, args.by, args.all_columns))
     return 0
 
 
 def _cmd_report(args) -> int:
     from ..harness.report import make_report
 
-    for p in make_report(args.dir, args.out):
+    paths = make_report(args.dir, args.out)
+    if args.html:
+        from ..harness.html import write_html_report
+
+        paths.append(write_html_report(args.dir, paths[0].parent))
+    for p in paths:
         print(p)
     return 0

@@ -54,6 +54,7 @@ from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
+from .progress import RunProgress
 from .rigs import (
     episode_rig_seeds,
     fit_error_messages,
@@ -158,7 +159,8 @@ def _prepare_kits(executor, rigs: list[int], sources: dict, suite: Suite, log,
 
 def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
                  factory: Callable, sources: dict, suite: Suite, log,
-                 timeout_s: float | None = None) -> tuple[dict[tuple[str, int], bytes], int]:
+                 timeout_s: float | None = None, progress: RunProgress | None = None
+                 ) -> tuple[dict[tuple[str, int], bytes], int]:
     """Fit the (detector key, rig index) pairs ``to_fit``; store designs or fit errors.
 
     Returns the pickled designs by (key, rig index) and the number of fits run.
@@ -173,26 +175,38 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
                          timeout_s)
     tasks = [((key, r), (factory, fit_specs[key, r], kits[r])) for key, r in to_fit]
     n_fits = 0
-    for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s):
-        n_fits += 1
-        if isinstance(res, TaskFailure):
-            res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
-        rig = rigs[r]
-        where = f" (rig {rig.rig_seed})" if suite.n_rigs > 1 else ""
-        err_path = rd.fit_error_path(key, rig.rig_seed)
-        if res["ok"]:
-            meta = {k: v for k, v in res.items() if k not in ("blob", "ok")}
-            meta.update(rig=rig.rig_seed, rig_index=rig.index,
-                        calibration_seed=rig.calibration_seed)
-            rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
-            if err_path.exists():
-                err_path.unlink()
-            blobs[key, r] = res["blob"]
-            log(f"  {fit_specs[key, r].label}{where}: designed in {res['design_time_s']:.2f} s")
-        else:
-            write_json(err_path, {**res, "rig": rig.rig_seed})
-            log(f"  {fit_specs[key, r].label}{where}: fit FAILED: {res['error']}")
+
+    def name(key, r):
+        where = f" (rig {rigs[r].rig_seed})" if suite.n_rigs > 1 else ""
+        return fit_specs[key, r].label + where
+
+    progress = progress or RunProgress(enabled=False)
+    with progress.design([name(key, r) for key, r in to_fit]) as phase:
+        for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s):
+            n_fits += 1
+            _store_fit(rd, res, key, rigs[r], name(key, r), blobs, r, log, timeout_s)
+            phase.done(name(key, r), error=not blobs.get((key, r)))
     return blobs, n_fits
+
+
+def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, log,
+               timeout_s) -> None:
+    """Store one fit's design (into ``blobs`` too) or its fit error."""
+    if isinstance(res, TaskFailure):
+        res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
+    err_path = rd.fit_error_path(key, rig.rig_seed)
+    if res["ok"]:
+        meta = {k: v for k, v in res.items() if k not in ("blob", "ok")}
+        meta.update(rig=rig.rig_seed, rig_index=rig.index,
+                    calibration_seed=rig.calibration_seed)
+        rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
+        if err_path.exists():
+            err_path.unlink()
+        blobs[key, r] = res["blob"]
+        log(f"  {name}: designed in {res['design_time_s']:.2f} s")
+    else:
+        write_json(err_path, {**res, "rig": rig.rig_seed})
+        log(f"  {name}: fit FAILED: {res['error']}")
 
 
 def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite
@@ -262,35 +276,34 @@ def _failure_rows(chunk: list, message: str) -> list[dict]:
             for index, seed, keys in chunk for key in keys]
 
 
-def _run_scoring(rd: RunDir, executor, tasks: list, n_pairs: int, suite: Suite,
-                 progress: bool, timeout_s: float | None = None) -> tuple[int, list[dict]]:
+def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suite: Suite,
+                 progress: RunProgress, timeout_s: float | None = None
+                 ) -> tuple[int, list[dict]]:
     """Run the scoring tasks, store rows as they arrive; returns (count, transient rows).
 
     A task that times out or whose worker dies gives error rows for its episodes; they
     are not stored (the next run computes them again).
     """
-    from tqdm.auto import tqdm
-
     rig_seeds = episode_rig_seeds(suite)
-    bar = tqdm(total=n_pairs, desc=f"{suite.name}", unit="ep",
-               disable=not progress or n_pairs == 0, file=sys.stderr, dynamic_ncols=True)
     chunk_by_tag = {tag: args[2] for tag, args in tasks}
-    n_computed = n_err = 0
+    totals = {label: 0 for label in labels.values()}  # episodes per detector, manifest order
+    for _, (_, _, chunk, _, _) in tasks:
+        for _, _, keys in chunk:
+            for key in keys:
+                totals[labels[key]] += 1
+    n_computed = 0
     transient_rows = []
-    try:
+    with progress.scoring(totals) as phase:
         for tag, rows in executor.map_unordered(score_task, tasks, timeout_s):
             if isinstance(rows, TaskFailure):
                 rows = _failure_rows(chunk_by_tag[tag], rows.message)
             for row in rows:
-                if row.get("status") != "ok":
-                    n_err += 1
+                error = row.get("status") != "ok"
+                key = row["detector_key"]
                 if not _store_row(rd, row, rig_seeds):  # simulation failure: retried next run
                     transient_rows.append(row)
                 n_computed += 1
-                bar.update(1)
-            bar.set_postfix(errors=n_err)
-    finally:
-        bar.close()
+                phase.done(labels[key], error=error)
     return n_computed, transient_rows
 
 
@@ -308,7 +321,10 @@ def _fit_errors(rd: RunDir, entries: list[dict], blobs: dict, suite: Suite,
 def _stderr_log(progress: bool) -> Callable[[str], None]:
     def log(msg: str) -> None:
         if progress:
-            print(msg, file=sys.stderr, flush=True)
+            from tqdm import tqdm
+
+            tqdm.write(msg, file=sys.stderr)  # above an active progress bar
+            sys.stderr.flush()
     return log
 
 
@@ -332,7 +348,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     dask : str or distributed.Client, optional
         ``"local"``, a scheduler address, or a client: run on dask.distributed.
     progress : bool
-        Show a tqdm progress bar (stderr).
+        Show the progress on stderr (:class:`~.progress.RunProgress`: tqdm bars of the
+        designs and one per detector on a terminal, a status line every 10 s otherwise).
     detector_factory : callable(DetectorSpec) -> detector
         Default :func:`default_detector_factory`; must be picklable.
     source : object, optional
@@ -375,6 +392,7 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     """The body of :func:`run_suite` under the directory lock: fit, score, write tables."""
     from . import leaderboard as lb
 
+    display = RunProgress(enabled=progress)
     entries, _, build_errors = _detector_entries(specs, suite, detector_factory, log)
     manifest = rd.update_manifest(suite, entries, log)
     fit_specs = {}  # (key, rig index) -> the spec fitted on that rig
@@ -390,7 +408,7 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     try:
         fitted, n_fits = _fit_designs(rd, executor, [u for u in fit_specs if u not in blobs],
                                       fit_specs, detector_factory, sources, suite, log,
-                                      task_timeout_s)
+                                      task_timeout_s, display)
         blobs.update(fitted)
         keys = [e["key"] for e in entries if e["label"] not in build_errors]
         items, n_reused = _pending_items(rd, keys, blobs, suite)
@@ -398,8 +416,9 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
         if n_reused:
             log(f"resuming: {n_reused} result(s) already in {rd.root}, {n_pairs} to compute")
         tasks = _score_tasks(executor, items, blobs, sources, suite, episodes_per_task)
-        n_computed, transient_rows = _run_scoring(rd, executor, tasks, n_pairs, suite,
-                                                  progress, task_timeout_s)
+        labels = {e["key"]: e["label"] for e in entries}
+        n_computed, transient_rows = _run_scoring(rd, executor, tasks, labels, suite,
+                                                  display, task_timeout_s)
     except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
         executor.close(abort=True)
         raise
