@@ -229,7 +229,7 @@ def _section(page: SuitePage, pages: Sequence[SuitePage], i: int) -> str:
 def leaderboard_page(pages: Sequence[SuitePage], title: str = "rotorfdi-bench leaderboard"
                      ) -> str:
     """The HTML document of ``pages`` (one section per suite, in the given order)."""
-    from .. import __version__
+    from ..utils.version import __version__
 
     if not pages:
         raise ValueError("leaderboard page: no result directory given")
