@@ -23,10 +23,49 @@ from ..utils.validation import (
 )
 from .fe import STEEL, Material
 
-__all__ = ["ShaftSection", "Disc", "Bearing", "ActiveBearing", "Sensor", "Unbalance", "DIRECTIONS"]
+__all__ = [
+    "ShaftLayer",
+    "ShaftSection",
+    "Disc",
+    "Bearing",
+    "Seal",
+    "ActiveBearing",
+    "Sensor",
+    "Unbalance",
+    "DIRECTIONS",
+]
 
 #: Allowed sensor / actuator directions.
 DIRECTIONS = ("x", "y")
+
+
+@dataclass(frozen=True)
+class ShaftLayer:
+    """An extra coaxial tube on a shaft section (a sleeve, a shrink-fitted hub).
+
+    It spans its section's length and adds its own Timoshenko element matrices (own
+    shear parameter and material) to every element of the section, as stacked shaft
+    elements on the same nodes do in ROSS. A layer of a very soft material adds mass and
+    rotary inertia only.
+
+    Parameters
+    ----------
+    outer_diameter_m : float
+        Outer diameter in m, > 0.
+    inner_diameter_m : float
+        Bore in m, in [0, outer_diameter_m).
+    material : Material
+        Layer material.
+    """
+
+    outer_diameter_m: float
+    inner_diameter_m: float = 0.0
+    material: Material = STEEL
+
+    def __post_init__(self) -> None:
+        check_positive("ShaftLayer.outer_diameter_m", self.outer_diameter_m, "m")
+        check_range("ShaftLayer.inner_diameter_m", self.inner_diameter_m, 0.0,
+                    self.outer_diameter_m, hi_open=True, unit="m", hi_name="outer_diameter_m")
 
 
 @dataclass(frozen=True)
@@ -47,6 +86,8 @@ class ShaftSection:
         Minimum number of Timoshenko elements for this section (>= 1); the
         mesher may split further at component positions or to respect
         ``RotorConfig.max_element_length_m``.
+    layers : tuple of ShaftLayer
+        Extra coaxial tubes over the whole section (default none).
     """
 
     length_m: float
@@ -54,6 +95,7 @@ class ShaftSection:
     inner_diameter_m: float = 0.0
     material: Material = STEEL
     n_elements: int = 1
+    layers: tuple[ShaftLayer, ...] = ()
 
     def __post_init__(self) -> None:
         check_positive("ShaftSection.length_m", self.length_m, "m")
@@ -61,6 +103,10 @@ class ShaftSection:
         check_range("ShaftSection.inner_diameter_m", self.inner_diameter_m, 0.0,
                     self.outer_diameter_m, hi_open=True, unit="m", hi_name="outer_diameter_m")
         check_int("ShaftSection.n_elements", self.n_elements, 1)
+        object.__setattr__(self, "layers", tuple(self.layers))
+        for layer in self.layers:
+            if not isinstance(layer, ShaftLayer):
+                raise ValueError(f"ShaftSection.layers must hold ShaftLayer objects, got {layer!r}")
 
 
 @dataclass(frozen=True)
@@ -170,6 +216,24 @@ class Bearing:
     def damping(self) -> np.ndarray:
         """2x2 damping matrix in N s/m."""
         return np.array([[self.cxx, self.cxy], [self.cyx, self.cyy]], dtype=float)
+
+
+@dataclass(frozen=True)
+class Seal(Bearing):
+    """Annular seal (or another fluid-film element) acting on the shaft like a bearing.
+
+    The same 2x2 stiffness (N/m) and damping (N s/m) as :class:`Bearing`, but the direct
+    coefficients may have either sign: seals can have negative direct stiffness, and a
+    seal need not carry the rotor (the bearings do). All coefficients must be finite.
+    """
+
+    name: str = "seal"
+
+    def __post_init__(self) -> None:
+        check_nonnegative("Seal.position_m", self.position_m, "m")
+        for attr in ("kxx", "kyy", "kxy", "kyx", "cxx", "cyy", "cxy", "cyx"):
+            check_finite(f"Seal.{attr}", getattr(self, attr))
+        check_nonnegative("Seal.mass_kg", self.mass_kg, "kg")
 
 
 @dataclass(frozen=True)

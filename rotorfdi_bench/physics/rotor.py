@@ -34,7 +34,9 @@ from .components import (
     ActiveBearing,
     Bearing,
     Disc,
+    Seal,
     Sensor,
+    ShaftLayer,
     ShaftSection,
     Unbalance,
 )
@@ -46,9 +48,11 @@ from .fe import (
 )
 
 __all__ = [
+    "ShaftLayer",
     "ShaftSection",
     "Disc",
     "Bearing",
+    "Seal",
     "ActiveBearing",
     "Sensor",
     "Unbalance",
@@ -200,13 +204,14 @@ class RotorModel:
         for e, sec_index in enumerate(self._section_of_element):
             sec = config.sections[sec_index]
             length = self.nodes_m[e + 1] - self.nodes_m[e]
-            me, ke, ge = timoshenko_element(
-                length, sec.outer_diameter_m, sec.inner_diameter_m, sec.material
-            )
             idx = slice(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
-            M[idx, idx] += me
-            K[idx, idx] += ke
-            G[idx, idx] += ge
+            tubes = [(sec.outer_diameter_m, sec.inner_diameter_m, sec.material)]
+            tubes += [(ly.outer_diameter_m, ly.inner_diameter_m, ly.material) for ly in sec.layers]
+            for do, di, material in tubes:
+                me, ke, ge = timoshenko_element(length, do, di, material)
+                M[idx, idx] += me
+                K[idx, idx] += ke
+                G[idx, idx] += ge
         for disc in config.discs:
             md, gd = rigid_disc_matrices(
                 disc.mass_kg, disc.polar_inertia_kg_m2, disc.diametral_inertia_kg_m2
