@@ -8,7 +8,7 @@ import scipy.linalg as sla
 
 from rotorfdi_bench.detectors.estimation import estimate_unknown_input_matrix
 from rotorfdi_bench.detectors.uio import (
-    _partial_place,
+    _place_free,
     check_uio_existence,
     default_estimation_speeds,
     design_uio,
@@ -190,7 +190,7 @@ def test_partial_placement_keeps_far_left_poles():
     Acl = Q @ D @ Q.T
     C = rng.standard_normal((3, 6))
     target = np.array([-30 + 20j, -30 - 20j, -40.0, -50.0])
-    K1 = _partial_place(Acl, C, lambda re, im: re < -5e3, target)
+    K1 = _place_free(Acl, C, lambda re, im: re < -5e3, target)[0]
     got = np.linalg.eigvals(Acl - K1 @ C)
     for z in np.concatenate([lam[:2], target]):
         assert np.min(np.abs(got - z)) <= 1e-6 * abs(z)

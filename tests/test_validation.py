@@ -155,3 +155,48 @@ def test_scenario_errors_name_value_and_range():
     with pytest.raises(ValueError, match=r"fault_position_m must be a position in m or one of "
                                          r"\['left_disc', 'right_disc'\], got 'middle'"):
         quick.replace(fault_position_m="middle")
+
+
+def test_check_fields_checks_declared_ranges_in_field_order():
+    """checked_field / positive_field / nonnegative_field + check_fields (utils.validation)."""
+    import dataclasses
+
+    from rotorfdi_bench.utils.validation import (
+        check_fields,
+        checked_field,
+        nonnegative_field,
+        positive_field,
+    )
+
+    @dataclasses.dataclass(frozen=True)
+    class Part:
+        width_m: float = positive_field("m")
+        gap_m: float = checked_field(0.0, lo=0.0, hi_field="width_m", hi_open=True, unit="m")
+        count: int = checked_field(1, lo=1, integer=True)
+        side: str = checked_field("left", choices=("left", "right"))
+        offset_m: float = nonnegative_field("m", 0.0)
+        label: str = "part"  # no rule: not checked
+
+        def __post_init__(self) -> None:
+            check_fields(self)
+
+    assert Part(0.1, 0.05, 2, "right", label=None).count == 2
+    cases = [
+        ({"width_m": 0.0}, r"^Part\.width_m must be a finite number > 0 m, got 0\.0$"),
+        ({"width_m": 0.1, "gap_m": 0.1}, r"^Part\.gap_m must lie in \[0, width_m=0\.1\) m"),
+        ({"width_m": 0.1, "count": 1.5}, r"^Part\.count must be an integer >= 1, got 1\.5$"),
+        ({"width_m": 0.1, "side": "up"}, r"^Part\.side must be one of \('left', 'right'\)"),
+        ({"width_m": 0.1, "offset_m": -1.0}, r"^Part\.offset_m must be a finite number >= 0 m"),
+        # the first bad field in declaration order is reported
+        ({"width_m": -1.0, "count": 0}, r"^Part\.width_m"),
+    ]
+    for kwargs, match in cases:
+        with pytest.raises(ValueError, match=match):
+            Part(**kwargs)
+    with pytest.raises(TypeError):
+        Part()  # no default: a required field
+
+    obj = Part(0.1)
+    object.__setattr__(obj, "width_m", float("nan"))
+    with pytest.raises(ValueError, match=r"^width_m must be a finite number > 0 m"):
+        check_fields(obj, prefix="")

@@ -171,9 +171,20 @@ def _place_free(
     target: np.ndarray,
     pairs: list[tuple[int, int]] | None = None,
 ) -> tuple[np.ndarray, PoleAssignment | None]:
-    """(K1, assignment or None): see :func:`_partial_place`; the assignment (eigenvector
-    coordinates of F, :class:`~rotorfdi_bench.detectors.numerics.PoleAssignment`) is
-    returned when nothing is kept (it then lives in the given coordinates)."""
+    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``, and the
+    assignment (eigenvector coordinates of F,
+    :class:`~rotorfdi_bench.detectors.numerics.PoleAssignment`) when nothing is kept (it
+    then lives in the given coordinates; None otherwise).
+
+    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
+    eigenvalues first, and only the trailing block is placed, by
+    :func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles` (canonical
+    eigenvectors: the result is a smooth function of Acl and C). ``pairs`` are the state
+    pairs of the target blocks (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs`
+    in modal coordinates) when nothing is kept; with kept modes the free part lives in
+    Schur coordinates and gets consecutive pairs (the Schur basis of the free part is
+    not canonical if it holds repeated eigenvalues; no built-in kit keeps a mode).
+    """
     n = Acl.shape[0]
     At = Acl.T
     Ct = C.T
@@ -196,27 +207,6 @@ def _place_free(
     placed = assign_observer_poles(Ar.T, Br.T, Lam)
     K1 = (placed.K.T @ Zr.T).T  # acts on the original state
     return K1, (placed if sdim == 0 else None)
-
-
-def _partial_place(
-    Acl: np.ndarray,
-    C: np.ndarray,
-    keep_mask_fn: Callable[[float, float], bool],
-    target: np.ndarray,
-    pairs: list[tuple[int, int]] | None = None,
-) -> np.ndarray:
-    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``.
-
-    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
-    eigenvalues first, and only the trailing block is placed, by
-    :func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles` (canonical
-    eigenvectors: the result is a smooth function of Acl and C). ``pairs`` are the state
-    pairs of the target blocks (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs`
-    in modal coordinates) when nothing is kept; with kept modes the free part lives in
-    Schur coordinates and gets consecutive pairs (the Schur basis of the free part is
-    not canonical if it holds repeated eigenvalues; no built-in kit keeps a mode).
-    """
-    return _place_free(Acl, C, keep_mask_fn, target, pairs)[0]
 
 
 @dataclass

@@ -14,12 +14,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..utils.validation import (
-    check_choice,
+    check_fields,
     check_finite,
-    check_int,
     check_nonnegative,
     check_positive,
     check_range,
+    checked_field,
+    nonnegative_field,
+    positive_field,
 )
 from .fe import STEEL, Material
 
@@ -58,14 +60,13 @@ class ShaftLayer:
         Layer material.
     """
 
-    outer_diameter_m: float
-    inner_diameter_m: float = 0.0
+    outer_diameter_m: float = positive_field("m")
+    inner_diameter_m: float = checked_field(0.0, lo=0.0, hi_field="outer_diameter_m",
+                                            hi_open=True, unit="m")
     material: Material = STEEL
 
     def __post_init__(self) -> None:
-        check_positive("ShaftLayer.outer_diameter_m", self.outer_diameter_m, "m")
-        check_range("ShaftLayer.inner_diameter_m", self.inner_diameter_m, 0.0,
-                    self.outer_diameter_m, hi_open=True, unit="m", hi_name="outer_diameter_m")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -90,19 +91,16 @@ class ShaftSection:
         Extra coaxial tubes over the whole section (default none).
     """
 
-    length_m: float
-    outer_diameter_m: float
-    inner_diameter_m: float = 0.0
+    length_m: float = positive_field("m")
+    outer_diameter_m: float = positive_field("m")
+    inner_diameter_m: float = checked_field(0.0, lo=0.0, hi_field="outer_diameter_m",
+                                            hi_open=True, unit="m")
     material: Material = STEEL
-    n_elements: int = 1
+    n_elements: int = checked_field(1, lo=1, integer=True)
     layers: tuple[ShaftLayer, ...] = ()
 
     def __post_init__(self) -> None:
-        check_positive("ShaftSection.length_m", self.length_m, "m")
-        check_positive("ShaftSection.outer_diameter_m", self.outer_diameter_m, "m")
-        check_range("ShaftSection.inner_diameter_m", self.inner_diameter_m, 0.0,
-                    self.outer_diameter_m, hi_open=True, unit="m", hi_name="outer_diameter_m")
-        check_int("ShaftSection.n_elements", self.n_elements, 1)
+        check_fields(self)
         object.__setattr__(self, "layers", tuple(self.layers))
         for layer in self.layers:
             if not isinstance(layer, ShaftLayer):
@@ -127,17 +125,14 @@ class Disc:
         Label, e.g. ``"left"``.
     """
 
-    position_m: float
-    mass_kg: float
-    polar_inertia_kg_m2: float
-    diametral_inertia_kg_m2: float
+    position_m: float = nonnegative_field("m")
+    mass_kg: float = positive_field("kg")
+    polar_inertia_kg_m2: float = nonnegative_field("kg m^2")
+    diametral_inertia_kg_m2: float = nonnegative_field("kg m^2")
     name: str = "disc"
 
     def __post_init__(self) -> None:
-        check_nonnegative("Disc.position_m", self.position_m, "m")
-        check_positive("Disc.mass_kg", self.mass_kg, "kg")
-        check_nonnegative("Disc.polar_inertia_kg_m2", self.polar_inertia_kg_m2, "kg m^2")
-        check_nonnegative("Disc.diametral_inertia_kg_m2", self.diametral_inertia_kg_m2, "kg m^2")
+        check_fields(self)
 
     @classmethod
     def from_geometry(
@@ -185,27 +180,20 @@ class Bearing:
     bearing parts (inner ring, sleeve) to the shaft node.
     """
 
-    position_m: float
-    kxx: float
-    kyy: float
-    kxy: float = 0.0
-    kyx: float = 0.0
-    cxx: float = 0.0
-    cyy: float = 0.0
-    cxy: float = 0.0
-    cyx: float = 0.0
-    mass_kg: float = 0.0
+    position_m: float = nonnegative_field("m")
+    kxx: float = positive_field("N/m")
+    kyy: float = positive_field("N/m")
+    kxy: float = checked_field(0.0)  # cross terms: any finite number
+    kyx: float = checked_field(0.0)
+    cxx: float = nonnegative_field("N s/m", 0.0)
+    cyy: float = nonnegative_field("N s/m", 0.0)
+    cxy: float = checked_field(0.0)
+    cyx: float = checked_field(0.0)
+    mass_kg: float = nonnegative_field("kg", 0.0)
     name: str = "bearing"
 
     def __post_init__(self) -> None:
-        check_nonnegative("Bearing.position_m", self.position_m, "m")
-        check_positive("Bearing.kxx", self.kxx, "N/m")
-        check_positive("Bearing.kyy", self.kyy, "N/m")
-        for attr in ("kxy", "kyx", "cxy", "cyx"):
-            check_finite(f"Bearing.{attr}", getattr(self, attr))
-        check_nonnegative("Bearing.cxx", self.cxx, "N s/m")
-        check_nonnegative("Bearing.cyy", self.cyy, "N s/m")
-        check_nonnegative("Bearing.mass_kg", self.mass_kg, "kg")
+        check_fields(self)
 
     @property
     def stiffness(self) -> np.ndarray:
@@ -229,7 +217,7 @@ class Seal(Bearing):
 
     name: str = "seal"
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # replaces the field ranges inherited from Bearing
         check_nonnegative("Seal.position_m", self.position_m, "m")
         for attr in ("kxx", "kyy", "kxy", "kyx", "cxx", "cyy", "cxy", "cyx"):
             check_finite(f"Seal.{attr}", getattr(self, attr))
@@ -253,23 +241,17 @@ class ActiveBearing:
     multilayer stacks; with the rig's 60 um free stroke this is 0.4 um/V.
     """
 
-    position_m: float
-    stack_stiffness_n_m: float
-    preload_stiffness_n_m: float
-    damping_n_s_m: float = 0.0
-    free_stroke_m: float = 60e-6
-    max_voltage_v: float = 150.0
-    mass_kg: float = 0.0
+    position_m: float = nonnegative_field("m")
+    stack_stiffness_n_m: float = positive_field("N/m")
+    preload_stiffness_n_m: float = nonnegative_field("N/m")
+    damping_n_s_m: float = nonnegative_field("N s/m", 0.0)
+    free_stroke_m: float = positive_field("m", 60e-6)
+    max_voltage_v: float = positive_field("V", 150.0)
+    mass_kg: float = nonnegative_field("kg", 0.0)
     name: str = "active_bearing"
 
     def __post_init__(self) -> None:
-        check_nonnegative("ActiveBearing.position_m", self.position_m, "m")
-        check_positive("ActiveBearing.stack_stiffness_n_m", self.stack_stiffness_n_m, "N/m")
-        check_nonnegative("ActiveBearing.preload_stiffness_n_m", self.preload_stiffness_n_m, "N/m")
-        check_nonnegative("ActiveBearing.damping_n_s_m", self.damping_n_s_m, "N s/m")
-        check_positive("ActiveBearing.free_stroke_m", self.free_stroke_m, "m")
-        check_positive("ActiveBearing.max_voltage_v", self.max_voltage_v, "V")
-        check_nonnegative("ActiveBearing.mass_kg", self.mass_kg, "kg")
+        check_fields(self)
 
     @property
     def stiffness_n_m(self) -> float:
@@ -292,12 +274,11 @@ class Sensor:
     """Displacement sensor measuring x or y (m) at an axial position (m)."""
 
     name: str
-    position_m: float
-    direction: str
+    position_m: float = nonnegative_field("m")
+    direction: str = checked_field(choices=DIRECTIONS)
 
     def __post_init__(self) -> None:
-        check_nonnegative("Sensor.position_m", self.position_m, "m")
-        check_choice("Sensor.direction", self.direction, DIRECTIONS)
+        check_fields(self)
 
 
 @dataclass(frozen=True)
@@ -312,14 +293,12 @@ class Unbalance:
         F_y = m e (\\dot\\phi^2 \\sin(\\phi+\\beta) - \\ddot\\phi \\cos(\\phi+\\beta)).
     """
 
-    position_m: float
-    magnitude_kg_m: float
-    angle_rad: float = 0.0
+    position_m: float = nonnegative_field("m")
+    magnitude_kg_m: float = nonnegative_field("kg m")
+    angle_rad: float = checked_field(0.0, unit="rad")
 
     def __post_init__(self) -> None:
-        check_nonnegative("Unbalance.position_m", self.position_m, "m")
-        check_nonnegative("Unbalance.magnitude_kg_m", self.magnitude_kg_m, "kg m")
-        check_finite("Unbalance.angle_rad", self.angle_rad, "rad")
+        check_fields(self)
 
     @property
     def complex_kg_m(self) -> complex:

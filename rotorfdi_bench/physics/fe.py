@@ -33,7 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..utils.validation import check_positive, check_range
+from ..utils.validation import check_fields, check_positive, check_range, positive_field
 
 __all__ = [
     "DOF_PER_NODE",
@@ -71,15 +71,13 @@ class Material:
         Label used in summaries.
     """
 
-    youngs_modulus_pa: float
-    shear_modulus_pa: float
-    density_kg_m3: float
+    youngs_modulus_pa: float = positive_field("Pa")
+    shear_modulus_pa: float = positive_field("Pa")
+    density_kg_m3: float = positive_field("kg/m^3")
     name: str = "material"
 
     def __post_init__(self) -> None:
-        check_positive("youngs_modulus_pa", self.youngs_modulus_pa, "Pa")
-        check_positive("shear_modulus_pa", self.shear_modulus_pa, "Pa")
-        check_positive("density_kg_m3", self.density_kg_m3, "kg/m^3")
+        check_fields(self, prefix="")
         nu = self.poisson_ratio
         if not -1.0 < nu < 0.5:
             raise ValueError(

@@ -34,7 +34,13 @@ from ..utils.validation import check_choice, check_int
 from .fe import DOF_PER_NODE
 from .rotor import RotorModel, Unbalance
 
-__all__ = ["RotorStateSpace", "modal_state_space", "full_state_space", "validate_state_space"]
+__all__ = [
+    "RotorStateSpace",
+    "StateSpaceSizes",
+    "modal_state_space",
+    "full_state_space",
+    "validate_state_space",
+]
 
 
 def validate_state_space(A0, Ag, B, C) -> tuple[np.ndarray, ...]:
@@ -58,8 +64,30 @@ def validate_state_space(A0, Ag, B, C) -> tuple[np.ndarray, ...]:
     return A0, Ag, B, C
 
 
+class StateSpaceSizes:
+    """Sizes of a state-space model with matrices ``A0`` (n, n), ``B`` (n, n_u) and
+    ``C`` (n_y, n) (mixed into :class:`RotorStateSpace` and
+    :class:`~rotorfdi_bench.sim.system.TruthSystem`)."""
+
+    A0: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+
+    @property
+    def n_states(self) -> int:
+        return self.A0.shape[0]
+
+    @property
+    def n_inputs(self) -> int:
+        return self.B.shape[1]
+
+    @property
+    def n_outputs(self) -> int:
+        return self.C.shape[0]
+
+
 @dataclass
-class RotorStateSpace:
+class RotorStateSpace(StateSpaceSizes):
     """Speed-affine first-order rotor model.
 
     Attributes
@@ -98,19 +126,6 @@ class RotorStateSpace:
             raise ValueError(
                 f"A0 must have an even order [positions; velocities], got {self.A0.shape}"
             )
-
-    # -- sizes --------------------------------------------------------------------------
-    @property
-    def n_states(self) -> int:
-        return self.A0.shape[0]
-
-    @property
-    def n_inputs(self) -> int:
-        return self.B.shape[1]
-
-    @property
-    def n_outputs(self) -> int:
-        return self.C.shape[0]
 
     @property
     def sensor_names(self) -> list[str]:

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ..physics.statespace import StateSpaceSizes
 from ..utils.validation import check_positive
 
 __all__ = [
@@ -58,7 +59,7 @@ def expm_balanced(M: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class TruthSystem:
+class TruthSystem(StateSpaceSizes):
     """Matrices of one episode's truth model (see the module docstring).
 
     Attributes
@@ -96,18 +97,6 @@ class TruthSystem:
             self.E_fault = np.asarray(self.E_fault, dtype=float).reshape(n, 2)
         if self.dA_fault is not None:
             self.dA_fault = np.asarray(self.dA_fault, dtype=float).reshape(n, n)
-
-    @property
-    def n_states(self) -> int:
-        return self.A0.shape[0]
-
-    @property
-    def n_outputs(self) -> int:
-        return self.C.shape[0]
-
-    @property
-    def n_inputs(self) -> int:
-        return self.B.shape[1]
 
     def key(self) -> tuple:
         """Identity key (object ids) used to share tabulated matrices within a batch."""

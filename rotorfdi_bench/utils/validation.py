@@ -13,18 +13,24 @@ one out of range, since the message already says what is allowed. Checks return
 the value (numbers as ``float``, or ``int`` for integer checks) so that callers can
 check and convert in one step.
 
+Dataclasses declare the range of a field next to the field (:func:`checked_field`,
+:func:`positive_field`, :func:`nonnegative_field`) and check them all with one call of
+:func:`check_fields` in ``__post_init__``.
+
 This module imports nothing from the rest of the package (it is the bottom layer).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import numbers
 from collections.abc import Collection
 from typing import Any
 
 __all__ = ["check_finite", "check_range", "check_positive", "check_nonnegative",
-           "check_int", "check_choice", "format_bound"]
+           "check_int", "check_choice", "format_bound", "checked_field", "positive_field",
+           "nonnegative_field", "check_fields"]
 
 
 def format_bound(x: float) -> str:
@@ -125,3 +131,58 @@ def check_choice(name: str, value: Any, choices: Collection) -> Any:
     if not ok:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
     return value
+
+
+# ----------------------------------------------------------------------------------------
+# dataclass fields that carry their range
+# ----------------------------------------------------------------------------------------
+#: Key of the field metadata that holds the rule of :func:`checked_field`.
+_RULE = "rotorfdi_bench.check"
+
+
+def checked_field(default: Any = dataclasses.MISSING, *, choices: Collection | None = None,
+                  lo_field: str | None = None, hi_field: str | None = None,
+                  **range_kw: Any) -> Any:
+    """A dataclass field whose value :func:`check_fields` checks.
+
+    ``choices`` makes it a :func:`check_choice`; otherwise ``range_kw`` are the arguments of
+    :func:`check_range` (``lo``, ``hi``, ``lo_open``, ``hi_open``, ``unit``, ``integer``;
+    no bounds: any finite number). ``lo_field`` / ``hi_field`` take a bound from another
+    field of the same object (and name it in the message). No ``default``: a required field.
+    """
+    rule = {"choices": choices, "lo_field": lo_field, "hi_field": hi_field, "range": range_kw}
+    return dataclasses.field(default=default, metadata={_RULE: rule})
+
+
+def positive_field(unit: str, default: Any = dataclasses.MISSING) -> Any:
+    """A :func:`checked_field` that must be a finite number > 0 (in ``unit``)."""
+    return checked_field(default, lo=0.0, lo_open=True, unit=unit)
+
+
+def nonnegative_field(unit: str, default: Any = dataclasses.MISSING) -> Any:
+    """A :func:`checked_field` that must be a finite number >= 0 (in ``unit``)."""
+    return checked_field(default, lo=0.0, unit=unit)
+
+
+def check_fields(obj: Any, prefix: str | None = None) -> None:
+    """Check every :func:`checked_field` of the dataclass instance ``obj``, in field order.
+
+    The message names the parameter as ``<prefix>.<field>``; ``prefix`` defaults to the
+    class name, ``""`` gives the bare field name.
+    """
+    prefix = type(obj).__name__ if prefix is None else prefix
+    for f in dataclasses.fields(obj):
+        rule = f.metadata.get(_RULE)
+        if rule is None:
+            continue
+        name = f"{prefix}.{f.name}" if prefix else f.name
+        value = getattr(obj, f.name)
+        if rule["choices"] is not None:
+            check_choice(name, value, rule["choices"])
+            continue
+        kw = dict(rule["range"])
+        if rule["lo_field"]:
+            kw.update(lo=getattr(obj, rule["lo_field"]), lo_name=rule["lo_field"])
+        if rule["hi_field"]:
+            kw.update(hi=getattr(obj, rule["hi_field"]), hi_name=rule["hi_field"])
+        check_range(name, value, **kw)
