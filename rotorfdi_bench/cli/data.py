@@ -35,6 +35,7 @@ import math
 import os
 from pathlib import Path
 
+from .options import add_command
 from .paths import output_dir
 
 __all__ = ["register", "generate", "INDEX_COLUMNS", "FORMATS"]
@@ -214,12 +215,8 @@ def _cmd_generate(args) -> int:
 
 def register(subparsers) -> None:
     """Add ``generate`` to the ``rotorfdi-bench`` command line."""
-    p = subparsers.add_parser(
-        "generate",
-        help="export labelled episodes (NPZ + index CSV)",
-        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
-        formatter_class=__import__("argparse").RawDescriptionHelpFormatter,
-    )
+    p = add_command(subparsers, "generate", "export labelled episodes (NPZ or Parquet + index CSV)",
+                    __doc__.split("\n\n", 1)[1], _cmd_generate, raw=True)
     p.add_argument(
         "--scenario",
         required=True,
@@ -243,4 +240,3 @@ def register(subparsers) -> None:
     )
     p.add_argument("--overwrite", action="store_true", help="regenerate existing episode files")
     p.add_argument("--progress", action="store_true", help="show a progress bar")
-    p.set_defaults(func=_cmd_generate)

@@ -1,8 +1,8 @@
 """``rotorfdi-bench design`` and ``rotorfdi-bench reproduce``.
 
-* ``design NAME --sensors 4|8 [--scenario S] [--param key=value ...] [--no-cache] [--json]``
-  fits a detector (``uio``, ``mmp``, ``riccati``, ``observer``, ``signal``, ``oracle``, an entry-point
-  name or ``module:Class``) on the design kit of the scenario (default:
+* ``design NAME [--sensors 4|8] [--scenario S] [--param key=value ...] [--json]``
+  fits a detector (``uio``, ``mmp``, ``riccati``, ``observer``, ``signal``, ``oracle``, an
+  entry-point name or ``module:Class``) on the design kit of the scenario (default:
   ``paper-8sensor`` for 8 sensors, ``testrig-4sensor`` for 4) and prints its
   ``design_info_`` (with ``design_time_s``; MMP adds ``gamma``, ``solver_status``,
   ``verified``, ``degenerate``; ``null`` for other detectors) and ``threshold``.
@@ -17,6 +17,7 @@ import json
 import numpy as np
 
 from ..utils.jsonio import json_safe
+from .options import DEFAULT_SENSORS, add_command, add_json_option, add_sensors_option
 from .paths import output_dir
 
 __all__ = ["register", "design_info", "DEFAULT_SCENARIOS"]
@@ -34,7 +35,7 @@ def _parse_value(text: str):
 
 def design_info(
     name: str,
-    n_sensors: int = 8,
+    n_sensors: int = DEFAULT_SENSORS,
     scenario: str | None = None,
     params: dict | None = None,
     use_cache: bool = True,
@@ -111,41 +112,29 @@ def _run_reproduce(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "design",
-        help="design (fit) a detector and print its design info",
-        description="Fit a detector on a scenario's design kit.",
-    )
-    p.add_argument(
-        "detector", help="uio, mmp, riccati, observer, signal, oracle, an entry point or module:Class"
-    )
-    p.add_argument(
-        "--sensors", type=int, choices=(4, 8), default=8, help="sensor layout (default 8)"
-    )
-    p.add_argument(
-        "--scenario", default=None, help="scenario name (default paper-8sensor / testrig-4sensor)"
-    )
-    p.add_argument(
-        "--param",
-        action="append",
-        metavar="KEY=VALUE",
-        help="detector parameter (value parsed as JSON when possible); repeatable",
-    )
+    p = add_command(
+        subparsers, "design", "design (fit) a detector and print its design info",
+        "Fit a detector on a scenario's design kit (the scenario's calibration episodes "
+        "included) and print its design info: design time, threshold and, for MMP, gamma, "
+        "solver status, verification and degeneracy.", _run_design)
+    p.add_argument("detector",
+                   help="uio, mmp, riccati, observer, signal, oracle, an entry point name "
+                        "or module:Class")
+    add_sensors_option(p, "of the default scenario")
+    p.add_argument("--scenario", default=None,
+                   help="scenario (suite) name (default paper-8sensor for 8 sensors, "
+                        "testrig-4sensor for 4)")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE",
+                   help="detector parameter (value parsed as JSON when possible); repeatable")
     p.add_argument("--no-cache", action="store_true", help="do not use the MMP design cache")
-    p.add_argument("--json", action="store_true", help="print the design info as one JSON object")
-    p.set_defaults(func=_run_design)
+    add_json_option(p, "the design info")
 
-    r = subparsers.add_parser(
-        "reproduce",
-        help="reproduce the paper's figures 6-11",
-        description="Write PNG + CSV of Figures 6-11 and residual_ratios.csv.",
-    )
+    r = add_command(
+        subparsers, "reproduce", "reproduce the paper's figures 6-11",
+        "Write PNG + CSV of the paper's Figures 6-11, residual_ratios.csv and summary.json "
+        "(steady-state residual amplitudes of the UIO and MMP designs over speed).",
+        _run_reproduce)
     r.add_argument("--out", required=True, type=output_dir, metavar="DIR", help="output directory")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.add_argument(
-        "--n-speeds",
-        type=int,
-        default=150,
-        help="speeds of the steady-state curves over 1..150 Hz (default 150)",
-    )
-    r.set_defaults(func=_run_reproduce)
+    r.add_argument("--n-speeds", type=int, default=150,
+                   help="speeds of the steady-state curves over 1..150 Hz (default 150)")

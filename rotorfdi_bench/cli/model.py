@@ -7,12 +7,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .options import DEFAULT_SENSORS, add_command, add_json_option, add_sensors_option
 from .paths import png_file
 
 __all__ = ["register", "model_summary"]
 
 
-def model_summary(n_sensors: int = 4) -> dict:
+def model_summary(n_sensors: int = DEFAULT_SENSORS) -> dict:
     """JSON-ready summary of the paper rig with ``n_sensors`` sensors.
 
     Keys: ``natural_frequencies_hz`` (non-rotating lateral eigenfrequencies up to
@@ -136,15 +137,12 @@ def _run(args) -> int:
 
 
 def register(subparsers) -> None:
-    p = subparsers.add_parser(
-        "model",
-        help="print the rig model summary",
-        description="Summary of the paper rig's rotor model.",
-    )
-    p.add_argument(
-        "--sensors", type=int, choices=(4, 8), default=4, help="sensor layout (default 4)"
-    )
-    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p = add_command(
+        subparsers, "model", "print the rig model summary",
+        "Summary of the paper rig's rotor model: natural frequencies, critical speeds "
+        "(Hz and rad/s), model sizes, discs and sensors; optionally a Campbell diagram.",
+        _run)
+    add_sensors_option(p, "of the rig")
+    add_json_option(p, "the summary")
     p.add_argument("--campbell", metavar="FILE.png", type=png_file,
                    help="also write a Campbell diagram PNG (a file name ending in .png)")
-    p.set_defaults(func=_run)

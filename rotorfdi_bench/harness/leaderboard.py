@@ -58,6 +58,7 @@ from .rundir import RunDir, load_manifest, load_results
 from .scoring import aggregate, breakdown_by_fault_type, breakdown_by_speed_band, speed_band_label
 from .scoring.isolation import ISOLATION_EPISODE_COLUMNS, aggregate_isolation, confusion_table
 from .suites import Suite
+from .tables import as_float
 
 __all__ = [
     "LEADERBOARD_COLUMNS",
@@ -128,9 +129,9 @@ def episodes_table(rows: Sequence[dict], manifest: dict, suite: Suite) -> pd.Dat
         rec["error"] = r.get("error", "") or ""
         fp = r.get("fault_params")
         rec["fault_params"] = json.dumps(fp, sort_keys=True) if fp else ""
-        sp = r.get("speed_hz")
-        rec["speed_band"] = (speed_band_label(float(sp), suite.speed_bands_hz)
-                             if sp is not None and not _isnan(sp) else "unknown")
+        sp = as_float(r.get("speed_hz"))  # a missing or non-numeric speed: no band
+        rec["speed_band"] = ("unknown" if math.isnan(sp)
+                             else speed_band_label(sp, suite.speed_bands_hz))
         recs.append(rec)
     df = pd.DataFrame.from_records(recs, columns=list(EPISODE_COLUMNS) + ["detector_key"])
     if len(df):
@@ -138,13 +139,6 @@ def episodes_table(rows: Sequence[dict], manifest: dict, suite: Suite) -> pd.Dat
         df = df.sort_values(["_o", "episode"], kind="mergesort").drop(columns="_o")
         df = df.reset_index(drop=True)
     return df
-
-
-def _isnan(v) -> bool:
-    try:
-        return math.isnan(float(v))
-    except (TypeError, ValueError):
-        return False
 
 
 def _agg_kwargs(suite: Suite) -> dict:

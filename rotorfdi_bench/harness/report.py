@@ -12,10 +12,13 @@
 ``roc.png``
     Episode-level ROC curves (:func:`rotorfdi_bench.harness.scoring.roc_curve`) with AUC.
 ``detection_rate_by_speed_band.png``
-    Detection rate (bars) per speed band and detector.
+    Detection rate (bars) per speed band and detector; every bar is labelled with its
+    value (a zero rate is a labelled bar with a mark on the axis, ``n/a`` a band without
+    faulty episodes).
 ``example_residuals.png``
-    Residual channels (left) and score traces (right, with the threshold and the fault
-    onset) of stored example episodes.
+    Residual channels (left, each divided by its RMS before the onset: dimensionless,
+    whatever the detector's residual unit) and score traces (right, with the threshold
+    and the fault onset) of stored example episodes; legends beside the axes.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ import numpy as np
 from .rundir import RunDir, load_manifest, load_results
 from .scoring import breakdown_by_speed_band, delay_vs_fa_curve, roc_auc, roc_curve
 from .suites import Suite
+from .tables import as_float
 
 __all__ = ["make_report", "REPORT_FILES"]
 
@@ -164,20 +168,29 @@ def _speed_band_figure(dets: dict, suite: Suite, title: str):
         offset = (j - (len(tables) - 1) / 2) * width
         x = np.array([order[r["speed_band"]] for r in t], dtype=float) + offset
         y = np.array([r["detection_rate"] for r in t], dtype=float)
-        ax.bar(x, np.nan_to_num(y, nan=0.0), width=width, label=dets[key][0])
+        bars = ax.bar(x, np.nan_to_num(y, nan=0.0), width=width, label=dets[key][0])
+        # every bar carries its value, so a zero rate is visible (not a missing bar);
+        # "n/a": no faulty episode in that band
+        ax.bar_label(bars, labels=["n/a" if np.isnan(v) else "0" if v == 0 else f"{v:.2f}"
+                                   for v in y], fontsize=6, padding=1,
+                     rotation=90 if len(tables) > 3 else 0)
+        if np.any(y == 0):
+            ax.plot(x[y == 0], np.zeros(int(np.sum(y == 0))), "_", ms=12, mew=3,
+                    color=bars.patches[0].get_facecolor())
     ax.set_xticks(range(len(bands)))
     ax.set_xticklabels(bands, rotation=30, ha="right", fontsize=8)
-    ax.set_ylim(0, 1.05)
+    ax.set_ylim(0, 1.15)
     ax.set_ylabel("detection rate")
     ax.set_title(f"{title}: detection rate per speed band (speed at onset)")
     ax.grid(alpha=0.3, axis="y")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     fig.tight_layout()
     return fig
 
 
 
-def _draw_examples(ex_dir: Path, rows: list, ax, ax_r) -> tuple[list, bool]:
+def _draw_examples(ex_dir: Path, rows: list, ax, ax_r, warmup_s: float = 0.0
+                   ) -> tuple[list, bool]:
     """Scores of the chosen example episodes on ``ax``, residuals of the first on ``ax_r``."""
     files = sorted(ex_dir.glob("*.npz")) if ex_dir.is_dir() else []
     by_ep = {r["episode"]: r for r in rows}
@@ -196,13 +209,16 @@ def _draw_examples(ex_dir: Path, rows: list, ax, ax_r) -> tuple[list, bool]:
         r = by_ep.get(ep, {})
         ft = r.get("fault_type", "?")
         line, = ax.plot(t, s, lw=0.8, label=f"episode {ep} ({ft})")
-        onset = r.get("onset_s")
-        has_onset = onset is not None and not _isnan(onset)
+        onset = as_float(r.get("onset_s"))  # missing or not a number: no onset line
+        has_onset = not math.isnan(onset)
         if has_onset:
             ax.axvline(onset, color=line.get_color(), ls="--", lw=0.8)
         # residual channels of the first (preferably faulty) example
         if resid is not None and not drew_resid:
-            ax_r.plot(t, resid, lw=0.6)
+            scaled = _healthy_rms_scaled(t, resid if resid.ndim == 2 else resid[:, None],
+                                         onset if has_onset else None, warmup_s)
+            for c in range(scaled.shape[1]):
+                ax_r.plot(t, scaled[:, c], lw=0.6, label=f"channel {c + 1}")
             if has_onset:
                 ax_r.axvline(onset, color="k", ls="--", lw=0.8)
             ax_r.set_title(f"residual channels, episode {ep} ({ft})", fontsize=8)
@@ -210,46 +226,59 @@ def _draw_examples(ex_dir: Path, rows: list, ax, ax_r) -> tuple[list, bool]:
     return chosen, drew_resid
 
 
+def _healthy_rms_scaled(t: np.ndarray, resid: np.ndarray, onset: float | None,
+                        warmup_s: float = 0.0) -> np.ndarray:
+    """Each residual channel divided by its RMS over the scored healthy part (after the
+    warm-up, before the onset; the whole trace if that is empty): a dimensionless axis
+    common to every detector, whatever unit its residuals have; 1 = the healthy level."""
+    end = onset if onset is not None else np.inf
+    sel = (t >= warmup_s) & (t < end)
+    healthy = resid[sel] if np.any(sel) else resid
+    rms = np.sqrt(np.nanmean(healthy ** 2, axis=0)) if len(healthy) else np.ones(resid.shape[1])
+    rms = np.where(np.isfinite(rms) & (rms > 0), rms, 1.0)
+    return resid / rms
+
+
 def _examples_figure(run_dir: Path, dets: dict, suite: Suite, title: str):
-    """Example residuals (left) and scores with threshold (right) for every detector."""
+    """Example residuals (left) and scores with threshold (right) for every detector;
+    the legends sit in their own columns, beside the curves."""
     keys = list(dets)
-    fig = _figure(12, 2.2 * len(keys) + 0.8)
+    fig = _figure(14, 2.2 * len(keys) + 0.8)
+    grid = fig.add_gridspec(len(keys), 4, width_ratios=(1.0, 0.16, 1.0, 0.30))
     for i, key in enumerate(keys):
         label, rows = dets[key]
-        ax_r = fig.add_subplot(len(keys), 2, 2 * i + 1)
-        ax = fig.add_subplot(len(keys), 2, 2 * i + 2)
-        chosen, drew_resid = _draw_examples(RunDir(run_dir).examples_dir(key), rows, ax, ax_r)
+        ax_r = fig.add_subplot(grid[i, 0])
+        ax = fig.add_subplot(grid[i, 2])
+        chosen, drew_resid = _draw_examples(RunDir(run_dir).examples_dir(key), rows, ax, ax_r,
+                                            suite.warmup_s)
         by_ep = {r["episode"]: r for r in rows}
         # one line per rig threshold of the examples shown (each rig has its own design)
         thresholds = {_threshold(run_dir, key, by_ep.get(int(f.stem), {}).get("rig"))
                       for f in chosen}
         for j, thr in enumerate(sorted(t for t in thresholds if t is not None)):
             ax.axhline(thr, color="k", ls=":", lw=0.8, label="threshold" if j == 0 else None)
-        ax.set_ylabel("score")
-        ax_r.set_ylabel(label)
+        ax.set_ylabel("score [1]")
+        ax_r.set_ylabel(f"{label}\nresidual / healthy RMS [1]", fontsize=8)
         for a in (ax, ax_r):
             a.grid(alpha=0.3)
             if suite.warmup_s > 0:  # not scored
                 a.axvspan(0.0, suite.warmup_s, color="0.85", alpha=0.5, lw=0)
-        if chosen:
-            ax.legend(fontsize=7, loc="upper left")
-        else:
+        for a, col, size in ((ax_r, 1, 6), (ax, 3, 7)):  # legends in their own columns
+            leg = fig.add_subplot(grid[i, col])
+            leg.axis("off")
+            handles, labels = a.get_legend_handles_labels()
+            if handles:
+                leg.legend(handles, labels, fontsize=size, loc="upper left", borderaxespad=0)
+        if not chosen:
             ax.text(0.5, 0.5, "no stored example", transform=ax.transAxes, ha="center")
         if not drew_resid:
             ax_r.text(0.5, 0.5, "no residuals reported", transform=ax_r.transAxes,
                       ha="center")
-    for a in fig.axes[-2:]:
-        a.set_xlabel("time (s); dashed: fault onset; grey: warm-up (not scored)")
+    for a in (ax_r, ax):  # the bottom row
+        a.set_xlabel("time [s]; dashed: fault onset; grey: warm-up (not scored)")
     fig.suptitle(f"{title}: example residuals (left) and detector scores (right)")
     fig.tight_layout()
     return fig
-
-
-def _isnan(v) -> bool:
-    try:
-        return math.isnan(float(v))
-    except (TypeError, ValueError):
-        return True
 
 
 def _pick_examples(files, by_ep, n: int = 2):

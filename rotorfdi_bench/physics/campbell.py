@@ -177,7 +177,11 @@ def critical_speeds(
 def plot_campbell(diagram: CampbellDiagram, ax=None, critical_speeds_hz=None, title=None):
     """Matplotlib Campbell plot: forward whirl solid, backward dashed, 1x line.
 
-    Returns the matplotlib Axes.
+    The bottom and left axes are in Hz; a top axis gives the spin speed and a right axis
+    the whirl frequency in rad/s (the unit of the command line and the environment),
+    omega = 2 pi f. Critical speeds are annotated in both units.
+
+    Returns the matplotlib Axes (the Hz axes; the secondary axes are its children).
     """
     import matplotlib
 
@@ -197,9 +201,15 @@ def plot_campbell(diagram: CampbellDiagram, ax=None, critical_speeds_hz=None, ti
     if critical_speeds_hz is not None:
         for k, c in enumerate(critical_speeds_hz):
             ax.plot([c], [c], "o", color="C3", ms=6, label="critical speed" if k == 0 else None)
-            ax.annotate(f"{c:.1f} Hz", (c, c), textcoords="offset points", xytext=(6, -12))
+            ax.annotate(f"{c:.1f} Hz = {2 * np.pi * c:.0f} rad/s", (c, c),
+                        textcoords="offset points", xytext=(6, -12))
     ax.set_xlabel("spin speed  Omega / (2 pi)  [Hz]")
     ax.set_ylabel("whirl frequency  [Hz]")
+    to_rad, to_hz = (lambda f: 2 * np.pi * f), (lambda w: w / (2 * np.pi))
+    ax.secondary_xaxis("top", functions=(to_rad, to_hz)).set_xlabel(
+        "spin speed  Omega  [rad/s]")
+    ax.secondary_yaxis("right", functions=(to_rad, to_hz)).set_ylabel(
+        "whirl frequency  [rad/s]")
     ax.set_xlim(s_hz[0], s_hz[-1])
     top = np.nanmax(diagram.frequencies_hz)
     ax.set_ylim(0, min(top * 1.05, max(3 * s_hz[-1], 1.0)))
