@@ -42,6 +42,9 @@ BUILTIN_DETECTORS = {
     "signal": "rotorfdi_bench.detectors.signal:SignalDetector",
     "oracle": "rotorfdi_bench.detectors.oracle:OracleDetector",
     "riccati": "rotorfdi_bench.detectors.riccati:RiccatiDetector",
+    # isolating detectors (issue 10): a class with every alarm
+    "signal-iso": "rotorfdi_bench.detectors.isolation.signal_iso:SignalIsolator",
+    "oracle-iso": "rotorfdi_bench.detectors.isolation.oracle_iso:OracleIsolator",
 }
 
 

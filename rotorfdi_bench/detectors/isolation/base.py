@@ -102,9 +102,6 @@ class IsolatingDetector(BaseDetector):
     def _isolation_process(self, frame: Frame, residuals: np.ndarray) -> np.ndarray:
         raise NotImplementedError  # pragma: no cover - abstract
 
-    def _design(self, kit) -> dict:  # pragma: no cover - abstract
-        raise NotImplementedError
-
     def fit(self, kit) -> IsolatingDetector:
         """:meth:`BaseDetector.fit`, then the isolation design (``_design_isolation``) on
         the same kit; design info gains ``isolation_classes`` and the subclass's facts."""
