@@ -28,6 +28,7 @@ __all__ = [
     "is_registered",
     "available_detectors",
     "BUILTIN_DETECTORS",
+    "BUILTIN_ISOLATORS",
     "ENTRY_POINT_GROUP",
 ]
 
@@ -42,10 +43,16 @@ BUILTIN_DETECTORS = {
     "signal": "rotorfdi_bench.detectors.signal:SignalDetector",
     "oracle": "rotorfdi_bench.detectors.oracle:OracleDetector",
     "riccati": "rotorfdi_bench.detectors.riccati:RiccatiDetector",
-    # isolating detectors (issue 10): a class with every alarm
+}
+
+#: Built-in isolating detectors (a class with every alarm, issue 10) -> "module:Class";
+#: resolved by name like :data:`BUILTIN_DETECTORS` (``uio-bank`` needs >= 6 sensors).
+BUILTIN_ISOLATORS = {
+    "uio-bank": "rotorfdi_bench.detectors.isolation.bank:UIOBankIsolator",
     "signal-iso": "rotorfdi_bench.detectors.isolation.signal_iso:SignalIsolator",
     "oracle-iso": "rotorfdi_bench.detectors.isolation.oracle_iso:OracleIsolator",
 }
+_BUILTIN = {**BUILTIN_DETECTORS, **BUILTIN_ISOLATORS}
 
 
 def _import_user_module(module_name: str) -> ModuleType:
@@ -100,12 +107,12 @@ def _entry_points() -> dict:
 
 def available_detectors() -> list[str]:
     """Built-in names plus installed entry points."""
-    return sorted(set(BUILTIN_DETECTORS) | set(_entry_points()))
+    return sorted(set(_BUILTIN) | set(_entry_points()))
 
 
 def is_registered(name: str) -> bool:
     """Whether ``name`` is a built-in detector or an installed entry point (no import)."""
-    return isinstance(name, str) and (name in BUILTIN_DETECTORS or name in _entry_points())
+    return isinstance(name, str) and (name in _BUILTIN or name in _entry_points())
 
 
 #: Methods the runner calls on a detector (the minimum of the contract of :mod:`.base`).
@@ -152,8 +159,8 @@ def detector_class(name_or_path: str, *, allow_import: bool = True) -> type:
     """
     if not isinstance(name_or_path, str) or not name_or_path:
         raise ValueError(f"detector must be a non-empty string, got {name_or_path!r}")
-    if name_or_path in BUILTIN_DETECTORS:  # built-in names first: nothing shadows them
-        return check_detector_class(_load_object(BUILTIN_DETECTORS[name_or_path]), name_or_path)
+    if name_or_path in _BUILTIN:  # built-in names first: nothing shadows them
+        return check_detector_class(_load_object(_BUILTIN[name_or_path]), name_or_path)
     eps = _entry_points()
     if name_or_path in eps:
         return check_detector_class(eps[name_or_path].load(), name_or_path)

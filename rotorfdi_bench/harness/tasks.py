@@ -21,10 +21,10 @@ from collections.abc import Callable
 import numpy as np
 
 from ..detectors.evaluation import ResidualEvaluator
+from ..sim.faults import isolation_class
 from ..utils.jsonio import json_safe
 from .executors import TaskTimeout, task_thread_limits
 from .isolation import checked_output, detector_input
-from ..sim.faults import isolation_class
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
 from .specs import DetectorSpec
