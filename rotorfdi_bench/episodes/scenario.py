@@ -77,7 +77,14 @@ from ..sim.faults import (
 )
 from ..sim.measurement import MeasurementChain
 from ..sim.system import TruthSystem, check_sample_rate, highest_mode_hz
-from ..utils.validation import check_choice, check_nonnegative, check_range
+from ..utils.validation import (
+    check_fields,
+    check_nonnegative,
+    check_range,
+    checked_field,
+    nonnegative_field,
+    positive_field,
+)
 from .builtin import builtin_scenario_table, builtin_suite_names
 
 __all__ = [
@@ -127,58 +134,59 @@ class Scenario:
     name: str = "custom"
     description: str = ""
     # rig and models
-    n_sensors: int = 8
+    n_sensors: int = checked_field(8, choices=SENSOR_COUNTS)
     truth_model: str = "modal16"
-    nominal_modes: int = 8
-    rig_seed: int = 0
-    modal_damping_ratio: float = 0.01
+    nominal_modes: int = checked_field(8, lo=1, hi=72, integer=True)
+    rig_seed: int = checked_field(0, lo=0, integer=True)
+    modal_damping_ratio: float = checked_field(0.01, lo=0.0, hi=1.0, hi_open=True)
     # initial unbalance layout of the rig
-    unbalance_disc_g_mm: float = 15.0
-    unbalance_disc_spread: float = 0.3
-    unbalance_shaft_max_count: int = 3
-    unbalance_shaft_g_mm: float = 2.0
-    left_disc_unbalance_share_max: float = 1.0
+    unbalance_disc_g_mm: float = nonnegative_field("g mm", 15.0)
+    unbalance_disc_spread: float = checked_field(0.3, lo=0.0, hi=1.0)
+    unbalance_shaft_max_count: int = checked_field(3, lo=0, hi=100, integer=True)
+    unbalance_shaft_g_mm: float = nonnegative_field("g mm", 2.0)
+    left_disc_unbalance_share_max: float = checked_field(1.0, lo=0.0, hi=1.0, lo_open=True)
     # rig-to-rig variation per episode (relative std)
-    variation_bearing_stiffness: float = 0.03
-    variation_disc_mass: float = 0.02
-    variation_damping: float = 0.05
+    variation_bearing_stiffness: float = checked_field(0.03, lo=0.0, hi=0.3)
+    variation_disc_mass: float = checked_field(0.02, lo=0.0, hi=0.3)
+    variation_damping: float = checked_field(0.05, lo=0.0, hi=0.3)
     # episode
-    duration_s: float = 2.0
-    sample_rate_hz: float = 10_000.0
+    duration_s: float = checked_field(2.0, lo=0.0, hi=MAX_DURATION_S, lo_open=True, unit="s")
+    sample_rate_hz: float = positive_field("Hz", 10_000.0)
     # speed
-    speed_profile: str = "constant"
-    speed_min_rad_s: float = 100.0
-    speed_max_rad_s: float = 900.0
-    speed_step_count: int = 3
-    speed_step_transition_s: float = 0.1
-    fluctuation_std_rad_s: float = 5.0
-    fluctuation_bandwidth_hz: float = 2.0
+    speed_profile: str = checked_field("constant", choices=SPEED_PROFILES)
+    speed_min_rad_s: float = nonnegative_field("rad/s", 100.0)
+    speed_max_rad_s: float = checked_field(900.0, lo_field="speed_min_rad_s", unit="rad/s")
+    speed_step_count: int = checked_field(3, lo=1, integer=True)
+    speed_step_transition_s: float = positive_field("s", 0.1)
+    fluctuation_std_rad_s: float = nonnegative_field("rad/s", 5.0)
+    fluctuation_bandwidth_hz: float = positive_field("Hz", 2.0)
     # measurement chain
-    noise_std_m: float = 1e-7
-    lowpass_hz: float = 0.0
-    lowpass_order: int = 2
-    tach_speed_noise_std_rad_s: float = 0.0
-    tach_angle_noise_std_rad: float = 0.0
+    noise_std_m: float = nonnegative_field("m", 1e-7)
+    lowpass_hz: float = 0.0  # [0, Nyquist): checked in validate()
+    lowpass_order: int = checked_field(2, lo=1, hi=8, integer=True)
+    tach_speed_noise_std_rad_s: float = nonnegative_field("rad/s", 0.0)
+    tach_angle_noise_std_rad: float = nonnegative_field("rad", 0.0)
     # faults
     fault_types: tuple[str, ...] = ("disc_unbalance",)
     fault_weights: tuple[float, ...] = ()
-    fault_free_probability: float = 0.5
-    onset_min_s: float = 0.5
-    onset_max_s: float = 1.5
-    incipient_probability: float = 0.0
-    ramp_min_s: float = 0.2
-    ramp_max_s: float = 0.5
-    magnitude_scale_min: float = 1.0
-    magnitude_scale_max: float = 1.0
+    fault_free_probability: float = checked_field(0.5, lo=0.0, hi=1.0)
+    onset_min_s: float = nonnegative_field("s", 0.5)
+    onset_max_s: float = checked_field(1.5, lo_field="onset_min_s", unit="s")
+    incipient_probability: float = checked_field(0.0, lo=0.0, hi=1.0)
+    ramp_min_s: float = nonnegative_field("s", 0.2)
+    ramp_max_s: float = checked_field(0.5, lo_field="ramp_min_s", unit="s")
+    magnitude_scale_min: float = checked_field(1.0, lo=0.0)
+    magnitude_scale_max: float = checked_field(1.0, lo_field="magnitude_scale_min")
     fault_magnitudes: dict = field(default_factory=dict)
-    fault_disc: str = "left"
-    fault_angle_deg: float = 90.0
-    fault_position_m: float = -1.0
-    fault_sensor: int = -1
-    fault_bearing: str = "passive"
+    fault_disc: str = checked_field("left", choices=("left", "right", "random"))
+    fault_angle_deg: float = checked_field(90.0, unit="deg")
+    fault_position_m: float = checked_field(-1.0, hi=PAPER_RIG_GEOMETRY.shaft_length_m, unit="m",
+                                            hi_name="shaft length")
+    fault_sensor: int = -1  # <= n_sensors - 1: checked in validate()
+    fault_bearing: str = checked_field("passive", choices=("active", "passive", "random"))
     # numerics
-    grid_step_rad_s: float = 1.0
-    bearing_ramp_stages: int = 20
+    grid_step_rad_s: float = positive_field("rad/s", 1.0)
+    bearing_ramp_stages: int = checked_field(20, lo=1, integer=True)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "fault_types", _as_tuple(self.fault_types))
@@ -194,48 +202,28 @@ class Scenario:
 
     # -- validation ---------------------------------------------------------------------
     def validate(self) -> None:
-        """Raise ValueError naming the first bad parameter, its value and its allowed range."""
-        self._validate_rig()
-        self._validate_episode_and_measurement()
+        """Raise ValueError naming the first bad parameter, its value and its allowed range.
+
+        First the range of every field declared with it (in field order), then the checks
+        that involve several fields or derived values.
+        """
+        check_fields(self, prefix="")
+        parse_truth_model(self.truth_model)
+        # the rig model is validated up to SPEED_MAX_RAD_S (its own check after the
+        # ordering one, so that a too-low maximum keeps the ordering message)
+        check_range("speed_max_rad_s", self.speed_max_rad_s, hi=SPEED_MAX_RAD_S, unit="rad/s")
+        check_range("lowpass_hz", self.lowpass_hz, 0.0, 0.5 * self.sample_rate_hz, hi_open=True,
+                    unit="Hz", hi_name="Nyquist sample_rate_hz/2")
+        check_range("fault_sensor", self.fault_sensor, hi=self.n_sensors - 1, integer=True)
         self._validate_fault_draw()
         self._validate_fault_parameters()
-        self._validate_numerics()
-
-    def _num(self, name: str, lo=None, hi=None, **kw) -> None:
-        check_range(name, getattr(self, name), lo, hi, **kw)
-
-    def _validate_rig(self) -> None:
-        check_choice("n_sensors", self.n_sensors, SENSOR_COUNTS)
-        parse_truth_model(self.truth_model)
-        self._num("nominal_modes", 1, 72, integer=True)
-        self._num("rig_seed", 0, integer=True)
-        self._num("modal_damping_ratio", 0.0, 1.0, hi_open=True)
-        self._num("unbalance_disc_g_mm", 0.0, unit="g mm")
-        self._num("unbalance_disc_spread", 0.0, 1.0)
-        self._num("unbalance_shaft_max_count", 0, 100, integer=True)
-        self._num("unbalance_shaft_g_mm", 0.0, unit="g mm")
-        self._num("left_disc_unbalance_share_max", 0.0, 1.0, lo_open=True)
-        for nm in ("variation_bearing_stiffness", "variation_disc_mass", "variation_damping"):
-            self._num(nm, 0.0, 0.3)
-
-    def _validate_episode_and_measurement(self) -> None:
-        self._num("duration_s", 0.0, MAX_DURATION_S, lo_open=True, unit="s")
-        self._num("sample_rate_hz", 0.0, lo_open=True, unit="Hz")
-        check_choice("speed_profile", self.speed_profile, SPEED_PROFILES)
-        self._num("speed_min_rad_s", 0.0, unit="rad/s")
-        self._num("speed_max_rad_s", self.speed_min_rad_s, unit="rad/s", lo_name="speed_min_rad_s")
-        # the rig model is validated up to SPEED_MAX_RAD_S
-        self._num("speed_max_rad_s", hi=SPEED_MAX_RAD_S, unit="rad/s")
-        self._num("speed_step_count", 1, integer=True)
-        self._num("speed_step_transition_s", 0.0, lo_open=True, unit="s")
-        self._num("fluctuation_std_rad_s", 0.0, unit="rad/s")
-        self._num("fluctuation_bandwidth_hz", 0.0, lo_open=True, unit="Hz")
-        self._num("noise_std_m", 0.0, unit="m")
-        self._num("lowpass_hz", 0.0, 0.5 * self.sample_rate_hz, hi_open=True, unit="Hz",
-                  hi_name="Nyquist sample_rate_hz/2")
-        self._num("lowpass_order", 1, 8, integer=True)
-        self._num("tach_speed_noise_std_rad_s", 0.0, unit="rad/s")
-        self._num("tach_angle_noise_std_rad", 0.0, unit="rad")
+        if not 1 <= self.n_samples <= MAX_SAMPLES:
+            raise ValueError(f"duration_s * sample_rate_hz must give 1 to {MAX_SAMPLES} samples "
+                             f"per episode, got {self.n_samples}")
+        check_sample_rate(
+            self.sample_rate_hz,
+            _highest_mode_hz(self.n_sensors, self.truth_model, self.speed_max_rad_s),
+        )
 
     def _validate_fault_draw(self) -> None:
         if not self.fault_types:
@@ -253,30 +241,16 @@ class Scenario:
                 raise ValueError(
                     f"fault_weights must be >= 0 with a positive sum, got {self.fault_weights}"
                 )
-        self._num("fault_free_probability", 0.0, 1.0)
-        self._num("onset_min_s", 0.0, unit="s")
-        self._num("onset_max_s", self.onset_min_s, unit="s", lo_name="onset_min_s")
         if self.onset_max_s >= self.duration_s and self.fault_free_probability < 1.0:
             raise ValueError(
                 f"onset_max_s must lie before the horizon duration_s={self.duration_s} s, "
                 f"got {self.onset_max_s!r}"
             )
-        self._num("incipient_probability", 0.0, 1.0)
-        self._num("ramp_min_s", 0.0, unit="s")
-        self._num("ramp_max_s", self.ramp_min_s, unit="s", lo_name="ramp_min_s")
-        self._num("magnitude_scale_min", 0.0)
-        self._num("magnitude_scale_max", self.magnitude_scale_min, lo_name="magnitude_scale_min")
 
     def _validate_fault_parameters(self) -> None:
         for k, v in self.fault_magnitudes.items():
             check_fault_type(k, "fault_magnitudes key", allow_none=False)
             check_nonnegative(f"fault_magnitudes[{k!r}]", v, f"({FAULT_UNITS[k]})")
-        check_choice("fault_disc", self.fault_disc, ("left", "right", "random"))
-        self._num("fault_angle_deg", unit="deg")
-        self._num("fault_position_m", hi=PAPER_RIG_GEOMETRY.shaft_length_m, unit="m",
-                  hi_name="shaft length")
-        self._num("fault_sensor", hi=self.n_sensors - 1, integer=True)
-        check_choice("fault_bearing", self.fault_bearing, ("active", "passive", "random"))
         if "bearing_stiffness" in self.fault_types:
             base = self.fault_magnitudes.get(
                 "bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"]
@@ -286,17 +260,6 @@ class Scenario:
                     "bearing_stiffness magnitude (relative loss) times magnitude_scale_max "
                     f"must stay below 1, got {base * self.magnitude_scale_max!r}"
                 )
-
-    def _validate_numerics(self) -> None:
-        self._num("grid_step_rad_s", 0.0, lo_open=True, unit="rad/s")
-        self._num("bearing_ramp_stages", 1, integer=True)
-        if not 1 <= self.n_samples <= MAX_SAMPLES:
-            raise ValueError(f"duration_s * sample_rate_hz must give 1 to {MAX_SAMPLES} samples "
-                             f"per episode, got {self.n_samples}")
-        check_sample_rate(
-            self.sample_rate_hz,
-            _highest_mode_hz(self.n_sensors, self.truth_model, self.speed_max_rad_s),
-        )
 
     # -- conversion ---------------------------------------------------------------------
     @classmethod

@@ -22,7 +22,13 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 
-from ..utils.validation import check_choice, check_range
+from ..utils.validation import (
+    check_choice,
+    check_fields,
+    checked_field,
+    nonnegative_field,
+    positive_field,
+)
 from .fe import STEEL, Material
 from .rotor import ActiveBearing, Bearing, Disc, RotorConfig, Sensor, ShaftSection
 
@@ -69,19 +75,25 @@ class RigGeometry:
         Distance of sensor planes 1/2 and 3/4 from their disc, towards mid-span.
     """
 
-    shaft_length_m: float = 0.32
-    shaft_diameter_m: float = 0.009
-    left_disc_position_m: float = 0.0665
-    right_disc_position_m: float = 0.283
-    left_disc_diameter_m: float = 0.134
-    right_disc_diameter_m: float = 0.133
-    left_disc_width_m: float = 0.0197
-    right_disc_width_m: float = 0.0185
-    active_bearing_stiffness_n_m: float = 1.05e6
-    stack_fraction: float = 0.8
-    passive_bearing_stiffness_n_m: float = 1.63e6
-    sensor_offset_m: float = 0.015
+    shaft_length_m: float = positive_field("m", 0.32)
+    shaft_diameter_m: float = positive_field("m", 0.009)
+    left_disc_position_m: float = checked_field(0.0665, lo=0.0, hi_field="shaft_length_m",
+                                                unit="m")
+    right_disc_position_m: float = checked_field(0.283, lo=0.0, hi_field="shaft_length_m",
+                                                 unit="m")
+    left_disc_diameter_m: float = positive_field("m", 0.134)
+    right_disc_diameter_m: float = positive_field("m", 0.133)
+    left_disc_width_m: float = positive_field("m", 0.0197)
+    right_disc_width_m: float = positive_field("m", 0.0185)
+    active_bearing_stiffness_n_m: float = positive_field("N/m", 1.05e6)
+    #: in (0, 1]: the stack stiffness must be > 0, the preload spring's >= 0
+    stack_fraction: float = checked_field(0.8, lo=0.0, hi=1.0, lo_open=True)
+    passive_bearing_stiffness_n_m: float = positive_field("N/m", 1.63e6)
+    sensor_offset_m: float = nonnegative_field("m", 0.015)
     material: Material = STEEL
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
     def replace(self, **changes) -> "RigGeometry":
         return dataclasses.replace(self, **changes)
@@ -135,7 +147,6 @@ def paper_rig_config(
         ),
     )
     k_act = g.active_bearing_stiffness_n_m
-    check_range("stack_fraction", g.stack_fraction, 0.0, 1.0, lo_open=True)
     active = ActiveBearing(
         0.0, g.stack_fraction * k_act, (1.0 - g.stack_fraction) * k_act, name="active_bearing"
     )
