@@ -28,7 +28,9 @@ else
 fi
 WORKERS="${WORKERS:-2}"
 DETECTORS="${DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS as B; print(",".join(B))')}"
-SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed}"
+SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed isolation-unbalance isolation-sensors isolation-mixed}"
+# the isolation suites (issue 10) run the built-in isolating detectors
+ISO_DETECTORS="${ISO_DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_ISOLATORS as B; print(",".join(B))')}"
 REPRODUCE="${REPRODUCE:-1}"
 COMMIT="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
 mkdir -p "$RUNS"
@@ -37,7 +39,9 @@ t_all=$(date +%s)
 failed=""
 for s in $SUITES; do
   start=$(date +%s)
-  "$BIN" run --suite "$s" --detectors "$DETECTORS" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
+  dets="$DETECTORS"
+  case "$s" in isolation-*) dets="$ISO_DETECTORS" ;; esac
+  "$BIN" run --suite "$s" --detectors "$dets" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
   echo "$s: $(( $(date +%s) - start )) s wall" | tee -a "$RUNS/timings.txt" >&2
   if [ "$CHECK" != "0" ]; then
     "$BIN" compare "benchmarks/leaderboard/$s" "$RUNS/$s" || failed="$failed $s"
@@ -47,6 +51,8 @@ for s in $SUITES; do
   cp "$RUNS/$s"/leaderboard*.csv "$RUNS/$s/episodes.csv" "$RUNS/$s/run.json" "benchmarks/leaderboard/$s/"
   case "$s" in
     quick|paper-8sensor|paper-hidden) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
+    isolation-*) cp "$RUNS/$s/confusion.csv" "benchmarks/leaderboard/$s/"
+                 "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
   esac
 done
 if [ "$CHECK" != "0" ]; then

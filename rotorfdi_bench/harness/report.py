@@ -29,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .report_isolation import confusion_figure_file
 from .rundir import RunDir, load_manifest, load_results
 from .scoring import breakdown_by_speed_band, delay_vs_fa_curve, roc_auc, roc_curve
 from .suites import Suite
@@ -92,6 +93,8 @@ def make_report(run_dir, out_dir=None) -> list[Path]:
         _save(_roc_figure(dets, title), out / "roc.png"),
         _save(_speed_band_figure(dets, suite, title), out / "detection_rate_by_speed_band.png"),
         _save(_examples_figure(run_dir, dets, suite, title), out / "example_residuals.png"),
+        # isolating detectors only: confusion_matrices.png (harness/report_isolation.py)
+        *confusion_figure_file(run_dir, out, _figure, _save),
     ]
 
 
