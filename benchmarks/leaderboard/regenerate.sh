@@ -11,6 +11,11 @@
 #   CHECK=1: do not publish; re-run the suites and check with `rotorfdi-bench compare` that
 #   every non-timing cell of the published CSVs is reproduced exactly (exit 1 otherwise);
 #   runs go to a fresh temporary directory unless RUNS is set.
+#   PAGES_ONLY=1: run nothing; rebuild LEADERBOARD.md, index.html and index.png from the
+#   published folders present.
+# Besides LEADERBOARD.md (markdown tables) it writes index.html, one self-contained page
+# (sortable tables, breakdowns, the report plots inline; `rotorfdi-bench leaderboard
+# --format html`), and index.png, a screenshot of it by headless Chromium (if installed).
 # Per-suite wall times go to stderr and to $RUNS/timings.txt. Runs resume: re-running after
 # an interruption computes only what is missing (delete $RUNS for a clean run).
 set -euo pipefail
@@ -32,12 +37,26 @@ SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-
 # the isolation suites (issue 10) run the built-in isolating detectors
 ISO_DETECTORS="${ISO_DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_ISOLATORS as B; print(",".join(B))')}"
 REPRODUCE="${REPRODUCE:-1}"
+PAGES_ONLY="${PAGES_ONLY:-0}"
 COMMIT="$(git rev-parse --short HEAD 2>/dev/null || echo unknown)"
+if [ "$PAGES_ONLY" != "0" ]; then
+  present=""
+  for s in $SUITES; do
+    if [ -f "benchmarks/leaderboard/$s/leaderboard.csv" ]; then present="$present $s"; fi
+  done
+  SUITES="$present"
+  REPRODUCE=0
+  # the published runs' commit, not the current one
+  COMMIT="$(grep -o 'started at commit [0-9a-f]*' benchmarks/leaderboard/LEADERBOARD.md 2>/dev/null \
+            | head -1 | awk '{print $4}')"
+  COMMIT="${COMMIT:-unknown}"
+fi
 mkdir -p "$RUNS"
 : > "$RUNS/timings.txt"
 t_all=$(date +%s)
 failed=""
 for s in $SUITES; do
+  if [ "$PAGES_ONLY" != "0" ]; then continue; fi
   start=$(date +%s)
   dets="$DETECTORS"
   case "$s" in isolation-*) dets="$ISO_DETECTORS" ;; esac
@@ -78,19 +97,38 @@ for s in $SUITES; do dirs="$dirs benchmarks/leaderboard/$s"; done
   echo "Each suite runs on several rigs (unbalance layouts); rates and AUC pool all rigs, the"
   echo "\`*_rig_min\` / \`*_rig_max\` columns give their range over the rigs."
   echo
+  echo "Browsable page with sortable tables, every breakdown and the plots: [index.html](index.html)"
+  echo "(self-contained; screenshot [index.png](index.png))."
+  echo
   # shellcheck disable=SC2086
-  "$BIN" leaderboard $dirs
+  "$BIN" leaderboard $dirs --format markdown
   for s in $SUITES; do
+    if [ ! -f "benchmarks/leaderboard/$s/leaderboard_by_rig.csv" ]; then continue; fi
     echo
     echo "## $s: per rig"
     echo
-    "$BIN" leaderboard "benchmarks/leaderboard/$s" --by rig
+    "$BIN" leaderboard "benchmarks/leaderboard/$s" --by rig --format markdown
   done
   if [ -d benchmarks/leaderboard/mixed ]; then
     echo
     echo "## mixed: per fault type (each row with all fault-free episodes as negatives)"
     echo
-    "$BIN" leaderboard benchmarks/leaderboard/mixed --by fault_type
+    "$BIN" leaderboard benchmarks/leaderboard/mixed --by fault_type --format markdown
   fi
 } > benchmarks/leaderboard/LEADERBOARD.md
 cat benchmarks/leaderboard/LEADERBOARD.md
+# shellcheck disable=SC2086
+"$BIN" leaderboard $dirs --format html > benchmarks/leaderboard/index.html.tmp
+mv benchmarks/leaderboard/index.html.tmp benchmarks/leaderboard/index.html
+CHROMIUM="$(command -v chromium || command -v chromium-browser || true)"
+if [ -n "$CHROMIUM" ]; then
+  sandbox=""
+  if [ "$(id -u)" = "0" ]; then sandbox="--no-sandbox"; fi  # chromium refuses root otherwise
+  # shellcheck disable=SC2086
+  "$CHROMIUM" --headless --disable-gpu --hide-scrollbars $sandbox --window-size=1400,2200 \
+    --screenshot="$PWD/benchmarks/leaderboard/index.png" \
+    "file://$PWD/benchmarks/leaderboard/index.html" 2>/dev/null
+  echo "index.html and its screenshot index.png written to benchmarks/leaderboard/" >&2
+else
+  echo "index.html written; no chromium for the screenshot index.png (apt-get install chromium)" >&2
+fi
