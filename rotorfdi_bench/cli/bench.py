@@ -147,6 +147,7 @@ def _log(msg: str) -> None:
 
 
 def _cmd_run(args) -> int:
+    from ..harness.leaderboard import read_leaderboard
     from ..harness.runner import parse_detector_list, run_suite
     from ..harness.suites import load_suite
     from ..harness.tables import leaderboard_text
@@ -173,7 +174,8 @@ def _cmd_run(args) -> int:
           f"{suite.n_test_episodes} test episodes on {suite.n_rigs} rig(s), "
           f"{res.n_computed} computed, {res.n_reused} reused, wall time {wall:.1f} s; "
           f"results in {out}", file=sys.stderr, flush=True)
-    sys.stdout.write(leaderboard_text(res.leaderboard, args.format))
+    # printed from the written CSV, so that `run` and `leaderboard` show the same digits
+    sys.stdout.write(leaderboard_text(read_leaderboard(out), args.format))
     sys.stdout.flush()
     n_err = int(res.leaderboard["n_errors"].sum()) if len(res.leaderboard) else 0
     if n_err:

@@ -41,8 +41,9 @@ from .tables import (
 __all__ = ["PAGE_COLUMNS", "PLOTS", "SuitePage", "read_suite_page", "leaderboard_page",
            "write_html_report"]
 
-#: Leaderboard columns of the page (the terminal summary without the suite column).
-PAGE_COLUMNS = tuple(c for c in SUMMARY_COLUMNS if c != "suite")
+#: Leaderboard columns of the page (the terminal summary without the suite column, with
+#: the residual evaluation).
+PAGE_COLUMNS = tuple(c for c in SUMMARY_COLUMNS if c != "suite") + ("evaluation",)
 
 #: Report plots embedded when present in ``DIR/report/``: (file, caption).
 PLOTS = (

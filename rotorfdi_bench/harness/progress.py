@@ -94,7 +94,8 @@ class _Phase:
         line = f"{self.name}: {done}/{total} {self.unit}s done, {t:.0f} s"
         if self.name == "design":
             waiting = self.waiting()
-            return line + (f"; waiting for {', '.join(waiting)}" if waiting else "")
+            more = f" (+{len(waiting) - 4} more)" if len(waiting) > 4 else ""
+            return line + (f"; waiting for {', '.join(waiting[:4])}{more}" if waiting else "")
         return line + f", {self.errors} error(s): " + ", ".join(per)
 
     def _tick(self, every_s: float) -> None:

@@ -95,29 +95,29 @@ COLUMNS: dict[str, Column] = {
     "n_fault_free": Column("fault-free", "count"),
     "n_errors": Column("errors", "count"),
     "detection_rate": Column("detection rate", "rate",
-                             "rates: fractions of episodes"),
+                             "rates = fractions of episodes"),
     "missed_rate": Column("missed rate", "rate"),
     "false_alarm_rate": Column("false-alarm rate", "rate",
-                               "false alarm: alarm before the onset or without fault"),
+                               "false alarm = alarm before the onset or without fault"),
     "false_alarm_rate_fault_free": Column("false-alarm rate fault-free", "rate"),
     "false_alarms_per_hour": Column("false alarms per hour", "per_hour",
-                                    "per hour: of healthy operation"),
+                                    "per hour of healthy operation"),
     "delay_mean_s": Column("delay mean [ms]", "ms"),
     "delay_median_s": Column("delay median [ms]", "ms",
-                             "delay: first alarm after the onset - onset"),
+                             "delay = first alarm - onset"),
     "delay_p90_s": Column("delay p90 [ms]", "ms"),
-    "auc": Column("ROC AUC", "rate", "AUC: threshold-free"),
+    "auc": Column("ROC AUC", "rate", ""),
     "delay_median_at_test_fa_s": Column(
         "delay at FA target [ms]", "ms",
-        "at FA target: threshold set on the test labels (reference only)"),
+        "at FA target = threshold re-set on the test labels (reference only)"),
     "detection_rate_at_fa": Column("detection rate at FA target", "rate"),
     "fa_rate_target": Column("FA target", "rate"),
-    "nab_standard": Column("NAB score", "score", "NAB: 0-100"),
+    "nab_standard": Column("NAB score", "score", "NAB 0-100"),
     "nab_low_fp": Column("NAB low FP", "score"),
     "nab_low_fn": Column("NAB low FN", "score"),
-    "evaluation": Column("evaluation", legend="evaluation: residual normalisation"),
+    "evaluation": Column("evaluation", legend="evaluation = residual normalisation"),
     RIG_SPREAD_DETECTION: Column("detection rate rig range",
-                                 legend="rig range: min-max over the rigs"),
+                                 legend="rig range = min-max over the rigs"),
     RIG_SPREAD_AUC: Column("AUC rig range"),
     "detection_rate_rig_min": Column("detection rate rig min", "rate"),
     "detection_rate_rig_max": Column("detection rate rig max", "rate"),
@@ -129,7 +129,7 @@ COLUMNS: dict[str, Column] = {
     "design_info_time_s": Column("design time (detector) [s]", "s"),
     "score_time_per_sample_s": Column("score time [us/sample]", "us"),
     "isolation_accuracy": Column("isolation accuracy", "rate",
-                                 "isolation: detected faults named correctly"),
+                                 "isolation accuracy = detected faults named correctly"),
     "isolation_delay_median_s": Column("isolation delay median [ms]", "ms"),
 }
 
@@ -138,7 +138,7 @@ SUMMARY_COLUMNS = (
     "suite", "detector", "n_episodes", "detection_rate", "false_alarm_rate",
     "false_alarms_per_hour", "delay_median_s", "delay_p90_s", "auc",
     "delay_median_at_test_fa_s", "nab_standard", "isolation_accuracy",
-    "isolation_delay_median_s", RIG_SPREAD_DETECTION, RIG_SPREAD_AUC, "evaluation",
+    "isolation_delay_median_s", RIG_SPREAD_DETECTION, RIG_SPREAD_AUC,
     "design_time_s", "score_time_per_sample_s",
 )
 
@@ -220,7 +220,7 @@ def _present(df: pd.DataFrame, columns: Sequence[str] | None) -> list[str]:
 def legend(columns: Sequence[str], width: int = 100) -> str:
     """The legend of ``columns``: ``legend: a; b; ...`` wrapped to ``width`` characters."""
     parts = [COLUMNS[c].legend for c in columns if c in COLUMNS and COLUMNS[c].legend]
-    parts.append("-: undefined")
+    parts.append("- = undefined")
     return textwrap.fill("legend: " + "; ".join(parts), width=width,
                          subsequent_indent="  ")
 
