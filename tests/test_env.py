@@ -51,7 +51,9 @@ def test_check_env_isolation_variant():
 
 
 def test_spaces_and_frames_match_make_episode():
-    env = gym.make("rotorfdi_bench:RotorFDI-v0", **FAST)
+    # fast_truth=False: bit for bit the benchmark's episode (the default's fast truth model
+    # is compared in test_default_frames_are_the_fast_truth_episode)
+    env = gym.make("rotorfdi_bench:RotorFDI-v0", **FAST, fast_truth=False)
     assert env.action_space == gym.spaces.Discrete(2)
     assert env.observation_space.shape == (500, 5)
     obs, info = env.reset(seed=21)
@@ -61,6 +63,18 @@ def test_spaces_and_frames_match_make_episode():
     assert info["episode_seed"] == 21 and info["t_s"] == pytest.approx(0.0499)
     obs2, *_ = env.step(0)
     np.testing.assert_array_equal(obs2[:, :4], rec.y[500:1000])
+
+
+def test_default_frames_are_the_fast_truth_episode():
+    env = gym.make("rotorfdi_bench:RotorFDI-v0", **FAST)
+    obs, info = env.reset(seed=21)
+    fast = make_episode("quick", 21, fast_truth=True)
+    np.testing.assert_array_equal(obs[:, :4], fast.y[:500])
+    np.testing.assert_array_equal(obs[:, 4], fast.speed_rad_s[:500])
+    exact = make_episode("quick", 21)
+    scale = np.abs(exact.y).max()
+    assert np.abs(obs[:, :4] - exact.y[:500]).max() <= 1e-7 * scale
+    assert info["fault_type"] == exact.truth.fault_type
 
 
 def test_same_seed_same_episode_and_reset_sequence():

@@ -44,6 +44,7 @@ class EnvConfig:
     flat_observation: bool = False
     dtype: str = "float64"
     normalize: bool = False
+    fast_truth: bool = True
 
     @classmethod
     def build(
@@ -65,6 +66,7 @@ class EnvConfig:
         flat_observation=False,
         dtype="float64",
         normalize=False,
+        fast_truth=True,
     ) -> "EnvConfig":
         sc = get_scenario(scenario)
         changes = dict(scenario_overrides or {})
@@ -100,7 +102,8 @@ class EnvConfig:
         if not 0.0 <= wrong_class_factor <= 1.0:
             raise ValueError(f"wrong_class_factor must lie in [0, 1], got {wrong_class_factor!r}")
         dtype_name = _dtype_name(dtype)
-        for name, v in (("flat_observation", flat_observation), ("normalize", normalize)):
+        for name, v in (("flat_observation", flat_observation), ("normalize", normalize),
+                        ("fast_truth", fast_truth)):
             if not isinstance(v, (bool, np.bool_)):
                 raise ValueError(f"{name} must be True or False, got {v!r}")
         return cls(
@@ -118,6 +121,7 @@ class EnvConfig:
             bool(flat_observation),
             dtype_name,
             bool(normalize),
+            bool(fast_truth),
         )
 
     @property
@@ -183,22 +187,24 @@ def observation_space(cfg: EnvConfig, num: int | None = None) -> FrameBox:
     return FrameBox(low.astype(dtype), high.astype(dtype), dtype, _column_names(cfg))
 
 
-def episode_observations(rec: Recording, cfg: EnvConfig) -> np.ndarray:
+def episode_observations(rec: Recording, cfg: EnvConfig, out: np.ndarray | None = None):
     """(n_frames, frame_samples, n_columns) raw frames: sensors (m), speed (rad/s)[, angle (rad)].
 
-    Always float64 in physical units; :meth:`EpisodeBatch.observation` applies the
-    dtype, normalisation and flattening options.
+    Always float64 in physical units and not clipped; :meth:`EpisodeBatch.observation`
+    clips each frame to the bounds (physically never active) and applies the dtype,
+    normalisation and flattening options. ``out``: an array of that shape to fill.
     """
     k = cfg.frame_samples
     n = cfg.n_frames * k
-    obs = np.empty((n, cfg.n_columns))
-    obs[:, : cfg.scenario.n_sensors] = rec.y[:n]
-    obs[:, cfg.scenario.n_sensors] = rec.speed_rad_s[:n]
+    n_s = cfg.scenario.n_sensors
+    if out is None:
+        out = np.empty((cfg.n_frames, k, cfg.n_columns))
+    flat = out.reshape(n, cfg.n_columns)  # a view: out is contiguous
+    flat[:, :n_s] = rec.y[:n]
+    flat[:, n_s] = rec.speed_rad_s[:n]
     if cfg.include_angle:
-        obs[:, -1] = np.mod(rec.angle_rad[:n], 2.0 * np.pi)
-    low, high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
-    np.clip(obs, low, high, out=obs)  # physically never active; keeps obs in the space
-    return obs.reshape(cfg.n_frames, k, cfg.n_columns)
+        np.mod(rec.angle_rad[:n], 2.0 * np.pi, out=flat[:, -1])
+    return out
 
 
 #: Scenario fields that fix the spaces: not allowed as per-episode reset options.
@@ -225,6 +231,7 @@ class EpisodeBatch:
         self.delay_s = np.full(num, np.nan)
         self.n_false_alarms = np.zeros(num, dtype=np.int64)
         self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
+        self._low, self._high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
 
     # -- episodes -------------------------------------------------------------------
     def load(self, indices, seeds, options: dict | None = None) -> None:
@@ -238,10 +245,11 @@ class EpisodeBatch:
                 f"reset options {fixed} would change the observation shape; pass them when "
                 "making the environment (scenario or scenario_overrides)"
             )
-        recs = make_episodes(self.cfg.scenario, [int(s) for s in seeds], overrides=options)
+        recs = make_episodes(self.cfg.scenario, [int(s) for s in seeds], overrides=options,
+                             fast_truth=self.cfg.fast_truth)
         classes = self.cfg.fault_classes
         for i, s, rec in zip(indices, seeds, recs, strict=True):
-            self.obs[i] = episode_observations(rec, self.cfg)
+            episode_observations(rec, self.cfg, out=self.obs[i])
             tr = rec.truth
             self.onset_s[i] = tr.onset_s
             self.faulty[i] = tr.is_faulty
@@ -262,6 +270,7 @@ class EpisodeBatch:
         idx = np.arange(self.num) if indices is None else np.asarray(indices)
         frames = self.obs[idx, self.frame[idx]]
         cfg = self.cfg
+        np.clip(frames, self._low, self._high, out=frames)  # never active; keeps obs in the space
         if cfg.normalize:
             frames = frames / self._scales
         out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already

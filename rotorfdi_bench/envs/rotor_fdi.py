@@ -40,8 +40,14 @@ class RotorFDIEnv(Env):
     onset, never before it, and never in a fault-free episode.
 
     Episodes come from a :class:`~rotorfdi_bench.episodes.scenario.Scenario`
-    (``make_episode(scenario, seed)``); ``reset(seed=s)`` plays exactly the
-    episode ``make_episode(scenario, s)`` that the benchmark scores.
+    (``make_episode(scenario, seed)``); ``reset(seed=s)`` plays the episode
+    ``make_episode(scenario, s)`` that the benchmark scores: with the default
+    ``fast_truth=True`` its truth model comes from the fast perturbation form
+    (:mod:`rotorfdi_bench.episodes.perturbed`, resets about 2x cheaper), so the
+    fault, onset, speed, noise and labels are the same and the displacements agree
+    to about 1e-8 of their peak (1e-4 of the noise level), bit for bit equal to
+    ``make_episode(scenario, s, fast_truth=True)``; ``fast_truth=False`` plays the
+    benchmark episode bit for bit.
 
     ## Action Space
 
@@ -132,7 +138,7 @@ class RotorFDIEnv(Env):
     terminate_on_alarm=True, include_angle=False, warmup_s=0.0, tp_weight=1.0,
     fp_weight=0.11, fn_weight=1.0, delay_half_life_s=0.1, wrong_class_factor=0.5,
     scenario_overrides=None, flat_observation=False, dtype="float64", normalize=False,
-    render_mode=None)``; ``render_mode`` is ``"ansi"`` (a status line) or
+    fast_truth=True, render_mode=None)``; ``render_mode`` is ``"ansi"`` (a status line) or
     ``"rgb_array"`` (sensor traces of the frame and the orbit of the first sensor
     plane; works with :class:`gymnasium.wrappers.RecordVideo`). ``scenario`` is a
     built-in name, a dict for :meth:`Scenario.from_dict` or a Scenario; ``rig_seed``

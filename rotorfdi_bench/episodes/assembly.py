@@ -37,14 +37,16 @@ from ..sim.faults import (
 from ..sim.integrators import simulate_batch
 from ..sim.profiles import SpeedProfile
 from ..sim.system import FaultTiming, TruthSystem
+from .perturbed import VariedRotorModel, fast_truth_state_space, fast_truth_supported
 from .recording import GroundTruth, Recording
 from .sampling import (
     component_generators,
     draw_fault,
+    draw_rig_variation,
     draw_speed_profile,
     episode_seed_sequence,
-    perturbed_rig_config,
     rig_unbalances,
+    varied_rig_config,
 )
 from .scenario import Scenario, build_truth_model, get_scenario
 
@@ -93,11 +95,15 @@ def build_episode_spec(
     seed_seq: np.random.SeedSequence,
     seed_label: Any,
     overrides: dict | None = None,
+    fast_truth: bool = False,
 ) -> EpisodeSpec:
     """Draw the random components of one episode (no simulation yet).
 
     ``overrides`` may hold Scenario fields and the episode keys ``fault_type``
     (a name or ``"none"``), ``onset_s``, ``magnitude``, ``ramp_s``, ``fault_params``.
+    ``fast_truth`` takes the truth model from
+    :func:`~rotorfdi_bench.episodes.perturbed.fast_truth_state_space` where the rig
+    family has a fast form (the exact one otherwise).
     """
     overrides = dict(overrides or {})
     episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
@@ -105,12 +111,18 @@ def build_episode_spec(
         scenario = Scenario.from_dict({**scenario.to_dict(), **overrides})
     rngs = component_generators(seed_seq)
     var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
-    cfg = perturbed_rig_config(scenario, var_rng)
-    model = truth_state_space(cfg, scenario.truth_model)
+    variation = draw_rig_variation(var_rng)
+    if fast_truth and fast_truth_supported(scenario):
+        model = fast_truth_state_space(scenario, variation)
+    else:
+        model = truth_state_space(varied_rig_config(scenario, variation), scenario.truth_model)
     unbalances = rig_unbalances(scenario)
     profile = draw_speed_profile(scenario, speed_rng)
     fault = draw_fault(scenario, fault_rng, episode_keys)
-    E_D = _unbalance_input_cached(model, tuple(unbalances))
+    if isinstance(model.rotor, VariedRotorModel):  # one model per episode: nothing to share
+        E_D = model.unbalance_input(unbalances)
+    else:
+        E_D = _unbalance_input_cached(model, tuple(unbalances))
     E_F = dA = None
     if fault.fault_type in UNBALANCE_FAULTS:
         E_F = fault_unbalance_input(model, fault, unbalances)
@@ -222,7 +234,10 @@ def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
 
 
 def make_episode(
-    scenario: Scenario | str | dict, seed: int, overrides: dict | None = None
+    scenario: Scenario | str | dict,
+    seed: int,
+    overrides: dict | None = None,
+    fast_truth: bool = False,
 ) -> Recording:
     """One episode as a :class:`Recording` with ground truth, reproducible from (scenario, seed).
 
@@ -234,19 +249,31 @@ def make_episode(
     overrides : dict, optional
         Scenario fields and/or episode keys (``fault_type``, ``onset_s``,
         ``magnitude``, ``ramp_s``, ``fault_params``) for this episode only.
+    fast_truth : bool
+        False (default): the exact truth model of the episode's rig, as the benchmark
+        scores it. True: the fast perturbation form
+        (:mod:`rotorfdi_bench.episodes.perturbed`; about 2x cheaper per episode); the
+        same random draws, fault, onset, noise and labels, signals equal to about
+        1e-7 relative (``tests/test_perturbed.py``). The environments use it.
     """
     scenario = get_scenario(scenario)
-    spec = build_episode_spec(scenario, episode_seed_sequence(seed), int(seed), overrides)
+    spec = build_episode_spec(
+        scenario, episode_seed_sequence(seed), int(seed), overrides, fast_truth
+    )
     return _simulate_specs([spec])[0]
 
 
 def make_episodes(
-    scenario: Scenario | str | dict, seeds, overrides: dict | None = None
+    scenario: Scenario | str | dict,
+    seeds,
+    overrides: dict | None = None,
+    fast_truth: bool = False,
 ) -> list[Recording]:
     """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
     scenario = get_scenario(scenario)
     specs = [
-        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides) for s in seeds
+        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
+        for s in seeds
     ]
     return _simulate_specs(specs)
 

@@ -49,6 +49,8 @@ __all__ = [
     "component_generators",
     "rig_unbalances",
     "perturbed_rig_config",
+    "draw_rig_variation",
+    "varied_rig_config",
     "draw_speed_profile",
     "draw_fault",
 ]
@@ -127,13 +129,19 @@ def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
     )
 
 
-def perturbed_rig_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
-    """Rig of one episode: the nominal rig with rig-to-rig variation drawn from ``rng``.
+def draw_rig_variation(rng: np.random.Generator) -> np.ndarray:
+    """The five rig-variation draws of an episode: standard normals clipped to 3 sigma."""
+    return np.clip(rng.standard_normal(5), -3.0, 3.0)
 
-    Five standard normal draws, clipped to 3 sigma, scale (in this order) the active and
-    passive bearing stiffness, the two disc masses and inertias, and the modal damping ratio.
+
+def varied_rig_config(scenario: Scenario, e: np.ndarray) -> RotorConfig:
+    """The nominal rig with the variation ``e`` (:func:`draw_rig_variation`) applied.
+
+    ``e`` scales (in this order) the active and passive bearing stiffness, the two disc
+    masses and inertias (each by ``1 + variation * e_i``) and the modal damping ratio.
+    ``e = 0`` is the nominal rig. The FE matrices depend affinely on ``e[:4]``
+    (used by :mod:`rotorfdi_bench.episodes.perturbed`).
     """
-    e = np.clip(rng.standard_normal(5), -3.0, 3.0)
     g = PAPER_RIG_GEOMETRY
     geom = g.replace(
         active_bearing_stiffness_n_m=g.active_bearing_stiffness_n_m
@@ -149,6 +157,16 @@ def perturbed_rig_config(scenario: Scenario, rng: np.random.Generator) -> RotorC
             discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True))
         )
     return cfg
+
+
+def perturbed_rig_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
+    """Rig of one episode: the nominal rig with rig-to-rig variation drawn from ``rng``.
+
+    Five standard normal draws, clipped to 3 sigma, scale (in this order) the active and
+    passive bearing stiffness, the two disc masses and inertias, and the modal damping ratio
+    (:func:`draw_rig_variation`, :func:`varied_rig_config`).
+    """
+    return varied_rig_config(scenario, draw_rig_variation(rng))
 
 
 def draw_speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile:

@@ -1,0 +1,121 @@
+"""Fast truth models of the varied rig (episodes/perturbed.py) against the exact ones."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rotorfdi_bench.episodes.assembly import build_episode_spec, make_episodes, truth_state_space
+from rotorfdi_bench.episodes.perturbed import (
+    VariedRotorModel,
+    fast_truth_state_space,
+    fast_truth_supported,
+)
+from rotorfdi_bench.episodes.sampling import (
+    draw_rig_variation,
+    episode_seed_sequence,
+    varied_rig_config,
+)
+from rotorfdi_bench.episodes.scenario import Scenario, get_scenario
+
+#: variation draws: random ones and the clipping corners (+-3 sigma)
+DRAWS = [draw_rig_variation(np.random.default_rng(s)) for s in range(4)] + [
+    np.array([3.0, -3.0, 3.0, -3.0, 3.0]),
+    np.array([-3.0, 3.0, -3.0, 3.0, -3.0]),
+]
+
+
+def _rel(a, b) -> float:
+    """Largest difference relative to the largest entry of b (absolute if b is zero)."""
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-300))
+
+
+@pytest.mark.parametrize("name", ["paper-8sensor", "quick"])
+def test_fast_model_matches_the_exact_model(name):
+    sc = get_scenario(name)
+    assert fast_truth_supported(sc)
+    for e in DRAWS:
+        cfg = varied_rig_config(sc, e)
+        exact = truth_state_space(cfg, sc.truth_model)
+        fast = fast_truth_state_space(sc, e)
+        # 4e-9 is the exact eigh's own error on the lowest mode of these matrices
+        for attr in ("A0", "Ag", "B", "C", "force_map", "position_basis"):
+            assert _rel(getattr(fast, attr), getattr(exact, attr)) < 1e-8, attr
+        assert fast.rotor.config == cfg  # built lazily, the same config
+        assert fast.sensor_names == exact.sensor_names
+        with pytest.raises(ValueError, match="read-only"):
+            fast.A0[0, 0] = 1.0
+
+
+def test_fast_modes_are_eigenpairs_of_the_varied_rig():
+    """Independent of the exact solver: K phi = omega^2 M phi, Phi^T M Phi = I."""
+    sc = get_scenario("paper-8sensor")
+    e = DRAWS[4]
+    rotor = varied_rig_config(sc, e).build()
+    fast = fast_truth_state_space(sc, e)
+    phi = fast.position_basis
+    k = phi.shape[1]
+    w2 = np.diag(phi.T @ rotor.K @ phi)
+    residual = rotor.K @ phi - rotor.M @ phi * w2
+    assert np.abs(residual).max() <= 1e-9 * np.abs(rotor.K @ phi).max()
+    np.testing.assert_allclose(phi.T @ rotor.M @ phi, np.eye(k), atol=1e-12)
+    assert np.all(np.diff(w2) >= -1e-9 * w2[1:])  # ascending
+    # modal damping of the retained modes: diag(2 zeta omega) + bearing part
+    zeta = rotor.config.modal_damping_ratio
+    D_r = -fast.A0[k:, k:]
+    np.testing.assert_allclose(D_r, phi.T @ rotor.D @ phi, rtol=0, atol=1e-9 * np.abs(D_r).max())
+    assert np.allclose(np.diag(D_r - phi.T @ rotor.D_bearing @ phi), 2 * zeta * np.sqrt(w2))
+
+
+def test_varied_rotor_model_is_the_varied_rig():
+    sc = get_scenario("paper-8sensor")
+    e = DRAWS[0]
+    exact = varied_rig_config(sc, e).build()
+    varied = fast_truth_state_space(sc, e).rotor
+    assert isinstance(varied, VariedRotorModel)
+    missing = set(vars(exact)) - set(vars(varied)) - {"config", "D", "_modes"}
+    assert not missing, f"RotorModel gained attributes the varied model lacks: {missing}"
+    for attr in ("M", "K", "G", "Bq", "Cq", "D_bearing", "nodes_m"):
+        assert _rel(getattr(varied, attr), getattr(exact, attr)) <= 1e-14, attr
+    assert _rel(varied.D, exact.D) < 1e-8  # full modal damping, computed on demand
+    np.testing.assert_allclose(varied.natural_frequencies_hz(8), exact.natural_frequencies_hz(8),
+                               rtol=1e-9)
+    assert varied.actuator_names == exact.actuator_names
+
+
+@pytest.mark.parametrize(
+    "name, overrides",
+    [
+        ("paper-8sensor", None),
+        ("quick", {"fault_type": "disc_unbalance", "onset_s": 0.2}),
+        ("quick", {"fault_type": "bearing_stiffness", "onset_s": 0.2}),
+        ("quick", {"fault_type": "sensor_bias", "onset_s": 0.2}),
+        ("runup", None),
+    ],
+)
+def test_fast_episodes_equal_exact_ones_to_1e_8(name, overrides):
+    seeds = [3, 4, 5]
+    exact = make_episodes(name, seeds, overrides=overrides)
+    fast = make_episodes(name, seeds, overrides=overrides, fast_truth=True)
+    for a, b in zip(exact, fast, strict=True):
+        assert a.truth.fault_type == b.truth.fault_type
+        assert a.truth.params == b.truth.params
+        np.testing.assert_array_equal(a.truth.onset_s, b.truth.onset_s)
+        np.testing.assert_array_equal(a.speed_rad_s, b.speed_rad_s)
+        np.testing.assert_array_equal(a.angle_rad, b.angle_rad)
+        # measured: 1e-9 .. 8.5e-9 of the peak (the exact eigh's own error level)
+        assert _rel(b.y, a.y) < 2e-8
+        assert np.abs(b.y - a.y).max() < 1e-3 * a.meta["noise_std_m"]
+        assert a.meta == b.meta
+
+
+def test_no_fast_form_falls_back_to_the_exact_model():
+    sc = Scenario.from_dict({**get_scenario("quick").to_dict(), "truth_model": "full",
+                             "duration_s": 0.001, "sample_rate_hz": 1e6,
+                             "fault_free_probability": 1.0})
+    assert not fast_truth_supported(sc)
+    with pytest.raises(ValueError, match="no fast truth model"):
+        fast_truth_state_space(sc, np.zeros(5))
+    a = build_episode_spec(sc, episode_seed_sequence(7), 7)
+    b = build_episode_spec(sc, episode_seed_sequence(7), 7, fast_truth=True)
+    assert b.truth_model is a.truth_model  # the cached exact model
