@@ -51,13 +51,21 @@ def test_fast_modes_are_eigenpairs_of_the_varied_rig():
     """Independent of the exact solver: K phi = omega^2 M phi, Phi^T M Phi = I."""
     sc = get_scenario("paper-8sensor")
     e = DRAWS[4]
-    rotor = varied_rig_config(sc, e).build()
+    cfg = varied_rig_config(sc, e)
+    rotor = cfg.build()
+
+    def residual(phi):  # per-mode ||K phi - w2 M phi|| / ||K phi||
+        w2 = np.diag(phi.T @ rotor.K @ phi)
+        R = rotor.K @ phi - rotor.M @ phi * w2
+        return np.max(np.linalg.norm(R, axis=0) / np.linalg.norm(rotor.K @ phi, axis=0)), w2
+
     fast = fast_truth_state_space(sc, e)
     phi = fast.position_basis
     k = phi.shape[1]
-    w2 = np.diag(phi.T @ rotor.K @ phi)
-    residual = rotor.K @ phi - rotor.M @ phi * w2
-    assert np.abs(residual).max() <= 1e-9 * np.abs(rotor.K @ phi).max()
+    res_fast, w2 = residual(phi)
+    res_exact, _ = residual(truth_state_space(cfg, sc.truth_model).position_basis)
+    # measured 1.8e-9 (fast) and 8.4e-9 (LAPACK's generalised eigh on the full planes)
+    assert res_fast <= 1e-8 and res_fast <= 2.0 * res_exact
     np.testing.assert_allclose(phi.T @ rotor.M @ phi, np.eye(k), atol=1e-12)
     assert np.all(np.diff(w2) >= -1e-9 * w2[1:])  # ascending
     # modal damping of the retained modes: diag(2 zeta omega) + bearing part
