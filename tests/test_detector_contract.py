@@ -73,6 +73,25 @@ def test_init_stores_parameters_only(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_learned_state_ends_in_underscore(name, fitted):
+    """After fit every attribute is a parameter, learned state (``name_``) or per-episode
+    streaming state (``_name``) that ``reset()`` rebuilds (so nothing fit learns hides
+    under a private name)."""
+    import copy
+
+    det = fitted[name]
+    params = set(det.get_params(deep=False))
+    others = [a for a in vars(det) if a not in params]
+    assert [a for a in others if not (a.endswith("_") or a.startswith("_"))] == []
+    streaming = [a for a in others if a.startswith("_") and not a.endswith("_")]
+    fresh = copy.deepcopy(det)
+    for a in streaming:
+        delattr(fresh, a)
+    fresh.reset()
+    assert [a for a in streaming if not hasattr(fresh, a)] == []
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_score_equals_streaming(name, fitted, episodes):
     det = fitted[name]
     faulty = episodes[0].without_truth()

@@ -54,6 +54,7 @@ from typing import NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
+from numpy.typing import ArrayLike
 
 __all__ = [
     "PoleAssignment",
@@ -79,7 +80,7 @@ def modal_pairs(n_states: int) -> list[tuple[int, int]]:
     return [(i, half + i) for i in range(half)]
 
 
-def _target_blocks(target) -> tuple[list[tuple[complex, complex]], list[float]]:
+def _target_blocks(target: ArrayLike) -> tuple[list[tuple[complex, complex]], list[float]]:
     """Conjugate pairs (sorted by modulus) and real targets (descending) of ``target``."""
     t = np.asarray(target, dtype=complex).ravel()
     upper = t[t.imag > 0]
@@ -91,7 +92,8 @@ def _target_blocks(target) -> tuple[list[tuple[complex, complex]], list[float]]:
     return pairs, reals
 
 
-def pole_target_matrix(target, n_states: int, pairs=None) -> np.ndarray:
+def pole_target_matrix(target: ArrayLike, n_states: int,
+                       pairs: list[tuple[int, int]] | None = None) -> np.ndarray:
     """Real (n, n) matrix whose eigenvalues are ``target``, block by block.
 
     Parameters
@@ -151,7 +153,7 @@ class PoleAssignment(NamedTuple):
 
 
 def assign_observer_poles(
-    A, C, target_matrix, n_refine: int = DEFAULT_REFINE_STEPS
+    A: np.ndarray, C: np.ndarray, target_matrix: np.ndarray, n_refine: int = DEFAULT_REFINE_STEPS
 ) -> PoleAssignment:
     """Observer gain K with eig(A - K C) = eig(``target_matrix``), canonical and robust.
 
@@ -250,7 +252,8 @@ def _psd_factor(P: np.ndarray) -> np.ndarray:
     return V * np.sqrt(np.clip(w, 0.0, None))
 
 
-def balanced_realization(A, B, C, rtol: float = 1e-10):
+def balanced_realization(A: np.ndarray, B: np.ndarray, C: np.ndarray, rtol: float = 1e-10
+                         ) -> tuple[np.ndarray, ...] | None:
     """Gramian-balanced realisation of a stable (A, B, C) (square-root method).
 
     With P, Q the controllability and observability Gramians

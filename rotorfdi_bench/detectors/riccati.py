@@ -70,7 +70,7 @@ from .estimation import (
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 
 if TYPE_CHECKING:  # annotations only
-    from ..episodes.recording import Frame
+    from ..episodes.recording import Frame, Recording
     from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
@@ -99,7 +99,8 @@ PAPER_TESTRIG_FAULT_G_MM = 14.3
 DD_CANDIDATE_DECADES = (0, 1, 2, 3, 4)
 
 
-def reference_design(A_n, C, E_ext, Dd):
+def reference_design(A_n: ArrayLike, C: np.ndarray, E_ext: np.ndarray,
+                     Dd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Step 1 (31)-(32): (L*, V*, Y) of the optimal nominal fault detection observer.
 
     Solved as given (no scaling); see :func:`reference_design_scaled` for physical units.
@@ -117,7 +118,8 @@ def reference_design(A_n, C, E_ext, Dd):
     return L, V, Y
 
 
-def reference_design_scaled(A_n, C, E_ext, Dd):
+def reference_design_scaled(A_n: ArrayLike, C: ArrayLike, E_ext: ArrayLike,
+                            Dd: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """(L*, V*) of (31) in physical units, solved on an equivalent well-scaled model.
 
     States x_s = s x (s from :func:`~rotorfdi_bench.detectors.lti.modal_scaling`),
@@ -139,7 +141,8 @@ def reference_design_scaled(A_n, C, E_ext, Dd):
     return w0 * (Ls / s[:, None]) / s_y, Vs / s_y
 
 
-def observer_residual_generator(A_n, B, C, L, V, dt_s) -> LinearResidualGenerator:
+def observer_residual_generator(A_n: np.ndarray, B: np.ndarray, C: np.ndarray, L: np.ndarray,
+                                V: np.ndarray, dt_s: float) -> LinearResidualGenerator:
     """r = V (y - C x_hat), x_hat' = (A_n - L C) x_hat + B u + L y (triangle hold);
     x_hat starts at C^+ y_0."""
     p = C.shape[0]
@@ -155,7 +158,8 @@ def observer_residual_generator(A_n, B, C, L, V, dt_s) -> LinearResidualGenerato
     )
 
 
-def design_speed_range(kit, speed_range="operating", speed_band=0.05) -> tuple[float, float]:
+def design_speed_range(kit: DesignKit, speed_range: str | Sequence[float] = "operating",
+                       speed_band: float = 0.05) -> tuple[float, float]:
     """Design speed range (lo, hi) in rad/s (see the module docstring)."""
     omax = float(kit.speed_max_rad_s)
     if isinstance(speed_range, str):
@@ -190,7 +194,8 @@ def noise_dd(n_sensors: int, n_directions: int, level_m: float) -> np.ndarray:
     return np.hstack([np.zeros((n_sensors, n_directions)), float(level_m) * np.eye(n_sensors)])
 
 
-def modelled_fault_gain(A_n, A_G, C, F, L, V, omega_rad_s: float) -> np.ndarray:
+def modelled_fault_gain(A_n: np.ndarray, A_G: np.ndarray, C: np.ndarray, F: np.ndarray,
+                        L: np.ndarray, V: np.ndarray, omega_rad_s: float) -> np.ndarray:
     """Residual phasor (p,) of a unit rotating unbalance force at the speed Omega (rad/s).
 
     Plant x' = A_G x + F f with f = Re([1, -i] e^{i Omega t}) (N, forward rotating: x then
@@ -203,7 +208,10 @@ def modelled_fault_gain(A_n, A_G, C, F, L, V, omega_rad_s: float) -> np.ndarray:
     return V @ C @ np.linalg.solve(s - A_n + L @ C, (s - A_n) @ x)
 
 
-def fault_to_healthy_ratio(kit, A_n, B, C, F, L, V, recordings, settle_s, fault_kg_m) -> dict:
+def fault_to_healthy_ratio(kit: DesignKit, A_n: np.ndarray, B: np.ndarray, C: np.ndarray,
+                           F: np.ndarray, L: np.ndarray, V: np.ndarray,
+                           recordings: Sequence[Recording], settle_s: float,
+                           fault_kg_m: float) -> dict:
     """The Dd criterion of the module docstring for one observer (L, V).
 
     Parameters
@@ -242,7 +250,9 @@ def fault_to_healthy_ratio(kit, A_n, B, C, F, L, V, recordings, settle_s, fault_
     }
 
 
-def select_dd_level(kit, A_n, B, C, E, F, recordings, settle_s, fault_kg_m) -> tuple[float, list]:
+def select_dd_level(kit: DesignKit, A_n: np.ndarray, B: np.ndarray, C: np.ndarray,
+                    E: np.ndarray, F: np.ndarray, recordings: Sequence[Recording],
+                    settle_s: float, fault_kg_m: float) -> tuple[float, list]:
     """``dd="auto"``: the candidate noise level (m) with the largest criterion, and the
     table of all candidates (level, criterion values)."""
     p, q = C.shape[0], E.shape[1]
@@ -285,7 +295,7 @@ class ReferenceKnowledge:
     settle_s: float
     fault_kg_m: float
 
-    def criterion(self, kit, L, V) -> dict:
+    def criterion(self, kit: DesignKit, L: np.ndarray, V: np.ndarray) -> dict:
         """:func:`fault_to_healthy_ratio` of the observer (L, V) on the design recordings."""
         return fault_to_healthy_ratio(
             kit, self.A_n, self.B, self.C, self.F, L, V, self.recordings, self.settle_s,
@@ -298,7 +308,7 @@ class ReferenceKnowledge:
         return np.hstack([self.E, np.zeros((self.E.shape[0], n_d - self.E.shape[1]))])
 
 
-def _nominal_speed(nominal_speed_rad_s, lo: float, hi: float) -> float:
+def _nominal_speed(nominal_speed_rad_s: float | None, lo: float, hi: float) -> float:
     if nominal_speed_rad_s is None:
         return 0.5 * (lo + hi)
     om_n = float(nominal_speed_rad_s)
@@ -310,19 +320,35 @@ def _nominal_speed(nominal_speed_rad_s, lo: float, hi: float) -> float:
     return om_n
 
 
+def _given_dd(dd: str | float | ArrayLike, kit: DesignKit, p: int,
+              q: int) -> tuple[np.ndarray, float | None]:
+    """(Dd, level in m or None for an array) of a ``dd`` other than ``"auto"``."""
+    if isinstance(dd, str):
+        if dd != "noise":
+            raise ValueError(f"dd must be 'auto', 'noise', a level in m or an array, got {dd!r}")
+        level = float(kit.noise_std_m)
+        return noise_dd(p, q, level), level
+    if np.isscalar(dd):
+        return noise_dd(p, q, float(dd)), float(dd)
+    Dd = np.atleast_2d(np.asarray(dd, dtype=float))
+    if Dd.shape[0] != p or Dd.shape[1] < q:
+        raise ValueError(f"dd as an array must have shape ({p}, >= {q}), got {Dd.shape}")
+    return Dd, None
+
+
 def reference_knowledge(
-    kit,
+    kit: DesignKit,
     *,
-    speed_range="operating",
-    speed_band=0.05,
-    nominal_speed_rad_s=None,
-    dd="auto",
-    n_directions=2,
-    speeds_hz=None,
-    estimation="observer",
-    rel_threshold=DEFAULT_REL_THRESHOLD,
-    estimation_duration_s=0.5,
-    design_fault_g_mm=PAPER_TESTRIG_FAULT_G_MM,
+    speed_range: str | Sequence[float] = "operating",
+    speed_band: float = 0.05,
+    nominal_speed_rad_s: float | None = None,
+    dd: str | float | ArrayLike = "auto",
+    n_directions: int | str = 2,
+    speeds_hz: Sequence[float] | None = None,
+    estimation: str = "observer",
+    rel_threshold: float = DEFAULT_REL_THRESHOLD,
+    estimation_duration_s: float = 0.5,
+    design_fault_g_mm: float = PAPER_TESTRIG_FAULT_G_MM,
 ) -> ReferenceKnowledge:
     """Assemble :class:`ReferenceKnowledge` from ``kit`` (design-kit API only)."""
     lo, hi = design_speed_range(kit, speed_range, speed_band)
@@ -343,7 +369,6 @@ def reference_knowledge(
     E = est.E
     A_n, B, C = (np.asarray(M, dtype=float) for M in kit.identified_model(om_n))
     F = np.asarray(kit.fault_input("left"), dtype=float)
-    p, q = C.shape[0], E.shape[1]
     info = dict(est.info())
     info["speed_range_rad_s"] = [lo, hi]
     info["nominal_speed_rad_s"] = om_n
@@ -356,24 +381,13 @@ def reference_knowledge(
         kit.fault_free_recording(float(om), duration_s=estimation_duration_s, seed=i)
         for i, om in enumerate(speeds)
     ]
-    if isinstance(dd, str):
-        if dd == "auto":
-            level, table = select_dd_level(kit, A_n, B, C, E, F, recs, settle_s, fault_kg_m)
-            info["dd_criterion"] = table
-        elif dd == "noise":
-            level = float(kit.noise_std_m)
-        else:
-            raise ValueError(f"dd must be 'auto', 'noise', a level in m or an array, got {dd!r}")
-        Dd = noise_dd(p, q, level)
-        info["dd_m"] = level
-    elif np.isscalar(dd):
-        Dd = noise_dd(p, q, float(dd))
-        info["dd_m"] = float(dd)
+    if isinstance(dd, str) and dd == "auto":
+        level, info["dd_criterion"] = select_dd_level(
+            kit, A_n, B, C, E, F, recs, settle_s, fault_kg_m
+        )
+        Dd, info["dd_m"] = noise_dd(C.shape[0], E.shape[1], level), level
     else:
-        Dd = np.atleast_2d(np.asarray(dd, dtype=float))
-        if Dd.shape[0] != p or Dd.shape[1] < q:
-            raise ValueError(f"dd as an array must have shape ({p}, >= {q}), got {Dd.shape}")
-        info["dd_m"] = None
+        Dd, info["dd_m"] = _given_dd(dd, kit, C.shape[0], E.shape[1])
     info["dd"] = dd if isinstance(dd, (str, float, int)) else "array"
     return ReferenceKnowledge(
         speed_range_rad_s=(lo, hi),
@@ -391,6 +405,7 @@ def reference_knowledge(
         fault_kg_m=fault_kg_m,
     )
 
+
 #: Parameters of :func:`reference_knowledge` that the ``riccati`` and ``mmp`` detectors share
 #: (stored on the detector under the same names).
 REFERENCE_PARAMS = (
@@ -407,10 +422,9 @@ REFERENCE_PARAMS = (
 )
 
 
-def reference_knowledge_of(detector, kit) -> ReferenceKnowledge:
+def reference_knowledge_of(detector: BaseDetector, kit: DesignKit) -> ReferenceKnowledge:
     """:func:`reference_knowledge` with the :data:`REFERENCE_PARAMS` read from ``detector``."""
     return reference_knowledge(kit, **{name: getattr(detector, name) for name in REFERENCE_PARAMS})
-
 
 
 @dataclass(eq=False, repr=False)

@@ -20,6 +20,7 @@ and streaming equals whole-signal processing, to rounding (not bit for bit).
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..utils.lifted import lifted_realization
 
@@ -37,7 +38,8 @@ class ScheduledDiscreteFilter:
     D : (p, m) array_like
     """
 
-    def __init__(self, Phi, Ga, Gb, C, D):
+    def __init__(self, Phi: ArrayLike, Ga: ArrayLike, Gb: ArrayLike, C: ArrayLike,
+                 D: ArrayLike) -> None:
         self.Phi = np.asarray(Phi, dtype=float)
         self.Ga = np.asarray(Ga, dtype=float)
         self.Gb = np.asarray(Gb, dtype=float)
@@ -67,7 +69,7 @@ class ScheduledDiscreteFilter:
             self._entries[i] = (system, T, T_inv, method == "loop")
         return self._entries[i]
 
-    def process(self, v, idx, x0=None) -> np.ndarray:
+    def process(self, v: np.ndarray, idx: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
         """Outputs (k, p) for inputs v (k, m) and table indices idx (k,).
 
         ``x0`` is the state at the first sample of an episode (zeros if None); it is

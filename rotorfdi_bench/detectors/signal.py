@@ -187,7 +187,8 @@ class SignalDetector(BaseDetector):
         return interp_columns(omega, sp, tab)
 
 
-def _lowpass_complex(b, a, x: np.ndarray, zi: np.ndarray):
+def _lowpass_complex(b: np.ndarray, a: np.ndarray, x: np.ndarray,
+                     zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``lfilter(b, a, x, axis=0, zi=zi)`` of complex x with real b, a, bit for bit, as one
     real filter of [Re x, Im x] (the real and imaginary parts never mix; a real filter is
     faster than scipy's complex one)."""
