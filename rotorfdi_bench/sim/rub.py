@@ -1,0 +1,117 @@
+"""Rotor-stator rub at a clearance: contact stiffness and Coulomb friction, smoothed.
+
+Model
+-----
+At the axial station ``z_r`` the rotor (radius ``rotor_radius_m``) turns inside a rigid
+stator ring whose centre sits at ``stator_offset_m`` (x, y; m) from the rotor's rest
+position, with radial clearance ``c``. With ``d = u - s`` the rotor centre relative to the
+stator centre (u the rotor displacement at z_r), ``r = |d|``, ``n = d / r`` and the
+forward tangent ``t = (-n_y, n_x)``, the contact force on the rotor is
+
+.. math::
+
+    F = -F_n n - \\mu F_n \\tanh(v_s / v_\\epsilon) t, \\qquad
+    F_n = k_c\\, \\delta_\\epsilon(r - c), \\qquad
+    v_s = \\Omega R + (d_x \\dot d_y - d_y \\dot d_x) / r,
+
+with contact stiffness ``k_c`` (N/m), Coulomb friction coefficient mu, and v_s the sliding
+speed of the rotor surface over the stator (spin plus whirl). **Smoothing**: the
+penetration is the softplus :math:`\\delta_\\epsilon(p) = \\epsilon \\ln(1 + e^{p/\\epsilon})`
+(``smoothing_m`` epsilon, default 1 % of the clearance) instead of max(p, 0), and the
+friction sign is :math:`\\tanh(v_s / v_\\epsilon)` (``slip_velocity_m_s``, default
+1 mm/s). Both make the right-hand side smooth, so the fixed-step RK4 of
+:mod:`rotorfdi_bench.sim.nonlinear` converges at its order; the model differs from the
+non-smooth one by at most ``k_c epsilon ln 2`` in normal force (at r = c) and only for
+sliding speeds below a few v_eps in friction. Out of contact (r < c - 10 epsilon) the
+force is below ``k_c epsilon e^-10``. The penetration depth ``r - c`` equals
+``F_n / k_c`` up to epsilon, so a stiff stator (k_c well above the shaft stiffness) keeps
+it a small fraction of the clearance.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..physics.statespace import RotorStateSpace
+from ..utils.validation import check_finite, check_nonnegative, check_positive, check_range
+
+__all__ = ["RotorStatorRub", "RubForce"]
+
+
+@dataclass(frozen=True)
+class RotorStatorRub:
+    """Rub station at ``position_m`` (m); see the module docstring for the parameters."""
+
+    position_m: float
+    clearance_m: float
+    contact_stiffness_n_m: float = 1e6
+    friction_coefficient: float = 0.1
+    rotor_radius_m: float = 0.0045
+    stator_offset_x_m: float = 0.0
+    stator_offset_y_m: float = 0.0
+    smoothing_m: float = 0.0
+    slip_velocity_m_s: float = 1e-3
+
+    def __post_init__(self) -> None:
+        check_nonnegative("RotorStatorRub.position_m", self.position_m, "m")
+        check_range("RotorStatorRub.clearance_m", self.clearance_m, 0.0, 1e-2, lo_open=True,
+                    unit="m")
+        check_positive("RotorStatorRub.contact_stiffness_n_m", self.contact_stiffness_n_m, "N/m")
+        check_range("RotorStatorRub.friction_coefficient", self.friction_coefficient, 0.0, 1.0)
+        check_positive("RotorStatorRub.rotor_radius_m", self.rotor_radius_m, "m")
+        check_finite("RotorStatorRub.stator_offset_x_m", self.stator_offset_x_m, "m")
+        check_finite("RotorStatorRub.stator_offset_y_m", self.stator_offset_y_m, "m")
+        check_range("RotorStatorRub.smoothing_m", self.smoothing_m, 0.0, self.clearance_m,
+                    unit="m", hi_name="clearance_m")
+        check_positive("RotorStatorRub.slip_velocity_m_s", self.slip_velocity_m_s, "m/s")
+
+    @property
+    def epsilon_m(self) -> float:
+        """Softplus width (m): ``smoothing_m``, or 1 % of the clearance when 0."""
+        return self.smoothing_m if self.smoothing_m > 0 else 0.01 * self.clearance_m
+
+    def contact_force(self, d: np.ndarray, d_dot: np.ndarray, speed_rad_s: float,
+                      clearance_m: float | None = None) -> np.ndarray:
+        """Force (N, x and y) on the rotor for the relative position ``d`` and velocity (m, m/s)."""
+        c = self.clearance_m if clearance_m is None else clearance_m
+        r = math.hypot(d[0], d[1])
+        eps = self.epsilon_m
+        p = (r - c) / eps
+        if p < -40.0 or r == 0.0:
+            return np.zeros(2)
+        fn = self.contact_stiffness_n_m * eps * float(np.logaddexp(0.0, p))
+        n = d / r
+        t = np.array([-n[1], n[0]])
+        v_s = speed_rad_s * self.rotor_radius_m + (d[0] * d_dot[1] - d[1] * d_dot[0]) / r
+        friction = self.friction_coefficient * fn * math.tanh(v_s / self.slip_velocity_m_s)
+        return -fn * n - friction * t
+
+
+class RubForce:
+    """State-space force of a rub on ``model`` (a ``StateForce``).
+
+    ``level`` in (0, 1] closes the clearance for an incipient rub: the effective clearance
+    is ``c_free - level (c_free - c)`` with ``c_free`` = 2 c (out of contact for typical
+    orbits) - level 1 is the rub's own clearance.
+    """
+
+    def __init__(self, model: RotorStateSpace, rub: RotorStatorRub, level: float = 1.0):
+        self.rub = rub
+        half = model.n_states // 2
+        P = model.rotor.point_force_matrix(rub.position_m)  # (n_dof, 2), also displacement rows
+        self.C_pos = P.T @ model.position_basis  # (2, half): displacement at the station
+        self.B = model.point_force_input(rub.position_m)  # (n, 2)
+        self.half = half
+        self.offset = np.array([rub.stator_offset_x_m, rub.stator_offset_y_m])
+        self.clearance_m = rub.clearance_m * (2.0 - float(level))
+
+    def relative_motion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(d, d_dot)``: rotor centre relative to the stator centre at the station (m, m/s)."""
+        return self.C_pos @ x[: self.half] - self.offset, self.C_pos @ x[self.half:]
+
+    def __call__(self, t, angle_rad, speed_rad_s, x):
+        d, d_dot = self.relative_motion(x)
+        return self.B @ self.rub.contact_force(d, d_dot, speed_rad_s, self.clearance_m)
