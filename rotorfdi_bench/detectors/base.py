@@ -82,16 +82,16 @@ class BaseDetector:
     * ``_generator_reset()``;
     * ``_generator_process(frame) -> (k, n_r) residuals`` (stateful, block-exact).
 
-    Common parameter (every subclass accepts it)
-    --------------------------------------------
-    evaluator : ResidualEvaluator or None
-        The residual evaluation (normalisation, windowed RMS or CUSUM, threshold
-        calibration; see :mod:`rotorfdi_bench.detectors.evaluation`). None = the
-        default ``ResidualEvaluator(**evaluator_defaults)``. It is never modified: ``fit``
-        works on an unfitted copy, stored as ``evaluator_`` (available to ``_design``,
-        fitted after it). Its parameters are reachable as nested
-        parameters, ``get_params()["evaluator__window_s"]`` and
-        ``set_params(evaluator__window_s=0.02)`` (scikit-learn semantics).
+    Notes
+    -----
+    Every subclass accepts the parameter ``evaluator`` (ResidualEvaluator or None) besides
+    its own: the residual evaluation (normalisation, windowed RMS or CUSUM, threshold
+    calibration; see :mod:`rotorfdi_bench.detectors.evaluation`). None = the
+    default ``ResidualEvaluator(**evaluator_defaults)``. It is never modified: ``fit``
+    works on an unfitted copy, stored as ``evaluator_`` (available to ``_design``,
+    fitted after it). Its parameters are reachable as nested
+    parameters, ``get_params()["evaluator__window_s"]`` and
+    ``set_params(evaluator__window_s=0.02)`` (scikit-learn semantics).
     """
 
     name = "base"

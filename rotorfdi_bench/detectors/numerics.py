@@ -42,7 +42,7 @@ case: repeated 2 x 2 blocks in Lambda.
 :func:`pole_target_matrix` builds Lambda in modal coordinates: a target pair
 sigma +- i omega_d on the state pair (i, n/2 + i) (modal position i scaled by its
 natural frequency, modal velocity i) as ``[[0, w], [-w, 2 sigma]]`` with
-w = |sigma + i omega_d|, the form of the scaled plant's own modal block
+w = abs(sigma + i omega_d), the form of the scaled plant's own modal block
 ``[[0, omega], [-omega, -2 zeta omega]]``. X = I would mean F = Lambda: with the target
 rule "plant poles with 10 times the real part" the error dynamics would be the plant's
 own modal blocks with 10 times the damping.

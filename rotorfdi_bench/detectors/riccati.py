@@ -29,7 +29,7 @@ k = 0..4 (sigma_n the kit's noise std, m),
 
 * the healthy residual RMS h_jk of channel j on the kit's fault-free recording k
   (the recordings E was estimated from, after their first ``settle_s``);
-* the modelled fault residual RMS a_jk = |G_rf(i Omega_k) [1, -i]^T|_j Omega_k^2 U_f / sqrt 2
+* the modelled fault residual RMS a_jk = abs(G_rf(i Omega_k) [1, -i]^T)_j Omega_k^2 U_f / sqrt 2
   of an added unbalance U_f (kg m; default 14.3 g mm, the paper's test-rig fault,
   Sec. 5) on the left disc, through the kit's fault input F and the kit's physical
   model A_G(Omega_k) at the recording's measured speed Omega_k:

@@ -204,6 +204,7 @@ class RotorFDIEnv(Env):
         return self.config.n_frames
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start episode ``make_episode(scenario, seed)``; return ``(observation, info)``."""
         if seed is not None:
             seed = check_seed(seed)
         super().reset(seed=seed)
@@ -216,6 +217,7 @@ class RotorFDIEnv(Env):
         return self._batch.observation()[0].copy(), self._batch.info(0)
 
     def step(self, action):
+        """Apply ``action``; return ``(observation, reward, terminated, truncated, info)``."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
         if self._ended:
@@ -252,6 +254,7 @@ class RotorFDIEnv(Env):
         return self._renderer.draw(self._batch.raw_frames(0), info["t_s"], status)
 
     def close(self):
+        """Release the renderer (if any)."""
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

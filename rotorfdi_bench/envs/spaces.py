@@ -35,7 +35,7 @@ __all__ = [
     "column_scales",
 ]
 
-#: Observation bounds: |displacement| <= 1 m, |speed| <= 1e4 rad/s, angle in [0, 2 pi].
+#: Observation bounds: abs(displacement) <= 1 m, abs(speed) <= 1e4 rad/s, angle in [0, 2 pi].
 DISPLACEMENT_LIMIT_M = 1.0
 SPEED_LIMIT_RAD_S = 1e4
 #: Normalisation scales (``normalize=True``): 10 um and 1000 rad/s (angle: 2 pi rad).

@@ -11,7 +11,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from ._core import EnvConfig, EpisodeBatch, observation_space
-from .rotor_fdi import _SEED_LIMIT, RotorFDIEnv, check_seed
+from .rotor_fdi import _SEED_LIMIT, check_seed
 
 __all__ = ["RotorFDIVectorEnv"]
 
@@ -31,6 +31,11 @@ class RotorFDIVectorEnv(VectorEnv):
 
     ``infos`` holds one array per key of the single environment's info (with
     the usual ``_key`` masks).
+
+    See Also
+    --------
+    rotorfdi_bench.envs.rotor_fdi.RotorFDIEnv : The single environment (arguments, spaces,
+        reward).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -58,6 +63,7 @@ class RotorFDIVectorEnv(VectorEnv):
         self._started = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict | None = None):
+        """Start an episode in every copy (``seed``: one int or one per copy)."""
         if seed is None:
             seeds = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
@@ -86,6 +92,7 @@ class RotorFDIVectorEnv(VectorEnv):
         return self._batch.observation().copy(), self._infos(np.arange(self.num_envs))
 
     def step(self, actions):
+        """Step every copy; finished copies restart on their next step (autoreset)."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
         raw = np.asarray(actions)
@@ -132,10 +139,6 @@ class RotorFDIVectorEnv(VectorEnv):
         return out
 
     def close_extras(self, **kwargs: Any) -> None:
+        """Nothing to release (no subprocesses, no renderer)."""
         return None
 
-
-# keep the single-env docstring discoverable from the vector class
-RotorFDIVectorEnv.__doc__ = (
-    (RotorFDIVectorEnv.__doc__ or "") + "\n\nSee also: " + RotorFDIEnv.__name__
-)

@@ -29,9 +29,9 @@ Initial unbalance layout (belongs to the rig, drawn from ``rig_seed``):
   are unchanged. ``c = 0.25`` is the paper's Fig. 6 situation (the left-disc fault,
   relative to that disc's initial unbalance, almost invisible in the raw signals).
 Rig-to-rig variation (per episode): bearing stiffnesses x (1 + e),
-  e ~ N(0, ``variation_bearing_stiffness``^2) [3 %], disc masses and inertias
-  x (1 + N(0, ``variation_disc_mass``^2)) [2 %], modal damping ratio
-  x (1 + N(0, ``variation_damping``^2)) [5 %]; each draw clipped to 3 sigma.
+  e ~ N(0, ``variation_bearing_stiffness`` ^ 2) [3 %], disc masses and inertias
+  x (1 + N(0, ``variation_disc_mass`` ^ 2)) [2 %], modal damping ratio
+  x (1 + N(0, ``variation_damping`` ^ 2)) [5 %]; each draw clipped to 3 sigma.
   All zero gives the nominal rig in every episode.
 Speed profile ``speed_profile``:
   ``constant`` Omega ~ U(speed_min_rad_s, speed_max_rad_s) (equal bounds: fixed);

@@ -93,15 +93,15 @@ def _episode_info(seed: int, rec: Recording) -> dict:
 class EpisodeTableWriter:
     """Write ``(seed, Recording)`` batches into one table, atomically (a context manager).
 
+    The table appears only when the writer closes without an exception; until then it
+    is a hidden temporary file that is deleted on failure.
+
     Parameters
     ----------
     out_dir : path
         Directory of :data:`TABLE_FILE` and :data:`TABLE_MANIFEST_FILE`.
     compression : str
         Parquet codec (default ``"zstd"``).
-
-    The table appears only when the writer closes without an exception; until then it
-    is a hidden temporary file that is deleted on failure.
     """
 
     def __init__(self, out_dir: str | os.PathLike, compression: str = "zstd"):

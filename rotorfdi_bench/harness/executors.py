@@ -54,6 +54,11 @@ def task_thread_limits() -> Iterator[None]:
     worker thread of the process still runs a task would change the setting under that
     task; worker threads exist to run tasks anyway.
 
+    Yields
+    ------
+    None
+        Once, for the body of the ``with`` block.
+
     Raises
     ------
     RuntimeError

@@ -324,6 +324,11 @@ class RunDir:
         and forked pool workers do not inherit it (a resume right after ``kill -9``
         is not blocked by dying workers); a second lock from the same process is
         refused by a per-process registry.
+
+        Yields
+        ------
+        None
+            Once, for the body of the ``with`` block (the lock is held during it).
         """
         try:
             import fcntl

@@ -59,7 +59,7 @@ class CampbellDiagram:
         Damped natural frequency Im(lambda)/(2 pi) of each tracked branch; branch j
         is the j-th lowest mode at the first speed, followed by MAC.
     damping_ratios : (n_speeds, n_branches) ndarray
-        -Re(lambda)/|lambda|.
+        -Re(lambda)/abs(lambda).
     whirl : (n_speeds, n_branches) ndarray of int
         +1 forward, -1 backward.
     """

@@ -6,7 +6,7 @@ magnitude over ``ramp_s``) and type-specific parameters.
 
 * ``disc_unbalance`` -- added point unbalance on a disc, relative to that
   disc's initial unbalance U_0: ``U_f = magnitude |U_0| e^{i(arg U_0 + angle)}``.
-  Unit: relative to |U_0| (default 1.0). The paper's fault (magnitude 1,
+  Unit: relative to abs(U_0) (default 1.0). The paper's fault (magnitude 1,
   angle pi/2: same size, orthogonal) grows the disc's unbalance by
   sqrt(2) - 1 = 41 %.
 * ``shaft_unbalance`` -- added point unbalance at an axial position. Unit: g mm (10.0).
@@ -176,7 +176,7 @@ def disc_fault_unbalance(
 
     ``U_0`` = sum of the complex initial unbalances at the disc position,
     ``U_f = magnitude * U_0 * exp(i angle)`` (kg m). With magnitude 1 and
-    angle pi/2 the disc's resulting unbalance |U_0 + U_f| = sqrt(2) |U_0|.
+    angle pi/2 the disc's resulting unbalance abs(U_0 + U_f) = sqrt(2) abs(U_0).
     """
     U0 = sum(
         (u.complex_kg_m for u in initial if abs(u.position_m - disc_position_m) <= tol_m),

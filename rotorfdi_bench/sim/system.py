@@ -159,7 +159,7 @@ class SimulationResult:
 
 
 def highest_mode_hz(system: TruthSystem, omega_rad_s: float = 0.0) -> float:
-    """Largest damped natural frequency |Im lambda| / (2 pi) of A(Omega), Hz."""
+    """Largest damped natural frequency abs(Im lambda) / (2 pi) of A(Omega), Hz."""
     ev = np.linalg.eigvals(system.A0 + omega_rad_s * system.Ag)
     return float(np.abs(ev.imag).max() / (2.0 * np.pi))
 

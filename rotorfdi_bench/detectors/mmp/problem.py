@@ -14,14 +14,15 @@ is chosen (``dd="auto"``, the fault-to-healthy residual criterion) is documented
 also accepted (E is padded with zero columns to n_d).
 
 Step 1 - reference (31)-(33) on the nominal model A_n = A_G(Omega_n) (centre of the range):
-L* = (E Dd^T + Y C^T) Q^-1, V* = Q^-1/2, Y >= 0 stabilising solution of
+``L* = (E Dd^T + Y C^T) Q^-1``, ``V* = Q^-1/2``, Y >= 0 stabilising solution of
 Y At^T + At Y - Y C^T Q^-1 C Y + E (I - Dd^T Q^-1 Dd) E^T = 0, At = A_n - E Dd^T Q^-1 C;
-A_ref = A_n - L* C, B_ref,f = F, B_ref,d = E - L* Dd, C_ref = V* C, D_ref,d = V* Dd.
+``A_ref = A_n - L* C``, ``B_ref,f = F``, ``B_ref,d = E - L* Dd``, ``C_ref = V* C``,
+``D_ref,d = V* Dd``.
 
 Step 2 - model matching (34)-(39), (41): minimise gamma over P11, P22, P23, P33,
 X = P11 L and V subject to the bounded-real LMI (38c) at every vertex Omega_i, with the
 structured P of (37), plus the pole region (41): He(P11 A_n - X C) + 2 delta P11 < 0 and
-[[-r P11, P11 A_n - X C], [*, -r P11]] < 0 (delta = 15 /s, r = 1e5 /s). The physical
+``[[-r P11, P11 A_n - X C], [*, -r P11]] < 0`` (delta = 15 /s, r = 1e5 /s). The physical
 model is affine in Omega, so the two ends of the design speed range bound the whole
 range; an identified model uses a grid of identified A_G(Omega_i).
 
@@ -56,7 +57,8 @@ Every design is verified independently of the solver (:mod:`.verify`): observer 
 its poles in the region, the H-infinity norm of G_xi_w(s, Omega) by a frequency sweep on
 a fine Omega grid <= gamma (1 + tol), and gamma clearly below ||G_ref||_inf (else the
 design is degenerate).
-Designs are cached on disk (:mod:`.cache`) keyed by :meth:`MMPProblem.digest`.
+Designs are cached on disk (:mod:`rotorfdi_bench.detectors.mmp.cache`) keyed by
+:meth:`MMPProblem.digest`.
 """
 
 from __future__ import annotations
@@ -101,7 +103,7 @@ class MMPProblem:
     omegas_rad_s : ndarray
         Speeds of ``A_vertices``.
     delta, radius : float
-        Pole region: Re < -delta, |s| < radius (1/s).
+        Pole region: Re < -delta, abs(s) < radius (1/s).
     """
 
     A_vertices: list

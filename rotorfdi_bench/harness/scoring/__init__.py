@@ -36,7 +36,7 @@ Per episode (:func:`score_episode`)
   records, otherwise thinned (see :func:`score_records`).
 
 Aggregates (:func:`aggregate`), over the episodes that were scored without error
-------------------------------------------------------------------------------
+--------------------------------------------------------------------------------
 * ``detection_rate`` = detected / faulty episodes, ``missed_rate`` = missed / faulty
   (they add to 1); NaN without faulty episodes.
 * ``false_alarm_rate`` = episodes with a false alarm / episodes with a non-empty

@@ -20,11 +20,13 @@ Per faulty episode (:func:`score_isolation`)
 
 A fault-free episode has ``isolation_true_class = "none"`` and no other isolation value.
 
-Aggregates (:func:`aggregate_isolation`, per detector over its rows with isolation output)
+Aggregates (:func:`aggregate_isolation`, per detector over its rows with isolation output):
+
     * ``isolation_accuracy`` = correct / detected faulty episodes;
     * ``isolation_delay_median_s`` = median ``isolation_delay_s`` over the detected
       faulty episodes where it is finite (those finally isolated);
     * ``isolation_rate`` = detected faulty episodes finally isolated / detected ones.
+
     All NaN (an empty CSV cell) for a detection-only detector or without detected faults.
 
 Confusion matrix (:func:`confusion_rows`): per detector, over its faulty episodes, the

@@ -1,0 +1,107 @@
+"""Sphinx configuration of the rotorfdi-bench documentation.
+
+Build (CI does the same, warnings as errors): ``sphinx-build -W -b html docs <outdir>``;
+needs the optional extra ``docs``.
+"""
+
+import re
+from pathlib import Path
+
+from rotorfdi_bench import __version__
+
+project = "rotorfdi-bench"
+author = "rotorfdi-bench developers"
+copyright = "rotorfdi-bench developers, MIT license"  # noqa: A001 - Sphinx's name
+release = __version__
+version = __version__
+
+extensions = ["sphinx.ext.autodoc", "sphinx.ext.mathjax", "numpydoc", "myst_parser"]
+source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
+root_doc = "index"
+exclude_patterns = ["_build"]
+
+# autodoc: members in the source order, type hints in the signature only
+autodoc_member_order = "bysource"
+autodoc_typehints = "signature"
+autodoc_default_options = {"show-inheritance": False}
+# names that two modules define: annotations mean the one the code imports
+autodoc_type_aliases = {"DesignKit": "rotorfdi_bench.detectors.kit.DesignKit",
+                        "Unbalance": "rotorfdi_bench.physics.components.Unbalance"}
+
+# numpydoc: render the sections; the member tables would repeat autodoc's members
+numpydoc_show_class_members = False
+numpydoc_class_members_toctree = False
+numpydoc_xref_param_type = False
+# numpydoc validation (warnings, so errors under -W): the structural checks - unknown or
+# misordered sections, documented parameters that do not exist or lack a type, missing
+# Yields of generators, double blank lines. (Not yet: every parameter documented, PR01,
+# and the stylistic checks.)
+numpydoc_validation_checks = {"GL03", "GL06", "GL07", "PR02", "PR04", "YD01"}
+
+# MyST: the README's sections start at level 2 and are included below a page title
+myst_heading_anchors = 3
+suppress_warnings = ["myst.header"]
+
+html_theme = "alabaster"
+html_title = f"rotorfdi-bench {__version__}"
+
+
+# -- the README's sections as pages ---------------------------------------------------
+# In a page, the line ``<!-- readme-section: TITLE -->`` is replaced by the README
+# section "## TITLE" (``(introduction)``: the text before the first section) when Sphinx
+# reads it, so the README stays the one source. Links in the README are relative to the
+# repository root: ``docs/X.md`` becomes a link to that page, links to other repository
+# files become their path in code font (they are not part of the documentation).
+_README = Path(__file__).resolve().parents[1] / "README.md"
+_MARKER = re.compile(r"<!-- readme-section: (.+?) -->")
+_LINK = re.compile(r"\[([^\]]+)\]\(((?!https?:|#)[^)\s]+)\)")
+
+
+def readme_sections(text: str) -> dict[str, str]:
+    """``{title: body}`` of the README's ``## `` sections, ``(introduction)`` first."""
+    parts = re.split(r"^## (.+)$", text, flags=re.MULTILINE)
+    sections = {"(introduction)": parts[0]}
+    for title, body in zip(parts[1::2], parts[2::2], strict=True):
+        sections[title.strip()] = f"# {title.strip()}\n{body}"
+    return sections
+
+
+def _relink(match: re.Match, depth: int) -> str:
+    label, target = match.groups()
+    if target.startswith("docs/") and target.endswith(".md"):
+        return f"[{label}]({'../' * depth}{target[len('docs/'):]})"
+    return f"{label} (`{target}`)"
+
+
+def _fill_readme_section(app, docname: str, source: list[str]) -> None:
+    found = _MARKER.search(source[0])
+    if not found:
+        return
+    sections = readme_sections(_README.read_text())
+    title = found.group(1)
+    if title not in sections:
+        raise ValueError(f"{docname}: README has no section '## {title}' "
+                         f"(it has {sorted(sections)})")
+    depth = docname.count("/")
+    text = _LINK.sub(lambda m: _relink(m, depth), sections[title])
+    source[0] = source[0].replace(found.group(0), text, 1)
+
+
+_MARKDOWN_HEADING = re.compile(r"^## \S")
+
+
+def _markdown_docstring_as_literal(app, what, name, obj, options, lines) -> None:
+    """Gymnasium-style docstrings (Markdown ``## Heading`` sections) shown verbatim.
+
+    The environments follow Gymnasium's convention of Markdown docstrings, which are
+    not reStructuredText; they are rendered as a literal block instead of misparsed.
+    """
+    if any(_MARKDOWN_HEADING.match(line) for line in lines):
+        lines[:] = ["Gymnasium-style documentation (Markdown):", "", ".. code-block:: markdown",
+                    ""] + ["   " + line for line in lines]
+
+
+def setup(app):
+    app.connect("source-read", _fill_readme_section)
+    # before numpydoc (priority 500) parses the docstring
+    app.connect("autodoc-process-docstring", _markdown_docstring_as_literal, priority=400)
