@@ -31,7 +31,8 @@ detector's evaluation parameters; its threshold ``tau_h`` from the kit's fault-f
 calibration episodes), giving ``rho_h(k) = score_h(k) / tau_h``. The mismatch of class j
 with the signature table is ``m_j = kappa (sum_{S[h][j]=0} rho_h + sum_{S[h][j]=1}
 max(0, 1 - rho_h))`` (residuals expected quiet but loud, expected loud but quiet;
-``kappa = 2``), the class the one of least mismatch (:mod:`.base`).
+``kappa = 2``), the class the one of least mismatch
+(:mod:`rotorfdi_bench.detectors.isolation.base`).
 
 The bank's E has at most ``max(2, p - 4)`` columns with ``n_directions="auto"`` (one
 disc hypothesis needs two more free outputs; the paper's 6 columns for the whole speed
@@ -83,8 +84,8 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
 
     Parameters
     ----------
-    n_directions, speeds_hz, estimation, n_modes, rel_threshold, estimation_duration_s,
-    pole_shift, far_left_factor, evaluator
+    n_directions, speeds_hz, estimation, n_modes, rel_threshold : see UIODetector
+    estimation_duration_s, pole_shift, far_left_factor, evaluator : see UIODetector
         As :class:`~rotorfdi_bench.detectors.uio.UIODetector` (``"auto"`` capped at
         ``max(2, p - 4)`` columns, module docstring); poles by the paper's rule.
     hypotheses : sequence of str or None

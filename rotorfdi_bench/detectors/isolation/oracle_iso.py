@@ -44,8 +44,8 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
 
     Parameters
     ----------
-    force_noise, identification_speeds_hz, speed_step_rad_s, gain_grid_points,
-    n_scale_speeds, scale_settle_s, evaluator
+    force_noise, identification_speeds_hz, speed_step_rad_s : see OracleDetector
+    gain_grid_points, n_scale_speeds, scale_settle_s, evaluator : see OracleDetector
         As :class:`~rotorfdi_bench.detectors.oracle.OracleDetector`.
     hypotheses : sequence of str or None
         Classes to consider (None: the five process planes and every sensor).

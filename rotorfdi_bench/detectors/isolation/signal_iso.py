@@ -65,7 +65,8 @@ class SignalIsolator(IsolatingDetector, SignalDetector):
 
     Parameters
     ----------
-    demod_cutoff_hz, n_reference_speeds, n_reference_draws, reference_duration_s, evaluator
+    demod_cutoff_hz, n_reference_speeds, n_reference_draws : see SignalDetector
+    reference_duration_s, evaluator : see SignalDetector
         As :class:`~rotorfdi_bench.detectors.signal.SignalDetector`.
     hypotheses : sequence of str or None
         Classes to consider (None: the five process planes and every sensor).
