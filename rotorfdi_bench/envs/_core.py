@@ -8,8 +8,10 @@ and flags step by step by construction.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
 from ..episodes.assembly import make_episodes
 from ..episodes.recording import Recording
@@ -20,6 +22,7 @@ from .spaces import OBSERVATION_DTYPES, FrameBox, column_bounds, column_scales
 __all__ = [
     "EnvConfig",
     "EpisodeBatch",
+    "env_parts",
     "episode_observations",
     "observation_bounds",
     "observation_space",
@@ -335,3 +338,12 @@ class EpisodeBatch:
             "detected": bool(self.detected[i]),
             "detection_delay_s": delay,
         }
+
+
+def env_parts(options: dict[str, Any],
+              num: int) -> tuple[EnvConfig, spaces.Discrete, FrameBox, EpisodeBatch]:
+    """What both environments build from their keyword ``options``: the config
+    (:meth:`EnvConfig.build`), the action space and the observation space of one
+    environment, and the episode batch of ``num`` slots."""
+    cfg = EnvConfig.build(**options)
+    return cfg, spaces.Discrete(cfg.n_actions), observation_space(cfg), EpisodeBatch(cfg, num)

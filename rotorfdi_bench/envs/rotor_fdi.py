@@ -5,9 +5,9 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import Env, spaces
+from gymnasium import Env
 
-from ._core import EnvConfig, EpisodeBatch, observation_space
+from ._core import env_parts
 
 __all__ = ["RotorFDIEnv"]
 
@@ -184,12 +184,8 @@ class RotorFDIEnv(Env):
                 f"got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.config = EnvConfig.build(**kwargs)
-        cfg = self.config
-        self.fault_classes = cfg.fault_classes
-        self.action_space = spaces.Discrete(cfg.n_actions)
-        self.observation_space = observation_space(cfg)
-        self._batch = EpisodeBatch(cfg, 1)
+        self.config, self.action_space, self.observation_space, self._batch = env_parts(kwargs, 1)
+        self.fault_classes = self.config.fault_classes
         self._renderer = None
         self._started = False
         self._ended = False  # terminated or truncated: step() raises until reset()

@@ -5,12 +5,11 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ._core import EnvConfig, EpisodeBatch, observation_space
+from ._core import env_parts, observation_space
 from .rotor_fdi import _SEED_LIMIT, check_seed
 
 __all__ = ["RotorFDIVectorEnv"]
@@ -50,14 +49,11 @@ class RotorFDIVectorEnv(VectorEnv):
         kwargs.pop("max_episode_steps", None)
         self.num_envs = int(num_envs)
         self.render_mode = None
-        self.config = EnvConfig.build(**kwargs)
-        cfg = self.config
-        self.fault_classes = cfg.fault_classes
-        self.single_action_space = spaces.Discrete(cfg.n_actions)
-        self.single_observation_space = observation_space(cfg)
+        (self.config, self.single_action_space, self.single_observation_space,
+         self._batch) = env_parts(kwargs, self.num_envs)
+        self.fault_classes = self.config.fault_classes
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.observation_space = observation_space(cfg, self.num_envs)
-        self._batch = EpisodeBatch(cfg, self.num_envs)
+        self.observation_space = observation_space(self.config, self.num_envs)
         self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
         self._needs_reset = np.zeros(self.num_envs, dtype=bool)
         self._started = False

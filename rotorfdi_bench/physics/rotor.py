@@ -29,17 +29,9 @@ from ..utils.validation import (
     check_positive,
     check_range,
 )
-from .components import (
-    DIRECTIONS,
-    ActiveBearing,
-    Bearing,
-    Disc,
-    Seal,
-    Sensor,
-    ShaftLayer,
-    ShaftSection,
-    Unbalance,
-)
+from . import components
+from .components import *  # noqa: F403 - re-exports every component (components.__all__)
+from .components import DIRECTIONS, ActiveBearing, Bearing, Disc, Sensor, ShaftSection
 from .fe import (
     DOF_PER_NODE,
     hermite_shape_functions,
@@ -47,19 +39,8 @@ from .fe import (
     timoshenko_element,
 )
 
-__all__ = [
-    "ShaftLayer",
-    "ShaftSection",
-    "Disc",
-    "Bearing",
-    "Seal",
-    "ActiveBearing",
-    "Sensor",
-    "Unbalance",
-    "RotorConfig",
-    "RotorModel",
-    "DIRECTIONS",
-]
+# the components are re-exported: their names are listed once, in components.__all__
+__all__ = [*components.__all__, "RotorConfig", "RotorModel"]
 
 _DIR_INDEX = {"x": 0, "y": 1}
 
