@@ -13,8 +13,14 @@ Measured in one run:
   "vector_entry_point")``; ``reset_ms`` of the whole batch, ``step_ms`` per batched step,
   ``env_steps_per_s`` = 64 x batched random-policy steps per second (autoresets included).
 * ``ppo_steps_per_s``: stable-baselines3 PPO (``MlpPolicy``, ``n_steps`` 256) learning
-  ``--ppo-steps`` steps on the single environment, when the optional extra ``rl`` is
-  installed (``pip install rotorfdi-bench[rl]``); else null with the reason.
+  ``--ppo-steps`` steps on the single environment with the RL-ready observation options
+  (``flat_observation=True, dtype="float32", normalize=True``; defaults otherwise), torch
+  on one thread, when the optional extra ``rl`` is installed (``pip install
+  rotorfdi-bench[rl]``); else null with the reason. ``ppo_cpu_steps_per_s`` is the same
+  rate in process CPU time (one core's worth, independent of other load).
+* ``exact_reset_ms`` / ``exact_reset_cpu_ms``: the reset medians with ``fast_truth=False``
+  (the benchmark's exact truth model, bit for bit ``make_episode``), the reference of the
+  default fast truth model measured in the same run.
 
 Targets (issue 14): reset <= 5 ms median, step <= 0.2 ms median, >= 300 PPO steps/s.
 BLAS runs single-threaded (set before numpy is imported).
@@ -28,6 +34,7 @@ from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 import time  # noqa: E402
 
 import _timing  # noqa: F401,I001  (pins BLAS to one thread before numpy loads)
@@ -36,6 +43,8 @@ import numpy as np  # noqa: E402
 RESET_TARGET_MS = 5.0
 STEP_TARGET_MS = 0.2
 PPO_TARGET_STEPS_PER_S = 300.0
+#: Observation options of the PPO run (what an RL user should pass).
+PPO_ENV_KWARGS = {"flat_observation": True, "dtype": "float32", "normalize": True}
 
 
 def _timed(fn):
@@ -45,14 +54,20 @@ def _timed(fn):
     return time.perf_counter() - w0, time.process_time() - c0, out
 
 
+def _reset_medians(env, n_resets: int) -> np.ndarray:
+    env.reset(seed=0)  # warm caches (imports, nominal model, rig family)
+    resets = [_timed(lambda s=s: env.reset(seed=s))[:2] for s in range(1, n_resets + 1)]
+    return np.median(np.array(resets), axis=0)
+
+
 def _single(n_resets: int, n_steps: int) -> dict:
     import gymnasium as gym
 
     import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
 
+    exact = _reset_medians(gym.make("RotorFDI-v0", fast_truth=False), n_resets)
     env = gym.make("RotorFDI-v0")
-    env.reset(seed=0)  # warm caches (imports, nominal model)
-    resets = [_timed(lambda s=s: env.reset(seed=s))[:2] for s in range(1, n_resets + 1)]
+    reset_wall, reset_cpu = _reset_medians(env, n_resets)
     env.reset(seed=10_000)
     steps = []
     for _ in range(n_steps):
@@ -69,16 +84,17 @@ def _single(n_resets: int, n_steps: int) -> dict:
             env.reset()
     rate = n_steps / (time.perf_counter() - t0)
     env.close()
-    r, s = np.array(resets), np.array(steps)
+    s = np.array(steps)
     return {
-        "reset_ms": float(np.median(r[:, 0]) * 1e3),
-        "reset_cpu_ms": float(np.median(r[:, 1]) * 1e3),
+        "reset_ms": float(reset_wall * 1e3),
+        "reset_cpu_ms": float(reset_cpu * 1e3),
+        "exact_reset_ms": float(exact[0] * 1e3),
+        "exact_reset_cpu_ms": float(exact[1] * 1e3),
         "step_ms": float(np.median(s[:, 0]) * 1e3),
         "step_cpu_ms": float(np.median(s[:, 1]) * 1e3),
         "env_steps_per_s": rate,
         "meets_target": bool(
-            np.median(r[:, 0]) * 1e3 <= RESET_TARGET_MS
-            and np.median(s[:, 0]) * 1e3 <= STEP_TARGET_MS
+            reset_wall * 1e3 <= RESET_TARGET_MS and np.median(s[:, 0]) * 1e3 <= STEP_TARGET_MS
         ),
     }
 
@@ -116,21 +132,27 @@ def _ppo(total_steps: int) -> dict:
             "ppo_note": "stable-baselines3 not installed (pip install rotorfdi-bench[rl])",
         }
     import gymnasium as gym
+    import torch
 
     import rotorfdi_bench.envs  # noqa: F401
 
-    env = gym.make("RotorFDI-v0")
+    torch.set_num_threads(1)  # "one core": the target is per core
+    env = gym.make("RotorFDI-v0", **PPO_ENV_KWARGS)
     model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, verbose=0, device="cpu")
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=total_steps)
-    rate = total_steps / (time.perf_counter() - t0)
+    wall, cpu, _ = _timed(lambda: model.learn(total_timesteps=total_steps))
     env.close()
-    return {"ppo_steps_per_s": rate, "ppo_total_steps": total_steps}
+    return {
+        "ppo_steps_per_s": total_steps / wall,
+        "ppo_cpu_steps_per_s": total_steps / cpu,
+        "ppo_total_steps": total_steps,
+        "ppo_env_kwargs": PPO_ENV_KWARGS,
+    }
 
 
 def run(n_resets: int = 30, n_steps: int = 300, num_envs: int = 64, ppo_steps: int = 2048):
     out = {"single": _single(n_resets, n_steps), f"vector_{num_envs}": _vector(num_envs, 20)}
     out.update(_ppo(ppo_steps))
+    out["load_average_1min"] = os.getloadavg()[0]
     out["targets"] = {
         "reset_ms": RESET_TARGET_MS,
         "step_ms": STEP_TARGET_MS,

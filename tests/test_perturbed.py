@@ -89,6 +89,9 @@ def test_varied_rotor_model_is_the_varied_rig():
     np.testing.assert_allclose(varied.natural_frequencies_hz(8), exact.natural_frequencies_hz(8),
                                rtol=1e-9)
     assert varied.actuator_names == exact.actuator_names
+    lazy = fast_truth_state_space(sc, e).rotor  # config not built yet: disc() scales the nominal
+    assert [lazy.disc(d.name) for d in exact.config.discs] == list(exact.config.discs)
+    assert lazy.disc(1) == exact.disc(1)
 
 
 @pytest.mark.parametrize(

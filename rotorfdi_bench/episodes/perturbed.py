@@ -73,9 +73,12 @@ class VariedRotorModel(RotorModel):
     model needs only the lowest modes.
     """
 
-    def __init__(self, nominal: RotorModel, config, M, K, G, Bq, memo=None):  # noqa: D107
+    def __init__(self, nominal: RotorModel, config, M, K, G, Bq, memo=None,
+                 disc_factors=None):  # noqa: D107
         # no super().__init__: that would mesh and assemble again (the cost avoided here)
         self._config = config  # a RotorConfig, or a function building it on first access
+        self._nominal = nominal
+        self._disc_factors = disc_factors  # mass/inertia factors of the discs, None: nominal
         self.nodes_m = nominal.nodes_m
         self._section_of_element = nominal._section_of_element
         self.n_dof = nominal.n_dof
@@ -87,6 +90,15 @@ class VariedRotorModel(RotorModel):
         self._modes = None
         self._damping = None
         self._memo = {} if memo is None else memo  # shared by the rigs of one family
+
+    def disc(self, name_or_index):
+        """Disc by name or index (the nominal disc scaled, without building the config)."""
+        if not callable(self._config):
+            return super().disc(name_or_index)
+        d = self._nominal.disc(name_or_index)
+        if self._disc_factors is None:
+            return d
+        return d.scaled(self._disc_factors[self._nominal.config.discs.index(d)])
 
     def unbalance_distribution(self, unbalances) -> np.ndarray:
         """As :meth:`RotorModel.unbalance_distribution` (it depends on the mesh only, which
@@ -276,7 +288,10 @@ def fast_truth_state_space(scenario: Scenario, e: np.ndarray,
     phi = phi * np.where(flip == 0, 1.0, flip)
     omega = np.sqrt(np.clip(w2, 0.0, None))
     zeta = nom.config.modal_damping_ratio * (1 + scenario.variation_damping * e[4])
-    rotor = VariedRotorModel(nom, config, M, K, G, Bq, fam.memo)
+    factors = None
+    if scenario.variation_disc_mass:  # as varied_rig_config
+        factors = tuple(float(1 + scenario.variation_disc_mass * e[i]) for i in (2, 3))
+    rotor = VariedRotorModel(nom, config, M, K, G, Bq, fam.memo, factors)
     k = fam.n_modes
     K_r = phi.T @ K @ phi
     D_r = np.diag(2.0 * zeta * omega) + phi.T @ nom.D_bearing @ phi  # as varied_rig_config
