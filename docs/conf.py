@@ -41,6 +41,10 @@ numpydoc_validation_checks = {"GL03", "GL06", "GL07", "PR02", "PR04", "YD01"}
 # MyST: the README's sections start at level 2 and are included below a page title
 myst_heading_anchors = 3
 suppress_warnings = ["myst.header"]
+# Two modules define DesignKit (the detectors' Protocol and the episodes' implementation)
+# and Unbalance: an unqualified name in a signature has two targets; Sphinx links the
+# first (without nitpicky mode "ref.python" only reports such ambiguities).
+suppress_warnings.append("ref.python")
 
 html_theme = "alabaster"
 html_title = f"rotorfdi-bench {__version__}"
@@ -101,7 +105,54 @@ def _markdown_docstring_as_literal(app, what, name, obj, options, lines) -> None
                     ""] + ["   " + line for line in lines]
 
 
+# -- API pages: one automodule per module, from the package tree -----------------------
+# In an API page, the comment ``.. api-modules: PACKAGE`` is replaced by an
+# ``automodule`` for PACKAGE and every module below it, so a new module is documented
+# without editing the docs. Package ``__init__`` modules show their docstring only (their
+# names are documented where they are defined); names a module re-exports from another
+# module are excluded (documented once, at home).
+_PACKAGE_DIR = Path(__file__).resolve().parents[1] / "rotorfdi_bench"
+_API_MARKER = re.compile(r"^\.\. api-modules: (\S+)\n(?:   .*\n)*", re.MULTILINE)
+
+
+def package_modules(package: str) -> list[str]:
+    """Dotted names of ``package`` and every module below it (``__main__`` excluded)."""
+    base = _PACKAGE_DIR.parent
+    start = base.joinpath(*package.split("."))
+    out = []
+    for path in sorted(start.rglob("*.py")):
+        parts = list(path.relative_to(base).with_suffix("").parts)
+        if parts[-1] == "__main__":
+            continue
+        out.append(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
+    return sorted(set(out), key=lambda m: (m != package, m))
+
+
+def _automodule(name: str) -> str:
+    import importlib
+
+    module = importlib.import_module(name)
+    if Path(module.__file__).name == "__init__.py":
+        options = ["   :no-members:"]
+    else:
+        foreign = sorted(n for n in getattr(module, "__all__", ())
+                         if callable(getattr(module, n, None))
+                         and getattr(getattr(module, n), "__module__", name) != name)
+        options = ["   :members:"] + ([f"   :exclude-members: {', '.join(foreign)}"]
+                                      if foreign else [])
+    title = f"``{name}``"
+    return "\n".join([title, "-" * len(title), "", f".. automodule:: {name}", *options, ""])
+
+
+def _fill_api_page(app, docname: str, source: list[str]) -> None:
+    found = _API_MARKER.search(source[0])
+    if found:
+        body = "\n".join(_automodule(m) for m in package_modules(found.group(1)))
+        source[0] = source[0].replace(found.group(0), body + "\n", 1)
+
+
 def setup(app):
     app.connect("source-read", _fill_readme_section)
+    app.connect("source-read", _fill_api_page)
     # before numpydoc (priority 500) parses the docstring
     app.connect("autodoc-process-docstring", _markdown_docstring_as_literal, priority=400)

@@ -23,22 +23,20 @@ def _conf():
     return module
 
 
-def _modules() -> set[str]:
-    out = set()
-    for p in PACKAGE.rglob("*.py"):
-        parts = list(p.relative_to(ROOT).with_suffix("").parts)
-        if parts[-1] == "__main__":
-            continue
-        out.add(".".join(parts[:-1] if parts[-1] == "__init__" else parts))
-    return out
-
-
-def test_every_module_has_an_api_page_entry():
-    documented = set()
+def test_every_layer_has_an_api_page_listing_all_its_modules():
+    conf = _conf()
+    layers = {p.parent.name for p in PACKAGE.glob("*/__init__.py")}
+    pages = {}
     for page in (DOCS / "api").glob("*.rst"):
-        documented |= set(re.findall(r"^\.\. automodule:: (\S+)$", page.read_text(), re.M))
-    assert _modules() <= documented, sorted(_modules() - documented)
-    assert documented <= _modules(), sorted(documented - _modules())  # no stale entries
+        found = re.search(r"^\.\. api-modules: rotorfdi_bench\.(\w+)$", page.read_text(), re.M)
+        if found:
+            pages[found.group(1)] = page
+    assert set(pages) == layers
+    index = (DOCS / "api" / "index.rst").read_text()
+    assert all(f"   {layer}\n" in index for layer in layers)  # in the toctree
+    modules = conf.package_modules("rotorfdi_bench.sim")
+    assert modules[0] == "rotorfdi_bench.sim" and "rotorfdi_bench.sim.faults" in modules
+    assert len(modules) == len(list((PACKAGE / "sim").rglob("*.py")))
 
 
 def test_guide_pages_are_the_readme_sections():
