@@ -53,3 +53,19 @@ def test_import_is_cheap():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert set(out) <= {"rotorfdi_bench.utils", "rotorfdi_bench.utils.version"}, out
+
+
+def test_public_functions_document_every_parameter_and_the_return():
+    """numpydoc validation of the main entry points (PR01/PR02/PR07: parameters, RT01)."""
+    validate = pytest.importorskip("numpydoc.validate").validate
+    problems = {}
+    for name in rotorfdi_bench.__all__:
+        obj = getattr(rotorfdi_bench, name)
+        if not callable(obj) or isinstance(obj, type):  # classes: dataclass attributes
+            continue
+        codes = {"PR01", "PR02", "PR07", "RT01"}
+        errors = [e for e in validate(f"{obj.__module__}.{obj.__qualname__}")["errors"]
+                  if e[0] in codes]
+        if errors:
+            problems[name] = errors
+    assert problems == {}

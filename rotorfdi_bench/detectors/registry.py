@@ -106,7 +106,13 @@ def _entry_points() -> dict:
 
 
 def available_detectors() -> list[str]:
-    """Built-in names plus installed entry points."""
+    """Built-in names plus installed entry points.
+
+    Returns
+    -------
+    list of str
+        The names :func:`get_detector` accepts without an import path, sorted.
+    """
     return sorted(set(_BUILTIN) | set(_entry_points()))
 
 
@@ -181,9 +187,22 @@ def detector_class(name_or_path: str, *, allow_import: bool = True) -> type:
 def get_detector(name_or_path: str, *, allow_import: bool = True, **params: object) -> BaseDetector:
     """Instantiate a detector by built-in name, entry-point name or ``module:Class``.
 
-    ``allow_import=False`` refuses ``module:Class`` paths (see :func:`detector_class`).
-    ``params`` are constructor parameters; names with ``__`` are nested parameters
-    (``evaluator__window_s=0.02``), applied with ``set_params`` after construction.
+    Parameters
+    ----------
+    name_or_path : str
+        A built-in name (:data:`BUILTIN_DETECTORS`), an installed entry point or a
+        ``module:Class`` import path.
+    allow_import : bool
+        False refuses ``module:Class`` paths (see :func:`detector_class`): importing
+        runs the module's code, so only names the user typed may be paths.
+    **params
+        Constructor parameters; names with ``__`` are nested parameters
+        (``evaluator__window_s=0.02``), applied with ``set_params`` after construction.
+
+    Returns
+    -------
+    BaseDetector
+        The unfitted detector.
 
     Raises
     ------

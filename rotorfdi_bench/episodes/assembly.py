@@ -244,6 +244,7 @@ def make_episode(
     Parameters
     ----------
     scenario : Scenario, built-in name or dict
+        What the episode is drawn from (see :func:`~.scenario.get_scenario`).
     seed : int
         Episode seed (>= 0); the root of all its random components.
     overrides : dict, optional
@@ -255,6 +256,12 @@ def make_episode(
         (:mod:`rotorfdi_bench.episodes.perturbed`; about 2x cheaper per episode); the
         same random draws, fault, onset, noise and labels, signals equal to about
         1e-7 relative (``tests/test_perturbed.py``). The environments use it.
+
+    Returns
+    -------
+    Recording
+        Sampled signals (displacements in m, speed in rad/s, angle in rad, voltages
+        in V) with its ``truth`` and ``meta`` (scenario, seed, drawn profile).
     """
     scenario = get_scenario(scenario)
     spec = build_episode_spec(
@@ -269,7 +276,24 @@ def make_episodes(
     overrides: dict | None = None,
     fast_truth: bool = False,
 ) -> list[Recording]:
-    """Episodes for many seeds (batched; identical to :func:`make_episode` one by one)."""
+    """Episodes for many seeds (batched; identical to :func:`make_episode` one by one).
+
+    Parameters
+    ----------
+    scenario : Scenario, built-in name or dict
+        What the episodes are drawn from.
+    seeds : iterable of int
+        Episode seeds (>= 0).
+    overrides : dict, optional
+        As in :func:`make_episode`, for every episode.
+    fast_truth : bool
+        As in :func:`make_episode`.
+
+    Returns
+    -------
+    list of Recording
+        One labelled recording per seed, in the order of ``seeds``.
+    """
     scenario = get_scenario(scenario)
     specs = [
         build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)

@@ -52,6 +52,7 @@ class DesignKit:
     Parameters
     ----------
     scenario : Scenario, built-in scenario name or dict
+        The scenario whose design-time knowledge the kit gives (never test episodes).
 
     Attributes
     ----------

@@ -337,6 +337,16 @@ def get_scenario(name_or_dict: str | dict | Scenario) -> Scenario:
 
     A built-in name is that of a built-in suite; its scenario is the suite's ``[scenario]``
     table (:mod:`rotorfdi_bench.episodes.builtin`).
+
+    Parameters
+    ----------
+    name_or_dict : str, dict or Scenario
+        A built-in scenario name, a scenario table, or a Scenario (returned as is).
+
+    Returns
+    -------
+    Scenario
+        The validated scenario.
     """
     if isinstance(name_or_dict, Scenario):
         return name_or_dict

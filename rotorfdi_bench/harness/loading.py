@@ -158,8 +158,7 @@ def load_leaderboard(run_dir: str | os.PathLike) -> LeaderboardTables:
         ``.leaderboard``, ``.by_speed_band``, ``.by_fault_type``, ``.by_rig``,
         ``.episodes`` and ``.confusion`` DataFrames (values as in the CSV files: rates
         in [0, 1], delays and times in s, speeds in Hz), the manifest and whether the
-        tables were
-        verified against content-hashed result files (module docstring).
+        tables were verified against content-hashed result files (module docstring).
 
     Raises
     ------

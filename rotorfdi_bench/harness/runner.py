@@ -339,7 +339,9 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     Parameters
     ----------
     suite : Suite
+        The benchmark suite (:func:`~rotorfdi_bench.harness.suites.load_suite`).
     detectors : list of DetectorSpec
+        What to run: ``DetectorSpec(label, name, params)`` each.
     out_dir : path
         Run directory; an existing one of the same suite is resumed.
     workers : int, optional
@@ -370,6 +372,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     Returns
     -------
     RunResult
+        The run directory, the leaderboard and per-episode DataFrames, and counts of
+        computed and reused pairs and of fits, with the wall time in s.
     """
     t_start = time.perf_counter()
     log = log or _stderr_log(progress)

@@ -464,6 +464,16 @@ def load_suite(name_or_path: str | os.PathLike) -> Suite:
     """Load a suite by name (built-in or user suite, see :func:`list_suites`) or by path.
 
     See :func:`read_suite_tables` for how a name differs from a path.
+
+    Parameters
+    ----------
+    name_or_path : str or path
+        A suite name (``quick``, ``paper-8sensor``, ...) or a TOML file.
+
+    Returns
+    -------
+    Suite
+        The validated suite (scenario, seeds, scoring settings, detectors).
     """
     data, source = read_suite_tables(name_or_path)
     suite = Suite.from_dict(data, path=source)
