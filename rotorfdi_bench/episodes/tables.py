@@ -13,8 +13,9 @@ parameters) and provenance, so :func:`read_episode_recordings` rebuilds the
 :class:`~rotorfdi_bench.episodes.recording.Recording` objects exactly.
 
 Files: ``episodes.parquet`` (:data:`TABLE_FILE`, zstd-compressed with byte-stream split
-float columns, one row group per batch) and ``episodes.parquet.json`` (:data:`TABLE_MANIFEST_FILE`: format version,
-number of episodes and rows, and the SHA-256 of the Parquet file's bytes), both written
+float columns, one row group per batch) and ``episodes.parquet.json``
+(:data:`TABLE_MANIFEST_FILE`: format version, number of episodes and rows, and the
+SHA-256 of the Parquet file's bytes), both written
 atomically, the manifest last. Data never runs code: the readers check the manifest,
 the content hash (a damaged or edited file is refused), the exact column names and
 types and the row layout before anything is converted; Parquet itself holds no code.
