@@ -128,3 +128,39 @@ def test_baseline_parameter_validation(kit):
         SignalDetector(n_reference_draws=1).fit(kit)
     with pytest.raises(ValueError, match="n_scale_speeds"):
         OracleDetector(speed_step_rad_s=4.0, gain_grid_points=4, n_scale_speeds=0).fit(kit)
+
+
+def test_signal_residual_is_the_complex_formulation_bit_for_bit():
+    """The real-arithmetic generator (one lfilter call for signal and reference) against
+    the complex formula P = LPF{2 y e^{-i phi}}, r = (P - LPF{P_ref(Omega)}) / sigma_P
+    written out with numpy's complex arithmetic, streamed in uneven frames."""
+    from scipy.signal import butter, lfilter, lfilter_zi
+
+    rec = make_episode("runup", 3)  # variable speed: the reference table is interpolated
+    det = SignalDetector()  # the learned attributes the generator reads, set directly
+    det.b_, det.a_ = butter(2, 5.0 / (0.5 * rec.sample_rate_hz))
+    det.zi0_ = lfilter_zi(det.b_, det.a_)
+    rng = np.random.default_rng(0)
+    det.reference_speeds_rad_s_ = np.array([50.0, 300.0, 600.0, 950.0])
+    det.reference_phasors_ = 1e-5 * (rng.standard_normal((4, 8)) + 1j * rng.standard_normal((4, 8)))
+    det.reference_spread_ = 1e-6 * (1.0 + rng.random((4, 8)))
+    n = 4000
+    sp, ref, spread = (det.reference_speeds_rad_s_, det.reference_phasors_,
+                       det.reference_spread_)
+    om = rec.speed_rad_s[:n]
+    P_ref = np.array([np.interp(om, sp, ref[:, j].real) + 1j * np.interp(om, sp, ref[:, j].imag)
+                      for j in range(ref.shape[1])]).T
+    sig = np.array([np.interp(om, sp, spread[:, j]) for j in range(ref.shape[1])]).T
+    zi = det.zi0_[:, None] * P_ref[0][None, :]
+    prod = 2.0 * rec.y[:n] * np.exp(-1j * rec.angle_rad[:n])[:, None]
+    ph = lfilter(det.b_, det.a_, prod.real, axis=0, zi=zi.real)[0] + 1j * lfilter(
+        det.b_, det.a_, prod.imag, axis=0, zi=zi.imag)[0]
+    pr = lfilter(det.b_, det.a_, P_ref.real, axis=0, zi=zi.real)[0] + 1j * lfilter(
+        det.b_, det.a_, P_ref.imag, axis=0, zi=zi.imag)[0]
+    z = (ph - pr) / sig
+    expected = np.hstack([z.real, z.imag])
+    det._generator_reset()
+    edges = [0, 1, 700, 1500, 1501, 4000]
+    got = np.vstack([det._generator_process(rec.frame(a, b))
+                     for a, b in zip(edges[:-1], edges[1:], strict=True)])
+    np.testing.assert_array_equal(got, expected)

@@ -149,49 +149,49 @@ class SignalDetector(BaseDetector):
 
     def _generator_reset(self) -> None:
         self._zi = None
-        self._zi_ref = None
 
-    def _reference(self, omega: np.ndarray) -> np.ndarray:
+    def _tables(self, omega: np.ndarray) -> np.ndarray:
+        """(len(omega), 3 p) [Re P_ref, Im P_ref, sigma_P] at the speeds ``omega`` (rad/s)."""
         sp = self.reference_speeds_rad_s_
         ref = self.reference_phasors_
-        p = ref.shape[1]
+        table = np.hstack([ref.real, ref.imag, self.reference_spread_])
         if sp.size == 1:
-            return np.broadcast_to(ref[0], (omega.size, p)).copy()
-        # np.interp of the real and imaginary parts, all sensors with one bin search
-        parts = interp_columns(omega, sp, np.hstack([ref.real, ref.imag]))
-        return parts[:, :p] + 1j * parts[:, p:]
+            return np.broadcast_to(table[0], (omega.size, table.shape[1]))
+        if omega.size > 1 and omega.min() == omega.max():  # constant speed: one row, repeated
+            return np.broadcast_to(interp_columns(omega[:1], sp, table), (omega.size,
+                                                                          table.shape[1]))
+        # np.interp of every column with one bin search (bit for bit np.interp)
+        return interp_columns(omega, sp, table)
 
     def _generator_process(self, frame: Frame) -> np.ndarray:
+        # Real arithmetic throughout, bit for bit the complex formulation
+        # P = LPF{2 y e^{-i phi}}, (P - LPF{P_ref}) / sigma_P: a complex product with a
+        # real factor, a real filter of complex data and a division by a real number
+        # (numpy: times its reciprocal) never mix the real and imaginary parts. One
+        # lfilter call filters the demodulated signal and the reference together (4 p
+        # real channels).
         y = np.asarray(frame.y, dtype=float)
-        if y.shape[0] == 0:
-            return np.empty((0, 2 * y.shape[1]))
-        prod = 2.0 * y * np.exp(-1j * np.asarray(frame.angle_rad))[:, None]
+        n, p = y.shape
+        if n == 0:
+            return np.empty((0, 2 * p))
+        rot = np.exp(-1j * np.asarray(frame.angle_rad))  # e^{-i phi}, as in the reference
+        om = np.asarray(frame.speed_rad_s, dtype=float)
+        tables = self._tables(om)
         if self._zi is None:
             # start the demodulation filter in the healthy steady state of the first speed:
             # no start-up transient, and no information beyond the healthy reference
-            start = self._reference(np.asarray(frame.speed_rad_s[:1], dtype=float))[0]
-            self._zi = self.zi0_[:, None] * start[None, :]
-            self._zi_ref = self._zi.copy()
-        ph, self._zi = _lowpass_complex(self.b_, self.a_, prod, self._zi)
-        om = np.asarray(frame.speed_rad_s, dtype=float)
-        # the reference goes through the same low-pass: at variable speed both sides
-        # then lag alike (identical to P_ref(Omega) at constant speed)
-        ref, self._zi_ref = _lowpass_complex(self.b_, self.a_, self._reference(om), self._zi_ref)
-        res = (ph - ref) / self._spread(om)
-        return np.hstack([res.real, res.imag])
-
-    def _spread(self, omega: np.ndarray) -> np.ndarray:
-        sp, tab = self.reference_speeds_rad_s_, self.reference_spread_
-        if sp.size == 1:
-            return np.broadcast_to(tab[0], (omega.size, tab.shape[1]))
-        return interp_columns(omega, sp, tab)
-
-
-def _lowpass_complex(b: np.ndarray, a: np.ndarray, x: np.ndarray,
-                     zi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``lfilter(b, a, x, axis=0, zi=zi)`` of complex x with real b, a, bit for bit, as one
-    real filter of [Re x, Im x] (the real and imaginary parts never mix; a real filter is
-    faster than scipy's complex one)."""
-    p = x.shape[1]
-    out, zf = lfilter(b, a, np.hstack([x.real, x.imag]), axis=0, zi=np.hstack([zi.real, zi.imag]))
-    return out[:, :p] + 1j * out[:, p:], zf[:, :p] + 1j * zf[:, p:]
+            start = tables[0, : 2 * p]
+            self._zi = self.zi0_[:, None] * np.concatenate([start, start])[None, :]
+        x = np.empty((n, 4 * p))
+        y2 = 2.0 * y
+        np.multiply(y2, rot.real[:, None], out=x[:, :p])
+        np.multiply(y2, rot.imag[:, None], out=x[:, p : 2 * p])
+        x[:, 2 * p :] = tables[:, : 2 * p]
+        out, self._zi = lfilter(self.b_, self.a_, x, axis=0, zi=self._zi)
+        res = out[:, : 2 * p]
+        res -= out[:, 2 * p :]
+        # numpy divides a complex number by a real one as a product with its reciprocal
+        scale = 1.0 / tables[:, 2 * p :]
+        res[:, :p] *= scale
+        res[:, p:] *= scale
+        return res
