@@ -240,10 +240,9 @@ class RotorFDIEnv(Env):
         if self.render_mode == "ansi":
             return status
         if self._renderer is None:
-            from ..physics.rig import paper_rig_config
             from .render import FrameRenderer, orbit_pair
 
-            sensors = paper_rig_config(self.scenario.n_sensors).sensors
+            sensors = self.scenario.nominal_config().sensors
             self._renderer = FrameRenderer(
                 [s.name for s in sensors], orbit_pair(sensors), self.scenario.sample_rate_hz
             )

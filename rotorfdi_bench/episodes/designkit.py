@@ -27,7 +27,7 @@ import functools
 
 import numpy as np
 
-from ..physics.rig import paper_rig_config
+from ..physics.rotor import RotorConfig
 from ..physics.statespace import RotorStateSpace, modal_state_space
 from ..utils.validation import check_int, check_nonnegative, check_positive
 from .assembly import make_branch_episodes
@@ -39,11 +39,9 @@ __all__ = ["DesignKit"]
 
 
 @functools.lru_cache(maxsize=16)
-def _nominal_model(n_sensors: int, n_modes: int, damping: float) -> RotorStateSpace:
+def _nominal_model(config: RotorConfig, n_modes: int) -> RotorStateSpace:
     # shared by every kit of the same rig: read-only, so no detector can alter another's
-    model = modal_state_space(paper_rig_config(n_sensors, modal_damping_ratio=damping).build(),
-                              n_modes)
-    return model.make_read_only()
+    return modal_state_space(config.build(), n_modes).make_read_only()
 
 
 class DesignKit:
@@ -104,7 +102,7 @@ class DesignKit:
         (``writeable=False``); copy one to modify it.
         """
         sc = self.scenario
-        return _nominal_model(sc.n_sensors, sc.nominal_modes, sc.modal_damping_ratio)
+        return _nominal_model(sc.nominal_config(), sc.nominal_modes)
 
     def fault_input(self, disc: str | int = "left") -> np.ndarray:
         """(n, 2) input F of an added unbalance force (N, in x and y) at a nominal-model disc."""

@@ -159,7 +159,9 @@ class _Family:
 
 #: Scenario fields that define a rig family (all that :func:`varied_rig_config` reads).
 _FAMILY_FIELDS = ("n_sensors", "modal_damping_ratio", "variation_bearing_stiffness",
-                  "variation_damping", "variation_disc_mass", "truth_model")
+                  "variation_damping", "variation_disc_mass", "truth_model", "rig_file",
+                  "rig_sensor_planes_m", "rig_actuator_position_m", "rig_actuator_stiffness_n_m",
+                  "rig_coefficient_speed_rad_s")
 
 
 def _family_key(scenario: Scenario) -> tuple:

@@ -39,7 +39,7 @@ from ..sim.faults import (
 )
 from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
 from ..utils.validation import check_int, check_nonnegative, check_range
-from .scenario import SPEED_PROFILES, Scenario
+from .scenario import SPEED_PROFILES, Scenario, rig_nominal_config
 
 __all__ = [
     "BRANCH_CALIBRATION",
@@ -81,9 +81,8 @@ def component_generators(seed_seq: np.random.SeedSequence) -> list[np.random.Gen
 
 @functools.lru_cache(maxsize=64)
 def _rig_unbalances_cached(scenario_key: tuple) -> tuple[Unbalance, ...]:
-    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, n_sensors, left_share_max) = scenario_key
+    (rig_seed, disc_g_mm, spread, shaft_max, shaft_g_mm, cfg, left_share_max) = scenario_key
     rng = np.random.default_rng(np.random.SeedSequence(int(rig_seed), spawn_key=(0x52494721,)))
-    cfg = paper_rig_config(n_sensors)
     out = []
     for disc in cfg.discs:
         me = disc_g_mm * rng.uniform(1.0 - spread, 1.0 + spread)
@@ -122,7 +121,7 @@ def rig_unbalances(scenario: Scenario) -> list[Unbalance]:
                 scenario.unbalance_disc_spread,
                 scenario.unbalance_shaft_max_count,
                 scenario.unbalance_shaft_g_mm,
-                scenario.n_sensors,
+                rig_nominal_config(scenario),  # disc positions and shaft length
                 scenario.left_disc_unbalance_share_max,
             )
         )
@@ -142,6 +141,8 @@ def varied_rig_config(scenario: Scenario, e: np.ndarray) -> RotorConfig:
     ``e = 0`` is the nominal rig. The FE matrices depend affinely on ``e[:4]``
     (used by :mod:`rotorfdi_bench.episodes.perturbed`).
     """
+    if scenario.rig_file:
+        return _varied_ross_rig(scenario, e)
     g = PAPER_RIG_GEOMETRY
     geom = g.replace(
         active_bearing_stiffness_n_m=g.active_bearing_stiffness_n_m
@@ -157,6 +158,23 @@ def varied_rig_config(scenario: Scenario, e: np.ndarray) -> RotorConfig:
             discs=tuple(d.scaled(float(f)) for d, f in zip(cfg.discs, factors, strict=True))
         )
     return cfg
+
+
+def _varied_ross_rig(scenario, e: np.ndarray) -> RotorConfig:
+    """:func:`varied_rig_config` of a ROSS rig: actuator stack, other bearings' stiffness,
+    left and right disc, damping (affine in ``e[:4]`` like the paper rig)."""
+    zeta = scenario.modal_damping_ratio * (1 + scenario.variation_damping * e[4])
+    cfg = rig_nominal_config(scenario, modal_damping_ratio=float(zeta))
+    vb, vd = scenario.variation_bearing_stiffness, scenario.variation_disc_mass
+    active = tuple(dataclasses.replace(a, stack_stiffness_n_m=a.stack_stiffness_n_m
+                                       * (1 + vb * e[0])) for a in cfg.active_bearings)
+    f = 1 + vb * e[1]
+    bearings = tuple(dataclasses.replace(b, kxx=b.kxx * f, kyy=b.kyy * f, kxy=b.kxy * f,
+                                         kyx=b.kyx * f) for b in cfg.bearings)
+    scale = {"left": 1 + vd * e[2], "right": 1 + vd * e[3]}
+    discs = tuple(d.scaled(float(scale[d.name])) if d.name in scale and vd else d
+                  for d in cfg.discs)
+    return cfg.replace(active_bearings=active, bearings=bearings, discs=discs)
 
 
 def perturbed_rig_config(scenario: Scenario, rng: np.random.Generator) -> RotorConfig:
@@ -249,7 +267,7 @@ def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) ->
             disc = "left" if u[6] < 0.5 else "right"
         params.update(disc=disc, angle_rad=math.radians(scenario.fault_angle_deg))
     elif ftype == "shaft_unbalance":
-        L = PAPER_RIG_GEOMETRY.shaft_length_m
+        L = rig_nominal_config(scenario).length_m
         z = scenario.fault_position_m if scenario.fault_position_m >= 0 else L * u[7]
         params.update(position_m=float(z), angle_rad=float(2 * np.pi * u[8]))
     elif ftype in SENSOR_FAULTS:

@@ -13,6 +13,22 @@ Episodes are drawn from a scenario by :mod:`rotorfdi_bench.episodes.sampling`
 :mod:`rotorfdi_bench.episodes.assembly` (:func:`~rotorfdi_bench.episodes.assembly.make_episode`).
 The fields mean the following.
 
+Rig, defaults in brackets
+-------------------------
+``rig_file`` [""]: the paper's rig (``n_sensors`` 4 or 8, :mod:`rotorfdi_bench.physics.rig`),
+  or a ROSS rotor file - a name of
+  :data:`~rotorfdi_bench.physics.ross_file.BUNDLED_ROSS_ROTORS` (``"ross_rotor_example"``)
+  or a path to the .toml that ``ross.Rotor.save`` writes, read without ROSS
+  (:func:`~rotorfdi_bench.physics.ross_file.ross_rig_config`). A ROSS rig takes
+  ``n_sensors / 2`` x/y sensor planes at ``rig_sensor_planes_m`` (m), a piezo actuator pair
+  of stack stiffness ``rig_actuator_stiffness_n_m`` [1e5 N/m] at
+  ``rig_actuator_position_m`` [0 m], its first and last disc as the ``"left"`` and
+  ``"right"`` fault stations, and its speed-dependent bearing coefficients at
+  ``rig_coefficient_speed_rad_s`` [0 rad/s]. Its rig variation scales the actuator's
+  stack (draw 1), all other bearings' stiffness (draw 2), the left and right disc (draws
+  3, 4) and the damping (draw 5). Named ``fault_position_m`` stations are those of the
+  paper's rig.
+
 Random model, defaults in brackets
 ----------------------------------
 Initial unbalance layout (belongs to the rig, drawn from ``rig_seed``):
@@ -67,6 +83,7 @@ from typing import Any
 import numpy as np
 
 from ..physics.rig import PAPER_RIG_GEOMETRY, SENSOR_COUNTS, SPEED_MAX_RAD_S, paper_rig_config
+from ..physics.ross_file import ross_rig_config
 from ..physics.rotor import RotorConfig, RotorModel
 from ..physics.statespace import RotorStateSpace, full_state_space, modal_state_space
 from ..sim.faults import (
@@ -92,6 +109,8 @@ __all__ = [
     "SPEED_PROFILES",
     "FAULT_POSITIONS",
     "get_scenario",
+    "RIG_FIELDS",
+    "rig_nominal_config",
     "parse_truth_model",
     "build_truth_model",
     "MAX_DURATION_S",
@@ -139,6 +158,12 @@ class Scenario:
     nominal_modes: int = checked_field(8, lo=1, hi=72, integer=True)
     rig_seed: int = checked_field(0, lo=0, integer=True)
     modal_damping_ratio: float = checked_field(0.01, lo=0.0, hi=1.0, hi_open=True)
+    # rig from a ROSS rotor file ("" = the paper's rig); see the module docstring
+    rig_file: str = ""
+    rig_sensor_planes_m: tuple[float, ...] = ()
+    rig_actuator_position_m: float = nonnegative_field("m", 0.0)
+    rig_actuator_stiffness_n_m: float = positive_field("N/m", 1e5)
+    rig_coefficient_speed_rad_s: float = nonnegative_field("rad/s", 0.0)
     # initial unbalance layout of the rig
     unbalance_disc_g_mm: float = nonnegative_field("g mm", 15.0)
     unbalance_disc_spread: float = checked_field(0.3, lo=0.0, hi=1.0)
@@ -191,6 +216,8 @@ class Scenario:
     def __post_init__(self) -> None:
         object.__setattr__(self, "fault_types", _as_tuple(self.fault_types))
         object.__setattr__(self, "fault_weights", tuple(float(w) for w in self.fault_weights))
+        object.__setattr__(self, "rig_sensor_planes_m",
+                           tuple(float(z) for z in self.rig_sensor_planes_m))
         object.__setattr__(
             self,
             "fault_magnitudes",
@@ -215,6 +242,10 @@ class Scenario:
         check_range("lowpass_hz", self.lowpass_hz, 0.0, 0.5 * self.sample_rate_hz, hi_open=True,
                     unit="Hz", hi_name="Nyquist sample_rate_hz/2")
         check_range("fault_sensor", self.fault_sensor, hi=self.n_sensors - 1, integer=True)
+        if self.rig_file and 2 * len(self.rig_sensor_planes_m) != self.n_sensors:
+            raise ValueError(f"rig_sensor_planes_m must list n_sensors/2 = {self.n_sensors // 2}"
+                             f" x/y sensor planes (m) for a rig_file, got "
+                             f"{self.rig_sensor_planes_m}")
         self._validate_fault_draw()
         self._validate_fault_parameters()
         if not 1 <= self.n_samples <= MAX_SAMPLES:
@@ -222,7 +253,8 @@ class Scenario:
                              f"per episode, got {self.n_samples}")
         check_sample_rate(
             self.sample_rate_hz,
-            _highest_mode_hz(self.n_sensors, self.truth_model, self.speed_max_rad_s),
+            _highest_mode_hz(rig_nominal_config(self, with_damping=False), self.truth_model,
+                             self.speed_max_rad_s),
         )
 
     def _validate_fault_draw(self) -> None:
@@ -308,7 +340,33 @@ class Scenario:
 
     def nominal_config(self) -> RotorConfig:
         """RotorConfig of the nominal (unperturbed) rig."""
-        return paper_rig_config(self.n_sensors, modal_damping_ratio=self.modal_damping_ratio)
+        return rig_nominal_config(self)
+
+
+#: Scenario fields that define the nominal rig (read by :func:`rig_nominal_config`).
+RIG_FIELDS = ("n_sensors", "modal_damping_ratio", "rig_file", "rig_sensor_planes_m",
+              "rig_actuator_position_m", "rig_actuator_stiffness_n_m",
+              "rig_coefficient_speed_rad_s")
+
+
+def rig_nominal_config(scenario, modal_damping_ratio: float | None = None,
+                       with_damping: bool = True) -> RotorConfig:
+    """Nominal rig of a scenario (or of any object with the :data:`RIG_FIELDS`).
+
+    The paper's rig (``rig_file = ""``), or a ROSS rotor file
+    (:func:`~rotorfdi_bench.physics.ross_file.ross_rig_config`) with the scenario's sensor
+    planes and actuator. ``modal_damping_ratio`` overrides the scenario's;
+    ``with_damping=False`` gives the rig with the default 1 % (the sample-rate check).
+    """
+    zeta = scenario.modal_damping_ratio if modal_damping_ratio is None else modal_damping_ratio
+    if not scenario.rig_file:
+        if not with_damping:
+            return paper_rig_config(scenario.n_sensors)
+        return paper_rig_config(scenario.n_sensors, modal_damping_ratio=zeta)
+    return ross_rig_config(scenario.rig_file, tuple(scenario.rig_sensor_planes_m),
+                           scenario.rig_actuator_position_m, scenario.rig_actuator_stiffness_n_m,
+                           scenario.rig_coefficient_speed_rad_s,
+                           float(zeta) if with_damping else 0.01)
 
 
 def _merge_base(data: dict[str, Any]) -> dict[str, Any]:
@@ -384,9 +442,9 @@ def build_truth_model(rotor: RotorModel, truth_model: str) -> RotorStateSpace:
 
 
 @functools.lru_cache(maxsize=32)
-def _highest_mode_hz(n_sensors: int, truth_model: str, speed_max_rad_s: float) -> float:
+def _highest_mode_hz(config: RotorConfig, truth_model: str, speed_max_rad_s: float) -> float:
     """Highest eigenfrequency (Hz) of the nominal rig's truth model over [0, speed_max_rad_s]."""
-    ss = build_truth_model(paper_rig_config(n_sensors).build(), truth_model)
+    ss = build_truth_model(config.build(), truth_model)
     sysm = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros((ss.n_states, 2)))
     # 5 % margin for rig variation (stiffer bearings, lighter discs raise the modes)
     return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, speed_max_rad_s))

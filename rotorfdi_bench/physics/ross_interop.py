@@ -91,8 +91,9 @@ def _material(ross_material) -> Material:
 def _check_shaft_element(el) -> None:
     tag = getattr(el, "tag", None)
     where = f"shaft element {tag!r} (n={el.n})"
-    if type(el).__name__ != "ShaftElement":
-        raise ValueError(f"{where}: element type {type(el).__name__} is not supported "
+    kind = getattr(el, "ross_kind", type(el).__name__)  # ross_kind: read from a file
+    if kind != "ShaftElement":
+        raise ValueError(f"{where}: element type {kind} is not supported "
                          "(only ross.ShaftElement)")
     if not (math.isclose(el.idl, el.idr, rel_tol=0, abs_tol=1e-15)
             and math.isclose(el.odl, el.odr, rel_tol=0, abs_tol=1e-15)):
@@ -152,7 +153,8 @@ def _bearing(el, position_m: float, speed_rad_s: float) -> Bearing:
         raise ValueError(f"bearing {tag!r}: only an isotropic bearing mass is supported "
                          f"(mxx = myy, mxy = myx = 0), got {m.tolist()} kg")
     # a ROSS seal may have negative direct coefficients (also by extrapolation)
-    cls = Seal if type(el).__name__ == "SealElement" else Bearing
+    kind = getattr(el, "ross_kind", type(el).__name__)
+    cls = Seal if kind == "SealElement" else Bearing
     return cls(position_m, k[0, 0], k[1, 1], k[0, 1], k[1, 0],
                c[0, 0], c[1, 1], c[0, 1], c[1, 0], mass_kg=float(m[0, 0]),
                name=str(tag if tag is not None else f"bearing_{el.n}"))
