@@ -11,13 +11,26 @@ FAST = {"evaluator__n_calibration": 4}
 SENSORS = [f"sensor_{i}" for i in range(1, 9)]
 
 
-def test_four_sensors_cannot_isolate_and_say_why():
-    with pytest.raises(ValueError) as err:
-        get_detector("uio-bank", **FAST).fit(DesignKit("quick"))
-    msg = str(err.value)
-    assert "no hypothesis can be isolated" in msg
-    assert "unbalance_left_disc: cannot be isolated on 4 sensors" in msg
-    assert "rank(C E_h) = 4 = number of outputs 4" in msg
+def test_four_sensors_process_faults_cannot_be_isolated_and_say_why():
+    det = get_detector("uio-bank", **FAST).fit(DesignKit("quick"))
+    ex = det.design_info_["existence"]
+    for cls in ("unbalance_left_disc", "unbalance_right_disc", "unbalance_shaft",
+                "bearing_active", "bearing_passive"):
+        assert not ex[cls]["exists"] and ex[cls]["free_outputs"] == 0
+        assert ex[cls]["message"].startswith(
+            "cannot be isolated on 4 sensors: rank(C E_h) = 4 = number of outputs 4")
+        assert cls in det.design_info_["not_isolable"]
+    # the generalised scheme still works: 3 outputs, 2 directions, 1 free combination
+    assert det.isolation_classes_ == ("sensor_1", "sensor_2", "sensor_3", "sensor_4")
+    for cls in det.isolation_classes_:
+        assert ex[cls]["exists"] and ex[cls]["free_outputs"] == 1
+
+
+def test_no_isolable_hypothesis_is_a_clear_error():
+    with pytest.raises(ValueError, match="no hypothesis can be isolated on this sensor set: "
+                                         "unbalance_left_disc: cannot be isolated on 4"):
+        get_detector("uio-bank", hypotheses=["unbalance_left_disc"], **FAST).fit(
+            DesignKit("quick"))
 
 
 @pytest.fixture(scope="module")

@@ -3,15 +3,20 @@
 Detection is that of :class:`~rotorfdi_bench.detectors.oracle.OracleDetector` (``oracle``):
 the residual ``r = (y - C x_hat) / sigma(Omega)`` of a speed-scheduled observer on
 ``A_G(Omega) = A + Omega A_g`` with the modelled healthy unbalance forcing. Isolation fits
-the residual's 1x phasor ``R = LPF{2 r e^{-i phi}}`` and slow part ``D = LPF{r}`` (each
-whitened by its healthy RMS on fault-free kit recordings) to the exact model signature of
-each hypothesis (:mod:`.subspace`), with the observer error dynamics
+the residual vector itself, sample by sample, to the exact model signature of each
+hypothesis (:mod:`.subspace`, ``z = r``), with the observer error dynamics
 ``G(s) = C (s I - A_G(Omega) + L(Omega) C)^-1``:
 
-* process fault at plane h: ``R ~ G(i Omega) F_h [1, -i]^T Omega^2 c / sigma``, ``D ~ 0``;
-* sensor fault on sensor i: ``R ~ (e_i - G(i Omega) L e_i) c_1 / sigma`` and
-  ``D ~ (e_i - G(0) L e_i) c_2 / sigma`` (a gain change or frozen value moves the 1x
-  part, a bias or drift the slow part).
+* process fault at plane h: in steady state ``r(t) = Re(g_h c e^{i phi(t)})`` with
+  ``g_h = G(i Omega) F_h [1, -i]^T Omega^2 / sigma``, so ``r(t)`` lies in the plane
+  ``span{Re g_h, Im g_h}`` at every sample;
+* sensor fault on sensor i: ``r`` lies in ``span{Re g_i, Im g_i, g_i^0}`` with
+  ``g_i = (e_i - G(i Omega) L e_i) / sigma`` (a gain change or frozen value, at 1x) and
+  ``g_i^0 = (e_i - G(0) L e_i) / sigma`` (a bias or drift, slow).
+
+The per-sample mismatches are smoothed by a first-order low-pass of time constant
+``window_s`` (no demodulation lag: the fit is in the time domain, so the class is
+meaningful from the first samples after the onset).
 
 An upper reference: it knows the gyroscopic matrix, measures the speed, and computes
 every signature from the model (Gertler 1998, ch. 7, directional residuals).
@@ -28,8 +33,7 @@ from ..oracle import OracleDetector
 from .base import IsolatingDetector
 from .signal_iso import nearest_index
 from .subspace import (
-    LowPass,
-    complex_columns,
+    ExponentialSmoother,
     force_planes,
     hypothesis_classes,
     orthonormal,
@@ -49,8 +53,8 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
         As :class:`~rotorfdi_bench.detectors.oracle.OracleDetector`.
     hypotheses : sequence of str or None
         Classes to consider (None: the five process planes and every sensor).
-    feature_cutoff_hz : float
-        Cut-off (Hz) of the low-pass of the 1x demodulation and of the slow part.
+    window_s : float
+        Time constant (s) of the first-order smoothing of the per-sample mismatches (> 0).
     """
 
     name = "oracle-iso"
@@ -64,20 +68,13 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
         n_scale_speeds: int = 24,
         scale_settle_s: float = 0.3,
         hypotheses: Sequence[str] | None = None,
-        feature_cutoff_hz: float = 5.0,
+        window_s: float = 0.005,
         evaluator=None,
     ):
         super().__init__(force_noise, identification_speeds_hz, speed_step_rad_s,
                          gain_grid_points, n_scale_speeds, scale_settle_s, evaluator)
         self.hypotheses = hypotheses
-        self.feature_cutoff_hz = feature_cutoff_hz
-
-    def _features(self, frame, r: np.ndarray) -> np.ndarray:
-        """Unwhitened ``[Re R, Im R, D]`` (k, 3 p) of the residual block ``r``."""
-        phi = np.asarray(frame.angle_rad, dtype=float)
-        prod = 2.0 * r * np.exp(-1j * phi)[:, None]
-        R = self.demod_filter_(np.hstack([prod.real, prod.imag]))
-        return np.hstack([R, self.slow_filter_(r)])
+        self.window_s = window_s
 
     def _design_isolation(self, kit) -> dict:
         p = int(kit.n_sensors)
@@ -85,9 +82,9 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
         nom = kit.nominal_model()
         planes = force_planes(nom)
         fs = float(kit.sample_rate_hz)
-        self.demod_filter_ = LowPass(self.feature_cutoff_hz, fs)
-        self.slow_filter_ = LowPass(self.feature_cutoff_hz, fs)
-        self.feature_scale_ = self._feature_scale(kit)
+        if not float(self.window_s) > 0:
+            raise ValueError(f"window_s must be > 0 s, got {self.window_s!r}")
+        self.smoothing_ = ExponentialSmoother(float(self.window_s), fs)
         n, C = nom.A0.shape[0], nom.C
         bases = []
         for j, om in enumerate(self.scale_speeds_rad_s_):
@@ -104,43 +101,24 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
                     e[int(cls.split("_")[1]) - 1] = 1.0
                     g1 = (e - G1 @ L @ e) / sigma
                     g0 = (e - G0 @ L @ e).real / sigma
-                    B = np.zeros((3 * p, 3))
-                    B[: 2 * p, :2] = complex_columns(g1)
-                    B[2 * p:, 2] = g0
+                    B = np.column_stack([g1.real, g1.imag, g0])
                 else:
                     force = nom.point_force_input(planes[cls]) @ np.array([1.0, -1.0j])
                     g = G1 @ force * float(om) ** 2 / sigma
-                    B = np.vstack([complex_columns(g), np.zeros((p, 2))])
-                row.append(orthonormal(B / self.feature_scale_[:, None]))
+                    B = np.column_stack([g.real, g.imag])
+                row.append(orthonormal(B))
             bases.append(row)
         self.isolation_classes_ = classes
         self.signature_bases_ = bases
-        return {"isolation_method": "model signatures of the speed-scheduled observer",
+        return {"isolation_method": "time-domain model signatures of the speed-scheduled "
+                                    "observer residual",
                 "force_planes_m": {c: planes[c] for c in classes if c in planes}}
 
-    def _feature_scale(self, kit) -> np.ndarray:
-        """Healthy RMS of each feature over fault-free kit recordings (residual units)."""
-        lo, hi = (float(v) for v in kit.speed_range_rad_s)
-        vals = []
-        for i, om in enumerate(np.unique(np.linspace(lo, hi, 4))):
-            rec = kit.fault_free_recording(float(om), duration_s=0.6, seed=7100 + i)
-            self._generator_reset()
-            self.demod_filter_.reset()
-            self.slow_filter_.reset()
-            fr = rec.frame(0, rec.n_samples)
-            f = self._features(fr, self._generator_process(fr))[rec.n_samples // 2:]
-            vals.append(np.mean(f**2, axis=0))
-        self._generator_reset()
-        self._isolation_reset()
-        return np.maximum(np.sqrt(np.mean(vals, axis=0)), 1e-9)
-
     def _isolation_reset(self) -> None:
-        self.demod_filter_.reset()
-        self.slow_filter_.reset()
+        self.smoothing_.reset()
 
     def _isolation_process(self, frame, residuals: np.ndarray) -> np.ndarray:
         if residuals.shape[0] == 0:
             return np.empty((0, len(self.isolation_classes_)))
-        z = self._features(frame, residuals) / self.feature_scale_
         idx = nearest_index(self.scale_speeds_rad_s_, np.asarray(frame.speed_rad_s))
-        return subspace_mismatch(z, idx, self.signature_bases_)
+        return self.smoothing_(subspace_mismatch(residuals, idx, self.signature_bases_))

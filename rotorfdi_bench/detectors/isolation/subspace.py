@@ -32,6 +32,7 @@ from scipy.signal import butter, lfilter
 from ...sim.faults import ISOLATION_CLASSES
 
 __all__ = ["PROCESS_CLASSES", "force_planes", "hypothesis_classes", "LowPass",
+           "ExponentialSmoother",
            "complex_columns", "orthonormal", "subspace_mismatch"]
 
 #: Process-fault classes with a force plane.
@@ -89,6 +90,27 @@ class LowPass:
         if self.zi is None:
             self.zi = np.zeros((max(len(self.a), len(self.b)) - 1, x.shape[1]))
         out, self.zi = lfilter(self.b, self.a, x, axis=0, zi=self.zi)
+        return out
+
+
+class ExponentialSmoother:
+    """Streaming first-order low-pass ``s(k) = a s(k-1) + (1 - a) x(k)``,
+    ``a = exp(-1 / (tau f_s))`` (block exact; starts from the first sample's value)."""
+
+    def __init__(self, tau_s: float, sample_rate_hz: float):
+        self.a = float(np.exp(-1.0 / (float(tau_s) * float(sample_rate_hz))))
+        self.zi = None
+
+    def reset(self) -> None:
+        self.zi = None
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        if x.shape[0] == 0:
+            return x.copy()
+        if self.zi is None:
+            self.zi = (self.a * x[0])[None, :]
+        out, self.zi = lfilter([1.0 - self.a], [1.0, -self.a], x, axis=0, zi=self.zi)
         return out
 
 
