@@ -59,6 +59,7 @@ def confusion_figure_file(run_dir, out_dir, figure, save) -> list[Path]:
         acc = sum(int(M[a, pred.index(t)]) for a, t in enumerate(true))
         n_det = M.sum() - (M[:, pred.index("none")].sum() if "none" in pred else 0)
         ax.set_title(f"{det}: {acc}/{n_det} correct", fontsize=8)
-    fig.suptitle("isolation: true class (rows) vs class reported at the first true alarm", fontsize=9)
+    fig.suptitle("isolation: true class (rows) vs class reported at the first true alarm",
+                 fontsize=9)
     fig.tight_layout()
     return [save(fig, Path(out_dir) / CONFUSION_FIGURE)]

@@ -3,15 +3,15 @@
 Detection is that of the ``uio`` detector (:class:`~rotorfdi_bench.detectors.uio.UIODetector`):
 one UIO on the zero-speed model decoupling the estimated unknown-input directions E
 (gyroscopic effect and healthy unbalance forcing). Isolation adds one UIO per hypothesis
-h, all on the bank's design model ``A_b`` with their own estimated directions ``E_b``
-(``model="mid_speed"``, default: ``A_b = A_G(Omega_m)`` at the middle of the kit's speed
-range and ``E_b`` estimated on the physical model (unbalances only); ``"zero_speed"``: the
-detection UIO's ``A = A_G(0)`` and E. With the zero-speed model the fault's *own*
-gyroscopic moments are an undecoupled input, so the residual that should stay quiet
-under fault h grows with the fault's steady-state response) (Frank, "Fault diagnosis in dynamic systems using analytical and knowledge-based
+h (Frank, "Fault diagnosis in dynamic systems using analytical and knowledge-based
 redundancy", Automatica 26, 1990; Chen & Patton, *Robust Model-Based Fault Diagnosis
 for Dynamic Systems*, 1999, ch. 3), each **insensitive to fault h** and sensitive to the
-others:
+others, all on the bank's design model ``A_b`` with its own estimated directions ``E_b``
+(``model="mid_speed"``, default: ``A_b = A_G(Omega_m)`` at the middle of the kit's speed
+range, ``E_b`` estimated on the physical model (unbalances only); ``"zero_speed"``: the
+detection UIO's ``A = A_G(0)`` and E. With the zero-speed model the fault's *own*
+gyroscopic moments are an undecoupled input, so the residual that should stay quiet
+under fault h grows with the fault's steady-state response):
 
 * process fault at plane h (a disc, mid-shaft, a bearing; :mod:`.subspace`): a UIO
   that also decouples the fault's direction, ``E_h = [E_b, F_h]`` (the dedicated
