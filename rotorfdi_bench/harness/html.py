@@ -53,6 +53,7 @@ PLOTS = (
     ("roc.png", "Episode ROC curves with AUC"),
     ("detection_rate_by_speed_band.png", "Detection rate per speed band"),
     ("example_residuals.png", "Example residuals and detector scores"),
+    ("confusion_matrices.png", "Isolation: confusion matrices of the isolating detectors"),
 )
 
 _BREAKDOWN_TITLES = {"speed_band": "per speed band", "fault_type": "per fault type",
