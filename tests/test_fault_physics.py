@@ -276,3 +276,45 @@ def test_rub_energy_balance_with_friction_and_damping():
         RotorStatorRub(0.1, 0.0)
     with pytest.raises(ValueError, match="friction_coefficient"):
         RotorStatorRub(0.1, 1e-5, friction_coefficient=1.5)
+
+
+# -- fault library entries: time course and parameter checks --------------------------------------
+def test_physics_faults_in_the_library():
+    from rotorfdi_bench.sim.faults import PHYSICS_FAULTS
+    from rotorfdi_bench.sim.physics_faults import PHYSICS_FAULT_MAGNITUDES, PHYSICS_FAULT_UNITS
+
+    assert PHYSICS_FAULTS == ("crack", "misalignment", "rub")
+    assert set(PHYSICS_FAULT_UNITS) == set(PHYSICS_FAULT_MAGNITUDES) == set(PHYSICS_FAULTS)
+
+
+def test_incipient_physics_faults_follow_their_level():
+    from rotorfdi_bench.sim.physics_faults import fault_level, physics_fault_force
+
+    ss = _model()
+    x = np.zeros(ss.n_states)
+    x[0] = 1e-5
+    lv = fault_level(0.1, 0.2)
+    assert (lv(0.05), lv(0.2), lv(0.4)) == (0.0, 0.5, 1.0)
+    crack = physics_fault_force(ss, "crack", 0.4, {"position_m": MID_SPAN_M}, 0.1, 0.2)
+    full = CrackForce(ss, BreathingCrack(MID_SPAN_M, 0.4))
+    assert np.all(crack(0.05, -np.pi / 2, 100.0, x) == 0.0)  # not yet grown
+    np.testing.assert_allclose(crack(0.5, -np.pi / 2, 100.0, x), full(0.5, -np.pi / 2, 100.0, x))
+    half = CrackForce(ss, BreathingCrack(MID_SPAN_M, 0.2))  # grown to half its depth
+    np.testing.assert_allclose(crack(0.2, -np.pi / 2, 100.0, x), half(0.2, -np.pi / 2, 100.0, x),
+                               rtol=2e-3)
+    mis = physics_fault_force(ss, "misalignment", 5e-5, {"position_m": 0.32}, 0.1, 0.2)
+    np.testing.assert_allclose(mis(0.2, 0.3, 100.0, x),
+                               0.5 * mis(0.4, 0.3, 100.0, x), rtol=1e-12)
+    rub = physics_fault_force(ss, "rub", 4e-5, {"position_m": MID_SPAN_M}, 0.1, 0.0)
+    # rotor 60 um off centre: in contact with the 40 um clearance, not with the open 80 um
+    xr = np.zeros(ss.n_states)
+    xr[: ss.n_states // 2] = np.linalg.lstsq(RubForce(ss, RUB).C_pos, [6e-5, 0.0], rcond=None)[0]
+    assert np.abs(rub(0.05, 0.0, 100.0, xr)).max() < 1e-12 * np.abs(rub(0.2, 0.0, 100.0, xr)).max()
+    with pytest.raises(ValueError, match="position_m"):
+        physics_fault_force(ss, "crack", 0.3, {})
+    with pytest.raises(ValueError, match="unknown parameter"):
+        physics_fault_force(ss, "rub", 4e-5, {"position_m": 0.1, "clearance": 1.0})
+    with pytest.raises(ValueError, match="depth_ratio"):
+        physics_fault_force(ss, "crack", 1.2, {"position_m": 0.1})
+    with pytest.raises(ValueError, match="fault_type"):
+        physics_fault_force(ss, "spall", 1.0, {"position_m": 0.1})

@@ -147,34 +147,49 @@ class CrackForce:
     """State-space force of a breathing crack on ``model`` (a ``StateForce`` of
     :mod:`rotorfdi_bench.sim.nonlinear`).
 
-    ``level`` scales the depth's stiffness losses (1 = the crack's full depth; an incipient
-    crack ramps it). ``self.parts`` holds the reduced blocks so that the stiffness loss is
+    ``level`` (a number in [0, 1] or a function of t in s) is the grown fraction of the
+    crack's depth: an incipient crack grows from 0 to its depth (losses interpolated on 41
+    depths, piecewise linear). ``self.parts`` holds the reduced blocks so that the stiffness loss is
     ``f(theta) [a0 P_I + a2 (cos 2theta P_c + sin 2theta P_s)]`` with a0 and a2 the mean and
     half-difference of the two losses.
     """
 
-    def __init__(self, model: RotorStateSpace, crack: BreathingCrack, level: float = 1.0):
+    def __init__(self, model: RotorStateSpace, crack: BreathingCrack, level=1.0):
         self.model, self.crack = model, crack
-        d_xi, d_eta = crack_stiffness_loss(crack.depth_ratio)
-        self.a0 = float(level) * 0.5 * (d_xi + d_eta)
-        self.a2 = float(level) * 0.5 * (d_xi - d_eta)
-        half = model.n_states // 2
+        self.level = level if callable(level) else (lambda t, v=float(level): v)
+        # losses versus the grown depth (a crack grows by depth: losses are not linear in it)
+        self._depths = np.linspace(0.0, crack.depth_ratio, 41)
+        losses = np.array([crack_stiffness_loss(d) for d in self._depths])
+        self._mean = 0.5 * (losses[:, 0] + losses[:, 1])
+        self._half_diff = 0.5 * (losses[:, 0] - losses[:, 1])
+        self.a0, self.a2 = float(self._mean[-1]), float(self._half_diff[-1])
+        self.half = model.n_states // 2
         basis = model.position_basis
         parts_fe = _element_parts(model, crack.position_m)
         q_s = gravity_sag(model)
         # reduced stiffness blocks (velocity rows, position states) and their static loads
         self.P = [model.force_map @ K @ basis for K in parts_fe]
         self.p_static = [model.force_map @ (K @ q_s) for K in parts_fe]
-        self.half = half
 
-    def stiffness_coefficients(self, angle_rad: float) -> tuple[float, float, float]:
-        """Weights of the blocks ``(P_I, P_c, P_s)`` at rotation angle ``angle_rad``."""
+    def _losses_at(self, t: float) -> tuple[float, float]:
+        lv = float(self.level(t))
+        if lv >= 1.0:
+            return self.a0, self.a2
+        d = lv * self.crack.depth_ratio
+        return (float(np.interp(d, self._depths, self._mean)),
+                float(np.interp(d, self._depths, self._half_diff)))
+
+    def stiffness_coefficients(self, angle_rad: float, t: float | None = None
+                               ) -> tuple[float, float, float]:
+        """Weights of the blocks ``(P_I, P_c, P_s)`` at rotation angle ``angle_rad`` (and time
+        t in s for a growing crack; None: the full depth)."""
+        a0, a2 = (self.a0, self.a2) if t is None else self._losses_at(t)
         theta = angle_rad + self.crack.angle_rad
         f = float(breathing_function(theta))
-        return f * self.a0, f * self.a2 * math.cos(2 * theta), f * self.a2 * math.sin(2 * theta)
+        return f * a0, f * a2 * math.cos(2 * theta), f * a2 * math.sin(2 * theta)
 
     def __call__(self, t, angle_rad, speed_rad_s, x):
-        c = self.stiffness_coefficients(angle_rad)
+        c = self.stiffness_coefficients(angle_rad, t)
         pos = x[: self.half]
         acc = np.zeros(self.half)
         for w, P, p in zip(c, self.P, self.p_static, strict=True):

@@ -66,6 +66,7 @@ __all__ = [
     "UNBALANCE_FAULTS",
     "SENSOR_FAULTS",
     "MODEL_FAULTS",
+    "PHYSICS_FAULTS",
     "DEFAULT_MAGNITUDES",
     "FAULT_UNITS",
     "Fault",
@@ -87,6 +88,11 @@ SENSOR_FAULTS = ("sensor_bias", "sensor_drift", "sensor_gain", "sensor_frozen", 
 MODEL_FAULTS = ("bearing_stiffness",)
 #: All fault names, in isolation-action order (action i + 1 of the isolation env).
 FAULT_TYPES = UNBALANCE_FAULTS + SENSOR_FAULTS + MODEL_FAULTS
+#: Fault physics of the truth model (units, defaults and forces in
+#: :mod:`rotorfdi_bench.sim.physics_faults`; simulated by
+#: :func:`rotorfdi_bench.sim.nonlinear.simulate_forced`). Not drawn by scenarios yet (the
+#: episode assembly runs the linear truth path), hence not in FAULT_TYPES.
+PHYSICS_FAULTS = ("crack", "misalignment", "rub")
 
 DEFAULT_MAGNITUDES = {
     "disc_unbalance": 1.0,

@@ -94,15 +94,20 @@ class CouplingMisalignment:
 
 
 class MisalignmentForce:
-    """State-space force of a misaligned coupling on ``model`` (a ``StateForce``)."""
+    """State-space force of a misaligned coupling on ``model`` (a ``StateForce``).
 
-    def __init__(self, model: RotorStateSpace, mis: CouplingMisalignment, level: float = 1.0):
+    ``level`` (a number in [0, 1] or a function of t in s) scales the misalignment (an
+    incipient one grows linearly).
+    """
+
+    def __init__(self, model: RotorStateSpace, mis: CouplingMisalignment, level=1.0):
         rotor = model.rotor
         node = rotor.node_index(mis.position_m)  # raises unless the coupling sits on a node
         self.locator = np.zeros((rotor.n_dof, 4))
         self.locator[DOF_PER_NODE * node + np.arange(4), np.arange(4)] = 1.0
         self.inputs = model.force_input(self.locator)  # (n, 4): Fx, Fy, Q_phix, Q_phiy
-        self.vectors = {n: float(level) * v for n, v in mis.harmonic_vectors().items()}
+        self.level = level if callable(level) else (lambda t, v=float(level): v)
+        self.vectors = mis.harmonic_vectors()
 
     def load(self, angle_rad: float) -> np.ndarray:
         """Nodal load ``[F_x, F_y, Q_phix, Q_phiy]`` (N, N m) at rotation angle ``angle_rad``."""
@@ -112,7 +117,7 @@ class MisalignmentForce:
         return out
 
     def __call__(self, t, angle_rad, speed_rad_s, x):
-        return self.inputs @ self.load(angle_rad)
+        return self.inputs @ (float(self.level(t)) * self.load(angle_rad))
 
 
 def misalignment_steady_state(

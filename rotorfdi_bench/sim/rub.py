@@ -93,12 +93,12 @@ class RotorStatorRub:
 class RubForce:
     """State-space force of a rub on ``model`` (a ``StateForce``).
 
-    ``level`` in (0, 1] closes the clearance for an incipient rub: the effective clearance
-    is ``c_free - level (c_free - c)`` with ``c_free`` = 2 c (out of contact for typical
-    orbits) - level 1 is the rub's own clearance.
+    ``level`` (a number in [0, 1] or a function of t in s) closes the clearance for an
+    incipient rub: the effective clearance is ``c (2 - level)``, from twice the rub's
+    clearance (level 0) to its own (level 1).
     """
 
-    def __init__(self, model: RotorStateSpace, rub: RotorStatorRub, level: float = 1.0):
+    def __init__(self, model: RotorStateSpace, rub: RotorStatorRub, level=1.0):
         self.rub = rub
         half = model.n_states // 2
         P = model.rotor.point_force_matrix(rub.position_m)  # (n_dof, 2), also displacement rows
@@ -106,7 +106,7 @@ class RubForce:
         self.B = model.point_force_input(rub.position_m)  # (n, 2)
         self.half = half
         self.offset = np.array([rub.stator_offset_x_m, rub.stator_offset_y_m])
-        self.clearance_m = rub.clearance_m * (2.0 - float(level))
+        self.level = level if callable(level) else (lambda t, v=float(level): v)
 
     def relative_motion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(d, d_dot)``: rotor centre relative to the stator centre at the station (m, m/s)."""
@@ -114,4 +114,5 @@ class RubForce:
 
     def __call__(self, t, angle_rad, speed_rad_s, x):
         d, d_dot = self.relative_motion(x)
-        return self.B @ self.rub.contact_force(d, d_dot, speed_rad_s, self.clearance_m)
+        clearance = self.rub.clearance_m * (2.0 - float(self.level(t)))
+        return self.B @ self.rub.contact_force(d, d_dot, speed_rad_s, clearance)
