@@ -47,7 +47,15 @@ def test_guide_pages_are_the_readme_sections():
         found = marker.search(page.read_text())
         assert found, page
         pages[found.group(1)] = page
-    assert set(pages) == set(sections), (sorted(pages), sorted(sections))
+    missing = sorted(set(sections) - set(pages))
+    assert not missing, (f"README sections without a docs page: {missing}; add "
+                         "docs/guide/NAME.md holding '<!-- readme-section: TITLE -->' and "
+                         "list it in the toctree of docs/index.md")
+    assert set(pages) <= set(sections), sorted(set(pages) - set(sections))  # stale pages
+    toctree = (DOCS / "index.md").read_text()
+    unlisted = [p.stem for p in pages.values() if p.parent.name == "guide"
+                and f"guide/{p.stem}\n" not in toctree]
+    assert not unlisted, unlisted
 
 
 @pytest.mark.slow
