@@ -117,3 +117,22 @@ def test_env_isolation_reward_agrees_with_harness(reported):
     assert total == pytest.approx(expected)
     assert iso["isolation_correct"] is (reported == "sensor_2")
     assert math.isclose(ep.detection_delay_s, alarm_frame * 0.01 + 0.0099 - 0.2)
+
+
+def test_decision_function_and_predict_of_isolators(oracle_iso):
+    """The scikit-learn style aliases: scores and alarms of score(), for every isolator."""
+    import importlib
+
+    from rotorfdi_bench.detectors.base import BaseDetector
+    from rotorfdi_bench.detectors.registry import BUILTIN_ISOLATORS
+
+    for path in BUILTIN_ISOLATORS.values():  # inherited unchanged: same meaning everywhere
+        module, name = path.split(":")
+        cls = getattr(importlib.import_module(module), name)
+        assert cls.predict is BaseDetector.predict, name
+        assert cls.decision_function is BaseDetector.decision_function, name
+    rec = make_episode("quick", 3, overrides={"fault_type": "sensor_frozen", "onset_s": 0.3,
+                                               "fault_params": {"sensor": 0}})
+    res = oracle_iso.score(rec.without_truth())
+    np.testing.assert_array_equal(oracle_iso.predict(rec), res.alarms)
+    np.testing.assert_array_equal(oracle_iso.decision_function(rec), res.scores)
