@@ -351,22 +351,29 @@ RIG_FIELDS = ("n_sensors", "modal_damping_ratio", "rig_file", "rig_sensor_planes
 
 def rig_nominal_config(scenario, modal_damping_ratio: float | None = None,
                        with_damping: bool = True) -> RotorConfig:
-    """Nominal rig of a scenario (or of any object with the :data:`RIG_FIELDS`).
+    """Nominal rig of a scenario (or of any object with the :data:`RIG_FIELDS`); cached.
 
     The paper's rig (``rig_file = ""``), or a ROSS rotor file
     (:func:`~rotorfdi_bench.physics.ross_file.ross_rig_config`) with the scenario's sensor
     planes and actuator. ``modal_damping_ratio`` overrides the scenario's;
     ``with_damping=False`` gives the rig with the default 1 % (the sample-rate check).
     """
-    zeta = scenario.modal_damping_ratio if modal_damping_ratio is None else modal_damping_ratio
-    if not scenario.rig_file:
+    key = tuple(getattr(scenario, name) for name in RIG_FIELDS)
+    zeta = None if modal_damping_ratio is None else float(modal_damping_ratio)
+    return _rig_nominal_config(key, zeta, bool(with_damping))
+
+
+@functools.lru_cache(maxsize=64)
+def _rig_nominal_config(key: tuple, zeta: float | None, with_damping: bool) -> RotorConfig:
+    sc = dict(zip(RIG_FIELDS, key, strict=True))
+    zeta = sc["modal_damping_ratio"] if zeta is None else zeta
+    if not sc["rig_file"]:
         if not with_damping:
-            return paper_rig_config(scenario.n_sensors)
-        return paper_rig_config(scenario.n_sensors, modal_damping_ratio=zeta)
-    return ross_rig_config(scenario.rig_file, tuple(scenario.rig_sensor_planes_m),
-                           scenario.rig_actuator_position_m, scenario.rig_actuator_stiffness_n_m,
-                           scenario.rig_coefficient_speed_rad_s,
-                           float(zeta) if with_damping else 0.01)
+            return paper_rig_config(sc["n_sensors"])
+        return paper_rig_config(sc["n_sensors"], modal_damping_ratio=zeta)
+    return ross_rig_config(sc["rig_file"], tuple(sc["rig_sensor_planes_m"]),
+                           sc["rig_actuator_position_m"], sc["rig_actuator_stiffness_n_m"],
+                           sc["rig_coefficient_speed_rad_s"], float(zeta) if with_damping else 0.01)
 
 
 def _merge_base(data: dict[str, Any]) -> dict[str, Any]:
