@@ -57,7 +57,7 @@ html_title = f"rotorfdi-bench {__version__}"
 # repository root: ``docs/X.md`` becomes a link to that page, links to other repository
 # files become their path in code font (they are not part of the documentation).
 _README = Path(__file__).resolve().parents[1] / "README.md"
-_MARKER = re.compile(r"<!-- readme-section: (.+?) -->")
+_MARKER = re.compile(r"^<!-- readme-section: (.+?) -->$", re.MULTILINE)  # a line of its own
 _LINK = re.compile(r"\[([^\]]+)\]\(((?!https?:|#)[^)\s]+)\)")
 
 

@@ -41,7 +41,8 @@ def test_every_layer_has_an_api_page_listing_all_its_modules():
 
 def test_guide_pages_are_the_readme_sections():
     sections = _conf().readme_sections((ROOT / "README.md").read_text())
-    marker = re.compile(r"<!-- readme-section: (.+?) -->")
+    assert not _conf()._MARKER.search((DOCS / "CONTRIBUTING.md").read_text())  # quoted only
+    marker = _conf()._MARKER
     pages = {}
     for page in [DOCS / "index.md", *(DOCS / "guide").glob("*.md")]:
         found = marker.search(page.read_text())
