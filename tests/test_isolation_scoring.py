@@ -99,3 +99,16 @@ def test_detection_only_is_empty_not_zero():
     assert len(confusion_table(df)) == 0
     assert list(confusion_table(df).columns) == ["detector", "true_class", "predicted_class",
                                                  "count"]
+
+
+def test_confusion_figure(tmp_path):
+    from rotorfdi_bench.harness.report import _figure, _save
+    from rotorfdi_bench.harness.report_isolation import CONFUSION_FIGURE, confusion_figure_file
+
+    assert confusion_figure_file(tmp_path, tmp_path / "report", _figure, _save) == []
+    rows = confusion_rows("d", [_row("sensor_1", "sensor_1", True, 0.1),
+                                _row("sensor_1", "none", None, math.nan, detected=False)])
+    pd.DataFrame(rows).to_csv(tmp_path / "confusion.csv", index=False)
+    out = confusion_figure_file(tmp_path, tmp_path / "report", _figure, _save)
+    assert out == [tmp_path / "report" / CONFUSION_FIGURE]
+    assert out[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
