@@ -19,6 +19,7 @@ import sys
 
 import pandas as pd
 import pytest
+from conftest import importorskip_extra
 
 from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS
 from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS
@@ -53,7 +54,7 @@ def _run_cli(out, extra, env_changes, caches):
 
 @pytest.mark.slow
 def test_quick_leaderboard_identical_across_executors_and_blas_threads(tmp_path):
-    pytest.importorskip("dask.distributed")
+    importorskip_extra("dask.distributed", "dask")
     caches = tmp_path / "caches"
     boards = {}
     for label, extra, env_changes in RUNS:

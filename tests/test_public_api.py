@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import importorskip_extra
 
 import rotorfdi_bench
 from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS
@@ -57,7 +58,7 @@ def test_import_is_cheap():
 
 def test_public_functions_document_every_parameter_and_the_return():
     """numpydoc validation of the main entry points (PR01/PR02/PR07: parameters, RT01)."""
-    validate = pytest.importorskip("numpydoc.validate").validate
+    validate = importorskip_extra("numpydoc.validate", "docs").validate
     problems = {}
     for name in rotorfdi_bench.__all__:
         obj = getattr(rotorfdi_bench, name)

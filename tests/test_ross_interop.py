@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import importorskip_extra
 
 from rotorfdi_bench.physics.components import Seal, ShaftLayer, ShaftSection
 from rotorfdi_bench.physics.fe import DOF_PER_NODE
@@ -79,7 +80,7 @@ def test_seal_allows_negative_direct_coefficients_but_not_nan():
 # -- with ROSS ----------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def ross():
-    pytest.importorskip("ross", reason=f"optional extra 'ross' not installed ({ROSS_INSTALL_HINT})")
+    importorskip_extra("ross", "ross")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return require_ross()

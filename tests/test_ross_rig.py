@@ -7,6 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
+from conftest import importorskip_extra
 
 from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.designkit import DesignKit
@@ -37,8 +38,7 @@ def test_bundled_rotor_matches_ross_published_frequencies():
 
 
 def test_reader_equals_ross_loader():
-    ross = pytest.importorskip("ross", reason='optional extra "ross" not installed '
-                                              '(pip install "rotorfdi-bench[ross]")')
+    ross = importorskip_extra("ross", "ross")
     from rotorfdi_bench.physics.ross_interop import config_from_ross
 
     compressor = f"{ross.__path__[0]}/tests/data/compressor_example.toml"
