@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import importorskip_extra
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -62,8 +63,7 @@ def test_guide_pages_are_the_readme_sections():
 @pytest.mark.slow
 def test_sphinx_build_has_no_warnings(tmp_path):
     for module in ("sphinx", "numpydoc", "myst_parser"):
-        if importlib.util.find_spec(module) is None:
-            pytest.skip(f"{module} not installed (optional extra: pip install -e '.[docs]')")
+        importorskip_extra(module, "docs")  # CI (ROTORFDI_REQUIRE_EXTRAS=1): a failure
     out = tmp_path / "html"
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "sphinx", "-W", "--keep-going", "-q",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import sys
 
 import numpy as np
@@ -30,8 +31,10 @@ try:
     HAVE_PYARROW = True
 except ImportError:  # pragma: no cover - the CI installs the parquet extra
     HAVE_PYARROW = False
-needs_pyarrow = pytest.mark.skipif(not HAVE_PYARROW,
-                                   reason=f"pyarrow not installed ({PARQUET_EXTRA})")
+# CI installs every extra and sets ROTORFDI_REQUIRE_EXTRAS=1: there a missing pyarrow fails
+needs_pyarrow = pytest.mark.skipif(
+    not HAVE_PYARROW and os.environ.get("ROTORFDI_REQUIRE_EXTRAS") != "1",
+    reason=f"pyarrow not installed ({PARQUET_EXTRA})")
 
 SEEDS = [11, 12, 13]  # quick suite: episodes with and without a fault
 
@@ -46,7 +49,7 @@ def datasets(tmp_path_factory):
     root = tmp_path_factory.mktemp("tables")
     assert main(["generate", "--scenario", "quick", "--episodes", "3", "--seed", "11",
                  "--out", str(root / "npz")]) == 0
-    if HAVE_PYARROW:
+    if HAVE_PYARROW or os.environ.get("ROTORFDI_REQUIRE_EXTRAS") == "1":
         assert main(["generate", "--scenario", "quick", "--episodes", "3", "--seed", "11",
                      "--out", str(root / "pq"), "--format", "parquet", "--batch-size",
                      "2"]) == 0
