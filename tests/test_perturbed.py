@@ -130,3 +130,30 @@ def test_no_fast_form_falls_back_to_the_exact_model():
     a = build_episode_spec(sc, episode_seed_sequence(7), 7)
     b = build_episode_spec(sc, episode_seed_sequence(7), 7, fast_truth=True)
     assert b.truth_model is a.truth_model  # the cached exact model
+
+
+def test_episodes_are_simulated_with_single_threaded_blas(monkeypatch):
+    """Small matrices: a multi-threaded BLAS only adds synchronisation (12x slower on a
+    loaded machine); the limit holds inside make_episode(s) and is lifted afterwards."""
+    from threadpoolctl import threadpool_info
+
+    from rotorfdi_bench.episodes import assembly
+
+    def blas_threads():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    seen = []
+    real = assembly.simulate_batch
+
+    def spy(*args, **kwargs):
+        seen.append(blas_threads())
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(assembly, "simulate_batch", spy)
+    before = blas_threads()
+    rec = assembly.make_episode("quick", 3)
+    assembly.make_episodes("quick", [4, 5], fast_truth=True)
+    assert seen and all(t == [1] * len(t) for t in seen)
+    assert blas_threads() == before
+    monkeypatch.undo()
+    np.testing.assert_array_equal(rec.y, assembly.make_episode("quick", 3).y)

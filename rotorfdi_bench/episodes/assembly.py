@@ -163,6 +163,24 @@ def build_episode_spec(
 _E_CACHE: dict = {}
 
 
+@functools.lru_cache(maxsize=1)
+def _blas_controller():
+    from threadpoolctl import ThreadpoolController  # created once: the lookup costs ~1 ms
+
+    return ThreadpoolController()
+
+
+def _single_threaded_blas():
+    """Context: BLAS on one thread while episodes are built and simulated.
+
+    Their matrices are small (tens of states, stacks of 16): a multi-threaded BLAS only
+    adds synchronisation, which on a loaded 2-core machine made episode generation 12x
+    slower (51 vs 4.1 ms per ``paper-8sensor`` episode, measured). The results do not
+    depend on the thread count (``tests/test_determinism.py``). About 10 us per call.
+    """
+    return _blas_controller().limit(limits=1, user_api="blas")
+
+
 def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.ndarray:
     # keep the same array object for the same (model, layout) so simulate_batch can share matrices
     key = (id(model), unbalances)
@@ -264,10 +282,11 @@ def make_episode(
         in V) with its ``truth`` and ``meta`` (scenario, seed, drawn profile).
     """
     scenario = get_scenario(scenario)
-    spec = build_episode_spec(
-        scenario, episode_seed_sequence(seed), int(seed), overrides, fast_truth
-    )
-    return _simulate_specs([spec])[0]
+    with _single_threaded_blas():
+        spec = build_episode_spec(
+            scenario, episode_seed_sequence(seed), int(seed), overrides, fast_truth
+        )
+        return _simulate_specs([spec])[0]
 
 
 def make_episodes(
@@ -295,21 +314,24 @@ def make_episodes(
         One labelled recording per seed, in the order of ``seeds``.
     """
     scenario = get_scenario(scenario)
-    specs = [
-        build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
-        for s in seeds
-    ]
-    return _simulate_specs(specs)
+    with _single_threaded_blas():
+        specs = [
+            build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
+            for s in seeds
+        ]
+        return _simulate_specs(specs)
 
 
 def make_branch_episodes(
     scenario: Scenario, seed: int, branch: int, indices, overrides=None
 ) -> list[Recording]:
     """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
-    specs = [
-        build_episode_spec(
-            scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}", overrides
-        )
-        for i in indices
-    ]
-    return _simulate_specs(specs)
+    with _single_threaded_blas():
+        specs = [
+            build_episode_spec(
+                scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}",
+                overrides,
+            )
+            for i in indices
+        ]
+        return _simulate_specs(specs)
