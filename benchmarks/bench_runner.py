@@ -14,6 +14,10 @@ Measured in one run on the same episodes of a suite:
 * optionally (``--runner``) the whole :func:`rotorfdi_bench.harness.runner.run_suite` with
   1 and with ``--workers`` processes (designs included), and the speed-up ratio.
 
+BLAS runs single-threaded (set before numpy is imported), as in the runner's fit and
+scoring tasks (``harness/executors.py``) and episode generation; unpinned, the small
+matrix products of the lifted recursions ran 10x slower on the shared 2-core machine.
+
 Usage::
 
     python benchmarks/bench_runner.py --suite quick --detectors uio,observer,signal --json
@@ -27,6 +31,8 @@ import json
 import sys
 import tempfile
 import time
+
+import _timing  # noqa: F401  (pins BLAS to one thread before numpy loads)
 
 
 def main(argv=None) -> int:
