@@ -19,7 +19,7 @@ import sys
 
 import pandas as pd
 import pytest
-from conftest import importorskip_extra
+from optional_extras import importorskip_extra
 
 from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS
 from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import importorskip_extra
+from optional_extras import importorskip_extra
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"

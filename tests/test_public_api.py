@@ -7,7 +7,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import importorskip_extra
+from optional_extras import importorskip_extra
 
 import rotorfdi_bench
 from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS

@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import importorskip_extra
+from optional_extras import importorskip_extra
 
 from rotorfdi_bench.physics.components import Seal, ShaftLayer, ShaftSection
 from rotorfdi_bench.physics.fe import DOF_PER_NODE

@@ -7,7 +7,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import importorskip_extra
+from optional_extras import importorskip_extra
 
 from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.designkit import DesignKit
