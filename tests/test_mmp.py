@@ -248,6 +248,36 @@ def test_design_is_deterministic(small, small_design):
     assert again.gamma == small_design.gamma
 
 
+def test_design_is_unique_under_a_1e12_perturbation(small, small_design):
+    """Issue 8: the LMI optimum in gamma alone is flat in (L, V): a 1e-12 change of the
+    data moved L by 3e-2, V by 2e-2 and gamma by 5e-4 relative here. With the selection
+    term the design is a continuous function of the data (measured: L 7e-6, V 5e-6,
+    gamma 1e-8; 27 and 30 solver iterations)."""
+    from dataclasses import replace
+
+    nom, prob = small
+    rng = np.random.default_rng(np.random.SeedSequence(8))
+
+    def perturbed(M):
+        return M * (1.0 + 1e-12 * rng.standard_normal(np.shape(M)))
+
+    prob2 = replace(
+        prob,
+        A_vertices=[perturbed(A) for A in prob.A_vertices],
+        A_nominal=perturbed(prob.A_nominal),
+        B=perturbed(prob.B),
+        C=perturbed(prob.C),
+        E=perturbed(prob.E),
+        F=perturbed(prob.F),
+    )
+    d2 = design_mmp(prob2)
+    assert d2.solver_status == "optimal"
+    d1 = small_design
+    for a, b in ((d1.L, d2.L), (d1.V, d2.V)):
+        assert np.abs(b - a).max() <= 1e-3 * np.abs(a).max()
+    assert d2.gamma == pytest.approx(d1.gamma, rel=1e-4)
+
+
 def test_problem_validation(small):
     nom, prob = small
     from dataclasses import replace

@@ -122,11 +122,7 @@ def test_perturbed_kit_really_differs_by_the_perturbation(quick_kit):
 
 #: measured status of designs that do not meet the property yet (strict: a fix that makes
 #: one pass shows as XPASS and fails, so the marker cannot outlive the problem)
-KNOWN_SENSITIVE = {
-    "mmp": "MMP threshold moves by 8e-6 (> 1e-6): the LMI solution is accurate to the "
-    "solver tolerance only on a flat optimum (gamma moves 1e-6, L 1e-4 relative, while E "
-    "moves 1e-9); owned by the MMP design (issue 8, section 1)",
-}
+KNOWN_SENSITIVE: dict[str, str] = {}
 
 
 @pytest.mark.slow

@@ -40,18 +40,31 @@ cancellation is structural and X = P11 L keeps every block linear
 (P11 (L* - L) = P11 L* - X); at a single vertex Omega = Omega_n the optimum is gamma
 close to 0 (tests).
 
+Unique design (issue 8): minimising gamma alone leaves (L, V) non-unique - the optimum
+is flat in every direction that does not change the worst case - and an interior-point
+solver stops at a point of that face that depends on the last bits of the data (a 1e-12
+change of the model moved L by 1e-4 and the calibrated threshold by 8e-6). The design
+therefore minimises gamma + rho f, f = ||X - P11 L*||_F^2 + ||V - V*||_F^2 (scaled
+units, rho = :data:`SELECTION_WEIGHT` ||G_ref||_inf, in the units of gamma): in the flat
+directions the design is the one closest to the reference (31). On the 4-state test
+problem a 1e-12 change of the data now moves L by 7e-6 relative (was 3e-2) and gamma by
+1e-8 (was 5e-4); the quick suite's threshold moves by < 1e-6
+(was 8e-6). gamma is then slightly above its minimum; the reported gamma is the
+certified bound of the returned design.
+
 Numerics: the LMIs are posed on an equivalent scaled model - modal positions times
 their natural frequency, a common state factor balancing input and output matrices,
 outputs in units of the RMS of Dd, and time in units of 1/w0 (w0 the geometric mean of
-the plant's modal frequencies); in the LMI the plant states are further scaled to unit
-peak gain from w (:func:`_plant_block_scale`), without which the lightly damped plant's
-storage block is about 1e-3 of the others and the solver tolerance let the certified
-gamma come out a few % below the true norm. State similarity and time scaling leave
-every H-infinity norm unchanged (inputs B/w0), and V absorbs the output unit, so gamma
-is the same. Clarabel (via cvxpy) is asked for a relative gap of 1e-4; a solve that
-is only ``optimal_inaccurate`` is retried with a larger regularisation and a looser
-gap, and the best solve is kept (:data:`_SOLVER_SETTINGS`); cvxpy's warning for an
-inaccurate solve is recorded in ``solver_attempts`` instead of being raised.
+the plant's modal frequencies); in the LMI the plant states are further scaled so that
+the two paths through the plant block, w -> x and x -> eps, have the same peak gain
+(:func:`_plant_block_scale`); unbalanced, its storage block P33 was 1e-3 (unscaled) or
+1e3 (unit peak gain from w) times the others and the solver stopped early. State
+similarity and time scaling leave every H-infinity norm unchanged (inputs B/w0), and V
+absorbs the output unit, so gamma is the same. Clarabel (via cvxpy) is asked for a
+relative gap of 1e-7 and a feasibility of 1e-8; a solve that is only
+``optimal_inaccurate`` is retried with the fallbacks of :data:`_SOLVER_SETTINGS` and
+the best solve is kept; cvxpy's warning for an inaccurate solve is recorded in
+``solver_attempts`` instead of being raised.
 
 Every design is verified independently of the solver (:mod:`.verify`): observer stable,
 its poles in the region, the H-infinity norm of G_xi_w(s, Omega) by a frequency sweep on
@@ -83,7 +96,7 @@ __all__ = [
 ]
 
 #: Bump when the design algorithm changes (invalidates cached designs).
-_ALGORITHM_VERSION = "mmp-4"
+_ALGORITHM_VERSION = "mmp-5"
 
 
 @dataclass
@@ -234,90 +247,114 @@ def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
     return c * d, s_y, w0
 
 
-#: Clarabel settings tried in turn until a solve is "optimal" (tol_gap_rel relative to the
-#: first); the best solve is kept (optimal over optimal_inaccurate).
+#: Clarabel settings tried in turn until a solve is "optimal" (tol_gap_rel and tol_feas are
+#: factors of the caller's tolerances); the best solve is kept (optimal over
+#: optimal_inaccurate).
 _SOLVER_SETTINGS = (
-    # Clarabel's default static regularisation (1e-8) and 1e-7 stop with a numerical
-    # error in the first factorisations on the 8-sensor problem; 1e-6 solves to optimal
-    {"tol_gap_rel": 1e-4, "static_regularization_constant": 1e-6},
-    {"tol_gap_rel": 1e-3, "static_regularization_constant": 1e-5},
+    # on the balanced model (:func:`_plant_block_scale`) Clarabel's default static
+    # regularisation usually solves to optimal; the fallbacks: a larger regularisation,
+    # then a 10x looser feasibility tolerance (the dual residual of the 8-sensor problem
+    # stalls at 3e-8)
+    {"tol_gap_rel": 1.0, "tol_feas": 1.0, "static_regularization_constant": 1e-8},
+    {"tol_gap_rel": 1.0, "tol_feas": 1.0, "static_regularization_constant": 1e-6},
+    {"tol_gap_rel": 1.0, "tol_feas": 10.0, "static_regularization_constant": 1e-8},
+    {"tol_gap_rel": 10.0, "tol_feas": 100.0, "static_regularization_constant": 1e-5},
 )
 
 
-def _plant_block_scale(A_vertices, B_w) -> float:
-    """Factor k of the plant states in the LMI (x_tilde = k x): 1 / the largest peak gain
-    ||(sI - A_G,i)^-1 B_w||_inf over the vertices.
+def _plant_block_scale(
+    A_vertices: list, A_n: np.ndarray, A_ref: np.ndarray, B_w: np.ndarray
+) -> float:
+    """Factor k of the plant states in the LMI (x_tilde = k x) that balances the two paths
+    through the plant block: k^2 = g_ex / g_xw, so that ||w -> x_tilde||_inf =
+    ||x_tilde -> eps||_inf = sqrt(g_xw g_ex).
 
-    The lightly damped plant (1 % modal damping) has a peak gain of order 1 / (2 zeta)
-    from w to x; unscaled, its storage block P33 comes out about 1e-3 of the others and
-    the solver's feasibility tolerance then corresponds to a bound a few % too small
-    (the independent sweep exceeded gamma). With unit peak gain the blocks are balanced.
+    g_xw = max_i ||(sI - A_G,i)^-1 B_w||_inf (the lightly damped plant, of order
+    1 / (2 zeta) per unit input) and g_ex = max_i ||(sI - A_ref)^-1 (A_G,i - A_n)||_inf
+    (the injection of the gyroscopic model error into the error dynamics, at the reference
+    gains). Unbalanced, the plant's storage block P33 came out 1e-3 (unscaled) or 1e3
+    (k = 1 / g_xw) times the other blocks; the solver then stopped a few 1e-5 away from
+    the optimum, and a 1e-12 change of the data moved L by 1e-4 (issue 8).
     """
-    n = A_vertices[0].shape[0]
-    peak = max(
-        hinf_norm_sweep(A, B_w, np.eye(n), None, n_grid=200)[0] for A in A_vertices
-    )
-    return 1.0 / peak if np.isfinite(peak) and peak > 0 else 1.0
+    n = A_n.shape[0]
+    eye = np.eye(n)
+    g_xw = max(hinf_norm_sweep(A, B_w, eye, None, n_grid=200)[0] for A in A_vertices)
+    g_ex = max(hinf_norm_sweep(A_ref, A - A_n, eye, None, n_grid=200)[0] for A in A_vertices)
+    ok = np.isfinite(g_xw) and np.isfinite(g_ex) and g_xw > 0 and g_ex > 0
+    return float(np.sqrt(g_ex / g_xw)) if ok else 1.0
 
 
-def design_mmp(
-    prob: MMPProblem,
-    tol_gap_rel: float = 1e-4,
-    tol_feas: float = 1e-7,
-    max_iter: int = 100,
-    verbose: bool = False,
-) -> MMPDesign:
-    """Solve steps 1 and 2 with cvxpy + clarabel on the scaled model (see module doc)."""
-    import cvxpy as cp
+#: rho / ||G_ref||_inf: the design minimises gamma + rho f (module docstring), rho in
+#: proportion to the scale of gamma, ||G_ref||_inf (the gamma of the zero filter)
+SELECTION_WEIGHT = 4e-4
+#: weight of ||P11 - I||_F^2 in f (see :meth:`_ScaledLMIs.selection_term`)
+SELECTION_P_WEIGHT = 0.0
 
-    t0 = time.perf_counter()
-    s, s_y, w0 = _scalings(prob)
-    Ssc = s[:, None]
-    n = prob.A_nominal.shape[0]
-    p = prob.C.shape[0]
 
-    def sa(A: np.ndarray) -> np.ndarray:
-        return Ssc * A / s[None, :] / w0
+@dataclass
+class _ScaledLMIs:
+    """Variables and constraints of (36)-(41) on the scaled model (module docstring)."""
 
-    An = sa(prob.A_nominal)
-    Avs = [sa(A) for A in prob.A_vertices]
-    Bs = Ssc * prob.B / w0
-    Fs = Ssc * prob.F / w0
-    Es = Ssc * prob.E_ext / w0
-    Cs = prob.C / s[None, :] / s_y
-    Dds = prob.Dd / s_y
-    Lref_s, Vref_s, _ = reference_design(An, Cs, Es, Dds)
-    Aref = An - Lref_s @ Cs
-    Bref_f, Bref_d = Fs, Es - Lref_s @ Dds
-    nu, nf, nd = Bs.shape[1], Fs.shape[1], Dds.shape[1]
-    nw = nu + nf + nd
-    Z = np.zeros
+    prob: MMPProblem
 
-    P11 = cp.Variable((n, n), symmetric=True)
-    P22 = cp.Variable((n, n), symmetric=True)
-    P33 = cp.Variable((n, n), symmetric=True)
-    P23 = cp.Variable((n, n))
-    X = cp.Variable((n, p))
-    V = cp.Variable((p, p))
-    gamma = cp.Variable()
-    delta_s, r_s = prob.delta / w0, prob.radius / w0
-    eps = 1e-7
-    M11 = P11 @ An - X @ Cs
-    cons = [
-        P11 >> eps * np.eye(n),
-        cp.bmat([[P22, P23], [P23.T, P33]]) >> eps * np.eye(2 * n),
-        M11 + M11.T + 2 * delta_s * P11 << 0,
-        cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
-    ]
-    # coordinates [eps; x_ref; x], eps = (x - x_hat) - x_ref (see the module docstring):
-    # the e-x_ref cancellation is then structural and the block-diagonal P of (37) can
-    # certify it; with X = P11 L the coupling P11 (L* - L) = P11 L* - X stays linear
-    Kc = P11 @ Lref_s - X
-    Cxi = cp.hstack([V @ Cs, (V - Vref_s) @ Cs, Z((p, n))])
-    Dxi = cp.hstack([Z((p, nu + nf)), (V - Vref_s) @ Dds])
-    kx = _plant_block_scale(Avs, np.hstack([Bs, Fs, Es]))
-    Bx, Fx, Ex = kx * Bs, kx * Fs, kx * Es
-    for AG in Avs:
+    def __post_init__(self) -> None:
+        import cvxpy as cp
+
+        prob = self.prob
+        s, s_y, w0 = _scalings(prob)
+        self.s, self.s_y, self.w0 = s, s_y, w0
+        n, p = prob.A_nominal.shape[0], prob.C.shape[0]
+
+        def sa(A: np.ndarray) -> np.ndarray:
+            return s[:, None] * A / s[None, :] / w0
+
+        An = sa(prob.A_nominal)
+        Avs = [sa(A) for A in prob.A_vertices]
+        Bs, Fs, Es = (s[:, None] * M / w0 for M in (prob.B, prob.F, prob.E_ext))
+        Cs, Dds = prob.C / s[None, :] / s_y, prob.Dd / s_y
+        self.Lref_s, self.Vref_s, _ = reference_design(An, Cs, Es, Dds)
+        self.nw = Bs.shape[1] + Fs.shape[1] + Dds.shape[1]
+        # ||G_ref||_inf from w = [u; f; d] to r_ref (33): the scale of gamma
+        Zu = np.zeros((n, Bs.shape[1]))
+        self.gref_hinf = hinf_norm_sweep(
+            An - self.Lref_s @ Cs,
+            np.hstack([Zu, Fs, Es - self.Lref_s @ Dds]),
+            self.Vref_s @ Cs,
+            np.hstack([np.zeros((p, Bs.shape[1] + Fs.shape[1])), self.Vref_s @ Dds]),
+            n_grid=300,
+        )[0]
+        self.n_vertices = len(Avs)
+        self.P11, self.P22, self.P33 = (cp.Variable((n, n), symmetric=True) for _ in range(3))
+        self.P23, self.X, self.V = cp.Variable((n, n)), cp.Variable((n, p)), cp.Variable((p, p))
+        self.gamma = cp.Variable()
+        P11, X = self.P11, self.X
+        delta_s, r_s = prob.delta / w0, prob.radius / w0
+        eps = 1e-7
+        M11 = P11 @ An - X @ Cs
+        self.constraints = [
+            P11 >> eps * np.eye(n),
+            cp.bmat([[self.P22, self.P23], [self.P23.T, self.P33]]) >> eps * np.eye(2 * n),
+            M11 + M11.T + 2 * delta_s * P11 << 0,
+            cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
+        ]
+        kx = _plant_block_scale(Avs, An, An - self.Lref_s @ Cs, np.hstack([Bs, Fs, Es]))
+        for AG in Avs:
+            self.constraints.append(self._vertex_lmi(An, AG, Bs, Fs, Es, Cs, Dds, M11, kx) << 0)
+
+    def _vertex_lmi(self, An, AG, Bs, Fs, Es, Cs, Dds, M11, kx):
+        """Bounded-real LMI (38c) at one vertex in the coordinates [eps; x_ref; x]."""
+        import cvxpy as cp
+
+        P11, P22, P23, P33, X, V = self.P11, self.P22, self.P23, self.P33, self.X, self.V
+        n, p = An.shape[0], Cs.shape[0]
+        nu, nf = Bs.shape[1], Fs.shape[1]
+        Z = np.zeros
+        Lref_s, Vref_s = self.Lref_s, self.Vref_s
+        Aref, Bref_d = An - Lref_s @ Cs, Es - Lref_s @ Dds
+        # the e-x_ref cancellation is structural in these coordinates, and with X = P11 L
+        # the coupling P11 (L* - L) = P11 L* - X stays linear; plant states scaled by kx
+        Kc = P11 @ Lref_s - X
+        Bx, Fx, Ex = kx * Bs, kx * Fs, kx * Es
         dA = (AG - An) / kx
         blk = cp.bmat(
             [
@@ -329,25 +366,48 @@ def design_mmp(
         X12 = cp.bmat(
             [
                 [Z((n, nu)), Z((n, nf)), Kc @ Dds],
-                [P23 @ Bx, P22 @ Bref_f + P23 @ Fx, P22 @ Bref_d + P23 @ Ex],
-                [P33 @ Bx, P23.T @ Bref_f + P33 @ Fx, P23.T @ Bref_d + P33 @ Ex],
+                [P23 @ Bx, P22 @ Fs + P23 @ Fx, P22 @ Bref_d + P23 @ Ex],
+                [P33 @ Bx, P23.T @ Fs + P33 @ Fx, P23.T @ Bref_d + P33 @ Ex],
             ]
         )
-        lmi = cp.bmat(
+        Cxi = cp.hstack([V @ Cs, (V - Vref_s) @ Cs, Z((p, n))])
+        Dxi = cp.hstack([Z((p, nu + nf)), (V - Vref_s) @ Dds])
+        return cp.bmat(
             [
                 [blk + blk.T, X12, Cxi.T],
-                [X12.T, -gamma * np.eye(nw), Dxi.T],
-                [Cxi, Dxi, -gamma * np.eye(p)],
+                [X12.T, -self.gamma * np.eye(self.nw), Dxi.T],
+                [Cxi, Dxi, -self.gamma * np.eye(p)],
             ]
         )
-        cons.append(lmi << 0)
-    problem = cp.Problem(cp.Minimize(gamma), cons)
-    t_build = time.perf_counter() - t0
+
+    def selection_term(self):
+        """f = ||X - P11 L*||_F^2 + ||V - V*||_F^2 (scaled units).
+
+        Pulls the flat directions of the optimum towards the reference (31) (X = P11 L* is
+        L = L*; V = V*). A storage term ||P11 - I||_F^2 made the design better conditioned
+        on the quick suite but kept gamma far from 0 at a single vertex (where the storage
+        must grow like 1 / gamma); it enters with weight :data:`SELECTION_P_WEIGHT` = 0.
+        """
+        import cvxpy as cp
+
+        n = self.P11.shape[0]
+        return (
+            cp.sum_squares(self.X - self.P11 @ self.Lref_s)
+            + cp.sum_squares(self.V - self.Vref_s)
+            + SELECTION_P_WEIGHT * cp.sum_squares(self.P11 - np.eye(n))
+        )
+
+
+def _solve(problem, variables, tol_gap_rel, tol_feas, max_iter, verbose):
+    """Solve with the :data:`_SOLVER_SETTINGS` in turn until "optimal"; returns
+    ``(status, values or None, attempts)``."""
+    import cvxpy as cp
+
     attempts, best = [], None
-    variables = (P11, X, V, gamma)
     for opts in _SOLVER_SETTINGS:
-        tol = opts["tol_gap_rel"] * tol_gap_rel / _SOLVER_SETTINGS[0]["tol_gap_rel"]
-        extra = {k: v for k, v in opts.items() if k != "tol_gap_rel"}
+        tol = opts["tol_gap_rel"] * tol_gap_rel
+        feas = opts["tol_feas"] * tol_feas
+        extra = {k: v for k, v in opts.items() if k not in ("tol_gap_rel", "tol_feas")}
         # cvxpy warns (UserWarning) on an inaccurate solution: the status is recorded and
         # decided on here and in the verification instead
         with warnings.catch_warnings():
@@ -358,7 +418,7 @@ def design_mmp(
                     verbose=verbose,
                     tol_gap_rel=tol,
                     tol_gap_abs=tol,
-                    tol_feas=tol_feas,
+                    tol_feas=feas,
                     max_iter=max_iter,
                     **extra,
                 )
@@ -370,39 +430,75 @@ def design_mmp(
             {
                 **opts,
                 "tol_gap_rel": tol,
+                "tol_feas": feas,
                 "status": status,
-                "iterations": int(stats.num_iters) if stats and stats.num_iters else None,
+                "iterations": int(stats.num_iters)
+                if stats is not None and stats.num_iters
+                else None,
+                "solve_time_s": float(stats.solve_time)
+                if stats is not None and stats.solve_time
+                else None,
             }
         )
         if status in ("optimal", "optimal_inaccurate") and all(
             v.value is not None for v in variables
         ):
             if best is None or status == "optimal":
-                best = (status, [np.array(v.value, dtype=float) for v in variables], stats)
+                best = (status, [np.array(v.value, dtype=float) for v in variables])
             if status == "optimal":
                 break
     if best is None:
+        return "failed", None, attempts
+    return best[0], best[1], attempts
+
+
+def design_mmp(
+    prob: MMPProblem,
+    tol_gap_rel: float = 1e-7,
+    tol_feas: float = 1e-8,
+    max_iter: int = 200,
+    verbose: bool = False,
+) -> MMPDesign:
+    """Solve steps 1 and 2 with cvxpy + clarabel on the scaled model (see module doc).
+
+    Minimises gamma + :data:`SELECTION_WEIGHT` ||G_ref||_inf f over the LMIs (36)-(41);
+    ``tol_gap_rel`` and ``tol_feas`` are Clarabel's relative gap and feasibility
+    tolerances (the fallbacks of :data:`_SOLVER_SETTINGS` scale them).
+    """
+    import cvxpy as cp
+
+    t0 = time.perf_counter()
+    lm = _ScaledLMIs(prob)
+    variables = (lm.P11, lm.X, lm.V, lm.gamma)
+    # gamma alone has a flat optimum in (L, V): a 1e-12 change of the data moved L by 1e-4;
+    # the strictly convex selection term makes the minimiser unique (module docstring)
+    rho = SELECTION_WEIGHT * lm.gref_hinf
+    problem = cp.Problem(cp.Minimize(lm.gamma + rho * lm.selection_term()), lm.constraints)
+    t_build = time.perf_counter() - t0
+    status, values, attempts = _solve(problem, variables, tol_gap_rel, tol_feas, max_iter, verbose)
+    if values is None:
         raise ValueError(
             f"MMP LMI solve failed (attempts {attempts}); the problem may be infeasible "
             "for this pole region (delta, radius) or badly scaled"
         )
-    status, (P11v, Xv, Vv, gv), stats = best
-    L_s = np.linalg.solve(P11v, Xv)
+    P11v, Xv, Vv, gv = values
+    s, s_y, w0 = lm.s, lm.s_y, lm.w0
     # back to physical units: x_s = s * x, y_s = y / s_y, t_s = w0 t
-    L = w0 * (L_s / s[:, None]) / s_y
-    Vphys = Vv / s_y
-    Lref = w0 * (Lref_s / s[:, None]) / s_y
-    Vref = Vref_s / s_y
+    L = w0 * (np.linalg.solve(P11v, Xv) / s[:, None]) / s_y
+    Lref = w0 * (lm.Lref_s / s[:, None]) / s_y
+    n, p = prob.A_nominal.shape[0], prob.C.shape[0]
     info = {
         "gamma": float(gv),
         "solver": "CLARABEL",
         "solver_status": status,
         "solver_attempts": attempts,
-        "solver_iterations": int(stats.num_iters) if stats.num_iters is not None else None,
-        "solve_time_s": float(stats.solve_time) if stats.solve_time is not None else None,
+        "solver_iterations": sum(a["iterations"] or 0 for a in attempts),
+        "solve_time_s": sum(a["solve_time_s"] or 0.0 for a in attempts),
         "build_time_s": t_build,
-        "lmi_size": int(3 * n + nw + p),
-        "n_vertices": len(Avs),
+        "lmi_size": int(3 * n + lm.nw + p),
+        "n_vertices": lm.n_vertices,
+        "selection_weight": rho,
+        "p11_condition": float(np.linalg.cond(P11v)),
         "scaling": {
             "w0_rad_s": w0,
             "output_unit_m": s_y,
@@ -411,4 +507,4 @@ def design_mmp(
         },
     }
     info["design_time_s"] = time.perf_counter() - t0
-    return MMPDesign(L, Vphys, Lref, Vref, float(gv), status, info)
+    return MMPDesign(L, Vv / s_y, Lref, lm.Vref_s / s_y, float(gv), status, info)
