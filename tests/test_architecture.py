@@ -188,9 +188,7 @@ LONG_FUNCTIONS: dict[str, str] = {}
 
 #: Functions known to be over the limit whose split belongs to another open change; each
 #: entry must still be over the limit (remove it when the split lands).
-PENDING_SPLITS: dict[str, str] = {
-    "detectors/mmp/problem.py::design_mmp": "LMI assembly; split by the mmp helper (issue 9)",
-}
+PENDING_SPLITS: dict[str, str] = {}
 
 
 def _docstring_lines(node: ast.AST) -> int:

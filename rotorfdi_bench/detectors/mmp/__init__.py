@@ -2,6 +2,7 @@
 
 * :mod:`.problem` - the design problem: reference (31)-(33), model matching LMIs
   (34)-(41) solved with cvxpy + clarabel, and the independent verification;
+* :mod:`.solver` - the Clarabel solve with fallback settings;
 * :mod:`.verify` - the independent verification (stability, region, bound, degeneracy);
 * :mod:`.cache` - the on-disk design cache;
 * :mod:`.detector` - :class:`MMPDetector`, the detector built on them.

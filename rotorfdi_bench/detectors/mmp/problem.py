@@ -62,8 +62,8 @@ the two paths through the plant block, w -> x and x -> eps, have the same peak g
 similarity and time scaling leave every H-infinity norm unchanged (inputs B/w0), and V
 absorbs the output unit, so gamma is the same. Clarabel (via cvxpy) is asked for a
 relative gap of 1e-7 and a feasibility of 1e-8; a solve that is only
-``optimal_inaccurate`` is retried with the fallbacks of :data:`_SOLVER_SETTINGS` and
-the best solve is kept; cvxpy's warning for an inaccurate solve is recorded in
+``optimal_inaccurate`` is retried with the fallbacks of :data:`.solver.SOLVER_SETTINGS`
+and the best solve is kept; cvxpy's warning for an inaccurate solve is recorded in
 ``solver_attempts`` instead of being raised.
 
 Every design is verified independently of the solver (:mod:`.verify`): observer stable,
@@ -79,13 +79,13 @@ from __future__ import annotations
 import hashlib
 import json
 import time
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..lti import LinearResidualGenerator, hinf_norm_sweep, modal_scaling
 from ..riccati import observer_residual_generator, reference_design
+from .solver import solve_lmis
 
 __all__ = [
     "MMPProblem",
@@ -247,21 +247,6 @@ def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
     return c * d, s_y, w0
 
 
-#: Clarabel settings tried in turn until a solve is "optimal" (tol_gap_rel and tol_feas are
-#: factors of the caller's tolerances); the best solve is kept (optimal over
-#: optimal_inaccurate).
-_SOLVER_SETTINGS = (
-    # on the balanced model (:func:`_plant_block_scale`) Clarabel's default static
-    # regularisation usually solves to optimal; the fallbacks: a larger regularisation,
-    # then a 10x looser feasibility tolerance (the dual residual of the 8-sensor problem
-    # stalls at 3e-8)
-    {"tol_gap_rel": 1.0, "tol_feas": 1.0, "static_regularization_constant": 1e-8},
-    {"tol_gap_rel": 1.0, "tol_feas": 1.0, "static_regularization_constant": 1e-6},
-    {"tol_gap_rel": 1.0, "tol_feas": 10.0, "static_regularization_constant": 1e-8},
-    {"tol_gap_rel": 10.0, "tol_feas": 100.0, "static_regularization_constant": 1e-5},
-)
-
-
 def _plant_block_scale(
     A_vertices: list, A_n: np.ndarray, A_ref: np.ndarray, B_w: np.ndarray
 ) -> float:
@@ -398,60 +383,6 @@ class _ScaledLMIs:
         )
 
 
-def _solve(problem, variables, tol_gap_rel, tol_feas, max_iter, verbose):
-    """Solve with the :data:`_SOLVER_SETTINGS` in turn until "optimal"; returns
-    ``(status, values or None, attempts)``."""
-    import cvxpy as cp
-
-    attempts, best = [], None
-    for opts in _SOLVER_SETTINGS:
-        tol = opts["tol_gap_rel"] * tol_gap_rel
-        feas = opts["tol_feas"] * tol_feas
-        extra = {k: v for k, v in opts.items() if k not in ("tol_gap_rel", "tol_feas")}
-        # cvxpy warns (UserWarning) on an inaccurate solution: the status is recorded and
-        # decided on here and in the verification instead
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)
-            try:
-                problem.solve(
-                    solver="CLARABEL",
-                    verbose=verbose,
-                    tol_gap_rel=tol,
-                    tol_gap_abs=tol,
-                    tol_feas=feas,
-                    max_iter=max_iter,
-                    **extra,
-                )
-                status = str(problem.status)
-            except cp.error.SolverError as exc:
-                status = f"solver_error: {exc}"
-        stats = problem.solver_stats
-        attempts.append(
-            {
-                **opts,
-                "tol_gap_rel": tol,
-                "tol_feas": feas,
-                "status": status,
-                "iterations": int(stats.num_iters)
-                if stats is not None and stats.num_iters
-                else None,
-                "solve_time_s": float(stats.solve_time)
-                if stats is not None and stats.solve_time
-                else None,
-            }
-        )
-        if status in ("optimal", "optimal_inaccurate") and all(
-            v.value is not None for v in variables
-        ):
-            if best is None or status == "optimal":
-                best = (status, [np.array(v.value, dtype=float) for v in variables])
-            if status == "optimal":
-                break
-    if best is None:
-        return "failed", None, attempts
-    return best[0], best[1], attempts
-
-
 def design_mmp(
     prob: MMPProblem,
     tol_gap_rel: float = 1e-7,
@@ -463,7 +394,7 @@ def design_mmp(
 
     Minimises gamma + :data:`SELECTION_WEIGHT` ||G_ref||_inf f over the LMIs (36)-(41);
     ``tol_gap_rel`` and ``tol_feas`` are Clarabel's relative gap and feasibility
-    tolerances (the fallbacks of :data:`_SOLVER_SETTINGS` scale them).
+    tolerances (the fallbacks of :data:`.solver.SOLVER_SETTINGS` scale them).
     """
     import cvxpy as cp
 
@@ -475,7 +406,9 @@ def design_mmp(
     rho = SELECTION_WEIGHT * lm.gref_hinf
     problem = cp.Problem(cp.Minimize(lm.gamma + rho * lm.selection_term()), lm.constraints)
     t_build = time.perf_counter() - t0
-    status, values, attempts = _solve(problem, variables, tol_gap_rel, tol_feas, max_iter, verbose)
+    status, values, attempts = solve_lmis(
+        problem, variables, tol_gap_rel, tol_feas, max_iter, verbose
+    )
     if values is None:
         raise ValueError(
             f"MMP LMI solve failed (attempts {attempts}); the problem may be infeasible "
