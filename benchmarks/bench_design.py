@@ -11,6 +11,11 @@ Measured in one run:
 * with ``--reference``: the same LMI problem *without* the model scaling (physical
   units), to show what scaling buys (time and solver status), and the ratio.
 
+BLAS runs single-threaded (``_timing``, set before numpy is imported), as in the runner's
+fit tasks (``harness/executors.py``). The cvxpy import (seconds on a cold process) is
+timed separately (``cvxpy_import_s``) and the solve split into ``mmp_build_s`` (LMI
+assembly and scaling) and ``mmp_solve_s`` (cvxpy canonicalisation + Clarabel).
+
 Usage::
 
     python benchmarks/bench_design.py            # table
@@ -22,6 +27,8 @@ from __future__ import annotations
 import argparse
 import json
 import time
+
+import _timing  # noqa: F401  (pins BLAS to one thread before numpy loads)
 
 
 def _unscaled_design(prob):
@@ -53,6 +60,10 @@ def main(argv=None) -> int:
     from rotorfdi_bench.detectors.uio import UIODetector
     from rotorfdi_bench.episodes.designkit import DesignKit
 
+    t0 = time.perf_counter()
+    import cvxpy  # noqa: F401  (import cost measured apart from the design)
+
+    t_import = time.perf_counter() - t0
     kit = DesignKit("paper-8sensor")
     det = MMPDetector(cache=False)
     t0 = time.perf_counter()
@@ -83,6 +94,9 @@ def main(argv=None) -> int:
         "mmp_verified": check["verified"],
         "mmp_lmi_size": design.info["lmi_size"],
         "mmp_solver_iterations": design.info["solver_iterations"],
+        "mmp_build_s": design.info["build_time_s"],
+        "mmp_solve_s": design.info["solve_time_s"],
+        "cvxpy_import_s": t_import,
         "estimation_time_s": t_estimation,
         "verification_time_s": t_verify,
         "uio_design_time_s": t_uio,
