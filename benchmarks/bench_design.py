@@ -51,7 +51,8 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=1)
     ap.add_argument("--reference", action="store_true", help="also time the unscaled LMI")
     ap.add_argument("--json", action="store_true")
-    ap.add_argument("--target-s", type=float, default=30.0)
+    ap.add_argument("--target-s", type=float, default=5.0,
+                    help="MMP design-time target in s (issue 14: <= 5 s cold on the 8-sensor rig)")
     args = ap.parse_args(argv)
 
     import numpy as np
