@@ -1,7 +1,8 @@
 """Design time of the model-matching observer (MMP) for the 8-sensor rig.
 
-Target (issue 4): <= 30 s on the 2-core reference machine, cache disabled (issue 14
-asks for <= 5 s; ``mmp_design_s`` and ``uio_design_s`` are the keys it names).
+Target (issue 14): <= 5 s cold on the 2-core reference machine, cache disabled
+(``--target-s``; issue 4 had asked for <= 30 s); ``mmp_design_s`` and ``uio_design_s``
+are the keys issue 14 names.
 Measured in one run:
 
 * ``mmp``: :func:`rotorfdi_bench.detectors.mmp.design_mmp` on the problem of
