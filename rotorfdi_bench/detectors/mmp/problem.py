@@ -76,10 +76,12 @@ Designs are cached on disk (:mod:`rotorfdi_bench.detectors.mmp.cache`) keyed by
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -97,6 +99,22 @@ __all__ = [
 
 #: Bump when the design algorithm changes (invalidates cached designs).
 _ALGORITHM_VERSION = "mmp-5"
+
+
+@functools.lru_cache(maxsize=1)
+def _design_code_digest() -> bytes:
+    """Hash of the sources of the MMP design (this subpackage and the modules it solves with).
+
+    Part of every design cache key next to :data:`_ALGORITHM_VERSION`: a manual version
+    string alone let designs written by an edited, not yet re-versioned solver be served
+    to the changed code (measured: a 9 % different threshold on ``quick``).
+    """
+    here = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for path in sorted([*here.glob("*.py"), here.parent / "riccati.py", here.parent / "lti.py"]):
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
+    return h.digest()
 
 
 @dataclass
@@ -159,6 +177,7 @@ class MMPProblem:
 
     def digest(self, extra: dict | None = None) -> str:
         h = hashlib.sha256(_ALGORITHM_VERSION.encode())
+        h.update(_design_code_digest())
         for M in [
             *self.A_vertices,
             self.A_nominal,
