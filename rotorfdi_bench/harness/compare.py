@@ -26,8 +26,7 @@ __all__ = ["CellDifference", "COMPARED_FILES", "compare_runs", "compare_csv"]
 COMPARED_FILES = ("leaderboard.csv", "leaderboard_by_*.csv", "episodes.csv")
 
 #: Columns that identify a row, in the order used to sort and to name a row.
-_KEY_COLUMNS = ("suite", "detector", "rig", "episode", "episode_id", "seed", "fault_type",
-                "speed_band", "group")
+_KEY_COLUMNS = ("suite", "detector", "rig", "episode", "seed", "fault_type", "speed_band")
 
 
 @dataclass(frozen=True)
