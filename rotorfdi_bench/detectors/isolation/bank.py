@@ -52,6 +52,7 @@ speed range leave none with 8 sensors); the detection UIO keeps ``uio``'s own ru
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -93,6 +94,7 @@ def _position_direction(A: np.ndarray, F: np.ndarray, omega: float) -> np.ndarra
     return out
 
 
+@dataclass(eq=False, repr=False)
 class UIOBankIsolator(IsolatingDetector, UIODetector):
     """Bank of UIOs (dedicated / generalised observer schemes) with a signature table.
 
@@ -113,26 +115,11 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
 
     name = "uio-bank"
 
-    def __init__(
-        self,
-        n_directions: int | str = "auto",
-        speeds_hz: Sequence[float] | None = None,
-        estimation: str = "observer",
-        n_modes: int | None = None,
-        rel_threshold: float = DEFAULT_REL_THRESHOLD,
-        estimation_duration_s: float = 0.5,
-        pole_shift: float = 10.0,
-        far_left_factor: float = 5.0,
-        hypotheses: Sequence[str] | None = None,
-        model: str = "mid_speed",
-        bank_window_s: float | None = None,
-        evaluator=None,
-    ):
-        super().__init__(n_directions, speeds_hz, estimation, n_modes, rel_threshold,
-                         estimation_duration_s, None, pole_shift, far_left_factor, evaluator)
-        self.hypotheses = hypotheses
-        self.model = model
-        self.bank_window_s = bank_window_s
+    # the bank uses the paper's pole rule: explicit poles are not a parameter here
+    poles: None = field(default=None, init=False)
+    hypotheses: Sequence[str] | None = None
+    model: str = "mid_speed"
+    bank_window_s: float | None = None
 
     def _bank_model(self, kit) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """(A_b, B, C, E_b, Omega_m) of the bank (module docstring)."""

@@ -25,6 +25,7 @@ every signature from the model (Gertler 1998, ch. 7, directional residuals).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -43,6 +44,7 @@ from .subspace import (
 __all__ = ["OracleIsolator"]
 
 
+@dataclass(eq=False, repr=False)
 class OracleIsolator(IsolatingDetector, OracleDetector):
     """Model-signature isolation on top of the ``oracle`` detector.
 
@@ -59,22 +61,8 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
 
     name = "oracle-iso"
 
-    def __init__(
-        self,
-        force_noise: float = 0.01,
-        identification_speeds_hz: Sequence[float] | None = None,
-        speed_step_rad_s: float = 1.0,
-        gain_grid_points: int = 12,
-        n_scale_speeds: int = 24,
-        scale_settle_s: float = 0.3,
-        hypotheses: Sequence[str] | None = None,
-        window_s: float = 0.005,
-        evaluator=None,
-    ):
-        super().__init__(force_noise, identification_speeds_hz, speed_step_rad_s,
-                         gain_grid_points, n_scale_speeds, scale_settle_s, evaluator)
-        self.hypotheses = hypotheses
-        self.window_s = window_s
+    hypotheses: Sequence[str] | None = None
+    window_s: float = 0.005
 
     def _design_isolation(self, kit) -> dict:
         p = int(kit.n_sensors)

@@ -27,6 +27,7 @@ a similar influence vector at low speed (choose ``hypotheses`` to leave it out).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -60,6 +61,7 @@ def nearest_index(grid: np.ndarray, values: np.ndarray) -> np.ndarray:
     return np.where(np.abs(values - grid[i - 1]) <= np.abs(values - grid[i]), i - 1, i)
 
 
+@dataclass(eq=False, repr=False)
 class SignalIsolator(IsolatingDetector, SignalDetector):
     """1x influence-coefficient isolation on top of the ``signal`` detector.
 
@@ -76,20 +78,8 @@ class SignalIsolator(IsolatingDetector, SignalDetector):
 
     name = "signal-iso"
 
-    def __init__(
-        self,
-        demod_cutoff_hz: float = 5.0,
-        n_reference_speeds: int = 40,
-        n_reference_draws: int = 3,
-        reference_duration_s: float = 0.15,
-        hypotheses: Sequence[str] | None = None,
-        slow_cutoff_hz: float = 5.0,
-        evaluator=None,
-    ):
-        super().__init__(demod_cutoff_hz, n_reference_speeds, n_reference_draws,
-                         reference_duration_s, evaluator)
-        self.hypotheses = hypotheses
-        self.slow_cutoff_hz = slow_cutoff_hz
+    hypotheses: Sequence[str] | None = None
+    slow_cutoff_hz: float = 5.0
 
     def _design_isolation(self, kit) -> dict:
         p = int(kit.n_sensors)
