@@ -57,7 +57,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...episodes.recording import Frame
-from ..estimation import DEFAULT_REL_THRESHOLD, estimate_unknown_input_matrix
+from ..estimation import estimate_unknown_input_matrix
 from ..lti import modal_scaling
 from ..uio import (
     UIODetector,
