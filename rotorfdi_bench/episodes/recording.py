@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..utils.jsonio import atomic_write_bytes, json_default
+from ..utils.shapes import axis_length
 
 __all__ = ["GroundTruth", "Recording", "Frame"]
 
@@ -112,13 +113,8 @@ class Recording:
         if not self.sample_rate_hz > 0:
             raise ValueError(f"sample_rate_hz must be > 0, got {self.sample_rate_hz!r}")
 
-    @property
-    def n_samples(self) -> int:
-        return self.y.shape[0]
-
-    @property
-    def n_sensors(self) -> int:
-        return self.y.shape[1]
+    n_samples = axis_length("y", 0, "Number of samples (rows of ``y``).")
+    n_sensors = axis_length("y", 1, "Number of sensors (columns of ``y``).")
 
     @property
     def dt_s(self) -> float:

@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
+from ..utils.shapes import axis_length
 from ..utils.validation import (
     check_choice,
     check_int,
@@ -235,13 +236,8 @@ class RotorModel:
     def sensor_names(self) -> list[str]:
         return [s.name for s in self.config.sensors]
 
-    @property
-    def n_inputs(self) -> int:
-        return self.Bq.shape[1]
-
-    @property
-    def n_sensors(self) -> int:
-        return self.Cq.shape[0]
+    n_inputs = axis_length("Bq", 1, "Number of actuator inputs (columns of ``Bq``).")
+    n_sensors = axis_length("Cq", 0, "Number of sensors (rows of ``Cq``).")
 
     def disc(self, name_or_index: str | int) -> Disc:
         """Disc by name or index."""

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg as sla
 
+from ..utils.shapes import axis_length
 from ..utils.validation import check_choice, check_int
 from .fe import DOF_PER_NODE
 from .rotor import RotorModel, Unbalance
@@ -73,17 +74,9 @@ class StateSpaceSizes:
     B: np.ndarray
     C: np.ndarray
 
-    @property
-    def n_states(self) -> int:
-        return self.A0.shape[0]
-
-    @property
-    def n_inputs(self) -> int:
-        return self.B.shape[1]
-
-    @property
-    def n_outputs(self) -> int:
-        return self.C.shape[0]
+    n_states = axis_length("A0", 0, "Number of states n (rows of ``A0``).")
+    n_inputs = axis_length("B", 1, "Number of inputs n_u (columns of ``B``).")
+    n_outputs = axis_length("C", 0, "Number of outputs n_y (rows of ``C``).")
 
 
 @dataclass
