@@ -68,7 +68,7 @@ from types import MappingProxyType
 import numpy as np
 from scipy.signal import butter, sosfilt, sosfilt_zi
 
-from rotorfdi_bench.detectors import BaseDetector, ResidualEvaluator
+from rotorfdi_bench.detectors import BaseDetector
 from rotorfdi_bench.detectors.kit import DesignKit
 from rotorfdi_bench.episodes.recording import Frame
 
@@ -119,12 +119,12 @@ class SynchronousChangeDetector(BaseDetector):
     evaluator_defaults = MappingProxyType({"window_s": 0.01, "warmup_s": 0.2})
 
     # parameters as dataclass fields: the generated __init__ only stores them, no
-    # validation, no work (scikit-learn contract; fit validates)
+    # validation, no work (scikit-learn contract; fit validates); ``evaluator`` is
+    # inherited from BaseDetector (its last, keyword-only parameter)
     demod_cutoff_hz: float | None = None
     demod_order: int = 4
     baseline_start_s: float = 0.1
     baseline_end_s: float = 0.2
-    evaluator: ResidualEvaluator | None = None
 
     # ---- design (called by BaseDetector.fit before the threshold calibration) ---------
     def _design(self, kit: DesignKit) -> dict:

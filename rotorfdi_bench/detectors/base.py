@@ -28,8 +28,9 @@ import copy
 import inspect
 import time
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import MappingProxyType
+from typing import ClassVar
 
 import numpy as np
 
@@ -68,6 +69,7 @@ class DetectionResult:
         return bool(np.any(self.alarms))
 
 
+@dataclass(eq=False, repr=False)
 class BaseDetector:
     """Base class: residual generation by a subclass, evaluation by a shared component.
 
@@ -85,7 +87,10 @@ class BaseDetector:
     Notes
     -----
     Every subclass accepts the parameter ``evaluator`` (ResidualEvaluator or None) besides
-    its own: the residual evaluation (normalisation, windowed RMS or CUSUM, threshold
+    its own; it is declared here once, as a keyword-only field (a dataclass subclass
+    inherits it as the last parameter of its ``__init__`` and does not declare it again;
+    a hand-written ``__init__`` takes ``evaluator=None`` and stores it). It is
+    the residual evaluation (normalisation, windowed RMS or CUSUM, threshold
     calibration; see :mod:`rotorfdi_bench.detectors.evaluation`). None = the
     default ``ResidualEvaluator(**evaluator_defaults)``. It is never modified: ``fit``
     works on an unfitted copy, stored as ``evaluator_`` (available to ``_design``,
@@ -98,7 +103,10 @@ class BaseDetector:
 
     #: Parameters of the evaluator used when ``evaluator`` is None (a subclass may set
     #: its own defaults, e.g. a shorter window); empty = ``ResidualEvaluator()``.
-    evaluator_defaults: Mapping[str, object] = MappingProxyType({})
+    evaluator_defaults: ClassVar[Mapping[str, object]] = MappingProxyType({})
+
+    #: The residual evaluation (None: ``ResidualEvaluator(**evaluator_defaults)``).
+    evaluator: ResidualEvaluator | None = field(default=None, kw_only=True)
 
     # ---- scikit-learn style parameter handling ---------------------------------------
     @classmethod

@@ -22,7 +22,6 @@ from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
-    from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
 __all__ = ["ObserverDetector", "kalman_gain"]
@@ -77,7 +76,6 @@ class ObserverDetector(BaseDetector):
     name = "observer"
 
     force_noise: float = 1.0
-    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         if not float(self.force_noise) > 0:

@@ -31,7 +31,6 @@ from .signal import synchronous_phasor
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
-    from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
 __all__ = ["OracleDetector"]
@@ -92,7 +91,6 @@ class OracleDetector(BaseDetector):
     gain_grid_points: int = 12
     n_scale_speeds: int = 24
     scale_settle_s: float = 0.3
-    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         if not float(self.speed_step_rad_s) > 0:

@@ -71,7 +71,6 @@ from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame, Recording
-    from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
 __all__ = [
@@ -471,7 +470,6 @@ class RiccatiDetector(BaseDetector):
     estimation: str = "observer"
     rel_threshold: float = DEFAULT_REL_THRESHOLD
     estimation_duration_s: float = 0.5
-    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         know = reference_knowledge_of(self, kit)

@@ -26,7 +26,6 @@ from .base import BaseDetector
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
-    from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
 __all__ = ["SignalDetector", "synchronous_phasor"]
@@ -86,7 +85,6 @@ class SignalDetector(BaseDetector):
     n_reference_speeds: int = 40
     n_reference_draws: int = 3
     reference_duration_s: float = 0.15
-    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         fs = float(kit.sample_rate_hz)

@@ -60,7 +60,6 @@ from .numerics import (
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
-    from .evaluation import ResidualEvaluator
     from .kit import DesignKit
 
 __all__ = [
@@ -432,7 +431,6 @@ class UIODetector(BaseDetector):
     poles: ArrayLike | None = None
     pole_shift: float = 10.0
     far_left_factor: float = 5.0
-    evaluator: ResidualEvaluator | None = None
 
     def _design(self, kit: DesignKit) -> dict:
         A, B, C = (np.asarray(M, dtype=float) for M in kit.zero_speed_model())
