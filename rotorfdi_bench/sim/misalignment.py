@@ -45,7 +45,7 @@ import numpy as np
 
 from ..physics.fe import DOF_PER_NODE
 from ..physics.statespace import RotorStateSpace
-from ..utils.validation import check_finite, check_nonnegative, check_positive, check_range
+from ..utils.validation import check_fields, checked_field, nonnegative_field, positive_field
 
 __all__ = ["CouplingMisalignment", "MisalignmentForce", "misalignment_steady_state"]
 
@@ -59,25 +59,17 @@ class CouplingMisalignment:
     ``angular_stiffness_n_m_rad`` kappa_c (>= 0), ``eps1`` and ``eps2`` in [0, 1].
     """
 
-    position_m: float
-    delta_m: float = 0.0
-    alpha_rad: float = 0.0
-    psi_rad: float = 0.0
-    stiffness_n_m: float = 1e5
-    angular_stiffness_n_m_rad: float = 50.0
-    eps1: float = 0.1
-    eps2: float = 0.3
+    position_m: float = nonnegative_field("m")
+    delta_m: float = checked_field(0.0, lo=0.0, hi=1e-2, unit="m")
+    alpha_rad: float = checked_field(0.0, lo=0.0, hi=0.1, unit="rad")
+    psi_rad: float = checked_field(0.0, unit="rad")
+    stiffness_n_m: float = positive_field("N/m", 1e5)
+    angular_stiffness_n_m_rad: float = nonnegative_field("N m/rad", 50.0)
+    eps1: float = checked_field(0.1, lo=0.0, hi=1.0)
+    eps2: float = checked_field(0.3, lo=0.0, hi=1.0)
 
     def __post_init__(self) -> None:
-        check_nonnegative("CouplingMisalignment.position_m", self.position_m, "m")
-        check_range("CouplingMisalignment.delta_m", self.delta_m, 0.0, 1e-2, unit="m")
-        check_range("CouplingMisalignment.alpha_rad", self.alpha_rad, 0.0, 0.1, unit="rad")
-        check_finite("CouplingMisalignment.psi_rad", self.psi_rad, "rad")
-        check_positive("CouplingMisalignment.stiffness_n_m", self.stiffness_n_m, "N/m")
-        check_nonnegative("CouplingMisalignment.angular_stiffness_n_m_rad",
-                          self.angular_stiffness_n_m_rad, "N m/rad")
-        check_range("CouplingMisalignment.eps1", self.eps1, 0.0, 1.0)
-        check_range("CouplingMisalignment.eps2", self.eps2, 0.0, 1.0)
+        check_fields(self)
 
     def harmonic_vectors(self) -> dict[int, np.ndarray]:
         """Complex 4-vectors ``V_n`` (force x, y in N; slope moments in N m) with the nodal

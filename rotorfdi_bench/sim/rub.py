@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..physics.statespace import RotorStateSpace
-from ..utils.validation import check_finite, check_nonnegative, check_positive, check_range
+from ..utils.validation import check_fields, checked_field, nonnegative_field, positive_field
 
 __all__ = ["RotorStatorRub", "RubForce"]
 
@@ -45,28 +45,18 @@ __all__ = ["RotorStatorRub", "RubForce"]
 class RotorStatorRub:
     """Rub station at ``position_m`` (m); see the module docstring for the parameters."""
 
-    position_m: float
-    clearance_m: float
-    contact_stiffness_n_m: float = 1e6
-    friction_coefficient: float = 0.1
-    rotor_radius_m: float = 0.0045
-    stator_offset_x_m: float = 0.0
-    stator_offset_y_m: float = 0.0
-    smoothing_m: float = 0.0
-    slip_velocity_m_s: float = 1e-3
+    position_m: float = nonnegative_field("m")
+    clearance_m: float = checked_field(lo=0.0, hi=1e-2, lo_open=True, unit="m")
+    contact_stiffness_n_m: float = positive_field("N/m", 1e6)
+    friction_coefficient: float = checked_field(0.1, lo=0.0, hi=1.0)
+    rotor_radius_m: float = positive_field("m", 0.0045)
+    stator_offset_x_m: float = checked_field(0.0, unit="m")
+    stator_offset_y_m: float = checked_field(0.0, unit="m")
+    smoothing_m: float = checked_field(0.0, lo=0.0, hi_field="clearance_m", unit="m")
+    slip_velocity_m_s: float = positive_field("m/s", 1e-3)
 
     def __post_init__(self) -> None:
-        check_nonnegative("RotorStatorRub.position_m", self.position_m, "m")
-        check_range("RotorStatorRub.clearance_m", self.clearance_m, 0.0, 1e-2, lo_open=True,
-                    unit="m")
-        check_positive("RotorStatorRub.contact_stiffness_n_m", self.contact_stiffness_n_m, "N/m")
-        check_range("RotorStatorRub.friction_coefficient", self.friction_coefficient, 0.0, 1.0)
-        check_positive("RotorStatorRub.rotor_radius_m", self.rotor_radius_m, "m")
-        check_finite("RotorStatorRub.stator_offset_x_m", self.stator_offset_x_m, "m")
-        check_finite("RotorStatorRub.stator_offset_y_m", self.stator_offset_y_m, "m")
-        check_range("RotorStatorRub.smoothing_m", self.smoothing_m, 0.0, self.clearance_m,
-                    unit="m", hi_name="clearance_m")
-        check_positive("RotorStatorRub.slip_velocity_m_s", self.slip_velocity_m_s, "m/s")
+        check_fields(self)
 
     @property
     def epsilon_m(self) -> float:
