@@ -35,8 +35,7 @@ from .base import IsolatingDetector
 from .signal_iso import nearest_index
 from .subspace import (
     ExponentialSmoother,
-    force_planes,
-    hypothesis_classes,
+    kit_hypotheses,
     orthonormal,
     subspace_mismatch,
 )
@@ -65,10 +64,7 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
     window_s: float = 0.005
 
     def _design_isolation(self, kit) -> dict:
-        p = int(kit.n_sensors)
-        classes = hypothesis_classes(self.hypotheses, p)
-        nom = kit.nominal_model()
-        planes = force_planes(nom)
+        p, classes, nom, planes = kit_hypotheses(kit, self.hypotheses)
         fs = float(kit.sample_rate_hz)
         if not float(self.window_s) > 0:
             raise ValueError(f"window_s must be > 0 s, got {self.window_s!r}")

@@ -36,8 +36,7 @@ from .base import IsolatingDetector
 from .subspace import (
     LowPass,
     complex_columns,
-    force_planes,
-    hypothesis_classes,
+    kit_hypotheses,
     orthonormal,
     subspace_mismatch,
 )
@@ -82,10 +81,7 @@ class SignalIsolator(IsolatingDetector, SignalDetector):
     slow_cutoff_hz: float = 5.0
 
     def _design_isolation(self, kit) -> dict:
-        p = int(kit.n_sensors)
-        classes = hypothesis_classes(self.hypotheses, p)
-        model = kit.nominal_model()
-        planes = force_planes(model)
+        p, classes, model, planes = kit_hypotheses(kit, self.hypotheses)
         self.slow_filter_ = LowPass(self.slow_cutoff_hz, kit.sample_rate_hz)
         self.slow_scale_ = self._slow_scale(kit)
         bases = []

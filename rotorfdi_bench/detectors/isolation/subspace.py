@@ -1,6 +1,6 @@
 """Shared pieces of the built-in isolators: hypotheses, 1x/DC features, subspace matching.
 
-Hypotheses (:func:`force_planes`, :func:`hypothesis_classes`)
+Hypotheses (:func:`force_planes`, :func:`hypothesis_classes`, :func:`kit_hypotheses`)
     A process fault is a synchronous force at a known axial *plane*: an added unbalance
     on the left or right disc, an unbalance on the shaft (hypothesis plane: mid-length),
     or a loss of bearing stiffness, whose effect is the force ``-Delta k x_b`` at the
@@ -31,7 +31,7 @@ from scipy.signal import butter, lfilter
 
 from ...sim.faults import ISOLATION_CLASSES
 
-__all__ = ["PROCESS_CLASSES", "force_planes", "hypothesis_classes", "LowPass",
+__all__ = ["PROCESS_CLASSES", "force_planes", "hypothesis_classes", "kit_hypotheses", "LowPass",
            "ExponentialSmoother",
            "complex_columns", "orthonormal", "subspace_mismatch"]
 
@@ -70,6 +70,19 @@ def hypothesis_classes(requested, n_sensors: int, process=PROCESS_CLASSES) -> tu
             raise ValueError(f"hypotheses must be a non-empty subset of {possible}, got "
                              f"{list(requested)!r} (unknown: {bad})")
     return tuple(c for c in ISOLATION_CLASSES if c in wanted)
+
+
+def kit_hypotheses(kit, requested) -> tuple[int, tuple[str, ...], object, dict[str, float]]:
+    """What a 1x signature table is built from: ``(p, classes, model, planes)``.
+
+    ``p`` the kit's number of sensors, ``classes`` the :func:`hypothesis_classes` of
+    ``requested`` for them, ``model`` the kit's nominal model and ``planes`` its
+    :func:`force_planes` (m).
+    """
+    p = int(kit.n_sensors)
+    classes = hypothesis_classes(requested, p)
+    model = kit.nominal_model()
+    return p, classes, model, force_planes(model)
 
 
 class LowPass:
