@@ -274,8 +274,9 @@ class ReferenceKnowledge:
     ----------
     speed_range_rad_s : (float, float)
     nominal_speed_rad_s : float
-    A_n, B, C, E, F, Dd : ndarrays
+    A_n, B, C, F, Dd : ndarrays
     estimate : UnknownInputEstimate
+        The estimation of E (its ``E`` is :attr:`E`).
     info : dict
         Design facts (estimation, speed range, Dd choice and the criterion table).
     """
@@ -285,7 +286,6 @@ class ReferenceKnowledge:
     A_n: np.ndarray
     B: np.ndarray
     C: np.ndarray
-    E: np.ndarray
     F: np.ndarray
     Dd: np.ndarray
     estimate: UnknownInputEstimate
@@ -300,6 +300,11 @@ class ReferenceKnowledge:
             kit, self.A_n, self.B, self.C, self.F, L, V, self.recordings, self.settle_s,
             self.fault_kg_m,
         )
+
+    @property
+    def E(self) -> np.ndarray:
+        """Unknown-input matrix E (n, q), force basis: the estimate's (stored once)."""
+        return self.estimate.E
 
     @property
     def E_ext(self) -> np.ndarray:
@@ -394,7 +399,6 @@ def reference_knowledge(
         A_n=A_n,
         B=B,
         C=C,
-        E=E,
         F=F,
         Dd=Dd,
         estimate=est,
