@@ -189,10 +189,32 @@ def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.nda
         return hit[1]
     if len(_E_CACHE) > 128:
         _E_CACHE.clear()
-    E = model.unbalance_input(list(unbalances))
+    E = model.force_input(_unbalance_distribution(model.rotor, unbalances))
     E.flags.writeable = False  # shared by the episodes of this model and layout
     _E_CACHE[key] = (model, E)
     return E
+
+
+_EQ_CACHE: dict = {}
+
+
+def _unbalance_distribution(rotor, unbalances: tuple) -> np.ndarray:
+    """``rotor.unbalance_distribution(unbalances)``, memoised across rigs with one mesh.
+
+    The FE force distribution of a layout depends on the mesh alone (node positions,
+    DOF count, shaft length), which every varied rig of a scenario shares; each exact
+    truth model is new, so a per-model memo would never hit. Same function, same
+    inputs: the same array bit for bit. Read-only (shared).
+    """
+    key = (rotor.nodes_m.tobytes(), rotor.n_dof, rotor.config.length_m, unbalances)
+    hit = _EQ_CACHE.get(key)
+    if hit is None:
+        if len(_EQ_CACHE) > 128:
+            _EQ_CACHE.clear()
+        hit = rotor.unbalance_distribution(list(unbalances))
+        hit.flags.writeable = False
+        _EQ_CACHE[key] = hit
+    return hit
 
 
 def _finish(spec: EpisodeSpec, sim) -> Recording:

@@ -68,17 +68,26 @@ def _lifted(
     N, m, _ = Phi.shape
     ny = Cz.shape[0]
     K = _block_length(L, ny)
-    Obs = np.broadcast_to(Cz, (N, 1, ny, m))
+    # the doubling fills preallocated buffers (no regrown concatenations); every product
+    # has the shape it always had, so the BLAS results (which depend on the shapes) and
+    # hence the samples are unchanged
+    Obs = np.empty((N, K, ny, m))
+    Obs[:, 0] = Cz
     P = Phi
-    while Obs.shape[1] < K:  # Obs[:, l] = Cz Phi^l, P = Phi^(Obs.shape[1])
-        Obs = np.concatenate([Obs, Obs @ P[:, None]], axis=1)
+    s = 1
+    while s < K:  # Obs[:, l] = Cz Phi^l, P = Phi^s
+        np.matmul(Obs[:, :s], P[:, None], out=Obs[:, s : 2 * s])
         P = P @ P
+        s *= 2
     nb = -(-L // K)
-    Z = z0[:, None, :]
+    Z = np.empty((N, 1 << max(0, (nb - 1).bit_length()), m))
+    Z[:, 0] = z0
     Q = P  # Phi^K
-    while Z.shape[1] < nb:  # Z[:, j] = (Phi^K)^j z0
-        Z = np.concatenate([Z, Z @ np.swapaxes(Q, 1, 2)], axis=1)
-        if Z.shape[1] < nb:
+    s = 1
+    while s < nb:  # Z[:, j] = (Phi^K)^j z0
+        np.matmul(Z[:, :s], np.swapaxes(Q, 1, 2), out=Z[:, s : 2 * s])
+        s *= 2
+        if s < nb:
             Q = Q @ Q
     Z = Z[:, :nb]
     Ot = np.swapaxes(Obs.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)

@@ -96,8 +96,11 @@ class MeasurementChain:
     ):
         """Return measured ``(y, speed, angle)`` from noise-free signals.
 
-        ``rng`` draws the noise (always n * n_y + 2 n numbers, in this order:
-        displacement, speed, angle); ``fault_rng`` the extra noise of a sensor fault.
+        ``rng`` draws the noise in this order: displacement (n * n_y numbers), speed
+        (n), angle (n). Tachometer draws that no later draw follows are skipped when
+        their std is 0 (nothing draws from ``rng`` afterwards, and ``x + 0 * noise ==
+        x``), so the results equal those of drawing all of them. ``fault_rng`` draws
+        the extra noise of a sensor fault.
         """
         self.check(sample_rate_hz)
         y = np.asarray(y_true, dtype=float)
@@ -109,10 +112,16 @@ class MeasurementChain:
                 sample_rate_hz,
                 fault_rng if fault_rng is not None else np.random.default_rng(0),
             )
-        noise = rng.standard_normal(y.shape)
-        speed_noise = rng.standard_normal(n)
-        angle_noise = rng.standard_normal(n)
-        y = y + self.noise_std_m * noise
+        # one buffer: the draws scaled and the signal added in place (x + s n, the same
+        # rounding as the out-of-place form)
+        noisy = rng.standard_normal(y.shape)
+        noisy *= self.noise_std_m
+        noisy += y
+        y = noisy
+        # the speed draws precede the angle draws: drawn whenever either channel is noisy
+        angle_noisy = bool(self.tach_angle_noise_std_rad)
+        speed = _tach(speed_rad_s, self.tach_speed_noise_std_rad_s, rng, n, angle_noisy)
+        angle = _tach(angle_rad, self.tach_angle_noise_std_rad, rng, n, False)
         if fault is not None and fault.fault_type == "sensor_frozen":
             # a stuck sensor output carries no noise either: hold the noisy onset value
             k0 = int(round(fault.onset_s * sample_rate_hz))
@@ -120,6 +129,15 @@ class MeasurementChain:
             if k0 < n:
                 y[k0:, j] = y[k0, j]
         y = self.lowpass(y, sample_rate_hz)
-        speed = np.asarray(speed_rad_s, dtype=float) + self.tach_speed_noise_std_rad_s * speed_noise
-        angle = np.asarray(angle_rad, dtype=float) + self.tach_angle_noise_std_rad * angle_noise
         return y, speed, angle
+
+
+def _tach(signal, std: float, rng: np.random.Generator, n: int, draw: bool) -> np.ndarray:
+    """Tachometer channel ``signal + std * noise`` (a new array); the n draws are
+    skipped when ``std`` is 0 unless ``draw`` (a later channel needs the stream)."""
+    signal = np.asarray(signal, dtype=float)
+    if not std:
+        if draw:
+            rng.standard_normal(n)
+        return signal.copy()
+    return signal + std * rng.standard_normal(n)

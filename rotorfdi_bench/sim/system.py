@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg as sla
+from scipy.linalg import lapack as _lapack
 
 from ..physics.statespace import StateSpaceSizes
 from ..utils.validation import check_positive
@@ -43,19 +44,36 @@ __all__ = [
 ]
 
 
+_DGEBAL = _lapack.get_lapack_funcs("gebal", dtype=np.float64)
+
+
 def expm_balanced(M: np.ndarray) -> np.ndarray:
     """expm of one (m, m) or a stack (k, m, m) of matrices, with diagonal balancing.
 
     Rotor matrices mix positions and velocities (||h A|| ~ h omega_max^2), which
     makes scaling-and-squaring slow; the similarity D^-1 M D (D a power-of-two
-    diagonal from :func:`scipy.linalg.matrix_balance`, exact in floating point)
+    diagonal of LAPACK xGEBAL, as :func:`scipy.linalg.matrix_balance` computes it;
+    exact in floating point)
     brings the norm to ~ h omega_max without changing the result.
     """
     ref = M if M.ndim == 2 else M[0]
-    _, (scale, _) = sla.matrix_balance(ref, permute=False, separate=True)
-    Mb = M * (1.0 / scale)[:, None] * scale[None, :]
+    # LAPACK's balancing (xGEBAL, scaling only) called directly: the same D as
+    # scipy.linalg.matrix_balance(permute=False), without its ~50 us of wrapper checks
+    scale = _gebal_scaling(np.asarray(ref, dtype=float))
+    inv = 1.0 / scale
+    Mb = M * inv[:, None] * scale[None, :]
     ex = sla.expm(Mb)
-    return ex * scale[:, None] * (1.0 / scale)[None, :]
+    return ex * scale[:, None] * inv[None, :]
+
+
+def _gebal_scaling(A: np.ndarray) -> np.ndarray:
+    """Diagonal D (powers of two) of LAPACK xGEBAL with job 'S' for a finite real A."""
+    if not np.isfinite(A).all():
+        raise ValueError("expm_balanced: the matrix has non-finite entries")
+    _, _, _, scale, info = _DGEBAL(A, scale=1, permute=0, overwrite_a=0)
+    if info != 0:
+        raise RuntimeError(f"LAPACK dgebal failed (info={info})")
+    return scale
 
 
 @dataclass

@@ -1,0 +1,178 @@
+"""Speed-ups of the simulation and measurement hot paths against their previous code paths.
+
+Every rewritten piece must give the *same bits* as the code it replaced (the published
+leaderboards are regenerated from the same seeds and compared as exact text), so the
+previous implementations are kept here verbatim as references:
+
+* :func:`rotorfdi_bench.sim.exact._lifted` (preallocated doubling buffers) against the
+  concatenating version, bit for bit, and against a plain per-sample loop (1e-12);
+* :func:`rotorfdi_bench.sim.system.expm_balanced` (LAPACK xGEBAL called directly) against
+  the ``scipy.linalg.matrix_balance`` version, bit for bit, and ``scipy.linalg.expm``;
+* :meth:`rotorfdi_bench.sim.measurement.MeasurementChain.measure` (one noise buffer,
+  tachometer draws skipped when their std is 0 and nothing draws after them) against the
+  version that always drew all ``n n_y + 2 n`` numbers, bit for bit;
+* the episode assembly's memoised unbalance distribution against the rotor's own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from rotorfdi_bench.episodes import assembly
+from rotorfdi_bench.episodes.sampling import rig_unbalances, varied_rig_config
+from rotorfdi_bench.episodes.scenario import Scenario
+from rotorfdi_bench.sim import exact
+from rotorfdi_bench.sim.faults import SENSOR_FAULTS, Fault, apply_sensor_fault
+from rotorfdi_bench.sim.measurement import MeasurementChain
+from rotorfdi_bench.sim.system import expm_balanced
+
+
+# -- previous implementations (references) --------------------------------------------
+def _lifted_previous(Phi, Cz, z0, L):
+    N, m, _ = Phi.shape
+    ny = Cz.shape[0]
+    K = exact._block_length(L, ny)
+    Obs = np.broadcast_to(Cz, (N, 1, ny, m))
+    P = Phi
+    while Obs.shape[1] < K:
+        Obs = np.concatenate([Obs, Obs @ P[:, None]], axis=1)
+        P = P @ P
+    nb = -(-L // K)
+    Z = z0[:, None, :]
+    Q = P
+    while Z.shape[1] < nb:
+        Z = np.concatenate([Z, Z @ np.swapaxes(Q, 1, 2)], axis=1)
+        if Z.shape[1] < nb:
+            Q = Q @ Q
+    Z = Z[:, :nb]
+    Ot = np.swapaxes(Obs.reshape(N, K * ny, m), 1, 2)
+    Y = (Z @ Ot).reshape(N, nb * K, ny)[:, :L]
+    rem = L - (nb - 1) * K
+    zL = (np.linalg.matrix_power(Phi, rem) @ Z[:, -1, :, None])[..., 0]
+    return Y, zL
+
+
+def _expm_balanced_previous(M):
+    ref = M if M.ndim == 2 else M[0]
+    _, (scale, _) = sla.matrix_balance(ref, permute=False, separate=True)
+    Mb = M * (1.0 / scale)[:, None] * scale[None, :]
+    ex = sla.expm(Mb)
+    return ex * scale[:, None] * (1.0 / scale)[None, :]
+
+
+def _measure_previous(chain, y_true, speed, angle, fs, rng, fault=None, fault_rng=None):
+    y = np.asarray(y_true, dtype=float)
+    n = y.shape[0]
+    if fault is not None and fault.fault_type in SENSOR_FAULTS:
+        y = apply_sensor_fault(y, fault, fs, fault_rng)
+    noise = rng.standard_normal(y.shape)
+    speed_noise = rng.standard_normal(n)
+    angle_noise = rng.standard_normal(n)
+    y = y + chain.noise_std_m * noise
+    if fault is not None and fault.fault_type == "sensor_frozen":
+        k0 = int(round(fault.onset_s * fs))
+        j = int(fault.params.get("sensor", 0))
+        if k0 < n:
+            y[k0:, j] = y[k0, j]
+    y = chain.lowpass(y, fs)
+    speed = np.asarray(speed, dtype=float) + chain.tach_speed_noise_std_rad_s * speed_noise
+    angle = np.asarray(angle, dtype=float) + chain.tach_angle_noise_std_rad * angle_noise
+    return y, speed, angle
+
+
+# -- tests ----------------------------------------------------------------------------
+def _stable_stack(rng, N, m):
+    """N random (m, m) matrices with spectral radius < 1 (so long powers stay finite)."""
+    Q = np.linalg.qr(rng.standard_normal((N, m, m)))[0]
+    return Q * rng.uniform(0.9, 0.9999, size=(N, 1, 1))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_lifted_bit_identical_to_previous(seed):
+    rng = np.random.default_rng(seed)
+    for _ in range(15):
+        N, m, ny = int(rng.integers(1, 17)), int(rng.integers(2, 40)), int(rng.integers(1, 10))
+        L = int(rng.choice([1, 2, 3, 31, 32, 33, int(rng.integers(1, 25_000))]))
+        Phi, Cz, z0 = _stable_stack(rng, N, m), rng.standard_normal((ny, m)), rng.standard_normal((N, m))
+        Y, zL = exact._lifted(Phi, Cz, z0, L)
+        Y0, zL0 = _lifted_previous(Phi, Cz, z0, L)
+        assert Y.shape == (N, L, ny) and zL.shape == (N, m)
+        assert np.array_equal(Y, Y0), (N, m, ny, L)
+        assert np.array_equal(zL, zL0), (N, m, ny, L)
+
+
+def test_lifted_matches_per_sample_recursion():
+    rng = np.random.default_rng(11)
+    N, m, ny, L = 3, 12, 4, 777
+    Phi, Cz, z0 = _stable_stack(rng, N, m), rng.standard_normal((ny, m)), rng.standard_normal((N, m))
+    Y, zL = exact._lifted(Phi, Cz, z0, L)
+    for i in range(N):
+        z = z0[i].copy()
+        ref = np.empty((L, ny))
+        for k in range(L):
+            ref[k] = Cz @ z
+            z = Phi[i] @ z
+        np.testing.assert_allclose(Y[i], ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        np.testing.assert_allclose(zL[i], z, rtol=0, atol=1e-12 * np.abs(z).max())
+
+
+def test_expm_balanced_bit_identical_to_matrix_balance_version():
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        m = int(rng.integers(2, 40))
+        # rotor-like scaling: rows and columns of very different magnitude
+        d = 10.0 ** rng.uniform(-4, 4, size=m)
+        M = 1e-3 * d[:, None] * rng.standard_normal((m, m)) / d[None, :]
+        assert np.array_equal(expm_balanced(M), _expm_balanced_previous(M))
+        np.testing.assert_allclose(expm_balanced(M), sla.expm(M), rtol=1e-9,
+                                   atol=1e-12 * np.abs(sla.expm(M)).max())
+    stack = np.stack([M, 2.0 * M])
+    assert np.array_equal(expm_balanced(stack), _expm_balanced_previous(stack))
+
+
+def test_expm_balanced_rejects_non_finite():
+    with pytest.raises(ValueError, match="non-finite"):
+        expm_balanced(np.array([[0.0, np.inf], [0.0, 0.0]]))
+
+
+_CHAINS = [
+    MeasurementChain(1e-7),
+    MeasurementChain(1e-7, tach_speed_noise_std_rad_s=0.3),
+    MeasurementChain(1e-7, tach_angle_noise_std_rad=0.01),
+    MeasurementChain(2e-7, 300.0, 3, 0.3, 0.01),
+    MeasurementChain(0.0),
+]
+_FAULTS = [None] + [
+    Fault(ft, 0.05, 2e-6 if ft != "sensor_gain" else 0.1, 0.02 if ft == "sensor_drift" else 0.0,
+          {"sensor": 2})
+    for ft in SENSOR_FAULTS
+]
+
+
+@pytest.mark.parametrize("chain", _CHAINS)
+@pytest.mark.parametrize("fault", _FAULTS, ids=lambda f: "none" if f is None else f.fault_type)
+def test_measure_bit_identical_to_previous(chain, fault):
+    fs, n, ny = 10_000.0, 1200, 4
+    rng = np.random.default_rng(5)
+    y = 1e-5 * rng.standard_normal((n, ny))
+    t = np.arange(n) / fs
+    speed, angle = np.full(n, 300.0), 0.4 + 300.0 * t
+    new = chain.measure(y, speed, angle, fs, np.random.default_rng(9), fault,
+                        np.random.default_rng(10))
+    old = _measure_previous(chain, y, speed, angle, fs, np.random.default_rng(9), fault,
+                            np.random.default_rng(10))
+    for a, b in zip(new, old, strict=True):
+        assert np.array_equal(a, b)
+    assert new[1] is not speed and new[2] is not angle  # new arrays, as before
+
+
+def test_memoised_unbalance_distribution_equals_the_rotors():
+    sc = Scenario(n_sensors=8)
+    layout = tuple(rig_unbalances(sc))
+    for e in (np.zeros(5), np.array([1.0, -2.0, 0.5, 3.0, -1.0])):
+        rotor = varied_rig_config(sc, e).build()
+        E = assembly._unbalance_distribution(rotor, layout)
+        assert np.array_equal(E, rotor.unbalance_distribution(list(layout)))
+        assert not E.flags.writeable
