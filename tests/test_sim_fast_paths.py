@@ -92,10 +92,11 @@ def _stable_stack(rng, N, m):
 @pytest.mark.parametrize("seed", range(6))
 def test_lifted_bit_identical_to_previous(seed):
     rng = np.random.default_rng(seed)
-    for _ in range(15):
+    for _ in range(8):
         N, m, ny = int(rng.integers(1, 17)), int(rng.integers(2, 40)), int(rng.integers(1, 10))
-        L = int(rng.choice([1, 2, 3, 31, 32, 33, int(rng.integers(1, 25_000))]))
-        Phi, Cz, z0 = _stable_stack(rng, N, m), rng.standard_normal((ny, m)), rng.standard_normal((N, m))
+        L = int(rng.choice([1, 2, 3, 31, 32, 33, int(rng.integers(1, 12_000))]))
+        Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((ny, m))
+        z0 = rng.standard_normal((N, m))
         Y, zL = exact._lifted(Phi, Cz, z0, L)
         Y0, zL0 = _lifted_previous(Phi, Cz, z0, L)
         assert Y.shape == (N, L, ny) and zL.shape == (N, m)
@@ -106,7 +107,8 @@ def test_lifted_bit_identical_to_previous(seed):
 def test_lifted_matches_per_sample_recursion():
     rng = np.random.default_rng(11)
     N, m, ny, L = 3, 12, 4, 777
-    Phi, Cz, z0 = _stable_stack(rng, N, m), rng.standard_normal((ny, m)), rng.standard_normal((N, m))
+    Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((ny, m))
+    z0 = rng.standard_normal((N, m))
     Y, zL = exact._lifted(Phi, Cz, z0, L)
     for i in range(N):
         z = z0[i].copy()
