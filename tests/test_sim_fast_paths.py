@@ -178,3 +178,63 @@ def test_memoised_unbalance_distribution_equals_the_rotors():
         E = assembly._unbalance_distribution(rotor, layout)
         assert np.array_equal(E, rotor.unbalance_distribution(list(layout)))
         assert not E.flags.writeable
+
+
+# -- deferred displacement noise (environments) ---------------------------------------
+@pytest.mark.parametrize("fault", _FAULTS, ids=lambda f: "none" if f is None else f.fault_type)
+def test_deferred_noise_rows_give_measure_bit_for_bit(fault):
+    chain = MeasurementChain(1e-7)
+    fs, n, ny = 10_000.0, 1000, 4
+    rng = np.random.default_rng(5)
+    y = 1e-5 * rng.standard_normal((n, ny))
+    speed, angle = np.full(n, 300.0), 300.0 * np.arange(n) / fs
+    ref = chain.measure(y, speed, angle, fs, np.random.default_rng(9), fault,
+                        np.random.default_rng(10))
+    if not chain.can_defer_noise(fault):
+        assert fault.fault_type == "sensor_frozen"
+        with pytest.raises(ValueError, match="can_defer_noise"):
+            chain.measure_deferred(y, speed, angle, fs, np.random.default_rng(9), fault)
+        return
+    y0, sp, an, noise = chain.measure_deferred(y, speed, angle, fs, np.random.default_rng(9),
+                                               fault, np.random.default_rng(10))
+    out = y0.copy()
+    start = 0
+    for k in (1, 7, 100, 392, 500):  # uneven blocks, in order
+        noise.add_to(out[start : start + k], start)
+        start += k
+    assert start == n
+    assert np.array_equal(out, ref[0])
+    assert np.array_equal(sp, ref[1]) and np.array_equal(an, ref[2])
+    with pytest.raises(ValueError, match="next undrawn sample"):
+        noise.add_to(out[:5], 0)
+
+
+def test_no_deferral_with_lowpass_or_tachometer_noise():
+    for chain in _CHAINS[1:4]:
+        assert not chain.can_defer_noise()
+    assert MeasurementChain(0.0).can_defer_noise()
+
+
+@pytest.mark.parametrize(
+    "scenario, overrides",
+    [("sensor-faults", {}), ("quick", {"lowpass_hz": 300.0}),
+     ("quick", {"tach_speed_noise_std_rad_s": 0.5})],
+)
+def test_env_frames_with_deferred_noise_equal_make_episode(scenario, overrides):
+    import gymnasium as gym
+
+    import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
+
+    env = gym.make("RotorFDI-v0", scenario=scenario, frame_s=0.01, scenario_overrides=overrides,
+                   terminate_on_alarm=False)
+    sc = env.unwrapped.scenario
+    for seed in (3, 4, 8):
+        obs, _ = env.reset(seed=seed)
+        rec = assembly.make_episode(sc, seed, fast_truth=True)
+        k, n_s = obs.shape[0], sc.n_sensors
+        for f in range(4):
+            assert np.array_equal(obs[:, :n_s], rec.y[f * k : (f + 1) * k]), (seed, f)
+            assert np.array_equal(obs[:, n_s], rec.speed_rad_s[f * k : (f + 1) * k])
+            obs, *_ = env.step(0)
+        raw = env.unwrapped._batch.raw_frames(0)
+        assert np.array_equal(raw[..., :n_s].reshape(-1, n_s), rec.y[: 5 * k])

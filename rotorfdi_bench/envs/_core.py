@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-from ..episodes.assembly import make_episodes
+from ..episodes.assembly import make_episodes_deferred_noise
 from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
 from ..sim.faults import isolation_class, scenario_isolation_classes
@@ -233,6 +233,8 @@ class EpisodeBatch:
         self.detected = np.zeros(num, dtype=bool)
         self.delay_s = np.full(num, np.nan)
         self.n_false_alarms = np.zeros(num, dtype=np.int64)
+        self._noise: list = [None] * num  # DisplacementNoise still to add, per slot
+        self._noisy_frames = np.zeros(num, dtype=np.int64)  # frames with their noise added
         self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
         self._low, self._high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
 
@@ -248,11 +250,16 @@ class EpisodeBatch:
                 f"reset options {fixed} would change the observation shape; pass them when "
                 "making the environment (scenario or scenario_overrides)"
             )
-        recs = make_episodes(self.cfg.scenario, [int(s) for s in seeds], overrides=options,
-                             fast_truth=self.cfg.fast_truth)
+        # the displacement noise is drawn frame by frame as the episode is played
+        # (_add_noise): the same numbers, but an episode that ends after a few frames
+        # draws only those frames' (most of a reset's cost otherwise)
+        pairs = make_episodes_deferred_noise(self.cfg.scenario, [int(s) for s in seeds],
+                                             overrides=options, fast_truth=self.cfg.fast_truth)
         classes = self.cfg.fault_classes
-        for i, s, rec in zip(indices, seeds, recs, strict=True):
+        for i, s, (rec, noise) in zip(indices, seeds, pairs, strict=True):
             episode_observations(rec, self.cfg, out=self.obs[i])
+            self._noise[i] = noise
+            self._noisy_frames[i] = 0
             tr = rec.truth
             self.onset_s[i] = tr.onset_s
             self.faulty[i] = tr.is_faulty
@@ -271,6 +278,8 @@ class EpisodeBatch:
         """Current frames of the episodes ``indices`` (all by default), as the agent sees
         them: a new array of the configured dtype, normalised and flattened if asked."""
         idx = np.arange(self.num) if indices is None else np.asarray(indices)
+        for i in idx.tolist():
+            self._add_noise(i, int(self.frame[i]))
         frames = self.obs[idx, self.frame[idx]]
         cfg = self.cfg
         np.clip(frames, self._low, self._high, out=frames)  # never active; keeps obs in the space
@@ -279,8 +288,22 @@ class EpisodeBatch:
         out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already
         return out.reshape(idx.size, *_observation_shape(cfg))
 
+    def _add_noise(self, i: int, frame: int) -> None:
+        """Add the deferred displacement noise of episode i up to frame ``frame``, in order."""
+        noise = self._noise[i]
+        if noise is None:
+            return
+        k, n_s = self.cfg.frame_samples, self.cfg.scenario.n_sensors
+        f = int(self._noisy_frames[i])
+        if frame >= f:
+            # frames f..frame as one block of rows: the same draws as frame by frame
+            block = self.obs[i, f : frame + 1].reshape(-1, self.cfg.n_columns)  # a view
+            noise.add_to(block[:, :n_s], f * k)
+            self._noisy_frames[i] = frame + 1
+
     def raw_frames(self, i: int) -> np.ndarray:
         """(frames so far, frame_samples, n_columns) physical frames of episode i (rendering)."""
+        self._add_noise(i, int(self.frame[i]))
         return self.obs[i, : self.frame[i] + 1]
 
     def decision_time_s(self, frames: np.ndarray) -> np.ndarray:

@@ -35,6 +35,7 @@ from ..sim.faults import (
     fault_unbalance_input,
 )
 from ..sim.integrators import simulate_batch
+from ..sim.measurement import DisplacementNoise
 from ..sim.profiles import SpeedProfile
 from ..sim.system import FaultTiming, TruthSystem
 from .perturbed import VariedRotorModel, fast_truth_state_space, fast_truth_supported
@@ -56,6 +57,7 @@ __all__ = [
     "build_episode_spec",
     "make_episode",
     "make_episodes",
+    "make_episodes_deferred_noise",
     "make_branch_episodes",
 ]
 
@@ -217,20 +219,26 @@ def _unbalance_distribution(rotor, unbalances: tuple) -> np.ndarray:
     return hit
 
 
-def _finish(spec: EpisodeSpec, sim) -> Recording:
+def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False):
+    """Measured Recording of a simulated spec; with ``defer_noise`` (where the chain allows
+    it) ``(Recording of the noise-free signals, DisplacementNoise)``, else ``(Recording,
+    None)``."""
     sc = spec.scenario
     fs = sc.sample_rate_hz
     chain = sc.measurement_chain
     fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
-    y, speed, angle = chain.measure(
-        sim.y,
-        sim.speed_rad_s,
-        sim.angle_rad,
-        fs,
-        spec.noise_rng,
-        fault=fault,
-        fault_rng=spec.fault_rng,
-    )
+    args = (sim.y, sim.speed_rad_s, sim.angle_rad, fs, spec.noise_rng)
+    noise = None
+    if defer_noise and chain.can_defer_noise(fault):
+        y, speed, angle, noise = chain.measure_deferred(*args, fault, spec.fault_rng)
+    else:
+        y, speed, angle = chain.measure(*args, fault=fault, fault_rng=spec.fault_rng)
+    rec = _recording(spec, y, speed, angle)
+    return (rec, noise) if defer_noise else rec
+
+
+def _recording(spec: EpisodeSpec, y, speed, angle) -> Recording:
+    fs = spec.scenario.sample_rate_hz
     n = y.shape[0]
     active = np.zeros(n, dtype=bool)
     if spec.fault.is_faulty:
@@ -245,11 +253,12 @@ def _finish(spec: EpisodeSpec, sim) -> Recording:
     )
 
 
-def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
+def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list:
+    """Recordings of the specs (one simulate_batch call per numerics group); with
+    ``defer_noise`` pairs ``(Recording, DisplacementNoise or None)`` (see :func:`_finish`)."""
     if not specs:
         return []
-    sc0 = specs[0].scenario
-    out: list[Recording | None] = [None] * len(specs)
+    out: list = [None] * len(specs)
     # group by (n_samples, fs, numerics) so that one simulate_batch call shares its cache
     groups: dict[tuple, list[int]] = {}
     for i, sp in enumerate(specs):
@@ -268,9 +277,8 @@ def _simulate_specs(specs: list[EpisodeSpec]) -> list[Recording]:
             bearing_ramp_stages=st,
         )
         for i, sim in zip(idx, sims, strict=True):
-            out[i] = _finish(specs[i], sim)
-    del sc0
-    return out  # type: ignore[return-value]
+            out[i] = _finish(specs[i], sim, defer_noise)
+    return out
 
 
 def make_episode(
@@ -342,6 +350,32 @@ def make_episodes(
             for s in seeds
         ]
         return _simulate_specs(specs)
+
+
+def make_episodes_deferred_noise(
+    scenario: Scenario | str | dict,
+    seeds,
+    overrides: dict | None = None,
+    fast_truth: bool = False,
+) -> list[tuple[Recording, DisplacementNoise | None]]:
+    """:func:`make_episodes` with the displacement noise left to draw (for the environments).
+
+    Returns one pair ``(recording, noise)`` per seed. Where the measurement chain allows
+    it (:meth:`~rotorfdi_bench.sim.measurement.MeasurementChain.can_defer_noise`),
+    ``recording.y`` is the noise-free sensed signal and ``noise`` a
+    :class:`~rotorfdi_bench.sim.measurement.DisplacementNoise` whose rows, added in
+    sample order, give :func:`make_episodes`' ``y`` bit for bit; otherwise ``noise`` is
+    None and the recording is :func:`make_episodes`' own. An environment episode that
+    ends after a few frames then draws a few frames' noise (10 ms of 1 s: the
+    100 000 normal draws of a 1 s 8-sensor episode cost about 1 ms).
+    """
+    scenario = get_scenario(scenario)
+    with _single_threaded_blas():
+        specs = [
+            build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
+            for s in seeds
+        ]
+        return _simulate_specs(specs, defer_noise=True)
 
 
 def make_branch_episodes(

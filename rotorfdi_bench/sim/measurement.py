@@ -26,7 +26,7 @@ import scipy.signal as ss
 from ..utils.validation import check_int, check_nonnegative
 from .faults import SENSOR_FAULTS, Fault, apply_sensor_fault
 
-__all__ = ["MeasurementChain", "DEFAULT_NOISE_STD_M"]
+__all__ = ["MeasurementChain", "DisplacementNoise", "DEFAULT_NOISE_STD_M"]
 
 #: Default displacement noise std, m.
 DEFAULT_NOISE_STD_M = 1e-7
@@ -83,6 +83,53 @@ class MeasurementChain:
         zi = zi[:, :, None] * y[0][None, None, :]
         out, _ = ss.sosfilt(sos, y, axis=0, zi=zi)
         return out
+
+    def can_defer_noise(self, fault: Fault | None = None) -> bool:
+        """Whether :meth:`measure_deferred` applies: no low-pass (it needs the whole noisy
+        signal), no tachometer noise (its draws follow the displacement draws) and no
+        frozen sensor (it holds a noisy value)."""
+        return (
+            not self.lowpass_hz
+            and not self.tach_speed_noise_std_rad_s
+            and not self.tach_angle_noise_std_rad
+            and (fault is None or fault.fault_type != "sensor_frozen")
+        )
+
+    def measure_deferred(
+        self,
+        y_true: np.ndarray,
+        speed_rad_s: np.ndarray,
+        angle_rad: np.ndarray,
+        sample_rate_hz: float,
+        rng: np.random.Generator,
+        fault: Fault | None = None,
+        fault_rng: np.random.Generator | None = None,
+    ):
+        """:meth:`measure` with the displacement noise left to draw.
+
+        Returns ``(y_noise_free, speed, angle, noise)``: the sensed signals with the sensor
+        fault but without noise, the (noise-free) tachometer signals and a
+        :class:`DisplacementNoise` that adds the noise rows on demand, in sample order;
+        with all rows added, ``y`` equals :meth:`measure`'s bit for bit. An environment
+        whose episodes end after a few frames so draws a few frames' noise instead of
+        the whole episode's. Only when :meth:`can_defer_noise`.
+        """
+        if not self.can_defer_noise(fault):
+            raise ValueError("measure_deferred needs lowpass_hz = 0, no tachometer noise and "
+                             "no sensor_frozen fault (can_defer_noise)")
+        self.check(sample_rate_hz)
+        y = np.asarray(y_true, dtype=float)
+        if fault is not None and fault.fault_type in SENSOR_FAULTS:
+            y = apply_sensor_fault(
+                y,
+                fault,
+                sample_rate_hz,
+                fault_rng if fault_rng is not None else np.random.default_rng(0),
+            )
+        noise = DisplacementNoise(rng, self.noise_std_m, y.shape)
+        speed = np.array(speed_rad_s, dtype=float, copy=True)
+        angle = np.array(angle_rad, dtype=float, copy=True)
+        return y, speed, angle, noise
 
     def measure(
         self,
@@ -141,3 +188,47 @@ def _tach(signal, std: float, rng: np.random.Generator, n: int, draw: bool) -> n
             rng.standard_normal(n)
         return signal.copy()
     return signal + std * rng.standard_normal(n)
+
+
+class DisplacementNoise:
+    """The displacement noise ``noise_std_m * N(0, 1)`` of one episode, drawn on demand.
+
+    The draws come from the episode's noise generator in sample order, exactly the
+    numbers :meth:`MeasurementChain.measure` draws in one call (a Generator fills an
+    array sequentially, so consecutive draws of rows give the same stream); adding them
+    to the noise-free rows gives the same sums (``y + s n`` is commutative).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        The episode's noise generator (nothing drawn from it yet).
+    std_m : float
+        Noise std per sample, m.
+    shape : (n_samples, n_y)
+        Shape of the displacement signals.
+    """
+
+    def __init__(self, rng: np.random.Generator, std_m: float, shape: tuple[int, int]):
+        self._rng = rng
+        self.std_m = float(std_m)
+        self.shape = (int(shape[0]), int(shape[1]))
+        #: First sample whose noise has not been drawn yet.
+        self.next_sample = 0
+
+    def add_to(self, rows: np.ndarray, start: int) -> None:
+        """Add the noise of samples ``start .. start + len(rows) - 1`` to ``rows`` (m) in place.
+
+        ``rows`` may be a strided view (e.g. the sensor columns of an observation buffer).
+        ``start`` must be :attr:`next_sample` (the rows come in order, each once).
+        """
+        if start != self.next_sample:
+            raise ValueError(f"start must be the next undrawn sample {self.next_sample}, "
+                             f"got {start}")
+        k = rows.shape[0]
+        if rows.ndim != 2 or rows.shape[1] != self.shape[1] or start + k > self.shape[0]:
+            raise ValueError(f"rows must have shape (k, {self.shape[1]}) with start + k <= "
+                             f"{self.shape[0]}, got {rows.shape} at start {start}")
+        draws = self._rng.standard_normal((k, self.shape[1]))
+        draws *= self.std_m
+        rows += draws
+        self.next_sample = start + k
