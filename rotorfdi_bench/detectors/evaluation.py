@@ -389,6 +389,9 @@ class ResidualEvaluator:
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
             return np.broadcast_to(tab[0], (k, tab.shape[1]))
+        if k > 1 and om[0] == om[-1] and om.min() == om.max():
+            # constant speed: every row is the same interpolation (the same bits)
+            return np.broadcast_to(interp_columns(om[:1], bins, tab)[0], (k, tab.shape[1]))
         # np.interp per channel (clamped at the edges), all channels with one bin search
         return interp_columns(om, bins, tab)
 
@@ -414,11 +417,13 @@ class ResidualEvaluator:
             for c in range(1, n_ch):
                 q += np.square(columns[c]) * weights[c]
             return q
-        ratio_sq = np.square(r / self.scale_at(speed_rad_s, r.shape[0])).T
-        q = ratio_sq[0].copy()
+        ratio_sq = r / self.scale_at(speed_rad_s, r.shape[0])
+        np.square(ratio_sq, out=ratio_sq)
+        q = ratio_sq[:, 0].copy()
         for c in range(1, n_ch):
-            q += ratio_sq[c]
-        return q / n_ch
+            q += ratio_sq[:, c]
+        q /= n_ch
+        return q
 
     def _window_sums(self, q: np.ndarray) -> np.ndarray:
         """Sums of q over the W samples ending at each new sample (zero-padded start)."""
@@ -463,8 +468,8 @@ class ResidualEvaluator:
             self._cusum = g
         else:
             scores = rms
-        idx = self._count + np.arange(k)
-        alarms = (scores > self.threshold_) & (idx >= self.warmup_n_)
+        alarms = scores > self.threshold_
+        alarms[: max(0, self.warmup_n_ - self._count)] = False  # samples before the warm-up end
         self._count += k
         return scores, alarms
 

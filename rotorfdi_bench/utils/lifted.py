@@ -1,35 +1,41 @@
-"""Block-lifted evaluation of discrete linear state-space recursions.
+r"""Block-lifted evaluation of discrete linear state-space recursions.
 
 The recursion of a discrete LTI system
 
 .. math::
 
-    x_{j+1} = F x_j + B u_j, \\qquad y_j = C x_j + D u_j, \\qquad j = 0, \\dots, N-1,
+    x_{j+1} = F x_j + B u_j, \qquad y_j = C x_j + D u_j, \qquad j = 0, \dots, N-1,
 
 costs two matrix-vector products per sample; evaluated sample by sample in Python it
 runs at about 0.1 M samples/s whatever the size. :class:`LiftedStateSpace` evaluates
-it with matrix-matrix products instead. The samples are cut into blocks of L; with
-:math:`s_b = x_{bL}` the state at the start of block b and :math:`z_{b,i}` the
-response of block b to its own inputs from a zero state,
+it with a few matrix-matrix products (BLAS-3) instead. The samples are cut into output
+blocks of K (``output_block``); with :math:`s_b = x_{bK}` the state at the start of
+block b and :math:`u_b = [u_{bK}; \dots; u_{bK+K-1}]` its stacked inputs,
 
 .. math::
 
-    x_{bL+i} = F^i s_b + z_{b,i}, \\qquad
-    z_{b,i} = F z_{b,i-1} + B u_{bL+i-1}, \\; z_{b,0} = 0, \\qquad
-    s_{b+1} = F^L s_b + z_{b,L}.
+    y_b = O s_b + T u_b, \qquad s_{b+1} = F^K s_b + W u_b,
 
-The local responses of all blocks advance together (L matrix-matrix products of
-(n_blocks, n) by (n, n)); the block-start recursion is the same problem with
-:math:`F^L` and is lifted again (``block_length`` levels of L), so a signal of N
-samples needs about :math:`L \\log_L N` Python-level steps instead of N, and the
-outputs need two matrix products, :math:`C z` and :math:`[C, C F, \\dots, C F^{L-1}] s_b`.
+with :math:`O = [C; C F; \dots; C F^{K-1}]`, the block lower-triangular Toeplitz matrix
+T of the Markov parameters (D on its diagonal, :math:`C F^{i-1-j} B` below) and
+:math:`W = [F^{K-1} B, \dots, F B, B]`. Because the samples are stored sample-major,
+the stacked inputs of all blocks are a reshape of U (no copy), and
+:math:`[W u_b, T u_b]` of all blocks is one product of (N/K, K m) by (K m, n + K p);
+the outputs need one more, :math:`O s_b`. The block-start recursion (transition
+:math:`F^K`) is lifted again with blocks of L (``block_length``): the local responses of
+all blocks advance together (L - 1 products with the whole set of blocks at once), the
+block starts of that level form the same problem with :math:`F^{K L}`, and so on, so a
+signal of N samples needs about :math:`L \log_L (N / K)` Python-level steps instead of
+N. About :math:`2 (m n + n p + K m p) + 4 n^2 / K` flops per sample.
 
 Rounding: every term is a sum of the same products as in the sample recursion, but
 grouped differently, so results agree with it to a few ulps times the transient
-growth :math:`\\max_i \\lVert F^i \\rVert` (see :meth:`LiftedStateSpace.growth`); they are
+growth :math:`\max_i \lVert F^i \rVert` (see :meth:`LiftedStateSpace.growth`); they are
 not bit-identical, and different block boundaries (streaming) give results equal to
-that accuracy, not bit for bit. For strongly non-normal F use coordinates in which F is
-normal (:func:`real_modal_basis`).
+that accuracy, not bit for bit. The powers of F are bounded (stable F), so long signals
+do not drift: every block start comes from the exact block recursion, not from an
+accumulated product. For strongly non-normal F use coordinates in which F is normal
+(:func:`real_modal_basis`).
 """
 
 from __future__ import annotations
@@ -45,6 +51,11 @@ __all__ = ["LiftedStateSpace", "real_modal_basis", "lifted_realization"]
 _FLUSH_BELOW = 1e-150
 
 
+def _flush(M: np.ndarray) -> np.ndarray:
+    M[np.abs(M) < _FLUSH_BELOW] = 0.0
+    return M
+
+
 class LiftedStateSpace:
     """Discrete state space x_{j+1} = F x_j + B u_j, y_j = C x_j + D u_j evaluated by lifting.
 
@@ -56,11 +67,15 @@ class LiftedStateSpace:
     C : (p, n) array_like
     D : (p, m) array_like
     block_length : int
-        Samples per lifted block L (>= 2). Signals shorter than ``4 L`` samples are
-        evaluated by the plain sample recursion (lifting would not pay off).
+        Blocks L of the block-start recursions (>= 2).
+    output_block : int
+        Samples per output block K (>= 1): the Toeplitz product costs 2 K m p flops per
+        sample, the block-start recursion about 4 n^2 / K; 4 suits n = 16, m = 10,
+        p = 8. Signals shorter than ``4 K`` samples are evaluated by the plain sample
+        recursion (lifting would not pay off).
     """
 
-    def __init__(self, F, B, C, D, block_length: int = 16):
+    def __init__(self, F, B, C, D, block_length: int = 8, output_block: int = 4):
         F = np.asarray(F, dtype=float)
         B = np.asarray(B, dtype=float)
         C = np.asarray(C, dtype=float)
@@ -73,30 +88,58 @@ class LiftedStateSpace:
             )
         if D.shape != (C.shape[0], B.shape[1]):
             raise ValueError(f"D must have shape {(C.shape[0], B.shape[1])}, got {D.shape}")
-        if int(block_length) < 2:
+        if int(block_length) != block_length or int(block_length) < 2:
             raise ValueError(f"block_length must be an integer >= 2, got {block_length!r}")
+        if int(output_block) != output_block or int(output_block) < 1:
+            raise ValueError(f"output_block must be an integer >= 1, got {output_block!r}")
         self.F, self.B, self.C, self.D = F, B, C, D
         self.block_length = int(block_length)
+        self.output_block = int(output_block)
         self.n_states, self.n_inputs, self.n_outputs = n, B.shape[1], C.shape[0]
         self._FT = np.ascontiguousarray(F.T)
         self._BT = np.ascontiguousarray(B.T)
         self._CT = np.ascontiguousarray(C.T)
         self._DT = np.ascontiguousarray(D.T)
-        self._levels: list[dict] = []
-        self._OT = None
+        self._levels: list[dict] = []  # block-start recursions: F^K, F^(K L), ...
+        self._block = None
 
-    # ---- cached powers -----------------------------------------------------------------
+    # ---- cached matrices ----------------------------------------------------------------
+    def _block_matrices(self) -> dict:
+        """Powers F^0..F^K and the lifted matrices of the output blocks (transposed for
+        row-vector states): ``WTT = [W^T, T^T]`` (K m, n + K p), ``OT = O^T`` (n, K p)."""
+        if self._block is None:
+            K, n, m, p = self.output_block, self.n_states, self.n_inputs, self.n_outputs
+            P = np.empty((K + 1, n, n))
+            P[0] = np.eye(n)
+            for i in range(1, K + 1):
+                P[i] = _flush(P[i - 1] @ self.F)
+            PB = P[:K] @ self.B  # F^j B, j = 0..K-1
+            WTT = np.zeros((K * m, n + K * p))
+            for j in range(K):  # input j of a block
+                WTT[j * m : (j + 1) * m, :n] = PB[K - 1 - j].T
+                WTT[j * m : (j + 1) * m, n + j * p : n + (j + 1) * p] = self.D.T
+                for i in range(j + 1, K):  # its effect on output i of the block
+                    WTT[j * m : (j + 1) * m, n + i * p : n + (i + 1) * p] = (
+                        self.C @ PB[i - 1 - j]
+                    ).T
+            OT = np.concatenate([(self.C @ P[i]).T for i in range(K)], axis=1)
+            self._block = {"P": P, "WTT": WTT, "OT": np.ascontiguousarray(OT)}
+        return self._block
+
     def _level(self, level: int) -> dict:
-        """Powers of F_l = F^(L^l): ``P[i] = F_l^(i+1)``, i = 0..L-1, and their transposes
-        side by side ``PT = [P_0^T, ..., P_{L-1}^T]`` (n, L n) for row-vector states."""
+        """Level l >= 1 of the block-start recursion, transition F_l = F^(K L^(l-1)):
+        ``P[i] = F_l^(i+1)``, i = 0..L-1, and ``PT = [P_0^T, ..., P_{L-1}^T]`` (n, L n)."""
         L, n = self.block_length, self.n_states
-        while len(self._levels) <= level:
-            base = self.F if not self._levels else self._levels[-1]["P"][-1]
+        while len(self._levels) < level:
+            if self._levels:
+                base = self._levels[-1]["P"][-1]
+            else:
+                base = self._block_matrices()["P"][-1]
             P = np.empty((L, n, n))
             P[0] = base
             for i in range(1, L):
                 P[i] = P[i - 1] @ base
-            P[np.abs(P) < _FLUSH_BELOW] = 0.0
+            _flush(P)
             self._levels.append(
                 {
                     "P": P,
@@ -104,60 +147,62 @@ class LiftedStateSpace:
                     "PT": np.ascontiguousarray(P.transpose(2, 0, 1).reshape(n, L * n)),
                 }
             )
-        return self._levels[level]
+        return self._levels[level - 1]
 
-    def _output_powers(self) -> np.ndarray:
-        """``[C, C F, ..., C F^{L-1}]`` transposed side by side, (n, L p)."""
-        if self._OT is None:
-            P = self._level(0)["P"]
-            L, n, p = self.block_length, self.n_states, self.n_outputs
-            CP = np.empty((L, p, n))  # C F^i, i = 0..L-1
-            CP[0] = self.C
-            CP[1:] = np.einsum("pk,ikn->ipn", self.C, P[: L - 1])
-            self._OT = np.ascontiguousarray(CP.transpose(2, 0, 1).reshape(n, L * p))
-        return self._OT
-
-    def growth(self, levels: int = 2) -> float:
-        """Largest spectral norm of the powers F^i used by the first ``levels`` levels.
+    def growth(self, levels: int = 2, block: int = 16) -> float:
+        """Largest spectral norm of the powers F^i, i = 1 .. ``block`` ** ``levels``
+        (by default up to F^256).
 
         The extra rounding error of lifting, relative to the sample recursion, is of the
-        order of this number times the machine epsilon.
+        order of this number times the machine epsilon: the lifted matrices are built
+        from powers in this range (and, for a stable F, smaller powers beyond it).
         """
-        return float(
-            max(
-                np.linalg.norm(self._level(k)["P"], ord=2, axis=(1, 2)).max() for k in range(levels)
-            )
-        )
+        n = self.n_states
+        best, base = 0.0, self.F
+        for _ in range(levels):
+            P = np.empty((block, n, n))
+            P[0] = base
+            for i in range(1, block):
+                P[i] = P[i - 1] @ base
+            best = max(best, float(np.linalg.norm(P, ord=2, axis=(1, 2)).max()))
+            base = P[-1]
+        return best
 
     # ---- evaluation --------------------------------------------------------------------
     def _state_recursion(self, x0: np.ndarray, G: np.ndarray, level: int) -> np.ndarray:
-        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l = F^(L^level)."""
+        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``."""
         L, n = self.block_length, self.n_states
         N = G.shape[0]
         lev = self._level(level)
+        FT = lev["FT"]
         if N <= 2 * L:
             X = np.empty((N, n))
-            x, FT = x0, lev["FT"]
+            x = x0
             for j in range(N):
                 x = X[j] = x @ FT + G[j]
             return X
         nb = -(-N // L)
-        H = _block_major(G, L, nb)
-        self._local(H, lev["FT"])
-        ends = self._state_recursion(x0, H[L - 1], level + 1)
-        starts = np.vstack([x0[None, :], ends[:-1]])
-        X = (starts @ lev["PT"]).reshape(nb, L, n)
-        X += H.transpose(1, 0, 2)
+        # sample-major blocks (nb, L, n); the local recursion runs on strided 2-D views
+        # (one BLAS call per step for all blocks), so no transposed copies are needed
+        H = np.empty((nb * L, n))
+        H[:N] = G
+        H[N:] = 0.0
+        H3 = H.reshape(nb, L, n)
+        for i in range(1, L):
+            H3[:, i] += H3[:, i - 1] @ FT
+        ends = self._state_recursion(x0, H3[:, L - 1], level + 1)
+        starts = np.empty((nb, n))
+        starts[0] = x0
+        starts[1:] = ends[:-1]
+        X = starts @ lev["PT"]  # (nb, L n): F_l^(i+1) s_b side by side, sample-major
+        X += H.reshape(nb, L * n)
         return X.reshape(nb * L, n)[:N]
-
-    @staticmethod
-    def _local(H: np.ndarray, FT: np.ndarray) -> None:
-        """In place: H[i] <- H[i-1] F^T + H[i] (every block's response from a zero state)."""
-        for i in range(1, H.shape[0]):
-            H[i] += H[i - 1] @ FT
 
     def simulate(self, x0, U, samplewise: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y_0..y_{N-1} and the final state x_N from x_0 and inputs u_0..u_{N-1}.
+
+        The whole output blocks are lifted (module docstring); the last N mod K samples
+        continue by the sample recursion from the last block start.
 
         Parameters
         ----------
@@ -175,26 +220,24 @@ class LiftedStateSpace:
         U = np.asarray(U, dtype=float)
         if U.ndim != 2 or U.shape[1] != self.n_inputs:
             raise ValueError(f"U must have shape (N, {self.n_inputs}), got {U.shape}")
-        N, L = U.shape[0], self.block_length
-        if samplewise or N < 4 * L:
+        N, K = U.shape[0], self.output_block
+        if samplewise or N < 4 * K:
             return self._simulate_samplewise(x0, U)
         n, p = self.n_states, self.n_outputs
-        nb = -(-N // L)
-        # sample-major within blocks: row i * nb + b holds sample b L + i, zero-padded at
-        # the end (2-D products only: numpy's stacked 3-D matmul is slower for these shapes)
-        U2 = _block_major(U, L, nb).reshape(L * nb, -1)
-        H = (U2 @ self._BT).reshape(L, nb, n)  # B u, then the local states z_{b, i+1} in place
-        Y3 = (U2 @ self._DT).reshape(L, nb, p)
-        lev = self._level(0)
-        self._local(H, lev["FT"])
-        Y3[1:] += (H[: L - 1].reshape((L - 1) * nb, n) @ self._CT).reshape(L - 1, nb, p)
-        ends = self._state_recursion(x0, H[L - 1], 1)  # s_1 .. s_nb
-        starts = np.vstack([x0[None, :], ends])  # s_0 .. s_nb
-        Y = (starts[:nb] @ self._output_powers()).reshape(nb, L, p)
-        Y += Y3.transpose(1, 0, 2)
-        b, i = divmod(N, L)
-        x_end = starts[b] if i == 0 else lev["P"][i - 1] @ starts[b] + H[i - 1, b]
-        return Y.reshape(nb * L, p)[:N], x_end
+        blk = self._block_matrices()
+        nf = N // K  # whole output blocks
+        Ub = U[: nf * K].reshape(nf, K * self.n_inputs)  # u_b of every block (a view)
+        WT = Ub @ blk["WTT"]  # [W u_b, T u_b] of every block
+        ends = self._state_recursion(x0, WT[:, :n], 1)  # s_1 .. s_nf
+        Y = np.empty((N, p))
+        Ym = Y[: nf * K].reshape(nf, K * p)
+        np.matmul(x0[None, :], blk["OT"], out=Ym[:1])
+        np.matmul(ends[:-1], blk["OT"], out=Ym[1:])  # O s_b
+        Ym += WT[:, n:]
+        x_end = ends[-1]
+        if nf * K < N:
+            Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :])
+        return Y, x_end
 
     def _simulate_samplewise(self, x0: np.ndarray, U: np.ndarray):
         Y = U @ self._DT
@@ -204,19 +247,6 @@ class LiftedStateSpace:
             Y[j] += x @ CT
             x = x @ FT + U[j] @ BT
         return Y, x
-
-
-def _block_major(X: np.ndarray, L: int, nb: int) -> np.ndarray:
-    """(L, nb, k) array with ``out[i, b] = X[b L + i]`` (zeros past the end of X)."""
-    N, k = X.shape
-    out = np.empty((L, nb, k))
-    full = N // L
-    out[:, :full] = X[: full * L].reshape(full, L, k).transpose(1, 0, 2)
-    if full < nb:
-        rest = N - full * L
-        out[:rest, full] = X[full * L :]
-        out[rest:, full] = 0.0
-    return out
 
 
 def real_modal_basis(F, max_condition: float = 1e10):
