@@ -13,14 +13,24 @@ import time
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-__all__ = ["best_time"]
+__all__ = ["best_time", "best_times"]
 
 
 def best_time(fn, repeat: int) -> float:
     """Smallest wall time (s) of ``repeat`` calls of ``fn()``."""
-    best = float("inf")
+    return best_times(fn, repeat)[0]
+
+
+def best_times(fn, repeat: int) -> tuple[float, float]:
+    """Smallest wall time and smallest process CPU time (s) of ``repeat`` calls of ``fn()``.
+
+    The CPU time is what the call costs this process; on a shared machine the wall time
+    also contains the time other processes held the core.
+    """
+    best_wall = best_cpu = float("inf")
     for _ in range(max(1, int(repeat))):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        best_wall = min(best_wall, time.perf_counter() - w0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    return best_wall, best_cpu

@@ -16,14 +16,18 @@ sensor samples per second (time samples x sensors / wall time,
 best of ``--repeat``). Speedups are relative to lsim. ``--json`` prints one
 JSON object with ``lsim_samples_per_s``, ``single_samples_per_s``,
 ``batch_samples_per_s``, ``batch_size``, ``single_speedup``, ``batch_speedup``
-(plus ``n_samples``, ``n_states``, ``n_sensors``). Targets: batch_speedup >= 30,
-single_speedup >= 5.
+(plus ``n_samples``, ``n_states``, ``n_sensors``), and the same speedups from the
+process CPU times (``single_speedup_cpu``, ``batch_speedup_cpu``: best of
+``--repeat`` as well; on a shared machine the wall times of the long lsim and batch
+runs contain other processes' time, the CPU times do not), and
+``load_average_1min``. Targets (issue 14): batch_speedup >= 100, single_speedup >= 60.
 """
 
 from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 
 import _timing  # noqa: I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
@@ -49,13 +53,13 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
     w = omega**2 * np.column_stack([np.cos(omega * t), np.sin(omega * t)])
     lti = (model.A(omega), E, model.C, np.zeros((n_y, 2)))
 
-    t_lsim = _timing.best_time(lambda: ss.lsim(lti, w, t), repeat)
-    t_single = _timing.best_time(
+    t_lsim, c_lsim = _timing.best_times(lambda: ss.lsim(lti, w, t), repeat)
+    t_single, c_single = _timing.best_times(
         lambda: simulate(system, ConstantSpeed(omega), n_samples, fs), repeat
     )
     speeds = np.linspace(100.0, 900.0, batch)
     profiles = [ConstantSpeed(float(s)) for s in speeds]
-    t_batch = _timing.best_time(
+    t_batch, c_batch = _timing.best_times(
         lambda: simulate_batch([system] * batch, profiles, n_samples, fs), repeat
     )
 
@@ -69,9 +73,12 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
         "batch_size": batch,
         "single_speedup": single_rate / lsim_rate,
         "batch_speedup": batch_rate / lsim_rate,
+        "single_speedup_cpu": c_lsim / c_single,
+        "batch_speedup_cpu": batch * c_lsim / c_batch,
         "n_samples": n_samples,
         "n_states": model.n_states,
         "n_sensors": n_y,
+        "load_average_1min": os.getloadavg()[0],
     }
 
 

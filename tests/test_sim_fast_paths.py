@@ -238,3 +238,13 @@ def test_env_frames_with_deferred_noise_equal_make_episode(scenario, overrides):
             obs, *_ = env.step(0)
         raw = env.unwrapped._batch.raw_frames(0)
         assert np.array_equal(raw[..., :n_s].reshape(-1, n_s), rec.y[: 5 * k])
+
+
+def test_varied_model_sensor_names_are_its_configs():
+    from rotorfdi_bench.episodes.perturbed import fast_truth_state_space
+
+    sc = Scenario(n_sensors=8)
+    model = fast_truth_state_space(sc, np.array([1.0, -1.0, 2.0, 0.5, 0.3]))
+    names = list(model.sensor_names)  # read before the varied config is built
+    assert names == [s.name for s in varied_rig_config(sc, model.rotor._config.args[1]).sensors]
+    assert names == [s.name for s in model.rotor.config.sensors]  # config built now

@@ -100,6 +100,14 @@ class VariedRotorModel(RotorModel):
             return d
         return d.scaled(self._disc_factors[self._nominal.config.discs.index(d)])
 
+    @property
+    def sensor_names(self) -> list[str]:
+        """The nominal rig's sensor names (the variation moves no sensor; read without
+        building the varied config, which costs about as much as the rest of a reset)."""
+        if callable(self._config):
+            return self._nominal.sensor_names
+        return super().sensor_names
+
     def unbalance_distribution(self, unbalances) -> np.ndarray:
         """As :meth:`RotorModel.unbalance_distribution` (it depends on the mesh only, which
         every rig of the family shares): memoised per layout, read-only."""
