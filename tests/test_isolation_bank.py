@@ -47,7 +47,14 @@ def test_eight_sensors_existence_and_signature_table(bank):
         assert rep["exists"] and rep["detectable"] and rep["n_outputs"] == 7
         assert rep["free_outputs"] == rep["n_outputs"] - rep["rank_CE"] >= 1
     S = det.signature_table_
-    np.testing.assert_array_equal(S, 1 - np.eye(8))  # GOS: blind to its own sensor only
+    # rows: every residual of the bank (bank_residuals="all"): the five dedicated process
+    # observers see every sensor fault, the GOS observers are blind to their own sensor
+    rows = det.bank_residual_classes_
+    gos = [rows.index(c) for c in SENSORS]
+    dedicated = [i for i, c in enumerate(rows) if c not in SENSORS]
+    assert len(rows) == 13 and len(dedicated) == 5
+    np.testing.assert_array_equal(S[dedicated], np.ones((5, 8)))
+    np.testing.assert_array_equal(S[gos], 1 - np.eye(8))  # GOS: blind to its own sensor only
 
 
 def test_frozen_sensor_is_isolated(bank):

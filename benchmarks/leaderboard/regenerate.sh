@@ -33,7 +33,7 @@ else
 fi
 WORKERS="${WORKERS:-2}"
 DETECTORS="${DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS as B; print(",".join(B))')}"
-SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed ross-example isolation-unbalance isolation-sensors isolation-mixed}"
+SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed ross-example isolation-unbalance isolation-runup isolation-sensors isolation-mixed}"
 # the isolation suites (issue 10) run the built-in isolating detectors
 ISO_DETECTORS="${ISO_DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_ISOLATORS as B; print(",".join(B))')}"
 REPRODUCE="${REPRODUCE:-1}"

@@ -35,14 +35,58 @@ is computed from the same ranks: residual h sees process fault j iff ``rank(C_h 
 F_j]) > rank(C_h E_h)`` and sensor fault j iff ``e_j`` (in the outputs of h) is not in
 ``span(C_h E_h)``.
 
-Decision rule, calibrated on fault-free design-kit data only: every hypothesis residual
-has its own :class:`~rotorfdi_bench.detectors.evaluation.ResidualEvaluator` (the
-detector's evaluation parameters; its threshold ``tau_h`` from the kit's fault-free
-calibration episodes), giving ``rho_h(k) = score_h(k) / tau_h``. The mismatch of class j
-with the signature table is ``m_j = kappa (sum_{S[h][j]=0} rho_h + sum_{S[h][j]=1}
-max(0, 1 - rho_h))`` (residuals expected quiet but loud, expected loud but quiet;
-``kappa = 2``), the class the one of least mismatch
-(:mod:`rotorfdi_bench.detectors.isolation.base`).
+Residual set (``bank_residuals``): by default one observer for every isolable class of
+the sensor set, also for the classes not asked for in ``hypotheses`` (every residual
+carries information about every fault; only ``hypotheses`` are reported, each needs its
+own observer).
+
+Directional decision (``decision="directional"``, default), calibrated on fault-free
+design-kit data only. The bank's residuals are stacked, ``z(k) = W [r_1(k); ...;
+r_H(k)]``, and whitened with ``W = L^-1``, ``L L^T`` the second-moment matrix of the
+stacked residual over the kit's fault-free calibration episodes (after the warm-up):
+healthy, ``z`` is white, and the directions in which the healthy residual is large
+(the rig's own unbalance response not quite decoupled) weigh little. A fault of class j
+moves ``z`` within a known subspace, computed from the bank's model ``A_b`` and each
+observer's steady-state gain from y to r, ``R_h(s)`` (``gain_from_y``):
+
+* process fault at plane j, speed Omega: ``z = Re(v_j c e^{i phi})``, ``v_j = W [R_h(i
+  Omega) (C (i Omega I - A_b)^-1 F_j [1, -i]^T Omega^2)_{outputs of h}]_h`` (c the
+  unknown complex unbalance; the plane's own block is ~0 by design - the structured
+  part of the signature - the others give its direction);
+* sensor fault on sensor i: ``z`` in ``span W [R_h(i Omega) e_i, R_h(0) e_i, R_h(inf)
+  e_i]_h`` (real and imaginary part of the 1x part - gain, frozen value -, the slow part
+  - bias, drift - and the direct feed-through for any faster time course - noise, an
+  abrupt step); its own block is exactly 0 (generalised scheme).
+
+The mismatch of class j is the least-squares misfit ``(||z||^2 - ||Q_j^T z||^2 +
+k_j) / 2`` of :func:`~rotorfdi_bench.detectors.isolation.subspace.subspace_mismatch`
+(``Q_j`` an orthonormal basis, ``k_j`` its dimension), smoothed by a first-order
+low-pass of time constant ``directional_window_s``; at varying speed ``v_j`` is tabulated
+on ``n_signature_speeds`` speeds (nearest is used; frequency responses only, no
+simulation). This is the directional-residual isolation of Gertler (1998, ch. 7) applied
+to the structured residuals of the bank.
+
+Signature-table decision (``decision="signature_table"``, the rule of bank version 1):
+every hypothesis residual has its own
+:class:`~rotorfdi_bench.detectors.evaluation.ResidualEvaluator` (the detector's
+evaluation parameters; its threshold ``tau_h`` from the kit's fault-free calibration
+episodes), giving ``rho_h(k) = score_h(k) / tau_h``. The mismatch of class j with the
+signature table is ``m_j = kappa (sum_{S[h][j]=0} rho_h + sum_{S[h][j]=1} max(0, 1 -
+rho_h))`` (residuals expected quiet but loud, expected loud but quiet; ``kappa = 2``).
+Both rules report the class of least mismatch
+(:mod:`rotorfdi_bench.detectors.isolation.base`). Why the binary rule is weak on
+``isolation-mixed`` (measured, README "Fault isolation"): at the first alarm (1-6 ms
+after an abrupt onset) the windowed RMS ``rho_h`` of every hypothesis residual is still
+at its healthy level, and a large fault leaks into the residual that should stay quiet
+(the 30 g mm mid-shaft unbalance: the rig's response differs from the nominal model's by
+4 %, enough to drive the "quiet" residual to 30 times its threshold).
+
+Varying speed: with ``bank_normalisation="global"`` (default) the hypothesis residuals'
+evaluators take one scale per channel from the calibration episodes, which at varying
+speed cover the whole range; ``"detection"`` gives them the detection evaluator's speed
+table, 360 fault-free recordings per hypothesis (its cost made the bank take minutes per
+rig on a run-up). The directional rule needs no table either (only ``W`` and the
+signature grid).
 
 The bank's ``E_b`` has at most ``max(2, p - 4)`` columns with ``n_directions="auto"``
 (a process hypothesis needs two more free outputs; the paper's 6 columns for the whole
@@ -55,6 +99,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.linalg import solve_triangular
 
 from ...episodes.recording import Frame
 from ..estimation import estimate_unknown_input_matrix
@@ -67,9 +112,24 @@ from ..uio import (
     estimation_speeds_rad_s,
 )
 from .base import IsolatingDetector
-from .subspace import force_planes, hypothesis_classes
+from .signal_iso import nearest_index
+from .subspace import (
+    ExponentialSmoother,
+    force_planes,
+    hypothesis_classes,
+    orthonormal,
+    subspace_mismatch,
+)
 
-__all__ = ["UIOBankIsolator", "SHARPNESS"]
+__all__ = ["UIOBankIsolator", "SHARPNESS", "BANK_NORMALISATIONS", "BANK_RESIDUALS",
+           "DECISIONS"]
+
+#: Values of ``bank_normalisation``.
+BANK_NORMALISATIONS = ("global", "detection")
+#: Values of ``bank_residuals``.
+BANK_RESIDUALS = ("all", "hypotheses")
+#: Values of ``decision``.
+DECISIONS = ("directional", "signature_table")
 
 #: kappa of the decision rule (module docstring).
 SHARPNESS = 2.0
@@ -111,6 +171,25 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
     bank_window_s : float or None
         RMS window (s) of the hypothesis residuals' evaluators (None: the detection
         evaluator's ``window_s``); shorter reacts faster after the first alarm.
+    bank_normalisation : {"global", "detection"}
+        Channel scales of the hypothesis residuals' evaluators: ``"global"`` (default) one
+        scale per channel from the fault-free calibration episodes, no speed table;
+        ``"detection"`` that of the detection evaluator (at varying speed its speed
+        table: 360 fault-free recordings per hypothesis). Module docstring, "Varying
+        speed".
+    bank_residuals : {"all", "hypotheses"}
+        Observers formed: one per isolable class of the sensor set (``"all"``, default:
+        every residual informs the decision, also about the classes not asked for) or
+        only those of ``hypotheses``. Classes are reported from ``hypotheses`` only.
+    decision : {"directional", "signature_table"}
+        Decision rule (module docstring): the directional test of the stacked bank
+        residual (default) or the binary signature table on the residuals' RMS.
+    directional_window_s : float
+        Time constant (s, > 0) of the first-order smoothing of the directional
+        mismatches.
+    n_signature_speeds : int
+        Speeds of the directional signature grid over a varying-speed kit's range (>= 1;
+        nearest is used; one at constant speed).
     """
 
     name = "uio-bank"
@@ -120,6 +199,11 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
     hypotheses: Sequence[str] | None = None
     model: str = "mid_speed"
     bank_window_s: float | None = None
+    bank_normalisation: str = "global"
+    bank_residuals: str = "all"
+    decision: str = "directional"
+    directional_window_s: float = 0.005
+    n_signature_speeds: int = 24
 
     def _bank_model(self, kit) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
         """(A_b, B, C, E_b, Omega_m) of the bank (module docstring)."""
@@ -190,14 +274,19 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
         return int(_rank(C_h @ np.hstack([E_h, directions[other]])) > r0)
 
     def _design_isolation(self, kit) -> dict:
+        self._check_isolation_params()
         A, B, C, self.bank_E_, om = self._bank_model(kit)
+        self.bank_model_ = (A, C)
         model = kit.nominal_model()
         planes = force_planes(model)
         wanted = hypothesis_classes(self.hypotheses, C.shape[0])
+        # the residual set: every hypothesis of the sensor set ("all") or the requested ones
+        formed = (hypothesis_classes(None, C.shape[0]) if self.bank_residuals == "all"
+                  else wanted)
         directions = {c: _position_direction(A, model.point_force_input(z), om)
                       for c, z in planes.items()}
         report, bank = {}, []
-        for cls in wanted:
+        for cls in formed:
             keep, E_h, scheme = self._hypothesis(cls, C, directions)
             ex = self._existence(A, C, keep, E_h)
             ex["scheme"] = scheme
@@ -209,29 +298,28 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
                     ex.update(exists=False, message=f"design failed: {exc}")
                 else:
                     bank.append((cls, keep, E_h, d.residual_generator(1.0 / kit.sample_rate_hz)))
-            report[cls] = ex
-        if not bank:
+            if cls in wanted:
+                report[cls] = ex
+        # a class is reported only with its own (dedicated / generalised) residual
+        classes = tuple(c for c, *_ in bank if c in wanted)
+        if not classes:
             raise ValueError("uio-bank: no hypothesis can be isolated on this sensor set: "
                              + "; ".join(f"{c}: {r['message']}" for c, r in report.items()))
-        classes = tuple(c for c, *_ in bank)
         table = np.array([[self._sees(C, keep, E_h, j, directions) for j in classes]
                           for _, keep, E_h, _ in bank], dtype=float)
         self.isolation_classes_ = classes
         self.signature_table_ = table
+        self.bank_residual_classes_ = tuple(c for c, *_ in bank)
         self.bank_keep_ = [keep for _, keep, _, _ in bank]
         self.bank_generators_ = [g for *_, g in bank]
-        self.bank_evaluators_ = []
-        for keep, gen in zip(self.bank_keep_, self.bank_generators_, strict=True):
-            ev = self.evaluator_.clone()
-            if self.bank_window_s is not None:
-                ev.set_params(window_s=float(self.bank_window_s))
-
-            def residual_of(rec, gen=gen, keep=keep):
-                gen.reset()
-                return gen.process(_masked(rec.frame(0, rec.n_samples), keep))
-
-            ev.fit_kit(kit, residual_of)
-            self.bank_evaluators_.append(ev)
+        self.bank_evaluators_ = self._fit_bank_evaluators(kit)
+        self.whitening_ = self._fit_whitening(kit)
+        self.signature_speeds_rad_s_ = self._signature_speeds(kit)
+        self.directional_bases_ = [
+            self._directional_bases(A, C, w, planes, model, classes)
+            for w in self.signature_speeds_rad_s_]
+        self.smoothing_ = ExponentialSmoother(float(self.directional_window_s),
+                                              kit.sample_rate_hz)
         self._isolation_reset()
         return {
             "isolation_method": "UIO bank (dedicated / generalised observer schemes)",
@@ -239,22 +327,127 @@ class UIOBankIsolator(IsolatingDetector, UIODetector):
             "bank_n_directions": int(self.bank_E_.shape[1]),
             "existence": report,
             "not_isolable": {c: r["message"] for c, r in report.items() if not r["exists"]},
+            "bank_residuals": list(self.bank_residual_classes_),
             "signature_table": {h: dict(zip(classes, map(int, row), strict=True))
-                                for h, row in zip(classes, table, strict=True)},
+                                for h, row in zip(self.bank_residual_classes_, table,
+                                                  strict=True)},
             "bank_thresholds": [float(ev.threshold_) for ev in self.bank_evaluators_],
+            "decision": self.decision,
+            "signature_speeds_rad_s": [float(w) for w in self.signature_speeds_rad_s_],
         }
+
+    def _check_isolation_params(self) -> None:
+        if self.bank_normalisation not in BANK_NORMALISATIONS:
+            raise ValueError(f"bank_normalisation must be one of {BANK_NORMALISATIONS}, got "
+                             f"{self.bank_normalisation!r}")
+        if self.bank_residuals not in BANK_RESIDUALS:
+            raise ValueError(f"bank_residuals must be one of {BANK_RESIDUALS}, got "
+                             f"{self.bank_residuals!r}")
+        if self.decision not in DECISIONS:
+            raise ValueError(f"decision must be one of {DECISIONS}, got {self.decision!r}")
+        if not float(self.directional_window_s) > 0:
+            raise ValueError(f"directional_window_s must be > 0 s, got "
+                             f"{self.directional_window_s!r}")
+        n = self.n_signature_speeds
+        if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 1:
+            raise ValueError(f"n_signature_speeds must be an integer >= 1, got {n!r}")
+
+    def _fit_bank_evaluators(self, kit) -> list:
+        """One evaluator per hypothesis residual, fitted on the kit's fault-free data."""
+        out = []
+        for keep, gen in zip(self.bank_keep_, self.bank_generators_, strict=True):
+            ev = self.evaluator_.clone()
+            if self.bank_window_s is not None:
+                ev.set_params(window_s=float(self.bank_window_s))
+            if self.bank_normalisation == "global":
+                ev.set_params(normalisation="global")
+
+            def residual_of(rec, gen=gen, keep=keep):
+                gen.reset()
+                return gen.process(_masked(rec.frame(0, rec.n_samples), keep))
+
+            ev.fit_kit(kit, residual_of)
+            out.append(ev)
+        return out
+
+    def _signature_speeds(self, kit) -> np.ndarray:
+        """Speeds (rad/s) of the directional signature grid: ``n_signature_speeds`` over
+        the kit's range (one at constant speed)."""
+        lo, hi = (float(v) for v in kit.speed_range_rad_s)
+        return np.unique(np.linspace(lo, hi, int(self.n_signature_speeds) if hi > lo else 1))
+
+    def _directional_bases(self, A, C, omega, planes, model, classes) -> list[np.ndarray]:
+        """Orthonormal bases of every class's direction in the stacked, scaled bank
+        residual at speed ``omega`` (rad/s; module docstring, "Directional decision")."""
+        n = A.shape[0]
+        w = max(float(omega), 1e-6)
+        gains1 = [g.gain_from_y(w) for g in self.bank_generators_]
+        gains0 = [g.gain_from_y(0.0).real for g in self.bank_generators_]
+        gains_inf = [g.D_y for g in self.bank_generators_]
+        scales = [np.ones(int(keep.sum())) for keep in self.bank_keep_]
+        out = []
+        for cls in classes:
+            if cls.startswith("sensor_"):
+                y1 = np.zeros(C.shape[0], dtype=complex)
+                y1[int(cls.split("_")[1]) - 1] = 1.0
+                y0 = y1.real
+            else:
+                force = model.point_force_input(planes[cls]) @ np.array([1.0, -1.0j]) * w**2
+                y1 = C @ np.linalg.solve(1j * w * np.eye(n) - A, force)
+                y0 = None
+            v1 = np.concatenate([G @ y1[keep] / sc for G, keep, sc
+                                 in zip(gains1, self.bank_keep_, scales, strict=True)])
+            cols = [v1.real, v1.imag]
+            if y0 is not None:  # a sensor fault of any time course: DC and direct feedthrough
+                for gains in (gains0, gains_inf):
+                    cols.append(np.concatenate([G @ y0[keep] / sc for G, keep, sc
+                                                in zip(gains, self.bank_keep_, scales,
+                                                       strict=True)]))
+            out.append(orthonormal(self.whitening_ @ np.column_stack(cols)))
+        return out
+
+    def _fit_whitening(self, kit) -> np.ndarray:
+        """``W = L^-1`` with ``L L^T`` the second-moment matrix of the stacked bank
+        residual over the kit's fault-free calibration episodes (after the warm-up),
+        regularised by ``1e-9 tr / d``: healthy residuals become white (module
+        docstring, "Directional decision")."""
+        ev = self.evaluator_
+        episodes = kit.calibration_episodes(int(ev.n_calibration), seed=int(ev.calibration_seed))
+        skip = int(round(float(ev.warmup_s) * float(kit.sample_rate_hz)))
+        d = sum(int(keep.sum()) for keep in self.bank_keep_)
+        M, count = np.zeros((d, d)), 0
+        for rec in episodes:
+            z = []
+            for keep, gen in zip(self.bank_keep_, self.bank_generators_, strict=True):
+                gen.reset()
+                z.append(gen.process(_masked(rec.frame(0, rec.n_samples), keep)))
+            z = np.hstack(z)[skip:]
+            M += z.T @ z
+            count += z.shape[0]
+        M /= max(count, 1)
+        M += 1e-9 * np.trace(M) / d * np.eye(d)
+        L = np.linalg.cholesky(0.5 * (M + M.T))
+        return solve_triangular(L, np.eye(d), lower=True)
 
     def _isolation_reset(self) -> None:
         for gen, ev in zip(self.bank_generators_, self.bank_evaluators_, strict=True):
             gen.reset()
             ev.reset()
+        self.smoothing_.reset()
 
     def _isolation_process(self, frame: Frame, residuals: np.ndarray) -> np.ndarray:
         k = residuals.shape[0]
+        raw = [gen.process(_masked(frame, keep))
+               for keep, gen in zip(self.bank_keep_, self.bank_generators_, strict=True)]
+        if self.decision == "directional":
+            if k == 0:
+                return np.empty((0, len(self.isolation_classes_)))
+            z = np.hstack(raw) @ self.whitening_.T
+            idx = nearest_index(self.signature_speeds_rad_s_, np.asarray(frame.speed_rad_s))
+            return self.smoothing_(subspace_mismatch(z, idx, self.directional_bases_))
         rho = np.empty((k, len(self.bank_generators_)))
-        for h, (keep, gen, ev) in enumerate(zip(self.bank_keep_, self.bank_generators_,
-                                                self.bank_evaluators_, strict=True)):
-            s, _ = ev.process(gen.process(_masked(frame, keep)), frame.speed_rad_s)
+        for h, (r, ev) in enumerate(zip(raw, self.bank_evaluators_, strict=True)):
+            s, _ = ev.process(r, frame.speed_rad_s)
             rho[:, h] = s / ev.threshold_
         S = self.signature_table_
         quiet_but_loud = rho @ (1.0 - S)
