@@ -14,10 +14,13 @@ from rotorfdi_bench.sim.faults import (
 
 
 def test_class_list_is_the_issue_list():
-    assert ISOLATION_CLASSES == (
+    # issue 10's 13 classes first (the isolation env's action order), then the physics
+    # faults of issue 11
+    assert ISOLATION_CLASSES[:13] == (
         "unbalance_left_disc", "unbalance_right_disc", "unbalance_shaft",
         "sensor_1", "sensor_2", "sensor_3", "sensor_4", "sensor_5", "sensor_6", "sensor_7",
         "sensor_8", "bearing_active", "bearing_passive")
+    assert ISOLATION_CLASSES[13:] == ("crack_shaft", "misalignment_coupling", "rub_stator")
     assert len(set(ISOLATION_CLASSES)) == len(ISOLATION_CLASSES)
 
 
@@ -35,6 +38,9 @@ def test_every_fault_type_has_a_class():
     ("sensor_noise", {"sensor": 7}, "sensor_8"),
     ("bearing_stiffness", {"bearing": "active"}, "bearing_active"),
     ("bearing_stiffness", {"bearing": "passive"}, "bearing_passive"),
+    ("crack", {"position_m": 0.16, "angle_rad": 1.0}, "crack_shaft"),
+    ("misalignment", {"position_m": 0.32}, "misalignment_coupling"),
+    ("rub", {"position_m": 0.16}, "rub_stator"),
 ])
 def test_mapping(ft, params, cls):
     assert isolation_class(ft, params) == cls

@@ -12,6 +12,15 @@
 2. the specs are simulated together (:func:`~rotorfdi_bench.sim.integrators.simulate_batch`,
    identical to one by one) and passed through the scenario's measurement chain.
 
+Nonlinear branch: an episode with a physics fault (crack, misalignment, rub;
+:data:`~rotorfdi_bench.sim.faults.PHYSICS_FAULTS`) is simulated on the exact truth model
+in the deviation form of :func:`~rotorfdi_bench.sim.nonlinear.simulate_deviation`: its
+linear part (healthy rotor, unbalance forcing) goes through the same linear batch as every
+other episode, the states of that linear response on a fine grid (``2 nonlinear_substeps``
+points per sample, a second linear run with all states as outputs) drive the fault
+forces, and RK4 integrates the fault's deviation from the onset on. Episodes without a
+physics fault never enter this branch, so the linear fast path is unchanged.
+
 :func:`make_episodes` batches many test seeds, :func:`make_branch_episodes`
 serves the design kit's SeedSequence branches.
 """
@@ -28,6 +37,7 @@ from ..physics.rotor import RotorConfig
 from ..physics.statespace import RotorStateSpace
 from ..sim.faults import (
     MODEL_FAULTS,
+    PHYSICS_FAULTS,
     SENSOR_FAULTS,
     UNBALANCE_FAULTS,
     Fault,
@@ -36,6 +46,8 @@ from ..sim.faults import (
 )
 from ..sim.integrators import simulate_batch
 from ..sim.measurement import DisplacementNoise
+from ..sim.nonlinear import simulate_deviation
+from ..sim.physics_faults import physics_fault_force, physics_fault_params
 from ..sim.profiles import SpeedProfile
 from ..sim.system import FaultTiming, TruthSystem
 from .perturbed import VariedRotorModel, fast_truth_state_space, fast_truth_supported
@@ -87,6 +99,8 @@ class EpisodeSpec:
     fault_rng: np.random.Generator
     unbalances: list
     meta: dict
+    #: state-space force of a physics fault (None for every other episode)
+    physics_force: object = None
 
 
 _OVERRIDE_KEYS = ("fault_type", "onset_s", "magnitude", "ramp_s", "fault_params")
@@ -114,13 +128,15 @@ def build_episode_spec(
     rngs = component_generators(seed_seq)
     var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
     variation = draw_rig_variation(var_rng)
-    if fast_truth and fast_truth_supported(scenario):
+    profile = draw_speed_profile(scenario, speed_rng)
+    fault = draw_fault(scenario, fault_rng, episode_keys)
+    physics = fault.fault_type in PHYSICS_FAULTS
+    # the fault-physics models need the FE rotor of the exact truth model
+    if fast_truth and not physics and fast_truth_supported(scenario):
         model = fast_truth_state_space(scenario, variation)
     else:
         model = truth_state_space(varied_rig_config(scenario, variation), scenario.truth_model)
     unbalances = rig_unbalances(scenario)
-    profile = draw_speed_profile(scenario, speed_rng)
-    fault = draw_fault(scenario, fault_rng, episode_keys)
     if isinstance(model.rotor, VariedRotorModel):  # one model per episode: nothing to share
         E_D = model.unbalance_input(unbalances)
     else:
@@ -132,7 +148,12 @@ def build_episode_spec(
         dA = bearing_stiffness_change(model, fault.params["bearing"], fault.magnitude)
     system = TruthSystem(model.A0, model.Ag, model.B, model.C, E_D, E_F, dA)
     fs = scenario.sample_rate_hz
-    if fault.is_faulty and fault.fault_type not in SENSOR_FAULTS:
+    physics_force = None
+    if physics:
+        physics_force = physics_fault_force(
+            model, fault.fault_type, fault.magnitude,
+            physics_fault_params(fault.fault_type, fault.params), fault.onset_s, fault.ramp_s)
+    if fault.is_faulty and fault.fault_type not in SENSOR_FAULTS + PHYSICS_FAULTS:
         timing = FaultTiming(int(round(fault.onset_s * fs)), int(round(fault.ramp_s * fs)))
     else:
         timing = FaultTiming()
@@ -159,6 +180,7 @@ def build_episode_spec(
         fault_noise_rng,
         unbalances,
         meta,
+        physics_force,
     )
 
 
@@ -253,6 +275,20 @@ def _recording(spec: EpisodeSpec, y, speed, angle) -> Recording:
     )
 
 
+def _physics_deviation(spec: EpisodeSpec, n: int, fs: float, grid_step_rad_s: float,
+                       stages: int) -> np.ndarray:
+    """Output deviation (n, n_y) of a physics fault (module docstring, nonlinear branch)."""
+    substeps = spec.scenario.nonlinear_substeps
+    per = 2 * substeps
+    sysm = spec.system
+    full = TruthSystem(sysm.A0, sysm.Ag, sysm.B, np.eye(sysm.n_states), sysm.E_unbalance)
+    fine = simulate_batch([full], [spec.profile], per * (n - 1) + 1, per * fs,
+                          grid_step_rad_s=grid_step_rad_s, bearing_ramp_stages=stages)[0]
+    k0 = int(round(spec.fault.onset_s * fs))
+    return simulate_deviation(spec.truth_model, [spec.physics_force], fine.y, fine.angle_rad,
+                              fine.speed_rad_s, 1.0 / (per * fs), substeps, k0)
+
+
 def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list:
     """Recordings of the specs (one simulate_batch call per numerics group); with
     ``defer_noise`` pairs ``(Recording, DisplacementNoise or None)`` (see :func:`_finish`)."""
@@ -277,6 +313,8 @@ def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list
             bearing_ramp_stages=st,
         )
         for i, sim in zip(idx, sims, strict=True):
+            if specs[i].physics_force is not None:
+                sim.y = sim.y + _physics_deviation(specs[i], n, fs, gs, st)
             out[i] = _finish(specs[i], sim, defer_noise)
     return out
 

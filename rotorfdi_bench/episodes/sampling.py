@@ -33,13 +33,14 @@ from ..sim.faults import (
     DEFAULT_MAGNITUDES,
     FAULT_UNITS,
     MODEL_FAULTS,
+    PHYSICS_FAULTS,
     SENSOR_FAULTS,
     Fault,
     check_fault_type,
 )
 from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
 from ..utils.validation import check_int, check_nonnegative, check_range
-from .scenario import SPEED_PROFILES, Scenario, rig_nominal_config
+from .scenario import SPEED_PROFILES, Scenario, physics_fault_stations, rig_nominal_config
 
 __all__ = [
     "BRANCH_CALIBRATION",
@@ -225,6 +226,29 @@ def draw_speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedPro
     raise ValueError(f"speed_profile must be one of {SPEED_PROFILES}, got {kind!r}")
 
 
+def _physics_params(scenario: Scenario, ftype: str, u: np.ndarray) -> dict[str, Any]:
+    """Parameters of a physics fault (scenario module docstring) from the draws ``u[11:13]``:
+    u[11] the crack angle / misalignment direction / stator-offset direction, u[12] a
+    random crack position."""
+    stations = physics_fault_stations(scenario)
+    angle = float(2 * np.pi * u[11])
+    if ftype == "crack":
+        L = rig_nominal_config(scenario).length_m
+        z = stations.get("crack", L * (0.2 + 0.6 * u[12]))
+        return {"position_m": float(z), "angle_rad": angle}
+    if ftype == "misalignment":
+        return {"position_m": stations["misalignment"],
+                "alpha_rad": float(scenario.misalignment_angle_rad), "psi_rad": angle,
+                "stiffness_n_m": float(scenario.misalignment_stiffness_n_m),
+                "eps1": float(scenario.misalignment_eps1),
+                "eps2": float(scenario.misalignment_eps2)}
+    off = float(scenario.rub_stator_offset_m)
+    return {"position_m": stations["rub"],
+            "contact_stiffness_n_m": float(scenario.rub_contact_stiffness_n_m),
+            "friction_coefficient": float(scenario.rub_friction_coefficient),
+            "stator_offset_x_m": off * math.cos(angle), "stator_offset_y_m": off * math.sin(angle)}
+
+
 def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -> Fault:
     """Fault of one episode (16 uniform draws whatever the outcome).
 
@@ -278,5 +302,7 @@ def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) ->
         if b == "random":
             b = "active" if u[10] < 0.5 else "passive"
         params.update(bearing=b)
+    elif ftype in PHYSICS_FAULTS:
+        params.update(_physics_params(scenario, ftype, u))
     params.update(overrides.get("fault_params", {}))
     return Fault(ftype, float(onset), magnitude, float(ramp), params)

@@ -170,6 +170,8 @@ class CrackForce:
         # reduced stiffness blocks (velocity rows, position states) and their static loads
         self.P = [model.force_map @ K @ basis for K in parts_fe]
         self.p_static = [model.force_map @ (K @ q_s) for K in parts_fe]
+        self._P_rows = np.ascontiguousarray(np.vstack(self.P))  # (3 half, half)
+        self._p_stack = np.ascontiguousarray(np.stack(self.p_static))
 
     def _losses_at(self, t: float) -> tuple[float, float]:
         lv = float(self.level(t))
@@ -184,18 +186,19 @@ class CrackForce:
         """Weights of the blocks ``(P_I, P_c, P_s)`` at rotation angle ``angle_rad`` (and time
         t in s for a growing crack; None: the full depth)."""
         a0, a2 = (self.a0, self.a2) if t is None else self._losses_at(t)
-        theta = angle_rad + self.crack.angle_rad
-        f = float(breathing_function(theta))
+        theta = float(angle_rad) + self.crack.angle_rad
+        f = 0.5 * (1.0 - math.sin(theta))  # breathing_function, on a scalar
         return f * a0, f * a2 * math.cos(2 * theta), f * a2 * math.sin(2 * theta)
 
     def __call__(self, t, angle_rad, speed_rad_s, x):
         c = self.stiffness_coefficients(angle_rad, t)
-        pos = x[: self.half]
-        acc = np.zeros(self.half)
-        for w, P, p in zip(c, self.P, self.p_static, strict=True):
-            if w != 0.0:
-                acc -= w * (P @ pos + p)
-        return np.concatenate([np.zeros(self.half), acc])
+        out = np.zeros(2 * self.half)
+        if c == (0.0, 0.0, 0.0):
+            return out
+        # sum_b w_b (P_b pos + p_b), i.e. the loss f dK (q_s + q), in two products
+        per_block = (self._P_rows @ x[: self.half]).reshape(3, self.half) + self._p_stack
+        out[self.half:] = -(np.array(c) @ per_block)
+        return out
 
 
 class CrackHarmonicBalance:

@@ -17,6 +17,16 @@ magnitude over ``ramp_s``) and type-specific parameters.
 * ``sensor_noise`` -- extra white noise of std sigma. Unit: m (5e-7).
 * ``bearing_stiffness`` -- stiffness loss of a bearing, ``k -> (1 - l) k``;
   changes the truth model A itself. Unit: relative loss in [0, 1) (0.2).
+* ``crack`` -- breathing transverse crack (:mod:`rotorfdi_bench.sim.crack`). Unit: depth
+  / shaft diameter in [0, 0.9] (0.3).
+* ``misalignment`` -- misaligned flexible coupling (:mod:`rotorfdi_bench.sim.misalignment`).
+  Unit: parallel offset in m, [0, 1e-2] (5e-5).
+* ``rub`` -- rotor-stator rub (:mod:`rotorfdi_bench.sim.rub`). Unit: radial clearance in
+  m, (0, 1e-2] (4e-5); a smaller clearance is the more severe rub.
+
+The physics faults (:data:`PHYSICS_FAULTS`, table of parameters in
+:mod:`rotorfdi_bench.sim.physics_faults`) act on the truth model through state- or
+angle-dependent forces, simulated by the nonlinear branch of the episode assembly.
 
 Unbalance and bearing faults change the truth dynamics (see
 :mod:`rotorfdi_bench.sim.system`); sensor faults act on the sensed signal
@@ -43,7 +53,15 @@ sensor_<i>             any sensor fault on sensor i (1-based, i <= 8); the senso
                        ``"sensor_3/sensor_bias"`` (:func:`isolation_label`)
 bearing_active         ``bearing_stiffness`` with ``bearing="active"``
 bearing_passive        ``bearing_stiffness`` with ``bearing="passive"`` (right)
+crack_shaft            ``crack`` (breathing crack, any axial position)
+misalignment_coupling  ``misalignment`` (the misaligned coupling)
+rub_stator             ``rub`` (rotor-stator contact at the rub station)
 =====================  ======================================================
+
+The three physics-fault classes come last (appended after the 13 classes of issue 10, so
+the action order of scenarios without them is unchanged). An isolator that has no
+hypothesis for them can only report another class: scored as a wrong isolation (see
+docs/SCORING.md, "Isolation").
 
 A new fault type adds its rule to ``_ISOLATION_RULES`` (and, for a new location, its
 class to :data:`ISOLATION_CLASSES`); a fault type without a rule is refused by
@@ -60,6 +78,11 @@ import numpy as np
 from ..physics.rotor import Unbalance
 from ..physics.statespace import RotorStateSpace
 from ..utils.validation import check_choice, check_int, check_nonnegative, check_range
+from .physics_faults import (
+    PHYSICS_FAULT_MAGNITUDES,
+    PHYSICS_FAULT_UNITS,
+    check_physics_magnitude,
+)
 
 __all__ = [
     "FAULT_TYPES",
@@ -86,13 +109,12 @@ __all__ = [
 UNBALANCE_FAULTS = ("disc_unbalance", "shaft_unbalance")
 SENSOR_FAULTS = ("sensor_bias", "sensor_drift", "sensor_gain", "sensor_frozen", "sensor_noise")
 MODEL_FAULTS = ("bearing_stiffness",)
-#: All fault names, in isolation-action order (action i + 1 of the isolation env).
-FAULT_TYPES = UNBALANCE_FAULTS + SENSOR_FAULTS + MODEL_FAULTS
 #: Fault physics of the truth model (units, defaults and forces in
-#: :mod:`rotorfdi_bench.sim.physics_faults`; simulated by
-#: :func:`rotorfdi_bench.sim.nonlinear.simulate_forced`). Not drawn by scenarios yet (the
-#: episode assembly runs the linear truth path), hence not in FAULT_TYPES.
+#: :mod:`rotorfdi_bench.sim.physics_faults`): state- or angle-dependent forces, simulated
+#: by the episode assembly's nonlinear branch (:func:`rotorfdi_bench.sim.nonlinear.simulate_deviation`).
 PHYSICS_FAULTS = ("crack", "misalignment", "rub")
+#: All fault names (the physics faults last, added after the isolation env's v1 order).
+FAULT_TYPES = UNBALANCE_FAULTS + SENSOR_FAULTS + MODEL_FAULTS + PHYSICS_FAULTS
 
 DEFAULT_MAGNITUDES = {
     "disc_unbalance": 1.0,
@@ -103,6 +125,7 @@ DEFAULT_MAGNITUDES = {
     "sensor_frozen": 1.0,
     "sensor_noise": 5e-7,
     "bearing_stiffness": 0.2,
+    **PHYSICS_FAULT_MAGNITUDES,
 }
 FAULT_UNITS = {
     "disc_unbalance": "relative to the disc's initial unbalance",
@@ -113,6 +136,7 @@ FAULT_UNITS = {
     "sensor_frozen": "unused",
     "sensor_noise": "m (std of the added noise)",
     "bearing_stiffness": "relative stiffness loss",
+    **PHYSICS_FAULT_UNITS,
 }
 
 
@@ -151,9 +175,13 @@ class Fault:
         check_fault_type(self.fault_type)
         if self.fault_type != "none":
             unit = f"({FAULT_UNITS[self.fault_type]})"
-            hi = 1.0 if self.fault_type == "bearing_stiffness" else None  # a loss below 100 %
-            check_range(f"magnitude of {self.fault_type}", self.magnitude, 0.0, hi, hi_open=True,
-                        unit=unit)
+            if self.fault_type in PHYSICS_FAULTS:
+                check_physics_magnitude(self.fault_type, self.magnitude,
+                                        f"magnitude of {self.fault_type}")
+            else:
+                hi = 1.0 if self.fault_type == "bearing_stiffness" else None  # a loss < 100 %
+                check_range(f"magnitude of {self.fault_type}", self.magnitude, 0.0, hi,
+                            hi_open=True, unit=unit)
             check_nonnegative("onset_s", self.onset_s, "s")
             check_nonnegative("ramp_s", self.ramp_s, "s")
 
@@ -304,6 +332,9 @@ ISOLATION_CLASSES = (
     *(f"sensor_{i}" for i in range(1, MAX_SENSORS + 1)),
     "bearing_active",
     "bearing_passive",
+    "crack_shaft",
+    "misalignment_coupling",
+    "rub_stator",
 )
 
 
@@ -329,6 +360,9 @@ _ISOLATION_RULES = {
     "shaft_unbalance": lambda params: "unbalance_shaft",
     **{name: _sensor_class for name in SENSOR_FAULTS},
     "bearing_stiffness": _bearing_class,
+    "crack": lambda params: "crack_shaft",
+    "misalignment": lambda params: "misalignment_coupling",
+    "rub": lambda params: "rub_stator",
 }
 
 

@@ -28,7 +28,8 @@ import numpy as np
 from ..physics.statespace import RotorStateSpace
 from ..utils.validation import check_int, check_positive
 
-__all__ = ["StateForce", "ForcedResult", "simulate_forced", "constant_speed", "UnbalanceForce"]
+__all__ = ["StateForce", "ForcedResult", "simulate_forced", "simulate_deviation",
+           "check_rk4_step", "constant_speed", "UnbalanceForce"]
 
 #: A force contribution ``(t_s, angle_rad, speed_rad_s, x) -> dx/dt`` part, shape (n_states,).
 StateForce = Callable[[float, float, float, np.ndarray], np.ndarray]
@@ -67,6 +68,88 @@ class ForcedResult:
     y: np.ndarray
     angle_rad: np.ndarray
     speed_rad_s: np.ndarray
+
+
+def check_rk4_step(model: RotorStateSpace, step_s: float, speed_rad_s: float,
+                   what: str = "substeps") -> None:
+    """ValueError unless ``step_s |lambda_max(A_G(speed))| <= 2.5`` (RK4 stability margin)."""
+    lam = float(np.abs(np.linalg.eigvals(model.A(float(speed_rad_s)))).max())
+    if step_s * lam > _RK4_STABILITY:
+        raise ValueError(f"{what}: RK4 step {step_s:.3g} s is too long for the fastest mode "
+                         f"({lam:.3g} rad/s); it needs h |lambda| <= {_RK4_STABILITY}, i.e. a "
+                         f"step <= {_RK4_STABILITY / lam:.3g} s")
+
+
+def simulate_deviation(
+    model: RotorStateSpace,
+    forces: Sequence[StateForce],
+    x_lin: np.ndarray,
+    angle_rad: np.ndarray,
+    speed_rad_s: np.ndarray,
+    fine_step_s: float,
+    substeps: int,
+    start_sample: int,
+) -> np.ndarray:
+    """Output deviation ``C e`` (n_samples, n_y) of the deviation form (module docstring).
+
+    Parameters
+    ----------
+    model : RotorStateSpace
+        Truth model (its A0, Ag and C).
+    forces : sequence of StateForce
+        Fault forces ``f(t, angle, speed, x)`` (state derivatives).
+    x_lin : (m, n_states) ndarray
+        Linear-path states on the fine grid ``t_j = j fine_step_s``, with
+        ``m = 2 substeps (n_samples - 1) + 1`` (RK4 evaluates steps of ``2 fine_step_s`` at
+        their start, middle and end).
+    angle_rad, speed_rad_s : (m,) ndarray
+        Rotation angle (rad) and speed (rad/s) on the fine grid.
+    fine_step_s : float
+        Fine-grid step (s): a sample interval is ``2 substeps fine_step_s``.
+    substeps : int
+        RK4 steps per sample (>= 1).
+    start_sample : int
+        First sample of the fault (e = 0 up to and including it).
+    """
+    substeps = check_int("substeps", substeps, 1)
+    hf = check_positive("fine_step_s", fine_step_s, "s")
+    m = x_lin.shape[0]
+    if (m - 1) % (2 * substeps):
+        raise ValueError(f"x_lin must have 2 substeps (n_samples - 1) + 1 rows, got {m}")
+    n_samples = (m - 1) // (2 * substeps) + 1
+    out = np.zeros((n_samples, model.n_outputs))
+    k0 = check_int("start_sample", start_sample, 0)
+    if k0 >= n_samples - 1 or not forces:
+        return out
+    check_rk4_step(model, 2 * hf, float(np.max(speed_rad_s)))
+    A0, Ag, C = model.A0, model.Ag, model.C
+    h = 2.0 * hf
+    t_f = np.arange(m) * hf
+
+    # at constant speed one matrix A_G(Omega) serves every step
+    A_const = A0 + speed_rad_s[0] * Ag if np.all(speed_rad_s == speed_rad_s[0]) else None
+
+    def rhs(j: int, e: np.ndarray) -> np.ndarray:
+        x = x_lin[j] + e
+        d = A_const @ e if A_const is not None else A0 @ e + speed_rad_s[j] * (Ag @ e)
+        for f in forces:
+            d += f(t_f[j], angle_rad[j], speed_rad_s[j], x)
+        return d
+
+    e = np.zeros(model.n_states)
+    per = 2 * substeps
+    for k in range(k0, n_samples - 1):
+        for s in range(substeps):
+            j = k * per + 2 * s
+            k1 = rhs(j, e)
+            k2 = rhs(j + 1, e + 0.5 * h * k1)
+            k3 = rhs(j + 1, e + 0.5 * h * k2)
+            k4 = rhs(j + 2, e + h * k3)
+            e = e + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if not np.all(np.isfinite(e)):
+            raise FloatingPointError(f"simulate_deviation: state not finite at sample {k + 1}")
+        out[k + 1] = C @ e
+    return out
 
 
 def simulate_forced(

@@ -85,10 +85,12 @@ class RubForce:
 
     ``level`` (a number in [0, 1] or a function of t in s) closes the clearance for an
     incipient rub: the effective clearance is ``c (2 - level)``, from twice the rub's
-    clearance (level 0) to its own (level 1).
+    clearance (level 0) to its own (level 1). Before ``active_from_s`` (s) there is no
+    contact at all (the fault's onset: the stator is not yet in reach).
     """
 
-    def __init__(self, model: RotorStateSpace, rub: RotorStatorRub, level=1.0):
+    def __init__(self, model: RotorStateSpace, rub: RotorStatorRub, level=1.0,
+                 active_from_s: float = -np.inf):
         self.rub = rub
         half = model.n_states // 2
         P = model.rotor.point_force_matrix(rub.position_m)  # (n_dof, 2), also displacement rows
@@ -97,12 +99,15 @@ class RubForce:
         self.half = half
         self.offset = np.array([rub.stator_offset_x_m, rub.stator_offset_y_m])
         self.level = level if callable(level) else (lambda t, v=float(level): v)
+        self.active_from_s = float(active_from_s)
 
     def relative_motion(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(d, d_dot)``: rotor centre relative to the stator centre at the station (m, m/s)."""
         return self.C_pos @ x[: self.half] - self.offset, self.C_pos @ x[self.half:]
 
     def __call__(self, t, angle_rad, speed_rad_s, x):
+        if t < self.active_from_s:
+            return np.zeros(2 * self.half)
         d, d_dot = self.relative_motion(x)
         clearance = self.rub.clearance_m * (2.0 - float(self.level(t)))
         return self.B @ self.rub.contact_force(d, d_dot, speed_rad_s, clearance)
