@@ -40,7 +40,8 @@ from ..sim.faults import (
 )
 from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
 from ..utils.validation import check_int, check_nonnegative, check_range
-from .scenario import SPEED_PROFILES, Scenario, physics_fault_stations, rig_nominal_config
+from .physics_fields import physics_fault_stations
+from .scenario import SPEED_PROFILES, Scenario, rig_nominal_config
 
 __all__ = [
     "BRANCH_CALIBRATION",
@@ -230,10 +231,11 @@ def _physics_params(scenario: Scenario, ftype: str, u: np.ndarray) -> dict[str, 
     """Parameters of a physics fault (scenario module docstring) from the draws ``u[11:13]``:
     u[11] the crack angle / misalignment direction / stator-offset direction, u[12] a
     random crack position."""
-    stations = physics_fault_stations(scenario)
+    config = rig_nominal_config(scenario)
+    stations = physics_fault_stations(scenario, config)
     angle = float(2 * np.pi * u[11])
     if ftype == "crack":
-        L = rig_nominal_config(scenario).length_m
+        L = config.length_m
         z = stations.get("crack", L * (0.2 + 0.6 * u[12]))
         return {"position_m": float(z), "angle_rad": angle}
     if ftype == "misalignment":

@@ -71,23 +71,9 @@ Faults: with probability ``fault_free_probability`` [0.5] none; else a type
   :data:`FAULT_POSITIONS`, e.g. ``"left_disc"``, for that station of
   :data:`~rotorfdi_bench.physics.rig.PAPER_RIG_GEOMETRY`), ``fault_sensor`` (< 0:
   random), ``fault_bearing`` (active/passive/random).
-Fault physics (``crack``, ``misalignment``, ``rub`` in ``fault_types``; models in
-  :mod:`rotorfdi_bench.sim.crack`, :mod:`~rotorfdi_bench.sim.misalignment`,
-  :mod:`~rotorfdi_bench.sim.rub`; magnitudes and ranges in
-  :mod:`rotorfdi_bench.sim.physics_faults`; base x scale must stay in range):
-  ``crack`` magnitude = depth / diameter in [0, 0.9] [0.3], at ``crack_position_m``
-  (m; < 0: U(0.2 L, 0.8 L) per episode; or a :data:`FAULT_POSITIONS` name), crack angle
-  U(0, 2 pi) relative to the rotor key; ``misalignment`` magnitude = parallel offset
-  delta in m [5e-5], angular misalignment ``misalignment_angle_rad`` [0, in [0, 0.1]],
-  direction U(0, 2 pi), coupling at the FE node ``misalignment_position_m`` (< 0: the
-  shaft end z = L) with lateral stiffness ``misalignment_stiffness_n_m`` [1e5 N/m] and
-  harmonic ratios ``misalignment_eps1`` [0.1] (1x) and ``misalignment_eps2`` [0.3] (2x);
-  ``rub`` magnitude = radial clearance in m, (0, 1e-2] [4e-5] (smaller: more severe), at
-  ``rub_position_m`` (< 0: mid-span) with the stator centre ``rub_stator_offset_m`` [0 m]
-  away in a direction U(0, 2 pi), contact stiffness ``rub_contact_stiffness_n_m``
-  [1e6 N/m] and Coulomb coefficient ``rub_friction_coefficient`` [0.1]. An episode with a
-  physics fault is simulated by the nonlinear branch (RK4 in deviation form,
-  ``nonlinear_substeps`` [2] steps per sample; :func:`~rotorfdi_bench.sim.nonlinear.simulate_deviation`).
+Fault physics (``crack``, ``misalignment``, ``rub``): the fields ``crack_*``,
+  ``misalignment_*``, ``rub_*`` and ``nonlinear_substeps``, documented in
+  :mod:`rotorfdi_bench.episodes.physics_fields`.
 """
 
 from __future__ import annotations
@@ -107,10 +93,8 @@ from ..sim.faults import (
     DEFAULT_MAGNITUDES,
     FAULT_TYPES,
     FAULT_UNITS,
-    PHYSICS_FAULTS,
     check_fault_type,
 )
-from ..sim.physics_faults import check_physics_magnitude
 from ..sim.measurement import MeasurementChain
 from ..sim.system import TruthSystem, check_sample_rate, highest_mode_hz
 from ..utils.validation import (
@@ -122,6 +106,7 @@ from ..utils.validation import (
     positive_field,
 )
 from .builtin import builtin_scenario_table, builtin_suite_names
+from .physics_fields import validate_physics_fields
 
 __all__ = [
     "Scenario",
@@ -134,8 +119,6 @@ __all__ = [
     "build_truth_model",
     "MAX_DURATION_S",
     "MAX_SAMPLES",
-    "check_coupling_node",
-    "physics_fault_stations",
 ]
 
 #: Longest episode, s (a bound against typos such as 1e9; long enough for slow run-ups).
@@ -321,15 +304,7 @@ class Scenario:
         for k, v in self.fault_magnitudes.items():
             check_fault_type(k, "fault_magnitudes key", allow_none=False)
             check_nonnegative(f"fault_magnitudes[{k!r}]", v, f"({FAULT_UNITS[k]})")
-        for ft in PHYSICS_FAULTS:
-            if ft in self.fault_types:
-                base = self.fault_magnitudes.get(ft, DEFAULT_MAGNITUDES[ft])
-                for which in ("min", "max"):
-                    check_physics_magnitude(
-                        ft, base * getattr(self, f"magnitude_scale_{which}"),
-                        f"{ft} magnitude x magnitude_scale_{which}")
-        if "misalignment" in self.fault_types:
-            check_coupling_node(self)
+        validate_physics_fields(self, rig_nominal_config(self))
         if "bearing_stiffness" in self.fault_types:
             base = self.fault_magnitudes.get(
                 "bearing_stiffness", DEFAULT_MAGNITUDES["bearing_stiffness"]
@@ -503,43 +478,3 @@ def _highest_mode_hz(config: RotorConfig, truth_model: str, speed_max_rad_s: flo
     # 5 % margin for rig variation (stiffer bearings, lighter discs raise the modes)
     return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, speed_max_rad_s))
 
-
-# ----------------------------------------------------------------------------------------
-# fault-physics stations
-# ----------------------------------------------------------------------------------------
-@functools.lru_cache(maxsize=32)
-def _rig_nodes(config: RotorConfig) -> tuple[tuple[float, ...], float]:
-    rotor = config.build()
-    return tuple(float(z) for z in rotor.nodes_m), float(config.length_m)
-
-
-def physics_fault_stations(scenario) -> dict[str, float]:
-    """Axial stations (m) of the scenario's physics faults on its nominal rig: the
-    coupling (``misalignment_position_m``; < 0: the shaft end z = L), the rub station
-    (``rub_position_m``; < 0: mid-span L / 2) and, when fixed, the crack
-    (``crack_position_m`` >= 0; else drawn per episode, key absent)."""
-    _, length = _rig_nodes(rig_nominal_config(scenario))
-    out = {
-        "misalignment": length if scenario.misalignment_position_m < 0
-        else float(scenario.misalignment_position_m),
-        "rub": 0.5 * length if scenario.rub_position_m < 0 else float(scenario.rub_position_m),
-    }
-    if scenario.crack_position_m >= 0:
-        out["crack"] = float(scenario.crack_position_m)
-    for name, z in out.items():
-        check_range(f"{name} station", z, 0.0, length, unit="m", hi_name="shaft length")
-    return out
-
-
-def check_coupling_node(scenario) -> float:
-    """The coupling station of a misalignment (m); a ValueError naming
-    ``misalignment_position_m`` unless it is an FE node of the rig (the coupling acts on
-    a node's four DOF)."""
-    nodes, _ = _rig_nodes(rig_nominal_config(scenario))
-    z = physics_fault_stations(scenario)["misalignment"]
-    nearest = min(nodes, key=lambda n: abs(n - z))
-    if abs(nearest - z) > 1e-9:
-        raise ValueError(f"misalignment_position_m must be an FE node of the rig (the coupling "
-                         f"acts on a node), got {z!r} m; the nearest node is {nearest!r} m "
-                         f"(< 0 selects the shaft end)")
-    return z

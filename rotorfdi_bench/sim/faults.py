@@ -111,7 +111,8 @@ SENSOR_FAULTS = ("sensor_bias", "sensor_drift", "sensor_gain", "sensor_frozen", 
 MODEL_FAULTS = ("bearing_stiffness",)
 #: Fault physics of the truth model (units, defaults and forces in
 #: :mod:`rotorfdi_bench.sim.physics_faults`): state- or angle-dependent forces, simulated
-#: by the episode assembly's nonlinear branch (:func:`rotorfdi_bench.sim.nonlinear.simulate_deviation`).
+#: by the episode assembly's nonlinear branch
+#: (:func:`rotorfdi_bench.sim.nonlinear.simulate_deviation`).
 PHYSICS_FAULTS = ("crack", "misalignment", "rub")
 #: All fault names (the physics faults last, added after the isolation env's v1 order).
 FAULT_TYPES = UNBALANCE_FAULTS + SENSOR_FAULTS + MODEL_FAULTS + PHYSICS_FAULTS

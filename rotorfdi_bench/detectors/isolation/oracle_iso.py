@@ -12,7 +12,10 @@ hypothesis (:mod:`.subspace`, ``z = r``), with the observer error dynamics
   ``span{Re g_h, Im g_h}`` at every sample;
 * sensor fault on sensor i: ``r`` lies in ``span{Re g_i, Im g_i, g_i^0}`` with
   ``g_i = (e_i - G(i Omega) L e_i) / sigma`` (a gain change or frozen value, at 1x) and
-  ``g_i^0 = (e_i - G(0) L e_i) / sigma`` (a bias or drift, slow).
+  ``g_i^0 = (e_i - G(0) L e_i) / sigma`` (a bias or drift, slow);
+* physics fault (crack, misalignment, rub; only when the kit's scenario can draw it):
+  ``r`` lies in the span of the station's responses at the fault's harmonics
+  (:mod:`.physics_signatures`).
 
 The per-sample mismatches are smoothed by a first-order low-pass of time constant
 ``window_s`` (no demodulation lag: the fit is in the time domain, so the class is
@@ -29,9 +32,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ...sim.faults import ISOLATION_CLASSES
 from ..observer import kalman_gain
 from ..oracle import OracleDetector
 from .base import IsolatingDetector
+from .physics_signatures import PHYSICS_HARMONICS, physics_hypotheses, physics_signature
 from .signal_iso import nearest_index
 from .subspace import (
     ExponentialSmoother,
@@ -53,7 +58,8 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
     gain_grid_points, n_scale_speeds, scale_settle_s, evaluator : see OracleDetector
         As :class:`~rotorfdi_bench.detectors.oracle.OracleDetector`.
     hypotheses : sequence of str or None
-        Classes to consider (None: the five process planes and every sensor).
+        Classes to consider (None: the five process planes, every sensor and the physics
+        faults the kit's scenario can draw).
     window_s : float
         Time constant (s) of the first-order smoothing of the per-sample mismatches (> 0).
     """
@@ -64,7 +70,13 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
     window_s: float = 0.005
 
     def _design_isolation(self, kit) -> dict:
-        p, classes, nom, planes = kit_hypotheses(kit, self.hypotheses)
+        physics = physics_hypotheses(kit, self.hypotheses)
+        requested = (None if self.hypotheses is None
+                     else [c for c in self.hypotheses if c not in PHYSICS_HARMONICS])
+        p, classes, nom, planes = kit_hypotheses(kit, requested or None)
+        if requested == []:  # only physics classes were asked for
+            classes = ()
+        classes = tuple(c for c in ISOLATION_CLASSES if c in set(classes) | set(physics))
         fs = float(kit.sample_rate_hz)
         if not float(self.window_s) > 0:
             raise ValueError(f"window_s must be > 0 s, got {self.window_s!r}")
@@ -86,6 +98,9 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
                     g1 = (e - G1 @ L @ e) / sigma
                     g0 = (e - G0 @ L @ e).real / sigma
                     B = np.column_stack([g1.real, g1.imag, g0])
+                elif cls in physics:
+                    B = physics_signature(Acl, C, nom.point_force_input(physics[cls]), float(om),
+                                          PHYSICS_HARMONICS[cls], sigma)
                 else:
                     force = nom.point_force_input(planes[cls]) @ np.array([1.0, -1.0j])
                     g = G1 @ force * float(om) ** 2 / sigma
@@ -96,7 +111,8 @@ class OracleIsolator(IsolatingDetector, OracleDetector):
         self.signature_bases_ = bases
         return {"isolation_method": "time-domain model signatures of the speed-scheduled "
                                     "observer residual",
-                "force_planes_m": {c: planes[c] for c in classes if c in planes}}
+                "force_planes_m": {c: planes[c] for c in classes if c in planes},
+                "physics_stations_m": physics}
 
     def _isolation_reset(self) -> None:
         self.smoothing_.reset()
