@@ -12,7 +12,10 @@ triangle-hold discretisation, driven by the same v = [u; y]; for the speed-sched
 oracle the matrices of the recording's speed). ``speedup_vs_dlsim`` is the ratio of the
 whole ``score()`` rate (residual generation plus evaluation) to the dlsim rate;
 ``max_rel_diff_vs_dlsim`` compares their residuals (max abs difference / max abs). The
-signal detector has no state-space generator (demodulation by lfilter): no dlsim ratio.
+signal detector has no state-space generator of its own size (demodulation and a
+2nd-order low-pass per channel): no dlsim ratio. ``generator_time_s`` and
+``evaluation_time_s`` split ``score_time_s`` into the residual generator and the
+evaluation (normalisation, windowed RMS, threshold); the rest is the contract's overhead.
 
 Rates are time samples per second (a sample = one instant of all 8 sensors). BLAS runs
 single-threaded (set before numpy is imported). Targets (issue 14): >= 10 M samples/s
@@ -61,6 +64,32 @@ def _dlsim_problem(det, rec):
     return None
 
 
+def _shares(det, rec, repeat: int) -> dict:
+    """Best times (s) of score()'s two parts: the residual generator on the whole
+    recording (from a reset) and the evaluation of its residuals (normalisation,
+    windowed RMS, threshold); the rest of score() is the contract's overhead (checks,
+    the frame view, the result)."""
+    frame = rec.frame(0, rec.n_samples)
+
+    def generate():
+        det._generator_reset()
+        return det._generator_process(frame)
+
+    residuals = generate()
+    ev = det.evaluator_
+
+    def evaluate():
+        ev.reset()
+        ev.process(residuals, frame.speed_rad_s)
+
+    out = {
+        "generator_time_s": _timing.best_time(generate, repeat),
+        "evaluation_time_s": _timing.best_time(evaluate, repeat),
+    }
+    det.reset()
+    return out
+
+
 def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict:
     from rotorfdi_bench.detectors import BUILTIN_DETECTORS, get_detector
     from rotorfdi_bench.episodes.designkit import DesignKit
@@ -82,6 +111,7 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict
         det.fit(kit)
         t_score = _timing.best_time(lambda det=det: det.score(rec), repeat)
         entry = {"samples_per_s": rec.n_samples / t_score, "score_time_s": t_score}
+        entry.update(_shares(det, rec, repeat))
         gen = getattr(det, "generator_", None)
         if gen is not None and hasattr(gen, "filter"):
             entry["method"] = gen.filter.method_

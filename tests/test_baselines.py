@@ -10,7 +10,7 @@ from rotorfdi_bench.detectors.estimation import input_basis
 from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.detectors.observer import ObserverDetector, kalman_gain
 from rotorfdi_bench.detectors.oracle import OracleDetector
-from rotorfdi_bench.detectors.signal import SignalDetector, synchronous_phasor
+from rotorfdi_bench.detectors.signal import SignalDetector, lowpass_bank, synchronous_phasor
 from rotorfdi_bench.episodes.assembly import make_episode
 from rotorfdi_bench.episodes.designkit import DesignKit
 from rotorfdi_bench.episodes.recording import Recording
@@ -130,16 +130,33 @@ def test_baseline_parameter_validation(kit):
         OracleDetector(speed_step_rad_s=4.0, gain_grid_points=4, n_scale_speeds=0).fit(kit)
 
 
-def test_signal_residual_is_the_complex_formulation_bit_for_bit():
-    """The real-arithmetic generator (one lfilter call for signal and reference) against
-    the complex formula P = LPF{2 y e^{-i phi}}, r = (P - LPF{P_ref(Omega)}) / sigma_P
-    written out with numpy's complex arithmetic, streamed in uneven frames."""
+def _lfilter_extended(b, a, x, zi):
+    """lfilter(b, a, x, axis=0, zi=zi) (transposed direct form II) in numpy.longdouble."""
+    b, a = (np.asarray(c, dtype=np.longdouble) / np.longdouble(a[0]) for c in (b, a))
+    x = np.asarray(x, dtype=np.longdouble)
+    z = np.array(zi, dtype=np.longdouble)
+    out = np.empty_like(x)
+    for j in range(x.shape[0]):
+        out[j] = b[0] * x[j] + z[0]
+        z[0] = b[1] * x[j] - a[1] * out[j] + z[1]
+        z[1] = b[2] * x[j] - a[2] * out[j]
+    return out
+
+
+def test_signal_residual_is_the_complex_formulation():
+    """The real-arithmetic generator (one lifted low-pass of P - P_ref) against the complex
+    formula P = LPF{2 y e^{-i phi}}, r = (P - LPF{P_ref(Omega)}) / sigma_P written out with
+    numpy's complex arithmetic and lfilter, streamed in uneven frames: equal to the same
+    formula in extended precision to 1e-10 of the largest residual, and at least as
+    accurate as its float64 evaluation (whose two filtered parts, each of the size of
+    the phasor, cancel in the difference; not bit for bit)."""
     from scipy.signal import butter, lfilter, lfilter_zi
 
     rec = make_episode("runup", 3)  # variable speed: the reference table is interpolated
     det = SignalDetector()  # the learned attributes the generator reads, set directly
     det.b_, det.a_ = butter(2, 5.0 / (0.5 * rec.sample_rate_hz))
     det.zi0_ = lfilter_zi(det.b_, det.a_)
+    det.lowpass_ = lowpass_bank(det.b_, det.a_)
     rng = np.random.default_rng(0)
     det.reference_speeds_rad_s_ = np.array([50.0, 300.0, 600.0, 950.0])
     det.reference_phasors_ = 1e-5 * (rng.standard_normal((4, 8)) + 1j * rng.standard_normal((4, 8)))
@@ -159,8 +176,24 @@ def test_signal_residual_is_the_complex_formulation_bit_for_bit():
         det.b_, det.a_, P_ref.imag, axis=0, zi=zi.imag)[0]
     z = (ph - pr) / sig
     expected = np.hstack([z.real, z.imag])
+    # the same formula in extended precision: the reference of both float64 evaluations
+    phase = np.asarray(rec.angle_rad[:n], dtype=np.longdouble)
+    y_l = np.asarray(rec.y[:n], dtype=np.longdouble)
+    parts_l = [2 * y_l * np.cos(phase)[:, None], -2 * y_l * np.sin(phase)[:, None]]
+    z_l = [
+        _lfilter_extended(det.b_, det.a_, part, zi_part[None, :] * det.zi0_[:, None])
+        - _lfilter_extended(det.b_, det.a_, ref_part, zi_part[None, :] * det.zi0_[:, None])
+        for part, ref_part, zi_part in (
+            (parts_l[0], P_ref.real, P_ref[0].real), (parts_l[1], P_ref.imag, P_ref[0].imag)
+        )
+    ]
+    exact = (np.hstack(z_l) / np.hstack([sig, sig])).astype(float)
     det._generator_reset()
     edges = [0, 1, 700, 1500, 1501, 4000]
     got = np.vstack([det._generator_process(rec.frame(a, b))
                      for a, b in zip(edges[:-1], edges[1:], strict=True)])
-    np.testing.assert_array_equal(got, expected)
+    peak = np.abs(exact).max()
+    err_got = np.abs(got - exact).max() / peak
+    err_float64_formula = np.abs(expected - exact).max() / peak
+    assert err_got <= 1e-10
+    assert err_got <= max(err_float64_formula, 1e-13)

@@ -198,6 +198,9 @@ class OracleDetector(BaseDetector):
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
+        if om.size > 1 and om[0] == om[-1] and om.min() == om.max():
+            # constant speed: every row is the same interpolation (the same bits)
+            return np.broadcast_to(interp_columns(om[:1], sp, tab)[0], (om.size, tab.shape[1]))
         return interp_columns(om, sp, tab)
 
     def _generator_reset(self) -> None:

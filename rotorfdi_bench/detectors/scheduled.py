@@ -87,6 +87,29 @@ class ScheduledDiscreteFilter:
         out = np.empty((k, self.C.shape[0]))
         if k == 0:
             return out
+        if self._x is None:
+            x = np.zeros(self.Phi.shape[1]) if x0 is None else np.asarray(x0, dtype=float)
+        else:  # the interval from the last sample of the previous block to v[0]
+            i = self._i
+            x = self.Phi[i] @ self._x + self.Ga[i] @ self._v + self.Gb[i] @ v[0]
+        # x is the state at v[0]; interval j -> j + 1 uses idx[j]: runs of equal indices
+        # over idx[:k-1], each lifted on a view of v (no copies of the block)
+        bounds = np.concatenate([[0], np.flatnonzero(np.diff(idx[: k - 1])) + 1, [k - 1]])
+        for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
+            if p1 == p0:
+                continue
+            i = int(idx[p0])
+            system, T, T_inv, loop = self._entry(i)
+            z = x - self.Gb[i] @ v[p0]
+            if T_inv is not None:
+                z = T_inv @ z
+            out[p0:p1], z = system.simulate(z, v[p0:p1], samplewise=loop)
+            if T is not None:
+                z = T @ z
+            x = z + self.Gb[i] @ v[p1]
+        out[k - 1] = self.C @ x + self.D @ v[k - 1]
+        self._x, self._v, self._i = x, v[k - 1].copy(), int(idx[k - 1])
+        return out
         new = out
         if self._x is None:
             x = np.zeros(self.Phi.shape[1]) if x0 is None else np.asarray(x0, dtype=float)

@@ -19,21 +19,57 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+import scipy.linalg as sla
 from scipy.signal import butter, lfilter, lfilter_zi
 
 from ..utils.interp import interp_columns
+from ..utils.lifted import LiftedFilterBank
 from .base import BaseDetector
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
     from .kit import DesignKit
 
-__all__ = ["SignalDetector", "synchronous_phasor"]
+__all__ = ["SignalDetector", "synchronous_phasor", "lowpass_bank"]
 
 
 def synchronous_phasor(y: np.ndarray, angle_rad: np.ndarray) -> np.ndarray:
     """Complex 1x amplitude 2 mean(y e^{-i phi}) per column of y (steady state)."""
     return 2.0 * np.mean(np.asarray(y) * np.exp(-1j * np.asarray(angle_rad))[:, None], axis=0)
+
+
+def lowpass_bank(b: np.ndarray, a: np.ndarray) -> LiftedFilterBank:
+    """The IIR filter ``lfilter(b, a)`` as a lifted filter bank for many channels.
+
+    Realised in balanced coordinates (the observability and controllability Gramians
+    equal and diagonal: a state of the size of the signal, no cancellation in the
+    output, transient growth <= 1 for the Butterworth low-pass). The similarity is
+    applied to the controllable canonical form of (b, a) in extended precision, so that
+    the lifted matrices come from the given coefficients rounded once (a low cut-off puts
+    the poles close to 1, where the filter's gain is sensitive to that rounding). Equal to
+    ``lfilter`` to rounding, not bit for bit.
+    """
+    ld = np.longdouble
+    b_l = np.asarray(b, dtype=ld) / ld(a[0])
+    a_l = np.asarray(a, dtype=ld) / ld(a[0])
+    n = a_l.size - 1
+    b_l = np.concatenate([b_l, np.zeros(n + 1 - b_l.size, dtype=ld)])
+    A = np.zeros((n, n), dtype=ld)
+    A[0] = -a_l[1:]
+    A[1:, :-1] = np.eye(n - 1, dtype=ld)
+    B = np.zeros(n, dtype=ld)
+    B[0] = 1
+    C = b_l[1:] - a_l[1:] * b_l[0]
+    A64, B64, C64 = A.astype(float), B.astype(float)[:, None], C.astype(float)[None, :]
+    Wc = sla.solve_discrete_lyapunov(A64, B64 @ B64.T)
+    Wo = sla.solve_discrete_lyapunov(A64.T, C64.T @ C64)
+    Lc = np.linalg.cholesky(Wc)
+    U, sv, _ = np.linalg.svd(Lc.T @ Wo @ Lc)
+    T64 = Lc @ U @ np.diag(sv**-0.25)
+    T = T64.astype(ld)
+    Ti = np.linalg.inv(T64).astype(ld)
+    Ti = Ti @ (2 * np.eye(n, dtype=ld) - T @ Ti)  # one Newton step: inverse in extended
+    return LiftedFilterBank(Ti @ A @ T, Ti @ B, C @ T, b_l[0])
 
 
 @dataclass(eq=False, repr=False)
@@ -109,6 +145,7 @@ class SignalDetector(BaseDetector):
         n_draws = max(int(self.n_reference_draws), int(self.n_reference_speeds) // speeds.size)
         self.b_, self.a_ = butter(2, float(self.demod_cutoff_hz) / (0.5 * fs))
         self.zi0_ = lfilter_zi(self.b_, self.a_)
+        self.lowpass_ = lowpass_bank(self.b_, self.a_)  # the same filter, lifted (scoring)
         means, spreads = [], []
         for i, om in enumerate(speeds):
             draws, demod = [], []
@@ -146,7 +183,7 @@ class SignalDetector(BaseDetector):
         }
 
     def _generator_reset(self) -> None:
-        self._zi = None
+        self._lp_state = None
 
     def _tables(self, omega: np.ndarray) -> np.ndarray:
         """(len(omega), 3 p) [Re P_ref, Im P_ref, sigma_P] at the speeds ``omega`` (rad/s)."""
@@ -162,34 +199,29 @@ class SignalDetector(BaseDetector):
         return interp_columns(omega, sp, table)
 
     def _generator_process(self, frame: Frame) -> np.ndarray:
-        # Real arithmetic throughout, bit for bit the complex formulation
-        # P = LPF{2 y e^{-i phi}}, (P - LPF{P_ref}) / sigma_P: a complex product with a
-        # real factor, a real filter of complex data and a division by a real number
-        # (numpy: times its reciprocal) never mix the real and imaginary parts. One
-        # lfilter call filters the demodulated signal and the reference together (4 p
-        # real channels).
+        # P = LPF{2 y e^{-i phi}}, r = (P - LPF{P_ref(Omega)}) / sigma_P in real arithmetic.
+        # The low-pass is linear and both parts start in the healthy steady state of the
+        # first speed, so LPF{P} - LPF{P_ref} = LPF{P - P_ref} from a zero state: one
+        # filter of 2 p channels (not 4 p), lifted (LiftedFilterBank) on channel-major
+        # data; equal to filtering both parts by lfilter to rounding, not bit for bit.
         y = np.asarray(frame.y, dtype=float)
         n, p = y.shape
         if n == 0:
             return np.empty((0, 2 * p))
-        rot = np.exp(-1j * np.asarray(frame.angle_rad))  # e^{-i phi}, as in the reference
+        phi = np.asarray(frame.angle_rad, dtype=float)
         om = np.asarray(frame.speed_rad_s, dtype=float)
         tables = self._tables(om)
-        if self._zi is None:
-            # start the demodulation filter in the healthy steady state of the first speed:
-            # no start-up transient, and no information beyond the healthy reference
-            start = tables[0, : 2 * p]
-            self._zi = self.zi0_[:, None] * np.concatenate([start, start])[None, :]
-        x = np.empty((n, 4 * p))
-        y2 = 2.0 * y
-        np.multiply(y2, rot.real[:, None], out=x[:, :p])
-        np.multiply(y2, rot.imag[:, None], out=x[:, p : 2 * p])
-        x[:, 2 * p :] = tables[:, : 2 * p]
-        out, self._zi = lfilter(self.b_, self.a_, x, axis=0, zi=self._zi)
-        res = out[:, : 2 * p]
-        res -= out[:, 2 * p :]
-        # numpy divides a complex number by a real one as a product with its reciprocal
-        scale = 1.0 / tables[:, 2 * p :]
-        res[:, :p] *= scale
-        res[:, p:] *= scale
+        if self._lp_state is None:
+            self._lp_state = np.zeros((2 * p, self.lowpass_.n_states))
+        d = np.empty((2 * p, n))  # channel-major [Re; Im] of 2 y e^{-i phi} - P_ref
+        np.multiply(y.T, 2.0 * np.cos(phi), out=d[:p])
+        np.multiply(y.T, -2.0 * np.sin(phi), out=d[p:])
+        d -= tables[:, : 2 * p].T
+        out, self._lp_state = self.lowpass_.process(d, self._lp_state)
+        spread = tables[:, 2 * p :]
+        # constant speed: the table is one row repeated (a broadcast view); divide once
+        scale = 1.0 / (spread[:1] if tables.strides[0] == 0 else spread)
+        res = np.empty((n, 2 * p))
+        np.multiply(out[:p].T, scale, out=res[:, :p])
+        np.multiply(out[p:].T, scale, out=res[:, p:])
         return res
