@@ -2,7 +2,10 @@
 
 Measured in one run on the same episodes of a suite:
 
-* ``simulation``: ``make_episodes`` (batched) of the test episodes;
+* ``simulation``: ``make_episodes`` (batched) of the test episodes, after one untimed
+  episode that warms the per-scenario caches; ``samples_per_s`` (time samples per
+  second of wall time; target 5 M, issue 14) and ``samples_per_s_cpu`` (per second of
+  process CPU time, what a quiet machine would show);
 * per detector: ``fit(kit)`` wall time, then ``score(recording)`` over the episodes
   (one process), as episodes/s and samples/s;
 * ``io``: writing every episode once (``Recording.save_npz``, what the episode cache
@@ -28,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -64,16 +68,25 @@ def main(argv=None) -> int:
     scenario = suite.build_scenario()
     seeds = suite.test_seeds()
 
-    t0 = time.perf_counter()
+    # warm the per-scenario caches (imports, nominal rig, sample-rate check) with an
+    # episode that is not timed: the timed ones then cost what every further episode costs
+    make_episodes(scenario, [int(max(seeds)) + 1])
+    t0, c0 = time.perf_counter(), time.process_time()
     recs = make_episodes(scenario, seeds)
-    t_sim = time.perf_counter() - t0
+    t_sim, c_sim = time.perf_counter() - t0, time.process_time() - c0
     n_samples = sum(r.n_samples for r in recs)
     result = {
         "suite": suite.name,
         "suite_version": suite.version,
         "n_episodes": n,
         "samples_per_episode": recs[0].n_samples,
-        "simulation": {"episodes_per_s": n / t_sim, "samples_per_s": n_samples / t_sim},
+        "simulation": {
+            "episodes_per_s": n / t_sim,
+            "samples_per_s": n_samples / t_sim,
+            "samples_per_s_cpu": n_samples / c_sim,
+            "wall_time_s": t_sim,
+            "cpu_time_s": c_sim,
+        },
         "detectors": {},
     }
     kit = DesignKit(scenario)
@@ -105,6 +118,7 @@ def main(argv=None) -> int:
     t_score = sum(e.get("score_time_s", 0.0) for e in result["detectors"].values())
     stages = {"simulation": t_sim, "design": t_design, "scoring": t_score, "io": t_io}
     total = sum(stages.values())
+    result["load_average_1min"] = os.getloadavg()[0]
     result["pipeline"] = {
         "episodes_per_s": n / total,
         "wall_time_s": stages,
@@ -152,7 +166,6 @@ def main(argv=None) -> int:
 def _io_time(recs, detectors: dict) -> float:
     """Wall time to write and read every episode (npz) and one result JSON per episode
     and detector, in a temporary directory."""
-    import os
 
     from rotorfdi_bench.episodes.recording import Recording
 
