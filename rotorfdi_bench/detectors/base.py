@@ -12,7 +12,10 @@ Every detector is a residual generator plus the shared residual evaluation of
 * ``reset()`` starts a new episode; ``update(frame)`` processes a block of samples and
   returns ``(score, alarm)`` = (largest score in the block, any alarm in the block);
 * ``score(recording)`` processes a whole episode and returns a :class:`DetectionResult`
-  whose per-sample alarms equal those of streaming ``reset()`` + ``update(frame)``;
+  whose per-sample alarms equal those of streaming ``reset()`` + ``update(frame)``; its
+  residuals and scores equal the streamed ones to 1e-12 relative, **not bit for bit**
+  (the built-in generators are block-lifted: sums are grouped by block, so different
+  block boundaries round differently);
   ``decision_function(recording)`` (its scores) and ``predict(recording)`` (its alarms)
   are the scikit-learn style aliases;
 * learned attributes end in ``_``: ``threshold_``, ``design_info_``, ``evaluator_``;
@@ -259,7 +262,8 @@ class BaseDetector:
         return float(np.max(s)), bool(np.any(a))
 
     def score(self, recording: Recording) -> DetectionResult:
-        """Whole-episode scores and alarms (same as streaming from a reset)."""
+        """Whole-episode scores and alarms (as streaming from a reset: the same alarms,
+        scores equal to 1e-12 relative, not bit for bit)."""
         self._check_fitted()
         self._check_recording(recording)
         self.reset()

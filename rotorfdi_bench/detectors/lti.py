@@ -213,23 +213,35 @@ class DiscreteFilter:
     def poles_discrete(self) -> np.ndarray:
         return np.linalg.eigvals(self.Phi)
 
-    def process(self, v: np.ndarray) -> np.ndarray:
+    def process(self, v: np.ndarray, first_input: int = 0) -> np.ndarray:
         """Filter a block of inputs (k, m) -> outputs (k, p) (streaming: the state carries
-        over to the next call; equal to whole-signal processing to rounding)."""
+        over to the next call; equal to whole-signal processing to rounding, not bit for
+        bit).
+
+        With ``first_input`` = j > 0, ``v`` holds the inputs j .. m - 1 only, (k, m - j):
+        the first j inputs are zero in this block (no zero columns to copy, fewer flops).
+        """
         v = np.asarray(v, dtype=float)
-        if v.ndim != 2 or v.shape[1] != self.n_inputs:
-            raise ValueError(f"input block must have shape (k, {self.n_inputs}), got {v.shape}")
+        first = int(first_input)
+        if not 0 <= first <= self.n_inputs:
+            raise ValueError(f"first_input must lie in [0, {self.n_inputs}], got {first_input!r}")
+        m = self.n_inputs - first
+        if v.ndim != 2 or v.shape[1] != m:
+            raise ValueError(f"input block must have shape (k, {m}), got {v.shape}")
         if v.shape[0] == 0:
             return np.empty((0, self.n_outputs))
         if self._z is None:
+            v0 = np.concatenate([np.zeros(first), v[0]])
             x0 = (
                 np.zeros(self.n_states)
                 if self.x0_from_first is None
-                else np.asarray(self.x0_from_first(v[0]), dtype=float)
+                else np.asarray(self.x0_from_first(v0), dtype=float)
             )
-            z = x0 - self.Gb @ v[0]
+            z = x0 - self.Gb @ v0
             self._z = z if self._T_inv is None else self._T_inv @ z
-        out, self._z = self._system.simulate(self._z, v, samplewise=self.method_ == "loop")
+        out, self._z = self._system.simulate(
+            self._z, v, samplewise=self.method_ == "loop", first_input=first
+        )
         return out
 
 
@@ -403,14 +415,14 @@ class LinearResidualGenerator:
         self.filter.reset()
 
     def process(self, frame: Frame) -> np.ndarray:
-        u = np.asarray(frame.u, dtype=float).reshape(len(frame.y), -1)
-        if u.shape[1] != self.n_u:
-            if u.shape[1] == 0 or not np.any(u):
-                u = np.zeros((len(frame.y), self.n_u))
-            else:
-                raise ValueError(f"frame.u must have {self.n_u} columns, got {u.shape[1]}")
-        v = np.hstack([u, np.asarray(frame.y, dtype=float)])
-        return self.filter.process(v)
+        y = np.asarray(frame.y, dtype=float)
+        u = np.asarray(frame.u, dtype=float).reshape(len(y), -1)
+        if u.shape[1] != self.n_u and u.shape[1] != 0 and np.any(u):
+            raise ValueError(f"frame.u must have {self.n_u} columns, got {u.shape[1]}")
+        if u.shape[1] != self.n_u or not np.any(u):
+            # no (or a zero) control input: filter y alone, its inputs being zero
+            return self.filter.process(y, first_input=self.n_u)
+        return self.filter.process(np.hstack([u, y]))
 
     def poles(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)

@@ -101,30 +101,42 @@ class LiftedStateSpace:
         self._CT = np.ascontiguousarray(C.T)
         self._DT = np.ascontiguousarray(D.T)
         self._levels: list[dict] = []  # block-start recursions: F^K, F^(K L), ...
-        self._block = None
+        self._P = None
+        self._block: dict[int, dict] = {}  # by the first input used (the rest are zero)
 
     # ---- cached matrices ----------------------------------------------------------------
-    def _block_matrices(self) -> dict:
-        """Powers F^0..F^K and the lifted matrices of the output blocks (transposed for
-        row-vector states): ``WTT = [W^T, T^T]`` (K m, n + K p), ``OT = O^T`` (n, K p)."""
-        if self._block is None:
-            K, n, m, p = self.output_block, self.n_states, self.n_inputs, self.n_outputs
+    def _powers(self) -> np.ndarray:
+        """F^0 .. F^K, (K + 1, n, n)."""
+        if self._P is None:
+            K, n = self.output_block, self.n_states
             P = np.empty((K + 1, n, n))
             P[0] = np.eye(n)
             for i in range(1, K + 1):
                 P[i] = _flush(P[i - 1] @ self.F)
-            PB = P[:K] @ self.B  # F^j B, j = 0..K-1
+            self._P = P
+        return self._P
+
+    def _block_matrices(self, first_input: int = 0) -> dict:
+        """Lifted matrices of the output blocks for the inputs ``first_input`` .. m - 1
+        (transposed for row-vector states): ``WTT = [W^T, T^T]`` (K m', n + K p),
+        ``OT = O^T`` (n, K p)."""
+        if first_input not in self._block:
+            K, n, p = self.output_block, self.n_states, self.n_outputs
+            B, D = self.B[:, first_input:], self.D[:, first_input:]
+            m = B.shape[1]
+            P = self._powers()
+            PB = P[:K] @ B  # F^j B, j = 0..K-1
             WTT = np.zeros((K * m, n + K * p))
             for j in range(K):  # input j of a block
                 WTT[j * m : (j + 1) * m, :n] = PB[K - 1 - j].T
-                WTT[j * m : (j + 1) * m, n + j * p : n + (j + 1) * p] = self.D.T
+                WTT[j * m : (j + 1) * m, n + j * p : n + (j + 1) * p] = D.T
                 for i in range(j + 1, K):  # its effect on output i of the block
                     WTT[j * m : (j + 1) * m, n + i * p : n + (i + 1) * p] = (
                         self.C @ PB[i - 1 - j]
                     ).T
             OT = np.concatenate([(self.C @ P[i]).T for i in range(K)], axis=1)
-            self._block = {"P": P, "WTT": WTT, "OT": np.ascontiguousarray(OT)}
-        return self._block
+            self._block[first_input] = {"WTT": WTT, "OT": np.ascontiguousarray(OT)}
+        return self._block[first_input]
 
     def _level(self, level: int) -> dict:
         """Level l >= 1 of the block-start recursion, transition F_l = F^(K L^(l-1)):
@@ -134,7 +146,7 @@ class LiftedStateSpace:
             if self._levels:
                 base = self._levels[-1]["P"][-1]
             else:
-                base = self._block_matrices()["P"][-1]
+                base = self._powers()[-1]
             P = np.empty((L, n, n))
             P[0] = base
             for i in range(1, L):
@@ -198,7 +210,9 @@ class LiftedStateSpace:
         X += H.reshape(nb, L * n)
         return X.reshape(nb * L, n)[:N]
 
-    def simulate(self, x0, U, samplewise: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    def simulate(
+        self, x0, U, samplewise: bool = False, first_input: int = 0
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y_0..y_{N-1} and the final state x_N from x_0 and inputs u_0..u_{N-1}.
 
         The whole output blocks are lifted (module docstring); the last N mod K samples
@@ -207,9 +221,13 @@ class LiftedStateSpace:
         Parameters
         ----------
         x0 : (n,) array_like
-        U : (N, m) array_like
+        U : (N, m - first_input) array_like
+            Inputs ``first_input`` .. m - 1; the first ``first_input`` inputs are zero
+            (e.g. an absent control input: no copy with zero columns, fewer flops).
         samplewise : bool
             Evaluate the plain sample recursion instead (reference; slow).
+        first_input : int
+            In [0, m].
 
         Returns
         -------
@@ -218,15 +236,19 @@ class LiftedStateSpace:
         """
         x0 = np.asarray(x0, dtype=float).reshape(self.n_states)
         U = np.asarray(U, dtype=float)
-        if U.ndim != 2 or U.shape[1] != self.n_inputs:
-            raise ValueError(f"U must have shape (N, {self.n_inputs}), got {U.shape}")
+        first = int(first_input)
+        if not 0 <= first <= self.n_inputs:
+            raise ValueError(f"first_input must lie in [0, {self.n_inputs}], got {first_input!r}")
+        m = self.n_inputs - first
+        if U.ndim != 2 or U.shape[1] != m:
+            raise ValueError(f"U must have shape (N, {m}), got {U.shape}")
         N, K = U.shape[0], self.output_block
         if samplewise or N < 4 * K:
-            return self._simulate_samplewise(x0, U)
+            return self._simulate_samplewise(x0, U, first)
         n, p = self.n_states, self.n_outputs
-        blk = self._block_matrices()
+        blk = self._block_matrices(first)
         nf = N // K  # whole output blocks
-        Ub = U[: nf * K].reshape(nf, K * self.n_inputs)  # u_b of every block (a view)
+        Ub = U[: nf * K].reshape(nf, K * m)  # u_b of every block (a view)
         WT = Ub @ blk["WTT"]  # [W u_b, T u_b] of every block
         ends = self._state_recursion(x0, WT[:, :n], 1)  # s_1 .. s_nf
         Y = np.empty((N, p))
@@ -236,12 +258,12 @@ class LiftedStateSpace:
         Ym += WT[:, n:]
         x_end = ends[-1]
         if nf * K < N:
-            Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :])
+            Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :], first)
         return Y, x_end
 
-    def _simulate_samplewise(self, x0: np.ndarray, U: np.ndarray):
-        Y = U @ self._DT
-        FT, BT, CT = self._FT, self._BT, self._CT
+    def _simulate_samplewise(self, x0: np.ndarray, U: np.ndarray, first_input: int = 0):
+        Y = U @ self._DT[first_input:]
+        FT, BT, CT = self._FT, self._BT[first_input:], self._CT
         x = x0
         for j in range(U.shape[0]):
             Y[j] += x @ CT
