@@ -2,7 +2,8 @@
 # Re-run every suite with every built-in detector and refresh the published tables in
 # benchmarks/leaderboard/ (per suite: leaderboard.csv, the breakdowns incl. per rig,
 # episodes.csv, run.json; report PNGs for quick, paper-8sensor and paper-hidden;
-# LEADERBOARD.md with all suites and the per-rig tables; the output of
+# LEADERBOARD.md with all suites and the per-rig tables; for rotor-faults also the
+# confusion matrices and the order spectra of the fault physics (scripts/fault_spectra.py); the output of
 # `rotorfdi-bench reproduce` (CSV/JSON/PNG) in benchmarks/leaderboard/reproduce/).
 # Usage: bash benchmarks/leaderboard/regenerate.sh
 #   WORKERS=2 RUNS=runs/publish by default; SUITES="quick paper-8sensor" for a subset;
@@ -33,7 +34,7 @@ else
 fi
 WORKERS="${WORKERS:-2}"
 DETECTORS="${DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_DETECTORS as B; print(",".join(B))')}"
-SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed ross-example isolation-unbalance isolation-runup isolation-sensors isolation-mixed}"
+SUITES="${SUITES:-quick paper-8sensor paper-hidden testrig-4sensor runup sensor-faults mixed ross-example isolation-unbalance isolation-runup isolation-sensors isolation-mixed rotor-faults}"
 # the isolation suites (issue 10) run the built-in isolating detectors
 ISO_DETECTORS="${ISO_DETECTORS:-$("$PY" -c 'from rotorfdi_bench.detectors.registry import BUILTIN_ISOLATORS as B; print(",".join(B))')}"
 REPRODUCE="${REPRODUCE:-1}"
@@ -59,7 +60,10 @@ for s in $SUITES; do
   if [ "$PAGES_ONLY" != "0" ]; then continue; fi
   start=$(date +%s)
   dets="$DETECTORS"
-  case "$s" in isolation-*) dets="$ISO_DETECTORS" ;; esac
+  case "$s" in
+    isolation-*) dets="$ISO_DETECTORS" ;;
+    rotor-faults) dets="$DETECTORS,$ISO_DETECTORS" ;;  # issue 11: detection and isolation
+  esac
   "$BIN" run --suite "$s" --detectors "$dets" --out "$RUNS/$s" --workers "$WORKERS" --no-progress
   echo "$s: $(( $(date +%s) - start )) s wall" | tee -a "$RUNS/timings.txt" >&2
   if [ "$CHECK" != "0" ]; then
@@ -70,9 +74,12 @@ for s in $SUITES; do
   cp "$RUNS/$s"/leaderboard*.csv "$RUNS/$s/episodes.csv" "$RUNS/$s/run.json" "benchmarks/leaderboard/$s/"
   case "$s" in
     quick|paper-8sensor|paper-hidden) "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
-    isolation-*) cp "$RUNS/$s/confusion.csv" "benchmarks/leaderboard/$s/"
+    isolation-*|rotor-faults) cp "$RUNS/$s/confusion.csv" "benchmarks/leaderboard/$s/"
                  "$BIN" report "$RUNS/$s" --out "benchmarks/leaderboard/$s/report" >/dev/null ;;
   esac
+  if [ "$s" = "rotor-faults" ]; then  # order spectra of the fault physics versus speed
+    "$PY" scripts/fault_spectra.py --out "benchmarks/leaderboard/$s/spectra" >/dev/null
+  fi
 done
 if [ "$CHECK" != "0" ]; then
   if [ -n "$failed" ]; then echo "regenerate.sh: not reproduced:$failed" >&2; exit 1; fi

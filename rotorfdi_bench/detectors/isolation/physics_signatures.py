@@ -5,14 +5,21 @@ rotation are characteristic (:mod:`rotorfdi_bench.sim.crack`,
 :mod:`~rotorfdi_bench.sim.misalignment`, :mod:`~rotorfdi_bench.sim.rub`):
 
 =====================  ==================================  ================================
-class                  station                             harmonics n (0: static)
+class                  station                             harmonic n (0: static)
 =====================  ==================================  ================================
-crack_shaft            the scenario's ``crack_position_m``  1, 2, 3 (the breathing stiffness
+crack_shaft            the scenario's ``crack_position_m``  2 (the breathing stiffness
                        (mid-span when drawn per episode)    ``f(theta) dK`` times the sag)
-misalignment_coupling  the coupling node                   0, 1, 2 (preload, 1x, 2x)
-rub_stator             the rub station                     0, 1 (stator push, synchronous
-                                                           contact)
+misalignment_coupling  the coupling node                   2 (the coupling's principal axes)
+rub_stator             the rub station                     0 (the offset stator's push)
 =====================  ==================================  ================================
+
+One harmonic each: the one that tells the fault from an unbalance (whose signature is the
+1x force at a plane). Each hypothesis then has the dimension of a plane's (2), so no
+hypothesis wins by its size: with a span over all of a fault's harmonics (crack 1x-3x:
+6 dimensions of the 8 outputs) the larger subspaces absorbed the nominal model's
+mismatch and took most unbalance faults (measured on ``rotor-faults`` v1.0, 2 rigs: 0 of
+the 8 detected left-disc unbalances isolated, overall isolation accuracy 0.07; with these
+signatures 2 of 8 and 0.14). The fault's other harmonics count as misfit.
 
 In steady state the observer residual of such a force is ``r(t) = sum_n Re(g_n c_n e^{i n
 phi(t)})`` with ``g_n = G(i n Omega) F_z [1, -i]^T / sigma`` (``F_z`` the model's point
@@ -23,8 +30,7 @@ forward whirl at n >= 1 (one complex ``c_n``: exact for the misalignment model's
 the backward parts of the crack's elliptical forcing and of the rub, the misalignment's
 slope moment and the rub's sub-harmonics fall outside the span and count as misfit; a
 span with both whirl directions would take 4 real dimensions per harmonic and fill the
-8-sensor output space). The subspaces are larger than a plane's (2 per harmonic), which
-the mismatch's dimension penalty accounts for. The classes are
+8-sensor output space). The classes are
 hypotheses of ``oracle-iso`` only when the kit's scenario can draw the fault.
 """
 
@@ -38,8 +44,7 @@ from ...sim.faults import PHYSICS_FAULTS, isolation_class
 __all__ = ["PHYSICS_HARMONICS", "physics_hypotheses", "physics_signature"]
 
 #: class -> harmonics of its signature (module table)
-PHYSICS_HARMONICS = {"crack_shaft": (1, 2, 3), "misalignment_coupling": (0, 1, 2),
-                     "rub_stator": (0, 1)}
+PHYSICS_HARMONICS = {"crack_shaft": (2,), "misalignment_coupling": (2,), "rub_stator": (0,)}
 
 
 def physics_hypotheses(kit, requested=None) -> dict[str, float]:
