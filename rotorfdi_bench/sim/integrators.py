@@ -180,15 +180,20 @@ def simulate_batch(
             raise ValueError(f"{name} must have one entry per system ({N}), got {len(lst)}")
     cache = {} if cache is None else cache
     h = 1.0 / float(sample_rate_hz) if np.isfinite(sample_rate_hz) and sample_rate_hz > 0 else None
-    prepared = [
-        _prepare(
+    # the sampled angle, speed and fault level of all episodes in three (N, n) arrays: one
+    # allocation each (large ones get huge pages) instead of 3 N fresh ones, whose first
+    # touch (page faults) cost about a third of a batch's time on the shared machine
+    angles, speeds, levels = (np.empty((N, n_samples)) for _ in range(3))
+    prepared = []
+    for i, (s, p, tm, u, x0) in enumerate(zip(systems, profiles, timings, us, x0s, strict=True)):
+        *head, (phi, om, level) = _prepare(
             s, p, n_samples, sample_rate_hz, tm, u, x0, method, grid_step_rad_s, bearing_ramp_stages
         )
-        for s, p, tm, u, x0 in zip(systems, profiles, timings, us, x0s, strict=True)
-    ]
+        angles[i], speeds[i], levels[i] = phi, om, level
+        prepared.append(tuple(head))
     outputs: list[tuple | None] = [None] * N
     groups: dict[tuple, list[int]] = {}
-    for i, (exact, timing, u, x0, _) in enumerate(prepared):
+    for i, (exact, timing, u, x0) in enumerate(prepared):
         if exact:
             sig = exact_signature(systems[i], n_samples, timing, bearing_ramp_stages)
             groups.setdefault(sig, []).append(i)
@@ -214,7 +219,7 @@ def simulate_batch(
             outs = simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache)
             for i, out in zip(idx, outs, strict=True):
                 outputs[i] = out
-    results = []
-    for (y, xf), (_, _, _, _, (phi, om, level)) in zip(outputs, prepared, strict=True):
-        results.append(SimulationResult(y, phi, om, xf, level))
-    return results
+    return [
+        SimulationResult(y, angles[i], speeds[i], xf, levels[i])
+        for i, (y, xf) in enumerate(outputs)
+    ]
