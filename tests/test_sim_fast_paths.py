@@ -153,21 +153,27 @@ _FAULTS = [None] + [
 ]
 
 
+@pytest.mark.parametrize("overwrite", [False, True])
 @pytest.mark.parametrize("chain", _CHAINS)
 @pytest.mark.parametrize("fault", _FAULTS, ids=lambda f: "none" if f is None else f.fault_type)
-def test_measure_bit_identical_to_previous(chain, fault):
+def test_measure_bit_identical_to_previous(chain, fault, overwrite):
     fs, n, ny = 10_000.0, 1200, 4
     rng = np.random.default_rng(5)
     y = 1e-5 * rng.standard_normal((n, ny))
     t = np.arange(n) / fs
     speed, angle = np.full(n, 300.0), 0.4 + 300.0 * t
-    new = chain.measure(y, speed, angle, fs, np.random.default_rng(9), fault,
-                        np.random.default_rng(10))
+    y_in = y.copy()
+    new = chain.measure(y_in, speed, angle, fs, np.random.default_rng(9), fault,
+                        np.random.default_rng(10), overwrite_y_true=overwrite)
     old = _measure_previous(chain, y, speed, angle, fs, np.random.default_rng(9), fault,
                             np.random.default_rng(10))
     for a, b in zip(new, old, strict=True):
         assert np.array_equal(a, b)
     assert new[1] is not speed and new[2] is not angle  # new arrays, as before
+    if not overwrite:
+        assert np.array_equal(y_in, y)  # the input is left alone by default
+    elif fault is None and not chain.lowpass_hz:
+        assert new[0] is y_in  # the noisy signal took the input's memory
 
 
 def test_memoised_unbalance_distribution_equals_the_rotors():

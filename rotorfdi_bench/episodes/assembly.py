@@ -254,7 +254,10 @@ def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False):
     if defer_noise and chain.can_defer_noise(fault):
         y, speed, angle, noise = chain.measure_deferred(*args, fault, spec.fault_rng)
     else:
-        y, speed, angle = chain.measure(*args, fault=fault, fault_rng=spec.fault_rng)
+        # sim.y is this episode's own noise-free signal (a view into the batch's stack):
+        # the noisy signal takes its memory
+        y, speed, angle = chain.measure(*args, fault=fault, fault_rng=spec.fault_rng,
+                                        overwrite_y_true=True)
     rec = _recording(spec, y, speed, angle)
     return (rec, noise) if defer_noise else rec
 

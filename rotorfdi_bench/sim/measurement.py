@@ -18,6 +18,7 @@ The tachometer gives the speed (rad/s) and the unwrapped rotation angle
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -140,6 +141,7 @@ class MeasurementChain:
         rng: np.random.Generator,
         fault: Fault | None = None,
         fault_rng: np.random.Generator | None = None,
+        overwrite_y_true: bool = False,
     ):
         """Return measured ``(y, speed, angle)`` from noise-free signals.
 
@@ -147,11 +149,15 @@ class MeasurementChain:
         (n), angle (n). Tachometer draws that no later draw follows are skipped when
         their std is 0 (nothing draws from ``rng`` afterwards, and ``x + 0 * noise ==
         x``), so the results equal those of drawing all of them. ``fault_rng`` draws
-        the extra noise of a sensor fault.
+        the extra noise of a sensor fault. ``overwrite_y_true=True`` lets the noisy
+        signal take ``y_true``'s memory (a float64 array the caller no longer needs):
+        the same values without a fresh buffer, whose first touch costs more than the
+        additions on a loaded machine.
         """
         self.check(sample_rate_hz)
         y = np.asarray(y_true, dtype=float)
         n = y.shape[0]
+        own = overwrite_y_true and y is y_true and y.flags.writeable and y.flags.c_contiguous
         if fault is not None and fault.fault_type in SENSOR_FAULTS:
             y = apply_sensor_fault(
                 y,
@@ -159,12 +165,18 @@ class MeasurementChain:
                 sample_rate_hz,
                 fault_rng if fault_rng is not None else np.random.default_rng(0),
             )
-        # one buffer: the draws scaled and the signal added in place (x + s n, the same
-        # rounding as the out-of-place form)
-        noisy = rng.standard_normal(y.shape)
-        noisy *= self.noise_std_m
-        noisy += y
-        y = noisy
+            own = True  # a new array
+        # the draws scaled, then the signal added (x + s n: the same rounding in any form)
+        if own:
+            draws = _scratch(y.shape)
+            rng.standard_normal(out=draws)
+            draws *= self.noise_std_m
+            y += draws
+        else:
+            noisy = rng.standard_normal(y.shape)
+            noisy *= self.noise_std_m
+            noisy += y
+            y = noisy
         # the speed draws precede the angle draws: drawn whenever either channel is noisy
         angle_noisy = bool(self.tach_angle_noise_std_rad)
         speed = _tach(speed_rad_s, self.tach_speed_noise_std_rad_s, rng, n, angle_noisy)
@@ -177,6 +189,19 @@ class MeasurementChain:
                 y[k0:, j] = y[k0, j]
         y = self.lowpass(y, sample_rate_hz)
         return y, speed, angle
+
+
+_SCRATCH = threading.local()
+
+
+def _scratch(shape: tuple[int, ...]) -> np.ndarray:
+    """A float64 buffer of ``shape`` reused by the calls of this thread (its contents are
+    overwritten by every user)."""
+    buf = getattr(_SCRATCH, "buf", None)
+    if buf is None or buf.shape != shape:
+        buf = np.empty(shape)
+        _SCRATCH.buf = buf
+    return buf
 
 
 def _tach(signal, std: float, rng: np.random.Generator, n: int, draw: bool) -> np.ndarray:
