@@ -35,8 +35,8 @@ def kit():
 
 
 @pytest.fixture(scope="module")
-def fitted(kit, request):
-    cache = request.config.cache.mkdir("rotorfdi_mmp_designs") if request.config.cache else None
+def fitted(kit, mmp_cache_dir):
+    cache = mmp_cache_dir  # the session's shared design cache (conftest.py)
     out = {}
     for name in NAMES:
         params = dict(FAST[name], evaluator__n_calibration=3)

@@ -1,14 +1,20 @@
 """Same leaderboard on every executor and BLAS thread count (issue 8, section 1).
 
 The real CLI (``python -m rotorfdi_bench.cli run --suite quick --detectors <all built-in>``)
-runs in subprocesses with ``--workers 1``, ``--workers 2``, ``--dask local`` and with
-``OPENBLAS_NUM_THREADS=1`` (versus unset); the ``leaderboard.csv`` files must be
-identical in every non-timing column (values compared exactly, as written to the CSV).
+runs in subprocesses once per executor: ``--workers 1`` (the reference, BLAS threads at
+their default), ``--workers 2`` with ``OPENBLAS_NUM_THREADS=1`` and ``--dask local``; the
+``leaderboard.csv`` files must be identical in every non-timing column (values compared
+exactly, as written to the CSV). The BLAS thread count is varied in the process-pool run
+(whose parent and workers all inherit it) rather than in a fourth run of the serial
+executor: every executor run is compared with the reference, so a leaderboard that
+depended on the executor or on the thread count would differ there.
 
 Speed: the runs share an episode cache and the MMP design cache (both keyed by the
 exact inputs, so a run whose inputs differed in one bit would simulate / solve again
-and still be compared), so only the first run pays for simulation and the LMI solve;
-fitting and scoring of every detector is repeated by every run.
+and still be compared), so only the first run pays for simulation; the design cache is
+the session's shared one (conftest.py), where tests/test_detector_contract.py has put
+the quick suite's MMP design. Fitting and scoring of every detector is repeated by every
+run.
 """
 
 from __future__ import annotations
@@ -27,13 +33,12 @@ from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS
 #: (label, extra CLI arguments, environment changes; None = remove the variable)
 RUNS = (
     ("workers1", ["--workers", "1"], {"OPENBLAS_NUM_THREADS": None}),
-    ("workers2", ["--workers", "2"], {"OPENBLAS_NUM_THREADS": None}),
+    ("workers2_openblas1", ["--workers", "2"], {"OPENBLAS_NUM_THREADS": "1"}),
     ("dask_local", ["--dask", "local", "--workers", "2"], {"OPENBLAS_NUM_THREADS": None}),
-    ("openblas1", ["--workers", "1"], {"OPENBLAS_NUM_THREADS": "1"}),
 )
 
 
-def _run_cli(out, extra, env_changes, caches):
+def _run_cli(out, extra, env_changes, caches, design_cache_root):
     env = dict(os.environ)
     for key in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         env.pop(key, None)  # only OPENBLAS_NUM_THREADS is varied, the rest default
@@ -42,7 +47,7 @@ def _run_cli(out, extra, env_changes, caches):
             env.pop(key, None)
         else:
             env[key] = value
-    env["ROTORFDI_BENCH_CACHE"] = str(caches / "design")
+    env["ROTORFDI_BENCH_CACHE"] = str(design_cache_root)
     env["XDG_CACHE_HOME"] = str(caches / "xdg")
     cmd = [
         sys.executable, "-m", "rotorfdi_bench.cli", "run", "--suite", "quick",
@@ -53,13 +58,14 @@ def _run_cli(out, extra, env_changes, caches):
 
 
 @pytest.mark.slow
-def test_quick_leaderboard_identical_across_executors_and_blas_threads(tmp_path):
+def test_quick_leaderboard_identical_across_executors_and_blas_threads(tmp_path,
+                                                                      design_cache_root):
     importorskip_extra("dask.distributed", "dask")
     caches = tmp_path / "caches"
     boards = {}
     for label, extra, env_changes in RUNS:
         out = tmp_path / label
-        r = _run_cli(out, extra, env_changes, caches)
+        r = _run_cli(out, extra, env_changes, caches, design_cache_root)
         assert r.returncode == 0, f"{label}: {r.stderr[-3000:]}"
         board = pd.read_csv(out / "leaderboard.csv", dtype=str, keep_default_na=False)
         boards[label] = board.drop(columns=[c for c in TIMING_COLUMNS if c in board.columns])

@@ -302,11 +302,13 @@ DESIGN_MMP_8 = [
 
 
 @pytest.mark.slow
-def test_mmp_detector_8_sensors_cli_json(tmp_path, monkeypatch, capsys):
-    """``rotorfdi-bench design mmp --sensors 8 --json``: verified design with the keys."""
+def test_mmp_detector_8_sensors_cli_json(cold_design_cache, capsys):
+    """``rotorfdi-bench design mmp --sensors 8 --json``: verified design with the keys.
+
+    Solved cold (``$ROTORFDI_BENCH_CACHE`` is an empty root); the design then goes to the
+    session's shared cache, where ``rotorfdi-bench reproduce`` (same problem) finds it."""
     from rotorfdi_bench.cli.main import main
 
-    monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path))
     assert main(DESIGN_MMP_8) == 0
     info = json.loads(capsys.readouterr().out)
     for key in ("design_time_s", "gamma", "solver_status", "verified", "poles_re_im"):

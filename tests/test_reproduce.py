@@ -12,15 +12,11 @@ from rotorfdi_bench.cli.main import main
 
 
 @pytest.fixture(scope="module")
-def outdir(tmp_path_factory, request):
+def outdir(tmp_path_factory, design_cache_root):
+    # the session's shared design cache (conftest.py): the 8-sensor MMP design is the one
+    # that tests/test_mmp.py solves cold through the CLI
     out = tmp_path_factory.mktemp("reproduce")
-    cache = request.config.cache.mkdir("rotorfdi_mmp_designs") if request.config.cache else out
-    mp = pytest.MonkeyPatch()
-    mp.setenv("ROTORFDI_BENCH_CACHE", str(cache))
-    try:
-        assert main(["reproduce", "--out", str(out), "--quiet", "--n-speeds", "16"]) == 0
-    finally:
-        mp.undo()
+    assert main(["reproduce", "--out", str(out), "--quiet", "--n-speeds", "16"]) == 0
     return out
 
 
