@@ -4,14 +4,11 @@ A physics fault acts on the rotor as a force at one axial station whose harmonic
 rotation are characteristic (:mod:`rotorfdi_bench.sim.crack`,
 :mod:`~rotorfdi_bench.sim.misalignment`, :mod:`~rotorfdi_bench.sim.rub`):
 
-=====================  ==================================  ================================
-class                  station                             harmonic n (0: static)
-=====================  ==================================  ================================
-crack_shaft            the scenario's ``crack_position_m``  2 (the breathing stiffness
-                       (mid-span when drawn per episode)    ``f(theta) dK`` times the sag)
-misalignment_coupling  the coupling node                   2 (the coupling's principal axes)
-rub_stator             the rub station                     0 (the offset stator's push)
-=====================  ==================================  ================================
+- ``crack_shaft``: at the scenario's ``crack_position_m`` (mid-span when drawn per
+  episode), harmonic 2 (the breathing stiffness ``f(theta) dK`` times the sag);
+- ``misalignment_coupling``: at the coupling node, harmonic 2 (the coupling's principal
+  axes);
+- ``rub_stator``: at the rub station, harmonic 0, static (the offset stator's push).
 
 One harmonic each: the one that tells the fault from an unbalance (whose signature is the
 1x force at a plane). Each hypothesis then has the dimension of a plane's (2), so no
