@@ -153,6 +153,24 @@ def test_threshold_insensitive_to_1e12_perturbation(quick_kit, name):
         assert rel < TOLERANCE, f"{name}: threshold {thr!r} -> {thr_p!r} (rel {rel:.3g})"
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("rig", [3, 4])
+def test_uio_with_kept_modes_insensitive_on_paper_8sensor(rig):
+    """The 8-sensor UIO of paper-8sensor rigs 3 and 4 keeps a far-left pair of TA (the
+    partial-placement branch, which quick's kit never takes). Before its free basis was
+    made canonical, a 1e-12 perturbation moved these thresholds by 4.0e-2..4.5e-2 (rig 3)
+    and 0.195..0.212 (rig 4); after, by <= 4e-10."""
+    kit = DesignKit(load_suite("paper-8sensor").rig_suite(rig).build_scenario())
+    det = get_detector("uio", evaluator__n_calibration=N_CALIBRATION,
+                       evaluator__calibration_seed=1).fit(kit)
+    assert det.design_.kept_poles.size > 0, "this rig no longer exercises the kept-mode branch"
+    thr = float(det.threshold_)
+    for seed in (0, 1):
+        thr_p = _threshold("uio", PerturbedKit(kit, PERTURBATION, seed))
+        rel = abs(thr_p / thr - 1.0)
+        assert rel < TOLERANCE, f"rig {rig}: threshold {thr!r} -> {thr_p!r} (rel {rel:.3g})"
+
+
 # ---- the building blocks of the fix (rotorfdi_bench.detectors.numerics) ----------------
 def _isotropic_pair(seed: int = 3):
     """A random observable pair whose eigenvalues are all double (like the rotor at rest)."""

@@ -197,6 +197,47 @@ def test_partial_placement_keeps_far_left_poles():
     assert np.sort(np.abs(lam))[0] > 0  # sanity of the construction
 
 
+def _isotropic_with_far_left_pair(seed: int = 2):
+    """Modal-form pair (A, C): repeated (isotropic) pairs plus one far-left pair, n = 12."""
+    from rotorfdi_bench.detectors.numerics import modal_pairs
+
+    rng = np.random.default_rng(seed)
+    n = 12
+    A = np.zeros((n, n))
+    blocks = [(40.0, 0.8), (40.0, 0.8), (90.0, 1.8), (90.0, 1.8), (150.0, 3.0),
+              (1.2e4, 2.0e4)]  # (w, 2 sigma): the last pair at -1e4 +- 6.6e3 i
+    for (i, j), (w, two_sigma) in zip(modal_pairs(n), blocks, strict=True):
+        A[i, j], A[j, i], A[j, j] = w, -w, -two_sigma
+    return A, rng.standard_normal((3, n))
+
+
+def test_partial_placement_with_repeated_poles_is_canonical():
+    """Kept far-left pair + repeated free poles: K1 is a smooth function of (A, C) (the
+    Schur basis of the free part rotated inside repeated pairs: K1 moved by ~100 %), and
+    the error coordinates reproduce F = A - K1 C."""
+    from rotorfdi_bench.detectors.numerics import modal_pairs
+
+    A, C = _isotropic_with_far_left_pair()
+    lam = np.linalg.eigvals(A)
+    free = lam[lam.real > -5e3]
+    target = 10 * free.real + 1j * free.imag
+    keep = lambda re, im: re < -5e3  # noqa: E731
+    K1, co = _place_free(A, C, keep, target, modal_pairs(12))
+    got = np.linalg.eigvals(A - K1 @ C)
+    for z in np.concatenate([lam[lam.real < -5e3], target]):
+        assert np.min(np.abs(got - z)) <= 1e-8 * abs(z)
+    np.testing.assert_allclose(co.S @ co.S_inv, np.eye(12), atol=1e-10)
+    F = A - K1 @ C
+    np.testing.assert_allclose(co.S @ F @ co.S_inv, co.F, atol=1e-8 * np.abs(co.F).max())
+    np.testing.assert_allclose(co.S @ K1, co.SK1, atol=1e-8 * np.abs(co.SK1).max())
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        A2 = A * (1 + 1e-12 * rng.standard_normal(A.shape))
+        C2 = C * (1 + 1e-12 * rng.standard_normal(C.shape))
+        K2 = _place_free(A2, C2, keep, target, modal_pairs(12))[0]
+        assert np.linalg.norm(K2 - K1) <= 1e-8 * np.linalg.norm(K1)
+
+
 def test_uio_detector_fits_on_kit(kit8):
     from rotorfdi_bench.detectors import get_detector
 

@@ -16,14 +16,15 @@ times the largest plant pole modulus) are kept - moving them is numerically
 delicate; the others are placed at ``pole_shift`` (10) times the real parts of the
 plant poles (lowest modulus first), imaginary parts unchanged, i.e. "a region 10
 times further left than the poles of the original system". Explicit ``poles`` override.
-Kept poles are left untouched by a partial placement on an ordered real Schur form.
+Kept poles are left untouched by a partial placement on the orthogonal complement of
+their invariant subspace (ordered real Schur form), in a canonical basis of it.
 
 The placement is exact *and* canonical
 (:func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles`): with several outputs
 the poles do not fix K_1, and the isotropic rotor repeats every target pole, which made
 ``scipy.signal.place_poles`` resolve the freedom by round-off. The residual generator is
-realised in the eigenvector coordinates of the placement (F = Lambda exactly) and then
-balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in the
+realised in the eigenvector coordinates of the placement (F = Lambda exactly; with kept
+modes block triangular, :class:`ErrorCoordinates`) and then balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in the
 design coordinates the error dynamics of the 8-sensor UIO (very large gains) are so
 non-normal that the sample recursion loses most significant digits.
 
@@ -36,7 +37,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 import scipy.linalg as sla
@@ -64,6 +65,7 @@ if TYPE_CHECKING:  # annotations only
 
 __all__ = [
     "UIODesign",
+    "ErrorCoordinates",
     "check_uio_existence",
     "design_uio",
     "default_uio_poles",
@@ -169,20 +171,29 @@ def _place_free(
     keep_mask_fn: Callable[[float, float], bool],
     target: np.ndarray,
     pairs: list[tuple[int, int]] | None = None,
-) -> tuple[np.ndarray, PoleAssignment | None]:
+) -> tuple[np.ndarray, ErrorCoordinates]:
     """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``, and the
-    assignment (eigenvector coordinates of F,
-    :class:`~rotorfdi_bench.detectors.numerics.PoleAssignment`) when nothing is kept (it
-    then lives in the given coordinates; None otherwise).
+    coordinates in which the error dynamics are exact (:class:`ErrorCoordinates`).
 
-    Works on the dual (Acl^T, C^T): an ordered real Schur form puts the kept
-    eigenvalues first, and only the trailing block is placed, by
+    Works on the dual (Acl^T, C^T): an ordered real Schur form gives the invariant
+    subspace of the kept eigenvalues (orthonormal basis Q_k), and only the dual's
+    compression to its orthogonal complement is placed, by
     :func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles` (canonical
-    eigenvectors: the result is a smooth function of Acl and C). ``pairs`` are the state
-    pairs of the target blocks (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs`
-    in modal coordinates) when nothing is kept; with kept modes the free part lives in
-    Schur coordinates and gets consecutive pairs (the Schur basis of the free part is
-    not canonical if it holds repeated eigenvalues; no built-in kit keeps a mode).
+    eigenvectors: the result is a smooth function of Acl and C). In any orthonormal
+    basis Z = [Q_k, Z_r] the dual is block upper triangular, so a gain acting through
+    Z_r only leaves the kept eigenvalues in place, whatever Z_r. ``pairs`` are the
+    state pairs of the target blocks
+    (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs` in modal coordinates).
+
+    With kept modes Z_r must be canonical too: the Schur basis of the trailing block is
+    not (the isotropic rotor repeats every eigenvalue, and round-off then rotates the
+    basis inside each repeated pair: a 1e-12 change of the model moved K_1 by 100 % and
+    the 8-sensor UIO threshold of one paper-8sensor rig by 20 %, issue 8). With modal
+    ``pairs``, Z_r is the orthogonal polar factor of the projections (I - Q_k Q_k^T) e_j
+    of the modal coordinate vectors of the state pairs that Q_k occupies least (one pair
+    dropped per kept pair): a smooth function of the kept subspace, and the retained
+    pairs keep their meaning for the targets. Without modal pairs (or with an odd number
+    of kept modes) the Schur basis is used, with consecutive pairs.
     """
     n = Acl.shape[0]
     At = Acl.T
@@ -192,10 +203,11 @@ def _place_free(
         Ar, Br = At, Ct
         Zr = np.eye(n)
     else:
-        Ar = Ts[sdim:, sdim:]
-        Br = (Z.T @ Ct)[sdim:]
-        Zr = Z[:, sdim:]
-        pairs = None
+        Zr, pairs = _free_basis(Z[:, :sdim], pairs)
+        if Zr is None:
+            Zr = Z[:, sdim:]
+        Ar = Zr.T @ At @ Zr
+        Br = Zr.T @ Ct
     if Ar.shape[0] != target.size:
         raise ValueError(f"{target.size} target poles given for {Ar.shape[0]} free poles")
     try:
@@ -204,8 +216,79 @@ def _place_free(
         Lam = pole_target_matrix(target, Ar.shape[0], None)
     # observer form of the reduced dual pair: A_r^T - Kr^T B_r^T has the targets
     placed = assign_observer_poles(Ar.T, Br.T, Lam)
-    K1 = (placed.K.T @ Zr.T).T  # acts on the original state
-    return K1, (placed if sdim == 0 else None)
+    K1 = Zr @ placed.K  # acts on the original state
+    return K1, _error_coordinates(At, Ct, Z[:, :sdim], Zr, placed)
+
+
+class ErrorCoordinates(NamedTuple):
+    """Coordinates w = S z of the UIO in which its error dynamics are exact (no gains).
+
+    With Z = [Q_k, Z_r] (kept invariant subspace of the dual, its complement) and the
+    placement X, W, Lambda of the free part (:class:`~.numerics.PoleAssignment`):
+    S = blockdiag(I, X^T) Z^T and
+
+    .. math::
+
+        S F S^{-1} = \begin{bmatrix} T_{11}^T & 0 \\ X^T T_{12}^T - W^T B_k^T & \Lambda
+        \end{bmatrix}, \qquad S K_1 = \begin{bmatrix} 0 \\ W^T \end{bmatrix},
+
+    T_11 = Q_k^T A^T Q_k, T_12 = Q_k^T A^T Z_r, B_k = Q_k^T C^T (A = T A of the design).
+    Nothing is formed from F = T A - K_1 C, whose entries cancel the ~1e12-1e13 gains of
+    the 8-sensor UIO (with F so formed, its eigenvalues were off by 6e-8 relative and a
+    1e-12 change of the model moved a threshold by 4e-7). Without kept modes Z = I and
+    this is F = X^-T Lambda X^T.
+    """
+
+    S: np.ndarray
+    S_inv: np.ndarray
+    F: np.ndarray
+    SK1: np.ndarray
+    eigenvector_condition: float
+
+
+def _error_coordinates(At: np.ndarray, Ct: np.ndarray, Qk: np.ndarray, Zr: np.ndarray,
+                       placed: PoleAssignment) -> ErrorCoordinates:
+    """:class:`ErrorCoordinates` of a placement on the compression of the dual (At, Ct)."""
+    n, s = At.shape[0], Qk.shape[1]
+    X, W, Lam = placed.X, placed.W, placed.target_matrix
+    Fw = np.zeros((n, n))
+    Fw[s:, s:] = Lam
+    SK1 = np.zeros((n, Ct.shape[1]))
+    SK1[s:] = W.T
+    if s:
+        T11, T12, Bk = Qk.T @ At @ Qk, Qk.T @ At @ Zr, Qk.T @ Ct
+        Fw[:s, :s] = T11.T
+        Fw[s:, :s] = X.T @ T12.T - W.T @ Bk.T
+    S = np.vstack([Qk.T, X.T @ Zr.T])
+    S_inv = np.hstack([Qk, np.linalg.solve(X, Zr.T).T])
+    return ErrorCoordinates(S, S_inv, Fw, SK1, placed.eigenvector_condition)
+
+
+def _free_basis(Qk: np.ndarray, pairs: list[tuple[int, int]] | None
+                ) -> tuple[np.ndarray | None, list[tuple[int, int]] | None]:
+    """Canonical orthonormal basis of the complement of span(``Qk``) and its state pairs.
+
+    ``(Z_r, pairs_r)``: Z_r = polar factor of (I - Q_k Q_k^T)[:, J], J = the position and
+    velocity coordinates of the modal ``pairs`` least occupied by Q_k (weight
+    ||Q_k[i]||^2 + ||Q_k[n/2 + i]||^2), one pair dropped per two kept modes, ordered
+    positions first so that ``modal_pairs`` of the reduced size names the retained pairs.
+    ``(None, None)`` without modal pairs, for an odd number of kept modes, or when the
+    projected coordinates are nearly dependent (then the caller uses the Schur basis).
+    """
+    n, s = Qk.shape
+    if pairs is None or s % 2:
+        return None, None
+    weight = np.array([np.sum(Qk[i] ** 2) + np.sum(Qk[j] ** 2) for i, j in pairs])
+    # stable order: equal weights keep the pair order (the choice is discrete; it is
+    # robust when the kept modes sit clearly in some pairs, as the far-left modes do)
+    order = np.argsort(weight, kind="stable")
+    retained = sorted(order[: len(pairs) - s // 2].tolist())
+    cols = [pairs[k][0] for k in retained] + [pairs[k][1] for k in retained]
+    M = np.eye(n)[:, cols] - Qk @ Qk[cols].T
+    U, sv, Vt = np.linalg.svd(M, full_matrices=False)
+    if not sv[-1] > 1e-6:
+        return None, None
+    return U @ Vt, modal_pairs(len(cols))
 
 
 @dataclass
@@ -224,8 +307,8 @@ class UIODesign:
     kept_poles: np.ndarray
     target_poles: np.ndarray
     info: dict = field(default_factory=dict)
-    #: eigenvector coordinates of F (xi = X^T z, F = X^-T Lambda X^T) when no mode is kept
-    assignment: PoleAssignment | None = None
+    #: coordinates w = S z with exact error dynamics (:class:`ErrorCoordinates`)
+    coordinates: ErrorCoordinates | None = None
 
     def decoupling_error(self) -> float:
         """||(I - HC) E|| / ||E|| (spectral norms)."""
@@ -236,14 +319,14 @@ class UIODesign:
         p = self.C.shape[0]
         x0_map = np.linalg.pinv(self.C) - self.H  # z0 = x0 - H y0 with x0 = C^+ y0
         F, TB, K, Cr = self.F, self.TB, self.K, -self.C
-        if self.assignment is not None:
-            # the same input-output map in xi = X^T z: xi' = Lambda xi + X^T TB u
-            # + (W^T + Lambda X^T H) y (X^T K1 = W^T), r = (I - CH) y - C X^-T xi. Exact
-            # poles, and none of the cancellations of the ~1e13 gains in F z + K y
-            X, W, Lam = self.assignment.X, self.assignment.W, self.assignment.target_matrix
-            F, TB, K = Lam, X.T @ TB, W.T + Lam @ (X.T @ self.H)
-            Cr = -np.linalg.solve(X, self.C.T).T
-            x0_map = X.T @ x0_map
+        if self.coordinates is not None:
+            # the same input-output map in w = S z: w' = F_w w + S TB u
+            # + (S K1 + F_w S H) y, r = (I - CH) y - C S^-1 w. Exact poles, and none of
+            # the cancellations of the ~1e13 gains in F z + K y
+            co = self.coordinates
+            F, TB, K = co.F, co.S @ TB, co.SK1 + co.F @ (co.S @ self.H)
+            Cr = -self.C @ co.S_inv
+            x0_map = co.S @ x0_map
         # balanced coordinates (round-off, see the module doc)
         balanced = balanced_realization(F, np.hstack([TB, K]), Cr)
         if balanced is not None:
@@ -328,13 +411,15 @@ def design_uio(
     target = _target_poles(poles, As, TA, pole_shift, far_left_factor, n_kept)
     kept = np.array([z for z in lam_ta if keep_fn(z.real, z.imag)], dtype=complex)
     modal = n % 2 == 0 and not np.all(sc == 1.0)
-    K1, placed = _place_free(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
+    K1, coords = _place_free(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
     F = TA - K1 @ Cs
+    # checked on F = TA - K1 C itself (independent of the coordinates the generator uses)
     achieved = np.linalg.eigvals(F)
     if np.max(achieved.real) >= 0:
         raise ValueError("UIO pole placement failed: F is not stable")
     K = K1 + F @ H
-    design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target, assignment=placed)
+    design = UIODesign(F, T, H, K, K1, T @ Bs, Cs, Es, achieved, kept, target,
+                       coordinates=coords)
     design.info = _design_info(design, lam_ta)
     return design
 
@@ -361,7 +446,7 @@ def _target_poles(poles: ArrayLike | None, As: np.ndarray, TA: np.ndarray, pole_
 
 def _design_info(design: UIODesign, lam_ta: np.ndarray) -> dict:
     """Design facts of a placed UIO (ranks, decoupling, poles; ``lam_ta`` = eig(TA))."""
-    achieved, kept, placed = design.poles, design.kept_poles, design.assignment
+    achieved, kept, coords = design.poles, design.kept_poles, design.coordinates
     err = _pole_match_error(achieved, np.concatenate([kept, design.target_poles]))
     return {
         "rank_E": _rank(design.E),
@@ -371,8 +456,9 @@ def _design_info(design: UIODesign, lam_ta: np.ndarray) -> dict:
         "kept_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(kept)],
         "ta_poles_re_im": [[float(p.real), float(p.imag)] for p in _sorted(lam_ta)],
         "pole_placement_rel_error": err,
-        # cond(X) of F = X^-T Lambda X^T (robustness of the placement; None if modes kept)
-        "placement_eigenvector_condition": None if placed is None else placed.eigenvector_condition,
+        # cond(X) of the free part's F_r = X^-T Lambda X^T (robustness of the placement)
+        "placement_eigenvector_condition": None if coords is None
+        else coords.eigenvector_condition,
         "stable": bool(np.max(achieved.real) < 0),
     }
 
