@@ -247,3 +247,27 @@ def test_toml_reader_falls_back_to_tomli(monkeypatch):
     finally:
         monkeypatch.undo()
         importlib.reload(tomlio)
+
+
+@pytest.mark.parametrize("name", ["isolation-unbalance", "rotor-faults"])
+def test_suites_of_issues_10_and_11_mix_constant_speed_and_runup(name):
+    from rotorfdi_bench.episodes.sampling import (
+        component_generators,
+        draw_speed,
+        episode_seed_sequence,
+    )
+
+    s = load_suite(name)
+    sc = s.build_scenario()
+    assert s.version == "1.1" and s.n_rigs >= 2
+    assert sc.speed_profiles == ("constant", "runup")
+    # the run-up starts where the constant speeds start: one design-kit speed range
+    assert sc.speed_min_rad_s < sc.speed_max_rad_s
+    kinds = [draw_speed(sc, component_generators(episode_seed_sequence(k))[1])[0]
+             for k in s.test_seeds()]
+    n = len(kinds)
+    assert abs(kinds.count("runup") - n / 2) < 3 * np.sqrt(n / 4), kinds.count("runup")
+    others = [load_suite(o) for o in list_suites() if o != name]
+    lo, hi = s.test_seed_start, s.test_seed_start + s.n_test_episodes
+    assert all(hi <= o.test_seed_start or o.test_seed_start + o.n_test_episodes <= lo
+               for o in others)

@@ -56,7 +56,7 @@ from .sampling import (
     component_generators,
     draw_fault,
     draw_rig_variation,
-    draw_speed_profile,
+    draw_speed,
     episode_seed_sequence,
     rig_unbalances,
     varied_rig_config,
@@ -128,7 +128,7 @@ def build_episode_spec(
     rngs = component_generators(seed_seq)
     var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
     variation = draw_rig_variation(var_rng)
-    profile = draw_speed_profile(scenario, speed_rng)
+    speed_kind, profile = draw_speed(scenario, speed_rng)
     fault = draw_fault(scenario, fault_rng, episode_keys)
     physics = fault.fault_type in PHYSICS_FAULTS
     # the fault-physics models need the FE rotor of the exact truth model
@@ -163,7 +163,7 @@ def build_episode_spec(
         "rig_seed": scenario.rig_seed,
         "n_sensors": scenario.n_sensors,
         "truth_model": scenario.truth_model,
-        "speed_profile": scenario.speed_profile,
+        "speed_profile": speed_kind,  # the kind drawn (the scenario's, if it has one)
         "speed_profile_params": profile.to_dict(),
         "noise_std_m": scenario.noise_std_m,
         "lowpass_hz": scenario.lowpass_hz,

@@ -41,7 +41,7 @@ from ..sim.faults import (
 from ..sim.profiles import ConstantSpeed, FluctuatingSpeed, PiecewiseLinearSpeed, SpeedProfile
 from ..utils.validation import check_int, check_nonnegative, check_range
 from .physics_fields import physics_fault_stations
-from .scenario import SPEED_PROFILES, Scenario, rig_nominal_config
+from .scenario import SPEED_DRAWS, SPEED_PROFILES, Scenario, rig_nominal_config
 
 __all__ = [
     "BRANCH_CALIBRATION",
@@ -54,6 +54,7 @@ __all__ = [
     "draw_rig_variation",
     "varied_rig_config",
     "draw_speed_profile",
+    "draw_speed",
     "draw_fault",
 ]
 
@@ -190,11 +191,30 @@ def perturbed_rig_config(scenario: Scenario, rng: np.random.Generator) -> RotorC
 
 
 def draw_speed_profile(scenario: Scenario, rng: np.random.Generator) -> SpeedProfile:
-    """Speed profile of one episode (``speed_profile`` kind; 64 uniform draws whatever the kind)."""
+    """Speed profile of one episode (:func:`draw_speed` without the kind)."""
+    return draw_speed(scenario, rng)[1]
+
+
+def draw_speed(scenario: Scenario, rng: np.random.Generator) -> tuple[str, SpeedProfile]:
+    """Kind and speed profile of one episode (:data:`SPEED_DRAWS` uniform draws whatever
+    the kind).
+
+    ``u[0]`` is the initial angle, ``u[1]`` the constant or mean speed, ``u[2:2+n]`` the
+    levels of ``n`` steps; with several kinds in ``speed_profile`` the last draw
+    ``u[63]`` picks one with equal probability (one kind: not read). So the profile of
+    the drawn kind is the one the scenario with that kind alone draws from the same
+    generator.
+    """
     lo, hi, T = scenario.speed_min_rad_s, scenario.speed_max_rad_s, scenario.duration_s
-    u = rng.random(64)  # fixed number of draws whatever the profile
+    u = rng.random(SPEED_DRAWS)  # fixed number of draws whatever the profile
+    kinds = scenario.speed_profiles
+    kind = kinds[0] if len(kinds) == 1 else kinds[min(int(u[-1] * len(kinds)), len(kinds) - 1)]
+    return kind, _speed_profile(scenario, kind, u, rng, lo, hi, T)
+
+
+def _speed_profile(scenario: Scenario, kind: str, u: np.ndarray, rng: np.random.Generator,
+                   lo: float, hi: float, T: float) -> SpeedProfile:
     phase = float(2.0 * np.pi * u[0])
-    kind = scenario.speed_profile
     if kind == "constant":
         return ConstantSpeed(float(lo + (hi - lo) * u[1]), phase)
     if kind in ("runup", "coastdown"):

@@ -49,7 +49,9 @@ Rig-to-rig variation (per episode): bearing stiffnesses x (1 + e),
   x (1 + N(0, ``variation_disc_mass`` ^ 2)) [2 %], modal damping ratio
   x (1 + N(0, ``variation_damping`` ^ 2)) [5 %]; each draw clipped to 3 sigma.
   All zero gives the nominal rig in every episode.
-Speed profile ``speed_profile``:
+Speed profile ``speed_profile``: a kind, or a list of kinds of which each episode draws
+  one (:mod:`rotorfdi_bench.episodes.speed_fields`; the drawn kind is
+  ``meta["speed_profile"]``):
   ``constant`` Omega ~ U(speed_min_rad_s, speed_max_rad_s) (equal bounds: fixed);
   ``runup`` / ``coastdown`` linear from min to max (or back) over the episode;
   ``steps`` ``speed_step_count`` levels ~ U(min, max) held for equal times,
@@ -107,10 +109,18 @@ from ..utils.validation import (
 )
 from .builtin import builtin_scenario_table, builtin_suite_names
 from .physics_fields import validate_physics_fields
+from .speed_fields import (
+    SPEED_DRAWS,
+    SPEED_PROFILES,
+    speed_profile_kinds,
+    speed_profile_value,
+    validate_speed_profile,
+)
 
 __all__ = [
     "Scenario",
     "SPEED_PROFILES",
+    "SPEED_DRAWS",
     "FAULT_POSITIONS",
     "get_scenario",
     "RIG_FIELDS",
@@ -126,7 +136,6 @@ MAX_DURATION_S = 3600.0
 #: Most samples per episode (memory: 8 sensors x 8 B x 2e7 = 1.3 GB of y alone).
 MAX_SAMPLES = 20_000_000
 
-SPEED_PROFILES = ("constant", "runup", "coastdown", "steps", "fluctuating")
 #: Names accepted by ``fault_position_m``: the axial position (m) of that rig station,
 #: read from the named attribute of :data:`~rotorfdi_bench.physics.rig.PAPER_RIG_GEOMETRY`.
 FAULT_POSITIONS = {"left_disc": "left_disc_position_m", "right_disc": "right_disc_position_m"}
@@ -182,10 +191,10 @@ class Scenario:
     duration_s: float = checked_field(2.0, lo=0.0, hi=MAX_DURATION_S, lo_open=True, unit="s")
     sample_rate_hz: float = positive_field("Hz", 10_000.0)
     # speed
-    speed_profile: str = checked_field("constant", choices=SPEED_PROFILES)
+    speed_profile: str | tuple[str, ...] = "constant"  # a kind or kinds: speed_fields
     speed_min_rad_s: float = nonnegative_field("rad/s", 100.0)
     speed_max_rad_s: float = checked_field(900.0, lo_field="speed_min_rad_s", unit="rad/s")
-    speed_step_count: int = checked_field(3, lo=1, integer=True)
+    speed_step_count: int = checked_field(3, lo=1, hi=SPEED_DRAWS - 2, integer=True)
     speed_step_transition_s: float = positive_field("s", 0.1)
     fluctuation_std_rad_s: float = nonnegative_field("rad/s", 5.0)
     fluctuation_bandwidth_hz: float = positive_field("Hz", 2.0)
@@ -234,6 +243,7 @@ class Scenario:
     bearing_ramp_stages: int = checked_field(20, lo=1, integer=True)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "speed_profile", speed_profile_value(self.speed_profile))
         object.__setattr__(self, "fault_types", _as_tuple(self.fault_types))
         object.__setattr__(self, "fault_weights", tuple(float(w) for w in self.fault_weights))
         object.__setattr__(self, "rig_sensor_planes_m",
@@ -256,6 +266,7 @@ class Scenario:
         that involve several fields or derived values.
         """
         check_fields(self, prefix="")
+        validate_speed_profile(self.speed_profile, self.speed_step_count)
         parse_truth_model(self.truth_model)
         # the rig model is validated up to SPEED_MAX_RAD_S (its own check after the
         # ordering one, so that a too-low maximum keeps the ordering message)
@@ -346,6 +357,11 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
     # -- derived ------------------------------------------------------------------------
+    @property
+    def speed_profiles(self) -> tuple[str, ...]:
+        """The speed-profile kinds an episode draws from (one: ``(speed_profile,)``)."""
+        return speed_profile_kinds(self.speed_profile)
+
     @property
     def n_samples(self) -> int:
         return int(round(self.duration_s * self.sample_rate_hz))
