@@ -107,7 +107,7 @@ def _interconnection_hinf(prob, design, omega, n_grid=3000):
 def test_design_is_verified_and_bound_holds(small, small_design):
     nom, prob = small
     d = small_design
-    assert d.solver_status == "optimal"
+    assert d.solver_status == "central_point"
     check = verify_mmp(prob, d, np.linspace(*BAND, 21), nom.A)
     assert check["verified"], check
     assert check["degenerate"] is False and check["verification_message"] == "verified"
@@ -211,7 +211,11 @@ def test_single_vertex_at_the_nominal_speed_matches_the_reference():
     nom, prob = _small_problem([500.0])
     d = design_mmp(prob)
     check = verify_mmp(prob, d, [500.0], nom.A)
+    # the central point does not exist numerically here (the storage grows like 1 / gamma:
+    # a barrier Hessian of condition ~1e20); the design falls back to the solver's optimum
+    # and says so
     assert d.solver_status == "optimal" and check["verified"], check
+    assert "error" in d.info["central_point"]
     assert d.gamma < 0.05 * check["gref_hinf"]
     def poles(L):
         z = np.linalg.eigvals(prob.A_nominal - L @ prob.C)
@@ -250,9 +254,10 @@ def test_design_is_deterministic(small, small_design):
 
 def test_design_is_unique_under_a_1e12_perturbation(small, small_design):
     """Issue 8: the LMI optimum in gamma alone is flat in (L, V): a 1e-12 change of the
-    data moved L by 3e-2, V by 2e-2 and gamma by 5e-4 relative here. With the selection
-    term the design is a continuous function of the data (measured: L 7e-6, V 5e-6,
-    gamma 1e-8; 27 and 30 solver iterations)."""
+    data moved L by 3e-2, V by 2e-2 and gamma by 5e-4 relative here; with the selection
+    term alone (the storage P still free on the optimal face, the solver's stopping point
+    deciding) by 7e-6, 5e-6 and 1e-8. The central point (:mod:`.central`) is unique and
+    computed to round-off: the design moves like the data, by ~1e-12 (bound 1e-9)."""
     from dataclasses import replace
 
     nom, prob = small
@@ -271,11 +276,11 @@ def test_design_is_unique_under_a_1e12_perturbation(small, small_design):
         F=perturbed(prob.F),
     )
     d2 = design_mmp(prob2)
-    assert d2.solver_status == "optimal"
+    assert d2.solver_status == "central_point"
     d1 = small_design
     for a, b in ((d1.L, d2.L), (d1.V, d2.V)):
-        assert np.abs(b - a).max() <= 1e-3 * np.abs(a).max()
-    assert d2.gamma == pytest.approx(d1.gamma, rel=1e-4)
+        assert np.abs(b - a).max() <= 1e-9 * np.abs(a).max()
+    assert d2.gamma == pytest.approx(d1.gamma, rel=1e-10)
 
 
 def test_problem_validation(small):
@@ -315,7 +320,7 @@ def test_mmp_detector_8_sensors_cli_json(cold_design_cache, capsys):
         assert key in info
     assert info["verified"] is True
     assert info["degenerate"] is False and info["gamma"] < 0.999 * info["gref_hinf"]
-    assert info["solver_status"] == "optimal"
+    assert info["solver_status"] == "central_point"
     assert info["dd_m"] in [row["dd_m"] for row in info["dd_criterion"]]
     assert info["from_cache"] is False
     assert info["pole_max_real"] < -15.0 * 0.99 and info["pole_max_modulus"] < 1e5 * 1.01
@@ -349,7 +354,7 @@ def test_identified_model_grid_design(tmp_path):
     assert info["n_vertices"] == 3
     np.testing.assert_allclose(info["vertices_rad_s"], [lo, (lo + hi) / 2, hi], rtol=1e-12)
     assert info["verified"] is True
-    assert info["degenerate"] is False and info["solver_status"] == "optimal"
+    assert info["degenerate"] is False and info["solver_status"] == "central_point"
     # not a near-zero filter: the modelled fault response at the operating speed is of
     # the order of the reference filter's (the degenerate designs had 1e-5..1e-3 of it)
     from rotorfdi_bench.detectors.riccati import modelled_fault_gain

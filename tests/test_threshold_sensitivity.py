@@ -5,7 +5,10 @@ and of the design recordings a detector is given must change its calibrated thre
 by less than 1e-6 relative, for every built-in detector. Before the fix the UIO
 threshold moved by 1.5e-3..2.7e-3 and the MMP threshold by 7e-4..6e-3 under this
 perturbation (``scipy.signal.place_poles`` resolving repeated poles by round-off, and
-an ill-conditioned realisation of the UIO); the other detectors by about 1e-12.
+an ill-conditioned realisation of the UIO); the other detectors by about 1e-12. The MMP
+then moved by up to 9e-2 depending on what ran before in the process (its optimum is a
+face, the solver's stopping point decided); as the central point of its LMIs
+(:mod:`rotorfdi_bench.detectors.mmp.central`) it moves by ~1e-11.
 
 The perturbed kit is a :class:`~rotorfdi_bench.episodes.designkit.DesignKit` seen
 through a wrapper that multiplies every entry of A_G(0), A_g, B, C, F and every
@@ -120,29 +123,8 @@ def test_perturbed_kit_really_differs_by_the_perturbation(quick_kit):
         assert rel.max() < 1e-10
 
 
-#: measured status of designs that do not meet the property yet (strict: a fix that makes
-#: one pass shows as XPASS and fails, so the marker cannot outlive the problem)
-KNOWN_SENSITIVE: dict[str, str] = {
-    "mmp": "MMP threshold moves by 9.0e-2 (1.43669 -> 1.56659, seed 0) when this test runs "
-    "after the rest of the suite, and passes (< 1e-6) when run alone: the unique-design "
-    "objective is solved on a badly conditioned problem (P11 condition 1.3e6) whose solver "
-    "path depends on process state; open in issue 8, section 1",
-}
-#: entries whose outcome depends on what ran before in the process (not strict)
-ORDER_DEPENDENT = {"mmp"}
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "name",
-    [
-        pytest.param(n, marks=pytest.mark.xfail(strict=n not in ORDER_DEPENDENT,
-                                                     reason=KNOWN_SENSITIVE[n]))
-        if n in KNOWN_SENSITIVE
-        else n
-        for n in sorted(BUILTIN_DETECTORS)
-    ],
-)
+@pytest.mark.parametrize("name", sorted(BUILTIN_DETECTORS))
 def test_threshold_insensitive_to_1e12_perturbation(quick_kit, name):
     """Every built-in detector: |thr(perturbed) / thr - 1| < 1e-6 for two seeds."""
     thr = _threshold(name, quick_kit)

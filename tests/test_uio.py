@@ -8,10 +8,10 @@ import scipy.linalg as sla
 
 from rotorfdi_bench.detectors.estimation import estimate_unknown_input_matrix
 from rotorfdi_bench.detectors.uio import (
-    _place_free,
     check_uio_existence,
     default_estimation_speeds,
     design_uio,
+    place_free_modes,
 )
 from rotorfdi_bench.episodes.designkit import DesignKit
 
@@ -190,7 +190,7 @@ def test_partial_placement_keeps_far_left_poles():
     Acl = Q @ D @ Q.T
     C = rng.standard_normal((3, 6))
     target = np.array([-30 + 20j, -30 - 20j, -40.0, -50.0])
-    K1 = _place_free(Acl, C, lambda re, im: re < -5e3, target)[0]
+    K1 = place_free_modes(Acl, C, lambda re, im: re < -5e3, target)[0]
     got = np.linalg.eigvals(Acl - K1 @ C)
     for z in np.concatenate([lam[:2], target]):
         assert np.min(np.abs(got - z)) <= 1e-6 * abs(z)
@@ -222,7 +222,7 @@ def test_partial_placement_with_repeated_poles_is_canonical():
     free = lam[lam.real > -5e3]
     target = 10 * free.real + 1j * free.imag
     keep = lambda re, im: re < -5e3  # noqa: E731
-    K1, co = _place_free(A, C, keep, target, modal_pairs(12))
+    K1, co = place_free_modes(A, C, keep, target, modal_pairs(12))
     got = np.linalg.eigvals(A - K1 @ C)
     for z in np.concatenate([lam[lam.real < -5e3], target]):
         assert np.min(np.abs(got - z)) <= 1e-8 * abs(z)
@@ -234,7 +234,7 @@ def test_partial_placement_with_repeated_poles_is_canonical():
     for _ in range(3):
         A2 = A * (1 + 1e-12 * rng.standard_normal(A.shape))
         C2 = C * (1 + 1e-12 * rng.standard_normal(C.shape))
-        K2 = _place_free(A2, C2, keep, target, modal_pairs(12))[0]
+        K2 = place_free_modes(A2, C2, keep, target, modal_pairs(12))[0]
         assert np.linalg.norm(K2 - K1) <= 1e-8 * np.linalg.norm(K1)
 
 

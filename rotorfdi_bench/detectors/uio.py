@@ -24,8 +24,9 @@ The placement is exact *and* canonical
 the poles do not fix K_1, and the isotropic rotor repeats every target pole, which made
 ``scipy.signal.place_poles`` resolve the freedom by round-off. The residual generator is
 realised in the eigenvector coordinates of the placement (F = Lambda exactly; with kept
-modes block triangular, :class:`ErrorCoordinates`) and then balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in the
-design coordinates the error dynamics of the 8-sensor UIO (very large gains) are so
+modes block triangular, :class:`~rotorfdi_bench.detectors.numerics.ErrorCoordinates`)
+and then balanced (:func:`~rotorfdi_bench.detectors.numerics.balanced_realization`): in
+the design coordinates the error dynamics of the 8-sensor UIO (very large gains) are so
 non-normal that the sample recursion loses most significant digits.
 
 The detector (:class:`UIODetector`) designs on the zero-speed model A = A_G(0) with
@@ -35,9 +36,9 @@ unknown inputs), and is discretised for the sample rate with a triangle hold.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, NamedTuple
+from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
@@ -52,11 +53,10 @@ from .estimation import (  # the speed helpers are re-exported (public here befo
 )
 from .lti import LinearInitialState, LinearResidualGenerator, modal_scaling
 from .numerics import (
-    PoleAssignment,
-    assign_observer_poles,
+    ErrorCoordinates,
     balanced_realization,
     modal_pairs,
-    pole_target_matrix,
+    place_free_modes,
 )
 
 if TYPE_CHECKING:  # annotations only
@@ -163,132 +163,6 @@ def unobservable_modes(
         if np.linalg.svd(M, compute_uv=False)[-1] <= rtol * scale:
             out.append(mu)
     return np.asarray(out, dtype=complex)
-
-
-def _place_free(
-    Acl: np.ndarray,
-    C: np.ndarray,
-    keep_mask_fn: Callable[[float, float], bool],
-    target: np.ndarray,
-    pairs: list[tuple[int, int]] | None = None,
-) -> tuple[np.ndarray, ErrorCoordinates]:
-    """Observer gain K1 with eig(Acl - K1 C) = kept eigenvalues + ``target``, and the
-    coordinates in which the error dynamics are exact (:class:`ErrorCoordinates`).
-
-    Works on the dual (Acl^T, C^T): an ordered real Schur form gives the invariant
-    subspace of the kept eigenvalues (orthonormal basis Q_k), and only the dual's
-    compression to its orthogonal complement is placed, by
-    :func:`~rotorfdi_bench.detectors.numerics.assign_observer_poles` (canonical
-    eigenvectors: the result is a smooth function of Acl and C). In any orthonormal
-    basis Z = [Q_k, Z_r] the dual is block upper triangular, so a gain acting through
-    Z_r only leaves the kept eigenvalues in place, whatever Z_r. ``pairs`` are the
-    state pairs of the target blocks
-    (:func:`~rotorfdi_bench.detectors.numerics.modal_pairs` in modal coordinates).
-
-    With kept modes Z_r must be canonical too: the Schur basis of the trailing block is
-    not (the isotropic rotor repeats every eigenvalue, and round-off then rotates the
-    basis inside each repeated pair: a 1e-12 change of the model moved K_1 by 100 % and
-    the 8-sensor UIO threshold of one paper-8sensor rig by 20 %, issue 8). With modal
-    ``pairs``, Z_r is the orthogonal polar factor of the projections (I - Q_k Q_k^T) e_j
-    of the modal coordinate vectors of the state pairs that Q_k occupies least (one pair
-    dropped per kept pair): a smooth function of the kept subspace, and the retained
-    pairs keep their meaning for the targets. Without modal pairs (or with an odd number
-    of kept modes) the Schur basis is used, with consecutive pairs.
-    """
-    n = Acl.shape[0]
-    At = Acl.T
-    Ct = C.T
-    Ts, Z, sdim = sla.schur(At, output="real", sort=keep_mask_fn)
-    if sdim == 0:
-        Ar, Br = At, Ct
-        Zr = np.eye(n)
-    else:
-        Zr, pairs = _free_basis(Z[:, :sdim], pairs)
-        if Zr is None:
-            Zr = Z[:, sdim:]
-        Ar = Zr.T @ At @ Zr
-        Br = Zr.T @ Ct
-    if Ar.shape[0] != target.size:
-        raise ValueError(f"{target.size} target poles given for {Ar.shape[0]} free poles")
-    try:
-        Lam = pole_target_matrix(target, Ar.shape[0], pairs)
-    except ValueError:  # e.g. an odd number of real targets: consecutive pairs
-        Lam = pole_target_matrix(target, Ar.shape[0], None)
-    # observer form of the reduced dual pair: A_r^T - Kr^T B_r^T has the targets
-    placed = assign_observer_poles(Ar.T, Br.T, Lam)
-    K1 = Zr @ placed.K  # acts on the original state
-    return K1, _error_coordinates(At, Ct, Z[:, :sdim], Zr, placed)
-
-
-class ErrorCoordinates(NamedTuple):
-    """Coordinates w = S z of the UIO in which its error dynamics are exact (no gains).
-
-    With Z = [Q_k, Z_r] (kept invariant subspace of the dual, its complement) and the
-    placement X, W, Lambda of the free part (:class:`~.numerics.PoleAssignment`):
-    S = blockdiag(I, X^T) Z^T and
-
-    .. math::
-
-        S F S^{-1} = \begin{bmatrix} T_{11}^T & 0 \\ X^T T_{12}^T - W^T B_k^T & \Lambda
-        \end{bmatrix}, \qquad S K_1 = \begin{bmatrix} 0 \\ W^T \end{bmatrix},
-
-    T_11 = Q_k^T A^T Q_k, T_12 = Q_k^T A^T Z_r, B_k = Q_k^T C^T (A = T A of the design).
-    Nothing is formed from F = T A - K_1 C, whose entries cancel the ~1e12-1e13 gains of
-    the 8-sensor UIO (with F so formed, its eigenvalues were off by 6e-8 relative and a
-    1e-12 change of the model moved a threshold by 4e-7). Without kept modes Z = I and
-    this is F = X^-T Lambda X^T.
-    """
-
-    S: np.ndarray
-    S_inv: np.ndarray
-    F: np.ndarray
-    SK1: np.ndarray
-    eigenvector_condition: float
-
-
-def _error_coordinates(At: np.ndarray, Ct: np.ndarray, Qk: np.ndarray, Zr: np.ndarray,
-                       placed: PoleAssignment) -> ErrorCoordinates:
-    """:class:`ErrorCoordinates` of a placement on the compression of the dual (At, Ct)."""
-    n, s = At.shape[0], Qk.shape[1]
-    X, W, Lam = placed.X, placed.W, placed.target_matrix
-    Fw = np.zeros((n, n))
-    Fw[s:, s:] = Lam
-    SK1 = np.zeros((n, Ct.shape[1]))
-    SK1[s:] = W.T
-    if s:
-        T11, T12, Bk = Qk.T @ At @ Qk, Qk.T @ At @ Zr, Qk.T @ Ct
-        Fw[:s, :s] = T11.T
-        Fw[s:, :s] = X.T @ T12.T - W.T @ Bk.T
-    S = np.vstack([Qk.T, X.T @ Zr.T])
-    S_inv = np.hstack([Qk, np.linalg.solve(X, Zr.T).T])
-    return ErrorCoordinates(S, S_inv, Fw, SK1, placed.eigenvector_condition)
-
-
-def _free_basis(Qk: np.ndarray, pairs: list[tuple[int, int]] | None
-                ) -> tuple[np.ndarray | None, list[tuple[int, int]] | None]:
-    """Canonical orthonormal basis of the complement of span(``Qk``) and its state pairs.
-
-    ``(Z_r, pairs_r)``: Z_r = polar factor of (I - Q_k Q_k^T)[:, J], J = the position and
-    velocity coordinates of the modal ``pairs`` least occupied by Q_k (weight
-    ||Q_k[i]||^2 + ||Q_k[n/2 + i]||^2), one pair dropped per two kept modes, ordered
-    positions first so that ``modal_pairs`` of the reduced size names the retained pairs.
-    ``(None, None)`` without modal pairs, for an odd number of kept modes, or when the
-    projected coordinates are nearly dependent (then the caller uses the Schur basis).
-    """
-    n, s = Qk.shape
-    if pairs is None or s % 2:
-        return None, None
-    weight = np.array([np.sum(Qk[i] ** 2) + np.sum(Qk[j] ** 2) for i, j in pairs])
-    # stable order: equal weights keep the pair order (the choice is discrete; it is
-    # robust when the kept modes sit clearly in some pairs, as the far-left modes do)
-    order = np.argsort(weight, kind="stable")
-    retained = sorted(order[: len(pairs) - s // 2].tolist())
-    cols = [pairs[k][0] for k in retained] + [pairs[k][1] for k in retained]
-    M = np.eye(n)[:, cols] - Qk @ Qk[cols].T
-    U, sv, Vt = np.linalg.svd(M, full_matrices=False)
-    if not sv[-1] > 1e-6:
-        return None, None
-    return U @ Vt, modal_pairs(len(cols))
 
 
 @dataclass
@@ -411,7 +285,7 @@ def design_uio(
     target = _target_poles(poles, As, TA, pole_shift, far_left_factor, n_kept)
     kept = np.array([z for z in lam_ta if keep_fn(z.real, z.imag)], dtype=complex)
     modal = n % 2 == 0 and not np.all(sc == 1.0)
-    K1, coords = _place_free(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
+    K1, coords = place_free_modes(TA, Cs, keep_fn, target, modal_pairs(n) if modal else None)
     F = TA - K1 @ Cs
     # checked on F = TA - K1 C itself (independent of the coordinates the generator uses)
     achieved = np.linalg.eigvals(F)

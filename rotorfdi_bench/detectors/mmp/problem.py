@@ -42,15 +42,23 @@ close to 0 (tests).
 
 Unique design (issue 8): minimising gamma alone leaves (L, V) non-unique - the optimum
 is flat in every direction that does not change the worst case - and an interior-point
-solver stops at a point of that face that depends on the last bits of the data (a 1e-12
-change of the model moved L by 1e-4 and the calibrated threshold by 8e-6). The design
-therefore minimises gamma + rho f, f = ||X - P11 L*||_F^2 + ||V - V*||_F^2 (scaled
+solver stops at a point of that face that depends on the last bits of the data. The
+objective is therefore gamma + rho f, f = ||X - P11 L*||_F^2 + ||V - V*||_F^2 (scaled
 units, rho = :data:`SELECTION_WEIGHT` ||G_ref||_inf, in the units of gamma): in the flat
-directions the design is the one closest to the reference (31). On the 4-state test
-problem a 1e-12 change of the data now moves L by 7e-6 relative (was 3e-2) and gamma by
-1e-8 (was 5e-4); the quick suite's threshold moves by < 1e-6
-(was 8e-6). gamma is then slightly above its minimum; the reported gamma is the
-certified bound of the returned design.
+directions of (X, V) the design is the one closest to the reference (31). That still
+leaves the storage P (and with P11 the gain L = P11^-1 X) free on the optimal face: a
+1e-12 change of the data moved the quick suite's threshold by up to 9e-2, depending on
+what had run before in the process. The design is therefore the *central point* of
+these LMIs (:mod:`.central`): the minimiser of t (gamma + rho f) - sum log det of every
+LMI, t = m / (:data:`CENTRAL_SUBOPTIMALITY` ||G_ref||_inf), unique and computed by
+Newton's method to round-off from a Clarabel start; its objective is within
+:data:`CENTRAL_SUBOPTIMALITY` ||G_ref||_inf of the LMI optimum, and a 1e-12 change of
+the data moves the calibrated threshold by ~1e-11 (quick, paper-8sensor). The storage
+is bounded (:data:`STORAGE_BOUND`) so that the central point exists. Where Newton's
+method meets a numerically singular barrier Hessian (a single vertex at the nominal
+speed, where the storage must grow like 1 / gamma) the design falls back to the
+solver's optimum with status ``optimal`` and the reason in ``central_point``; the
+reported gamma is the certified bound of the returned design.
 
 Numerics: the LMIs are posed on an equivalent scaled model - modal positions times
 their natural frequency, a common state factor balancing input and output matrices,
@@ -61,10 +69,12 @@ the two paths through the plant block, w -> x and x -> eps, have the same peak g
 1e3 (unit peak gain from w) times the others and the solver stopped early. State
 similarity and time scaling leave every H-infinity norm unchanged (inputs B/w0), and V
 absorbs the output unit, so gamma is the same. Clarabel (via cvxpy) is asked for a
-relative gap of 1e-7 and a feasibility of 1e-8; a solve that is only
-``optimal_inaccurate`` is retried with the fallbacks of :data:`.solver.SOLVER_SETTINGS`
-and the best solve is kept; cvxpy's warning for an inaccurate solve is recorded in
-``solver_attempts`` instead of being raised.
+relative gap of 1e-2 for the start of the central point (:data:`.solver.START_SETTINGS`,
+every LMI tightened by a small margin so that the start is strictly inside); the
+fallback solve asks for a gap of 1e-7 and a feasibility of 1e-8, retries an
+``optimal_inaccurate`` solve with :data:`.solver.SOLVER_SETTINGS` and keeps the best;
+cvxpy's warning for an inaccurate solve is recorded in ``solver_attempts`` instead of
+being raised.
 
 Every design is verified independently of the solver (:mod:`.verify`): observer stable,
 its poles in the region, the H-infinity norm of G_xi_w(s, Omega) by a frequency sweep on
@@ -87,7 +97,7 @@ import numpy as np
 
 from ..lti import LinearResidualGenerator, hinf_norm_sweep, modal_scaling
 from ..riccati import observer_residual_generator, reference_design
-from .solver import solve_lmis
+from .solver import solve_central, solve_lmis
 
 __all__ = [
     "MMPProblem",
@@ -291,6 +301,15 @@ def _plant_block_scale(
 #: rho / ||G_ref||_inf: the design minimises gamma + rho f (module docstring), rho in
 #: proportion to the scale of gamma, ||G_ref||_inf (the gamma of the zero filter)
 SELECTION_WEIGHT = 4e-4
+#: largest eigenvalue of the storage blocks P11 and [[P22, P23], [P23^T, P33]] in the
+#: scaled units of the LMIs (the suites' designs need 1e0..1e3; at a single vertex the storage
+#: grows like 1 / gamma, and 1e7 leaves gamma < 0.05 ||G_ref|| there)
+STORAGE_BOUND = 1e7
+
+#: the design is the central point whose objective is within this fraction of
+#: ||G_ref||_inf above the LMI optimum (:mod:`.central`)
+CENTRAL_SUBOPTIMALITY = 1e-2
+
 #: weight of ||P11 - I||_F^2 in f (see :meth:`_ScaledLMIs.selection_term`)
 SELECTION_P_WEIGHT = 0.0
 
@@ -335,9 +354,14 @@ class _ScaledLMIs:
         delta_s, r_s = prob.delta / w0, prob.radius / w0
         eps = 1e-7
         M11 = P11 @ An - X @ Cs
+        P_ref = cp.bmat([[self.P22, self.P23], [self.P23.T, self.P33]])
         self.constraints = [
             P11 >> eps * np.eye(n),
-            cp.bmat([[self.P22, self.P23], [self.P23.T, self.P33]]) >> eps * np.eye(2 * n),
+            P_ref >> eps * np.eye(2 * n),
+            # bounded storage (scaled units): the central point (:mod:`.central`) needs a
+            # bounded feasible set; at a single vertex the storage grows like 1 / gamma
+            P11 << STORAGE_BOUND * np.eye(n),
+            P_ref << STORAGE_BOUND * np.eye(2 * n),
             M11 + M11.T + 2 * delta_s * P11 << 0,
             cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
         ]
@@ -425,13 +449,21 @@ def design_mmp(
     rho = SELECTION_WEIGHT * lm.gref_hinf
     problem = cp.Problem(cp.Minimize(lm.gamma + rho * lm.selection_term()), lm.constraints)
     t_build = time.perf_counter() - t0
-    status, values, attempts = solve_lmis(
-        problem, variables, tol_gap_rel, tol_feas, max_iter, verbose
+    status, values, attempts, central = solve_central(
+        problem, variables, lm.gref_hinf, CENTRAL_SUBOPTIMALITY, max_iter, verbose
     )
     if values is None:
+        # no central point (Newton's method met a numerically singular barrier Hessian,
+        # e.g. at a single vertex where the storage must grow like 1 / gamma): the
+        # solver's optimum, which is not unique (module docstring); reported as such
+        status, values, more = solve_lmis(problem, variables, tol_gap_rel, tol_feas, max_iter,
+                                          verbose)
+        attempts = attempts + more
+    if values is None:
         raise ValueError(
-            f"MMP LMI solve failed (attempts {attempts}); the problem may be infeasible "
-            "for this pole region (delta, radius) or badly scaled"
+            f"MMP LMI solve failed (start attempts {attempts}; {central.get('error', '')}); "
+            "the problem may be infeasible for this pole region (delta, radius) or badly "
+            "scaled"
         )
     P11v, Xv, Vv, gv = values
     s, s_y, w0 = lm.s, lm.s_y, lm.w0
@@ -444,6 +476,7 @@ def design_mmp(
         "solver": "CLARABEL",
         "solver_status": status,
         "solver_attempts": attempts,
+        "central_point": central,
         "solver_iterations": sum(a["iterations"] or 0 for a in attempts),
         "solve_time_s": sum(a["solve_time_s"] or 0.0 for a in attempts),
         "build_time_s": t_build,

@@ -11,7 +11,8 @@
   with gamma >= 0.999 ||G_ref||_inf matches the reference no better than the zero
   filter; its (L, V) is an arbitrary point of a flat optimum (fault gains near zero)
   and it is reported ``degenerate`` and not ``verified``;
-* the solver status: ``optimal``; an ``optimal_inaccurate`` solve is accepted only
+* the solver status: ``central_point`` (converged, :mod:`.central`) or ``optimal``; an
+  ``optimal_inaccurate`` solve is accepted only
   with the independently verified bound, and its margin is reported
   (``verification_margin_rel`` = 1 - max ||G_xi_w|| / gamma).
 
@@ -90,7 +91,8 @@ def verify_mmp(
     g_ref = reference_hinf_norm(prob, design)
     degenerate = bool(design.gamma >= DEGENERACY_RATIO * g_ref)
     status = str(design.solver_status)
-    solver_ok = status == "optimal" or (status == "optimal_inaccurate" and bound_ok)
+    solver_ok = status in ("optimal", "central_point") or (
+        status == "optimal_inaccurate" and bound_ok)
     problems = []
     if not stable:
         problems.append("observer unstable")
