@@ -200,7 +200,41 @@ def test_window_sums_equal_direct_sums_and_are_block_exact(window_n):
     parts = np.concatenate(
         [ev.process(r[a:b])[0] for a, b in zip(cuts[:-1], cuts[1:], strict=True)]
     )
-    np.testing.assert_array_equal(parts, whole)
+    # q is one BLAS matrix-vector product per block: equal to a few ulps, not bit for bit
+    np.testing.assert_allclose(parts, whole, rtol=1e-14, atol=0.0)
+
+
+def test_evaluator_mean_square_fast_paths_equal_the_definition():
+    """q = mean_c (r_c / s_c(k))^2 of the speed table: constant speed (one scale row, the
+    weighted product), varying speed (a scale per sample) and the global scale, against
+    the formula written out with np.interp per channel; streaming equals one call."""
+    rng = np.random.default_rng(5)
+    fs = 10_000.0
+    bins = np.array([100.0, 200.0, 300.0])
+    ref = [(om, rng.standard_normal((3000, 4)) * (1.0 + om / 100.0)) for om in bins]
+    ev = ResidualEvaluator(window_s=7 / fs, warmup_s=0.0, speed_settle_s=0.0)
+    ev.fit([rng.standard_normal((2000, 4))], fs, [np.full(2000, 150.0)], ref, "speed")
+    r = rng.standard_normal((1500, 4)) * np.array([1.0, 3.0, 0.2, 10.0])
+    for om in (np.full(1500, 170.0), np.linspace(50.0, 350.0, 1500)):
+        scale = np.column_stack(
+            [np.interp(om, ev.speed_bins_rad_s_, ev.speed_scale_[:, c]) for c in range(4)]
+        )
+        q_def = np.mean((r / scale) ** 2, axis=1)
+        q = ev._mean_square(r, om)
+        assert np.max(np.abs(q - q_def) / q_def) <= 1e-14
+        ev.reset()
+        whole, _ = ev.process(r, om)
+        direct = np.sqrt(
+            sliding_window_view(np.concatenate([np.zeros(6), q_def]), 7).sum(axis=1) / 7
+        )
+        assert np.max(np.abs(whole - direct) / direct) <= 1e-13
+        ev.reset()
+        parts = np.concatenate([ev.process(r[a:b], om[a:b])[0] for a, b in
+                                ((0, 1), (1, 5), (5, 700), (700, 1500))])
+        np.testing.assert_allclose(parts, whole, rtol=1e-14, atol=0.0)
+    ev_g = ResidualEvaluator(window_s=7 / fs, warmup_s=0.0).fit([r[:500] * 2.0], fs)
+    q_def = np.mean((r / ev_g.scale_) ** 2, axis=1)
+    assert np.max(np.abs(ev_g._mean_square(r, None) - q_def) / q_def) <= 1e-14
 
 
 # ---- speed-scheduled filter ---------------------------------------------------------------------
@@ -233,6 +267,42 @@ def test_scheduled_filter_equals_scheduled_recursion_and_streams():
     assert _rel(parts, whole) <= 1e-12
     with pytest.raises(ValueError, match="idx must lie in"):
         filt.process(v[:3], np.array([0, 1, 9]))
+    # absent leading inputs (first_input): the same as zero columns, also when streaming
+    # with blocks that have them and blocks that do not
+    v0 = v.copy()
+    v0[:, :2] = 0.0
+    filt.reset()
+    full = filt.process(v0, idx, x0)
+    filt.reset()
+    skipped = filt.process(v0[:, 2:], idx, x0, first_input=2)
+    assert _rel(skipped, full) <= 1e-12
+    filt.reset()
+    mixed = np.vstack(
+        [
+            filt.process(v0[a:b, 2 * (i % 2) :], idx[a:b], x0, first_input=2 * (i % 2))
+            for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:], strict=True))
+        ]
+    )
+    assert _rel(mixed, full) <= 1e-12
+    with pytest.raises(ValueError, match="first_input must lie in"):
+        filt.process(v[:3], idx[:3], first_input=v.shape[1] + 1)
+
+
+@pytest.mark.parametrize("N", [5, 16, 17, 33, 129, 1000])
+def test_lifted_strided_inputs_and_absent_inputs_equal_the_recursion(N):
+    """Inputs given as a strided view, and leading inputs left out (``first_input``),
+    against the sample recursion with the zero columns written out."""
+    rng = np.random.default_rng(N)
+    F, B, C, D = _stable_system(rng)
+    x0 = rng.standard_normal(F.shape[0])
+    U = rng.standard_normal((N, 2 * B.shape[1]))[:, ::2]  # not contiguous
+    U[:, :2] = 0.0
+    sys_ = LiftedStateSpace(F, B, C, D, block_length=4, output_block=4)
+    Y_ref, x_ref = _recursion(F, B, C, D, x0, U)
+    for first, inputs in ((0, U), (2, U[:, 2:])):
+        Y, x_end = sys_.simulate(x0, inputs, first_input=first)
+        assert _rel(Y, Y_ref) <= 1e-12
+        assert _rel(x_end, x_ref) <= 1e-12
 
 
 def test_interp_columns_is_np_interp_bit_for_bit():

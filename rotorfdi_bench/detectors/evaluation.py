@@ -57,13 +57,14 @@ otherwise a Gumbel law is fitted to the m_i by moments
 (beta = s sqrt(6) / pi, mu = mean - 0.5772 beta) and its (1 - p) quantile
 ``mu - beta ln(-ln(1 - p))`` is used, never below the largest observed m_i.
 
-Block-wise processing gives bit-identical scores to processing a whole episode at
-once: every window sum is taken over the same samples in the same order, whatever the
-block boundaries. The window sums cost O(1) per sample (not O(W)): the padded sample
-axis is cut into chunks of W samples aligned to the episode start, and the window
-ending at sample k is the suffix of the previous chunk plus the prefix of k's chunk,
-both running sums of non-negative terms (relative rounding error <= W eps, no
-cancellation).
+Block-wise processing gives the scores of processing a whole episode at once to a few
+ulps, not bit for bit: the per-sample mean square q is one matrix-vector product (BLAS),
+whose kernel may group a row's sum differently at different positions of a block. The
+window sums are exact functions of q: every window sum is the same expression of its own
+W samples whatever the block boundaries (dyadic partial sums q(i) + ... + q(i + 2^j - 1)
+by pairwise doubling, one per binary digit of W, added in a fixed order): O(log W) passes
+over a block, sums of non-negative terms (relative rounding error <= (log2 W + 1) eps,
+no cancellation).
 
 Parameters follow scikit-learn: ``get_params`` / ``set_params``; a detector holds its
 evaluator as the parameter ``evaluator`` (nested names ``evaluator__window_s``, ...).
@@ -390,8 +391,13 @@ class ResidualEvaluator:
         if bins.size == 1:
             return np.broadcast_to(tab[0], (k, tab.shape[1]))
         if k > 1 and om[0] == om[-1] and om.min() == om.max():
-            # constant speed: every row is the same interpolation (the same bits)
-            return np.broadcast_to(interp_columns(om[:1], bins, tab)[0], (k, tab.shape[1]))
+            # constant speed: every row is the same interpolation (the same bits), kept
+            # for the next block at that speed
+            cached = getattr(self, "_constant_scale", None)
+            if cached is None or cached[0] != om[0] or cached[1] is not tab:
+                cached = (float(om[0]), tab, interp_columns(om[:1], bins, tab)[0])
+                self._constant_scale = cached
+            return np.broadcast_to(cached[2], (k, tab.shape[1]))
         # np.interp per channel (clamped at the edges), all channels with one bin search
         return interp_columns(om, bins, tab)
 
@@ -399,51 +405,63 @@ class ResidualEvaluator:
     def reset(self) -> None:
         """Start a new episode."""
         fitted = hasattr(self, "window_n_")
-        # q history from a chunk boundary: positions are sample index + W, the first W
-        # positions (one chunk) being the zero padding in front of the episode
-        self._history = np.zeros(self.window_n_) if fitted else None
+        # the last W - 1 values of q (the zero padding in front of the episode at first)
+        self._history = np.zeros(self.window_n_ - 1) if fitted else None
         self._count = 0
         self._cusum = 0.0
 
     def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
-        """q = mean_c (r_c / s_c)^2 per sample, summed channel by channel in a fixed
-        order (identical for every row whatever the block length; faster than a
-        reduction along the short channel axis)."""
-        columns = r.T
-        n_ch = columns.shape[0]
+        """q = mean_c (r_c / s_c)^2 per sample.
+
+        One scale row (``"global"``, or a constant speed): q = (r * r) w with
+        w_c = 1 / (n s_c^2), one matrix-vector product; a scale per sample: the squared
+        ratios times 1/n. Equal to the defining mean to a few ulps (the product may group
+        a row's sum differently for rows at different positions of a block).
+        """
+        n_ch = r.shape[1]
         if getattr(self, "normalisation_", "global") != "speed":
-            weights = 1.0 / (self.scale_**2 * n_ch)
-            q = np.square(columns[0]) * weights[0]
-            for c in range(1, n_ch):
-                q += np.square(columns[c]) * weights[c]
-            return q
-        ratio_sq = r / self.scale_at(speed_rad_s, r.shape[0])
-        np.square(ratio_sq, out=ratio_sq)
-        q = ratio_sq[:, 0].copy()
-        for c in range(1, n_ch):
-            q += ratio_sq[:, c]
-        q /= n_ch
-        return q
+            scale = self.scale_
+        else:
+            scale = self.scale_at(speed_rad_s, r.shape[0])
+            if scale.shape[0] > 1 and scale.strides[0] != 0:  # a scale per sample
+                t = r / scale
+                np.square(t, out=t)
+                return t @ np.full(n_ch, 1.0 / n_ch)
+            scale = scale[0]
+        return np.square(r) @ (1.0 / (np.square(scale) * n_ch))
 
     def _window_sums(self, q: np.ndarray) -> np.ndarray:
-        """Sums of q over the W samples ending at each new sample (zero-padded start)."""
+        """Sums of q over the W samples ending at each new sample (zero-padded start).
+
+        Dyadic partial sums: d_j(i) = q(i) + ... + q(i + 2^j - 1) by pairwise doubling,
+        and the window sum of W = sum of its binary digits 2^j, one d_j each, in a fixed
+        order; every window sum is the same expression of its own samples whatever the
+        block boundaries (bit for bit), sums of non-negative terms (relative rounding
+        error <= (log2 W + 1) eps, no cancellation). O(log W) passes over the block.
+        """
         wn = self.window_n_
-        ext = np.concatenate([self._history, q])
-        start = self._count + wn - self._history.size  # position of ext[0]: a chunk start
-        n_chunks = -(-ext.size // wn)
-        chunks = np.zeros((n_chunks, wn))
-        chunks.reshape(-1)[: ext.size] = ext
-        prefix = np.cumsum(chunks, axis=1).reshape(-1)  # sequential sums within a chunk
-        suffix = np.cumsum(chunks[:, ::-1], axis=1)[:, ::-1].reshape(-1)  # sum chunk[o:]
-        h, k = self._history.size, q.size  # h >= wn: the previous chunk is complete
-        # window ending at ext index e: prefix[e] + suffix[e - wn + 1] (rest of the
-        # previous chunk), except at a chunk's last sample, where the window is the chunk
-        sums = prefix[h : h + k] + suffix[h - wn + 1 : h - wn + 1 + k]
-        last = (wn - 1 - h % wn) % wn
-        sums[last::wn] = prefix[h + last : h + k : wn]
-        next_pos = self._count + wn + k
-        keep_from = wn * (next_pos // wn - 1) - start
-        self._history = ext[keep_from:]
+        h, k = self._history.size, q.size  # h = W - 1 previous samples (zeros at the start)
+        ext = np.empty(h + k)
+        ext[:h] = self._history
+        ext[h:] = q
+        self._history = ext[k:].copy()
+        if wn == 1:
+            return ext.copy()
+        # window ending at sample h + i of ext starts at ext index i (i = 0 .. k - 1)
+        sums = None
+        level = ext
+        offset = 0  # start (relative to i) of the part of the window not yet summed
+        j = 0
+        while True:
+            if (wn >> j) & 1:  # digit 2^j: the piece ext[i + offset : i + offset + 2^j]
+                piece = level[offset : offset + k]
+                sums = piece.copy() if sums is None else np.add(sums, piece, out=sums)
+                offset += 1 << j
+            if (wn >> (j + 1)) == 0:
+                break
+            span = 1 << j
+            level = level[:-span] + level[span:]  # sums of 2^(j+1) consecutive samples
+            j += 1
         return sums
 
     def process(

@@ -199,8 +199,13 @@ class OracleDetector(BaseDetector):
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
         if om.size > 1 and om[0] == om[-1] and om.min() == om.max():
-            # constant speed: every row is the same interpolation (the same bits)
-            return np.broadcast_to(interp_columns(om[:1], sp, tab)[0], (om.size, tab.shape[1]))
+            # constant speed: every row is the same interpolation (the same bits), kept
+            # for the next block at that speed
+            cached = getattr(self, "_constant_scale", None)
+            if cached is None or cached[0] != om[0] or cached[1] is not tab:
+                cached = (float(om[0]), tab, interp_columns(om[:1], sp, tab)[0])
+                self._constant_scale = cached
+            return np.broadcast_to(cached[2], (om.size, tab.shape[1]))
         return interp_columns(om, sp, tab)
 
     def _generator_reset(self) -> None:
@@ -212,7 +217,8 @@ class OracleDetector(BaseDetector):
         r = self._raw_residual(frame)
         if r.shape[0] == 0:
             return r
-        return r / self._scale_at(np.asarray(frame.speed_rad_s, dtype=float))
+        # r is the filter's own new array: divided in place
+        return np.divide(r, self._scale_at(np.asarray(frame.speed_rad_s, dtype=float)), out=r)
 
     def _raw_residual(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
@@ -222,10 +228,16 @@ class OracleDetector(BaseDetector):
         om = np.asarray(frame.speed_rad_s, dtype=float)
         phi = np.asarray(frame.angle_rad, dtype=float)
         u = np.asarray(frame.u, dtype=float).reshape(k, -1)
-        if u.shape[1] != self.n_inputs_:
-            u = np.zeros((k, self.n_inputs_))
-        w = (om**2)[:, None] * np.column_stack([np.cos(phi), np.sin(phi)])
-        v = np.hstack([u, y, w])
+        # v = [u, y, w] (a zero or absent u left out: first_input), written in place
+        first = 0 if u.shape[1] == self.n_inputs_ and np.any(u) else self.n_inputs_
+        p = y.shape[1]
+        v = np.empty((k, self.n_inputs_ - first + p + 2))
+        if first == 0:
+            v[:, : self.n_inputs_] = u
+        v[:, -p - 2 : -2] = y
+        om2 = om**2  # w = Omega^2 [cos phi, sin phi]
+        np.multiply(om2, np.cos(phi), out=v[:, -2])
+        np.multiply(om2, np.sin(phi), out=v[:, -1])
         idx = np.clip(
             np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self.speed_grid_rad_s_) - 1
         )
@@ -244,4 +256,4 @@ class OracleDetector(BaseDetector):
         # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed
         # (block-lifted per run of equal speed index: equal to the sample recursion and
         # streaming equal to whole-episode processing to rounding, not bit for bit)
-        return self.filter_.process(v, idx, x0)
+        return self.filter_.process(v, idx, x0, first_input=first)

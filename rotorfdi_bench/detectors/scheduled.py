@@ -69,17 +69,29 @@ class ScheduledDiscreteFilter:
             self._entries[i] = (system, T, T_inv, method == "loop")
         return self._entries[i]
 
-    def process(self, v: np.ndarray, idx: np.ndarray, x0: np.ndarray | None = None) -> np.ndarray:
+    def process(
+        self,
+        v: np.ndarray,
+        idx: np.ndarray,
+        x0: np.ndarray | None = None,
+        first_input: int = 0,
+    ) -> np.ndarray:
         """Outputs (k, p) for inputs v (k, m) and table indices idx (k,).
 
         ``x0`` is the state at the first sample of an episode (zeros if None); it is
         ignored once the filter runs (after the first non-empty block since a reset).
+        With ``first_input`` = j > 0, ``v`` holds the inputs j .. m - 1 only, (k, m - j):
+        the first j inputs are zero in this block (no zero columns to copy, fewer flops).
         """
         v = np.asarray(v, dtype=float)
         idx = np.asarray(idx).astype(np.int64).reshape(-1)
         k = v.shape[0]
-        if v.ndim != 2 or v.shape[1] != self.Ga.shape[2]:
-            raise ValueError(f"v must have shape (k, {self.Ga.shape[2]}), got {v.shape}")
+        m = self.Ga.shape[2]
+        first = int(first_input)
+        if not 0 <= first <= m:
+            raise ValueError(f"first_input must lie in [0, {m}], got {first_input!r}")
+        if v.ndim != 2 or v.shape[1] != m - first:
+            raise ValueError(f"v must have shape (k, {m - first}), got {v.shape}")
         if idx.size != k:
             raise ValueError(f"idx must have one entry per sample ({k}), got {idx.size}")
         if k and (idx.min() < 0 or idx.max() >= self.Phi.shape[0]):
@@ -87,11 +99,12 @@ class ScheduledDiscreteFilter:
         out = np.empty((k, self.C.shape[0]))
         if k == 0:
             return out
+        Gb = self.Gb[:, :, first:]
         if self._x is None:
             x = np.zeros(self.Phi.shape[1]) if x0 is None else np.asarray(x0, dtype=float)
         else:  # the interval from the last sample of the previous block to v[0]
             i = self._i
-            x = self.Phi[i] @ self._x + self.Ga[i] @ self._v + self.Gb[i] @ v[0]
+            x = self.Phi[i] @ self._x + self.Ga[i] @ self._v + Gb[i] @ v[0]
         # x is the state at v[0]; interval j -> j + 1 uses idx[j]: runs of equal indices
         # over idx[:k-1], each lifted on a view of v (no copies of the block)
         bounds = np.concatenate([[0], np.flatnonzero(np.diff(idx[: k - 1])) + 1, [k - 1]])
@@ -100,41 +113,15 @@ class ScheduledDiscreteFilter:
                 continue
             i = int(idx[p0])
             system, T, T_inv, loop = self._entry(i)
-            z = x - self.Gb[i] @ v[p0]
+            z = x - Gb[i] @ v[p0]
             if T_inv is not None:
                 z = T_inv @ z
-            out[p0:p1], z = system.simulate(z, v[p0:p1], samplewise=loop)
+            out[p0:p1], z = system.simulate(z, v[p0:p1], samplewise=loop, first_input=first)
             if T is not None:
                 z = T @ z
-            x = z + self.Gb[i] @ v[p1]
-        out[k - 1] = self.C @ x + self.D @ v[k - 1]
-        self._x, self._v, self._i = x, v[k - 1].copy(), int(idx[k - 1])
-        return out
-        new = out
-        if self._x is None:
-            x = np.zeros(self.Phi.shape[1]) if x0 is None else np.asarray(x0, dtype=float)
-            out[0] = self.C @ x + self.D @ v[0]
-            self._x, self._v, self._i = x, v[0].copy(), int(idx[0])
-            v, idx, new = v[1:], idx[1:], out[1:]
-            if v.shape[0] == 0:
-                return out
-        # positions 0 (the last known sample) .. len(v); interval p -> p + 1 uses iext[p]
-        vext = np.vstack([self._v[None, :], v])
-        iext = np.concatenate([[self._i], idx])
-        bounds = np.concatenate([[0], np.flatnonzero(np.diff(iext[:-1])) + 1, [v.shape[0]]])
-        rows = np.empty((v.shape[0] + 1, self.C.shape[0]))
-        x = self._x
-        for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
-            i = int(iext[p0])
-            system, T, T_inv, loop = self._entry(i)
-            z = x - self.Gb[i] @ vext[p0]
-            if T_inv is not None:
-                z = T_inv @ z
-            rows[p0:p1], z = system.simulate(z, vext[p0:p1], samplewise=loop)
-            if T is not None:
-                z = T @ z
-            x = z + self.Gb[i] @ vext[p1]
-        rows[-1] = self.C @ x + self.D @ vext[-1]
-        new[:] = rows[1:]
-        self._x, self._v, self._i = x, vext[-1].copy(), int(iext[-1])
+            x = z + Gb[i] @ v[p1]
+        out[k - 1] = self.C @ x + self.D[:, first:] @ v[k - 1]
+        self._x, self._i = x, int(idx[k - 1])
+        self._v = np.zeros(m)  # the full input vector of the last sample
+        self._v[first:] = v[k - 1]
         return out

@@ -193,8 +193,11 @@ class SignalDetector(BaseDetector):
         if sp.size == 1:
             return np.broadcast_to(table[0], (omega.size, table.shape[1]))
         if omega.size > 1 and omega.min() == omega.max():  # constant speed: one row, repeated
-            return np.broadcast_to(interp_columns(omega[:1], sp, table), (omega.size,
-                                                                          table.shape[1]))
+            cached = getattr(self, "_constant_tables", None)  # kept for the next block
+            if cached is None or cached[0] != omega[0] or cached[1] is not ref:
+                cached = (float(omega[0]), ref, interp_columns(omega[:1], sp, table))
+                self._constant_tables = cached
+            return np.broadcast_to(cached[2], (omega.size, table.shape[1]))
         # np.interp of every column with one bin search (bit for bit np.interp)
         return interp_columns(omega, sp, table)
 
@@ -219,9 +222,14 @@ class SignalDetector(BaseDetector):
         d -= tables[:, : 2 * p].T
         out, self._lp_state = self.lowpass_.process(d, self._lp_state)
         spread = tables[:, 2 * p :]
-        # constant speed: the table is one row repeated (a broadcast view); divide once
-        scale = 1.0 / (spread[:1] if tables.strides[0] == 0 else spread)
         res = np.empty((n, 2 * p))
+        if tables.strides[0] == 0:
+            # constant speed: the table is one row repeated (a broadcast view); divide
+            # once, then one pass over both halves
+            scale = 1.0 / spread[0]
+            np.multiply(out.T, np.concatenate([scale, scale]), out=res)
+            return res
+        scale = 1.0 / spread
         np.multiply(out[:p].T, scale, out=res[:, :p])
         np.multiply(out[p:].T, scale, out=res[:, p:])
         return res

@@ -151,7 +151,8 @@ class Recording:
     def frame(self, start: int, stop: int) -> Frame:
         """Samples ``start:stop`` as a :class:`Frame`."""
         sl = slice(start, stop)
-        return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], self.t_s[sl])
+        t_s = np.arange(*sl.indices(self.n_samples)) / self.sample_rate_hz  # = t_s[sl]
+        return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], t_s)
 
     # -- pandas -----------------------------------------------------------------------
     def signal_columns(self) -> dict[str, str]:

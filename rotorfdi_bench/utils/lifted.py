@@ -41,6 +41,7 @@ accumulated product. For strongly non-normal F use coordinates in which F is nor
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg.blas import dgemm as _dgemm
 
 __all__ = ["LiftedStateSpace", "LiftedFilterBank", "real_modal_basis", "lifted_realization"]
 
@@ -103,6 +104,7 @@ class LiftedStateSpace:
         self._levels: list[dict] = []  # block-start recursions: F^K, F^(K L), ...
         self._P = None
         self._block: dict[int, dict] = {}  # by the first input used (the rest are zero)
+        self._direct_cache: dict[tuple[int, int], np.ndarray] = {}
 
     # ---- cached matrices ----------------------------------------------------------------
     def _powers(self) -> np.ndarray:
@@ -135,7 +137,12 @@ class LiftedStateSpace:
                         self.C @ PB[i - 1 - j]
                     ).T
             OT = np.concatenate([(self.C @ P[i]).T for i in range(K)], axis=1)
-            self._block[first_input] = {"WTT": WTT, "OT": np.ascontiguousarray(OT)}
+            self._block[first_input] = {
+                "WTT": WTT,
+                "WT": np.ascontiguousarray(WTT[:, :n]),
+                "TT": np.ascontiguousarray(WTT[:, n:]),
+                "OT": np.ascontiguousarray(OT),
+            }
         return self._block[first_input]
 
     def _level(self, level: int) -> dict:
@@ -156,6 +163,7 @@ class LiftedStateSpace:
                 {
                     "P": P,
                     "FT": np.ascontiguousarray(P[0].T),
+                    "F": np.asfortranarray(P[0]),
                     "PT": np.ascontiguousarray(P.transpose(2, 0, 1).reshape(n, L * n)),
                 }
             )
@@ -181,33 +189,62 @@ class LiftedStateSpace:
         return best
 
     # ---- evaluation --------------------------------------------------------------------
+    def _direct(self, level: int, N: int) -> np.ndarray:
+        """``M`` ((N + 1) n, N n) with ``[x0, g_1, ..., g_N] @ M = [x_1, ..., x_N]`` for the
+        transition of ``level`` (short recursions in one product; cached per length)."""
+        key = (level, N)
+        M = self._direct_cache.get(key)
+        if M is None:
+            n = self.n_states
+            P = self._level(level)["P"][0]
+            powers = np.empty((N + 1, n, n))  # transposed powers F_l^i.T, i = 0..N
+            powers[0] = np.eye(n)
+            for i in range(1, N + 1):
+                powers[i] = _flush(powers[i - 1] @ P.T)
+            M = np.zeros((N + 1, n, N, n))
+            for j in range(N):  # x_{j+1} = x0 F^(j+1) + sum_{i<=j} g_{i+1} F^(j-i)  (rows)
+                M[0, :, j] = powers[j + 1]
+                for i in range(j + 1):
+                    M[i + 1, :, j] = powers[j - i]
+            M = M.reshape((N + 1) * n, N * n)
+            self._direct_cache[key] = M
+        return M
+
     def _state_recursion(self, x0: np.ndarray, G: np.ndarray, level: int) -> np.ndarray:
-        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``."""
+        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``.
+
+        Blocks of L: the local responses of all blocks advance together, position by
+        position (the data stored position-major, so that every step is one in-place
+        BLAS product-and-add on contiguous memory), the block ends form the same problem
+        one level up, and the states follow from the block starts by one product.
+        Recursions of at most 2 L steps are one product with a cached matrix.
+        """
         L, n = self.block_length, self.n_states
         N = G.shape[0]
-        lev = self._level(level)
-        FT = lev["FT"]
         if N <= 2 * L:
-            X = np.empty((N, n))
-            x = x0
-            for j in range(N):
-                x = X[j] = x @ FT + G[j]
-            return X
+            v = np.empty((N + 1) * n)
+            v[:n] = x0
+            v[n:].reshape(N, n)[:] = G
+            return (v @ self._direct(level, N)).reshape(N, n)
+        lev = self._level(level)
         nb = -(-N // L)
-        # sample-major blocks (nb, L, n); the local recursion runs on strided 2-D views
-        # (one BLAS call per step for all blocks), so no transposed copies are needed
-        H = np.empty((nb * L, n))
-        H[:N] = G
-        H[N:] = 0.0
-        H3 = H.reshape(nb, L, n)
+        full = N // L
+        # position-major local responses Hp[i, b] (block b, position i), zero padded
+        Hp = np.empty((L, nb, n))
+        Hp.transpose(1, 0, 2)[:full] = G[: full * L].reshape(full, L, n)
+        if full < nb:
+            rest = N - full * L
+            Hp[:rest, full] = G[full * L :]
+            Hp[rest:, full] = 0.0
+        Fl = lev["F"]  # F_l, Fortran order: Hp[i] <- Hp[i - 1] F_l^T + Hp[i] in place
         for i in range(1, L):
-            H3[:, i] += H3[:, i - 1] @ FT
-        ends = self._state_recursion(x0, H3[:, L - 1], level + 1)
-        starts = np.empty((nb, n))
-        starts[0] = x0
-        starts[1:] = ends[:-1]
-        X = starts @ lev["PT"]  # (nb, L n): F_l^(i+1) s_b side by side, sample-major
-        X += H.reshape(nb, L * n)
+            _dgemm(1.0, Fl, Hp[i - 1].T, beta=1.0, c=Hp[i].T, overwrite_c=1)
+        ends = self._state_recursion(x0, Hp[L - 1], level + 1)
+        X = np.empty((nb, L * n))  # F_l^(i+1) s_b side by side, sample-major
+        np.matmul(x0[None, :], lev["PT"], out=X[:1])
+        np.matmul(ends[:-1], lev["PT"], out=X[1:])
+        X3 = X.reshape(nb, L, n)
+        X3 += Hp.transpose(1, 0, 2)
         return X.reshape(nb * L, n)[:N]
 
     def simulate(
@@ -245,17 +282,17 @@ class LiftedStateSpace:
         N, K = U.shape[0], self.output_block
         if samplewise or N < 4 * K:
             return self._simulate_samplewise(x0, U, first)
-        n, p = self.n_states, self.n_outputs
+        p = self.n_outputs
         blk = self._block_matrices(first)
         nf = N // K  # whole output blocks
         Ub = U[: nf * K].reshape(nf, K * m)  # u_b of every block (a view)
-        WT = Ub @ blk["WTT"]  # [W u_b, T u_b] of every block
-        ends = self._state_recursion(x0, WT[:, :n], 1)  # s_1 .. s_nf
         Y = np.empty((N, p))
         Ym = Y[: nf * K].reshape(nf, K * p)
-        np.matmul(x0[None, :], blk["OT"], out=Ym[:1])
-        np.matmul(ends[:-1], blk["OT"], out=Ym[1:])  # O s_b
-        Ym += WT[:, n:]
+        np.matmul(Ub, blk["TT"], out=Ym)  # T u_b of every block
+        ends = self._state_recursion(x0, Ub @ blk["WT"], 1)  # s_1 .. s_nf from W u_b
+        Ym[0] += x0 @ blk["OT"]
+        if nf > 1:  # + O s_b in place (Fortran views of the row-major arrays)
+            _dgemm(1.0, blk["OT"].T, ends[:-1].T, beta=1.0, c=Ym[1:].T, overwrite_c=1)
         x_end = ends[-1]
         if nf * K < N:
             Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :], first)
@@ -345,15 +382,22 @@ class LiftedFilterBank:
         Y = np.empty((c, N))
         nf = N // K if N >= 4 * K else 0
         if nf:
-            Ub = U[:, : nf * K].reshape(c, nf, K)
-            Yb = Y[:, : nf * K].reshape(c, nf, K)
+            # every channel's blocks as rows of one 2-D array (c nf, K): one product each
+            Ub = U[:, : nf * K].reshape(c * nf, K)  # a view when U holds whole blocks
+            whole = nf * K == N
+            Yb = Y.reshape(c * nf, K) if whole else np.empty((c * nf, K))
             np.matmul(Ub, self._TT, out=Yb)
-            G = (Ub @ self._WT).transpose(1, 0, 2).reshape(nf, c * n)  # W u_b, by block
+            # W u_b by block: (c, nf, n) -> (nf, c n)
+            G = (Ub @ self._WT).reshape(c, nf, n).transpose(1, 0, 2).reshape(nf, c * n)
             ends = self._recursion(c)._state_recursion(x.reshape(c * n), G, 1)
-            starts = np.empty((nf, c * n))
-            starts[0] = x.reshape(c * n)
-            starts[1:] = ends[:-1]
-            Yb += starts.reshape(nf, c, n).transpose(1, 0, 2) @ self._OT
+            starts = np.empty((c, nf, n))  # channel-major block starts
+            starts[:, 0] = x
+            starts[:, 1:] = ends[:-1].reshape(nf - 1, c, n).transpose(1, 0, 2)
+            # Yb += starts O^T in place (Fortran views of the row-major arrays)
+            _dgemm(1.0, self._OT.T, starts.reshape(c * nf, n).T, beta=1.0, c=Yb.T,
+                   overwrite_c=1)
+            if not whole:
+                Y[:, : nf * K] = Yb.reshape(c, nf * K)
             x = ends[-1].reshape(c, n)
         FT = self.F.T
         for j in range(nf * K, N):  # the rest, sample by sample (all channels at once)
