@@ -288,6 +288,44 @@ def test_scheduled_filter_equals_scheduled_recursion_and_streams():
         filt.process(v[:3], idx[:3], first_input=v.shape[1] + 1)
 
 
+def _time_major_state_recursion(sys_, x0, G, level):
+    """The block-start recursion written time-major with separate products and additions
+    (the reference of the position-major in-place evaluation)."""
+    L, n = sys_.block_length, sys_.n_states
+    lev = sys_._level(level)
+    N = G.shape[0]
+    if N <= 2 * L:
+        X, x = np.empty((N, n)), x0
+        for j in range(N):
+            x = X[j] = x @ lev["FT"] + G[j]
+        return X
+    nb = -(-N // L)
+    H = np.zeros((nb * L, n))
+    H[:N] = G
+    H3 = H.reshape(nb, L, n)
+    for i in range(1, L):
+        H3[:, i] = H3[:, i - 1] @ lev["FT"] + H3[:, i]
+    ends = _time_major_state_recursion(sys_, x0, H3[:, L - 1].copy(), level + 1)
+    starts = np.vstack([x0[None, :], ends[:-1]])
+    X = starts @ lev["PT"] + H.reshape(nb, L * n)
+    return X.reshape(nb * L, n)[:N]
+
+
+@pytest.mark.parametrize("N", [3, 17, 40, 333, 2500, 4097])
+def test_state_recursion_in_place_equals_time_major_products_bit_for_bit(N):
+    """The in-place BLAS product-and-add (position-major) performs the same sums in the
+    same order as separate time-major products and additions: the same bits, so that a
+    design computed from lifted residuals (the MMP's estimated E) does not change."""
+    rng = np.random.default_rng(N)
+    F, B, C, D = _stable_system(rng)
+    sys_ = LiftedStateSpace(F, B, C, D)
+    x0 = rng.standard_normal(F.shape[0])
+    G = rng.standard_normal((N, 3 * F.shape[0]))[:, : F.shape[0]]  # a strided view
+    np.testing.assert_array_equal(
+        sys_._state_recursion(x0, G, 1), _time_major_state_recursion(sys_, x0, G, 1)
+    )
+
+
 @pytest.mark.parametrize("N", [5, 16, 17, 33, 129, 1000])
 def test_lifted_strided_inputs_and_absent_inputs_equal_the_recursion(N):
     """Inputs given as a strided view, and leading inputs left out (``first_input``),

@@ -473,7 +473,12 @@ class ResidualEvaluator:
         r = np.asarray(residuals, dtype=float)
         k = r.shape[0]
         q = self._mean_square(r, speed_rad_s)
-        rms = np.sqrt(self._window_sums(q) / self.window_n_) if k else np.empty(0)
+        if k:
+            rms = self._window_sums(q)  # a new array: scaled in place
+            rms /= self.window_n_
+            np.sqrt(rms, out=rms)
+        else:
+            rms = np.empty(0)
         if self.method == "cusum":
             scores = np.empty(k)
             g = self._cusum

@@ -104,7 +104,6 @@ class LiftedStateSpace:
         self._levels: list[dict] = []  # block-start recursions: F^K, F^(K L), ...
         self._P = None
         self._block: dict[int, dict] = {}  # by the first input used (the rest are zero)
-        self._direct_cache: dict[tuple[int, int], np.ndarray] = {}
 
     # ---- cached matrices ----------------------------------------------------------------
     def _powers(self) -> np.ndarray:
@@ -189,44 +188,27 @@ class LiftedStateSpace:
         return best
 
     # ---- evaluation --------------------------------------------------------------------
-    def _direct(self, level: int, N: int) -> np.ndarray:
-        """``M`` ((N + 1) n, N n) with ``[x0, g_1, ..., g_N] @ M = [x_1, ..., x_N]`` for the
-        transition of ``level`` (short recursions in one product; cached per length)."""
-        key = (level, N)
-        M = self._direct_cache.get(key)
-        if M is None:
-            n = self.n_states
-            P = self._level(level)["P"][0]
-            powers = np.empty((N + 1, n, n))  # transposed powers F_l^i.T, i = 0..N
-            powers[0] = np.eye(n)
-            for i in range(1, N + 1):
-                powers[i] = _flush(powers[i - 1] @ P.T)
-            M = np.zeros((N + 1, n, N, n))
-            for j in range(N):  # x_{j+1} = x0 F^(j+1) + sum_{i<=j} g_{i+1} F^(j-i)  (rows)
-                M[0, :, j] = powers[j + 1]
-                for i in range(j + 1):
-                    M[i + 1, :, j] = powers[j - i]
-            M = M.reshape((N + 1) * n, N * n)
-            self._direct_cache[key] = M
-        return M
-
     def _state_recursion(self, x0: np.ndarray, G: np.ndarray, level: int) -> np.ndarray:
         """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``.
 
         Blocks of L: the local responses of all blocks advance together, position by
         position (the data stored position-major, so that every step is one in-place
-        BLAS product-and-add on contiguous memory), the block ends form the same problem
-        one level up, and the states follow from the block starts by one product.
-        Recursions of at most 2 L steps are one product with a cached matrix.
+        BLAS product-and-add, ``dgemm`` with beta = 1, on contiguous memory), the block
+        ends form the same problem one level up, and the states follow from the block
+        starts by one product. Every operation and its operands' shapes are those of the
+        time-major evaluation with separate products and additions (the same sums in the
+        same order: with the same BLAS the results are the same bits; tested).
         """
         L, n = self.block_length, self.n_states
         N = G.shape[0]
-        if N <= 2 * L:
-            v = np.empty((N + 1) * n)
-            v[:n] = x0
-            v[n:].reshape(N, n)[:] = G
-            return (v @ self._direct(level, N)).reshape(N, n)
         lev = self._level(level)
+        if N <= 2 * L:
+            FT = lev["FT"]
+            X = np.empty((N, n))
+            x = x0
+            for j in range(N):
+                x = X[j] = x @ FT + G[j]
+            return X
         nb = -(-N // L)
         full = N // L
         # position-major local responses Hp[i, b] (block b, position i), zero padded
@@ -240,9 +222,10 @@ class LiftedStateSpace:
         for i in range(1, L):
             _dgemm(1.0, Fl, Hp[i - 1].T, beta=1.0, c=Hp[i].T, overwrite_c=1)
         ends = self._state_recursion(x0, Hp[L - 1], level + 1)
-        X = np.empty((nb, L * n))  # F_l^(i+1) s_b side by side, sample-major
-        np.matmul(x0[None, :], lev["PT"], out=X[:1])
-        np.matmul(ends[:-1], lev["PT"], out=X[1:])
+        starts = np.empty((nb, n))
+        starts[0] = x0
+        starts[1:] = ends[:-1]
+        X = starts @ lev["PT"]  # (nb, L n): F_l^(i+1) s_b side by side, sample-major
         X3 = X.reshape(nb, L, n)
         X3 += Hp.transpose(1, 0, 2)
         return X.reshape(nb * L, n)[:N]
