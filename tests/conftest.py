@@ -9,6 +9,14 @@ a fresh checkout (CI) starts cold. It also keeps the tests out of the user's own
 Writes into it are atomic and the machine key is created first-writer-wins, so parallel
 test processes (pytest-xdist) may share it. A test that must see a cold cache sets its
 own ``ROTORFDI_BENCH_CACHE`` (monkeypatch restores the shared one afterwards).
+
+Parallel runs (``pytest -n 2 --dist loadgroup --no-loadscope-reorder``, the README command):
+:func:`pytest_collection_modifyitems` makes every test module one xdist work unit (its
+module-scoped fixtures are built once, not once per worker), puts the modules that share a
+design through the cache into one unit (the module that solves it runs first, on the same
+worker, so the other loads it instead of solving it again at the same time), runs a few long
+independent tests as units of their own (:data:`OWN_UNIT`) and sends the longest units first
+(:data:`HEAVY_FIRST`), so that no long unit starts when the other worker is nearly done.
 """
 
 from __future__ import annotations
@@ -24,6 +32,64 @@ matplotlib.use("Agg")
 
 #: Name of the shared cache root in pytest's cache directory.
 SHARED_CACHE_NAME = "rotorfdi_bench_cache"
+
+#: Test modules (paths below tests/) whose tests share a design through the session's
+#: cache, by xdist group: the 8-sensor MMP design, solved cold by test_mmp's CLI test and
+#: loaded by ``rotorfdi-bench reproduce``. (The determinism test's CLI runs do not load
+#: the detector contract's quick MMP design: the runner fits with one BLAS thread, which
+#: changes the last bits of the nominal model and so the design's cache key.)
+SHARED_DESIGN_GROUPS = {
+    "test_mmp.py": "mmp-8sensor",
+    "test_reproduce.py": "mmp-8sensor",
+}
+
+#: Long tests that share nothing with their module's other tests: each is a work unit of
+#: its own, so that the rest of the module can run on the other worker meanwhile.
+OWN_UNIT = (
+    "tests/test_threshold_sensitivity.py::test_threshold_insensitive_to_1e12_perturbation[mmp]",
+    "tests/test_mmp.py::test_identified_model_grid_design",
+)
+
+#: Work units sent to the workers first, longest first (serial wall times in a full run at
+#: load 5-9 on 2 cores: about 260, 250, 150, 140, 120, 100 s; then 30-60 s each). The
+#: other units follow in collection order.
+HEAVY_FIRST = (
+    "mmp-8sensor",
+    OWN_UNIT[0],
+    "test_runner.py",
+    "test_detector_contract.py",
+    "test_determinism.py",
+    OWN_UNIT[1],
+    "test_ross_interop.py",
+    "test_simulation.py",
+    "test_rotor_faults_isolation.py",
+    "test_isolation_directional.py",
+    "test_fault_physics.py",
+    "test_docs_build.py",
+)
+
+
+def xdist_group_of(item: pytest.Item) -> str:
+    """xdist group (work unit) of a test: itself (:data:`OWN_UNIT`), else its module's
+    shared-design group, else its module (path below tests/)."""
+    if item.nodeid in OWN_UNIT:
+        return item.nodeid
+    path = Path(str(item.path))
+    module = path.name if path.parent.name == "tests" else f"{path.parent.name}/{path.name}"
+    return SHARED_DESIGN_GROUPS.get(module, module)
+
+
+def pytest_collection_modifyitems(config, items):
+    """Under pytest-xdist: one work unit per module or shared-design group, longest first."""
+    if not hasattr(config, "workerinput"):  # not an xdist worker: serial order unchanged
+        return
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    groups = {}
+    for item in items:
+        groups[item.nodeid] = group = xdist_group_of(item)
+        item.add_marker(pytest.mark.xdist_group(group))
+    # stable: a group keeps its collection order (producer module before consumer module)
+    items.sort(key=lambda item: rank.get(groups[item.nodeid], len(rank)))
 
 
 def shared_cache_root(config: pytest.Config, tmp_path_factory) -> Path:

@@ -18,19 +18,35 @@ def kit():
     return DesignKit("quick")
 
 
+def _assert_equal_to_rounding(actual, desired):
+    """Entry by entry to 1e-7 relative, and to 1e-15 of the matrix's largest entry.
+
+    The off-diagonal entries of the modal stiffness block of A0 (phi^T K phi, exactly
+    diagonal in exact arithmetic) are rounding noise, about 1e-15 against diagonal entries
+    up to 1.6e6; their last bits depend on the BLAS thread count in effect when the model
+    was built (measured: 2.2e-15 apart between 1 and 2 OpenBLAS threads, relative 0.6-1.2
+    of themselves). The design kits' shared nominal model is built once per process, by
+    whichever test asks first, possibly inside a single-threaded fit, so a purely relative
+    comparison of those entries made this test depend on the test order (pytest-xdist).
+    """
+    desired = np.asarray(desired)
+    scale = np.abs(desired).max()
+    np.testing.assert_allclose(actual, desired, rtol=1e-7, atol=1e-15 * scale)
+
+
 def test_models(kit):
     nominal = kit.nominal_model()
     ref = modal_state_space(paper_rig(4), 8)
     assert nominal.n_states == 16
-    np.testing.assert_allclose(nominal.A0, ref.A0)
+    _assert_equal_to_rounding(nominal.A0, ref.A0)
     np.testing.assert_allclose(nominal.Ag, ref.Ag)
     np.testing.assert_allclose(kit.fault_input("left"), ref.disc_fault_input("left"))
     A, B, C = kit.identified_model(300.0)
-    np.testing.assert_allclose(A, ref.A0 + 300.0 * ref.Ag)
+    _assert_equal_to_rounding(A, ref.A0 + 300.0 * ref.Ag)
     np.testing.assert_allclose(B, ref.B)
     np.testing.assert_allclose(C, ref.C)
     A0, _, _ = kit.zero_speed_model()
-    np.testing.assert_allclose(A0, ref.A0)
+    _assert_equal_to_rounding(A0, ref.A0)
     with pytest.raises(ValueError, match="omega_rad_s"):
         kit.identified_model(-1.0)
 

@@ -11,10 +11,13 @@ depended on the executor or on the thread count would differ there.
 
 Speed: the runs share an episode cache and the MMP design cache (both keyed by the
 exact inputs, so a run whose inputs differed in one bit would simulate / solve again
-and still be compared), so only the first run pays for simulation; the design cache is
-the session's shared one (conftest.py), where tests/test_detector_contract.py has put
-the quick suite's MMP design. Fitting and scoring of every detector is repeated by every
-run.
+and still be compared), so only the first run pays for simulation and for the two rigs'
+MMP designs; the design cache is the session's shared one (conftest.py). These designs
+are not the one tests/test_detector_contract.py fits in process on the same rig-0 kit:
+the runner fits with one BLAS thread, and the last bits of the nominal model, and so
+the design's cache key, depend on the BLAS thread count it was built with (measured:
+keys 7f889bb9... with 1 thread, 5550011... with 2). Fitting and scoring of every detector
+is repeated by every run.
 """
 
 from __future__ import annotations
