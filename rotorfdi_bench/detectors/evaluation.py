@@ -79,6 +79,7 @@ import numpy as np
 
 from ..episodes.recording import Recording
 from ..utils.interp import interp_columns
+from ..utils.windows import dyadic_window_sums
 from .kit import DesignKit
 from .threshold import calibrate_threshold
 
@@ -431,14 +432,9 @@ class ResidualEvaluator:
         return np.square(r) @ (1.0 / (np.square(scale) * n_ch))
 
     def _window_sums(self, q: np.ndarray) -> np.ndarray:
-        """Sums of q over the W samples ending at each new sample (zero-padded start).
-
-        Dyadic partial sums: d_j(i) = q(i) + ... + q(i + 2^j - 1) by pairwise doubling,
-        and the window sum of W = sum of its binary digits 2^j, one d_j each, in a fixed
-        order; every window sum is the same expression of its own samples whatever the
-        block boundaries (bit for bit), sums of non-negative terms (relative rounding
-        error <= (log2 W + 1) eps, no cancellation). O(log W) passes over the block.
-        """
+        """Sums of q over the W samples ending at each new sample (zero-padded start), by
+        :func:`~rotorfdi_bench.utils.windows.dyadic_window_sums` (bit for bit whatever the
+        block boundaries)."""
         wn = self.window_n_
         h, k = self._history.size, q.size  # h = W - 1 previous samples (zeros at the start)
         ext = np.empty(h + k)
@@ -447,22 +443,7 @@ class ResidualEvaluator:
         self._history = ext[k:].copy()
         if wn == 1:
             return ext.copy()
-        # window ending at sample h + i of ext starts at ext index i (i = 0 .. k - 1)
-        sums = None
-        level = ext
-        offset = 0  # start (relative to i) of the part of the window not yet summed
-        j = 0
-        while True:
-            if (wn >> j) & 1:  # digit 2^j: the piece ext[i + offset : i + offset + 2^j]
-                piece = level[offset : offset + k]
-                sums = piece.copy() if sums is None else np.add(sums, piece, out=sums)
-                offset += 1 << j
-            if (wn >> (j + 1)) == 0:
-                break
-            span = 1 << j
-            level = level[:-span] + level[span:]  # sums of 2^(j+1) consecutive samples
-            j += 1
-        return sums
+        return dyadic_window_sums(ext, wn, k)
 
     def process(
         self, residuals: np.ndarray, speed_rad_s: np.ndarray | None = None

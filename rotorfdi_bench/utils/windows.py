@@ -1,0 +1,37 @@
+"""Trailing-window sums by dyadic partial sums (the residual evaluator's RMS windows)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["dyadic_window_sums"]
+
+
+def dyadic_window_sums(ext: np.ndarray, window_n: int, k: int) -> np.ndarray:
+    """Sums of the ``window_n`` samples of ``ext`` ending at each of its last ``k`` samples.
+
+    ``ext`` holds the ``window_n - 1`` samples before the block, then the block's ``k``.
+    Dyadic partial sums d_j(i) = ext(i) + ... + ext(i + 2^j - 1) by pairwise doubling;
+    the window sum is the sum of one d_j per binary digit 2^j of ``window_n``, in a fixed
+    order. Every window sum is so the same expression of its own samples whatever the
+    block boundaries (bit for bit); for non-negative terms the relative rounding error is
+    at most (log2 W + 1) eps (no cancellation). O(log W) passes over the block.
+    """
+    if window_n == 1:
+        return ext[-k:].copy() if k else ext[:0].copy()
+    # the window ending at sample (window_n - 1) + i of ext starts at index i
+    sums = None
+    level = ext
+    offset = 0  # start (relative to i) of the part of the window not yet summed
+    j = 0
+    while True:
+        if (window_n >> j) & 1:  # digit 2^j: the piece ext[i + offset : i + offset + 2^j]
+            piece = level[offset : offset + k]
+            sums = piece.copy() if sums is None else np.add(sums, piece, out=sums)
+            offset += 1 << j
+        if (window_n >> (j + 1)) == 0:
+            break
+        span = 1 << j
+        level = level[:-span] + level[span:]  # sums of 2^(j+1) consecutive samples
+        j += 1
+    return sums
