@@ -43,6 +43,10 @@ import scipy.sparse as sp
 __all__ = ["ConicData", "central_point", "CentralPointError"]
 
 
+#: diagonal shifts of the Jacobi-scaled Newton matrix tried in turn (0 first: plain Newton)
+_HESSIAN_SHIFTS = (0.0, 1e-12, 1e-10, 1e-8, 1e-6)
+
+
 class CentralPointError(RuntimeError):
     """Newton's method did not reach the central point (not converged or not interior)."""
 
@@ -202,7 +206,7 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
     f = value(x)
     if not np.isfinite(f):
         raise CentralPointError("the start point is not strictly inside every cone")
-    history = []
+    history, shifted = [], []
     for it in range(1, max_iter + 1):
         _, gb, Hb = _barrier_terms(data, x)
         g = N.T @ (t * (P @ x + q) + gb)
@@ -211,13 +215,28 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
         # symmetric diagonal (Jacobi) scaling: near the boundary of a cone the curvature
         # of a few coordinates is ~1e15 times that of the others
         dj = np.sqrt(np.diag(H))
-        try:
-            Hc = sla.cho_factor(H / dj[:, None] / dj[None, :])
-        except np.linalg.LinAlgError:
-            w = np.linalg.eigvalsh(H / dj[:, None] / dj[None, :])
+        Hs = H / dj[:, None] / dj[None, :]
+        Hc = None
+        for shift in _HESSIAN_SHIFTS:
+            # the barrier Hessian is positive definite; where round-off makes the scaled
+            # matrix indefinite (condition >~ 1e16 far from the centre) a small diagonal
+            # shift (Levenberg-Marquardt) still gives a descent direction. The minimiser
+            # does not depend on it (it is where the gradient vanishes). Where the Hessian
+            # stays that ill-conditioned at the centre (a 4-sensor rig: scaled condition
+            # > 1e16), a shift of 1e-12 changes the steps only in directions of scaled
+            # curvature below 1e-12, which the solution does not resolve anyway
+            try:
+                Hc = sla.cho_factor(Hs + shift * np.eye(Hs.shape[0]) if shift else Hs)
+            except np.linalg.LinAlgError:
+                continue
+            if shift:
+                shifted.append(it)
+            break
+        if Hc is None:
+            w = np.linalg.eigvalsh(Hs)
             raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
                                     f"eigenvalues of the scaled Hessian {w[:3]} .. "
-                                    f"{w[-1]:.3g}") from None
+                                    f"{w[-1]:.3g}")
         dz = -sla.cho_solve(Hc, g / dj) / dj
         lam2 = float(-g @ dz)
         history.append(lam2)
@@ -249,5 +268,6 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
         raise CentralPointError(f"no convergence in {max_iter} Newton steps "
                                 f"(decrement^2 {history[-1]:.3g})")
     return x, {"iterations": it, "newton_decrement_sq": history[-1],
+               "shifted_iterations": shifted,
                "decrement_history": [float(h) for h in history],
                "barrier_degree": data.barrier_degree, "t": float(t)}
