@@ -153,6 +153,24 @@ def test_uio_with_kept_modes_insensitive_on_paper_8sensor(rig):
         assert rel < TOLERANCE, f"rig {rig}: threshold {thr!r} -> {thr_p!r} (rel {rel:.3g})"
 
 
+@pytest.mark.slow
+def test_mmp_with_an_ill_conditioned_centre_insensitive_on_testrig_rig3():
+    """testrig-4sensor rig 3: the MMP's barrier Hessian is numerically indefinite on the
+    way to the central point (scaled condition > 1e16), so Newton's method needs its
+    diagonal shift; without it the design fell back to the solver's optimum and a 1e-12
+    perturbation moved the threshold by 0.104. Now within 6.6e-11."""
+    kit = DesignKit(load_suite("testrig-4sensor").rig_suite(3).build_scenario())
+    det = get_detector("mmp", evaluator__n_calibration=N_CALIBRATION,
+                       evaluator__calibration_seed=1).fit(kit)
+    assert det.design_info_["solver_status"] == "central_point"
+    assert det.design_info_["central_point"]["shifted_iterations"], "shift path not exercised"
+    thr = float(det.threshold_)
+    for seed in (0, 1):
+        thr_p = _threshold("mmp", PerturbedKit(kit, PERTURBATION, seed))
+        rel = abs(thr_p / thr - 1.0)
+        assert rel < TOLERANCE, f"threshold {thr!r} -> {thr_p!r} (rel {rel:.3g})"
+
+
 # ---- the building blocks of the fix (rotorfdi_bench.detectors.numerics) ----------------
 def _isotropic_pair(seed: int = 3):
     """A random observable pair whose eigenvalues are all double (like the rotor at rest)."""
