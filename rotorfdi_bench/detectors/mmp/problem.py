@@ -358,12 +358,15 @@ class _ScaledLMIs:
         self.constraints = [
             P11 >> eps * np.eye(n),
             P_ref >> eps * np.eye(2 * n),
-            # bounded storage (scaled units): the central point (:mod:`.central`) needs a
-            # bounded feasible set; at a single vertex the storage grows like 1 / gamma
-            P11 << STORAGE_BOUND * np.eye(n),
-            P_ref << STORAGE_BOUND * np.eye(2 * n),
             M11 + M11.T + 2 * delta_s * P11 << 0,
             cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
+        ]
+        # bounded storage (scaled units) for the central point (:mod:`.central`), which
+        # needs a bounded feasible set (at a single vertex the storage grows like 1 /
+        # gamma); the fallback solve of the optimum is posed without them
+        self.storage_bounds = [
+            P11 << STORAGE_BOUND * np.eye(n),
+            P_ref << STORAGE_BOUND * np.eye(2 * n),
         ]
         kx = _plant_block_scale(Avs, An, An - self.Lref_s @ Cs, np.hstack([Bs, Fs, Es]))
         for AG in Avs:
@@ -447,7 +450,8 @@ def design_mmp(
     # gamma alone has a flat optimum in (L, V): a 1e-12 change of the data moved L by 1e-4;
     # the strictly convex selection term makes the minimiser unique (module docstring)
     rho = SELECTION_WEIGHT * lm.gref_hinf
-    problem = cp.Problem(cp.Minimize(lm.gamma + rho * lm.selection_term()), lm.constraints)
+    objective = cp.Minimize(lm.gamma + rho * lm.selection_term())
+    problem = cp.Problem(objective, lm.constraints + lm.storage_bounds)
     t_build = time.perf_counter() - t0
     status, values, attempts, central = solve_central(
         problem, variables, lm.gref_hinf, CENTRAL_SUBOPTIMALITY, max_iter, verbose
@@ -456,8 +460,8 @@ def design_mmp(
         # no central point (Newton's method met a numerically singular barrier Hessian,
         # e.g. at a single vertex where the storage must grow like 1 / gamma): the
         # solver's optimum, which is not unique (module docstring); reported as such
-        status, values, more = solve_lmis(problem, variables, tol_gap_rel, tol_feas, max_iter,
-                                          verbose)
+        status, values, more = solve_lmis(cp.Problem(objective, lm.constraints), variables,
+                                          tol_gap_rel, tol_feas, max_iter, verbose)
         attempts = attempts + more
     if values is None:
         raise ValueError(
