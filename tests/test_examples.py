@@ -167,7 +167,9 @@ def test_score_equals_streaming_update(fitted, faulty, healthy, which):
         block_alarms.append(bool(np.any(al)))
         a = b
     np.testing.assert_array_equal(np.concatenate(alarms), whole.alarms)
-    np.testing.assert_array_equal(np.concatenate(scores), whole.scores)  # bit-identical
+    # equal to round-off, not bit for bit: the evaluator's window sums group the BLAS
+    # products by block (base.BaseDetector: streaming equals score() to 1e-12)
+    np.testing.assert_allclose(np.concatenate(scores), whole.scores, rtol=1e-12, atol=0)
     # update() (the policy's call) answers "any alarm in this block"
     fitted.reset()
     a, got = 0, []

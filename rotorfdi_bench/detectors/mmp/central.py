@@ -179,6 +179,34 @@ def _barrier_value(data: ConicData, x: np.ndarray) -> float:
     return val
 
 
+def _newton_direction(H: np.ndarray, g: np.ndarray, it: int) -> tuple[np.ndarray, float]:
+    """Newton step -H^-1 g of the reduced problem and the diagonal shift it needed (0: none)."""
+    # symmetric diagonal (Jacobi) scaling: near the boundary of a cone the curvature
+    # of a few coordinates is ~1e15 times that of the others
+    dj = np.sqrt(np.diag(H))
+    Hs = H / dj[:, None] / dj[None, :]
+    Hc = None
+    for shift in _HESSIAN_SHIFTS:
+        # the barrier Hessian is positive definite; where round-off makes the scaled
+        # matrix indefinite (condition >~ 1e16 far from the centre) a small diagonal
+        # shift (Levenberg-Marquardt) still gives a descent direction. The minimiser
+        # does not depend on it (it is where the gradient vanishes). Where the Hessian
+        # stays that ill-conditioned at the centre (a 4-sensor rig: scaled condition
+        # > 1e16), a shift of 1e-12 changes the steps only in directions of scaled
+        # curvature below 1e-12, which the solution does not resolve anyway
+        try:
+            Hc = sla.cho_factor(Hs + shift * np.eye(Hs.shape[0]) if shift else Hs)
+        except np.linalg.LinAlgError:
+            continue
+        break
+    if Hc is None:
+        w = np.linalg.eigvalsh(Hs)
+        raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
+                                f"eigenvalues of the scaled Hessian {w[:3]} .. "
+                                f"{w[-1]:.3g}")
+    return -sla.cho_solve(Hc, g / dj) / dj, shift
+
+
 def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200,
                   ) -> tuple[np.ndarray, dict]:
     """Newton's method for x*(t) (module docstring) from a strictly feasible ``x0``.
@@ -212,32 +240,9 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
         g = N.T @ (t * (P @ x + q) + gb)
         Hb += t * P.toarray()
         H = N.T @ (Hb @ N)
-        # symmetric diagonal (Jacobi) scaling: near the boundary of a cone the curvature
-        # of a few coordinates is ~1e15 times that of the others
-        dj = np.sqrt(np.diag(H))
-        Hs = H / dj[:, None] / dj[None, :]
-        Hc = None
-        for shift in _HESSIAN_SHIFTS:
-            # the barrier Hessian is positive definite; where round-off makes the scaled
-            # matrix indefinite (condition >~ 1e16 far from the centre) a small diagonal
-            # shift (Levenberg-Marquardt) still gives a descent direction. The minimiser
-            # does not depend on it (it is where the gradient vanishes). Where the Hessian
-            # stays that ill-conditioned at the centre (a 4-sensor rig: scaled condition
-            # > 1e16), a shift of 1e-12 changes the steps only in directions of scaled
-            # curvature below 1e-12, which the solution does not resolve anyway
-            try:
-                Hc = sla.cho_factor(Hs + shift * np.eye(Hs.shape[0]) if shift else Hs)
-            except np.linalg.LinAlgError:
-                continue
-            if shift:
-                shifted.append(it)
-            break
-        if Hc is None:
-            w = np.linalg.eigvalsh(Hs)
-            raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
-                                    f"eigenvalues of the scaled Hessian {w[:3]} .. "
-                                    f"{w[-1]:.3g}")
-        dz = -sla.cho_solve(Hc, g / dj) / dj
+        dz, shift = _newton_direction(H, g, it)
+        if shift:
+            shifted.append(it)
         lam2 = float(-g @ dz)
         history.append(lam2)
         dx = N @ dz
