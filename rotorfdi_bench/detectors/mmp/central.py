@@ -118,6 +118,10 @@ class ConicData:
         """mat(b_c - A_c x) for every PSD cone."""
         return [_mat(bc - Ac @ x[cols], m) for m, bc, Ac, cols in self.cones]
 
+    def is_interior(self, x: np.ndarray) -> bool:
+        """Every slack matrix positive definite (Cholesky), as Newton's method needs."""
+        return bool(np.all(np.isfinite(x))) and np.isfinite(_barrier_value(self, x))
+
     def tightened_b(self, margin: float) -> np.ndarray:
         """b with every PSD cone shifted to mat(b_c - A_c x) - margin I >= 0."""
         b = self.b.copy()
@@ -129,27 +133,18 @@ class ConicData:
         return b
 
 
-def _barrier_terms(data: ConicData, x: np.ndarray, need_hessian: bool = True):
-    """(value, gradient, Hessian or None) of -sum log det mat(b_c - A_c x); value inf
-    outside the interior."""
-    val, g = 0.0, np.zeros(data.n)
-    H = np.zeros((data.n, data.n)) if need_hessian else None
-    for m, bc, Ac, cols in data.cones:
-        S = _mat(bc - Ac @ x[cols], m)
-        try:
-            Lc = np.linalg.cholesky(S)
-        except np.linalg.LinAlgError:
-            return np.inf, None, None
-        val -= 2.0 * np.sum(np.log(np.diag(Lc)))
-        if g is None:
-            continue
-        Li = sla.solve_triangular(Lc, np.eye(m), lower=True)
-        g[cols] += Ac.T @ _svec(Li.T @ Li)
-        if need_hessian:
-            # H = A_c^T M A_c, M the Hessian of -log det in the scaled triangle coordinates
-            AtM = np.asarray((Ac.T @ _logdet_hessian(Li.T @ Li)))
-            H[np.ix_(cols, cols)] += np.asarray((Ac.T @ AtM.T)).T
-    return val, g, H
+def _barrier_derivatives(data: ConicData, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient and Hessian of -sum log det mat(b_c - A_c x) at an interior ``x``."""
+    g = np.zeros(data.n)
+    H = np.zeros((data.n, data.n))
+    for S, (m, _, Ac, cols) in zip(data.slacks(x), data.cones, strict=True):
+        Li = sla.solve_triangular(np.linalg.cholesky(S), np.eye(m), lower=True)
+        Sinv = Li.T @ Li
+        g[cols] += Ac.T @ _svec(Sinv)
+        # H = A_c^T M A_c, M the Hessian of -log det in the scaled triangle coordinates
+        AtM = np.asarray((Ac.T @ _logdet_hessian(Sinv)))
+        H[np.ix_(cols, cols)] += np.asarray((Ac.T @ AtM.T)).T
+    return g, H
 
 
 def _logdet_hessian(Sinv: np.ndarray) -> np.ndarray:
@@ -170,9 +165,9 @@ def _logdet_hessian(Sinv: np.ndarray) -> np.ndarray:
 def _barrier_value(data: ConicData, x: np.ndarray) -> float:
     """-sum log det mat(b_c - A_c x), inf outside the interior (Cholesky factors only)."""
     val = 0.0
-    for m, bc, Ac, cols in data.cones:
+    for S in data.slacks(x):
         try:
-            Lc = np.linalg.cholesky(_mat(bc - Ac @ x[cols], m))
+            Lc = np.linalg.cholesky(S)
         except np.linalg.LinAlgError:
             return np.inf
         val -= 2.0 * np.sum(np.log(np.diag(Lc)))
@@ -236,7 +231,7 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
         raise CentralPointError("the start point is not strictly inside every cone")
     history, shifted = [], []
     for it in range(1, max_iter + 1):
-        _, gb, Hb = _barrier_terms(data, x)
+        gb, Hb = _barrier_derivatives(data, x)
         g = N.T @ (t * (P @ x + q) + gb)
         Hb += t * P.toarray()
         H = N.T @ (Hb @ N)

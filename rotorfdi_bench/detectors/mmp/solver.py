@@ -136,8 +136,7 @@ def solve_central(problem, variables, gamma_scale: float, suboptimality: float,
                                          settings).solve()
             status = str(sol.status)
             x = np.array(sol.x, dtype=float)
-            interior = status in ("Solved", "AlmostSolved") and np.all(np.isfinite(x)) and all(
-                np.linalg.eigvalsh(S)[0] > 0 for S in conic.slacks(x))
+            interior = status in ("Solved", "AlmostSolved") and conic.is_interior(x)
             attempts.append({**opts, "margin": margin, "status": status,
                              "iterations": int(sol.iterations),
                              "solve_time_s": float(sol.solve_time), "interior": bool(interior)})
