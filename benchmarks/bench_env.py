@@ -152,6 +152,9 @@ def _ppo(total_steps: int) -> dict:
 def run(n_resets: int = 30, n_steps: int = 300, num_envs: int = 64, ppo_steps: int = 2048):
     out = {"single": _single(n_resets, n_steps), f"vector_{num_envs}": _vector(num_envs, 20)}
     out.update(_ppo(ppo_steps))
+    from rotorfdi_bench.utils.memory import retain_freed_memory
+
+    out["retain_freed_memory"] = retain_freed_memory()  # set by the environments (utils/memory)
     out["load_average_1min"] = os.getloadavg()[0]
     out["targets"] = {
         "reset_ms": RESET_TARGET_MS,

@@ -60,7 +60,9 @@ def main(argv=None) -> int:
     )
     from rotorfdi_bench.harness.specs import with_suite_calibration
     from rotorfdi_bench.harness.suites import load_suite
+    from rotorfdi_bench.utils.memory import retain_freed_memory
 
+    keep_memory = retain_freed_memory()  # as run_suite and its workers do (utils/memory.py)
     suite = load_suite(args.suite)
     n = min(args.episodes, suite.n_test_episodes)
     suite = dataclasses.replace(suite, n_test_episodes=n)
@@ -80,6 +82,7 @@ def main(argv=None) -> int:
         "suite_version": suite.version,
         "n_episodes": n,
         "samples_per_episode": recs[0].n_samples,
+        "retain_freed_memory": keep_memory,
         "simulation": {
             "episodes_per_s": n / t_sim,
             "samples_per_s": n_samples / t_sim,

@@ -17,6 +17,7 @@ from ..episodes.assembly import make_episodes_deferred_noise
 from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
 from ..sim.faults import isolation_class, scenario_isolation_classes
+from ..utils.memory import retain_freed_memory
 from .spaces import OBSERVATION_DTYPES, FrameBox, column_bounds, column_scales
 
 __all__ = [
@@ -367,6 +368,12 @@ def env_parts(options: dict[str, Any],
               num: int) -> tuple[EnvConfig, spaces.Discrete, FrameBox, EpisodeBatch]:
     """What both environments build from their keyword ``options``: the config
     (:meth:`EnvConfig.build`), the action space and the observation space of one
-    environment, and the episode batch of ``num`` slots."""
+    environment, and the episode batch of ``num`` slots.
+
+    Sets the process's allocator to keep freed memory
+    (:func:`~rotorfdi_bench.utils.memory.retain_freed_memory`): every reset allocates
+    a few MB of episode arrays, whose pages would otherwise be faulted in afresh.
+    """
+    retain_freed_memory()
     cfg = EnvConfig.build(**options)
     return cfg, spaces.Discrete(cfg.n_actions), observation_space(cfg), EpisodeBatch(cfg, num)

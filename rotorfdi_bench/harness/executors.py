@@ -35,6 +35,8 @@ import threading
 import time
 from collections.abc import Iterator
 
+from ..utils.memory import retain_freed_memory
+
 __all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor",
            "task_thread_limits", "TASK_THREADS", "TaskFailure", "TaskTimeout",
            "DEFAULT_TASK_TIMEOUT_S"]
@@ -160,6 +162,7 @@ def _pool_worker_start() -> None:
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    retain_freed_memory()  # for spawned workers (forked ones inherit the main process's)
     try:  # PR_SET_PDEATHSIG: SIGTERM when the parent dies, even by kill -9
         import ctypes
 

@@ -51,6 +51,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
+from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
@@ -376,6 +377,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         computed and reused pairs and of fits, with the wall time in s.
     """
     t_start = time.perf_counter()
+    retain_freed_memory()  # episodes allocate MB of arrays each (utils.memory); forks inherit it
     log = log or _stderr_log(progress)
     workers, specs = _check_run_args(workers, detectors)
     if task_timeout_s is not None and not (isinstance(task_timeout_s, (int, float))
