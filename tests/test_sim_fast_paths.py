@@ -24,6 +24,7 @@ from rotorfdi_bench.episodes import assembly
 from rotorfdi_bench.episodes.sampling import rig_unbalances, varied_rig_config
 from rotorfdi_bench.episodes.scenario import Scenario
 from rotorfdi_bench.sim import exact
+from rotorfdi_bench.sim import system as system_mod
 from rotorfdi_bench.sim.faults import SENSOR_FAULTS, Fault, apply_sensor_fault
 from rotorfdi_bench.sim.measurement import MeasurementChain
 from rotorfdi_bench.sim.system import expm_balanced
@@ -132,6 +133,42 @@ def test_expm_balanced_bit_identical_to_matrix_balance_version():
                                    atol=1e-12 * np.abs(sla.expm(M)).max())
     stack = np.stack([M, 2.0 * M])
     assert np.array_equal(expm_balanced(stack), _expm_balanced_previous(stack))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_power_from_squarings_bit_identical_to_matrix_power(seed):
+    rng = np.random.default_rng(seed)
+    Phi = _stable_stack(rng, 3, int(rng.integers(2, 36)))
+    powers = [Phi]
+    while len(powers) < 7:
+        powers.append(powers[-1] @ powers[-1])
+    for k in range(1, 65):
+        assert np.array_equal(exact._power(powers, k), np.linalg.matrix_power(Phi, k)), k
+
+
+def test_lifted_output_buffer_and_work_buffers_change_no_bit():
+    rng = np.random.default_rng(21)
+    work: dict = {}
+    for N, m, ny, L in [(5, 34, 8, 10_000), (3, 34, 8, 10_000), (4, 9, 3, 777), (5, 34, 8, 31)]:
+        Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((ny, m))
+        z0 = rng.standard_normal((N, m))
+        Y0, zL0 = _lifted_previous(Phi, Cz, z0, L)
+        out = np.full((N, exact._padded_length(L, ny), ny), np.nan)
+        Y, zL = exact._lifted(Phi, Cz, z0, L, out=out, work=work)
+        assert np.shares_memory(Y, out)
+        assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0), (N, m, ny, L)
+
+
+def test_expm_balanced_each_equals_one_by_one():
+    rng = np.random.default_rng(4)
+    m = 20
+    d = 10.0 ** rng.uniform(-4, 4, size=(6, m))
+    M = 1e-3 * d[:, :, None] * rng.standard_normal((6, m, m)) / d[:, None, :]
+    ex = system_mod.expm_balanced_each(M)
+    for i in range(6):
+        assert np.array_equal(ex[i], expm_balanced(M[i]))
+    with pytest.raises(ValueError, match="non-finite"):
+        system_mod.expm_balanced_each(np.array([[[0.0, np.inf], [0.0, 0.0]]]))
 
 
 def test_expm_balanced_rejects_non_finite():

@@ -239,6 +239,38 @@ def test_batch_identical_to_single(truth):
         np.testing.assert_array_equal(one.y, b.y)
 
 
+def test_batch_in_several_stacks_identical_to_single(truth, monkeypatch):
+    # more episodes than one stack holds: shared output array and doubling buffers, the
+    # exponentials of a stack in one call; every episode equals its own simulate() bit
+    # for bit (abrupt, ramped and no fault; a speed repeated, a bearing-fault staircase)
+    ss, E, EF = truth
+    monkeypatch.setattr(sim, "_STACK", 2)
+    dA = bearing_stiffness_change(ss, "passive", 0.3)
+    sys_u = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF)
+    sys_b = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, dA_fault=dA)
+    cases = [
+        (sys_u, ConstantSpeed(300.0), FaultTiming(100, 0)),
+        (sys_u, ConstantSpeed(320.0, 0.4), FaultTiming(100, 0)),
+        (sys_u, ConstantSpeed(300.0), FaultTiming(100, 0)),
+        (sys_u, ConstantSpeed(350.0), FaultTiming(200, 150)),
+        (sys_u, ConstantSpeed(360.0), FaultTiming(200, 150)),
+        (sys_u, ConstantSpeed(370.0), FaultTiming(200, 150)),
+        (sys_u, ConstantSpeed(380.0), FaultTiming()),
+        (sys_u, ConstantSpeed(390.0), FaultTiming()),
+        (sys_u, ConstantSpeed(400.0), FaultTiming()),
+        (sys_b, ConstantSpeed(500.0), FaultTiming(300, 200)),
+        (sys_b, ConstantSpeed(510.0), FaultTiming(300, 200)),
+        (sys_b, ConstantSpeed(520.0), FaultTiming(300, 200)),
+    ]
+    systems, profiles, timings = (list(c) for c in zip(*cases, strict=True))
+    batch = sim.simulate_batch(systems, profiles, 777, FS, timings=timings)
+    for (s, p, t), b in zip(cases, batch, strict=True):
+        one = sim.simulate(s, p, 777, FS, timing=t)
+        for field in ("y", "x_final", "angle_rad", "speed_rad_s", "fault_level"):
+            np.testing.assert_array_equal(getattr(one, field), getattr(b, field))
+        assert b.y.shape == (777, ss.n_outputs) and b.y.flags.c_contiguous
+
+
 def test_sample_rate_too_low(truth):
     ss, E, _ = truth
     system = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E)

@@ -57,7 +57,12 @@ def _prepare(
     method,
     grid_step_rad_s,
     bearing_ramp_stages,
+    t,
 ):
+    """Checks and set-up of one episode; ``t`` = the sample times (shared by a batch).
+
+    The fault level is None when the fault never acts (all zero).
+    """
     timing = timing or FaultTiming()
     u = _check_common(system, n_samples, sample_rate_hz, u)
     check_choice("method", method, ("auto", "exact", "variable"))
@@ -71,7 +76,6 @@ def _prepare(
             "method='exact' supports u = 0 only; use method='variable' with actuator input"
         )
     h = 1.0 / float(sample_rate_hz)
-    t = np.arange(n_samples) * h
     phi, om, al = profile.evaluate(t)
     if isinstance(x0, str):
         if x0 != "steady":
@@ -84,8 +88,31 @@ def _prepare(
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (system.n_states,):
             raise ValueError(f"x0 must have shape ({system.n_states},), got {x0.shape}")
-    level = timing.level(t, h) if timing.onset_index < n_samples else np.zeros(n_samples)
+    level = timing.level(t, h) if timing.onset_index < n_samples else None
     return exact, timing, u, x0, (phi, om, level)
+
+
+def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s, options):
+    """:func:`_prepare` of every episode; the sampled angle, speed and level as (N, n) arrays.
+
+    One allocation each (large ones get huge pages) instead of 3 N fresh ones, whose first
+    touch (page faults) cost about a third of a batch's time on the shared machine; the
+    levels start as calloc'd zeros, written only for episodes whose fault acts.
+    """
+    check_int("n_samples", n_samples, 1)
+    check_positive("sample_rate_hz", sample_rate_hz, "Hz")
+    N = len(systems)
+    t = np.arange(n_samples) * (1.0 / float(sample_rate_hz))
+    angles, speeds = (np.empty((N, n_samples)) for _ in range(2))
+    levels = np.zeros((N, n_samples))
+    prepared = []
+    for i, (s, p, tm, u, x0) in enumerate(zip(systems, profiles, timings, us, x0s, strict=True)):
+        *head, (phi, om, level) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options, t)
+        angles[i], speeds[i] = phi, om
+        if level is not None:
+            levels[i] = level
+        prepared.append(tuple(head))
+    return angles, speeds, levels, prepared
 
 
 def simulate(
@@ -143,7 +170,8 @@ def simulate(
     )[0]
 
 
-#: Episodes per stacked exact-path computation.
+#: Episodes per stacked exact-path computation (one huge stack of matrices falls out of
+#: the CPU caches).
 _STACK = 16
 
 
@@ -165,7 +193,9 @@ def simulate_batch(
     Constant-speed episodes with the same fault-piece layout are propagated as
     one stack of systems (:func:`_lifted`); discretised matrices are shared
     between episodes with the same ``TruthSystem`` object and speed. A single
-    :func:`simulate` call is a batch of one, so the arithmetic is the same.
+    :func:`simulate` call is a batch of one, so the arithmetic is the same. The
+    results share memory: the ``y`` of the constant-speed episodes of one stack layout
+    are rows of one array, as the angles, speeds and levels of all episodes are.
     """
     systems = list(systems)
     profiles = list(profiles)
@@ -179,18 +209,17 @@ def simulate_batch(
         if len(lst) != N:
             raise ValueError(f"{name} must have one entry per system ({N}), got {len(lst)}")
     cache = {} if cache is None else cache
-    h = 1.0 / float(sample_rate_hz) if np.isfinite(sample_rate_hz) and sample_rate_hz > 0 else None
-    # the sampled angle, speed and fault level of all episodes in three (N, n) arrays: one
-    # allocation each (large ones get huge pages) instead of 3 N fresh ones, whose first
-    # touch (page faults) cost about a third of a batch's time on the shared machine
-    angles, speeds, levels = (np.empty((N, n_samples)) for _ in range(3))
-    prepared = []
-    for i, (s, p, tm, u, x0) in enumerate(zip(systems, profiles, timings, us, x0s, strict=True)):
-        *head, (phi, om, level) = _prepare(
-            s, p, n_samples, sample_rate_hz, tm, u, x0, method, grid_step_rad_s, bearing_ramp_stages
-        )
-        angles[i], speeds[i], levels[i] = phi, om, level
-        prepared.append(tuple(head))
+    angles, speeds, levels, prepared = _prepare_all(
+        systems,
+        profiles,
+        n_samples,
+        sample_rate_hz,
+        timings,
+        us,
+        x0s,
+        (method, grid_step_rad_s, bearing_ramp_stages),
+    )
+    h = 1.0 / float(sample_rate_hz)
     outputs: list[tuple | None] = [None] * N
     groups: dict[tuple, list[int]] = {}
     for i, (exact, timing, u, x0) in enumerate(prepared):
@@ -211,14 +240,10 @@ def simulate_batch(
                 cache,
             )
     for group in groups.values():
-        # stacks of at most _STACK episodes keep the working set cache-sized (one huge
-        # stack of matrices falls out of the CPU caches)
-        for c in range(0, len(group), _STACK):
-            idx = group[c : c + _STACK]
-            items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in idx]
-            outs = simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache)
-            for i, out in zip(idx, outs, strict=True):
-                outputs[i] = out
+        items = [(systems[i], profiles[i], prepared[i][1], prepared[i][3]) for i in group]
+        outs = simulate_exact_group(items, n_samples, h, bearing_ramp_stages, cache, _STACK)
+        for i, out in zip(group, outs, strict=True):
+            outputs[i] = out
     return [
         SimulationResult(y, angles[i], speeds[i], xf, levels[i])
         for i, (y, xf) in enumerate(outputs)

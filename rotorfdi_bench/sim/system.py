@@ -41,6 +41,7 @@ __all__ = [
     "check_sample_rate",
     "steady_state",
     "expm_balanced",
+    "expm_balanced_each",
 ]
 
 
@@ -64,6 +65,20 @@ def expm_balanced(M: np.ndarray) -> np.ndarray:
     Mb = M * inv[:, None] * scale[None, :]
     ex = sla.expm(Mb)
     return ex * scale[:, None] * inv[None, :]
+
+
+def expm_balanced_each(M: np.ndarray) -> np.ndarray:
+    """:func:`expm_balanced` of every matrix of a stack (k, m, m), each with its own balancing.
+
+    The same bits as ``np.stack([expm_balanced(Mi) for Mi in M])`` (the scalings are
+    exact, ``scipy.linalg.expm`` treats the slices of a stack one by one), with one call
+    of scipy's expm for the stack instead of k.
+    """
+    scale = np.stack([_gebal_scaling(np.asarray(Mi, dtype=float)) for Mi in M])
+    inv = 1.0 / scale
+    Mb = M * inv[:, :, None] * scale[:, None, :]
+    ex = sla.expm(Mb)
+    return ex * scale[:, :, None] * inv[:, None, :]
 
 
 def _gebal_scaling(A: np.ndarray) -> np.ndarray:
