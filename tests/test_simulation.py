@@ -20,6 +20,7 @@ from rotorfdi_bench.sim.system import (
     check_sample_rate,
     highest_mode_hz,
     steady_state,
+    steady_states,
 )
 
 FS = 10_000.0
@@ -269,6 +270,29 @@ def test_batch_in_several_stacks_identical_to_single(truth, monkeypatch):
         for field in ("y", "x_final", "angle_rad", "speed_rad_s", "fault_level"):
             np.testing.assert_array_equal(getattr(one, field), getattr(b, field))
         assert b.y.shape == (777, ss.n_outputs) and b.y.flags.c_contiguous
+
+
+def test_steady_states_equal_steady_state_bit_for_bit(truth):
+    ss, E, EF = truth
+    dA = bearing_stiffness_change(ss, "passive", 0.3)
+    small = modal_state_space(paper_rig(8), 8)
+    systems = [
+        TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E, E_fault=EF, dA_fault=dA),
+        TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, E),
+        TruthSystem(small.A0, small.Ag, small.B, small.C, small.unbalance_input(
+            [Unbalance(0.0665, 14.3e-6, 0.3)])),  # another state dimension in the same call
+    ]
+    requests = [
+        (systems[0], 300.0, 0.4, 0.0, 1.0, 1.0),
+        (systems[0], 310.0, 0.0, 20.0, 0.0, 0.5),
+        (systems[1], 0.0, 1.0, 50.0, 0.0, 0.0),
+        (systems[2], 400.0, 2.0, 0.0, 0.0, 0.0),
+        (systems[1], 650.0, -0.3, 0.0, 0.0, 0.0),
+    ]
+    xs = steady_states(requests)
+    for (s, om, phi, al, r, rb), x in zip(requests, xs, strict=True):
+        assert np.array_equal(x, steady_state(s, om, phi, al, fault_level=r, bearing_level=rb))
+    assert steady_states([]) == []
 
 
 def test_sample_rate_too_low(truth):

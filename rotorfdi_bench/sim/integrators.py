@@ -25,7 +25,7 @@ import numpy as np
 from ..utils.validation import check_choice, check_int, check_positive
 from .exact import exact_signature, simulate_exact_group
 from .profiles import SpeedProfile
-from .system import FaultTiming, SimulationResult, TruthSystem, steady_state
+from .system import FaultTiming, SimulationResult, TruthSystem, steady_states
 from .variable import simulate_variable
 
 __all__ = ["simulate", "simulate_batch"]
@@ -44,6 +44,10 @@ def _check_common(
     if not np.any(u):
         return None
     return u
+
+
+class _SteadyStart(tuple):
+    """``x0 = "steady"`` pending: the arguments of :func:`steady_state`, solved per batch."""
 
 
 def _prepare(
@@ -81,9 +85,7 @@ def _prepare(
         if x0 != "steady":
             raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
         r0 = float(timing.level(np.array([0.0]), h)[0])
-        x0 = steady_state(
-            system, float(om[0]), float(phi[0]), float(al[0]), fault_level=r0, bearing_level=r0
-        )
+        x0 = _SteadyStart((system, float(om[0]), float(phi[0]), float(al[0]), r0, r0))
     else:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (system.n_states,):
@@ -112,6 +114,11 @@ def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s,
         if level is not None:
             levels[i] = level
         prepared.append(tuple(head))
+    # the steady starts of all episodes in one stacked solve (same bits as one by one)
+    starts = [i for i, head in enumerate(prepared) if isinstance(head[3], _SteadyStart)]
+    x0s = steady_states([prepared[i][3] for i in starts])
+    for i, x0 in zip(starts, x0s, strict=True):
+        prepared[i] = (*prepared[i][:3], x0)
     return angles, speeds, levels, prepared
 
 

@@ -40,6 +40,7 @@ __all__ = [
     "highest_mode_hz",
     "check_sample_rate",
     "steady_state",
+    "steady_states",
     "expm_balanced",
     "expm_balanced_each",
 ]
@@ -221,6 +222,35 @@ def steady_state(
     ``X = (i Omega I - A)^-1 (E_D + r E_F) (Omega^2 - i alpha) [1, -i]^T``,
     ``x = Re(X e^{i phi})``; with alpha != 0 this is the quasi-steady state.
     """
+    M, rhs = _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_level)
+    X = np.linalg.solve(M, rhs)
+    return np.real(X * np.exp(1j * phi_rad))
+
+
+def steady_states(requests: list[tuple]) -> list[np.ndarray]:
+    """:func:`steady_state` of many ``(system, omega, phi, alpha, fault_level, bearing_level)``.
+
+    One stacked solve per state dimension instead of one call each (LAPACK solves the
+    slices of a stack one by one, so the states are the same bits as one by one).
+    """
+    out: list = [None] * len(requests)
+    by_size: dict[int, list[int]] = {}
+    for k, req in enumerate(requests):
+        by_size.setdefault(req[0].n_states, []).append(k)
+    for ks in by_size.values():
+        problems = [_steady_problem(*requests[k][:2], *requests[k][3:]) for k in ks]
+        if len(ks) == 1:
+            X = np.linalg.solve(*problems[0])[None]
+        else:
+            M = np.stack([p[0] for p in problems])
+            X = np.linalg.solve(M, np.stack([p[1] for p in problems])[..., None])[..., 0]
+        for j, k in enumerate(ks):
+            out[k] = np.real(X[j] * np.exp(1j * requests[k][2]))
+    return out
+
+
+def _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_level):
+    """Matrix ``i Omega I - A`` and right-hand side of :func:`steady_state`."""
     A = system.A0 + omega_rad_s * system.Ag
     if system.dA_fault is not None and bearing_level:
         A = A + bearing_level * system.dA_fault
@@ -228,5 +258,4 @@ def steady_state(
     if system.E_fault is not None and fault_level:
         E = E + fault_level * system.E_fault
     rhs = E @ np.array([1.0, -1.0j]) * (omega_rad_s**2 - 1j * alpha_rad_s2)
-    X = np.linalg.solve(1j * omega_rad_s * np.eye(A.shape[0]) - A, rhs)
-    return np.real(X * np.exp(1j * phi_rad))
+    return 1j * omega_rad_s * np.eye(A.shape[0]) - A, rhs
