@@ -81,10 +81,12 @@ def test_varied_rotor_model_is_the_varied_rig():
     exact = varied_rig_config(sc, e).build()
     varied = fast_truth_state_space(sc, e).rotor
     assert isinstance(varied, VariedRotorModel)
-    missing = set(vars(exact)) - set(vars(varied)) - {"config", "D", "_modes"}
+    assert callable(varied._matrices)  # M, K, G, Bq: not formed until asked for
+    missing = {name for name in vars(exact) if not hasattr(varied, name)}
     assert not missing, f"RotorModel gained attributes the varied model lacks: {missing}"
     for attr in ("M", "K", "G", "Bq", "Cq", "D_bearing", "nodes_m"):
         assert _rel(getattr(varied, attr), getattr(exact, attr)) <= 1e-14, attr
+    assert not varied.M.flags.writeable  # formed now, read-only as the model
     assert _rel(varied.D, exact.D) < 1e-8  # full modal damping, computed on demand
     np.testing.assert_allclose(varied.natural_frequencies_hz(8), exact.natural_frequencies_hz(8),
                                rtol=1e-9)
@@ -157,3 +159,21 @@ def test_episodes_are_simulated_with_single_threaded_blas(monkeypatch):
     assert blas_threads() == before
     monkeypatch.undo()
     np.testing.assert_array_equal(rec.y, assembly.make_episode("quick", 3).y)
+
+
+@pytest.mark.parametrize("name", ["paper-8sensor", "quick"])
+def test_plane_solve_by_low_rank_update_equals_dense_inverse(name):
+    """The bearings vary K on one DOF each: Woodbury on K_p(0)^-1 gives K_p(w)^-1 M_p(w)."""
+    from rotorfdi_bench.episodes.perturbed import _family, _family_key
+
+    fam = _family(_family_key(get_scenario(name)))
+    assert fam.Z is not None and fam.Z.shape[-1] == 2  # rank 2 per plane: two bearings
+    for e in DRAWS:
+        mats = fam.plane_matrices(e[:4])
+        X = fam.stiffness_solve_mass(mats)
+        K, M = mats["Kp"], mats["Mp"]
+        # backward error at the rounding level; cond(K_p) ~ 3e7, and the dense inverse
+        # agrees to ~2e-12 (its own error bound is cond * eps ~ 7e-9)
+        res = np.abs(K @ X - M).max() / (np.abs(K).max() * np.abs(X).max())
+        assert res < 1e-13
+        assert _rel(X, np.linalg.inv(K) @ M) < 1e-10
