@@ -14,8 +14,12 @@ Measured in one run:
 
 BLAS runs single-threaded (``_timing``, set before numpy is imported), as in the runner's
 fit tasks (``harness/executors.py``). The cvxpy import (seconds on a cold process) is
-timed separately (``cvxpy_import_s``) and the solve split into ``mmp_build_s`` (LMI
-assembly and scaling) and ``mmp_solve_s`` (cvxpy canonicalisation + Clarabel).
+timed separately (``cvxpy_import_s``; the design itself no longer needs cvxpy unless it
+falls back to the conic route) and the design split into ``mmp_build_s`` (scaled model,
+reference design and norms) and ``mmp_solve_s`` (the central point: the structured
+barrier method of :mod:`rotorfdi_bench.detectors.mmp.structured`, ``mmp_newton_steps``
+Newton steps, ``mmp_phase_one_steps`` of them in phase I; ``mmp_method`` says which route
+gave the design).
 
 Usage::
 
@@ -38,13 +42,13 @@ def _unscaled_design(prob):
 
     import numpy as np
 
-    from rotorfdi_bench.detectors.mmp import problem
+    from rotorfdi_bench.detectors.mmp import design_mmp, lmis
 
     def no_scaling(p):
         return np.ones(p.A_nominal.shape[0]), 1.0, 1.0
 
-    with mock.patch.object(problem, "_scalings", no_scaling):
-        return problem.design_mmp(prob)
+    with mock.patch.object(lmis, "_scalings", no_scaling):
+        return design_mmp(prob)
 
 
 def main(argv=None) -> int:
@@ -96,6 +100,9 @@ def main(argv=None) -> int:
         "mmp_verified": check["verified"],
         "mmp_lmi_size": design.info["lmi_size"],
         "mmp_solver_iterations": design.info["solver_iterations"],
+        "mmp_method": design.info["central_point"].get("method", design.info["solver"]),
+        "mmp_newton_steps": design.info["central_point"].get("total_newton_steps"),
+        "mmp_phase_one_steps": design.info["central_point"].get("phase_one_steps"),
         "mmp_build_s": design.info["build_time_s"],
         "mmp_solve_s": design.info["solve_time_s"],
         "cvxpy_import_s": t_import,

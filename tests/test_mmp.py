@@ -8,6 +8,7 @@ speed: over 0-1000 rad/s problem (34) of this 4-state model is degenerate (gamma
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -326,6 +327,13 @@ def test_mmp_detector_8_sensors_cli_json(cold_design_cache, capsys):
     assert info["pole_max_real"] < -15.0 * 0.99 and info["pole_max_modulus"] < 1e5 * 1.01
     assert info["hinf_max_over_grid"] <= info["gamma"] * 1.01
     assert info["lmi_size"] == 70 and info["n_vertices"] == 2
+    # the structured barrier method (issue 14) reaches the central point that the conic
+    # route (Clarabel start, Newton on cvxpy's data) published at 5a2d0d7
+    assert info["central_point"]["method"] == "structured barrier"
+    published = json.loads((Path(__file__).parents[1] / "benchmarks" / "leaderboard"
+                            / "design_mmp_8sensors.json").read_text())
+    assert published["solver_status"] == "central_point"
+    assert info["gamma"] == pytest.approx(published["gamma"], rel=1e-9)
     # second design comes from the disk cache with the same gamma
     assert main(DESIGN_MMP_8) == 0
     info2 = json.loads(capsys.readouterr().out)

@@ -11,6 +11,7 @@ from rotorfdi_bench.detectors.mmp.central import (
     CentralPointError,
     ConicData,
     _logdet_hessian,
+    _newton_direction,
     _mat,
     _svec,
     central_point,
@@ -84,3 +85,18 @@ def test_start_outside_the_cone_is_rejected():
         central_point(data, _svec(-np.eye(3)), 1.0)
     with pytest.raises(ValueError, match="t must be > 0"):
         central_point(data, _svec(np.eye(3)), 0.0)
+
+
+def test_newton_direction_shifts_a_numerically_indefinite_hessian():
+    """A positive semidefinite Hessian that round-off makes indefinite (rank 1 plus -1e-18
+    on the diagonal): the plain Cholesky factor fails, a diagonal shift gives a descent
+    direction; a plainly indefinite one is an error."""
+    v = np.array([1.0, 2.0, -1.0])
+    H = np.outer(v, v) - 1e-18 * np.eye(3) + np.diag([0.0, 0.0, 1e-30])
+    g = np.array([1.0, 0.5, 0.25])
+    dz, shift = _newton_direction(H, g + 0.0, 1)
+    assert shift > 0 and float(g @ dz) < 0
+    dz0, shift0 = _newton_direction(np.diag([2.0, 3.0, 4.0]), g, 1)
+    assert shift0 == 0.0 and np.allclose(dz0, -g / [2.0, 3.0, 4.0], rtol=1e-14)
+    with pytest.raises(CentralPointError, match="not positive definite"):
+        _newton_direction(np.diag([1.0, -1.0, 1.0]), g, 7)

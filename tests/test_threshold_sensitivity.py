@@ -155,15 +155,17 @@ def test_uio_with_kept_modes_insensitive_on_paper_8sensor(rig):
 
 @pytest.mark.slow
 def test_mmp_with_an_ill_conditioned_centre_insensitive_on_testrig_rig3():
-    """testrig-4sensor rig 3: the MMP's barrier Hessian is numerically indefinite on the
-    way to the central point (scaled condition > 1e16), so Newton's method needs its
-    diagonal shift; without it the design fell back to the solver's optimum and a 1e-12
-    perturbation moved the threshold by 0.104. Now within 6.6e-11."""
+    """testrig-4sensor rig 3: on cvxpy's conic data the MMP's barrier Hessian was
+    numerically indefinite on the way to the central point (scaled condition > 1e16), so
+    Newton's method needed its diagonal shift; without it the design fell back to the
+    solver's optimum and a 1e-12 perturbation moved the threshold by 0.104 (6.6e-11 with
+    the shift). The structured barrier (issue 14, no auxiliary variables) does not meet
+    the indefinite Hessian here; the shift itself is tested in test_mmp_central."""
     kit = DesignKit(load_suite("testrig-4sensor").rig_suite(3).build_scenario())
     det = get_detector("mmp", evaluator__n_calibration=N_CALIBRATION,
                        evaluator__calibration_seed=1).fit(kit)
     assert det.design_info_["solver_status"] == "central_point"
-    assert det.design_info_["central_point"]["shifted_iterations"], "shift path not exercised"
+    assert det.design_info_["central_point"]["method"] == "structured barrier"
     thr = float(det.threshold_)
     for seed in (0, 1):
         thr_p = _threshold("mmp", PerturbedKit(kit, PERTURBATION, seed))

@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["ConicData", "central_point", "CentralPointError"]
+__all__ = ["ConicData", "central_point", "newton_centre", "CentralPointError"]
 
 
 #: diagonal shifts of the Jacobi-scaled Newton matrix tried in turn (0 first: plain Newton)
@@ -178,7 +178,11 @@ def _newton_direction(H: np.ndarray, g: np.ndarray, it: int) -> tuple[np.ndarray
     """Newton step -H^-1 g of the reduced problem and the diagonal shift it needed (0: none)."""
     # symmetric diagonal (Jacobi) scaling: near the boundary of a cone the curvature
     # of a few coordinates is ~1e15 times that of the others
-    dj = np.sqrt(np.diag(H))
+    d = np.diag(H)
+    if not (np.all(np.isfinite(H)) and np.all(d > 0)):
+        raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
+                                f"diagonal min {np.min(d):.3g} or not finite")
+    dj = np.sqrt(d)
     Hs = H / dj[:, None] / dj[None, :]
     Hc = None
     for shift in _HESSIAN_SHIFTS:
@@ -190,7 +194,8 @@ def _newton_direction(H: np.ndarray, g: np.ndarray, it: int) -> tuple[np.ndarray
         # > 1e16), a shift of 1e-12 changes the steps only in directions of scaled
         # curvature below 1e-12, which the solution does not resolve anyway
         try:
-            Hc = sla.cho_factor(Hs + shift * np.eye(Hs.shape[0]) if shift else Hs)
+            Hc = sla.cho_factor(Hs + shift * np.eye(Hs.shape[0]) if shift else Hs,
+                                check_finite=False)
         except np.linalg.LinAlgError:
             continue
         break
@@ -199,7 +204,7 @@ def _newton_direction(H: np.ndarray, g: np.ndarray, it: int) -> tuple[np.ndarray
         raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
                                 f"eigenvalues of the scaled Hessian {w[:3]} .. "
                                 f"{w[-1]:.3g}")
-    return -sla.cho_solve(Hc, g / dj) / dj, shift
+    return -sla.cho_solve(Hc, g / dj, check_finite=False) / dj, shift
 
 
 def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200,
@@ -226,21 +231,44 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
     def value(x):
         return t * (0.5 * x @ (P @ x) + q @ x) + _barrier_value(data, x)
 
+    def derivatives(x):
+        gb, Hb = _barrier_derivatives(data, x)
+        Hb += t * P.toarray()
+        return N.T @ (t * (P @ x + q) + gb), N.T @ (Hb @ N)
+
+    x, info = newton_centre(value, derivatives, x, max_iter=max_iter, lift=lambda dz: N @ dz)
+    info.update(barrier_degree=data.barrier_degree, t=float(t))
+    return x, info
+
+
+def newton_centre(value, derivatives, x0: np.ndarray, max_iter: int = 200, lift=None,
+                  decrement_tol: float | None = None, stop=None) -> tuple[np.ndarray, dict]:
+    """Minimise a self-concordant ``value`` (inf outside its domain) by Newton's method.
+
+    ``derivatives(x)`` gives the gradient and Hessian in the reduced coordinates of the
+    step, ``lift`` maps a reduced step to x (identity if None). Armijo backtracking inside
+    the domain while the squared decrement is >= 1e-6, then pure Newton steps until it is
+    below 1e-13 (one more step puts the error at round-off); with ``decrement_tol`` the
+    iteration stops as soon as the squared decrement is below it (a loose centring), and
+    with ``stop`` as soon as ``stop(x)`` is true after a step.
+    Returns ``(x, info)``; raises :class:`CentralPointError` if x0 is outside the domain,
+    a line search fails or ``max_iter`` steps do not converge.
+    """
+    x = np.array(x0, dtype=float)
     f = value(x)
     if not np.isfinite(f):
         raise CentralPointError("the start point is not strictly inside every cone")
     history, shifted = [], []
     for it in range(1, max_iter + 1):
-        gb, Hb = _barrier_derivatives(data, x)
-        g = N.T @ (t * (P @ x + q) + gb)
-        Hb += t * P.toarray()
-        H = N.T @ (Hb @ N)
+        g, H = derivatives(x)
         dz, shift = _newton_direction(H, g, it)
         if shift:
             shifted.append(it)
         lam2 = float(-g @ dz)
         history.append(lam2)
-        dx = N @ dz
+        if decrement_tol is not None and lam2 < decrement_tol:
+            break
+        dx = dz if lift is None else lift(dz)
         if lam2 < 1e-6:
             # pure Newton in the quadratic region (decreases of lam2 / 2 are then near the
             # round-off of f, so no line search; only the interior is checked); once
@@ -264,10 +292,11 @@ def central_point(data: ConicData, x0: np.ndarray, t: float, max_iter: int = 200
                                         f"(decrement^2 {lam2:.3g})")
         x = x + step * dx
         f = fn
+        if stop is not None and stop(x):
+            break
     else:
         raise CentralPointError(f"no convergence in {max_iter} Newton steps "
                                 f"(decrement^2 {history[-1]:.3g})")
     return x, {"iterations": it, "newton_decrement_sq": history[-1],
                "shifted_iterations": shifted,
-               "decrement_history": [float(h) for h in history],
-               "barrier_degree": data.barrier_degree, "t": float(t)}
+               "decrement_history": [float(h) for h in history]}

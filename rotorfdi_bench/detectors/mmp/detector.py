@@ -138,7 +138,8 @@ class MMPDetector(BaseDetector):
             omegas = np.linspace(lo, hi, int(self.n_grid)) if hi > lo else np.array([lo])
             grid = [np.asarray(kit.identified_model(om)[0], dtype=float) for om in omegas]
 
-            def A_of(om: float) -> np.ndarray:  # piecewise-linear interpolation between identified models
+            # piecewise-linear interpolation between the identified models
+            def A_of(om: float) -> np.ndarray:
                 if len(omegas) == 1:
                     return grid[0]
                 i = int(np.clip(np.searchsorted(omegas, om) - 1, 0, len(omegas) - 2))

@@ -65,16 +65,23 @@ their natural frequency, a common state factor balancing input and output matric
 outputs in units of the RMS of Dd, and time in units of 1/w0 (w0 the geometric mean of
 the plant's modal frequencies); in the LMI the plant states are further scaled so that
 the two paths through the plant block, w -> x and x -> eps, have the same peak gain
-(:func:`_plant_block_scale`); unbalanced, its storage block P33 was 1e-3 (unscaled) or
-1e3 (unit peak gain from w) times the others and the solver stopped early. State
+(:func:`.lmis._plant_block_scale`); unbalanced, its storage block P33 was 1e-3 (unscaled)
+or 1e3 (unit peak gain from w) times the others and the solver stopped early. State
 similarity and time scaling leave every H-infinity norm unchanged (inputs B/w0), and V
-absorbs the output unit, so gamma is the same. Clarabel (via cvxpy) is asked for a
-relative gap of 1e-2 for the start of the central point (:data:`.solver.START_SETTINGS`,
-every LMI tightened by a small margin so that the start is strictly inside); the
-fallback solve asks for a gap of 1e-7 and a feasibility of 1e-8, retries an
-``optimal_inaccurate`` solve with :data:`.solver.SOLVER_SETTINGS` and keeps the best;
-cvxpy's warning for an inaccurate solve is recorded in ``solver_attempts`` instead of
-being raised.
+absorbs the output unit, so gamma is the same.
+
+Solution (issue 14): the central point is computed without a conic solver, on the LMIs'
+own structure (:mod:`.structured`: a Newton step costs O(n_var^2) per LMI, where the
+conic form costs a Clarabel iteration of seconds): a phase I from P = I, L = L*, V = V*
+(:data:`PHASE_ONE_CAPS`), then a barrier method up to the design's t, the last centring
+to round-off. On the 8-sensor rig this takes ~70 Newton steps and a few seconds (it was
+a Clarabel start of ~45 iterations, ~30 s); the result is the same point (gamma equal
+to 3e-12 relative; tests). Fallbacks, in turn: the same central point from a Clarabel
+start on cvxpy's conic data (:func:`.solver.solve_central`: relative gap 1e-2, every LMI
+tightened by a small margin so that the start is strictly inside), then the Clarabel
+optimum (gap 1e-7, feasibility 1e-8, an ``optimal_inaccurate`` solve retried with
+:data:`.solver.SOLVER_SETTINGS`, the best kept; cvxpy's warning for an inaccurate solve
+recorded in ``solver_attempts`` instead of being raised).
 
 Every design is verified independently of the solver (:mod:`.verify`): observer stable,
 its poles in the region, the H-infinity norm of G_xi_w(s, Omega) by a frequency sweep on
@@ -95,9 +102,20 @@ from pathlib import Path
 
 import numpy as np
 
-from ..lti import LinearResidualGenerator, hinf_norm_sweep, modal_scaling
+from ..lti import LinearResidualGenerator
 from ..riccati import observer_residual_generator, reference_design
+from .central import CentralPointError
+from .lmis import (
+    CENTRAL_SUBOPTIMALITY,
+    P11_,
+    PREF_,
+    STORAGE_BOUND,
+    CvxpyLMIs,
+    ScaledModel,
+    structured_lmis,
+)
 from .solver import solve_central, solve_lmis
+from .structured import LMI, MatrixTerm, barrier_method
 
 __all__ = [
     "MMPProblem",
@@ -262,171 +280,41 @@ class MMPDesign:
         return observer_residual_generator(A_n, B, C, self.L, self.V, dt_s)
 
 
-def _scalings(prob: MMPProblem) -> tuple[np.ndarray, float, float]:
-    """State scale vector s (x_s = s * x), output unit s_y (m) and time unit 1/w0."""
-    An = np.asarray(prob.A_nominal, dtype=float)
-    d = modal_scaling(np.asarray(prob.A_vertices[0], dtype=float))
-    lam = np.abs(np.linalg.eigvals(An))
-    lam = lam[lam > 0]
-    w0 = float(np.sqrt(lam.min() * lam.max())) if lam.size else 1.0
-    s_y = float(np.sqrt(np.mean(np.diag(prob.Dd @ prob.Dd.T))))
-    Cs = prob.C / d[None, :] / s_y
-    Bs = d[:, None] * np.hstack([prob.B, prob.F, prob.E_ext]) / w0
-    c = float(np.sqrt(np.linalg.norm(Cs, 2) / max(np.linalg.norm(Bs, 2), 1e-300)))
-    return c * d, s_y, w0
+#: (gamma cap / ||G_ref||_inf, storage cap in scaled units) of phase I, tried in turn until
+#: it finds an interior point
+PHASE_ONE_CAPS = ((10.0, 1e2), (1e3, 1e4), (1e5, STORAGE_BOUND))
 
 
-def _plant_block_scale(
-    A_vertices: list, A_n: np.ndarray, A_ref: np.ndarray, B_w: np.ndarray
-) -> float:
-    """Factor k of the plant states in the LMI (x_tilde = k x) that balances the two paths
-    through the plant block: k^2 = g_ex / g_xw, so that ||w -> x_tilde||_inf =
-    ||x_tilde -> eps||_inf = sqrt(g_xw g_ex).
+def _structured_central_point(mo: ScaledModel) -> tuple[list, dict]:
+    """The central point by :func:`.structured.barrier_method` (no conic solver).
 
-    g_xw = max_i ||(sI - A_G,i)^-1 B_w||_inf (the lightly damped plant, of order
-    1 / (2 zeta) per unit input) and g_ex = max_i ||(sI - A_ref)^-1 (A_G,i - A_n)||_inf
-    (the injection of the gyroscopic model error into the error dynamics, at the reference
-    gains). Unbalanced, the plant's storage block P33 came out 1e-3 (unscaled) or 1e3
-    (k = 1 / g_xw) times the other blocks; the solver then stopped a few 1e-5 away from
-    the optimum, and a 1e-12 change of the data moved L by 1e-4 (issue 8).
+    Phase I starts from P11 = I, P_ref = I, L = L* (X = L*), V = V*, gamma = 2 ||G_ref||
+    and caps gamma and the storage (:data:`PHASE_ONE_CAPS`, phase I only). Returns
+    ``([P11, X, V, gamma], info)``.
     """
-    n = A_n.shape[0]
-    eye = np.eye(n)
-    g_xw = max(hinf_norm_sweep(A, B_w, eye, None, n_grid=200)[0] for A in A_vertices)
-    g_ex = max(hinf_norm_sweep(A_ref, A - A_n, eye, None, n_grid=200)[0] for A in A_vertices)
-    ok = np.isfinite(g_xw) and np.isfinite(g_ex) and g_xw > 0 and g_ex > 0
-    return float(np.sqrt(g_ex / g_xw)) if ok else 1.0
-
-
-#: rho / ||G_ref||_inf: the design minimises gamma + rho f (module docstring), rho in
-#: proportion to the scale of gamma, ||G_ref||_inf (the gamma of the zero filter)
-SELECTION_WEIGHT = 4e-4
-#: largest eigenvalue of the storage blocks P11 and [[P22, P23], [P23^T, P33]] in the
-#: scaled units of the LMIs (the suites' designs need 1e0..1e3; at a single vertex the storage
-#: grows like 1 / gamma, and 1e7 leaves gamma < 0.05 ||G_ref|| there)
-STORAGE_BOUND = 1e7
-
-#: the design is the central point whose objective is within this fraction of
-#: ||G_ref||_inf above the LMI optimum (:mod:`.central`)
-CENTRAL_SUBOPTIMALITY = 1e-2
-
-#: weight of ||P11 - I||_F^2 in f (see :meth:`_ScaledLMIs.selection_term`)
-SELECTION_P_WEIGHT = 0.0
-
-
-@dataclass
-class _ScaledLMIs:
-    """Variables and constraints of (36)-(41) on the scaled model (module docstring)."""
-
-    prob: MMPProblem
-
-    def __post_init__(self) -> None:
-        import cvxpy as cp
-
-        prob = self.prob
-        s, s_y, w0 = _scalings(prob)
-        self.s, self.s_y, self.w0 = s, s_y, w0
-        n, p = prob.A_nominal.shape[0], prob.C.shape[0]
-
-        def sa(A: np.ndarray) -> np.ndarray:
-            return s[:, None] * A / s[None, :] / w0
-
-        An = sa(prob.A_nominal)
-        Avs = [sa(A) for A in prob.A_vertices]
-        Bs, Fs, Es = (s[:, None] * M / w0 for M in (prob.B, prob.F, prob.E_ext))
-        Cs, Dds = prob.C / s[None, :] / s_y, prob.Dd / s_y
-        self.Lref_s, self.Vref_s, _ = reference_design(An, Cs, Es, Dds)
-        self.nw = Bs.shape[1] + Fs.shape[1] + Dds.shape[1]
-        # ||G_ref||_inf from w = [u; f; d] to r_ref (33): the scale of gamma
-        Zu = np.zeros((n, Bs.shape[1]))
-        self.gref_hinf = hinf_norm_sweep(
-            An - self.Lref_s @ Cs,
-            np.hstack([Zu, Fs, Es - self.Lref_s @ Dds]),
-            self.Vref_s @ Cs,
-            np.hstack([np.zeros((p, Bs.shape[1] + Fs.shape[1])), self.Vref_s @ Dds]),
-            n_grid=300,
-        )[0]
-        self.n_vertices = len(Avs)
-        self.P11, self.P22, self.P33 = (cp.Variable((n, n), symmetric=True) for _ in range(3))
-        self.P23, self.X, self.V = cp.Variable((n, n)), cp.Variable((n, p)), cp.Variable((p, p))
-        self.gamma = cp.Variable()
-        P11, X = self.P11, self.X
-        delta_s, r_s = prob.delta / w0, prob.radius / w0
-        eps = 1e-7
-        M11 = P11 @ An - X @ Cs
-        P_ref = cp.bmat([[self.P22, self.P23], [self.P23.T, self.P33]])
-        self.constraints = [
-            P11 >> eps * np.eye(n),
-            P_ref >> eps * np.eye(2 * n),
-            M11 + M11.T + 2 * delta_s * P11 << 0,
-            cp.bmat([[-r_s * P11, M11], [M11.T, -r_s * P11]]) << 0,
-        ]
-        # bounded storage (scaled units) for the central point (:mod:`.central`), which
-        # needs a bounded feasible set (at a single vertex the storage grows like 1 /
-        # gamma); the fallback solve of the optimum is posed without them
-        self.storage_bounds = [
-            P11 << STORAGE_BOUND * np.eye(n),
-            P_ref << STORAGE_BOUND * np.eye(2 * n),
-        ]
-        kx = _plant_block_scale(Avs, An, An - self.Lref_s @ Cs, np.hstack([Bs, Fs, Es]))
-        for AG in Avs:
-            self.constraints.append(self._vertex_lmi(An, AG, Bs, Fs, Es, Cs, Dds, M11, kx) << 0)
-
-    def _vertex_lmi(self, An, AG, Bs, Fs, Es, Cs, Dds, M11, kx):
-        """Bounded-real LMI (38c) at one vertex in the coordinates [eps; x_ref; x]."""
-        import cvxpy as cp
-
-        P11, P22, P23, P33, X, V = self.P11, self.P22, self.P23, self.P33, self.X, self.V
-        n, p = An.shape[0], Cs.shape[0]
-        nu, nf = Bs.shape[1], Fs.shape[1]
-        Z = np.zeros
-        Lref_s, Vref_s = self.Lref_s, self.Vref_s
-        Aref, Bref_d = An - Lref_s @ Cs, Es - Lref_s @ Dds
-        # the e-x_ref cancellation is structural in these coordinates, and with X = P11 L
-        # the coupling P11 (L* - L) = P11 L* - X stays linear; plant states scaled by kx
-        Kc = P11 @ Lref_s - X
-        Bx, Fx, Ex = kx * Bs, kx * Fs, kx * Es
-        dA = (AG - An) / kx
-        blk = cp.bmat(
-            [
-                [M11, Kc @ Cs, P11 @ dA],
-                [Z((n, n)), P22 @ Aref, P23 @ AG],
-                [Z((n, n)), P23.T @ Aref, P33 @ AG],
-            ]
-        )
-        X12 = cp.bmat(
-            [
-                [Z((n, nu)), Z((n, nf)), Kc @ Dds],
-                [P23 @ Bx, P22 @ Fs + P23 @ Fx, P22 @ Bref_d + P23 @ Ex],
-                [P33 @ Bx, P23.T @ Fs + P33 @ Fx, P23.T @ Bref_d + P33 @ Ex],
-            ]
-        )
-        Cxi = cp.hstack([V @ Cs, (V - Vref_s) @ Cs, Z((p, n))])
-        Dxi = cp.hstack([Z((p, nu + nf)), (V - Vref_s) @ Dds])
-        return cp.bmat(
-            [
-                [blk + blk.T, X12, Cxi.T],
-                [X12.T, -self.gamma * np.eye(self.nw), Dxi.T],
-                [Cxi, Dxi, -self.gamma * np.eye(p)],
-            ]
-        )
-
-    def selection_term(self):
-        """f = ||X - P11 L*||_F^2 + ||V - V*||_F^2 (scaled units).
-
-        Pulls the flat directions of the optimum towards the reference (31) (X = P11 L* is
-        L = L*; V = V*). A storage term ||P11 - I||_F^2 made the design better conditioned
-        on the quick suite but kept gamma far from 0 at a single vertex (where the storage
-        must grow like 1 / gamma); it enters with weight :data:`SELECTION_P_WEIGHT` = 0.
-        """
-        import cvxpy as cp
-
-        n = self.P11.shape[0]
-        return (
-            cp.sum_squares(self.X - self.P11 @ self.Lref_s)
-            + cp.sum_squares(self.V - self.Vref_s)
-            + SELECTION_P_WEIGHT * cp.sum_squares(self.P11 - np.eye(n))
-        )
+    sp_ = structured_lmis(mo)
+    n, g = mo.n, mo.gref_hinf
+    z0 = sp_.pack([np.eye(n), np.eye(2 * n), mo.Lref_s, mo.Vref_s], [2.0 * g])
+    t = sp_.barrier_degree / (CENTRAL_SUBOPTIMALITY * g)
+    for gamma_cap, cap in PHASE_ONE_CAPS:
+        # phase I only: gamma and the storage capped (the storage bound of the design is
+        # far above what designs need, and phase I's centre would sit near it)
+        bounds = [LMI(np.array([[gamma_cap * g]]), [], [(0, -np.ones((1, 1)))]),
+                  LMI(cap * np.eye(n), [MatrixTerm(P11_, -np.eye(n), 0.5 * np.eye(n))]),
+                  LMI(cap * np.eye(2 * n), [MatrixTerm(PREF_, -np.eye(2 * n),
+                                                       0.5 * np.eye(2 * n))])]
+        try:
+            z, info = barrier_method(sp_, z0, t, bounds=bounds)
+            break
+        except CentralPointError as exc:
+            # larger caps only help phase I
+            if cap == PHASE_ONE_CAPS[-1][1] or not str(exc).startswith("phase I"):
+                raise
+    (P11, _, X, V), (gamma,) = sp_.unpack(z)
+    f = np.sum((X - P11 @ mo.Lref_s) ** 2) + np.sum((V - mo.Vref_s) ** 2)
+    info.update(barrier_degree=sp_.barrier_degree, t=float(t), method="structured barrier",
+                objective=float(gamma + mo.selection_weight * f), phase_one_caps=[gamma_cap, cap])
+    return [P11, X, V, gamma], info
 
 
 def design_mmp(
@@ -436,25 +324,70 @@ def design_mmp(
     max_iter: int = 200,
     verbose: bool = False,
 ) -> MMPDesign:
-    """Solve steps 1 and 2 with cvxpy + clarabel on the scaled model (see module doc).
+    """Solve steps 1 and 2 on the scaled model (see module doc): the central point.
 
-    Minimises gamma + :data:`SELECTION_WEIGHT` ||G_ref||_inf f over the LMIs (36)-(41);
-    ``tol_gap_rel`` and ``tol_feas`` are Clarabel's relative gap and feasibility
-    tolerances (the fallbacks of :data:`.solver.SOLVER_SETTINGS` scale them).
+    Minimises gamma + :data:`.lmis.SELECTION_WEIGHT` ||G_ref||_inf f over the LMIs
+    (36)-(41) on the central path (:mod:`.central`), by the structured barrier method
+    (:mod:`.structured`); where that fails, from a Clarabel start on cvxpy's conic data,
+    and where that fails too, the Clarabel optimum. ``tol_gap_rel`` and ``tol_feas`` are
+    Clarabel's relative gap and feasibility tolerances of that last fallback (the
+    retries of :data:`.solver.SOLVER_SETTINGS` scale them).
     """
+    t0 = time.perf_counter()
+    mo = ScaledModel(prob)
+    t_build = time.perf_counter() - t0
+    attempts, values = [], None
+    try:
+        values, central = _structured_central_point(mo)
+        status = "central_point"
+    except CentralPointError as exc:
+        central = {"structured_error": str(exc)}
+    if values is None:
+        status, values, attempts, more = _conic_design(mo, tol_gap_rel, tol_feas, max_iter,
+                                                       verbose)
+        central.update(more)
+    P11v, Xv, Vv, gv = values
+    s, s_y, w0 = mo.s, mo.s_y, mo.w0
+    # back to physical units: x_s = s * x, y_s = y / s_y, t_s = w0 t
+    L = w0 * (np.linalg.solve(P11v, Xv) / s[:, None]) / s_y
+    Lref = w0 * (mo.Lref_s / s[:, None]) / s_y
+    n, p = prob.A_nominal.shape[0], prob.C.shape[0]
+    info = {
+        "gamma": float(gv),
+        "solver": "structured barrier" if not attempts else "CLARABEL",
+        "solver_status": status,
+        "solver_attempts": attempts,
+        "central_point": central,
+        "solver_iterations": sum(a["iterations"] or 0 for a in attempts)
+        + int(central.get("total_newton_steps", central.get("iterations", 0)) or 0),
+        "solve_time_s": time.perf_counter() - t0 - t_build,
+        "build_time_s": t_build,
+        "lmi_size": int(3 * n + mo.nw + p),
+        "n_vertices": mo.n_vertices,
+        "selection_weight": mo.selection_weight,
+        "p11_condition": float(np.linalg.cond(P11v)),
+        "scaling": {
+            "w0_rad_s": w0,
+            "output_unit_m": s_y,
+            "state_scale_min": float(s.min()),
+            "state_scale_max": float(s.max()),
+        },
+    }
+    info["design_time_s"] = time.perf_counter() - t0
+    return MMPDesign(L, Vv / s_y, Lref, mo.Vref_s / s_y, float(gv), status, info)
+
+
+def _conic_design(mo: ScaledModel, tol_gap_rel, tol_feas, max_iter, verbose):
+    """The fallback routes through cvxpy and Clarabel: ``(status, values, attempts,
+    central_info)``; raises ValueError when both fail."""
     import cvxpy as cp
 
-    t0 = time.perf_counter()
-    lm = _ScaledLMIs(prob)
+    lm = CvxpyLMIs(mo)
     variables = (lm.P11, lm.X, lm.V, lm.gamma)
-    # gamma alone has a flat optimum in (L, V): a 1e-12 change of the data moved L by 1e-4;
-    # the strictly convex selection term makes the minimiser unique (module docstring)
-    rho = SELECTION_WEIGHT * lm.gref_hinf
-    objective = cp.Minimize(lm.gamma + rho * lm.selection_term())
+    objective = cp.Minimize(lm.gamma + mo.selection_weight * lm.selection_term())
     problem = cp.Problem(objective, lm.constraints + lm.storage_bounds)
-    t_build = time.perf_counter() - t0
     status, values, attempts, central = solve_central(
-        problem, variables, lm.gref_hinf, CENTRAL_SUBOPTIMALITY, max_iter, verbose
+        problem, variables, mo.gref_hinf, CENTRAL_SUBOPTIMALITY, max_iter, verbose
     )
     if values is None:
         # no central point (Newton's method met a numerically singular barrier Hessian,
@@ -469,31 +402,4 @@ def design_mmp(
             "the problem may be infeasible for this pole region (delta, radius) or badly "
             "scaled"
         )
-    P11v, Xv, Vv, gv = values
-    s, s_y, w0 = lm.s, lm.s_y, lm.w0
-    # back to physical units: x_s = s * x, y_s = y / s_y, t_s = w0 t
-    L = w0 * (np.linalg.solve(P11v, Xv) / s[:, None]) / s_y
-    Lref = w0 * (lm.Lref_s / s[:, None]) / s_y
-    n, p = prob.A_nominal.shape[0], prob.C.shape[0]
-    info = {
-        "gamma": float(gv),
-        "solver": "CLARABEL",
-        "solver_status": status,
-        "solver_attempts": attempts,
-        "central_point": central,
-        "solver_iterations": sum(a["iterations"] or 0 for a in attempts),
-        "solve_time_s": sum(a["solve_time_s"] or 0.0 for a in attempts),
-        "build_time_s": t_build,
-        "lmi_size": int(3 * n + lm.nw + p),
-        "n_vertices": lm.n_vertices,
-        "selection_weight": rho,
-        "p11_condition": float(np.linalg.cond(P11v)),
-        "scaling": {
-            "w0_rad_s": w0,
-            "output_unit_m": s_y,
-            "state_scale_min": float(s.min()),
-            "state_scale_max": float(s.max()),
-        },
-    }
-    info["design_time_s"] = time.perf_counter() - t0
-    return MMPDesign(L, Vv / s_y, Lref, lm.Vref_s / s_y, float(gv), status, info)
+    return status, values, attempts, central

@@ -18,7 +18,7 @@ __all__ = ["SOLVER_SETTINGS", "solve_lmis"]
 #: factors of the caller's tolerances); the best solve is kept (optimal over
 #: optimal_inaccurate).
 SOLVER_SETTINGS = (
-    # on the balanced model (:func:`.problem._plant_block_scale`) Clarabel's default static
+    # on the balanced model (:func:`.lmis._plant_block_scale`) Clarabel's default static
     # regularisation usually solves to optimal; the fallbacks: a larger regularisation,
     # then a 10x looser feasibility tolerance (the dual residual of the 8-sensor problem
     # stalls at 3e-8)

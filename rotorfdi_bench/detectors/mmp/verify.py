@@ -97,9 +97,11 @@ def verify_mmp(
     if not stable:
         problems.append("observer unstable")
     elif not in_region:
-        problems.append(f"observer poles outside the region Re < -{prob.delta}, |s| < {prob.radius}")
+        problems.append(f"observer poles outside the region Re < -{prob.delta}, "
+                        f"|s| < {prob.radius}")
     if not bound_ok:
-        problems.append(f"H-infinity sweep {worst:.6g} exceeds gamma {design.gamma:.6g} (1 + {rtol})")
+        problems.append(f"H-infinity sweep {worst:.6g} exceeds gamma {design.gamma:.6g} "
+                        f"(1 + {rtol})")
     if degenerate:
         problems.append(
             f"degenerate: gamma = {design.gamma:.6g} >= {DEGENERACY_RATIO} ||G_ref||_inf = "

@@ -1,0 +1,119 @@
+"""The structured barrier of the MMP LMIs (issue 14) against cvxpy's form of the same LMIs,
+finite differences and the conic route (Clarabel start + Newton on cvxpy's data)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_mmp import BAND, _small_problem
+
+from rotorfdi_bench.detectors.mmp import design_mmp
+from rotorfdi_bench.detectors.mmp.lmis import CvxpyLMIs, ScaledModel, structured_lmis
+from rotorfdi_bench.detectors.mmp.problem import _conic_design
+from rotorfdi_bench.detectors.mmp.structured import (
+    LMI,
+    MatrixTerm,
+    StructuredProblem,
+    barrier_method,
+)
+
+
+def _sym(rng, k):
+    G = rng.standard_normal((k, k))
+    return G + G.T
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ScaledModel(_small_problem(BAND)[1])
+
+
+def test_slacks_equal_cvxpy_lmis(model):
+    """Every LMI matrix of the structured form equals cvxpy's expression, entry by entry,
+    at a random (not feasible) point; the objectives differ by a constant only."""
+    lm, sp_ = CvxpyLMIs(model), structured_lmis(model)
+    rng = np.random.default_rng(0)
+    n, p = model.n, model.p
+    for scale in (1.0, 0.3):
+        P11, Pref = scale * _sym(rng, n), scale * _sym(rng, 2 * n)
+        X, V, g = rng.standard_normal((n, p)), rng.standard_normal((p, p)), 3.0 * scale
+        lm.P11.value, lm.X.value, lm.V.value, lm.gamma.value = P11, X, V, g
+        lm.P22.value, lm.P23.value, lm.P33.value = Pref[:n, :n], Pref[:n, n:], Pref[n:, n:]
+        z = sp_.pack([P11, Pref, X, V], [g])
+        slacks = sp_.slacks(z)
+        cons = lm.constraints + lm.storage_bounds
+        assert len(cons) == len(slacks) == len(sp_.lmis)
+        for c, S in zip(cons, slacks, strict=True):
+            np.testing.assert_allclose(c.expr.value, S, rtol=0, atol=1e-13 * np.abs(S).max())
+        offset = (lm.gamma + model.selection_weight * lm.selection_term()).value
+        offset -= sp_.objective(z)
+        if scale == 1.0:
+            first = offset
+    assert offset == pytest.approx(first, rel=1e-12)
+
+
+def _random_problem(seed: int = 1) -> tuple[StructuredProblem, np.ndarray]:
+    """Symmetric and full variables, two terms on one variable, scalar terms."""
+    rng = np.random.default_rng(seed)
+    m = 7
+    shapes = [(3, 3, True), (3, 2, False), (2, 2, False)]
+    terms = [MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
+             MatrixTerm(1, rng.standard_normal((m, 3)), rng.standard_normal((2, m))),
+             MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
+             MatrixTerm(2, rng.standard_normal((m, 2)), rng.standard_normal((2, m)))]
+    D = _sym(rng, m)
+    lmis = [LMI(50.0 * np.eye(m), terms, [(0, D), (1, np.eye(m))]),
+            LMI(np.eye(3), [MatrixTerm(0, np.eye(3), 0.5 * np.eye(3))])]
+    prob = StructuredProblem(shapes, 2, lmis, np.zeros(9 + 6 + 4 + 2), np.zeros((21, 21)))
+    z = 0.05 * rng.standard_normal(prob.n)
+    assert prob.is_interior(z)
+    return prob, z
+
+
+def test_barrier_gradient_and_hessian_match_finite_differences():
+    prob, z = _random_problem()
+    g, H = prob.barrier_derivatives(z)
+    h = 1e-6
+    E = np.eye(prob.n)
+    fd_g = np.array([(prob.barrier_value(z + h * e) - prob.barrier_value(z - h * e)) / (2 * h)
+                     for e in E])
+    np.testing.assert_allclose(g, fd_g, rtol=1e-6, atol=1e-8 * np.abs(g).max())
+    fd_H = np.column_stack([(prob.barrier_derivatives(z + h * e)[0]
+                             - prob.barrier_derivatives(z - h * e)[0]) / (2 * h) for e in E])
+    np.testing.assert_allclose(H, fd_H, rtol=1e-5, atol=1e-7 * np.abs(H).max())
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
+
+
+def test_pack_unpack_round_trip():
+    prob, z = _random_problem()
+    mats, scal = prob.unpack(z)
+    assert np.array_equal(mats[0], mats[0].T)
+    np.testing.assert_array_equal(prob.pack(mats, scal), z)
+
+
+def test_structured_central_point_equals_the_conic_route(model):
+    """Two methods, one point: the structured barrier method (phase I from an infeasible
+    start, then the barrier stages) and Newton's method on cvxpy's conic data from a
+    Clarabel start reach the same central point."""
+    design = design_mmp(model.prob)
+    info = design.info["central_point"]
+    assert design.solver_status == "central_point" and info["method"] == "structured barrier"
+    assert info["phase_one_steps"] > 0 and info["newton_decrement_sq"] < 1e-13
+    status, (P11, X, V, gamma), _, conic = _conic_design(model, 1e-7, 1e-8, 200, False)
+    assert status == "central_point" and "iterations" in conic
+    assert design.gamma == pytest.approx(gamma, rel=1e-9)
+    L_conic = model.w0 * (np.linalg.solve(P11, X) / model.s[:, None]) / model.s_y
+    np.testing.assert_allclose(design.L, L_conic, rtol=0, atol=1e-7 * np.abs(L_conic).max())
+    np.testing.assert_allclose(design.V, V / model.s_y, rtol=0,
+                               atol=1e-7 * np.abs(design.V).max())
+
+
+def test_phase_one_of_an_infeasible_problem_fails_cleanly():
+    """x > 1 and x < 0: phase I cannot reach the interior and says so."""
+    from rotorfdi_bench.detectors.mmp.central import CentralPointError
+
+    lmis = [LMI(-np.eye(1), [], [(0, np.eye(1))]), LMI(np.zeros((1, 1)), [], [(0, -np.eye(1))])]
+    prob = StructuredProblem([], 1, lmis, np.ones(1), np.zeros((1, 1)))
+    cap = [LMI(10.0 * np.eye(1), [], [(0, -np.eye(1))])]
+    with pytest.raises(CentralPointError, match="phase I"):
+        barrier_method(prob, np.array([0.5]), 1.0, bounds=cap)
