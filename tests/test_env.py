@@ -69,7 +69,10 @@ def test_default_frames_are_the_fast_truth_episode():
     env = gym.make("rotorfdi_bench:RotorFDI-v0", **FAST)
     obs, info = env.reset(seed=21)
     fast = make_episode("quick", 21, fast_truth=True)
-    np.testing.assert_array_equal(obs[:, :4], fast.y[:500])
+    # simulated lazily (the first frames at reset): equal to the unsplit recursion to
+    # rounding (tests/test_env_lazy.py), the speed bit for bit
+    peak = np.abs(fast.y).max()
+    assert np.abs(obs[:, :4] - fast.y[:500]).max() <= 1e-12 * peak
     np.testing.assert_array_equal(obs[:, 4], fast.speed_rad_s[:500])
     exact = make_episode("quick", 21)
     scale = np.abs(exact.y).max()

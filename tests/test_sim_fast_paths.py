@@ -276,11 +276,13 @@ def test_env_frames_with_deferred_noise_equal_make_episode(scenario, overrides):
         rec = assembly.make_episode(sc, seed, fast_truth=True)
         k, n_s = obs.shape[0], sc.n_sensors
         for f in range(4):
-            assert np.array_equal(obs[:, :n_s], rec.y[f * k : (f + 1) * k]), (seed, f)
+            # the environment simulates lazily: equal to rounding (tests/test_env_lazy.py)
+            peak = np.abs(rec.y).max()
+            assert np.abs(obs[:, :n_s] - rec.y[f * k : (f + 1) * k]).max() <= 1e-12 * peak
             assert np.array_equal(obs[:, n_s], rec.speed_rad_s[f * k : (f + 1) * k])
             obs, *_ = env.step(0)
         raw = env.unwrapped._batch.raw_frames(0)
-        assert np.array_equal(raw[..., :n_s].reshape(-1, n_s), rec.y[: 5 * k])
+        assert np.abs(raw[..., :n_s].reshape(-1, n_s) - rec.y[: 5 * k]).max() <= 1e-12 * peak
 
 
 def test_varied_model_sensor_names_are_its_configs():

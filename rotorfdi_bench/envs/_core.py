@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from ..episodes.assembly import make_episodes_deferred_noise
+from ..episodes.lazy import make_episodes_lazy
 from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
 from ..sim.faults import isolation_class, scenario_isolation_classes
@@ -191,12 +192,14 @@ def observation_space(cfg: EnvConfig, num: int | None = None) -> FrameBox:
     return FrameBox(low.astype(dtype), high.astype(dtype), dtype, _column_names(cfg))
 
 
-def episode_observations(rec: Recording, cfg: EnvConfig, out: np.ndarray | None = None):
+def episode_observations(rec: Recording, cfg: EnvConfig, out: np.ndarray | None = None,
+                         sensor_rows: int | None = None):
     """(n_frames, frame_samples, n_columns) raw frames: sensors (m), speed (rad/s)[, angle (rad)].
 
     Always float64 in physical units and not clipped; :meth:`EpisodeBatch.observation`
     clips each frame to the bounds (physically never active) and applies the dtype,
-    normalisation and flattening options. ``out``: an array of that shape to fill.
+    normalisation and flattening options. ``out``: an array of that shape to fill;
+    ``sensor_rows``: fill only the first rows' sensor columns (a lazily simulated episode).
     """
     k = cfg.frame_samples
     n = cfg.n_frames * k
@@ -204,12 +207,17 @@ def episode_observations(rec: Recording, cfg: EnvConfig, out: np.ndarray | None 
     if out is None:
         out = np.empty((cfg.n_frames, k, cfg.n_columns))
     flat = out.reshape(n, cfg.n_columns)  # a view: out is contiguous
-    flat[:, :n_s] = rec.y[:n]
+    m = n if sensor_rows is None else min(n, sensor_rows)
+    flat[:m, :n_s] = rec.y[:m]
     flat[:, n_s] = rec.speed_rad_s[:n]
     if cfg.include_angle:
         np.mod(rec.angle_rad[:n], 2.0 * np.pi, out=flat[:, -1])
     return out
 
+
+#: Frames simulated at reset with ``fast_truth`` (the rest when the episode gets there):
+#: with ``terminate_on_alarm`` a random policy's episodes end after 2-3 frames.
+LAZY_FRAMES = 4
 
 #: Scenario fields that fix the spaces: not allowed as per-episode reset options.
 _SHAPE_KEYS = frozenset({"duration_s", "sample_rate_hz", "n_sensors", "fault_types"})
@@ -235,6 +243,8 @@ class EpisodeBatch:
         self.delay_s = np.full(num, np.nan)
         self.n_false_alarms = np.zeros(num, dtype=np.int64)
         self._noise: list = [None] * num  # DisplacementNoise still to add, per slot
+        self._pending: list = [None] * num  # PendingRows of a lazily simulated episode
+        self._rows = np.zeros(num, dtype=np.int64)  # rows with their sensor columns filled
         self._noisy_frames = np.zeros(num, dtype=np.int64)  # frames with their noise added
         self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
         self._low, self._high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
@@ -254,11 +264,22 @@ class EpisodeBatch:
         # the displacement noise is drawn frame by frame as the episode is played
         # (_add_noise): the same numbers, but an episode that ends after a few frames
         # draws only those frames' (most of a reset's cost otherwise)
-        pairs = make_episodes_deferred_noise(self.cfg.scenario, [int(s) for s in seeds],
-                                             overrides=options, fast_truth=self.cfg.fast_truth)
+        seeds_int = [int(s) for s in seeds]
+        if self.cfg.fast_truth:
+            # and the signal simulated as far as it is played (make_episodes_lazy): the
+            # first frames now, the rest when the episode reaches it
+            triples = make_episodes_lazy(self.cfg.scenario, seeds_int,
+                                         LAZY_FRAMES * self.cfg.frame_samples,
+                                         overrides=options)
+        else:  # the benchmark's episode bit for bit: simulated whole
+            triples = [(*pair, None) for pair in make_episodes_deferred_noise(
+                self.cfg.scenario, seeds_int, overrides=options, fast_truth=False)]
         classes = self.cfg.fault_classes
-        for i, s, (rec, noise) in zip(indices, seeds, pairs, strict=True):
-            episode_observations(rec, self.cfg, out=self.obs[i])
+        for i, s, (rec, noise, pending) in zip(indices, seeds, triples, strict=True):
+            rows = None if pending is None else pending.start
+            episode_observations(rec, self.cfg, out=self.obs[i], sensor_rows=rows)
+            self._pending[i] = pending
+            self._rows[i] = self.obs.shape[1] * self.obs.shape[2] if rows is None else rows
             self._noise[i] = noise
             self._noisy_frames[i] = 0
             tr = rec.truth
@@ -291,10 +312,18 @@ class EpisodeBatch:
 
     def _add_noise(self, i: int, frame: int) -> None:
         """Add the deferred displacement noise of episode i up to frame ``frame``, in order."""
+        k, n_s = self.cfg.frame_samples, self.cfg.scenario.n_sensors
+        pending = self._pending[i]
+        if pending is not None and (frame + 1) * k > self._rows[i]:
+            pending.fill()  # the rest of the episode's signal, noise-free
+            flat = self.obs[i].reshape(-1, self.cfg.n_columns)
+            a = int(self._rows[i])
+            flat[a:, :n_s] = pending.y[a : flat.shape[0]]
+            self._rows[i] = flat.shape[0]
+            self._pending[i] = None
         noise = self._noise[i]
         if noise is None:
             return
-        k, n_s = self.cfg.frame_samples, self.cfg.scenario.n_sensors
         f = int(self._noisy_frames[i])
         if frame >= f:
             # frames f..frame as one block of rows: the same draws as frame by frame

@@ -45,9 +45,13 @@ class RotorFDIEnv(Env):
     ``fast_truth=True`` its truth model comes from the fast perturbation form
     (:mod:`rotorfdi_bench.episodes.perturbed`, resets about 2x cheaper), so the
     fault, onset, speed, noise and labels are the same and the displacements agree
-    to about 1e-8 of their peak (1e-4 of the noise level), bit for bit equal to
-    ``make_episode(scenario, s, fast_truth=True)``; ``fast_truth=False`` plays the
-    benchmark episode bit for bit.
+    to about 1e-8 of their peak (1e-4 of the noise level). It is also simulated as far
+    as it is played (:func:`~rotorfdi_bench.episodes.lazy.make_episodes_lazy`: the
+    first four frames at reset, the rest when the episode gets there; constant-speed
+    linear episodes without sensor fault), which changes only the rounding: equal to
+    ``make_episode(scenario, s, fast_truth=True)`` to 1e-12 of the peak (speed, angle,
+    noise and labels bit for bit). ``fast_truth=False`` plays the benchmark episode bit
+    for bit (simulated whole).
 
     ## Action Space
 
