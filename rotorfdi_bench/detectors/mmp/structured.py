@@ -165,7 +165,9 @@ class StructuredProblem:
         its inner dimension): memory traffic, not flops, is the cost here.
         """
         g = np.zeros(self.n_full)
-        H = np.zeros((self.n_full, self.n_full))
+        # one work array per problem: a fresh 10-20 MB array every step costs its page faults
+        H = self.__dict__.setdefault("_hessian_work", np.empty((self.n_full, self.n_full)))
+        H.fill(0.0)
         factors: dict = {}
         for S, lmi in zip(self.slacks(z), self.lmis, strict=True):
             Lc = np.linalg.cholesky(S)
@@ -174,8 +176,25 @@ class StructuredProblem:
             self._collect_lmi(lmi, Si, g, H, factors)
         for (v, w), (ac, ad) in factors.items():
             self._write_block(H, v, w, ac, ad)
-        T = self.T
-        return T.T @ g, np.asarray(T.T @ (T.T @ H).T)
+        Hz = self._reduce_rows(self._reduce_rows(H).T)
+        return self.T.T @ g, Hz
+
+    def _reduce_rows(self, M: np.ndarray) -> np.ndarray:
+        """T^T M: the rows (a, b) and (b, a) of a symmetric variable summed into its
+        coordinate a <= b (the diagonal once); other rows as they are."""
+        parts = []
+        for (r, k, sym), off in zip(self.shapes, self.offsets, strict=True):
+            blk = M[off:off + r * k]
+            if sym:
+                iu, ju = np.triu_indices(r)
+                M3 = blk.reshape(r, r, -1)
+                red = M3[iu, ju] + M3[ju, iu]
+                red[iu == ju] *= 0.5
+                parts.append(red)
+            else:
+                parts.append(blk)
+        parts.append(M[self.n_full_matrix:])
+        return np.concatenate(parts)
 
     def _block(self, var: int) -> slice:
         r, k, _ = self.shapes[var]
