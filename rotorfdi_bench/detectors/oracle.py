@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..utils.interp import interp_columns
+from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
 from .lti import foh_discretize
@@ -236,8 +237,9 @@ class OracleDetector(BaseDetector):
             v[:, : self.n_inputs_] = u
         v[:, -p - 2 : -2] = y
         om2 = om**2  # w = Omega^2 [cos phi, sin phi]
-        np.multiply(om2, np.cos(phi), out=v[:, -2])
-        np.multiply(om2, np.sin(phi), out=v[:, -1])
+        cos_phi, sin_phi = cos_sin(phi)  # numpy's cos and sin to a few 1e-16, faster
+        np.multiply(om2, cos_phi, out=v[:, -2])
+        np.multiply(om2, sin_phi, out=v[:, -1])
         idx = np.clip(
             np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self.speed_grid_rad_s_) - 1
         )
