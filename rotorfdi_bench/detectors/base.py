@@ -268,8 +268,8 @@ class BaseDetector:
         self._check_recording(recording)
         self.reset()
         s, a, r = self.update_block(recording.frame(0, recording.n_samples))
-        idx = np.flatnonzero(a)
-        first = float(idx[0] / recording.sample_rate_hz) if idx.size else float("nan")
+        j = int(np.argmax(a)) if a.size else 0  # the first alarm, if any
+        first = float(j / recording.sample_rate_hz) if a.size and a[j] else float("nan")
         return DetectionResult(s, a, first, r, self.threshold_)
 
     # ---- scikit-learn style aliases ------------------------------------------------------

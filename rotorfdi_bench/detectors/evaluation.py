@@ -79,6 +79,7 @@ import numpy as np
 
 from ..episodes.recording import Recording
 from ..utils.interp import interp_columns
+from ..utils.scratch import scratch_of
 from ..utils.windows import dyadic_window_sums
 from .kit import DesignKit
 from .threshold import calibrate_threshold
@@ -411,39 +412,42 @@ class ResidualEvaluator:
         self._count = 0
         self._cusum = 0.0
 
-    def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
-        """q = mean_c (r_c / s_c)^2 per sample.
+    def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None, out=None):
+        """q = mean_c (r_c / s_c)^2 per sample (written to ``out`` (k,) when given).
 
         One scale row (``"global"``, or a constant speed): q = (r * r) w with
         w_c = 1 / (n s_c^2), one matrix-vector product; a scale per sample: the squared
         ratios times 1/n. Equal to the defining mean to a few ulps (the product may group
-        a row's sum differently for rows at different positions of a block).
-        """
-        n_ch = r.shape[1]
+        a row's sum differently for rows at different positions of a block); squares in
+        reused memory (:func:`~rotorfdi_bench.utils.scratch.scratch_of`)."""
+        k, n_ch = r.shape
+        sq = scratch_of(self).get(k * n_ch)  # in r's memory order (fast elementwise loops)
+        sq = sq.reshape(n_ch, k).T if r.flags.f_contiguous else sq.reshape(k, n_ch)
         if getattr(self, "normalisation_", "global") != "speed":
             scale = self.scale_
         else:
-            scale = self.scale_at(speed_rad_s, r.shape[0])
+            scale = self.scale_at(speed_rad_s, k)
             if scale.shape[0] > 1 and scale.strides[0] != 0:  # a scale per sample
-                t = r / scale
-                np.square(t, out=t)
-                return t @ np.full(n_ch, 1.0 / n_ch)
+                np.divide(r, scale, out=sq)
+                np.square(sq, out=sq)
+                return np.matmul(sq, np.full(n_ch, 1.0 / n_ch), out=out)
             scale = scale[0]
-        return np.square(r) @ (1.0 / (np.square(scale) * n_ch))
+        np.square(r, out=sq)
+        return np.matmul(sq, 1.0 / (np.square(scale) * n_ch), out=out)
 
-    def _window_sums(self, q: np.ndarray) -> np.ndarray:
-        """Sums of q over the W samples ending at each new sample (zero-padded start), by
-        :func:`~rotorfdi_bench.utils.windows.dyadic_window_sums` (bit for bit whatever the
-        block boundaries)."""
+    def _window_sums(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
+        """Sums of q (:meth:`_mean_square` of r, behind the W - 1 previous values) over the
+        W samples ending at each new sample (zero-padded start), by ``dyadic_window_sums``
+        (:mod:`rotorfdi_bench.utils.windows`; bit for bit whatever the block boundaries)."""
         wn = self.window_n_
-        h, k = self._history.size, q.size  # h = W - 1 previous samples (zeros at the start)
+        k, h = r.shape[0], self._history.size  # h = W - 1 previous samples (zeros first)
         ext = np.empty(h + k)
         ext[:h] = self._history
-        ext[h:] = q
+        self._mean_square(r, speed_rad_s, out=ext[h:])
         self._history = ext[k:].copy()
         if wn == 1:
-            return ext.copy()
-        return dyadic_window_sums(ext, wn, k)
+            return ext
+        return dyadic_window_sums(ext, wn, k, scratch=scratch_of(self).get(2 * (h + k)))
 
     def process(
         self, residuals: np.ndarray, speed_rad_s: np.ndarray | None = None
@@ -453,9 +457,8 @@ class ResidualEvaluator:
             raise RuntimeError("ResidualEvaluator is not fitted")
         r = np.asarray(residuals, dtype=float)
         k = r.shape[0]
-        q = self._mean_square(r, speed_rad_s)
         if k:
-            rms = self._window_sums(q)  # a new array: scaled in place
+            rms = self._window_sums(r, speed_rad_s)  # a new array: scaled in place
             rms /= self.window_n_
             np.sqrt(rms, out=rms)
         else:

@@ -116,7 +116,9 @@ class ScheduledDiscreteFilter:
             z = x - Gb[i] @ v[p0]
             if T_inv is not None:
                 z = T_inv @ z
-            out[p0:p1], z = system.simulate(z, v[p0:p1], samplewise=loop, first_input=first)
+            _, z = system.simulate(
+                z, v[p0:p1], samplewise=loop, first_input=first, out=out[p0:p1]
+            )
             if T is not None:
                 z = T @ z
             x = z + Gb[i] @ v[p1]

@@ -24,6 +24,8 @@ from scipy.signal import butter, lfilter, lfilter_zi
 
 from ..utils.interp import interp_columns
 from ..utils.lifted import LiftedFilterBank
+from ..utils.scratch import ScratchBuffer, scratch_of
+from ..utils.trig import cos_sin
 from .base import BaseDetector
 
 if TYPE_CHECKING:  # annotations only
@@ -184,6 +186,10 @@ class SignalDetector(BaseDetector):
 
     def _generator_reset(self) -> None:
         self._lp_state = None
+        if "_scratch" not in self.__dict__:
+            # reused work memory of the demodulated signal: no fresh pages (page
+            # faults) for residual-sized temporaries on every call
+            self._scratch = ScratchBuffer()
 
     def _tables(self, omega: np.ndarray) -> np.ndarray:
         """(len(omega), 3 p) [Re P_ref, Im P_ref, sigma_P] at the speeds ``omega`` (rad/s)."""
@@ -207,6 +213,7 @@ class SignalDetector(BaseDetector):
         # first speed, so LPF{P} - LPF{P_ref} = LPF{P - P_ref} from a zero state: one
         # filter of 2 p channels (not 4 p), lifted (LiftedFilterBank) on channel-major
         # data; equal to filtering both parts by lfilter to rounding, not bit for bit.
+        # The residuals are returned in Fortran order (the transposed channel-major array).
         y = np.asarray(frame.y, dtype=float)
         n, p = y.shape
         if n == 0:
@@ -216,20 +223,27 @@ class SignalDetector(BaseDetector):
         tables = self._tables(om)
         if self._lp_state is None:
             self._lp_state = np.zeros((2 * p, self.lowpass_.n_states))
-        d = np.empty((2 * p, n))  # channel-major [Re; Im] of 2 y e^{-i phi} - P_ref
-        np.multiply(y.T, 2.0 * np.cos(phi), out=d[:p])
-        np.multiply(y.T, -2.0 * np.sin(phi), out=d[p:])
+        # channel-major [Re; Im] of 2 y e^{-i phi} - P_ref (long rows: numpy's fast loops)
+        work = scratch_of(self).get(3 * p * n)
+        yt = work[: p * n].reshape(p, n)
+        np.copyto(yt, y.T)  # one transposing copy, then contiguous products
+        d = work[p * n :].reshape(2 * p, n)
+        c2, s2 = cos_sin(phi)  # numpy's cos and sin to a few 1e-16, faster
+        c2 *= 2.0
+        s2 *= -2.0
+        np.multiply(yt, c2, out=d[:p])
+        np.multiply(yt, s2, out=d[p:])
         d -= tables[:, : 2 * p].T
-        out, self._lp_state = self.lowpass_.process(d, self._lp_state)
+        res = np.empty((2 * p, n))
+        _, self._lp_state = self.lowpass_.process(d, self._lp_state, out=res)
+        # returned as the (n, 2 p) transposed view (Fortran order): no transposing copy
         spread = tables[:, 2 * p :]
-        res = np.empty((n, 2 * p))
         if tables.strides[0] == 0:
-            # constant speed: the table is one row repeated (a broadcast view); divide
-            # once, then one pass over both halves
+            # constant speed: the table is one row repeated (a broadcast view)
             scale = 1.0 / spread[0]
-            np.multiply(out.T, np.concatenate([scale, scale]), out=res)
-            return res
-        scale = 1.0 / spread
-        np.multiply(out[:p].T, scale, out=res[:, :p])
-        np.multiply(out[p:].T, scale, out=res[:, p:])
-        return res
+            res *= np.concatenate([scale, scale])[:, None]
+            return res.T
+        scale = (1.0 / spread).T
+        res[:p] *= scale
+        res[p:] *= scale
+        return res.T

@@ -43,6 +43,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.blas import dgemm as _dgemm
 
+from .scratch import check_out_array
+
 __all__ = ["LiftedStateSpace", "LiftedFilterBank", "real_modal_basis", "lifted_realization"]
 
 #: Entries of the powers of F below this are set to 0: their products with states
@@ -231,7 +233,7 @@ class LiftedStateSpace:
         return X.reshape(nb * L, n)[:N]
 
     def simulate(
-        self, x0, U, samplewise: bool = False, first_input: int = 0
+        self, x0, U, samplewise: bool = False, first_input: int = 0, out=None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y_0..y_{N-1} and the final state x_N from x_0 and inputs u_0..u_{N-1}.
 
@@ -248,10 +250,13 @@ class LiftedStateSpace:
             Evaluate the plain sample recursion instead (reference; slow).
         first_input : int
             In [0, m].
+        out : (N, p) C-contiguous float64 ndarray, optional
+            Written with Y and returned (e.g. a block of a larger output: no copy).
 
         Returns
         -------
         Y : (N, p) ndarray
+            ``out`` when given.
         x_N : (n,) ndarray
         """
         x0 = np.asarray(x0, dtype=float).reshape(self.n_states)
@@ -262,14 +267,19 @@ class LiftedStateSpace:
         m = self.n_inputs - first
         if U.ndim != 2 or U.shape[1] != m:
             raise ValueError(f"U must have shape (N, {m}), got {U.shape}")
-        N, K = U.shape[0], self.output_block
+        N, K, p = U.shape[0], self.output_block, self.n_outputs
+        if out is not None:
+            check_out_array(out, (N, p))
         if samplewise or N < 4 * K:
-            return self._simulate_samplewise(x0, U, first)
-        p = self.n_outputs
+            Y, x_end = self._simulate_samplewise(x0, U, first)
+            if out is None:
+                return Y, x_end
+            out[...] = Y
+            return out, x_end
         blk = self._block_matrices(first)
         nf = N // K  # whole output blocks
         Ub = U[: nf * K].reshape(nf, K * m)  # u_b of every block (a view)
-        Y = np.empty((N, p))
+        Y = np.empty((N, p)) if out is None else out
         Ym = Y[: nf * K].reshape(nf, K * p)
         np.matmul(Ub, blk["TT"], out=Ym)  # T u_b of every block
         ends = self._state_recursion(x0, Ub @ blk["WT"], 1)  # s_1 .. s_nf from W u_b
@@ -356,13 +366,19 @@ class LiftedFilterBank:
             self._recursions[c] = LiftedStateSpace(Fc, z, z.T, np.zeros((1, 1)), output_block=1)
         return self._recursions[c]
 
-    def process(self, U: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Outputs (c, N) and final states (c, n) for inputs U (c, N) from states x0 (c, n)."""
+    def process(
+        self, U: np.ndarray, x0: np.ndarray, out: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Outputs (c, N) and final states (c, n) for inputs U (c, N) from states x0 (c, n).
+
+        ``out``: an optional C-contiguous float64 (c, N) array written with the outputs
+        and returned (a reused work array: no new memory per call).
+        """
         U = np.asarray(U, dtype=float)
         c, N = U.shape
         n, K = self.n_states, self.output_block
         x = np.array(x0, dtype=float).reshape(c, n)
-        Y = np.empty((c, N))
+        Y = np.empty((c, N)) if out is None else check_out_array(out, (c, N))
         nf = N // K if N >= 4 * K else 0
         if nf:
             # every channel's blocks as rows of one 2-D array (c nf, K): one product each

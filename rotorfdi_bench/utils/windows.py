@@ -7,7 +7,9 @@ import numpy as np
 __all__ = ["dyadic_window_sums"]
 
 
-def dyadic_window_sums(ext: np.ndarray, window_n: int, k: int) -> np.ndarray:
+def dyadic_window_sums(
+    ext: np.ndarray, window_n: int, k: int, scratch: np.ndarray | None = None
+) -> np.ndarray:
     """Sums of the ``window_n`` samples of ``ext`` ending at each of its last ``k`` samples.
 
     ``ext`` holds the ``window_n - 1`` samples before the block, then the block's ``k``.
@@ -16,12 +18,20 @@ def dyadic_window_sums(ext: np.ndarray, window_n: int, k: int) -> np.ndarray:
     order. Every window sum is so the same expression of its own samples whatever the
     block boundaries (bit for bit); for non-negative terms the relative rounding error is
     at most (log2 W + 1) eps (no cancellation). O(log W) passes over the block.
+
+    ``scratch``: optional float64 work array of at least ``2 * ext.size`` elements for
+    the partial sums (reused by the caller: no new memory per level). The result is
+    always a new array.
     """
     if window_n == 1:
         return ext[-k:].copy() if k else ext[:0].copy()
     # the window ending at sample (window_n - 1) + i of ext starts at index i
     sums = None
     level = ext
+    size = ext.size
+    if scratch is None or scratch.size < 2 * size:
+        scratch = np.empty(2 * size)
+    bufs = (scratch[:size], scratch[size : 2 * size])
     offset = 0  # start (relative to i) of the part of the window not yet summed
     j = 0
     while True:
@@ -32,6 +42,9 @@ def dyadic_window_sums(ext: np.ndarray, window_n: int, k: int) -> np.ndarray:
         if (window_n >> (j + 1)) == 0:
             break
         span = 1 << j
-        level = level[:-span] + level[span:]  # sums of 2^(j+1) consecutive samples
+        # sums of 2^(j+1) consecutive samples, into the scratch half not holding `level`
+        nxt = bufs[j & 1][: level.size - span]
+        np.add(level[:-span], level[span:], out=nxt)
+        level = nxt
         j += 1
     return sums

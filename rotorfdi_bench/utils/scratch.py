@@ -1,0 +1,58 @@
+"""Reused work memory and output-array checks of the scoring fast paths."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["ScratchBuffer", "check_out_array", "scratch_of"]
+
+
+class ScratchBuffer:
+    """Grow-only float64 work memory reused from call to call.
+
+    Temporaries of the size of a whole block (e.g. 1.3 MB for 1 s of 16 residual
+    channels at 10 kHz) are mapped fresh by the allocator on many calls, and touching
+    fresh pages costs more than the arithmetic on them (page faults, measured: 600-900
+    per ``score()`` of the signal detector). A holder keeps one array, doubles it when a
+    larger block comes and hands out views. It carries no state: a pickled or copied
+    holder starts empty.
+    """
+
+    __slots__ = ("_buf",)
+
+    def __init__(self) -> None:
+        self._buf: np.ndarray | None = None
+
+    def __reduce__(self):
+        return (type(self), ())
+
+    def get(self, size: int) -> np.ndarray:
+        """A flat float64 view of ``size`` elements (contents undefined; valid until the
+        next ``get``)."""
+        size = int(size)
+        if self._buf is None or self._buf.size < size:
+            self._buf = np.empty(max(size, 2 * (0 if self._buf is None else self._buf.size)))
+        return self._buf[:size]
+
+
+def scratch_of(owner: object) -> ScratchBuffer:
+    """The :class:`ScratchBuffer` of ``owner`` (its attribute ``_scratch``, created when
+    absent, e.g. in an object unpickled from an older version)."""
+    buf = owner.__dict__.get("_scratch")
+    if buf is None:
+        buf = owner._scratch = ScratchBuffer()
+    return buf
+
+
+def check_out_array(out, shape: tuple[int, ...]) -> np.ndarray:
+    """``out`` if it is a C-contiguous float64 ndarray of ``shape``, else ValueError."""
+    if (
+        not isinstance(out, np.ndarray)
+        or out.shape != tuple(shape)
+        or out.dtype != np.float64
+        or not out.flags.c_contiguous
+    ):
+        got = getattr(out, "shape", type(out).__name__)
+        raise ValueError(f"out must be a C-contiguous float64 array of shape {tuple(shape)}, "
+                         f"got {got}")
+    return out
