@@ -12,6 +12,7 @@ import pytest
 
 from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
 from rotorfdi_bench.utils.lifted import LiftedFilterBank, LiftedStateSpace
+from rotorfdi_bench.utils.scratch import divide_by_row
 from rotorfdi_bench.utils.windows import dyadic_window_sums
 
 
@@ -75,3 +76,17 @@ def test_evaluator_scratch_is_not_pickled_and_results_are_new_arrays():
     assert clone.__dict__["_scratch"]._buf is None  # scratch memory is not pickled
     clone.reset()
     np.testing.assert_array_equal(clone.process(r)[0], s1)
+
+
+@pytest.mark.parametrize("N", [1, 63, 64, 65, 1000])
+def test_divide_by_row_equals_the_broadcast_division_bit_for_bit(N):
+    rng = np.random.default_rng(N)
+    a = rng.standard_normal((N, 8))
+    row = rng.random(8) + 0.1
+    ref = a / row
+    got = divide_by_row(a, row)
+    assert got is a
+    np.testing.assert_array_equal(a, ref)
+    b = rng.standard_normal((N, 16))[:, ::2]  # not contiguous: the plain division
+    ref_b = b / row
+    np.testing.assert_array_equal(divide_by_row(b, row), ref_b)

@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..utils.interp import interp_columns
+from ..utils.scratch import divide_by_row
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
@@ -219,7 +220,10 @@ class OracleDetector(BaseDetector):
         if r.shape[0] == 0:
             return r
         # r is the filter's own new array: divided in place
-        return np.divide(r, self._scale_at(np.asarray(frame.speed_rad_s, dtype=float)), out=r)
+        scale = self._scale_at(np.asarray(frame.speed_rad_s, dtype=float))
+        if scale.strides[0] == 0:  # one row (constant speed): numpy's loop over long rows
+            return divide_by_row(r, scale[0])
+        return np.divide(r, scale, out=r)
 
     def _raw_residual(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
