@@ -63,7 +63,7 @@ class PendingRows:
         self.start = sc.n_samples
 
 
-def _lazy_start(spec: EpisodeSpec, first_samples: int) -> int | None:
+def _lazy_start(spec: EpisodeSpec, first_samples: int, chain) -> int | None:
     """Samples to simulate first for a lazy episode, or None if it is simulated whole:
     a linear constant-speed episode whose noise can be deferred and that has no sensor
     fault (which acts on the whole signal). The split never falls inside a fault ramp."""
@@ -71,7 +71,7 @@ def _lazy_start(spec: EpisodeSpec, first_samples: int) -> int | None:
     n = sc.n_samples
     if not (isinstance(spec.profile, ConstantSpeed) and spec.physics_force is None
             and spec.fault.fault_type not in SENSOR_FAULTS
-            and sc.measurement_chain.can_defer_noise(None)):
+            and chain.can_defer_noise(None)):
         return None
     k0 = max(1, int(first_samples))
     on, ramp = spec.timing.onset_index, spec.timing.ramp_samples
@@ -80,7 +80,7 @@ def _lazy_start(spec: EpisodeSpec, first_samples: int) -> int | None:
     return k0 if k0 < n else None
 
 
-def _lazy_episode(spec: EpisodeSpec, k0: int):
+def _lazy_episode(spec: EpisodeSpec, k0: int, chain):
     """``(Recording, DisplacementNoise, PendingRows)`` with ``y``'s first k0 rows simulated."""
     sc = spec.scenario
     fs, n = sc.sample_rate_hz, sc.n_samples
@@ -93,7 +93,7 @@ def _lazy_episode(spec: EpisodeSpec, k0: int):
     # speed and angle of the whole episode, as simulate_batch samples them
     t = np.arange(n) * (1.0 / float(fs))
     angle, speed, _ = spec.profile.evaluate(t)
-    noise = DisplacementNoise(spec.noise_rng, sc.measurement_chain.noise_std_m, y.shape)
+    noise = DisplacementNoise(spec.noise_rng, chain.noise_std_m, y.shape)
     rec = _recording(spec, y, np.array(speed, dtype=float), np.array(angle, dtype=float))
     return rec, noise, PendingRows(spec, y, k0, sim.x_final, cache)
 
@@ -128,9 +128,11 @@ def make_episodes_lazy(
             build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
             for s in seeds
         ]
-        starts = [_lazy_start(sp, first_samples) if fast_truth else None for sp in specs]
+        chains = [sp.scenario.measurement_chain for sp in specs]  # built on every access
+        starts = [_lazy_start(sp, first_samples, ch) if fast_truth else None
+                  for sp, ch in zip(specs, chains, strict=True)]
         whole = [sp for sp, k0 in zip(specs, starts, strict=True) if k0 is None]
         done = iter(_simulate_specs(whole, defer_noise=True))
-        for sp, k0 in zip(specs, starts, strict=True):
-            out.append((*next(done), None) if k0 is None else _lazy_episode(sp, k0))
+        for sp, k0, ch in zip(specs, starts, chains, strict=True):
+            out.append((*next(done), None) if k0 is None else _lazy_episode(sp, k0, ch))
     return out

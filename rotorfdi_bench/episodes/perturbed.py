@@ -185,11 +185,12 @@ class _Family:
     w2_scale: float  # eigenvalue scale of the x/y tie-break rounding
     memo: dict  # unbalance distributions per layout (mesh-only quantities)
     # the varied matrices on the planes, all in one vector affine in the draws:
-    # plane_values(w) = plane_base + w @ plane_delta, cut by plane_layout into Kp (2, n_p,
+    # plane_base + w @ delta (nonzero only at plane_varied), cut by plane_layout into Kp (2, n_p,
     # n_p; symmetric part of each plane's stiffness), Mp (2, n_p, n_p), Gb (2, 2, n_p, n_p;
     # gyroscopic block (p, q)) and Bp (2, n_p, n_u; actuator rows of each plane)
     plane_base: np.ndarray
-    plane_delta: np.ndarray  # (4, size)
+    plane_delta: np.ndarray  # (4, n_varied): the delta of the entries that vary
+    plane_varied: np.ndarray  # (n_varied,) their indices in the vector
     plane_layout: tuple  # (name, start, stop, shape) per matrix
     Db: np.ndarray  # (2, 2, n_p, n_p) bearing damping blocks (do not vary)
     Cp: np.ndarray  # (2, n_y, n_p) sensor columns of each plane (do not vary)
@@ -211,8 +212,12 @@ class _Family:
         return mats["KiM"] - self.Z @ (T @ mats["ZtM"])
 
     def plane_matrices(self, w: np.ndarray) -> dict[str, np.ndarray]:
-        """Kp, Mp, Gb and Bp of the rig varied by ``w`` (views into one new vector)."""
-        values = self.plane_base + w @ self.plane_delta
+        """Kp, Mp, Gb and Bp of the rig varied by ``w`` (views into one new vector).
+
+        Only the entries that vary are updated (bearing DOFs, disc nodes and the columns
+        K_p(0)^-1 maps them to: a few percent of the vector)."""
+        values = self.plane_base.copy()
+        values[self.plane_varied] += w @ self.plane_delta
         return {name: values[a:b].reshape(shape) for name, a, b, shape in self.plane_layout}
 
 
@@ -304,12 +309,15 @@ def _family(key: tuple) -> _Family | None:
         stop += base.size
     plane_base = np.concatenate([b.ravel() for b, _ in parts.values()])
     plane_delta = np.concatenate([d.reshape(4, -1) for _, d in parts.values()], axis=1)
+    varied = np.flatnonzero(np.any(plane_delta != 0.0, axis=0))
+    plane_delta = np.ascontiguousarray(plane_delta[:, varied])
     Cp = np.stack([nominal.Cq[:, d] for d in planes])
-    for arr in (dM, dK, dG, dB, planes, starts, plane_base, plane_delta, Db, Cp):
+    for arr in (dM, dK, dG, dB, planes, starts, plane_base, plane_delta, varied, Db, Cp):
         arr.flags.writeable = False
     return _Family(nominal, dM, dK, dG, dB, planes, starts, tuple(wanted), k,
                    float(max(omega.max() ** 2, 1.0)), {}, plane_base, plane_delta,
-                   tuple(layout), Db, Cp, G_pairs, D_pairs, Z, H)
+                   varied, tuple(layout), Db, Cp,
+                   G_pairs, D_pairs, Z, H)
 
 
 def _low_rank_stiffness(K0: np.ndarray, dK: np.ndarray):
