@@ -17,3 +17,23 @@ def test_memoised_timoshenko_element_returns_fresh_equal_copies():
     for got, ref in zip(b, c, strict=True):
         np.testing.assert_array_equal(got, ref)
     assert b[0] is not fe.timoshenko_element(0.05, 0.02, 0.0, mat)[0]
+
+
+def test_memoised_mesh_and_shaft_matrices_give_the_same_model_bit_for_bit():
+    from rotorfdi_bench.physics import rotor as R
+
+    cfg = paper_rig_config(8)
+    R._mesh_cached.cache_clear()
+    R._shaft_matrices.cache_clear()
+    cold = cfg.build()  # fills the memos
+    varied = cfg.replace(discs=tuple(d.scaled(1.1) for d in cfg.discs))
+    warm = varied.build()  # reuses the mesh and the shaft matrices of the family
+    assert R._shaft_matrices.cache_info().hits >= 1
+    R._mesh_cached.cache_clear()
+    R._shaft_matrices.cache_clear()
+    ref = varied.build()  # cold again: the reference
+    for name in ("nodes_m", "M", "K", "G", "D", "Bq", "Cq"):
+        assert np.array_equal(getattr(warm, name), getattr(ref, name)), name
+    assert np.array_equal(cold.nodes_m, warm.nodes_m)
+    warm.M[0, 0] += 1.0  # the model's own copy: the memo is untouched
+    assert np.array_equal(varied.build().M, ref.M)

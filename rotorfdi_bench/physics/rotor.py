@@ -17,8 +17,10 @@ and are exported here too (one class each, two import paths for convenience).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
+from types import SimpleNamespace
 
 import numpy as np
 import scipy.linalg as sla
@@ -137,12 +139,29 @@ def _merge_close_points(points: list[float], min_gap_m: float) -> np.ndarray:
 
 def _mesh(config: RotorConfig) -> tuple[np.ndarray, list[int]]:
     """Node positions (m) and, per element, the index of its shaft section."""
+    positions = tuple(comp.position_m for kind in ("discs", "bearings", "active_bearings",
+                                                   "sensors") for comp in getattr(config, kind))
+    nodes, section_of_element = _mesh_cached(config.sections, positions,
+                                             config.max_element_length_m)
+    return nodes.copy(), list(section_of_element)
+
+
+@functools.lru_cache(maxsize=64)
+def _mesh_cached(sections, positions: tuple, max_element_length_m: float):
+    """:func:`_mesh` of what it reads (a rig varied in stiffness, mass or damping has the
+    nominal rig's mesh; memoised, read-only)."""
+    config = SimpleNamespace(sections=sections, max_element_length_m=max_element_length_m)
+    nodes, section_of_element = _mesh_of(config, positions)
+    nodes.flags.writeable = False
+    return nodes, tuple(section_of_element)
+
+
+def _mesh_of(config, positions) -> tuple[np.ndarray, list[int]]:
     breaks = np.concatenate([[0.0], np.cumsum([s.length_m for s in config.sections])])
     length = breaks[-1]
     points = set(np.round(breaks, 12))
-    for kind in ("discs", "bearings", "active_bearings", "sensors"):
-        for comp in getattr(config, kind):
-            points.add(round(min(max(comp.position_m, 0.0), length), 12))
+    for position_m in positions:
+        points.add(round(min(max(position_m, 0.0), length), 12))
     key_points = _merge_close_points(sorted(points), _MIN_ELEMENT_FRACTION * length)
     nodes = [key_points[0]]
     section_of_element = []
@@ -156,6 +175,31 @@ def _mesh(config: RotorConfig) -> tuple[np.ndarray, list[int]]:
             nodes.append(a + (b - a) * j / n)
             section_of_element.append(sec)
     return np.array(nodes), section_of_element
+
+
+@functools.lru_cache(maxsize=64)
+def _shaft_matrices(sections, nodes_bytes: bytes, section_of_element: tuple):
+    """(M, K, G) of the shaft elements alone (read-only), summed element by element in
+    mesh order: the arrays :class:`RotorModel` starts from before adding the components."""
+    nodes = np.frombuffer(nodes_bytes, dtype=float)
+    n_dof = DOF_PER_NODE * nodes.size
+    M = np.zeros((n_dof, n_dof))
+    K = np.zeros_like(M)
+    G = np.zeros_like(M)
+    for e, sec_index in enumerate(section_of_element):
+        sec = sections[sec_index]
+        length = nodes[e + 1] - nodes[e]
+        idx = slice(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
+        tubes = [(sec.outer_diameter_m, sec.inner_diameter_m, sec.material)]
+        tubes += [(ly.outer_diameter_m, ly.inner_diameter_m, ly.material) for ly in sec.layers]
+        for do, di, material in tubes:
+            me, ke, ge = timoshenko_element(length, do, di, material)
+            M[idx, idx] += me
+            K[idx, idx] += ke
+            G[idx, idx] += ge
+    for A in (M, K, G):
+        A.flags.writeable = False
+    return M, K, G
 
 
 class RotorModel:
@@ -180,20 +224,10 @@ class RotorModel:
         self.nodes_m, self._section_of_element = _mesh(config)
         n_nodes = self.nodes_m.size
         self.n_dof = DOF_PER_NODE * n_nodes
-        M = np.zeros((self.n_dof, self.n_dof))
-        K = np.zeros_like(M)
-        G = np.zeros_like(M)
-        for e, sec_index in enumerate(self._section_of_element):
-            sec = config.sections[sec_index]
-            length = self.nodes_m[e + 1] - self.nodes_m[e]
-            idx = slice(DOF_PER_NODE * e, DOF_PER_NODE * e + 8)
-            tubes = [(sec.outer_diameter_m, sec.inner_diameter_m, sec.material)]
-            tubes += [(ly.outer_diameter_m, ly.inner_diameter_m, ly.material) for ly in sec.layers]
-            for do, di, material in tubes:
-                me, ke, ge = timoshenko_element(length, do, di, material)
-                M[idx, idx] += me
-                K[idx, idx] += ke
-                G[idx, idx] += ge
+        # the shaft's matrices depend on the sections and the mesh only (the same for every
+        # varied rig of a family): memoised, copied, then the components added as always
+        M, K, G = (A.copy() for A in _shaft_matrices(
+            config.sections, self.nodes_m.tobytes(), tuple(self._section_of_element)))
         for disc in config.discs:
             md, gd = rigid_disc_matrices(
                 disc.mass_kg, disc.polar_inertia_kg_m2, disc.diametral_inertia_kg_m2
