@@ -250,22 +250,40 @@ def frequency_response(
 ) -> np.ndarray:
     """G(i w) for every w, shape (len(w), p, m), via an eigendecomposition of A when it is
     well conditioned, else by direct solves."""
-    A = np.asarray(A, dtype=float)
-    B = np.asarray(B)
-    C = np.asarray(C)
-    D = np.zeros((C.shape[0], B.shape[1])) if D is None else np.asarray(D)
-    w = np.atleast_1d(np.asarray(omegas_rad_s, dtype=float))
-    lam, Vr = np.linalg.eig(A)
-    cond = np.linalg.cond(Vr)
-    if cond < 1e8:
-        CV = C @ Vr
-        VB = np.linalg.solve(Vr, B)
-        inv = 1.0 / (1j * w[:, None] - lam[None, :])  # (nw, n)
-        G = np.einsum("pn,wn,nm->wpm", CV, inv, VB, optimize=True)
-    else:
-        n = A.shape[0]
-        G = np.stack([C @ np.linalg.solve(1j * wi * np.eye(n) - A, B) for wi in w])
-    return G + D[None]
+    return _FrequencyResponse(A, B, C, D)(omegas_rad_s)
+
+
+class _FrequencyResponse:
+    """G(i w) = C (i w I - A)^-1 B + D with A's eigendecomposition done once (a sweep
+    and its refinement evaluate one system at hundreds of frequencies)."""
+
+    def __init__(self, A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike) -> None:
+        self.A = np.asarray(A, dtype=float)
+        self.B = np.asarray(B)
+        self.C = np.asarray(C)
+        self.D = np.zeros((self.C.shape[0], self.B.shape[1])) if D is None else np.asarray(D)
+        self.lam, Vr = np.linalg.eig(self.A)
+        self.modal = bool(np.linalg.cond(Vr) < 1e8)
+        self._paths: dict = {}
+        if self.modal:
+            self.CV = self.C @ Vr
+            self.VB = np.linalg.solve(Vr, self.B)
+
+    def __call__(self, omegas_rad_s: ArrayLike) -> np.ndarray:
+        w = np.atleast_1d(np.asarray(omegas_rad_s, dtype=float))
+        if self.modal:
+            inv = 1.0 / (1j * w[:, None] - self.lam[None, :])  # (nw, n)
+            # the contraction order einsum's optimizer picks, found once per length
+            path = self._paths.get(w.size)
+            if path is None:
+                path = self._paths[w.size] = np.einsum_path(
+                    "pn,wn,nm->wpm", self.CV, inv, self.VB, optimize=True)[0]
+            G = np.einsum("pn,wn,nm->wpm", self.CV, inv, self.VB, optimize=path)
+        else:
+            n = self.A.shape[0]
+            G = np.stack([self.C @ np.linalg.solve(1j * wi * np.eye(n) - self.A, self.B)
+                          for wi in w])
+        return G + self.D[None]
 
 
 def steady_state_gain(
@@ -299,7 +317,8 @@ def hinf_norm_sweep(
         w_max = 10.0 * max(np.abs(lam).max(), 1.0)
     w = np.concatenate([[0.0], np.geomspace(w_min, w_max, n_grid), np.abs(lam.imag)])
     w = np.unique(w)
-    G = frequency_response(A, B, C, D, w)
+    response = _FrequencyResponse(A, B, C, D)
+    G = response(w)
     s = np.linalg.norm(G, ord=2, axis=(1, 2))
     i = int(np.argmax(s))
     best, w_best = float(s[i]), float(w[i])
@@ -308,7 +327,7 @@ def hinf_norm_sweep(
         for _ in range(40):
             m1 = hi - 0.618 * (hi - lo)
             m2 = lo + 0.618 * (hi - lo)
-            g1, g2 = (np.linalg.norm(frequency_response(A, B, C, D, [m])[0], 2) for m in (m1, m2))
+            g1, g2 = (np.linalg.norm(response([m])[0], 2) for m in (m1, m2))
             if g1 > g2:
                 hi = m2
             else:
