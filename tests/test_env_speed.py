@@ -37,3 +37,16 @@ def test_memoised_mesh_and_shaft_matrices_give_the_same_model_bit_for_bit():
     assert np.array_equal(cold.nodes_m, warm.nodes_m)
     warm.M[0, 0] += 1.0  # the model's own copy: the memo is untouched
     assert np.array_equal(varied.build().M, ref.M)
+
+
+def test_modal_damping_by_column_scaling_equals_the_diagonal_product_bit_for_bit():
+    from rotorfdi_bench.episodes.sampling import draw_rig_variation, varied_rig_config
+    from rotorfdi_bench.episodes.scenario import get_scenario
+
+    sc = get_scenario("paper-8sensor")
+    for s in range(5):
+        rotor = varied_rig_config(sc, draw_rig_variation(np.random.default_rng(s))).build()
+        omega, phi = rotor.undamped_modes()
+        MP = rotor.M @ phi
+        ref = MP @ np.diag(2.0 * rotor.config.modal_damping_ratio * omega) @ MP.T
+        assert rotor._modal_damping().tobytes() == ref.tobytes()

@@ -425,7 +425,9 @@ class RotorModel:
         self._modes = None
         omega, phi = self.undamped_modes()
         MP = self.M @ phi
-        return MP @ np.diag(2.0 * zeta * omega) @ MP.T
+        # columns scaled instead of a product with a diagonal matrix: the same numbers
+        # (every other term of that product is an exact zero), one n^3 product fewer
+        return (MP * (2.0 * zeta * omega)) @ MP.T
 
     def natural_frequencies_hz(self, n: int | None = None) -> np.ndarray:
         """Non-rotating undamped lateral natural frequencies in Hz, ascending (x/y pairs twice)."""
