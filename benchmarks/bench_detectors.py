@@ -3,7 +3,9 @@
 Workload: one fault-free recording of the ``paper-8sensor`` design kit, 1 s at 10 kHz
 (10 000 samples of 8 sensors) at a constant speed (``--speed-hz``, default 64 Hz).
 Every built-in detector is fitted on the kit (MMP from the design cache when present),
-then ``score(recording)`` is timed (best of ``--repeat``).
+then ``score(recording)`` is timed (best of ``--repeat``), and so is the reference:
+both rates take the best of the same number of runs (a best of 3 for dlsim against a
+best of 20 for ``score()`` favoured the detectors on a loaded machine).
 
 Reference, measured in the same run: :func:`scipy.signal.dlsim` of the same
 discretised residual generator (for a linear generator the standard form
@@ -90,7 +92,8 @@ def _shares(det, rec, repeat: int) -> dict:
     return out
 
 
-def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int = 3) -> dict:
+def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = None) -> dict:
+    dlsim_repeat = repeat if dlsim_repeat is None else dlsim_repeat
     from rotorfdi_bench.detectors import BUILTIN_DETECTORS, get_detector
     from rotorfdi_bench.episodes.designkit import DesignKit
 
