@@ -40,7 +40,8 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["ConicData", "central_point", "newton_centre", "CentralPointError"]
+__all__ = ["ConicData", "central_point", "newton_centre", "log_det_barrier",
+           "CentralPointError"]
 
 
 #: diagonal shifts of the Jacobi-scaled Newton matrix tried in turn (0 first: plain Newton)
@@ -164,8 +165,14 @@ def _logdet_hessian(Sinv: np.ndarray) -> np.ndarray:
 
 def _barrier_value(data: ConicData, x: np.ndarray) -> float:
     """-sum log det mat(b_c - A_c x), inf outside the interior (Cholesky factors only)."""
+    return log_det_barrier(data.slacks(x))
+
+
+def log_det_barrier(slacks) -> float:
+    """-sum log det S over the symmetric matrices ``slacks``; inf unless every one is
+    positive definite (Cholesky factors only)."""
     val = 0.0
-    for S in data.slacks(x):
+    for S in slacks:
         try:
             Lc = np.linalg.cholesky(S)
         except np.linalg.LinAlgError:

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .central import CentralPointError, newton_centre
+from .central import CentralPointError, log_det_barrier, newton_centre
 
 __all__ = ["MatrixTerm", "LMI", "StructuredProblem", "barrier_method"]
 
@@ -145,14 +145,7 @@ class StructuredProblem:
     # ------------------------------------------------------------------ barrier
     def barrier_value(self, z: np.ndarray) -> float:
         """-sum log det S_c(z); inf outside the interior (Cholesky)."""
-        val = 0.0
-        for S in self.slacks(z):
-            try:
-                Lc = np.linalg.cholesky(S)
-            except np.linalg.LinAlgError:
-                return np.inf
-            val -= 2.0 * np.sum(np.log(np.diag(Lc)))
-        return val
+        return log_det_barrier(self.slacks(z))
 
     def is_interior(self, z: np.ndarray) -> bool:
         return bool(np.all(np.isfinite(z))) and np.isfinite(self.barrier_value(z))
