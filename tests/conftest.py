@@ -44,28 +44,48 @@ SHARED_DESIGN_GROUPS = {
 }
 
 #: Long tests that share nothing with their module's other tests: each is a work unit of
-#: its own, so that the rest of the module can run on the other worker meanwhile.
+#: its own, so that the rest of the module can run on the other worker meanwhile. (The
+#: test_runner tests share no fixture: each runs the CLI on its own suite file; as one
+#: unit the module took about 350 s of one worker at load 6-7.)
 OWN_UNIT = (
     "tests/test_threshold_sensitivity.py::test_threshold_insensitive_to_1e12_perturbation[mmp]",
     "tests/test_mmp.py::test_identified_model_grid_design",
+    "tests/test_runner.py::test_fits_and_scoring_are_single_threaded_in_every_executor",
+    "tests/test_runner.py::test_real_cli_resume_after_kill_9",
+    "tests/test_runner.py::test_real_cli_run_workers_1_and_2_identical_and_truth_mapped",
+    "tests/test_runner.py::test_cli_plugin_detector_by_import_path",
+    "tests/hostile/test_isolation.py::test_signal_stops_the_run_without_orphaned_workers[SIGINT]",
+    "tests/hostile/test_isolation.py::test_signal_stops_the_run_without_orphaned_workers[SIGTERM]",
 )
 
-#: Work units sent to the workers first, longest first (serial wall times in a full run at
-#: load 5-9 on 2 cores: about 260, 250, 150, 140, 120, 100 s; then 30-60 s each). The
-#: other units follow in collection order.
+#: Work units sent to the workers first, longest first (wall times of the units in a full
+#: run with 2 workers at load 6-8, at 4325786: determinism 194 s, the 8-sensor MMP group
+#: about 200 s, MMP threshold sensitivity 107 s, the thread-limit CLI test 103 s, then
+#: 40-70 s each). The other units follow in collection order.
 HEAVY_FIRST = (
     "mmp-8sensor",
-    OWN_UNIT[0],
-    "test_runner.py",
-    "test_detector_contract.py",
     "test_determinism.py",
-    OWN_UNIT[1],
-    "test_ross_interop.py",
+    OWN_UNIT[0],
+    OWN_UNIT[2],
+    "test_detector_contract.py",
+    OWN_UNIT[3],
+    OWN_UNIT[4],
     "test_simulation.py",
+    "test_threshold_sensitivity.py",
+    "test_runner.py",
+    OWN_UNIT[5],
+    OWN_UNIT[6],
+    OWN_UNIT[7],
+    "test_docs_build.py",
+    OWN_UNIT[1],
+    "test_rotor_faults.py",
+    "test_ross_interop.py",
+    "test_fast_residuals.py",
+    "test_rotor_faults_spectra.py",
+    "hostile/test_rundirs.py",
     "test_rotor_faults_isolation.py",
     "test_isolation_directional.py",
     "test_fault_physics.py",
-    "test_docs_build.py",
 )
 
 

@@ -414,6 +414,7 @@ def _cli(*args, **kw):
                           capture_output=True, text=True, timeout=600, **kw)
 
 
+@pytest.mark.slow
 def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
     suite_file = _real_suite(tmp_path, 8)
     outs = {}
@@ -533,6 +534,7 @@ def test_cli_run_with_unknown_detector_reports_failure(tmp_path):
     assert board.loc[0, "n_episodes"] == 0 and board.loc[0, "n_errors"] == 2
 
 
+@pytest.mark.slow
 def test_cli_plugin_detector_by_import_path(tmp_path):
     """``--detector module:Class`` with a user detector on the real scenario and design kit."""
     suite_file = _real_suite(tmp_path, 3)

@@ -165,6 +165,7 @@ def test_dying_worker_gives_error_rows_and_the_pool_is_rebuilt(tmp_path):
     assert again.n_computed == 1
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc")
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGINT"])
 def test_signal_stops_the_run_without_orphaned_workers(tmp_path, sig):
