@@ -393,7 +393,7 @@ n_sensors = 8
 duration_s = 0.5
 speed_profile = "constant"
 speed_min_rad_s = 200.0
-speed_max_rad_s = 800.0
+speed_max_rad_s = {speed_max}
 fault_types = ["disc_unbalance"]
 fault_free_probability = 0.4
 onset_min_s = 0.25
@@ -401,11 +401,21 @@ onset_max_s = 0.35
 """
 
 
-def _real_suite(tmp_path, n, name="real-small"):
+#: speed_max_rad_s of a real suite whose episodes all run at speed_min_rad_s = 200 rad/s
+ONE_SPEED = 200.0
+
+
+def _real_suite(tmp_path, n, name="real-small", speed_max_rad_s=800.0):
+    """Suite file of the real scenario: speeds drawn from 200..``speed_max_rad_s`` rad/s.
+
+    With :data:`ONE_SPEED` every episode runs at 200 rad/s, so the residual evaluators
+    normalise globally and the runner's prepared kit simulates no speed table (360
+    fault-free recordings, about 4 s CPU per run); for tests of the runner's bookkeeping
+    (resume, plugin import), which the speed range does not concern."""
     pytest.importorskip("rotorfdi_bench.episodes.scenario")
     pytest.importorskip("rotorfdi_bench.detectors.uio")
     p = tmp_path / f"{name}.toml"
-    p.write_text(REAL_SUITE.format(name=name, n=n))
+    p.write_text(REAL_SUITE.format(name=name, n=n, speed_max=float(speed_max_rad_s)))
     return p
 
 
@@ -451,7 +461,7 @@ def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
 def test_real_cli_resume_after_kill_9(tmp_path):
     """kill -9 of ``rotorfdi-bench run`` (and its pool) mid-run; the re-run completes it."""
     n = 30
-    suite_file = _real_suite(tmp_path, n, name="real-kill")
+    suite_file = _real_suite(tmp_path, n, name="real-kill", speed_max_rad_s=ONE_SPEED)
     out = tmp_path / "killed"
     args = ["run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
             "--workers", "2", "--no-progress"]
@@ -537,7 +547,7 @@ def test_cli_run_with_unknown_detector_reports_failure(tmp_path):
 @pytest.mark.slow
 def test_cli_plugin_detector_by_import_path(tmp_path):
     """``--detector module:Class`` with a user detector on the real scenario and design kit."""
-    suite_file = _real_suite(tmp_path, 3)
+    suite_file = _real_suite(tmp_path, 3, speed_max_rad_s=ONE_SPEED)
     env = {**os.environ, "PYTHONPATH": str(TESTS_DIR) + os.pathsep
            + os.environ.get("PYTHONPATH", "")}
     r = _cli("run", "--suite", str(suite_file), "--detector", "test_runner:MeanShiftDetector",
