@@ -412,7 +412,8 @@ class ResidualEvaluator:
         self._count = 0
         self._cusum = 0.0
 
-    def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None, out=None):
+    def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None,
+                     out: np.ndarray | None = None) -> np.ndarray:
         """q = mean_c (r_c / s_c)^2 per sample (written to ``out`` (k,) when given).
 
         One scale row (``"global"``, or a constant speed): q = (r * r) w with

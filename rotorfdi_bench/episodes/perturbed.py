@@ -106,10 +106,25 @@ class VariedRotorModel(RotorModel):
             self._matrices = mats
         return self._matrices[name]
 
-    M = property(lambda self: self._matrix("M"), doc="Mass matrix (kg), varied rig.")
-    K = property(lambda self: self._matrix("K"), doc="Stiffness matrix (N/m), varied rig.")
-    G = property(lambda self: self._matrix("G"), doc="Gyroscopic matrix (per rad/s).")
-    Bq = property(lambda self: self._matrix("Bq"), doc="Actuator force per volt (N/V).")
+    @property
+    def M(self) -> np.ndarray:
+        """Mass matrix (kg), varied rig."""
+        return self._matrix("M")
+
+    @property
+    def K(self) -> np.ndarray:
+        """Stiffness matrix (N/m), varied rig."""
+        return self._matrix("K")
+
+    @property
+    def G(self) -> np.ndarray:
+        """Gyroscopic matrix (per rad/s), varied rig."""
+        return self._matrix("G")
+
+    @property
+    def Bq(self) -> np.ndarray:
+        """Actuator force per volt (N/V), varied rig."""
+        return self._matrix("Bq")
 
     def disc(self, name_or_index):
         """Disc by name or index (the nominal disc scaled, without building the config)."""

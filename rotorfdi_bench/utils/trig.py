@@ -3,8 +3,8 @@
 numpy evaluates float64 ``cos`` and ``sin`` element by element (about 15 ns each on a
 CPU without AVX-512); the detectors need both of the rotation angle at every sample.
 :func:`cos_sin` reduces every angle exactly to a table point a_j = j pi / 512 plus a
-remainder b (|b| <= pi / 1024; a three-part Cody-Waite reduction, exact for
-|angle| <= 2^21 rad = 2.1e6 rad, 37 min at 150 Hz; larger angles go to numpy), takes
+remainder b (abs(b) <= pi / 1024; a three-part Cody-Waite reduction, exact for
+abs(angle) <= 2^21 rad = 2.1e6 rad, 37 min at 150 Hz; larger angles go to numpy), takes
 cos a_j and sin a_j from a table (computed once in extended precision, rounded once)
 and cos b, sin b from their Taylor polynomials (truncation error below 1e-18), then
 
@@ -27,7 +27,7 @@ _TABLE_BITS = 10
 _M = 1 << _TABLE_BITS  # table points per revolution
 _PI_HI = 3.141592653589793  # pi = _PI_HI + _PI_LO to about 107 bits
 _PI_LO = 1.2246467991473532e-16
-#: Largest |angle| (rad) reduced here: k = angle M / (2 pi) < 2^29, so k * _H1 is exact.
+#: Largest abs(angle) (rad) reduced here: k = angle M / (2 pi) < 2^29, so k * _H1 is exact.
 MAX_EXACT_ANGLE_RAD = float(2**21)
 
 _STEP = 2.0 * _PI_HI / _M  # table spacing (rounded; only for the index)
@@ -53,7 +53,7 @@ def cos_sin(angle_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(cos(angle), sin(angle))`` of a 1-D array of angles (rad), as new arrays.
 
     Equal to ``numpy.cos`` / ``numpy.sin`` to a few 1e-16 (absolute) for
-    |angle| <= :data:`MAX_EXACT_ANGLE_RAD`; larger or non-finite angles fall back to
+    abs(angle) <= :data:`MAX_EXACT_ANGLE_RAD`; larger or non-finite angles fall back to
     numpy.
 
     Parameters
