@@ -8,7 +8,6 @@ speed: over 0-1000 rad/s problem (34) of this 4-state model is degenerate (gamma
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -307,6 +306,11 @@ DESIGN_MMP_8 = [
 ]
 
 
+#: gamma of the 8-sensor design by the conic route (benchmarks/leaderboard/
+#: design_mmp_8sensors.json as published at 5a2d0d7, solver_status central_point)
+CONIC_ROUTE_GAMMA_8_SENSORS = 18.82528050016801
+
+
 @pytest.mark.slow
 def test_mmp_detector_8_sensors_cli_json(cold_design_cache, capsys):
     """``rotorfdi-bench design mmp --sensors 8 --json``: verified design with the keys.
@@ -328,12 +332,9 @@ def test_mmp_detector_8_sensors_cli_json(cold_design_cache, capsys):
     assert info["hinf_max_over_grid"] <= info["gamma"] * 1.01
     assert info["lmi_size"] == 70 and info["n_vertices"] == 2
     # the structured barrier method (issue 14) reaches the central point that the conic
-    # route (Clarabel start, Newton on cvxpy's data) published at 5a2d0d7
+    # route (Clarabel start, Newton on cvxpy's data) found and published at 5a2d0d7
     assert info["central_point"]["method"] == "structured barrier"
-    published = json.loads((Path(__file__).parents[1] / "benchmarks" / "leaderboard"
-                            / "design_mmp_8sensors.json").read_text())
-    assert published["solver_status"] == "central_point"
-    assert info["gamma"] == pytest.approx(published["gamma"], rel=1e-9)
+    assert info["gamma"] == pytest.approx(CONIC_ROUTE_GAMMA_8_SENSORS, rel=1e-9)
     # second design comes from the disk cache with the same gamma
     assert main(DESIGN_MMP_8) == 0
     info2 = json.loads(capsys.readouterr().out)
