@@ -123,7 +123,14 @@ def register(subparsers) -> None:
 
 @contextlib.contextmanager
 def _sigterm_as_interrupt():
-    """SIGTERM ends a run like Ctrl-C: workers stopped, finished results kept, exit 130."""
+    """SIGTERM ends a run like Ctrl-C: workers stopped, finished results kept, exit 130.
+
+    Also, while the run lasts, SIGUSR1 prints the stack of every thread of the main
+    process to stderr (``faulthandler``, at C level: it works even when the main thread
+    is blocked), so that a run that seems stuck can be looked into with ``kill -USR1``.
+    """
+    import faulthandler
+
     def on_term(signum, frame):
         raise KeyboardInterrupt(f"signal {signum}")
 
@@ -132,10 +139,15 @@ def _sigterm_as_interrupt():
     except ValueError:  # not the main thread: leave the default
         yield
         return
+    usr1 = hasattr(signal, "SIGUSR1")
+    if usr1:
+        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
     try:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+        if usr1:
+            faulthandler.unregister(signal.SIGUSR1)
 
 
 def _log(msg: str) -> None:

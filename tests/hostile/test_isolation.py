@@ -193,7 +193,15 @@ def test_signal_stops_the_run_without_orphaned_workers(tmp_path, sig):
         workers = children_of(proc.pid)  # every child process (the pool's workers)
         assert scoring and set(scoring) <= set(workers) and len(workers) >= 2
         proc.send_signal(getattr(signal, sig))
-        _, err = proc.communicate(timeout=30)
+        try:
+            _, err = proc.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            # still running: the stacks of its threads (faulthandler on SIGUSR1) say where
+            proc.send_signal(signal.SIGUSR1)
+            time.sleep(2.0)
+            proc.kill()
+            _, err = proc.communicate()
+            pytest.fail(f"{sig} did not stop the run within 30 s; its stacks:\n{err[-6000:]}")
     finally:
         if proc.poll() is None:
             proc.kill()
