@@ -141,7 +141,10 @@ def _sigterm_as_interrupt():
         return
     usr1 = hasattr(signal, "SIGUSR1")
     if usr1:
-        faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+        try:  # needs a real file descriptor (not so when stderr is captured in-process)
+            faulthandler.register(signal.SIGUSR1, file=sys.stderr, all_threads=True)
+        except (AttributeError, ValueError, OSError):  # io.UnsupportedOperation included
+            usr1 = False
     try:
         yield
     finally:

@@ -171,6 +171,10 @@ def _pool_worker_start() -> None:
         pass
 
 
+#: longest time (s) the main process waits for tasks before it looks for a signal again
+SIGNAL_POLL_S = 0.5
+
+
 class PoolExecutor:
     """A local process pool of ``workers`` processes (forked where the OS allows).
 
@@ -246,7 +250,14 @@ class PoolExecutor:
                 if timeout_s is not None:
                     first = min(t0 for _, _, t0, _ in running.values())
                     wait_s = max(0.0, first + timeout_s - time.monotonic())
-                done, _ = wait(list(running), timeout=wait_s, return_when=FIRST_COMPLETED)
+                # wake up at least every SIGNAL_POLL_S: a Ctrl-C or SIGTERM that the kernel
+                # delivers to one of the pool's threads only sets Python's flag, and the
+                # main thread, blocked in a lock, would run the handler only when a task
+                # ends (measured: a run that did not stop in 30 s, its main thread here)
+                poll_s = SIGNAL_POLL_S if wait_s is None else min(wait_s, SIGNAL_POLL_S)
+                done, _ = wait(list(running), timeout=poll_s, return_when=FIRST_COMPLETED)
+                if not done and (wait_s is None or poll_s < wait_s):
+                    continue
                 broken = []
                 for f in done:
                     tag, args, _, alone = running.pop(f)
