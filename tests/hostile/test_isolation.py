@@ -183,7 +183,12 @@ def test_signal_stops_the_run_without_orphaned_workers(tmp_path, sig):
         [sys.executable, "-m", "rotorfdi_bench.cli", "run", "--suite",
          str(_real_suite(tmp_path, 4)), "--detector", "sleepy_plugin:Sleepy",
          "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        # start as from a shell: an ignored SIGINT is inherited through exec, and Python
+        # then installs no KeyboardInterrupt handler; in the full suite some earlier test
+        # left this xdist worker ignoring SIGINT (clean-clone CI at 57d982b: the run's
+        # main thread kept polling in map_unordered, the handler never ran)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 600  # a loaded machine simulates slowly
         while not list(marks.iterdir()) and time.monotonic() < deadline:
