@@ -23,7 +23,8 @@ from ..lti import hinf_norm_sweep, modal_scaling
 from ..riccati import reference_design
 from .structured import LMI, MatrixTerm, StructuredProblem
 
-__all__ = ["ScaledModel", "CvxpyLMIs", "structured_lmis", "SELECTION_WEIGHT", "STORAGE_BOUND",
+__all__ = ["ScaledModel", "CvxpyLMIs", "structured_lmis", "storage_caps", "SELECTION_WEIGHT",
+           "STORAGE_BOUND",
            "CENTRAL_SUBOPTIMALITY", "SELECTION_P_WEIGHT", "P_MIN"]
 
 #: P11 > P_MIN I and P_ref > P_MIN I (scaled units)
@@ -264,6 +265,12 @@ def _vertex_structured(mo: ScaledModel, AG: np.ndarray) -> LMI:
     return LMI(-(U0 + U0.T), terms, [(0, D_gamma)])
 
 
+def storage_caps(n: int, cap: float) -> list[LMI]:
+    """P11 < cap I and P_ref < cap I (scaled units) as structured LMIs (n: states)."""
+    return [LMI(cap * np.eye(m), [MatrixTerm(var, -np.eye(m), 0.5 * np.eye(m))])
+            for var, m in ((P11_, n), (PREF_, 2 * n))]
+
+
 def structured_lmis(mo: ScaledModel, storage_bounds: bool = True) -> StructuredProblem:
     """The LMIs and objective of :class:`CvxpyLMIs` as a :class:`.structured.StructuredProblem`.
 
@@ -290,8 +297,7 @@ def structured_lmis(mo: ScaledModel, storage_bounds: bool = True) -> StructuredP
         *[_vertex_structured(mo, AG) for AG in mo.Avs],
     ]
     if storage_bounds:
-        lmis += [LMI(STORAGE_BOUND * I_n, [MatrixTerm(P11_, -I_n, half * I_n)]),
-                 LMI(STORAGE_BOUND * I_2n, [MatrixTerm(PREF_, -I_2n, half * I_2n)])]
+        lmis += storage_caps(n, STORAGE_BOUND)
     shapes = [(n, n, True), (2 * n, 2 * n, True), (n, p, False), (p, p, False)]
     # objective gamma + rho (||X - P11 L*||^2 + ||V - V*||^2 + w ||P11 - I||^2): a
     # least-squares map J of the full entries, residual J x - r0

@@ -107,15 +107,14 @@ from ..riccati import observer_residual_generator, reference_design
 from .central import CentralPointError
 from .lmis import (
     CENTRAL_SUBOPTIMALITY,
-    P11_,
-    PREF_,
     STORAGE_BOUND,
     CvxpyLMIs,
     ScaledModel,
+    storage_caps,
     structured_lmis,
 )
 from .solver import solve_central, solve_lmis
-from .structured import LMI, MatrixTerm, barrier_method
+from .structured import LMI, barrier_method
 
 __all__ = [
     "MMPProblem",
@@ -300,9 +299,7 @@ def _structured_central_point(mo: ScaledModel) -> tuple[list, dict]:
         # phase I only: gamma and the storage capped (the storage bound of the design is
         # far above what designs need, and phase I's centre would sit near it)
         bounds = [LMI(np.array([[gamma_cap * g]]), [], [(0, -np.ones((1, 1)))]),
-                  LMI(cap * np.eye(n), [MatrixTerm(P11_, -np.eye(n), 0.5 * np.eye(n))]),
-                  LMI(cap * np.eye(2 * n), [MatrixTerm(PREF_, -np.eye(2 * n),
-                                                       0.5 * np.eye(2 * n))])]
+                  *storage_caps(n, cap)]
         try:
             z, info = barrier_method(sp_, z0, t, bounds=bounds)
             break

@@ -114,6 +114,7 @@ class StructuredProblem:
         self.c = np.asarray(c, dtype=float)
         self.Q = np.asarray(Q, dtype=float)
         self.barrier_degree = int(sum(lmi.order for lmi in self.lmis))
+        self._hessian_work = None  # (n_full, n_full), allocated by the first Hessian
 
     # ------------------------------------------------------------------ variables
     def unpack(self, z: np.ndarray) -> tuple[list, np.ndarray]:
@@ -159,7 +160,9 @@ class StructuredProblem:
         """
         g = np.zeros(self.n_full)
         # one work array per problem: a fresh 10-20 MB array every step costs its page faults
-        H = self.__dict__.setdefault("_hessian_work", np.empty((self.n_full, self.n_full)))
+        if self._hessian_work is None:
+            self._hessian_work = np.empty((self.n_full, self.n_full))
+        H = self._hessian_work
         H.fill(0.0)
         factors: dict = {}
         for S, lmi in zip(self.slacks(z), self.lmis, strict=True):
