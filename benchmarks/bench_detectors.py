@@ -18,6 +18,10 @@ signal detector has no state-space generator of its own size (demodulation and a
 2nd-order low-pass per channel): no dlsim ratio. ``generator_time_s`` and
 ``evaluation_time_s`` split ``score_time_s`` into the residual generator and the
 evaluation (normalisation, windowed RMS, threshold); the rest is the contract's overhead.
+``score_cpu_time_s`` is the best process CPU time of ``score()`` and
+``minor_page_faults_per_score`` the fresh memory pages it touched per call (on this
+kind of virtual machine a page fault costs microseconds: 650 of them once doubled the
+oracle's time); ``load_average_1min_start`` / ``_end`` record the machine's load.
 
 Rates are time samples per second (a sample = one instant of all 8 sensors). BLAS runs
 single-threaded (set before numpy is imported). Targets (issue 14): >= 10 M samples/s
@@ -32,6 +36,7 @@ from __future__ import annotations
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import os  # noqa: E402
 
 import _timing  # noqa: I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
@@ -40,6 +45,24 @@ import scipy.signal as ss  # noqa: E402
 LINEAR_TARGET_SAMPLES_PER_S = 10e6
 LINEAR_TARGET_SPEEDUP = 100.0
 SIGNAL_TARGET_SAMPLES_PER_S = 5e6
+
+
+def _minor_faults() -> int:
+    """Minor page faults of this process so far (fresh memory touched), 0 if unknown."""
+    try:
+        import resource
+    except ImportError:  # not on POSIX
+        return 0
+    return int(resource.getrusage(resource.RUSAGE_SELF).ru_minflt)
+
+
+def _load_average() -> float | None:
+    """1-minute load average of the machine (None where unknown): a loaded machine
+    slows long calls more than short ones, so the rates are only comparable at equal load."""
+    try:
+        return float(os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return None
 
 
 def _dlsim_problem(det, rec):
@@ -100,6 +123,7 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
     kit = DesignKit("paper-8sensor")
     rec = kit.fault_free_recording(2 * np.pi * speed_hz, duration_s=1.0, seed=7).without_truth()
     out = {
+        "load_average_1min_start": _load_average(),
         "suite_kit": "paper-8sensor",
         "n_samples": rec.n_samples,
         "n_sensors": rec.n_sensors,
@@ -112,8 +136,14 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
         if "evaluator__n_calibration" in det.get_params():  # scoring speed does not depend on it
             det.set_params(evaluator__n_calibration=2)
         det.fit(kit)
-        t_score = _timing.best_time(lambda det=det: det.score(rec), repeat)
-        entry = {"samples_per_s": rec.n_samples / t_score, "score_time_s": t_score}
+        faults0 = _minor_faults()
+        t_score, cpu_score = _timing.best_times(lambda det=det: det.score(rec), repeat)
+        entry = {
+            "samples_per_s": rec.n_samples / t_score,
+            "score_time_s": t_score,
+            "score_cpu_time_s": cpu_score,
+            "minor_page_faults_per_score": (_minor_faults() - faults0) / repeat,
+        }
         entry.update(_shares(det, rec, repeat))
         gen = getattr(det, "generator_", None)
         if gen is not None and hasattr(gen, "filter"):
@@ -140,6 +170,7 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
             entry["speedup_vs_dlsim"] = None
             entry["meets_target"] = bool(entry["samples_per_s"] >= SIGNAL_TARGET_SAMPLES_PER_S)
         out["detectors"][name] = entry
+    out["load_average_1min_end"] = _load_average()
     return out
 
 

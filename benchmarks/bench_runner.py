@@ -15,7 +15,17 @@ Measured in one run on the same episodes of a suite:
   them: ``episodes_per_s`` = episodes / (simulation + design + scoring + io wall time)
   and ``wall_time_share`` of each stage (shares sum to 1);
 * optionally (``--runner``) the whole :func:`rotorfdi_bench.harness.runner.run_suite` with
-  1 and with ``--workers`` processes (designs included), and the speed-up ratio.
+  1 and with ``--workers`` processes (designs included), and the speed-up ratio;
+* optionally (``--full-run``) ``run_suite`` of the *whole* suite (every test episode, not
+  ``--episodes``) with ``--workers`` processes, twice in fresh run directories: the
+  first run warms the design caches (``$ROTORFDI_BENCH_CACHE``: the MMP designs), the
+  second is the issue-14 figure "with a warm design cache" (target 20 s for
+  ``paper-8sensor`` on 2 cores); wall time and CPU time of this process and its
+  workers (``os.times``), with the 1-minute load average before each run.
+
+Episodes and design kits use the fast perturbation truth model of the varied rig
+(``fast_truth=True``), as the runner does
+(:class:`~rotorfdi_bench.harness.episode_cache.ScenarioSource`).
 
 BLAS runs single-threaded (set before numpy is imported), as in the runner's fit and
 scoring tasks (``harness/executors.py``) and episode generation; unpinned, the small
@@ -46,6 +56,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=16, help="test episodes to time")
     ap.add_argument("--runner", action="store_true", help="also time run_suite end to end")
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--full-run", action="store_true",
+                    help="also time run_suite of the whole suite, cold and warm design cache")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args(argv)
 
@@ -72,9 +84,9 @@ def main(argv=None) -> int:
 
     # warm the per-scenario caches (imports, nominal rig, sample-rate check) with an
     # episode that is not timed: the timed ones then cost what every further episode costs
-    make_episodes(scenario, [int(max(seeds)) + 1])
+    make_episodes(scenario, [int(max(seeds)) + 1], fast_truth=True)
     t0, c0 = time.perf_counter(), time.process_time()
-    recs = make_episodes(scenario, seeds)
+    recs = make_episodes(scenario, seeds, fast_truth=True)
     t_sim, c_sim = time.perf_counter() - t0, time.process_time() - c0
     n_samples = sum(r.n_samples for r in recs)
     result = {
@@ -92,7 +104,7 @@ def main(argv=None) -> int:
         },
         "detectors": {},
     }
-    kit = DesignKit(scenario)
+    kit = DesignKit(scenario, fast_truth=True)
     for spec in specs:
         entry = {}
         try:
@@ -139,6 +151,9 @@ def main(argv=None) -> int:
         if args.workers != 1:
             result["runner"]["speedup"] = times[1] / times[args.workers]
 
+    if args.full_run:
+        result["full_run"] = _full_runs(args.suite, specs, args.workers, run_suite, load_suite)
+
     if args.json:
         print(json.dumps(result, indent=1))
     else:
@@ -163,7 +178,26 @@ def main(argv=None) -> int:
         )
         if "runner" in result:
             print("  runner:", json.dumps(result["runner"]))
+        if "full_run" in result:
+            print("  full run:", json.dumps(result["full_run"]))
     return 0
+
+
+def _full_runs(suite_name: str, specs, workers: int, run_suite, load_suite) -> dict:
+    """``run_suite`` of the whole suite twice (the first warms the design caches): wall
+    and CPU time (s) of each, CPU of this process plus its finished workers."""
+    out = {"workers": workers}
+    for name in ("first", "warm"):
+        load = os.getloadavg()[0]
+        with tempfile.TemporaryDirectory() as d:
+            t0, c0 = time.perf_counter(), os.times()
+            res = run_suite(load_suite(suite_name), specs, d, workers=workers, progress=False)
+            wall, c1 = time.perf_counter() - t0, os.times()
+        cpu = (c1.user + c1.system + c1.children_user + c1.children_system
+               - c0.user - c0.system - c0.children_user - c0.children_system)
+        out[name] = {"wall_time_s": wall, "cpu_time_s": cpu, "n_fits": res.n_fits,
+                     "n_computed": res.n_computed, "load_average_1min": load}
+    return out
 
 
 def _io_time(recs, detectors: dict) -> float:

@@ -21,6 +21,14 @@ process CPU times (``single_speedup_cpu``, ``batch_speedup_cpu``: best of
 ``--repeat`` as well; on a shared machine the wall times of the long lsim and batch
 runs contain other processes' time, the CPU times do not), and
 ``load_average_1min``. Targets (issue 14): batch_speedup >= 100, single_speedup >= 60.
+
+Episode generation (the simulator as the runner and the environments use it):
+``episode_ms_exact`` and ``episode_ms_fast`` are the CPU time per ``paper-8sensor``
+episode (1 s, 10 kHz, 8 sensors: truth model of the varied rig, simulation, noise,
+labels) of :func:`~rotorfdi_bench.episodes.assembly.make_episodes` on ``--episodes``
+seeds with the exact and the fast (perturbation-form) truth model, best of ``--repeat``
+(new seeds each time, so no model is reused); ``episode_samples_per_s_exact`` /
+``_fast`` are the sensor samples per CPU second they give. ``--episodes 0`` skips them.
 """
 
 from __future__ import annotations
@@ -42,7 +50,32 @@ from rotorfdi_bench.sim.profiles import ConstantSpeed  # noqa: E402
 from rotorfdi_bench.sim.system import TruthSystem  # noqa: E402
 
 
-def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 10_000.0) -> dict:
+def episode_times(n_episodes: int, repeat: int) -> dict:
+    """CPU ms per paper-8sensor episode of make_episodes, exact and fast truth (module doc)."""
+    import time
+
+    from rotorfdi_bench.episodes.assembly import make_episodes
+    from rotorfdi_bench.harness.suites import load_suite
+
+    sc = load_suite("paper-8sensor").build_scenario()
+    out = {}
+    for tag, fast in (("exact", False), ("fast", True)):
+        make_episodes(sc, range(4), fast_truth=fast)  # families, caches, imports
+        best = float("inf")
+        for r in range(max(1, int(repeat))):
+            seeds = range(10_000 + 1000 * r, 10_000 + 1000 * r + n_episodes)
+            c0 = time.process_time()
+            recs = make_episodes(sc, seeds, fast_truth=fast)
+            best = min(best, time.process_time() - c0)
+            del recs
+        ms = best / n_episodes * 1e3
+        out[f"episode_ms_{tag}"] = ms
+        out[f"episode_samples_per_s_{tag}"] = sc.n_samples * sc.n_sensors / (ms * 1e-3)
+    return out
+
+
+def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 10_000.0,
+        n_episodes: int = 32) -> dict:
     scenario = Scenario(n_sensors=8)
     model = truth_state_space(paper_rig_config(8), "modal16")
     E = model.unbalance_input(rig_unbalances(scenario))
@@ -63,6 +96,7 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
         lambda: simulate_batch([system] * batch, profiles, n_samples, fs), repeat
     )
 
+    episodes = episode_times(n_episodes, repeat) if n_episodes > 0 else {}
     lsim_rate = n_samples * n_y / t_lsim
     single_rate = n_samples * n_y / t_single
     batch_rate = batch * n_samples * n_y / t_batch
@@ -78,6 +112,7 @@ def run(n_samples: int = 10_000, batch: int = 256, repeat: int = 3, fs: float = 
         "n_samples": n_samples,
         "n_states": model.n_states,
         "n_sensors": n_y,
+        **episodes,
         "load_average_1min": os.getloadavg()[0],
     }
 
@@ -94,10 +129,16 @@ def main(argv=None) -> int:
     p.add_argument(
         "--repeat", type=int, default=3, help="repetitions, best time counts (default 3)"
     )
+    p.add_argument(
+        "--episodes", type=int, default=32,
+        help="paper-8sensor episodes per make_episodes timing (0: skip; default 32)",
+    )
     args = p.parse_args(argv)
     if args.batch < 64:
         p.error("--batch must be >= 64")
-    res = run(args.samples, args.batch, args.repeat)
+    if args.episodes < 0:
+        p.error("--episodes must be >= 0")
+    res = run(args.samples, args.batch, args.repeat, n_episodes=args.episodes)
     if args.json:
         print(json.dumps(res))
     else:

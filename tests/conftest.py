@@ -23,10 +23,22 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 from pathlib import Path
 
-import matplotlib
-import pytest
+#: BLAS threads of the test processes and of the processes they start, unless set: the
+#: suite's parallelism is its 2 xdist workers, and every test's matrices are small. With
+#: OpenBLAS at its default (one thread per core) 2 workers on 2 cores ran 4 spinning BLAS
+#: threads: the MMP threshold-sensitivity test took 127 s alone at load 5 (12 s with one
+#: thread), 233 s in the full suite. Set before numpy loads OpenBLAS (matplotlib imports
+#: it); tests of the thread count set their own (test_determinism, test_runner,
+#: test_perturbed).
+BLAS_THREADS_ENV = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+for _name in BLAS_THREADS_ENV:
+    os.environ.setdefault(_name, "1")
+
+import matplotlib  # noqa: E402
+import pytest  # noqa: E402
 
 matplotlib.use("Agg")
 
@@ -59,33 +71,35 @@ OWN_UNIT = (
 )
 
 #: Work units sent to the workers first, longest first (wall times of the units in a full
-#: run with 2 workers at load 6-8, at 4325786: determinism 194 s, the 8-sensor MMP group
-#: about 200 s, MMP threshold sensitivity 107 s, the thread-limit CLI test 103 s, then
-#: 40-70 s each). The other units follow in collection order.
+#: run with 2 workers, cold caches, load 4-5, at 9060b81: sphinx build 72 s, determinism
+#: 58 s, the 8-sensor MMP group 58 s, ROSS 55 s, then 29 s and less; the units of one
+#: test are 6-13 s each now). The other units follow in collection order (each <= 12 s).
 HEAVY_FIRST = (
-    "mmp-8sensor",
+    "test_docs_build.py",
     "test_determinism.py",
-    OWN_UNIT[0],
-    OWN_UNIT[2],
-    "test_detector_contract.py",
-    OWN_UNIT[3],
-    OWN_UNIT[4],
+    "mmp-8sensor",
+    "test_ross_interop.py",
     "test_simulation.py",
     "test_threshold_sensitivity.py",
-    "test_runner.py",
-    OWN_UNIT[5],
-    OWN_UNIT[6],
-    OWN_UNIT[7],
-    "test_docs_build.py",
-    OWN_UNIT[1],
     "test_rotor_faults.py",
-    "test_ross_interop.py",
-    "test_fast_residuals.py",
+    "test_runner.py",
     "test_rotor_faults_spectra.py",
-    "hostile/test_rundirs.py",
-    "test_rotor_faults_isolation.py",
     "test_isolation_directional.py",
     "test_fault_physics.py",
+    "hostile/test_integrity.py",
+    "test_fast_residuals.py",
+    "test_examples.py",
+    OWN_UNIT[0],
+    "test_rotor_faults_isolation.py",
+    "hostile/test_rundirs.py",
+    "hostile/test_isolation.py",
+    OWN_UNIT[4],
+    OWN_UNIT[2],
+    OWN_UNIT[6],
+    OWN_UNIT[3],
+    OWN_UNIT[7],
+    OWN_UNIT[1],
+    OWN_UNIT[5],
 )
 
 
@@ -110,6 +124,64 @@ def pytest_collection_modifyitems(config, items):
         item.add_marker(pytest.mark.xdist_group(group))
     # stable: a group keeps its collection order (producer module before consumer module)
     items.sort(key=lambda item: rank.get(groups[item.nodeid], len(rank)))
+
+
+#: Signals whose Python handlers every test must leave as it found them.
+GUARDED_SIGNALS = tuple(getattr(signal, name) for name in
+                        ("SIGINT", "SIGTERM", "SIGALRM", "SIGHUP", "SIGUSR1")
+                        if hasattr(signal, name))
+
+
+def ignored_signals() -> frozenset:
+    """Signals the kernel ignores for this process (``SigIgn`` of /proc/self/status), as
+    its children inherit them through exec; empty where /proc is missing."""
+    try:
+        with open("/proc/self/status") as f:
+            mask = next(int(ln.split()[1], 16) for ln in f if ln.startswith("SigIgn:"))
+    except (OSError, StopIteration, ValueError):
+        return frozenset()
+    return frozenset(k + 1 for k in range(mask.bit_length()) if mask >> k & 1)
+
+
+def _signal_names(signums) -> list:
+    return sorted(signal.Signals(s).name if s in signal.Signals._value2member_map_ else str(s)
+                  for s in signums)
+
+
+def pytest_sessionstart(session):
+    """Say so (even with -q) when the session starts with SIGINT ignored: a background job
+    of a non-interactive shell (``.ci/run > log &``) gets SIGINT and SIGQUIT ignored, and
+    every process it starts inherits that, xdist workers included (a test starting a CLI
+    that must stop on SIGINT resets it in the child: tests/hostile/test_isolation.py)."""
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None and signal.SIGINT in ignored_signals():
+        reporter.write_line("conftest: SIGINT is ignored in this session (inherited from the "
+                            "process that started pytest, e.g. a shell's background job)")
+
+
+@pytest.fixture(autouse=True)
+def _signal_dispositions_unchanged(request):
+    """Every test leaves the process's signal dispositions as it found them: a test that
+    leaves its worker ignoring SIGINT (or with its own handler) changes every later test
+    of that xdist worker and every process they start. Restores them and fails naming
+    the test."""
+    handlers = {s: signal.getsignal(s) for s in GUARDED_SIGNALS}
+    ignored = ignored_signals()
+    yield
+    changed = {s: (h, signal.getsignal(s)) for s, h in handlers.items()
+               if signal.getsignal(s) is not h}
+    now_ignored = ignored_signals()
+    for s, (h, _) in changed.items():
+        signal.signal(s, h)
+    for s in (now_ignored ^ ignored) & set(GUARDED_SIGNALS):
+        signal.signal(s, handlers[s])  # set below Python (sigaction): set again
+    problems = [f"{signal.Signals(s).name}: {h!r} -> {now!r}" for s, (h, now) in changed.items()]
+    if now_ignored != ignored:
+        problems.append(f"ignored signals {_signal_names(ignored)} -> "
+                        f"{_signal_names(now_ignored)}")
+    if problems:
+        pytest.fail(f"{request.node.nodeid} changed the signal dispositions of its process "
+                    f"(restored now): {'; '.join(problems)}", pytrace=False)
 
 
 def shared_cache_root(config: pytest.Config, tmp_path_factory) -> Path:

@@ -117,9 +117,18 @@ def test_same_rig_as_test_episodes():
 
 def test_kit_hands_out_copies(kit):
     a = kit.calibration_episodes(2, seed=5)
-    a[0].y[:] = 0.0
+    for arr in (a[0].y, a[0].speed_rad_s, a[0].angle_rad, a[0].u, a[0].truth.fault_active):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[...] = 0.0  # shared with every later caller: writing fails, never corrupts
+    a[0].meta["seed"] = "changed"
+    a[0].truth.params["x"] = 1
+    a[0].y = np.zeros_like(a[0].y)
     b = kit.calibration_episodes(2, seed=5)
-    assert np.abs(b[0].y).max() > 0
+    assert np.abs(b[0].y).max() > 0 and b[0].meta["seed"] != "changed"
+    assert "x" not in b[0].truth.params and b[0] is not a[0]
+    rec = kit.fault_free_recording(300.0)
+    rec.meta["design_omega_rad_s"] = -1.0
+    assert kit.fault_free_recording(300.0).meta["design_omega_rad_s"] == 300.0
     # prefix property: episode i depends on (seed, i) only
     np.testing.assert_array_equal(kit.calibration_episodes(1, seed=5)[0].y, b[0].y)
 

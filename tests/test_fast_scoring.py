@@ -90,3 +90,77 @@ def test_divide_by_row_equals_the_broadcast_division_bit_for_bit(N):
     b = rng.standard_normal((N, 16))[:, ::2]  # not contiguous: the plain division
     ref_b = b / row
     np.testing.assert_array_equal(divide_by_row(b, row), ref_b)
+
+
+@pytest.mark.parametrize("N", [7, 16, 33, 64, 65, 127, 1003, 4099])
+def test_lifted_simulate_with_work_memory_equals_dlsim_and_the_allocating_version(N):
+    """The block-start recursion in reused work memory (``work``): against
+    scipy.signal.dlsim (an independent reference) and against the same call without work
+    memory (the same bits); reusing the memory for a second, different call does not
+    change the first call's results (outputs and final state are not views of it)."""
+    from scipy.signal import dlsim
+
+    from rotorfdi_bench.utils.scratch import ScratchBuffer
+
+    rng = np.random.default_rng(N)
+    n, m, p = 10, 4, 3
+    F = rng.standard_normal((n, n))
+    F *= 0.98 / np.max(np.abs(np.linalg.eigvals(F)))
+    B, C, D = rng.standard_normal((n, m)), rng.standard_normal((p, n)), rng.standard_normal((p, m))
+    sys_ = LiftedStateSpace(F, B, C, D)
+    U, x0 = rng.standard_normal((N, m)), rng.standard_normal(n)
+    work = ScratchBuffer()
+    Y, x = sys_.simulate(x0, U, work=work)
+    _, Y_ref, X_ref = dlsim((F, B, C, D, 1.0), U, x0=x0)
+    x_ref = F @ X_ref[-1] + B @ U[-1]
+    assert np.max(np.abs(Y - Y_ref)) <= 1e-12 * np.max(np.abs(Y_ref))
+    assert np.max(np.abs(x - x_ref)) <= 1e-12 * np.max(np.abs(x_ref))
+    Y_alloc, x_alloc = sys_.simulate(x0, U)
+    np.testing.assert_array_equal(Y, Y_alloc)
+    np.testing.assert_array_equal(x, x_alloc)
+    Y_keep, x_keep = Y.copy(), x.copy()
+    sys_.simulate(-x0, U[::-1].copy(), work=work)  # the work memory used again
+    np.testing.assert_array_equal(Y, Y_keep)
+    np.testing.assert_array_equal(x, x_keep)
+    # with leading inputs absent (first_input), as the detectors call it
+    Y2, x2 = sys_.simulate(x0, U[:, 1:], first_input=1, work=work)
+    U0 = U.copy()
+    U0[:, 0] = 0.0
+    _, Y2_ref, X2_ref = dlsim((F, B, C, D, 1.0), U0, x0=x0)
+    assert np.max(np.abs(Y2 - Y2_ref)) <= 1e-12 * np.max(np.abs(Y2_ref))
+
+
+def test_oracle_inputs_in_work_memory_give_new_residuals_equal_to_dlsim():
+    """The oracle writes its generator inputs v = [y, w] into reused memory: two scores
+    return separate residual arrays with the same values, and the residual equals dlsim
+    of the recording's tabulated discrete system (the speed is constant)."""
+    from scipy.signal import dlsim
+
+    from rotorfdi_bench.detectors import get_detector
+    from rotorfdi_bench.episodes.designkit import DesignKit
+
+    kit = DesignKit("quick")
+    det = get_detector("oracle").set_params(evaluator__n_calibration=2).fit(kit)
+    lo, hi = kit.speed_range_rad_s
+    rec = kit.fault_free_recording(0.5 * (lo + hi), duration_s=0.2, seed=3).without_truth()
+    a = det.score(rec)
+    b = det.score(rec)
+    assert not np.shares_memory(a.residuals, b.residuals)
+    np.testing.assert_array_equal(a.residuals, b.residuals)
+    # the unscaled residual against dlsim of the standard form of the triangle hold
+    det._generator_reset()
+    raw = det._raw_residual(rec.frame(0, rec.n_samples))
+    f = det.filter_
+    om = rec.speed_rad_s
+    i = int(np.clip(np.rint(om[0] / det.speed_step_rad_s), 0, len(f.Phi) - 1))
+    assert np.all(om == om[0])
+    Phi, Ga, Gb = f.Phi[i], f.Ga[i], f.Gb[i]
+    w = (om**2)[:, None] * np.column_stack([np.cos(rec.angle_rad), np.sin(rec.angle_rad)])
+    v = np.hstack([np.zeros((rec.n_samples, det.n_inputs_)), rec.y, w])
+    det._generator_reset()
+    det._raw_residual(rec.frame(0, 1))  # the first sample gives the modelled start state
+    x_first = f._x
+    system = (Phi, Phi @ Gb + Ga, f.C, f.D + f.C @ Gb, 1.0 / rec.sample_rate_hz)
+    _, ref, _ = dlsim(system, v, x0=x_first - Gb @ v[0])
+    # 2e-12 measured (w from numpy's cos/sin here, from the exact table in the oracle)
+    assert np.max(np.abs(raw - ref)) <= 1e-11 * np.max(np.abs(ref))

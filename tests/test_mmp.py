@@ -378,3 +378,45 @@ def test_identified_model_grid_design(tmp_path):
         MMPDetector(model="identified", n_grid=1).fit(kit)
     with pytest.raises(ValueError, match="model"):
         MMPDetector(model="magic").fit(kit)
+
+
+def test_stored_verification_is_reused_only_for_its_own_key(small, tmp_path):
+    """A cached entry keeps each passing verification by its key: the same key returns
+    the stored result without running the verification (the same dict as the fresh
+    one); another key (another grid) runs it once and adds it; an edited stored result
+    breaks the entry's tag, so the entry is set aside and recomputed."""
+    from rotorfdi_bench.detectors.mmp.cache import cached_verified_design_mmp
+
+    nom, prob = small
+    calls = []
+
+    def verifier(points):
+        def run(d):
+            calls.append(points)
+            return verify_mmp(prob, d, np.linspace(BAND[0], BAND[1], points), nom.A)
+        return run
+
+    d1, c1, hit1, key = cached_verified_design_mmp(prob, tmp_path, True, verifier(5), "grid5")
+    d2, c2, hit2, _ = cached_verified_design_mmp(prob, tmp_path, True, verifier(5), "grid5")
+    assert (hit1, hit2) == (False, True) and calls == [5]
+    assert c2 == c1 and c1["hinf_bound_holds"] is True and json.dumps(c1)
+    np.testing.assert_array_equal(d2.L, d1.L)
+    _, c3, hit3, _ = cached_verified_design_mmp(prob, tmp_path, True, verifier(7), "grid7")
+    assert hit3 and calls == [5, 7] and c3["verify_grid_points"] >= 7
+    _, c4, _, _ = cached_verified_design_mmp(prob, tmp_path, True, verifier(7), "grid7")
+    _, c5, _, _ = cached_verified_design_mmp(prob, tmp_path, True, verifier(5), "grid5")
+    assert calls == [5, 7] and (c4, c5) == (c3, c1)
+    # without a key the verification always runs (cached_design_mmp's contract)
+    cached_verified_design_mmp(prob, tmp_path, True, verifier(5), None)
+    assert calls == [5, 7, 5]
+    # an edited stored verification: the tag no longer matches
+    path = tmp_path / f"{key}.npz"
+    with np.load(path) as z:
+        arrays = dict(z)
+    stored = json.loads(str(arrays["verifications"]))
+    stored["grid5"]["hinf_max_over_grid"] = 0.0
+    arrays["verifications"] = np.array(json.dumps(stored))
+    np.savez(path, **arrays)
+    with pytest.warns(RuntimeWarning, match="tag mismatch.*recomputed"):
+        _, c6, hit6, _ = cached_verified_design_mmp(prob, tmp_path, True, verifier(5), "grid5")
+    assert not hit6 and calls == [5, 7, 5, 5] and c6 == c1

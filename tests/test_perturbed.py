@@ -136,8 +136,11 @@ def test_no_fast_form_falls_back_to_the_exact_model():
 
 def test_episodes_are_simulated_with_single_threaded_blas(monkeypatch):
     """Small matrices: a multi-threaded BLAS only adds synchronisation (12x slower on a
-    loaded machine); the limit holds inside make_episode(s) and is lifted afterwards."""
-    from threadpoolctl import threadpool_info
+    loaded machine); the limit holds inside make_episode(s) and is lifted afterwards.
+
+    Run with 2 BLAS threads outside (the test session's default is 1, conftest.py), so
+    that a simulation outside the limit would see 2."""
+    from threadpoolctl import threadpool_info, threadpool_limits
 
     from rotorfdi_bench.episodes import assembly
 
@@ -152,11 +155,13 @@ def test_episodes_are_simulated_with_single_threaded_blas(monkeypatch):
         return real(*args, **kwargs)
 
     monkeypatch.setattr(assembly, "simulate_batch", spy)
-    before = blas_threads()
-    rec = assembly.make_episode("quick", 3)
-    assembly.make_episodes("quick", [4, 5], fast_truth=True)
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas_threads()
+        assert before and max(before) == 2, before  # else the check could not fail
+        rec = assembly.make_episode("quick", 3)
+        assembly.make_episodes("quick", [4, 5], fast_truth=True)
+        assert blas_threads() == before
     assert seen and all(t == [1] * len(t) for t in seen)
-    assert blas_threads() == before
     monkeypatch.undo()
     np.testing.assert_array_equal(rec.y, assembly.make_episode("quick", 3).y)
 

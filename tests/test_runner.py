@@ -510,11 +510,23 @@ def test_episode_cache_round_trip(tmp_path):
     assert [f.name for f in files] == ["5000.npz", "5001.npz"]
     assert files[0].parent.name == src.cache_key
     again = src.episodes([5001, 5000])  # from the cache
-    direct = make_episode(s.build_scenario(), 5000)
+    # the runner's episodes use the fast truth model (ScenarioSource's default)
+    direct = make_episode(s.build_scenario(), 5000, fast_truth=True)
     for rec in (again[1], first[0]):
         np.testing.assert_array_equal(rec.y, direct.y)
         np.testing.assert_array_equal(rec.truth.fault_active, direct.truth.fault_active)
         assert rec.truth.fault_type == direct.truth.fault_type
+    # the exact truth model has its own cache entries: never the fast model's episodes
+    exact = ScenarioSource.from_suite(s, cache_dir=tmp_path / "cache", fast_truth=False)
+    assert exact.cache_key != src.cache_key and exact.kit_key != src.kit_key
+    assert (exact.truth_identity, src.truth_identity) == ("exact", "fast")
+    rec = exact.episodes([5000])[0]
+    assert (tmp_path / "cache" / exact.cache_key / "5000.npz").is_file()
+    np.testing.assert_array_equal(rec.y, make_episode(s.build_scenario(), 5000).y)
+    assert not np.array_equal(rec.y, direct.y)
+    peak = np.max(np.abs(rec.y))
+    assert np.max(np.abs(rec.y - direct.y)) < 1e-6 * peak
+    assert exact.design_kit().fast_truth is False and src.design_kit().fast_truth is True
 
 
 def test_parse_detector_list():

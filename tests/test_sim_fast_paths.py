@@ -159,6 +159,75 @@ def test_lifted_output_buffer_and_work_buffers_change_no_bit():
         assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0), (N, m, ny, L)
 
 
+@pytest.mark.parametrize("flat, trim", [(False, False), (True, False), (False, True),
+                                        (True, True)])
+def test_lifted_row_block_short_cuts_change_no_bit(monkeypatch, flat, trim):
+    """Either short cut of the doubling (one product for the s observability blocks; the
+    last Z step trimmed to whole tiles past nb), forced on or off, gives the previous bits
+    (where this BLAS's probe says so; forced on elsewhere, the sizes checked are those whose
+    tiles are whole)."""
+    probe = exact._row_blocks_exact(34, 8)
+    rng = np.random.default_rng(8)
+    for N, L in [(1, 10_000), (16, 10_000), (3, 4_321), (2, 777), (4, 3_000)]:
+        monkeypatch.setitem(exact._EXACT_PROBES, (34, 8),
+                            (flat and probe[0], trim and probe[1]))
+        Phi, Cz = _stable_stack(rng, N, 34), rng.standard_normal((8, 34))
+        z0 = rng.standard_normal((N, 34))
+        Y, zL = exact._lifted(Phi, Cz, z0, L, work={})
+        Y0, zL0 = _lifted_previous(Phi, Cz, z0, L)
+        assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0), (N, L, flat, trim)
+
+
+@pytest.mark.parametrize("L1, L2", [(3_000, 7_000), (6_000, 4_000), (4_096, 4_096), (5, 9_995)])
+def test_lifted_reuses_the_last_pieces_doubling_bit_for_bit(L1, L2):
+    """Two pieces with the same matrices (before and after an abrupt fault): the second
+    call continues or reuses the first's observability doubling (block length K larger,
+    smaller or equal) and gives the bits of a fresh call."""
+    rng = np.random.default_rng(L1)
+    N, m, ny = 3, 34, 8
+    Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((N, ny, m))
+    z0, z1 = rng.standard_normal((N, m)), rng.standard_normal((N, m))
+    work: dict = {}
+    exact._lifted(Phi, Cz, z0, L1, work=work)
+    Y, zL = exact._lifted(Phi, Cz, z1, L2, work=work, same_as_last=True)
+    Y0, zL0 = _lifted_previous_per_system_C(Phi, Cz, z1, L2)
+    assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0)
+
+
+def _lifted_previous_per_system_C(Phi, Cz, z0, L):
+    out = [_lifted_previous(Phi[i : i + 1], Cz[i], z0[i : i + 1], L) for i in range(len(Phi))]
+    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+
+
+def test_lifted_with_one_output_matrix_per_system_equals_one_by_one():
+    rng = np.random.default_rng(13)
+    N, m, ny, L = 4, 34, 8, 10_000
+    Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((N, ny, m))
+    z0 = rng.standard_normal((N, m))
+    Y, zL = exact._lifted(Phi, Cz, z0, L, work={})
+    Y0, zL0 = _lifted_previous_per_system_C(Phi, Cz, z0, L)
+    assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0)
+
+
+def test_row_block_probe_rejects_odd_output_counts():
+    # ny not a multiple of the tile: the observability blocks stay separate products
+    assert exact._row_blocks_exact(34, 3)[0] is False
+
+
+def test_row_block_probe_verdict_holds_on_other_data():
+    """Where the probe allows a short cut, fresh data of other sizes agree bit for bit too."""
+    flat, trim = exact._row_blocks_exact(36, 8)
+    rng = np.random.default_rng(99)
+    P = rng.standard_normal((3, 36, 36))
+    if flat:
+        Ob = rng.standard_normal((3, 16, 8, 36))
+        assert np.array_equal((Ob @ P[:, None]).reshape(3, -1, 36), Ob.reshape(3, -1, 36) @ P)
+    if trim:
+        Z = rng.standard_normal((3, 256, 36))
+        Qt = np.swapaxes(P, 1, 2)
+        assert np.array_equal((Z @ Qt)[:, :64], Z[:, :64] @ Qt)
+
+
 def test_expm_balanced_each_equals_one_by_one():
     rng = np.random.default_rng(4)
     m = 20
@@ -293,3 +362,26 @@ def test_varied_model_sensor_names_are_its_configs():
     names = list(model.sensor_names)  # read before the varied config is built
     assert names == [s.name for s in varied_rig_config(sc, model.rotor._config.args[1]).sensors]
     assert names == [s.name for s in model.rotor.config.sensors]  # config built now
+
+
+def test_piece_matrices_keys_are_per_episode_with_shared_new_discretisations():
+    """The keys that decide whether a piece reuses the last piece's doubling are one per
+    episode, also when two episodes of the stack need the same new discretisation (a
+    local variable of the new-matrix branch overwrote them with the unique keys)."""
+    from rotorfdi_bench.sim.profiles import ConstantSpeed
+    from rotorfdi_bench.sim.system import FaultTiming, TruthSystem
+
+    rng = np.random.default_rng(3)
+    n = 4
+    A0 = -np.eye(n) + 0.1 * rng.standard_normal((n, n))
+    system = TruthSystem(A0, 0.01 * rng.standard_normal((n, n)), np.zeros((n, 1)),
+                         rng.standard_normal((2, n)), rng.standard_normal((n, 2)))
+    items = [(system, ConstantSpeed(300.0), FaultTiming(), np.zeros(n)) for _ in range(3)]
+    pieces = [exact._pieces(100, it[2], False, 1) for it in items]
+    X = np.zeros((3, n))
+    Phis, _, keys = exact._piece_matrices(items, range(3), pieces, 0, [300.0] * 3, X,
+                                          1e-4, n + 2, {})
+    assert len(keys) == 3 and keys[0] == keys[1] == keys[2]
+    _, _, again = exact._piece_matrices(items, range(3), pieces, 0, [300.0] * 3, X,
+                                        1e-4, n + 2, {})
+    assert again == keys and np.array_equal(Phis[0], Phis[2])

@@ -251,16 +251,14 @@ class ResidualEvaluator:
         """
         if self.resolve_normalisation(kit.speed_range_rad_s) != "speed":
             return []
-        return [
-            (
-                float(om),
-                kit.fault_free_recording(
-                    float(om), duration_s=float(self.speed_recording_s), seed=SPEED_SEED_BASE + d
-                ),
-            )
-            for om in self.speed_bins_rad_s(kit.speed_range_rad_s)
-            for d in range(int(self.n_speed_draws))
-        ]
+        pairs = [(float(om), SPEED_SEED_BASE + d)
+                 for om in self.speed_bins_rad_s(kit.speed_range_rad_s)
+                 for d in range(int(self.n_speed_draws))]
+        duration_s = float(self.speed_recording_s)
+        if hasattr(kit, "prefetch_fault_free"):  # simulated in batches, the same bits
+            kit.prefetch_fault_free([om for om, _ in pairs], [s for _, s in pairs], duration_s)
+        return [(om, kit.fault_free_recording(om, duration_s=duration_s, seed=s))
+                for om, s in pairs]
 
     def fit_kit(
         self, kit: DesignKit, residual_of: Callable[[Recording], np.ndarray]
@@ -382,8 +380,13 @@ class ResidualEvaluator:
 
     def scale_at(self, speed_rad_s: np.ndarray | None, k: int) -> np.ndarray:
         """Channel scales s_c(k) for ``k`` samples at the measured speeds (k, n_channels)."""
+        row, rows = self._scales(speed_rad_s, k)
+        return np.broadcast_to(row, (k, row.size)) if rows is None else rows
+
+    def _scales(self, speed_rad_s: np.ndarray | None, k: int) -> tuple:
+        """:meth:`scale_at` as ``(row, None)`` when all samples share a row, else (None, rows)."""
         if getattr(self, "normalisation_", "global") != "speed":
-            return np.broadcast_to(self.scale_, (k, self.scale_.size))
+            return self.scale_, None
         if speed_rad_s is None:
             raise ValueError("normalisation='speed' needs the measured speed of every sample")
         om = np.asarray(speed_rad_s, dtype=float).reshape(-1)
@@ -391,17 +394,16 @@ class ResidualEvaluator:
             raise ValueError(f"speed_rad_s has {om.size} samples, residuals have {k}")
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
-            return np.broadcast_to(tab[0], (k, tab.shape[1]))
+            return tab[0], None
         if k > 1 and om[0] == om[-1] and om.min() == om.max():
-            # constant speed: every row is the same interpolation (the same bits), kept
-            # for the next block at that speed
+            # constant speed: one interpolation (the same bits), kept for the next block
             cached = getattr(self, "_constant_scale", None)
             if cached is None or cached[0] != om[0] or cached[1] is not tab:
                 cached = (float(om[0]), tab, interp_columns(om[:1], bins, tab)[0])
                 self._constant_scale = cached
-            return np.broadcast_to(cached[2], (k, tab.shape[1]))
-        # np.interp per channel (clamped at the edges), all channels with one bin search
-        return interp_columns(om, bins, tab)
+            return cached[2], None
+        rows = interp_columns(om, bins, tab)  # np.interp per channel (clamped), one search
+        return (rows[0], None) if k == 1 else (None, rows)
 
     # -- streaming ------------------------------------------------------------------------
     def reset(self) -> None:
@@ -424,15 +426,11 @@ class ResidualEvaluator:
         k, n_ch = r.shape
         sq = scratch_of(self).get(k * n_ch)  # in r's memory order (fast elementwise loops)
         sq = sq.reshape(n_ch, k).T if r.flags.f_contiguous else sq.reshape(k, n_ch)
-        if getattr(self, "normalisation_", "global") != "speed":
-            scale = self.scale_
-        else:
-            scale = self.scale_at(speed_rad_s, k)
-            if scale.shape[0] > 1 and scale.strides[0] != 0:  # a scale per sample
-                np.divide(r, scale, out=sq)
-                np.square(sq, out=sq)
-                return np.matmul(sq, np.full(n_ch, 1.0 / n_ch), out=out)
-            scale = scale[0]
+        scale, rows = self._scales(speed_rad_s, k)
+        if rows is not None:  # a scale per sample
+            np.divide(r, rows, out=sq)
+            np.square(sq, out=sq)
+            return np.matmul(sq, np.full(n_ch, 1.0 / n_ch), out=out)
         np.square(r, out=sq)
         return np.matmul(sq, 1.0 / (np.square(scale) * n_ch), out=out)
 

@@ -26,6 +26,7 @@ if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
 
 from ..utils.lifted import lifted_realization
+from ..utils.scratch import scratch_of
 
 __all__ = [
     "modal_scaling",
@@ -240,7 +241,8 @@ class DiscreteFilter:
             z = x0 - self.Gb @ v0
             self._z = z if self._T_inv is None else self._T_inv @ z
         out, self._z = self._system.simulate(
-            self._z, v, samplewise=self.method_ == "loop", first_input=first
+            self._z, v, samplewise=self.method_ == "loop", first_input=first,
+            work=scratch_of(self),
         )
         return out
 

@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..utils.interp import interp_columns
-from ..utils.scratch import divide_by_row
+from ..utils.scratch import divide_by_row, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
@@ -212,6 +212,7 @@ class OracleDetector(BaseDetector):
 
     def _generator_reset(self) -> None:
         self._started = False
+        scratch_of(self)  # the work memory of the inputs v (kept from episode to episode)
         if hasattr(self, "filter_"):
             self.filter_.reset()
 
@@ -236,7 +237,9 @@ class OracleDetector(BaseDetector):
         # v = [u, y, w] (a zero or absent u left out: first_input), written in place
         first = 0 if u.shape[1] == self.n_inputs_ and np.any(u) else self.n_inputs_
         p = y.shape[1]
-        v = np.empty((k, self.n_inputs_ - first + p + 2))
+        # reused work memory (not returned: the filter copies what it keeps)
+        cols = self.n_inputs_ - first + p + 2
+        v = scratch_of(self).get(k * cols).reshape(k, cols)
         if first == 0:
             v[:, : self.n_inputs_] = u
         v[:, -p - 2 : -2] = y
@@ -244,9 +247,10 @@ class OracleDetector(BaseDetector):
         cos_phi, sin_phi = cos_sin(phi)  # numpy's cos and sin to a few 1e-16, faster
         np.multiply(om2, cos_phi, out=v[:, -2])
         np.multiply(om2, sin_phi, out=v[:, -1])
-        idx = np.clip(
-            np.rint(om / self.speed_step_rad_s).astype(int), 0, len(self.speed_grid_rad_s_) - 1
-        )
+        idx = np.divide(om, self.speed_step_rad_s)  # the nearest table speed (in place)
+        np.rint(idx, out=idx)
+        idx = idx.astype(np.int64)
+        np.clip(idx, 0, len(self.speed_grid_rad_s_) - 1, out=idx)
         x0 = None
         if not self._started:
             # periodic healthy steady state at the first speed and angle (model based)

@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..utils.lifted import lifted_realization
+from ..utils.scratch import scratch_of
 
 __all__ = ["ScheduledDiscreteFilter"]
 
@@ -84,7 +85,7 @@ class ScheduledDiscreteFilter:
         the first j inputs are zero in this block (no zero columns to copy, fewer flops).
         """
         v = np.asarray(v, dtype=float)
-        idx = np.asarray(idx).astype(np.int64).reshape(-1)
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)  # no copy of int64 indices
         k = v.shape[0]
         m = self.Ga.shape[2]
         first = int(first_input)
@@ -107,7 +108,9 @@ class ScheduledDiscreteFilter:
             x = self.Phi[i] @ self._x + self.Ga[i] @ self._v + Gb[i] @ v[0]
         # x is the state at v[0]; interval j -> j + 1 uses idx[j]: runs of equal indices
         # over idx[:k-1], each lifted on a view of v (no copies of the block)
-        bounds = np.concatenate([[0], np.flatnonzero(np.diff(idx[: k - 1])) + 1, [k - 1]])
+        work = scratch_of(self)  # one work memory for all runs (reused by every call)
+        changes = np.flatnonzero(idx[1 : k - 1] != idx[: k - 2]) if k > 2 else np.empty(0, int)
+        bounds = np.concatenate([[0], changes + 1, [k - 1]])
         for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
             if p1 == p0:
                 continue
@@ -117,7 +120,7 @@ class ScheduledDiscreteFilter:
             if T_inv is not None:
                 z = T_inv @ z
             _, z = system.simulate(
-                z, v[p0:p1], samplewise=loop, first_input=first, out=out[p0:p1]
+                z, v[p0:p1], samplewise=loop, first_input=first, out=out[p0:p1], work=work
             )
             if T is not None:
                 z = T @ z

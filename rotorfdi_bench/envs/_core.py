@@ -19,6 +19,7 @@ from ..episodes.recording import Recording
 from ..episodes.scenario import Scenario, get_scenario
 from ..sim.faults import isolation_class, scenario_isolation_classes
 from ..utils.memory import retain_freed_memory
+from ..utils.validation import check_bool
 from .spaces import OBSERVATION_DTYPES, FrameBox, column_bounds, column_scales
 
 __all__ = [
@@ -109,8 +110,7 @@ class EnvConfig:
         dtype_name = _dtype_name(dtype)
         for name, v in (("flat_observation", flat_observation), ("normalize", normalize),
                         ("fast_truth", fast_truth)):
-            if not isinstance(v, (bool, np.bool_)):
-                raise ValueError(f"{name} must be True or False, got {v!r}")
+            check_bool(name, v)
         return cls(
             sc,
             int(frame_samples),
@@ -248,6 +248,7 @@ class EpisodeBatch:
         self._noisy_frames = np.zeros(num, dtype=np.int64)  # frames with their noise added
         self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
         self._low, self._high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
+        self._last_frame = cfg.n_frames - 1  # a property of the config: read once
 
     # -- episodes -------------------------------------------------------------------
     def load(self, indices, seeds, options: dict | None = None) -> None:
@@ -304,7 +305,10 @@ class EpisodeBatch:
             self._add_noise(i, int(self.frame[i]))
         frames = self.obs[idx, self.frame[idx]]
         cfg = self.cfg
-        np.clip(frames, self._low, self._high, out=frames)  # never active; keeps obs in the space
+        # never active; keeps obs in the space (the ufuncs: np.clip's wrapper costs more
+        # than the two comparisons on one frame)
+        np.minimum(frames, self._high, out=frames)
+        np.maximum(frames, self._low, out=frames)
         if cfg.normalize:
             frames = frames / self._scales
         out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already
@@ -357,17 +361,20 @@ class EpisodeBatch:
         reward -= cfg.fp_weight * false_alarm
         self.n_false_alarms[idx] += false_alarm
         true_alarm = alarm & in_fault & ~self.detected[idx]
-        delay = np.where(true_alarm, t - np.where(faulty, onset, 0.0), np.nan)
-        factor = np.ones(idx.size)
+        # the delay where an alarm is true, else 0 (only true alarms use it)
+        delay = np.where(true_alarm, t - np.where(faulty, onset, 0.0), 0.0)
+        decay = np.exp2(-delay / cfg.delay_half_life_s)
         if cfg.isolation:
             factor = np.where(a - 1 == self.fault_class[idx], 1.0, cfg.wrong_class_factor)
-        gain = cfg.tp_weight * factor * np.exp2(-np.nan_to_num(delay) / cfg.delay_half_life_s)
+            gain = cfg.tp_weight * factor * decay
+        else:
+            gain = cfg.tp_weight * decay
         reward += np.where(true_alarm, gain, 0.0)
         self.detected[idx] |= true_alarm
         self.delay_s[idx] = np.where(true_alarm, delay, self.delay_s[idx])
         self.prev_alarm[idx] = alarm
         terminated = alarm & cfg.terminate_on_alarm
-        last = self.frame[idx] >= cfg.n_frames - 1
+        last = self.frame[idx] >= self._last_frame
         truncated = last & ~terminated
         ended = terminated | truncated
         missed = ended & faulty & ~self.detected[idx]
@@ -377,7 +384,7 @@ class EpisodeBatch:
 
     def info(self, i: int) -> dict:
         """Ground truth of episode i; "never" is +inf (not NaN, so infos compare equal)."""
-        t = float(self.decision_time_s(np.array([self.frame[i]]))[0])
+        t = float(self.decision_time_s(self.frame[i]))
         onset = float(self.onset_s[i]) if self.faulty[i] else float("inf")
         delay = float(self.delay_s[i]) if self.detected[i] else float("inf")
         return {

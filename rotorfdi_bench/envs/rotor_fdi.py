@@ -41,7 +41,7 @@ class RotorFDIEnv(Env):
 
     Episodes come from a :class:`~rotorfdi_bench.episodes.scenario.Scenario`
     (``make_episode(scenario, seed)``); ``reset(seed=s)`` plays the episode
-    ``make_episode(scenario, s)`` that the benchmark scores: with the default
+    ``make_episode(scenario, s)``: with the default
     ``fast_truth=True`` its truth model comes from the fast perturbation form
     (:mod:`rotorfdi_bench.episodes.perturbed`, resets about 2x cheaper), so the
     fault, onset, speed, noise and labels are the same and the displacements agree
@@ -49,9 +49,10 @@ class RotorFDIEnv(Env):
     as it is played (:func:`~rotorfdi_bench.episodes.lazy.make_episodes_lazy`: the
     first four frames at reset, the rest when the episode gets there; constant-speed
     linear episodes without sensor fault), which changes only the rounding: equal to
-    ``make_episode(scenario, s, fast_truth=True)`` to 1e-12 of the peak (speed, angle,
-    noise and labels bit for bit). ``fast_truth=False`` plays the benchmark episode bit
-    for bit (simulated whole).
+    ``make_episode(scenario, s, fast_truth=True)`` - the episode the benchmark runner
+    scores - to 1e-12 of the peak (speed, angle, noise and labels bit for bit).
+    ``fast_truth=False`` plays the exact truth model's episode bit for bit (simulated
+    whole).
 
     ## Action Space
 
@@ -169,6 +170,14 @@ class RotorFDIEnv(Env):
     episodes, next-step autoreset), step by step identical to N single
     environments seeded ``seed + i``.
 
+    ## Memory policy
+
+    Creating an environment calls
+    :func:`~rotorfdi_bench.utils.memory.retain_freed_memory`: glibc keeps freed heap
+    memory of this process for reuse (``mallopt``), since every reset allocates a few
+    MB of arrays whose fresh pages cost page faults. Process-wide; results do not
+    depend on it; ``ROTORFDI_BENCH_KEEP_FREED_MEMORY=0`` turns it off.
+
     ## Version History
 
     * v0: initial version (rotorfdi-bench 0.1).
@@ -223,7 +232,9 @@ class RotorFDIEnv(Env):
         if self._ended:
             raise RuntimeError("the episode has ended (terminated or truncated); call reset() "
                                "before step()")
-        if not self.action_space.contains(action):
+        # a plain integer is checked directly (Discrete.contains converts it to an array)
+        if not (0 <= action < self.action_space.n if type(action) is int
+                else self.action_space.contains(action)):
             raise ValueError(f"action must be in {self.action_space}, got {action!r}")
         reward, terminated, truncated = self._batch.step(np.array([0]), np.array([int(action)]))
         self._ended = bool(terminated[0] or truncated[0])

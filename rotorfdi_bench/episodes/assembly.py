@@ -71,6 +71,7 @@ __all__ = [
     "make_episodes",
     "make_episodes_deferred_noise",
     "make_branch_episodes",
+    "make_design_episodes",
 ]
 
 
@@ -255,9 +256,10 @@ def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False):
         y, speed, angle, noise = chain.measure_deferred(*args, fault, spec.fault_rng)
     else:
         # sim.y is this episode's own noise-free signal (a view into the batch's stack):
-        # the noisy signal takes its memory
+        # the noisy signal takes its memory, and so do noise-free tachometer channels
+        # (the episode's rows of the batch's speed and angle arrays)
         y, speed, angle = chain.measure(*args, fault=fault, fault_rng=spec.fault_rng,
-                                        overwrite_y_true=True)
+                                        overwrite_y_true=True, reuse_tach_inputs=True)
     rec = _recording(spec, y, speed, angle)
     return (rec, noise) if defer_noise else rec
 
@@ -340,11 +342,12 @@ def make_episode(
         Scenario fields and/or episode keys (``fault_type``, ``onset_s``,
         ``magnitude``, ``ramp_s``, ``fault_params``) for this episode only.
     fast_truth : bool
-        False (default): the exact truth model of the episode's rig, as the benchmark
-        scores it. True: the fast perturbation form
-        (:mod:`rotorfdi_bench.episodes.perturbed`; about 2x cheaper per episode); the
-        same random draws, fault, onset, noise and labels, signals equal to about
-        1e-7 relative (``tests/test_perturbed.py``). The environments use it.
+        False (default): the exact truth model of the episode's rig (the reference).
+        True: the fast perturbation form (:mod:`rotorfdi_bench.episodes.perturbed`;
+        about 2x cheaper per episode); the same random draws, fault, onset, noise and
+        labels, signals equal to about 1e-8 of their peak (``tests/test_perturbed.py``).
+        The benchmark runner (its test episodes and design kits) and the environments
+        use it.
 
     Returns
     -------
@@ -420,15 +423,25 @@ def make_episodes_deferred_noise(
 
 
 def make_branch_episodes(
-    scenario: Scenario, seed: int, branch: int, indices, overrides=None
+    scenario: Scenario, seed: int, branch: int, indices, overrides=None,
+    fast_truth: bool = False,
 ) -> list[Recording]:
-    """Episodes from a design-kit SeedSequence branch (disjoint from test seeds)."""
+    """Episodes from a design-kit SeedSequence branch (disjoint from test seeds);
+    ``fast_truth`` as in :func:`make_episode`."""
+    return make_design_episodes(scenario, branch, [(seed, i, overrides) for i in indices],
+                                fast_truth)
+
+
+def make_design_episodes(scenario: Scenario, branch: int, items, fast_truth: bool = False
+                         ) -> list[Recording]:
+    """Episodes of design-kit branch ``items`` ``(seed, index, overrides)``, simulated
+    together (each identical to :func:`make_branch_episodes` of its own item)."""
     with _single_threaded_blas():
         specs = [
             build_episode_spec(
                 scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}",
-                overrides,
+                overrides, fast_truth,
             )
-            for i in indices
+            for seed, i, overrides in items
         ]
         return _simulate_specs(specs)

@@ -46,7 +46,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..physics.fe import DOF_PER_NODE
+from ..physics.fe import plane_dofs
 from ..physics.rotor import RotorConfig, RotorModel
 from ..physics.statespace import RotorStateSpace
 from .sampling import varied_rig_config
@@ -95,6 +95,7 @@ class VariedRotorModel(RotorModel):
         self.actuator_names = list(nominal.actuator_names)
         self.max_voltage_v = list(nominal.max_voltage_v)
         self._modes = None
+        self._mode_planes = None  # set with the modes (RotorModel.undamped_modes)
         self._damping = None
         self._memo = {} if memo is None else memo  # shared by the rigs of one family
 
@@ -247,12 +248,6 @@ def _family_key(scenario: Scenario) -> tuple:
     return tuple(getattr(scenario, name) for name in _FAMILY_FIELDS)
 
 
-def _plane_dofs(n_dof: int) -> tuple[np.ndarray, np.ndarray]:
-    x = np.sort(np.concatenate([np.arange(i, n_dof, DOF_PER_NODE) for i in (0, 2)]))
-    y = np.sort(np.concatenate([np.arange(i, n_dof, DOF_PER_NODE) for i in (1, 3)]))
-    return x, y
-
-
 def _coupled(mats, x, y) -> bool:
     return any(np.abs(A[np.ix_(x, y)]).max() > 0.0 or np.abs(A[np.ix_(y, x)]).max() > 0.0
                for A in mats)
@@ -280,7 +275,7 @@ def _family(key: tuple) -> _Family | None:
         for name in ("nodes_m", "D_bearing", "Cq"):
             if not np.array_equal(getattr(u, name), getattr(nominal, name)):
                 return None
-    x, y = _plane_dofs(nominal.n_dof)
+    x, y = plane_dofs(nominal.n_dof)
     if x.size != y.size or _coupled((nominal.K, nominal.M, *dK, *dM), x, y):
         return None
     omega, phi = nominal.undamped_modes()

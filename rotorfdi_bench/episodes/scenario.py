@@ -465,12 +465,8 @@ def parse_truth_model(spec: str) -> int | None:
     """``"full"`` -> None, ``"modal<k>"`` -> k (number of modal DOF, k >= 1)."""
     if spec == "full":
         return None
-    if (
-        isinstance(spec, str)
-        and spec.startswith("modal")
-        and spec[5:].isdigit()
-        and int(spec[5:]) >= 1
-    ):
+    if isinstance(spec, str) and spec.startswith("modal") and spec[5:].isdigit() and (
+            int(spec[5:]) >= 1):
         return int(spec[5:])
     raise ValueError(f"truth_model must be 'full' or 'modal<k>' (e.g. 'modal16'), got {spec!r}")
 
@@ -486,11 +482,17 @@ def build_truth_model(rotor: RotorModel, truth_model: str) -> RotorStateSpace:
     return modal_state_space(rotor, k)
 
 
-@functools.lru_cache(maxsize=32)
+@functools.lru_cache(maxsize=8)
+def _nominal_truth_system(config: RotorConfig, truth_model: str) -> TruthSystem:
+    """Nominal truth system, built once for the validations of every speed (kit: 120)."""
+    ss = build_truth_model(config.build(), truth_model).make_read_only()
+    return TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros((ss.n_states, 2)))
+
+
+@functools.lru_cache(maxsize=512)
 def _highest_mode_hz(config: RotorConfig, truth_model: str, speed_max_rad_s: float) -> float:
-    """Highest eigenfrequency (Hz) of the nominal rig's truth model over [0, speed_max_rad_s]."""
-    ss = build_truth_model(config.build(), truth_model)
-    sysm = TruthSystem(ss.A0, ss.Ag, ss.B, ss.C, np.zeros((ss.n_states, 2)))
-    # 5 % margin for rig variation (stiffer bearings, lighter discs raise the modes)
+    """Highest eigenfrequency (Hz) of the nominal rig's truth model over [0, speed_max_rad_s]
+    plus 5 % for rig variation (stiffer bearings, lighter discs raise the modes)."""
+    sysm = _nominal_truth_system(config, truth_model)
     return 1.05 * max(highest_mode_hz(sysm, 0.0), highest_mode_hz(sysm, speed_max_rad_s))
 

@@ -29,30 +29,60 @@ class ScenarioSource:
     ----------
     scenario : dict
         The suite's ``[scenario]`` table.
+    fast_truth : bool
+        Truth model of the episodes and of the design kit's recordings: True (default,
+        what the benchmark scores) the fast perturbation form of the varied rig
+        (:mod:`rotorfdi_bench.episodes.perturbed`, where the rig family has one: physics
+        faults and coupled rig families fall back to the exact model), False the exact
+        model (``make_episode(..., fast_truth=False)``, the reference of the tests). The
+        two agree to about 1e-8 of the signal peak (``tests/test_perturbed.py``); both
+        use the same random draws, faults, onsets, noise and labels. The choice is part
+        of :attr:`cache_key` and of :attr:`truth_identity` (the runner folds it into
+        every detector's run-directory key), so results of one are never reused for
+        the other.
     cache_dir : path, optional
         If given, simulated episodes are cached as ``cache_dir/<cache_key>/<seed>.npz``
-        and reused. :attr:`cache_key` hashes the resolved scenario (defaults included)
-        and the package sources, so a changed scenario or simulator never reads stale
-        episodes. Each file has a tag ``<seed>.npz.hmac`` (HMAC-SHA256 under this
+        and reused. :attr:`cache_key` hashes the resolved scenario (defaults included),
+        the truth model form and the package sources, so a changed scenario or simulator
+        never reads stale episodes. Each file has a tag ``<seed>.npz.hmac`` (HMAC-SHA256 under this
         machine's key, :mod:`rotorfdi_bench.utils.integrity`): an episode (and so its
         labels) is read only if the tag matches its bytes; an edited, damaged, untagged
         or foreign one is simulated again and rewritten.
     """
 
-    def __init__(self, scenario: dict, cache_dir: str | os.PathLike | None = None):
+    def __init__(self, scenario: dict, cache_dir: str | os.PathLike | None = None,
+                 fast_truth: bool = True):
+        if not isinstance(fast_truth, bool):
+            raise ValueError(f"fast_truth must be True or False, got {fast_truth!r}")
         self.scenario_dict = dict(scenario)
         self.cache_dir = None if cache_dir is None else str(cache_dir)
+        self.fast_truth = fast_truth
         self._scenario = None
         self._cache_key = None
 
     @classmethod
-    def from_suite(cls, suite: Suite, cache_dir=None) -> "ScenarioSource":
+    def from_suite(cls, suite: Suite, cache_dir=None, fast_truth: bool = True
+                   ) -> "ScenarioSource":
         """Source of ``suite.scenario``."""
-        return cls(suite.scenario, cache_dir)
+        return cls(suite.scenario, cache_dir, fast_truth)
 
     def for_rig(self, rig_seed: int) -> "ScenarioSource":
         """The source of the same scenario on another rig (``rig_seed`` replaced)."""
-        return type(self)({**self.scenario_dict, "rig_seed": int(rig_seed)}, self.cache_dir)
+        return type(self)({**self.scenario_dict, "rig_seed": int(rig_seed)}, self.cache_dir,
+                          self.fast_truth)
+
+    @property
+    def truth_identity(self) -> str:
+        """``"fast"`` or ``"exact"``: the truth model form (see the class docstring)."""
+        return "fast" if self.fast_truth else "exact"
+
+    @property
+    def kit_key(self) -> str:
+        """Identity of :meth:`design_kit`'s kit: the resolved scenario and the truth form
+        (equal keys give equal kits; the fit tasks memoise prepared kits by it)."""
+        text = canonical_json({"scenario": self.scenario.to_dict(),
+                               "truth": self.truth_identity})
+        return hashlib.sha256(text.encode()).hexdigest()[:16]
 
     def __getstate__(self):
         state = dict(self.__dict__)
@@ -76,7 +106,8 @@ class ScenarioSource:
     def cache_key(self) -> str:
         """Hash of the resolved scenario and of the package sources (episode cache key)."""
         if self._cache_key is None:
-            text = canonical_json({"scenario": self.scenario.to_dict(), "code": source_hash()})
+            text = canonical_json({"scenario": self.scenario.to_dict(), "code": source_hash(),
+                                   "truth": self.truth_identity})
             self._cache_key = hashlib.sha256(text.encode()).hexdigest()[:16]
         return self._cache_key
 
@@ -129,13 +160,15 @@ class ScenarioSource:
             else:
                 missing.append(int(s))
         if missing:
-            for s, rec in zip(missing, make_episodes(self.scenario, missing), strict=False):
+            recs = make_episodes(self.scenario, missing, fast_truth=self.fast_truth)
+            for s, rec in zip(missing, recs, strict=False):
                 out[s] = rec
                 self._store(s, rec)
         return [out[int(s)] for s in seeds]
 
     def design_kit(self):
-        """``DesignKit(scenario)``: what a detector designer may know about the scenario."""
+        """``DesignKit(scenario, fast_truth)``: what a detector designer may know about the
+        scenario, its recordings from the same truth model form as the episodes."""
         from ..episodes.designkit import DesignKit
 
-        return DesignKit(self.scenario)
+        return DesignKit(self.scenario, fast_truth=self.fast_truth)

@@ -5,13 +5,21 @@ All three have the same small interface:
 ``n_parallel``
     How many tasks run at once (used to size the tasks).
 ``share(blobs) -> dict``
-    Handles of large inputs used by many tasks (the fitted detectors); identity
-    except on dask, where they are scattered once to every worker.
-``map_unordered(fn, [(tag, args), ...], timeout_s=None)``
+    Handles of large inputs used by many tasks (the fitted detectors): identity
+    in-process; on the pool a :class:`SharedBlob` each (the bytes written once to a
+    private file, read by a worker only when it does not hold that detector yet: a
+    fitted oracle pickles to 52 MB, which every scoring task sent through the pipe
+    before); on dask scattered once to every worker.
+``map_unordered(fn, [(tag, args), ...], timeout_s=None, affinity=None)``
     Yields ``(tag, fn(*args))`` as the tasks finish, in any order; a task that runs
     longer than ``timeout_s`` or whose worker process dies yields a
     :class:`TaskFailure` instead (the pool executor is rebuilt and goes on). On dask
     the limit is not enforced (the scheduler's own worker management applies).
+    ``affinity(tag)`` (optional) names what a task would like to find in its worker
+    (the fits: their rig, whose design kit a worker keeps); the pool executor then
+    gives a worker that just finished a task of some affinity the next task of the
+    same affinity, and a new affinity to a worker only when none is left. A hint for
+    speed only: results never depend on where a task runs.
 ``close(abort=False)``
     Release the workers; ``abort=True`` stops them at once (interrupts).
 
@@ -29,15 +37,19 @@ with several BLAS threads per worker.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import multiprocessing as mp
+import os
+import shutil
 import signal
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
 
 from ..utils.memory import retain_freed_memory
 
-__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "make_executor",
+__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "SharedBlob", "make_executor",
            "task_thread_limits", "TASK_THREADS", "TaskFailure", "TaskTimeout",
            "DEFAULT_TASK_TIMEOUT_S"]
 
@@ -87,6 +99,38 @@ def task_thread_limits() -> Iterator[None]:
         yield
 
 
+class SharedBlob:
+    """Handle of bytes that the pool's main process wrote to a private file.
+
+    Parameters
+    ----------
+    path : str
+        The file (in a directory only the main process's user can read, removed when
+        the executor closes).
+    digest : str
+        SHA-256 hex digest of the bytes: :meth:`read` refuses a file with other bytes,
+        and workers memoise what they load from it by this digest.
+    """
+
+    __slots__ = ("path", "digest")
+
+    def __init__(self, path: str, digest: str):
+        self.path = path
+        self.digest = digest
+
+    def read(self) -> bytes:
+        """The bytes, checked against :attr:`digest` (ValueError if they differ)."""
+        with open(self.path, "rb") as f:
+            data = f.read()
+        if hashlib.sha256(data).hexdigest() != self.digest:
+            raise ValueError(f"shared blob {self.path} does not hold the bytes it was "
+                             "written with")
+        return data
+
+    def __repr__(self) -> str:
+        return f"SharedBlob({self.path!r}, {self.digest[:12]}...)"
+
+
 class TaskTimeout(BaseException):
     """Raised inside an in-process task that exceeded its time limit.
 
@@ -127,7 +171,7 @@ class SerialExecutor:
         """Handles of large task inputs (identity here; scattered once on dask)."""
         return blobs
 
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
         use_alarm = (timeout_s is not None and hasattr(signal, "setitimer")
                      and threading.current_thread() is threading.main_thread())
         for tag, args in arg_list:
@@ -175,6 +219,25 @@ def _pool_worker_start() -> None:
 SIGNAL_POLL_S = 0.5
 
 
+def _next_task(todo, running: dict, freed: list, affinity) -> int:
+    """Index in ``todo`` of the task to submit next (see ``affinity`` in the module
+    docstring): the first one of the affinity of a worker that just finished a task (the
+    next submission goes to that idle worker), else the first one whose affinity no
+    running task has, else the first one."""
+    if affinity is None:
+        return 0
+    busy = {affinity(tag) for tag, _, _, _ in running.values()}
+    if freed:
+        want = freed.pop(0)
+        for i, (tag, _) in enumerate(todo):
+            if affinity(tag) == want:
+                return i
+    for i, (tag, _) in enumerate(todo):
+        if affinity(tag) not in busy:
+            return i
+    return 0
+
+
 class PoolExecutor:
     """A local process pool of ``workers`` processes (forked where the OS allows).
 
@@ -190,6 +253,8 @@ class PoolExecutor:
     def __init__(self, workers: int):
         self.n_parallel = workers
         self.pool = self._new_pool()
+        self._blob_dir: str | None = None
+        self._n_blobs = 0
 
     def _new_pool(self):
         from concurrent.futures import ProcessPoolExecutor
@@ -216,32 +281,53 @@ class PoolExecutor:
         self._kill_pool()
         self.pool = self._new_pool()
 
-    def share(self, blobs: dict) -> dict:
-        return blobs
+    def _fill(self, fn, todo, suspects, running: dict, freed: list, affinity) -> None:
+        """Submit tasks up to ``n_parallel`` running (raises BrokenProcessPool); a worker
+        death's suspects run alone, one at a time."""
+        if suspects:
+            if not running:
+                tag, args = suspects[0]
+                running[self.pool.submit(fn, *args)] = (tag, args, time.monotonic(), True)
+                suspects.popleft()
+            return
+        while todo and len(running) < self.n_parallel:
+            i = _next_task(todo, running, freed, affinity)
+            tag, args = todo[i]
+            running[self.pool.submit(fn, *args)] = (
+                tag, args, time.monotonic(), self.n_parallel == 1)
+            del todo[i]
 
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
+    def share(self, blobs: dict) -> dict:
+        """A :class:`SharedBlob` per value, written once to this executor's private
+        directory (``mkdtemp``: readable by this user only; removed by :meth:`close`)."""
+        if self._blob_dir is None:
+            self._blob_dir = tempfile.mkdtemp(prefix="rotorfdi-bench-blobs-")
+        out = {}
+        for k, data in blobs.items():
+            self._n_blobs += 1
+            path = os.path.join(self._blob_dir, f"{self._n_blobs}.bin")
+            with open(path, "wb") as f:
+                f.write(data)
+            out[k] = SharedBlob(path, hashlib.sha256(data).hexdigest())
+        return out
+
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
         from collections import deque
         from concurrent.futures import FIRST_COMPLETED, wait
         from concurrent.futures.process import BrokenProcessPool
 
         todo = deque(arg_list)
+        freed: list = []  # affinities of the tasks that finished since the last submission
         suspects: deque = deque()  # tasks that were running when a worker died
         running: dict = {}  # future -> (tag, args, start time, alone)
+
+        def fill() -> None:
+            self._fill(fn, todo, suspects, running, freed, affinity)
+
         try:
             while todo or suspects or running:
                 try:
-                    if suspects:  # isolate: one suspect at a time, nothing else
-                        if not running:
-                            tag, args = suspects[0]
-                            running[self.pool.submit(fn, *args)] = (
-                                tag, args, time.monotonic(), True)
-                            suspects.popleft()
-                    else:
-                        while todo and len(running) < self.n_parallel:
-                            tag, args = todo[0]
-                            running[self.pool.submit(fn, *args)] = (
-                                tag, args, time.monotonic(), self.n_parallel == 1)
-                            todo.popleft()
+                    fill()
                 except BrokenProcessPool:  # broke since the last wait: its futures tell
                     if not running:
                         self._restart()
@@ -258,9 +344,11 @@ class PoolExecutor:
                 done, _ = wait(list(running), timeout=poll_s, return_when=FIRST_COMPLETED)
                 if not done and (wait_s is None or poll_s < wait_s):
                     continue
-                broken = []
+                broken, ready = [], []
                 for f in done:
                     tag, args, _, alone = running.pop(f)
+                    if affinity is not None:
+                        freed.append(affinity(tag))
                     try:
                         result = f.result()
                     except BrokenProcessPool:
@@ -268,7 +356,16 @@ class PoolExecutor:
                         continue
                     except BaseException as exc:  # e.g. SystemExit out of a task
                         result = TaskFailure(f"task raised {type(exc).__name__}: {exc}")
-                    yield tag, result
+                    ready.append((tag, result))
+                if not broken:
+                    # the next tasks first: the caller stores each result (1800 atomic,
+                    # fsynced files of paper-8sensor: 8.8 s of the main thread), and the
+                    # workers would otherwise wait for it
+                    try:
+                        fill()
+                    except BrokenProcessPool:  # the next round's fill handles it
+                        pass
+                yield from ready
                 if broken:
                     broken += [(tag, args, alone) for tag, args, _, alone in running.values()]
                     running.clear()
@@ -301,6 +398,9 @@ class PoolExecutor:
             self._kill_pool()
         else:
             self.pool.shutdown(wait=True, cancel_futures=True)
+        if self._blob_dir is not None:
+            shutil.rmtree(self._blob_dir, ignore_errors=True)
+            self._blob_dir = None
 
 
 def _import_distributed():
@@ -364,7 +464,7 @@ class DaskExecutor:
         futures = self.client.scatter([blobs[k] for k in keys], broadcast=True)
         return dict(zip(keys, futures, strict=True))
 
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
         tags = {}
         futures = []
         for tag, args in arg_list:

@@ -21,7 +21,6 @@ from collections.abc import Callable, Mapping, Sequence
 
 from .specs import DetectorSpec, with_suite_calibration
 from .suites import Rig, Suite
-from .tasks import error_text, prepared_kit
 
 __all__ = [
     "SPREAD_COLUMNS",
@@ -33,7 +32,6 @@ __all__ = [
     "per_rig_aggregates",
     "rig_spread",
     "rig_table_rows",
-    "prepared_rig_kit",
     "fit_error_messages",
 ]
 
@@ -147,15 +145,6 @@ def rig_table_rows(head: Mapping, suite: Suite, per_rig: Mapping[int, Mapping],
         row.update({c: agg.get(c, math.nan) for c in RIG_TABLE_COLUMNS if c not in row})
         rows.append(row)
     return rows
-
-
-def prepared_rig_kit(source, rig_suite: Suite) -> tuple[object, str | None]:
-    """``(kit, None)``: :func:`~.tasks.prepared_kit` of one rig (a worker task); or
-    ``(None, message)`` if it fails (the fits of that rig then report their own error)."""
-    try:
-        return prepared_kit(source, rig_suite), None
-    except Exception as exc:
-        return None, error_text(exc)
 
 
 def fit_error_messages(keys: list[str], suite: Suite, has_design: Callable[[str, int], bool],

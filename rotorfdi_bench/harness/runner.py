@@ -10,12 +10,15 @@ Work flow of :func:`run_suite`:
    calibration count and the rig's calibration seed.
    Thresholds therefore come from the rig's fault-free calibration episodes only; the
    runner never shows a detector a test label (it scores ``recording.without_truth()``).
-   The calibration episodes of a rig are simulated once (one task per rig, in parallel)
-   and shared by all fits on that rig (the kit memoises them); fits run in parallel on
-   the executor; a fitted detector is pickled to ``OUT/designs/<key>.rig<R>.pkl`` (with
-   its ``.json`` holding the pickle's HMAC tag under this machine's key), so a resumed
-   run reuses the very same design; a pickle without this machine's tag (a received run
-   directory) is never unpickled but refitted.
+   Each fit task prepares its rig's kit in the worker, where it stays for the next fit
+   of that rig (:func:`~.tasks.worker_kit`; the kit memoises its calibration episodes
+   and recordings, so the fits of a rig in one process share one simulation of them);
+   the pool executor sends a rig's fits to the worker that last fitted on that rig
+   (``affinity``); fits run in parallel on the executor; a fitted detector is pickled
+   to ``OUT/designs/<key>.rig<R>.pkl`` (with its ``.json`` holding the pickle's HMAC
+   tag under this machine's key), so a resumed run reuses the very same design; a
+   pickle without this machine's tag (a received run directory) is never unpickled but
+   refitted.
 2. The test episodes of each rig (``make_episode(rig scenario, test_start + k)``) are
    split into tasks of a few episodes; a task simulates its episodes (batched) and
    scores them with every detector (fitted on that rig) still missing a result. A
@@ -42,6 +45,7 @@ the worker tasks (:mod:`.tasks`) and the executors (:mod:`.executors`).
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 import sys
@@ -59,7 +63,6 @@ from .progress import RunProgress
 from .rigs import (
     episode_rig_seeds,
     fit_error_messages,
-    prepared_rig_kit,
     rig_sources,
     rig_specs,
 )
@@ -71,7 +74,14 @@ from .specs import (
     with_suite_calibration,
 )
 from .suites import Suite
-from .tasks import EXAMPLE_POINTS, error_text, fit_task, npz_bytes, score_task
+from .tasks import (
+    EXAMPLE_POINTS,
+    error_text,
+    fit_task,
+    npz_bytes,
+    release_worker_kit,
+    score_task,
+)
 
 __all__ = [
     "DetectorSpec",
@@ -114,13 +124,26 @@ def _check_run_args(workers: int | None, detectors: Sequence[DetectorSpec]
     return int(workers), specs
 
 
-def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable, log
+def _truth_identity(sources: dict) -> str | None:
+    """The sources' common ``truth_identity`` (``"fast"`` / ``"exact"``, see
+    :class:`ScenarioSource`), ``"mixed"`` if they differ, None if none has one."""
+    ids = {getattr(s, "truth_identity", None) for s in sources.values()}
+    ids.discard(None)
+    if not ids:
+        return None
+    return ids.pop() if len(ids) == 1 else "mixed"
+
+
+def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable, log,
+                      truth: str | None = None
                       ) -> tuple[list[dict], list[DetectorSpec], dict[str, str]]:
     """Manifest entries (label, key, hashes, ...) of ``specs``.
 
     Detectors are built unfitted in the main process (``__init__`` only stores), with
-    the suite's calibration parameters filled in. Returns the entries, the final specs
-    and ``{label: message}`` of detectors whose construction failed.
+    the suite's calibration parameters filled in. ``truth`` (the episode source's truth
+    model form) is folded into each key, so that results and designs of one truth
+    model are never reused for another. Returns the entries, the final specs and
+    ``{label: message}`` of detectors whose construction failed.
     """
     entries, final_specs, build_errors = [], [], {}
     for spec in specs:
@@ -134,28 +157,18 @@ def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable
             build_errors[spec.label] = "detector construction failed: " + error_text(exc)
             log(f"  {spec.label}: {build_errors[spec.label]}")
         final_specs.append(spec)
-        # results are reused on resume only for the same class, parameters *and* code
-        entries.append({"label": spec.label, "name": spec.name,
-                        "params": json_safe(spec.params), "params_hash": phash,
-                        "code_hash": chash, "class": qual,
-                        "key": detector_key(spec.label, phash, chash)})
+        # results are reused on resume only for the same class, parameters, code *and*
+        # truth model of the episodes
+        kchash = chash if truth is None else hashlib.sha256(
+            f"{chash}:truth={truth}".encode()).hexdigest()[:16]
+        entry = {"label": spec.label, "name": spec.name,
+                 "params": json_safe(spec.params), "params_hash": phash,
+                 "code_hash": chash, "class": qual,
+                 "key": detector_key(spec.label, phash, kchash)}
+        if truth is not None:
+            entry["episode_truth"] = truth
+        entries.append(entry)
     return entries, final_specs, build_errors
-
-
-def _prepare_kits(executor, rigs: list[int], sources: dict, suite: Suite, log,
-                  timeout_s: float | None = None) -> dict:
-    """The design kit of each rig in ``rigs`` with its calibration episodes simulated
-    (one executor task per rig); a rig whose kit fails gets its source instead (each fit
-    then fails with its own error row)."""
-    tasks = [(r, (sources[r], suite.rig_suite(r))) for r in rigs]
-    kits = {}
-    for r, res in executor.map_unordered(prepared_rig_kit, tasks, timeout_s):
-        kit, err = (None, res.message) if isinstance(res, TaskFailure) else res
-        if err is not None:
-            log(f"  design kit of rig {suite.rigs()[r].rig_seed}: {err}")
-            kit = sources[r]
-        kits[r] = kit
-    return kits
 
 
 def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
@@ -172,9 +185,10 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
     rigs = suite.rigs()
     log(f"fitting {len(to_fit)} detector design(s) on the {suite.name} design kit"
         + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
-    kits = _prepare_kits(executor, sorted({r for _, r in to_fit}), sources, suite, log,
-                         timeout_s)
-    tasks = [((key, r), (factory, fit_specs[key, r], kits[r])) for key, r in to_fit]
+    # rig by rig: each worker then prepares about one kit per rig it works on
+    order = sorted(range(len(to_fit)), key=lambda i: (to_fit[i][1], i))
+    tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r)))
+             for key, r in (to_fit[i] for i in order)]
     n_fits = 0
 
     def name(key, r):
@@ -183,10 +197,12 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
 
     progress = progress or RunProgress(enabled=False)
     with progress.design([name(key, r) for key, r in to_fit]) as phase:
-        for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s):
+        for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s,
+                                                    affinity=lambda tag: tag[1]):
             n_fits += 1
             _store_fit(rd, res, key, rigs[r], name(key, r), blobs, r, log, timeout_s)
             phase.done(name(key, r), error=not blobs.get((key, r)))
+    release_worker_kit()  # in-process fits (workers=1) kept the last kit here
     return blobs, n_fits
 
 
@@ -399,7 +415,8 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     from . import leaderboard as lb
 
     display = RunProgress(enabled=progress)
-    entries, _, build_errors = _detector_entries(specs, suite, detector_factory, log)
+    entries, _, build_errors = _detector_entries(specs, suite, detector_factory, log,
+                                                 _truth_identity(sources))
     manifest = rd.update_manifest(suite, entries, log)
     fit_specs = {}  # (key, rig index) -> the spec fitted on that rig
     for e, spec in zip(entries, specs, strict=True):

@@ -6,14 +6,27 @@ raise for a detector's failure), and their result depends only on their argument
 Both run their whole body - and :func:`prepared_kit` its simulation of the calibration
 episodes - under :func:`~rotorfdi_bench.harness.executors.task_thread_limits` (one
 BLAS / OpenMP thread), whichever executor calls them.
+
+A fit task gets its rig's episode *source*, not a kit: it prepares the design kit in
+the worker (:func:`worker_kit`) and keeps the last one per worker process, so the
+following fits of the same rig in that process reuse its recordings. A prepared kit of
+the paper's 8-sensor rig holds 460 recordings (about 272 MB); sending it pickled to
+each of the 30 fits of ``paper-8sensor`` cost more CPU than most fits (measured: 0.45 s
+to pickle, 0.2 s to unpickle, per fit, besides the pipe). The pool executor sends a
+rig's fits to the worker that last fitted on that rig (``affinity``,
+:mod:`.executors`); whichever process runs a fit, it sees the same kit: a kit's
+recordings depend only on (source, seeds), a memoised kit hands out copies like a new
+one, and each fit gets its own shallow copy of the kit object.
 """
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import io
 import math
 import pickle
+import threading
 import time
 import traceback
 from collections.abc import Callable
@@ -23,15 +36,15 @@ import numpy as np
 from ..detectors.evaluation import ResidualEvaluator
 from ..sim.faults import isolation_class
 from ..utils.jsonio import json_safe
-from .executors import TaskTimeout, task_thread_limits
+from .executors import SharedBlob, TaskTimeout, task_thread_limits
 from .isolation import checked_output, detector_input
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
 from .specs import DetectorSpec
 from .suites import Suite
 
-__all__ = ["fit_task", "score_task", "prepared_kit", "error_text", "npz_bytes",
-           "EXAMPLE_POINTS"]
+__all__ = ["fit_task", "score_task", "prepared_kit", "worker_kit", "release_worker_kit",
+           "error_text", "npz_bytes", "EXAMPLE_POINTS"]
 
 #: What a detector may raise and get an error row for (not KeyboardInterrupt: the user).
 DETECTOR_FAILURES = (Exception, SystemExit, TaskTimeout)
@@ -77,26 +90,80 @@ def prepared_kit(source, suite: Suite):
     return kit
 
 
-def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
+#: the prepared kit of this worker process: ``(memo key, kit)`` or None
+_WORKER_KIT: list = [None]
+
+
+def _kit_memo_key(source, suite: Suite):
+    """Memo key of ``prepared_kit(source, suite)``, or None (a source without ``kit_key``:
+    nothing tells two such sources apart, so their kits are never memoised)."""
+    key = getattr(source, "kit_key", None)
+    if not isinstance(key, str):
+        return None
+    return (type(source).__module__, type(source).__qualname__, key,
+            int(suite.n_calibration_episodes), int(suite.calibration_seed))
+
+
+def release_worker_kit() -> None:
+    """Drop this process's memoised design kit (:func:`worker_kit`)."""
+    _WORKER_KIT[0] = None
+
+
+def worker_kit(source, suite: Suite):
+    """:func:`prepared_kit` of ``(source, suite)``, memoised per process (the last one).
+
+    Returns a shallow copy of the memoised kit: a detector that sets an attribute of its
+    kit changes no other fit's kit; the recordings memo is shared (the kit hands out
+    new recordings over read-only arrays, so no fit can alter another's data).
+    """
+    key = _kit_memo_key(source, suite)
+    held = _WORKER_KIT[0]
+    if key is not None and held is not None and held[0] == key:
+        kit = held[1]
+    else:
+        _WORKER_KIT[0] = None  # free the previous kit before building the next one
+        kit = prepared_kit(source, suite)
+        if key is not None:
+            _WORKER_KIT[0] = (key, kit)
+    return copy.copy(kit)
+
+
+def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None = None
+             ) -> dict:
     """Build ``factory(spec)`` and fit it on the kit (or on ``source.design_kit()``).
+
+    With ``suite`` (the rig's one-rig suite) ``kit_or_source`` is a source and the fit
+    uses :func:`worker_kit` of it; a failure to prepare the kit is a fit error.
 
     Returns
     -------
     dict
         ``ok=True`` with the pickled detector ``blob``, ``design_time_s`` (wall time of
-        the fit, s), ``design_info_time_s``, ``threshold`` and ``design_info`` (JSON-safe);
-        or ``ok=False`` with ``error`` and ``traceback``.
+        the fit, s, without ``kit_time_s``: the wall time of preparing the kit when this
+        task had to, else about 0), ``design_info_time_s``, ``threshold`` and
+        ``design_info`` (JSON-safe); or ``ok=False`` with ``error`` and ``traceback``.
     """
     with task_thread_limits():
-        return _fit(factory, spec, kit_or_source)
+        return _fit(factory, spec, kit_or_source, suite)
 
 
-def _fit(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
+def _fit(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None) -> dict:
     t0 = time.perf_counter()
+    kit_time = 0.0
     try:
         det = factory(spec)
-        kit = (kit_or_source.design_kit() if hasattr(kit_or_source, "design_kit")
-               else kit_or_source)
+        if suite is not None:
+            try:
+                kit = worker_kit(kit_or_source, suite)
+            except Exception as exc:
+                raise RuntimeError("design kit preparation failed: " + error_text(exc)
+                                   ) from exc
+        elif hasattr(kit_or_source, "design_kit"):
+            kit = kit_or_source.design_kit()
+        else:
+            kit = kit_or_source
+        kit_time = time.perf_counter() - t0  # a kit prepared here (0 when memoised)
+        t0 += kit_time
         fitted = det.fit(kit)
         if fitted is not None:
             det = fitted
@@ -108,6 +175,7 @@ def _fit(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
             "ok": True,
             "blob": _dumps(det),
             "design_time_s": wall,
+            "kit_time_s": kit_time,
             "design_info_time_s": float(info["design_time_s"])
             if isinstance(info.get("design_time_s"), (int, float)) else None,
             "threshold": json_safe(thr),
@@ -119,18 +187,34 @@ def _fit(factory: Callable, spec: DetectorSpec, kit_or_source) -> dict:
                 "design_time_s": time.perf_counter() - t0}
 
 
-_WORKER_DETECTORS: dict[str, object] = {}
+#: Unpickled detectors of this thread (a detector is not thread-safe: ``score`` resets
+#: and advances its own state and work memory, so the tasks of a threaded executor,
+#: e.g. dask with ``processes=False``, must not share one object).
+_WORKER_DETECTORS = threading.local()
 
 
-def _load_detector(key: str, blob: bytes):
-    """The unpickled detector of ``blob``, memoised per worker process."""
-    digest = key + ":" + hashlib.sha1(blob).hexdigest()
-    det = _WORKER_DETECTORS.get(digest)
+def _blob_digest(blob) -> str:
+    """Digest of a pickled detector: a :class:`SharedBlob`'s own, else SHA-1 of the bytes."""
+    if isinstance(blob, SharedBlob):
+        return blob.digest
+    return hashlib.sha1(blob).hexdigest()
+
+
+def _load_detector(key: str, blob, digest: str | None = None):
+    """The unpickled detector of ``blob`` (bytes or a :class:`SharedBlob`, whose file is
+    read only when this process does not hold it yet), memoised per worker
+    process and thread.
+    ``digest``: :func:`_blob_digest` of ``blob`` if known (hashing a 52 MB blob costs
+    about 50 ms). Memoised per thread, so threads of one process never score with the
+    same detector object at once."""
+    digest = key + ":" + (digest or _blob_digest(blob))
+    memo = _WORKER_DETECTORS.__dict__.setdefault("memo", {})
+    det = memo.get(digest)
     if det is None:
-        det = pickle.loads(blob)
-        if len(_WORKER_DETECTORS) > 64:
-            _WORKER_DETECTORS.clear()
-        _WORKER_DETECTORS[digest] = det
+        det = pickle.loads(blob.read() if isinstance(blob, SharedBlob) else blob)
+        if len(memo) > 64:
+            memo.clear()
+        memo[digest] = det
     return det
 
 
@@ -248,6 +332,7 @@ def score_task(source, detectors: dict, items: list, warmup_s: float,
     simulated (or have no usable truth) have ``persist=False``: they are reported but
     computed again by the next run.
     """
+    release_worker_kit()  # scoring never needs the design kit (272 MB for paper-8sensor)
     with task_thread_limits():
         return _score_items(source, detectors, items, warmup_s, example_episodes)
 
@@ -256,6 +341,7 @@ def _score_items(source, detectors: dict, items: list, warmup_s: float,
                  example_episodes: frozenset) -> list[dict]:
     seeds = [int(s) for _, s, _ in items]
     recs, sim_errors = _simulate(source, seeds)
+    digests: dict[str, str] = {}
     rows = []
     for index, seed, keys in items:
         rec = recs.get(int(seed))
@@ -276,7 +362,10 @@ def _score_items(source, detectors: dict, items: list, warmup_s: float,
         rec_in = rec.without_truth()
         for key in keys:
             try:
-                det = _load_detector(key, detectors[key])
+                digest = digests.get(key)
+                if digest is None:  # once per task, not per episode
+                    digest = digests[key] = _blob_digest(detectors[key])
+                det = _load_detector(key, detectors[key], digest)
                 row = _score_one(det, rec, rec_in, base, warmup_s, index in example_episodes)
             except DETECTOR_FAILURES as exc:  # SystemExit too: never a silent end of the run
                 row = {**base, "status": "error", "error": error_text(exc),

@@ -37,6 +37,8 @@ from ..utils.validation import check_fields, check_positive, check_range, positi
 
 __all__ = [
     "DOF_PER_NODE",
+    "plane_dofs",
+    "plane_block_products_exact",
     "X_PLANE",
     "Y_PLANE",
     "Material",
@@ -299,3 +301,49 @@ def hermite_shape_functions(xi: float, length_m: float) -> np.ndarray:
             L * (-(x**2) + x**3),
         ]
     )
+
+
+def plane_dofs(n_dof: int) -> tuple[np.ndarray, np.ndarray]:
+    """Ascending indices of the x-plane DOFs (0 and 2 of each node) and of the y-plane
+    DOFs (1 and 3) of an ``n_dof`` model."""
+    x = np.sort(np.concatenate([np.arange(i, n_dof, DOF_PER_NODE) for i in (0, 2)]))
+    y = np.sort(np.concatenate([np.arange(i, n_dof, DOF_PER_NODE) for i in (1, 3)]))
+    return x, y
+
+
+_PLANE_PROBES: dict[int, bool] = {}
+
+
+def plane_block_products_exact(n_dof: int) -> bool:
+    """Whether this BLAS gives the modal damping products of a rotor with uncoupled planes
+    (``RotorModel._modal_damping``) by plane blocks bit for bit.
+
+    Checked once per DOF count on random matrices of the same zero
+    pattern (:func:`plane_dofs`, each mode on one plane); the order
+    of a BLAS's operations does not depend on the values, so a probe that agrees shows
+    that the terms left out (exact zeros) change nothing.
+    """
+    ok = _PLANE_PROBES.get(n_dof)
+    if ok is None:
+        rng = np.random.default_rng(0)
+        x, y = plane_dofs(n_dof)
+        plane = rng.permutation(np.repeat([0, 1], [x.size, y.size]))
+        M = np.zeros((n_dof, n_dof))
+        phi = np.zeros((n_dof, n_dof))
+        for p, dofs in enumerate((x, y)):
+            M[np.ix_(dofs, dofs)] = rng.standard_normal((dofs.size, dofs.size))
+            phi[np.ix_(dofs, np.flatnonzero(plane == p))] = rng.standard_normal(
+                (dofs.size, int(np.sum(plane == p))))
+        d = rng.uniform(0.5, 2.0, n_dof)
+        MP = M @ phi
+        full = (MP * d) @ MP.T
+        blocks = np.zeros_like(full)
+        ok = True
+        for p, dofs in enumerate((x, y)):
+            modes = np.flatnonzero(plane == p)
+            B = M[np.ix_(dofs, dofs)] @ phi[np.ix_(dofs, modes)]
+            ok = ok and B.tobytes() == MP[np.ix_(dofs, modes)].tobytes()
+            blocks[np.ix_(dofs, dofs)] = (B * d[modes]) @ B.T
+        ok = bool(ok and blocks.tobytes() == full.tobytes())
+        _PLANE_PROBES[n_dof] = ok
+    return ok

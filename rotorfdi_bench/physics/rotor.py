@@ -38,6 +38,8 @@ from .components import DIRECTIONS, ActiveBearing, Bearing, Disc, Sensor, ShaftS
 from .fe import (
     DOF_PER_NODE,
     hermite_shape_functions,
+    plane_block_products_exact,
+    plane_dofs,
     rigid_disc_matrices,
     timoshenko_element,
 )
@@ -116,6 +118,10 @@ class RotorConfig:
     def build(self) -> "RotorModel":
         """Mesh and assemble the FE model."""
         return RotorModel(self)
+
+
+#: Memo of :meth:`RotorModel._sensor_rows` (mesh and sensor layout -> Cq).
+_SENSOR_ROWS: dict[tuple, np.ndarray] = {}
 
 
 #: Key points closer than this fraction of the shaft length share one node: an element of a
@@ -256,9 +262,22 @@ class RotorModel:
                 self.actuator_names.append(f"{ab.name}_{direction}")
                 self.max_voltage_v.append(ab.max_voltage_v)
         self.Bq = np.array(actuator_cols).T.reshape(self.n_dof, len(actuator_cols))
-        self.Cq = np.array(
-            [self.displacement_row(s.position_m, s.direction) for s in config.sensors]
-        ).reshape(len(config.sensors), self.n_dof)
+        self.Cq = self._sensor_rows(config)
+
+    def _sensor_rows(self, config: RotorConfig) -> np.ndarray:
+        """``Cq``: the displacement rows of the sensors, memoised by mesh and sensor layout
+        (every varied rig of a family shares both; the same function of the same inputs, so
+        the same bits). A fresh copy per model (a model's arrays are its own)."""
+        sensors = tuple((s.position_m, s.direction) for s in config.sensors)
+        key = (self.nodes_m.tobytes(), self.n_dof, config.length_m, sensors)
+        rows = _SENSOR_ROWS.get(key)
+        if rows is None:
+            rows = np.array([self.displacement_row(z, d) for z, d in sensors]).reshape(
+                len(sensors), self.n_dof)
+            if len(_SENSOR_ROWS) > 128:
+                _SENSOR_ROWS.clear()
+            _SENSOR_ROWS[key] = rows
+        return rows.copy()
 
     # -- components ---------------------------------------------------------------------
     @property
@@ -369,20 +388,22 @@ class RotorModel:
         if getattr(self, "_modes", None) is not None:
             return self._modes
         Ks = 0.5 * (self.K + self.K.T)
-        xdofs = np.concatenate([np.arange(i, self.n_dof, DOF_PER_NODE) for i in (0, 2)])
-        ydofs = np.concatenate([np.arange(i, self.n_dof, DOF_PER_NODE) for i in (1, 3)])
-        xdofs.sort()
-        ydofs.sort()
+        xdofs, ydofs = plane_dofs(self.n_dof)
         coupled = (
             np.abs(Ks[np.ix_(xdofs, ydofs)]).max() > 0.0
             or np.abs(self.M[np.ix_(xdofs, ydofs)]).max() > 0.0
         )
+        self._mode_planes = None
         if coupled:
             w2, phi = sla.eigh(Ks, self.M)
         else:
             parts = []
+            # the finite check of scipy's eigh once for the whole matrices (same error)
+            if not (np.isfinite(Ks).all() and np.isfinite(self.M).all()):
+                raise ValueError("array must not contain infs or NaNs")
             for plane, dofs in enumerate((xdofs, ydofs)):
-                lam, vec = sla.eigh(Ks[np.ix_(dofs, dofs)], self.M[np.ix_(dofs, dofs)])
+                lam, vec = sla.eigh(Ks[np.ix_(dofs, dofs)], self.M[np.ix_(dofs, dofs)],
+                                    check_finite=False)
                 full = np.zeros((self.n_dof, dofs.size))
                 full[dofs] = vec
                 parts.append((lam, np.full(lam.size, plane), full))
@@ -392,6 +413,11 @@ class RotorModel:
             # round so that numerically equal x/y pairs keep x before y
             order = np.lexsort((plane_id, np.round(w2 / max(w2.max(), 1.0), 10)))
             w2, phi = w2[order], phi[:, order]
+            plane_id = plane_id[order]
+            # each mode lives on one plane (exact zeros on the other): _modal_damping's
+            # products by plane blocks
+            self._mode_planes = ((xdofs, np.flatnonzero(plane_id == 0)),
+                                 (ydofs, np.flatnonzero(plane_id == 1)))
         # deterministic sign: largest-magnitude entry positive
         flip = np.sign(phi[np.argmax(np.abs(phi), axis=0), np.arange(phi.shape[1])])
         phi = phi * np.where(flip == 0, 1.0, flip)
@@ -424,10 +450,21 @@ class RotorModel:
             return np.zeros_like(self.M)
         self._modes = None
         omega, phi = self.undamped_modes()
+        d = 2.0 * zeta * omega
+        planes = getattr(self, "_mode_planes", None)
+        if planes is not None and plane_block_products_exact(self.n_dof):
+            # uncoupled planes: M phi and (M phi) d (M phi)^T by plane blocks (every term
+            # left out is an exact zero; a quarter of the operations, the same bits where
+            # the probe says so), the x-y blocks exact zeros as before
+            D = np.zeros_like(self.M)
+            for dofs, modes in planes:
+                B = self.M[np.ix_(dofs, dofs)] @ phi[np.ix_(dofs, modes)]
+                D[np.ix_(dofs, dofs)] = (B * d[modes]) @ B.T
+            return D
         MP = self.M @ phi
         # columns scaled instead of a product with a diagonal matrix: the same numbers
         # (every other term of that product is an exact zero), one n^3 product fewer
-        return (MP * (2.0 * zeta * omega)) @ MP.T
+        return (MP * d) @ MP.T
 
     def natural_frequencies_hz(self, n: int | None = None) -> np.ndarray:
         """Non-rotating undamped lateral natural frequencies in Hz, ascending (x/y pairs twice)."""

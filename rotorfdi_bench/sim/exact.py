@@ -22,10 +22,12 @@ doubling, the outputs one matrix product. An incipient bearing fault
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
 
+from .profiles import ConstantSpeed
 from .system import FaultTiming, TruthSystem, expm_balanced_each
 
 __all__ = ["exact_signature", "simulate_exact_group"]
@@ -61,54 +63,118 @@ def _lifted(
     L: int,
     out: np.ndarray | None = None,
     work: dict | None = None,
+    same_as_last: bool = False,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Outputs y_l = Cz Phi^l z0 (l < L) and z_L = Phi^L z0 for a stack of N systems.
 
-    ``Phi`` (N, m, m), ``Cz`` (ny, m), ``z0`` (N, m) -> ``Y`` (N, L, ny), ``z_L`` (N, m).
+    ``Phi`` (N, m, m), ``Cz`` (ny, m) or one per system (N, ny, m), ``z0`` (N, m) -> ``Y``
+    (N, L, ny), ``z_L`` (N, m).
     No per-sample loop: with K a power of two, ``Obs[l] = Cz Phi^l`` (l < K) and
     ``Z[j] = (Phi^K)^j z0`` are built by doubling, and ``y[jK + l] = Obs[l] Z[j]``
     is one matrix product per system. A single system is a stack of one, so
     batched and one-by-one results are identical.
 
-    ``out`` (C-contiguous, N (ceil(L / K) K) ny values, see :func:`_padded_length`)
-    receives the products (``Y`` is then a view of it); ``work`` is a dict of doubling
-    buffers reused between calls (fewer fresh pages). Neither changes the arithmetic.
+    ``out`` ((N, R, ny) with R >= ceil(L / K) K, see :func:`_padded_length`; each system's
+    rows contiguous) receives the products in its first rows (``Y`` is then a view of it);
+    ``work`` is a dict of doubling buffers reused between calls (fewer fresh pages).
+    ``same_as_last``: ``Phi`` and ``Cz`` hold the values of the previous call with this
+    ``work`` (the next constant-matrix piece of the same episodes): its ``Obs[l]`` and
+    powers of Phi are reused (a prefix, or the doubling continued where it stopped: the
+    same products). None of these changes the arithmetic.
     """
     N, m, _ = Phi.shape
-    ny = Cz.shape[0]
+    ny = Cz.shape[-2]
     K = _block_length(L, ny)
+    flat, trim = _row_blocks_exact(m, ny)
     # the doubling fills preallocated buffers (no regrown concatenations); every product
-    # has the shape it always had, so the BLAS results (which depend on the shapes) and
-    # hence the samples are unchanged
-    Obs = _buffer(work, "obs", (N, K, ny, m))
-    Obs[:, 0] = Cz
-    powers = [Phi]  # Phi^(2^i), reused for z_L below
-    P = Phi
-    s = 1
+    # has the shape it always had, or one that gives the same bits (_row_blocks_exact),
+    # so the samples are unchanged
+    last = work.get("last") if (same_as_last and work is not None) else None
+    if last is not None and last[0] >= K:  # a prefix of the last call's
+        Obs = last[1][:, :K]
+        powers = last[2]
+        s = K
+    else:
+        Obs = _buffer(work, "obs", (N, K, ny, m))
+        if last is not None:  # continue the last call's doubling
+            s = last[0]
+            Obs[:, :s] = last[1][:, :s]
+            powers = list(last[2])
+        else:
+            Obs[:, 0] = Cz
+            powers = [Phi]  # Phi^(2^i), reused for z_L below
+            s = 1
     while s < K:  # Obs[:, l] = Cz Phi^l, P = Phi^s
-        np.matmul(Obs[:, :s], P[:, None], out=Obs[:, s : 2 * s])
-        P = P @ P
-        powers.append(P)
+        P = powers[s.bit_length() - 1]
+        if flat:  # the s blocks as one (s ny, m) x (m, m) product per system
+            Of = Obs.reshape(N, K * ny, m)
+            np.matmul(Of[:, : s * ny], P, out=Of[:, s * ny : 2 * s * ny])
+        else:
+            np.matmul(Obs[:, :s], P[:, None], out=Obs[:, s : 2 * s])
+        powers.append(P @ P)
         s *= 2
+    if work is not None and (last is None or last[0] < K):
+        work["last"] = (K, Obs, powers)
+    P = powers[K.bit_length() - 1]  # Phi^K
     nb = -(-L // K)
     Z = _buffer(work, "z", (N, 1 << max(0, (nb - 1).bit_length()), m))
     Z[:, 0] = z0
-    Q = P  # Phi^K
+    Q = P
     s = 1
     while s < nb:  # Z[:, j] = (Phi^K)^j z0
-        np.matmul(Z[:, :s], np.swapaxes(Q, 1, 2), out=Z[:, s : 2 * s])
+        # the last step needs nb - s of its s rows: a multiple of _TILE rows of them
+        k = min(s, -(-(nb - s) // _TILE) * _TILE) if trim else s
+        np.matmul(Z[:, :k], np.swapaxes(Q, 1, 2), out=Z[:, s : s + k])
         s *= 2
         if s < nb:
             Q = Q @ Q
     Z = Z[:, :nb]
     Ot = np.swapaxes(Obs.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)
     if out is None:
-        out = _buffer(None, "y", (N, nb, K * ny))
-    np.matmul(Z, Ot, out=out.reshape(N, nb, K * ny))
-    Y = out.reshape(N, nb * K, ny)[:, :L]
+        out = _buffer(None, "y", (N, nb * K, ny))
+    prod = out[:, : nb * K]
+    blocks = prod.view()
+    blocks.shape = (N, nb, K * ny)  # raises unless a view (the products land in out)
+    np.matmul(Z, Ot, out=blocks)
+    Y = prod[:, :L]
     rem = L - (nb - 1) * K
     zL = (_power(powers, rem) @ Z[:, -1, :, None])[..., 0]
     return Y, zL
+
+
+#: Rows of the tiles of the BLAS matrix products (OpenBLAS's Haswell/Zen dgemm: 8 columns
+#: of its column-major view): whole tiles of rows are computed alike in any product.
+_TILE = 8
+_EXACT_PROBES: dict[tuple[int, int], bool] = {}
+
+
+def _row_blocks_exact(m: int, ny: int) -> tuple[bool, bool]:
+    """Whether two short cuts of :func:`_lifted`'s doubling give the same bits as the
+    products it always computed, on this BLAS, for state size ``m`` and ``ny`` outputs.
+
+    ``(flat, trim)``: ``flat``, the s observability blocks (ny rows each) as one product
+    of s ny rows (ny a multiple of ``_TILE``); ``trim``, only the rows up to the first
+    ``_TILE`` boundary past ``nb`` in the last Z step. A BLAS computes an element from the
+    same operations in any product where it lies in a whole tile of rows; that is checked
+    once per (m, ny) on random data with both forms (the order of the operations does not
+    depend on the values), and a short cut is used only where every probe agrees bit for bit.
+    """
+    key = (m, ny)
+    ok = _EXACT_PROBES.get(key)
+    if ok is None:
+        rng = np.random.default_rng(0)
+        P = rng.standard_normal((2, m, m))
+        flat = ny % _TILE == 0
+        for s in (1, 2, 4) if flat else ():
+            Ob = rng.standard_normal((2, 2 * s, ny, m))
+            flat = flat and np.array_equal(
+                (Ob @ P[:, None]).reshape(2, -1, m), Ob.reshape(2, -1, m) @ P)
+        Zr = rng.standard_normal((2, 64, m))
+        Qt = np.swapaxes(P, 1, 2)
+        full = Zr @ Qt
+        trim = all(np.array_equal(full[:, :k], Zr[:, :k] @ Qt) for k in (8, 16, 40))
+        _EXACT_PROBES[key] = ok = (bool(flat), bool(trim))
+    return ok
 
 
 def _padded_length(L: int, ny: int) -> int:
@@ -151,8 +217,10 @@ def _power(powers: list[np.ndarray], k: int) -> np.ndarray:
     return result
 
 
-def _pieces(n_samples: int, timing: FaultTiming, has_bearing: bool, stages: int) -> list[tuple]:
-    """Constant-matrix pieces: (start, stop, r_start, rho_per_s_factor, bearing_level)."""
+@functools.lru_cache(maxsize=4096)
+def _pieces(n_samples: int, timing: FaultTiming, has_bearing: bool, stages: int) -> tuple:
+    """Constant-matrix pieces ``(start, stop, kind)`` (a tuple: memoised, since a batch's
+    episodes mostly share their timing; FaultTiming is a frozen dataclass of ints)."""
     on = timing.onset_index
     R = timing.ramp_samples
     bounds = [(0, min(on, n_samples), "pre")]
@@ -172,7 +240,7 @@ def _pieces(n_samples: int, timing: FaultTiming, has_bearing: bool, stages: int)
                 bounds.append((on, end, "ramp"))
             if on + R < n_samples:
                 bounds.append((on + R, n_samples, "full"))
-    return [b for b in bounds if b[0] < b[1]]
+    return tuple(b for b in bounds if b[0] < b[1])
 
 
 def _piece_params(system: TruthSystem, timing: FaultTiming, kind, h: float) -> tuple[float, float]:
@@ -185,14 +253,14 @@ def _piece_params(system: TruthSystem, timing: FaultTiming, kind, h: float) -> t
 
 
 def exact_signature(system: TruthSystem, n_samples: int, timing: FaultTiming, stages: int) -> tuple:
-    """Episodes with equal signatures are simulated as one stack."""
+    """Episodes with equal signatures are simulated as one stack (each system with its own
+    matrices, C included: a stack only shares the loop over its systems)."""
     pieces = _pieces(n_samples, timing, system.dA_fault is not None, stages)
     return (
         tuple((a, b) for a, b, _ in pieces),
         system.n_states,
         system.n_outputs,
         system.E_fault is not None,
-        system.C.tobytes() if system.C.size < 4096 else id(system.C),
     )
 
 
@@ -216,57 +284,86 @@ def simulate_exact_group(
     n = sys0.n_states
     ny = sys0.n_outputs
     m = n + (4 if sys0.E_fault is not None else 2)
-    Cz = np.zeros((ny, m))
-    Cz[:, :n] = sys0.C
+    # one output matrix for the stack where the systems share C (e.g. one truth model at
+    # many speeds), else one per system (each episode's own truth model): the same numbers
+    shared_C = all(it[0].C is sys0.C or np.array_equal(it[0].C, sys0.C) for it in items)
+    if shared_C:
+        Cz = np.zeros((ny, m))
+        Cz[:, :n] = sys0.C
+    else:
+        Cz_all = np.zeros((N, ny, m))
+        for i, it in enumerate(items):
+            Cz_all[i, :, :n] = it[0].C
     piece_lists = [
         _pieces(n_samples, it[2], it[0].dA_fault is not None, bearing_ramp_stages) for it in items
     ]
     bounds = [b[:2] for b in piece_lists[0]]
-    one_piece = len(bounds) == 1
-    if one_piece:  # the products land in the outputs directly (no copy)
-        products = np.empty((N, _padded_length(n_samples, ny), ny))
-        ys = products[:, :n_samples]
-    else:
-        ys = np.empty((N, n_samples, ny))
+    # every piece's products land in the outputs directly (no copy): a piece's padding rows
+    # fall on the next piece's rows (computed afterwards) or on rows past n_samples
+    end = max(a + _padded_length(b - a, ny) for a, b in bounds)
+    ys = np.empty((N, end, ny))[:, :n_samples]
     x_final = np.empty((N, n))
     # constant speed: Omega is read once per episode
-    omegas = [float(it[1].evaluate(np.array([0.0]))[1][0]) for it in items]
+    omegas = [_speed_of(it[1]) for it in items]
     work: dict = {}
     for c in range(0, N, stack):
         chunk = range(c, min(c + stack, N))
         X = np.stack([items[i][3] for i in chunk])
+        if not shared_C:
+            Cz = Cz_all[c : c + len(chunk)]
+        keys = None
         for p, (start, stop) in enumerate(bounds):
-            Phis, Z0 = _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache)
-            if one_piece:
-                _, ZL = _lifted(
-                    Phis, Cz, Z0, stop - start, out=products[c : c + len(chunk)], work=work
-                )
-            else:
-                buf = _buffer(work, "y", (len(chunk), _padded_length(stop - start, ny), ny))
-                Y, ZL = _lifted(Phis, Cz, Z0, stop - start, out=buf, work=work)
-                ys[c : c + len(chunk), start:stop] = Y
+            Phis, Z0, new_keys = _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m,
+                                                 cache)
+            # the same matrices as the last piece (e.g. before and after an abrupt fault)
+            same = p > 0 and new_keys == keys
+            keys = new_keys
+            _, ZL = _lifted(Phis, Cz, Z0, stop - start, out=ys.base[c : c + len(chunk), start:],
+                            work=work, same_as_last=same)
             X = ZL[:, :n]
         x_final[c : c + len(chunk)] = X
     return [(ys[i], x_final[i]) for i in range(N)]
 
 
+def _speed_of(profile) -> float:
+    """Omega of a constant-speed profile (``evaluate`` at t = 0; ConstantSpeed read directly)."""
+    if type(profile) is ConstantSpeed:
+        return float(profile.omega_rad_s)
+    return float(profile.evaluate(np.array([0.0]))[1][0])
+
+
+def _angle_at(profile, t_s: float) -> float:
+    """phi(t_s) as ``profile.evaluate`` gives it (ConstantSpeed: phase + Omega t, the same
+    two float64 operations on a scalar)."""
+    if type(profile) is ConstantSpeed:
+        return float(profile.phase_rad + profile.omega_rad_s * float(t_s))
+    return float(profile.evaluate(np.array([t_s]))[0][0])
+
+
 def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
-    """Transition matrices (len(chunk), m, m) and start states of piece ``p`` of a stack."""
+    """Transition matrices (len(chunk), m, m), start states and the matrices' cache keys
+    of piece ``p`` of a stack."""
     n = X.shape[1]
     t_start = piece_lists[chunk[0]][p][0] * h
     Phis = np.empty((len(chunk), m, m))
     Z0 = np.zeros((len(chunk), m))
     missing: dict[tuple, list[int]] = {}  # discretisations to compute, by cache key
+    keys = []
+    system_keys: dict[int, tuple] = {}  # system.key() once per system object of the stack
     for k, i in enumerate(chunk):
         system, profile, timing, _ = items[i]
         rho, b_level = _piece_params(system, timing, piece_lists[i][p][2], h)
-        key = (system.key(), omegas[i], rho, b_level, h)
+        skey = system_keys.get(id(system))
+        if skey is None:
+            skey = system_keys[id(system)] = system.key()
+        key = (skey, omegas[i], rho, b_level, h)
+        keys.append(key)
         Phi = None if cache is None else cache.get(key)
         if Phi is not None:
             Phis[k] = Phi
         else:
             missing.setdefault(key, []).append(k)
-        phi = float(profile.evaluate(np.array([t_start]))[0][0])
+        phi = _angle_at(profile, t_start)
         Z0[k, :n] = X[k]
         Z0[k, n : n + 2] = (math.cos(phi), math.sin(phi))
         if system.E_fault is not None:
@@ -275,15 +372,46 @@ def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
     if missing:
         # one expm call for all new discretisations of the piece (each balanced alone)
         Ms = np.empty((len(missing), m, m))
+        plain: dict[int, list[int]] = {}  # the new matrices without a bearing fault, by system
         for j, (key, ks) in enumerate(missing.items()):
             system, _, timing, _ = items[chunk[ks[0]]]
             omega, rho, b_level = key[1], key[2], key[3]
+            if not b_level:
+                plain.setdefault(id(system), []).append(j)
+                continue
             A = system.A0 + omega * system.Ag
-            if b_level:
-                A = A + b_level * system.dA_fault
+            A = A + b_level * system.dA_fault
             Ms[j] = h * _augmented(A, omega, system.E_unbalance, system.E_fault, rho)
+        new_keys = list(missing)  # not ``keys``: that is the per-episode list returned
+        for js in plain.values():
+            system = items[chunk[missing[new_keys[js[0]]][0]]][0]
+            params = [(new_keys[j][1], new_keys[j][2]) for j in js]
+            Ms[js] = _augmented_stack(system, params, h)
         for (key, ks), Phi in zip(missing.items(), expm_balanced_each(Ms), strict=True):
             Phis[ks] = Phi
             if cache is not None:
                 cache[key] = Phi
-    return Phis, Z0
+    return Phis, Z0, keys
+
+
+def _augmented_stack(system: TruthSystem, params: list[tuple[float, float]], h: float):
+    """``h _augmented(A0 + omega Ag, omega, E_D, E_F, rho)`` for each ``(omega, rho)`` of
+    ``params``, as one stack: the same elementwise operations, so the same bits."""
+    A0, E_D, E_F = system.A0, system.E_unbalance, system.E_fault
+    n = A0.shape[0]
+    m = n + (4 if E_F is not None else 2)
+    k = len(params)
+    omegas = np.array([p[0] for p in params], dtype=float)
+    w2 = np.array([p[0] ** 2 for p in params], dtype=float)[:, None, None]
+    w = omegas[:, None, None]
+    M = np.zeros((k, m, m))
+    M[:, :n, :n] = A0 + w * system.Ag
+    M[:, :n, n : n + 2] = w2 * E_D
+    M[:, n : n + 2, n : n + 2] = w * _J
+    if E_F is not None:
+        M[:, :n, n + 2 : n + 4] = w2 * E_F
+        rhos = np.array([p[1] for p in params], dtype=float)[:, None, None]
+        M[:, n + 2 : n + 4, n : n + 2] = rhos * np.eye(2)
+        M[:, n + 2 : n + 4, n + 2 : n + 4] = w * _J
+    M *= h
+    return M

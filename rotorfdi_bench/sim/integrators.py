@@ -24,7 +24,7 @@ import numpy as np
 
 from ..utils.validation import check_choice, check_int, check_positive
 from .exact import exact_signature, simulate_exact_group
-from .profiles import SpeedProfile
+from .profiles import ConstantSpeed, SpeedProfile
 from .system import FaultTiming, SimulationResult, TruthSystem, steady_states
 from .variable import simulate_variable
 
@@ -50,6 +50,12 @@ class _SteadyStart(tuple):
     """``x0 = "steady"`` pending: the arguments of :func:`steady_state`, solved per batch."""
 
 
+def _check_options(method, grid_step_rad_s, bearing_ramp_stages) -> None:
+    check_choice("method", method, ("auto", "exact", "variable"))
+    check_positive("grid_step_rad_s", grid_step_rad_s, "rad/s")
+    check_int("bearing_ramp_stages", bearing_ramp_stages, 1)
+
+
 def _prepare(
     system,
     profile,
@@ -62,16 +68,19 @@ def _prepare(
     grid_step_rad_s,
     bearing_ramp_stages,
     t,
+    rows=None,
 ):
     """Checks and set-up of one episode; ``t`` = the sample times (shared by a batch).
 
-    The fault level is None when the fault never acts (all zero).
+    The fault level is None when the fault never acts (all zero). ``rows`` = (angle, speed)
+    rows of the batch's arrays (:func:`_prepare_all`): a constant-speed profile writes its
+    samples there (the same numbers as ``profile.evaluate(t)``, without three temporaries),
+    and the returned angle and speed are then None.
     """
     timing = timing or FaultTiming()
     u = _check_common(system, n_samples, sample_rate_hz, u)
-    check_choice("method", method, ("auto", "exact", "variable"))
-    check_positive("grid_step_rad_s", grid_step_rad_s, "rad/s")
-    check_int("bearing_ramp_stages", bearing_ramp_stages, 1)
+    if rows is None:
+        _check_options(method, grid_step_rad_s, bearing_ramp_stages)
     exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
     if exact and not profile.is_constant:
         raise ValueError("method='exact' needs a constant speed profile")
@@ -80,18 +89,29 @@ def _prepare(
             "method='exact' supports u = 0 only; use method='variable' with actuator input"
         )
     h = 1.0 / float(sample_rate_hz)
-    phi, om, al = profile.evaluate(t)
+    if rows is not None and type(profile) is ConstantSpeed:
+        # phase + Omega t, Omega (ConstantSpeed.evaluate, written in place: the same bits)
+        phi, om = rows
+        np.multiply(profile.omega_rad_s, t, out=phi)
+        phi += profile.phase_rad
+        om.fill(profile.omega_rad_s)
+        phi0, om0, al0 = float(profile.phase_rad + 0.0), float(profile.omega_rad_s), 0.0
+        samples = (None, None)
+    else:
+        phi, om, al = profile.evaluate(t)
+        phi0, om0, al0 = float(phi[0]), float(om[0]), float(al[0])
+        samples = (phi, om)
     if isinstance(x0, str):
         if x0 != "steady":
             raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
         r0 = float(timing.level(np.array([0.0]), h)[0])
-        x0 = _SteadyStart((system, float(om[0]), float(phi[0]), float(al[0]), r0, r0))
+        x0 = _SteadyStart((system, om0, phi0, al0, r0, r0))
     else:
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (system.n_states,):
             raise ValueError(f"x0 must have shape ({system.n_states},), got {x0.shape}")
     level = timing.level(t, h) if timing.onset_index < n_samples else None
-    return exact, timing, u, x0, (phi, om, level)
+    return exact, timing, u, x0, (*samples, level)
 
 
 def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s, options):
@@ -108,9 +128,16 @@ def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s,
     angles, speeds = (np.empty((N, n_samples)) for _ in range(2))
     levels = np.zeros((N, n_samples))
     prepared = []
+    checked = False
     for i, (s, p, tm, u, x0) in enumerate(zip(systems, profiles, timings, us, x0s, strict=True)):
-        *head, (phi, om, level) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options, t)
-        angles[i], speeds[i] = phi, om
+        if not checked:  # the options once (after the first episode's input, as before)
+            _check_common(s, n_samples, sample_rate_hz, u)
+            _check_options(*options)
+            checked = True
+        *head, (phi, om, level) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options,
+                                           t, (angles[i], speeds[i]))
+        if phi is not None:
+            angles[i], speeds[i] = phi, om
         if level is not None:
             levels[i] = level
         prepared.append(tuple(head))

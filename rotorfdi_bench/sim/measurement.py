@@ -142,6 +142,7 @@ class MeasurementChain:
         fault: Fault | None = None,
         fault_rng: np.random.Generator | None = None,
         overwrite_y_true: bool = False,
+        reuse_tach_inputs: bool = False,
     ):
         """Return measured ``(y, speed, angle)`` from noise-free signals.
 
@@ -152,7 +153,9 @@ class MeasurementChain:
         the extra noise of a sensor fault. ``overwrite_y_true=True`` lets the noisy
         signal take ``y_true``'s memory (a float64 array the caller no longer needs):
         the same values without a fresh buffer, whose first touch costs more than the
-        additions on a loaded machine.
+        additions on a loaded machine. ``reuse_tach_inputs=True`` likewise returns a
+        noise-free tachometer channel (std 0) as the given float64 array itself instead
+        of a copy (the caller's own arrays, e.g. a simulation result's rows).
         """
         self.check(sample_rate_hz)
         y = np.asarray(y_true, dtype=float)
@@ -179,8 +182,9 @@ class MeasurementChain:
             y = noisy
         # the speed draws precede the angle draws: drawn whenever either channel is noisy
         angle_noisy = bool(self.tach_angle_noise_std_rad)
-        speed = _tach(speed_rad_s, self.tach_speed_noise_std_rad_s, rng, n, angle_noisy)
-        angle = _tach(angle_rad, self.tach_angle_noise_std_rad, rng, n, False)
+        speed = _tach(speed_rad_s, self.tach_speed_noise_std_rad_s, rng, n, angle_noisy,
+                      reuse_tach_inputs)
+        angle = _tach(angle_rad, self.tach_angle_noise_std_rad, rng, n, False, reuse_tach_inputs)
         if fault is not None and fault.fault_type == "sensor_frozen":
             # a stuck sensor output carries no noise either: hold the noisy onset value
             k0 = int(round(fault.onset_s * sample_rate_hz))
@@ -204,14 +208,17 @@ def _scratch(shape: tuple[int, ...]) -> np.ndarray:
     return buf
 
 
-def _tach(signal, std: float, rng: np.random.Generator, n: int, draw: bool) -> np.ndarray:
-    """Tachometer channel ``signal + std * noise`` (a new array); the n draws are
-    skipped when ``std`` is 0 unless ``draw`` (a later channel needs the stream)."""
+def _tach(signal, std: float, rng: np.random.Generator, n: int, draw: bool,
+          reuse: bool = False) -> np.ndarray:
+    """Tachometer channel ``signal + std * noise`` (a new array, or with ``reuse`` and
+    ``std`` 0 the float64 ``signal`` itself); the n draws are skipped when ``std`` is 0
+    unless ``draw`` (a later channel needs the stream)."""
+    given = signal
     signal = np.asarray(signal, dtype=float)
     if not std:
         if draw:
             rng.standard_normal(n)
-        return signal.copy()
+        return signal if reuse and signal is given else signal.copy()
     return signal + std * rng.standard_normal(n)
 
 

@@ -75,17 +75,30 @@ def expm_balanced_each(M: np.ndarray) -> np.ndarray:
     exact, ``scipy.linalg.expm`` treats the slices of a stack one by one), with one call
     of scipy's expm for the stack instead of k.
     """
-    scale = np.stack([_gebal_scaling(np.asarray(Mi, dtype=float)) for Mi in M])
+    M = np.asarray(M, dtype=float)
+    _check_finite(M)  # once for the stack (the per-matrix check of _gebal_scaling, hoisted)
+    scale = np.empty(M.shape[:2])
+    for i, Mi in enumerate(M):
+        scale[i] = _gebal(Mi)
     inv = 1.0 / scale
     Mb = M * inv[:, :, None] * scale[:, None, :]
     ex = sla.expm(Mb)
     return ex * scale[:, :, None] * inv[:, None, :]
 
 
-def _gebal_scaling(A: np.ndarray) -> np.ndarray:
-    """Diagonal D (powers of two) of LAPACK xGEBAL with job 'S' for a finite real A."""
+def _check_finite(A: np.ndarray) -> None:
     if not np.isfinite(A).all():
         raise ValueError("expm_balanced: the matrix has non-finite entries")
+
+
+def _gebal_scaling(A: np.ndarray) -> np.ndarray:
+    """Diagonal D (powers of two) of LAPACK xGEBAL with job 'S' for a finite real A."""
+    _check_finite(A)
+    return _gebal(A)
+
+
+def _gebal(A: np.ndarray) -> np.ndarray:
+    """:func:`_gebal_scaling` of an A already checked to be finite."""
     _, _, _, scale, info = _DGEBAL(A, scale=1, permute=0, overwrite_a=0)
     if info != 0:
         raise RuntimeError(f"LAPACK dgebal failed (info={info})")
@@ -250,12 +263,26 @@ def steady_states(requests: list[tuple]) -> list[np.ndarray]:
 
 
 def _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_level):
-    """Matrix ``i Omega I - A`` and right-hand side of :func:`steady_state`."""
+    """Matrix ``i Omega I - A`` and right-hand side of :func:`steady_state`.
+
+    The matrix is written in place: real part ``0 - A``, imaginary part ``Omega`` on the
+    diagonal and 0 elsewhere, exactly the entries of ``1j Omega I - A`` (every operation
+    there is exact: products with 0 and 1, ``0 - a``, ``Omega - 0``), without its complex
+    identity, product and difference temporaries.
+    """
     A = system.A0 + omega_rad_s * system.Ag
     if system.dA_fault is not None and bearing_level:
         A = A + bearing_level * system.dA_fault
-    E = system.E_unbalance.copy()
+    E = np.ascontiguousarray(system.E_unbalance)
     if system.E_fault is not None and fault_level:
         E = E + fault_level * system.E_fault
-    rhs = E @ np.array([1.0, -1.0j]) * (omega_rad_s**2 - 1j * alpha_rad_s2)
-    return 1j * omega_rad_s * np.eye(A.shape[0]) - A, rhs
+    rhs = E @ _ONE_MINUS_I * (omega_rad_s**2 - 1j * alpha_rad_s2)
+    n = A.shape[0]
+    M = np.zeros((n, n), dtype=complex)
+    np.subtract(0.0, A, out=M.real)
+    M.imag.flat[:: n + 1] = float(omega_rad_s) - 0.0
+    return M, rhs
+
+
+_ONE_MINUS_I = np.array([1.0, -1.0j])
+_ONE_MINUS_I.flags.writeable = False

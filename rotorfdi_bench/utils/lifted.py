@@ -26,7 +26,11 @@ the outputs need one more, :math:`O s_b`. The block-start recursion (transition
 all blocks advance together (L - 1 products with the whole set of blocks at once), the
 block starts of that level form the same problem with :math:`F^{K L}`, and so on, so a
 signal of N samples needs about :math:`L \log_L (N / K)` Python-level steps instead of
-N. About :math:`2 (m n + n p + K m p) + 4 n^2 / K` flops per sample.
+N. About :math:`2 (m n + n p + K m p) + 4 n^2 / K` flops per sample (n = 16, m = p = 8,
+K = 4: 1280; at the 25-39 Gflop/s of single-threaded dgemm for these shapes a 0.4 ms
+floor for 10 000 samples, 0.6 ms measured: the small products of the levels and numpy's
+per-call cost). ``simulate(..., work=...)`` takes reused work memory (page faults of
+fresh memory once doubled the oracle's time).
 
 Rounding: every term is a sum of the same products as in the sample recursion, but
 grouped differently, so results agree with it to a few ulps times the transient
@@ -43,6 +47,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg.blas import dgemm as _dgemm
 
+from .modal import real_modal_basis
 from .scratch import check_out_array
 
 __all__ = ["LiftedStateSpace", "LiftedFilterBank", "real_modal_basis", "lifted_realization"]
@@ -220,6 +225,17 @@ class LiftedStateSpace:
             rest = N - full * L
             Hp[:rest, full] = G[full * L :]
             Hp[rest:, full] = 0.0
+        X = np.empty((nb, L * n))
+        self._advance_blocks(x0, Hp, level, X)
+        return X.reshape(nb * L, n)[:N]
+
+    def _advance_blocks(self, x0: np.ndarray, Hp: np.ndarray, level: int, X: np.ndarray
+                        ) -> None:
+        """The states of all blocks into ``X`` (nb, L n), sample-major, from the local
+        responses ``Hp`` (L, nb, n) position-major at ``level``: Hp advanced position by
+        position in place, the block ends one level up, then F_l^(i+1) s_b + Hp."""
+        L, (_, nb, n) = self.block_length, Hp.shape
+        lev = self._level(level)
         Fl = lev["F"]  # F_l, Fortran order: Hp[i] <- Hp[i - 1] F_l^T + Hp[i] in place
         for i in range(1, L):
             _dgemm(1.0, Fl, Hp[i - 1].T, beta=1.0, c=Hp[i].T, overwrite_c=1)
@@ -227,13 +243,47 @@ class LiftedStateSpace:
         starts = np.empty((nb, n))
         starts[0] = x0
         starts[1:] = ends[:-1]
-        X = starts @ lev["PT"]  # (nb, L n): F_l^(i+1) s_b side by side, sample-major
-        X3 = X.reshape(nb, L, n)
-        X3 += Hp.transpose(1, 0, 2)
-        return X.reshape(nb * L, n)[:N]
+        np.matmul(starts, lev["PT"], out=X)  # F_l^(i+1) s_b side by side, sample-major
+        X.reshape(nb, L, n).__iadd__(Hp.transpose(1, 0, 2))
+
+    def _block_ends(self, x0: np.ndarray, Ub: np.ndarray, WT: np.ndarray, work) -> np.ndarray:
+        """``[x0; s_1; ...; s_nf]`` (nf + 1, n): the output-block starts of
+        s_{b+1} = F^K s_b + W u_b, from the stacked inputs ``Ub`` (nf, K m') and W^T.
+
+        Level 1 of :meth:`_state_recursion` in (reused) work memory, the local responses
+        G = U_b W^T written straight into their position-major places (one product per
+        block position, no copy of G); the result starts with x0 (the outputs O s_b of
+        all blocks are one product). A view of ``work`` (a ScratchBuffer) when given.
+        """
+        L, n = self.block_length, self.n_states
+        N, Km = Ub.shape
+        lev = self._level(1)
+        if N <= 2 * L:
+            S = np.empty((N + 1, n)) if work is None else work.get((N + 1) * n).reshape(N + 1, n)
+            S[0] = x0
+            G = S[1:]
+            np.matmul(Ub, WT, out=G)
+            FT, x = lev["FT"], x0
+            for j in range(N):
+                x = G[j] = x @ FT + G[j]
+            return S
+        nb = -(-N // L)
+        full = N // L
+        rest = N - full * L
+        size = L * nb * n + (nb * L + 1) * n
+        buf = np.empty(size) if work is None else work.get(size)
+        Hp = buf[: L * nb * n].reshape(L, nb, n)  # Hp[i, b]: block b, position i
+        S = buf[L * nb * n :].reshape(nb * L + 1, n)
+        np.matmul(Ub[: full * L].reshape(full, L, Km).transpose(1, 0, 2), WT, out=Hp[:, :full])
+        if rest:
+            np.matmul(Ub[full * L :], WT, out=Hp[:rest, full])
+            Hp[rest:, full] = 0.0
+        S[0] = x0
+        self._advance_blocks(x0, Hp, 1, S[1:].reshape(nb, L * n))
+        return S[: N + 1]
 
     def simulate(
-        self, x0, U, samplewise: bool = False, first_input: int = 0, out=None
+        self, x0, U, samplewise: bool = False, first_input: int = 0, out=None, work=None
     ) -> tuple[np.ndarray, np.ndarray]:
         """Outputs y_0..y_{N-1} and the final state x_N from x_0 and inputs u_0..u_{N-1}.
 
@@ -252,6 +302,11 @@ class LiftedStateSpace:
             In [0, m].
         out : (N, p) C-contiguous float64 ndarray, optional
             Written with Y and returned (e.g. a block of a larger output: no copy).
+        work : ScratchBuffer, optional
+            Reused work memory for the block-start recursion
+            (:class:`~rotorfdi_bench.utils.scratch.ScratchBuffer`, e.g. one per filter):
+            no fresh memory, so no page faults, per call. The same results with or
+            without it.
 
         Returns
         -------
@@ -282,11 +337,10 @@ class LiftedStateSpace:
         Y = np.empty((N, p)) if out is None else out
         Ym = Y[: nf * K].reshape(nf, K * p)
         np.matmul(Ub, blk["TT"], out=Ym)  # T u_b of every block
-        ends = self._state_recursion(x0, Ub @ blk["WT"], 1)  # s_1 .. s_nf from W u_b
-        Ym[0] += x0 @ blk["OT"]
-        if nf > 1:  # + O s_b in place (Fortran views of the row-major arrays)
-            _dgemm(1.0, blk["OT"].T, ends[:-1].T, beta=1.0, c=Ym[1:].T, overwrite_c=1)
-        x_end = ends[-1]
+        S = self._block_ends(x0, Ub, blk["WT"], work)  # s_0 = x0, s_1 .. s_nf
+        # + O s_b in place (Fortran views of the row-major arrays)
+        _dgemm(1.0, blk["OT"].T, S[:-1].T, beta=1.0, c=Ym.T, overwrite_c=1)
+        x_end = S[-1].copy()
         if nf * K < N:
             Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :], first)
         return Y, x_end
@@ -404,51 +458,6 @@ class LiftedFilterBank:
             Y[:, j] = x @ self.C + self.D * u
             x = x @ FT + u[:, None] * self.B[None, :]
         return Y, x
-
-
-def real_modal_basis(F, max_condition: float = 1e10):
-    """Real modal coordinates in which F is block diagonal with normal 2 x 2 blocks.
-
-    ``T`` has the real and imaginary parts of the eigenvectors as columns (each complex
-    eigenvector rotated so that they are orthogonal, and normalised), so that
-    ``T^{-1} F T = blockdiag([[a, b], [-b, a]], ..., [lambda_r], ...)`` for eigenvalues
-    a + i b. Returns ``(T, F_modal)`` with F_modal built from the eigenvalues (exactly
-    block diagonal), or None when F is (nearly) defective, i.e. cond(T) >
-    ``max_condition``.
-    """
-    F = np.asarray(F, dtype=float)
-    lam, V = np.linalg.eig(F)
-    n = lam.size
-    cols, blocks = [], []
-    j = 0
-    while j < n:
-        if lam[j].imag != 0.0:
-            if j + 1 >= n or lam[j + 1] != np.conj(lam[j]):
-                return None  # LAPACK returns conjugate pairs next to each other
-            v = V[:, j] / np.linalg.norm(V[:, j])
-            a, b = v.real, v.imag
-            theta = 0.5 * np.arctan2(2.0 * (a @ b), a @ a - b @ b)
-            w = v * np.exp(-1j * theta)
-            cols += [w.real, w.imag]
-            re, im = lam[j].real, lam[j].imag
-            # F Re w = re Re w - im Im w, F Im w = im Re w + re Im w
-            blocks.append(np.array([[re, im], [-im, re]]))
-            j += 2
-        else:
-            v = V[:, j].real
-            cols.append(v / np.linalg.norm(v))
-            blocks.append(np.array([[lam[j].real]]))
-            j += 1
-    T = np.column_stack(cols)
-    if not np.isfinite(T).all() or np.linalg.cond(T) > max_condition:
-        return None
-    Fm = np.zeros((n, n))
-    k = 0
-    for blk in blocks:
-        s = blk.shape[0]
-        Fm[k : k + s, k : k + s] = blk
-        k += s
-    return T, Fm
 
 
 def lifted_realization(

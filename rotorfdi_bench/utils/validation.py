@@ -28,9 +28,11 @@ import numbers
 from collections.abc import Collection
 from typing import Any
 
+import numpy as np
+
 __all__ = ["check_finite", "check_range", "check_positive", "check_nonnegative",
-           "check_int", "check_choice", "format_bound", "checked_field", "positive_field",
-           "nonnegative_field", "check_fields"]
+           "check_int", "check_bool", "check_choice", "format_bound", "checked_field",
+           "positive_field", "nonnegative_field", "check_fields"]
 
 
 def format_bound(x: float) -> str:
@@ -87,7 +89,10 @@ def check_range(name: str, value: Any, lo: float | None = None, hi: float | None
         Name of the parameter a bound comes from, shown with it
         (``[0, outer_diameter_m=0.01)``).
     """
-    ok = _is_real(value) and math.isfinite(value)
+    # plain float and int first (the common case; the ABC check of _is_real costs more)
+    kind = type(value)
+    ok = math.isfinite(value) if kind is float or kind is int else (
+        _is_real(value) and math.isfinite(value))
     if ok and integer:
         ok = float(value).is_integer()
     if ok and lo is not None:
@@ -120,6 +125,13 @@ def check_nonnegative(name: str, value: Any, unit: str = "") -> float:
 def check_int(name: str, value: Any, lo: int | None = None, hi: int | None = None) -> int:
     """``int(value)`` if ``value`` is an integral number in ``[lo, hi]`` (None: unbounded)."""
     return check_range(name, value, lo, hi, integer=True)
+
+
+def check_bool(name: str, value: Any) -> bool:
+    """``bool(value)`` if ``value`` is True or False (a Python or numpy bool; not 0/1)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
 
 
 def check_choice(name: str, value: Any, choices: Collection) -> Any:
@@ -170,19 +182,32 @@ def check_fields(obj: Any, prefix: str | None = None) -> None:
     The message names the parameter as ``<prefix>.<field>``; ``prefix`` defaults to the
     class name, ``""`` gives the bare field name.
     """
-    prefix = type(obj).__name__ if prefix is None else prefix
-    for f in dataclasses.fields(obj):
-        rule = f.metadata.get(_RULE)
-        if rule is None:
-            continue
-        name = f"{prefix}.{f.name}" if prefix else f.name
-        value = getattr(obj, f.name)
+    cls = type(obj)
+    prefix = cls.__name__ if prefix is None else prefix
+    rules = _RULES.get(cls)
+    if rules is None:
+        rules = _RULES[cls] = _field_rules(obj)
+    for field_name, rule in rules:
+        name = f"{prefix}.{field_name}" if prefix else field_name
+        value = getattr(obj, field_name)
         if rule["choices"] is not None:
             check_choice(name, value, rule["choices"])
             continue
-        kw = dict(rule["range"])
-        if rule["lo_field"]:
-            kw.update(lo=getattr(obj, rule["lo_field"]), lo_name=rule["lo_field"])
-        if rule["hi_field"]:
-            kw.update(hi=getattr(obj, rule["hi_field"]), hi_name=rule["hi_field"])
+        kw = rule["range"]
+        if rule["lo_field"] or rule["hi_field"]:
+            kw = dict(kw)
+            if rule["lo_field"]:
+                kw.update(lo=getattr(obj, rule["lo_field"]), lo_name=rule["lo_field"])
+            if rule["hi_field"]:
+                kw.update(hi=getattr(obj, rule["hi_field"]), hi_name=rule["hi_field"])
         check_range(name, value, **kw)
+
+
+#: The checked fields of each dataclass, in field order (:func:`check_fields`; a class's
+#: fields are fixed once it is defined).
+_RULES: dict[type, tuple] = {}
+
+
+def _field_rules(obj: Any) -> tuple:
+    return tuple((f.name, f.metadata[_RULE]) for f in dataclasses.fields(obj)
+                 if f.metadata.get(_RULE) is not None)

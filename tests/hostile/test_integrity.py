@@ -139,9 +139,9 @@ def _counting_source(tmp_path, monkeypatch, scenario):
     calls = []
     real = scen.make_episodes
 
-    def counting(scenario, seeds):
+    def counting(scenario, seeds, **kwargs):
         calls.append(list(seeds))
-        return real(scenario, seeds)
+        return real(scenario, seeds, **kwargs)
 
     monkeypatch.setattr(scen, "make_episodes", counting)
     return ScenarioSource(scenario, cache_dir=tmp_path / "ep-cache"), calls

@@ -114,7 +114,8 @@ def test_nan_sample_is_held_and_flagged_not_silencing(tmp_path):
     res = _hostile_run(tmp_path, [DetectorSpec("mean", "mean")], source=NaNSource(),
                        workers=1)
     assert (res.episodes["status"] == "ok").all()
-    assert np.isfinite(res.episodes[["max_score_healthy", "max_score_fault"]].fillna(0)).all(None)
+    scores = res.episodes[["max_score_healthy", "max_score_fault"]].fillna(0)
+    assert np.isfinite(scores).all(axis=None)
     row = json.loads(next((tmp_path / "run" / "results").glob("*/000000.json")).read_text())
     assert row["n_nonfinite_samples"] == 2  # samples 0 (speed) and 100 (y)
 
@@ -185,9 +186,12 @@ def test_signal_stops_the_run_without_orphaned_workers(tmp_path, sig):
          "--out", str(tmp_path / "o"), "--workers", "2", "--no-progress"],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         # start as from a shell: an ignored SIGINT is inherited through exec, and Python
-        # then installs no KeyboardInterrupt handler; in the full suite some earlier test
-        # left this xdist worker ignoring SIGINT (clean-clone CI at 57d982b: the run's
-        # main thread kept polling in map_unordered, the handler never ran)
+        # then installs no KeyboardInterrupt handler. The session itself ignores SIGINT
+        # when pytest is a background job of a non-interactive shell (`.ci/run > log &`;
+        # conftest.py says so at the start): without this reset the test then fails as in
+        # the clean-clone CI at 57d982b (the run's main thread polling in map_unordered,
+        # the handler never ran). No test leaves its worker ignoring SIGINT: conftest.py
+        # checks every test's signal dispositions.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 600  # a loaded machine simulates slowly

@@ -10,7 +10,7 @@
 
 from __future__ import annotations
 
-from .cache import cached_design_mmp, default_cache_dir
+from .cache import cached_design_mmp, cached_verified_design_mmp, default_cache_dir
 from .detector import MMPDetector
 from .problem import (
     MMPDesign,
@@ -30,6 +30,7 @@ __all__ = [
     "reference_hinf_norm",
     "augmented_system",
     "cached_design_mmp",
+    "cached_verified_design_mmp",
     "MMPDetector",
     "default_cache_dir",
 ]

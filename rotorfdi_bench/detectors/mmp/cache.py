@@ -6,13 +6,18 @@ covers every matrix of the problem, the pole region, the solver settings and the
 algorithm version, so a changed input never returns a stale design.
 
 Integrity: an entry stores whether the design passed its independent verification
-(``checks_passed``) and an HMAC-SHA256 tag of its content under this machine's key
-(:mod:`rotorfdi_bench.utils.integrity`). An entry that is damaged (e.g. a truncated
-``.npz``), untagged, edited or written on another machine is reported with its path
-(a warning), moved to ``<cache>/quarantine/`` and recomputed; so is one that does not
-pass the verification again when the caller gives one (``verify_design``; the MMP
-detector always does). A freshly computed design that fails the verification is an
-error (never cached, never used).
+(``checks_passed``), the verification results themselves by the verification's own
+key (``verifications``: :func:`cached_verified_design_mmp`), and an HMAC-SHA256 tag of
+all of it under this machine's key (:mod:`rotorfdi_bench.utils.integrity`). An entry
+that is damaged (e.g. a truncated ``.npz``), untagged, edited or written on another
+machine is reported with its path (a warning), moved to ``<cache>/quarantine/`` and
+recomputed; so is one that does not pass the verification again when the caller gives
+one (``verify_design``; the MMP detector always does). A verification stored under the
+caller's ``verification_key`` is not run again: the tag shows that this machine's code
+computed it for this very problem (whose digest covers the design code, the
+verification's included) and design, and the verification is deterministic; another
+key (e.g. another speed grid) runs it and adds its result to the entry. A freshly
+computed design that fails the verification is an error (never cached, never used).
 """
 
 from __future__ import annotations
@@ -32,7 +37,8 @@ from ...utils.integrity import cache_root, sign, verify
 from ...utils.jsonio import atomic_write_bytes
 from .problem import MMPDesign, MMPProblem, design_mmp
 
-__all__ = ["default_cache_dir", "cached_design_mmp", "failed_checks", "HARD_CHECKS"]
+__all__ = ["default_cache_dir", "cached_design_mmp", "cached_verified_design_mmp", "failed_checks",
+           "HARD_CHECKS"]
 
 
 #: Arrays of an entry, in the order they are hashed.
@@ -52,7 +58,20 @@ def failed_checks(check: dict) -> list[str]:
     return [name for name in HARD_CHECKS if not check.get(name, False)]
 
 
-def _content(design: MMPDesign, checks_passed: bool) -> bytes:
+def _plain(obj):
+    """JSON form of the numpy scalars of a verification result (their Python value)."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def _as_json(check: dict) -> dict:
+    """A verification result as it reads back from an entry (numpy scalars as Python
+    numbers; floats round-trip exactly, non-finite ones included)."""
+    return json.loads(json.dumps(check, default=_plain))
+
+
+def _content(design: MMPDesign, checks_passed: bool, verifications: dict) -> bytes:
     """Canonical bytes of an entry's content (what its tag covers)."""
     h = hashlib.sha256()
     for name in _ARRAYS:
@@ -65,11 +84,15 @@ def _content(design: MMPDesign, checks_passed: bool) -> bytes:
         "info": design.info,
         "checks_passed": bool(checks_passed),
     }
+    if verifications:  # entries without stored verifications keep their old content
+        meta["verifications"] = verifications
     h.update(json.dumps(meta, sort_keys=True, default=str).encode())
     return h.digest()
 
 
-def _save_design(path: Path, key: str, design: MMPDesign, checks_passed: bool) -> None:
+def _save_design(path: Path, key: str, design: MMPDesign, checks_passed: bool,
+                 verifications: dict | None = None) -> None:
+    verifications = dict(verifications or {})
     buf = io.BytesIO()
     np.savez(
         buf,
@@ -78,13 +101,15 @@ def _save_design(path: Path, key: str, design: MMPDesign, checks_passed: bool) -
         status=np.array(design.solver_status),
         info=np.array(json.dumps(design.info)),
         checks_passed=np.array(bool(checks_passed)),
-        tag=np.array(sign(_content(design, checks_passed), f"mmp:{key}")),
+        verifications=np.array(json.dumps(verifications, sort_keys=True)),
+        tag=np.array(sign(_content(design, checks_passed, verifications), f"mmp:{key}")),
     )
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _load_design(path: Path, key: str) -> tuple[MMPDesign | None, str]:
-    """The design of an entry and ``""``, or None and what is wrong with the entry."""
+def _load_design(path: Path, key: str) -> tuple[MMPDesign | None, str, dict]:
+    """The design of an entry, ``""`` and its stored verifications; or None, what is
+    wrong with the entry and ``{}``."""
     try:
         with np.load(path, allow_pickle=False) as z:
             design = MMPDesign(
@@ -94,11 +119,15 @@ def _load_design(path: Path, key: str) -> tuple[MMPDesign | None, str]:
                 json.loads(str(z["info"])),
             )
             checks_passed, tag = bool(z["checks_passed"]), str(z["tag"])
+            verifications = (json.loads(str(z["verifications"])) if "verifications" in z.files
+                             else {})
+        if not isinstance(verifications, dict):
+            raise ValueError("verifications is not a JSON object")
     except Exception as exc:  # a damaged zip raises BadZipFile, EOFError, ...
-        return None, f"unreadable ({type(exc).__name__}: {exc})"
-    if not verify(_content(design, checks_passed), f"mmp:{key}", tag):
-        return None, "content tag mismatch (edited, damaged or written on another machine)"
-    return design, ""
+        return None, f"unreadable ({type(exc).__name__}: {exc})", {}
+    if not verify(_content(design, checks_passed, verifications), f"mmp:{key}", tag):
+        return None, "content tag mismatch (edited, damaged or written on another machine)", {}
+    return design, "", verifications
 
 
 def _set_aside(path: Path, problem: str) -> None:
@@ -130,7 +159,8 @@ def cached_design_mmp(
     verify_design : callable(MMPDesign) -> dict, optional
         Independent verification (``verify_mmp`` of the problem); a design passes when
         every :data:`HARD_CHECKS` entry of its result is true. A cached design is
-        verified again; one that fails is set aside and recomputed.
+        verified again (this function stores no results; see
+        :func:`cached_verified_design_mmp`); one that fails is set aside and recomputed.
 
     Returns
     -------
@@ -141,23 +171,67 @@ def cached_design_mmp(
     ValueError
         A freshly computed design fails the verification (naming the failed checks).
     """
+    design, _, from_cache, key = cached_verified_design_mmp(
+        prob, cache_dir, use_cache, verify_design, None, **solver_kw)
+    return design, from_cache, key
+
+
+def cached_verified_design_mmp(
+    prob: MMPProblem,
+    cache_dir: str | os.PathLike | None = None,
+    use_cache: bool = True,
+    verify_design: Callable[[MMPDesign], dict] | None = None,
+    verification_key: str | None = None,
+    **solver_kw: object,
+) -> tuple[MMPDesign, dict | None, bool, str]:
+    """:func:`cached_design_mmp` that also returns the verification result, stored in
+    the entry under ``verification_key``.
+
+    Parameters
+    ----------
+    verify_design : callable(MMPDesign) -> dict, optional
+        As in :func:`cached_design_mmp`.
+    verification_key : str, optional
+        Identity of the verification (e.g. a digest of its speed grid and model family;
+        the problem and the code are covered by the entry's own key). A cached entry
+        holding a result under this key that passes :data:`HARD_CHECKS` returns it
+        without running ``verify_design``; otherwise the verification runs, and a
+        passing result is added to the entry. None: always verify, store nothing.
+
+    Returns
+    -------
+    design, check, from_cache, key
+        ``check`` is the verification result as JSON gives it back (numpy scalars as
+        Python numbers; the same dict whether stored or fresh), None without
+        ``verify_design``.
+    """
     key = prob.digest(solver_kw)
     path = (Path(cache_dir) if cache_dir is not None else default_cache_dir()) / f"{key}.npz"
+
+    def run_check(d: MMPDesign) -> dict | None:
+        return _as_json(verify_design(d)) if verify_design else None
+
     if use_cache and path.exists():
-        design, problem = _load_design(path, key)
-        check = verify_design(design) if design is not None and verify_design else None
+        design, problem, stored = _load_design(path, key)
+        check = stored.get(verification_key) if verification_key is not None else None
+        if design is not None and verify_design and (not isinstance(check, dict)
+                                                     or failed_checks(check)):
+            check = run_check(design)
+            if not failed_checks(check) and verification_key is not None:
+                _save_design(path, key, design, True, {**stored, verification_key: check})
         if design is not None and check is not None and failed_checks(check):
             design, problem = None, f"fails the verification ({failed_checks(check)})"
         if design is not None:
-            return design, True, key
+            return design, check, True, key
         _set_aside(path, problem)
     design = design_mmp(prob, **solver_kw)
-    check = verify_design(design) if verify_design else None
+    check = run_check(design)
     if check is not None and failed_checks(check):
         raise ValueError(
             f"MMP design failed its verification: {failed_checks(check)} false "
             f"({check.get('verification_message', '')}); not used, not cached"
         )
     if use_cache:
-        _save_design(path, key, design, checks_passed=check is not None)
-    return design, False, key
+        stored = {verification_key: check} if verification_key is not None and check else {}
+        _save_design(path, key, design, checks_passed=check is not None, verifications=stored)
+    return design, check, False, key

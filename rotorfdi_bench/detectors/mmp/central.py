@@ -40,7 +40,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["ConicData", "central_point", "newton_centre", "log_det_barrier",
+__all__ = ["ConicData", "central_point", "newton_centre", "log_det_barrier", "slack_inverse",
            "CentralPointError"]
 
 
@@ -138,14 +138,20 @@ def _barrier_derivatives(data: ConicData, x: np.ndarray) -> tuple[np.ndarray, np
     """Gradient and Hessian of -sum log det mat(b_c - A_c x) at an interior ``x``."""
     g = np.zeros(data.n)
     H = np.zeros((data.n, data.n))
-    for S, (m, _, Ac, cols) in zip(data.slacks(x), data.cones, strict=True):
-        Li = sla.solve_triangular(np.linalg.cholesky(S), np.eye(m), lower=True)
-        Sinv = Li.T @ Li
+    for S, (_, _, Ac, cols) in zip(data.slacks(x), data.cones, strict=True):
+        Sinv = slack_inverse(S)
         g[cols] += Ac.T @ _svec(Sinv)
         # H = A_c^T M A_c, M the Hessian of -log det in the scaled triangle coordinates
         AtM = np.asarray((Ac.T @ _logdet_hessian(Sinv)))
         H[np.ix_(cols, cols)] += np.asarray((Ac.T @ AtM.T)).T
     return g, H
+
+
+def slack_inverse(S: np.ndarray) -> np.ndarray:
+    """S^-1 of a positive definite slack from its Cholesky factor, S^-1 = L^-T L^-1
+    (symmetric by construction, unlike a general solve)."""
+    Li = np.linalg.solve(np.linalg.cholesky(S), np.eye(S.shape[0]))
+    return Li.T @ Li
 
 
 def _logdet_hessian(Sinv: np.ndarray) -> np.ndarray:

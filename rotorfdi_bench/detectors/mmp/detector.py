@@ -3,8 +3,9 @@
 :class:`MMPDetector` assembles the :class:`~.problem.MMPProblem` of a design kit
 (model family over the design speed range, estimated E, Dd chosen by the criterion of
 :mod:`~rotorfdi_bench.detectors.riccati`), solves it through the design cache
-(:func:`~.cache.cached_design_mmp`), verifies the design independently
-(:func:`~.verify.verify_mmp`, including the degeneracy check) and runs the residual
+(:func:`~.cache.cached_verified_design_mmp`), verifies the design independently
+(:func:`~.verify.verify_mmp`, including the degeneracy check; a cached design's stored
+result of the same verification is reused) and runs the residual
 generator (27): x_hat' = A_n x_hat + B u + L (y - C x_hat), r = V (y - C x_hat).
 
 A degenerate design (gamma >= 0.999 ||G_ref||_inf, see :mod:`.verify`) is still used
@@ -14,6 +15,7 @@ filter alone is the ``riccati`` detector.
 
 from __future__ import annotations
 
+import hashlib
 import time
 from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
@@ -24,7 +26,7 @@ from numpy.typing import ArrayLike
 from ..base import BaseDetector
 from ..estimation import DEFAULT_REL_THRESHOLD
 from ..riccati import PAPER_TESTRIG_FAULT_G_MM, reference_knowledge_of
-from .cache import cached_design_mmp
+from .cache import cached_verified_design_mmp
 from .problem import MMPDesign, MMPProblem
 from .verify import verify_mmp
 
@@ -33,7 +35,22 @@ if TYPE_CHECKING:  # annotations only
     from ..evaluation import ResidualEvaluator
     from ..kit import DesignKit
 
-__all__ = ["MMPDetector"]
+__all__ = ["MMPDetector", "VERIFY_RTOL", "verification_key"]
+
+#: Relative tolerance of the detector's verification (``verify_mmp``'s ``rtol``).
+VERIFY_RTOL = 1e-2
+
+
+def verification_key(grid_rad_s: np.ndarray, A_of: Callable[[float], np.ndarray]) -> str:
+    """Identity of a verification: SHA-256 of its speed grid (rad/s), the model family
+    A(Omega) on that grid and the tolerance (the problem and the code have their own
+    digest, the cache entry's key)."""
+    h = hashlib.sha256(f"verify_mmp rtol={VERIFY_RTOL!r}".encode())
+    grid = np.ascontiguousarray(grid_rad_s, dtype=float)
+    h.update(grid.tobytes())
+    for om in grid:
+        h.update(np.ascontiguousarray(A_of(float(om)), dtype=float).tobytes())
+    return h.hexdigest()
 
 
 class MMPDetector(BaseDetector):
@@ -167,16 +184,16 @@ class MMPDetector(BaseDetector):
         prob, A_of, problem_info = self.problem(kit)
         lo, hi = problem_info["speed_range_rad_s"]
         grid = np.linspace(lo, hi, int(self.verify_points))
-        checks = []  # the cache verifies cached and fresh designs; a failed one raises
 
         def verify_design(d: MMPDesign) -> dict:
-            checks.append(verify_mmp(prob, d, grid, A_of))
-            return checks[-1]
+            return verify_mmp(prob, d, grid, A_of, rtol=VERIFY_RTOL)
 
-        design, from_cache, key = cached_design_mmp(
-            prob, self.cache_dir, bool(self.cache), verify_design=verify_design
+        # the cache verifies fresh designs and cached ones whose entry holds no passing
+        # result of this very verification (grid and model family); a failure raises
+        design, check, from_cache, key = cached_verified_design_mmp(
+            prob, self.cache_dir, bool(self.cache), verify_design=verify_design,
+            verification_key=verification_key(grid, A_of),
         )
-        check = checks[-1]
         self.problem_ = prob
         self.design_ = design
         self.L_, self.V_ = design.L, design.V

@@ -38,7 +38,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 
-from .central import CentralPointError, log_det_barrier, newton_centre
+from .central import CentralPointError, log_det_barrier, newton_centre, slack_inverse
 
 __all__ = ["MatrixTerm", "LMI", "StructuredProblem", "barrier_method"]
 
@@ -166,10 +166,7 @@ class StructuredProblem:
         H.fill(0.0)
         factors: dict = {}
         for S, lmi in zip(self.slacks(z), self.lmis, strict=True):
-            Lc = np.linalg.cholesky(S)
-            Li = np.linalg.solve(Lc, np.eye(S.shape[0]))
-            Si = Li.T @ Li
-            self._collect_lmi(lmi, Si, g, H, factors)
+            self._collect_lmi(lmi, slack_inverse(S), g, H, factors)
         for (v, w), (ac, ad) in factors.items():
             self._write_block(H, v, w, ac, ad)
         Hz = self._reduce_rows(self._reduce_rows(H).T)

@@ -1,0 +1,141 @@
+"""The runner's task plumbing: per-worker design kits, fit affinity, shared detector blobs."""
+
+from __future__ import annotations
+
+import pickle
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+from rotorfdi_bench.harness import tasks
+from rotorfdi_bench.harness.executors import PoolExecutor, SharedBlob, _next_task
+
+SUITE = SimpleNamespace(n_calibration_episodes=0, calibration_seed=0)
+
+
+class _Kit:
+    def __init__(self):
+        self._memo = {}
+        self.noise_std_m = 1e-7
+
+
+class _Source:
+    def __init__(self, key):
+        self.kit_key = key
+        self.built = 0
+
+    def design_kit(self):
+        self.built += 1
+        return _Kit()
+
+
+@pytest.fixture(autouse=True)
+def _no_worker_kit():
+    tasks._WORKER_KIT[0] = None
+    yield
+    tasks._WORKER_KIT[0] = None
+
+
+def test_worker_kit_is_prepared_once_per_source_and_each_fit_gets_its_own_copy():
+    src = _Source("a")
+    k1 = tasks.worker_kit(src, SUITE)
+    k1.noise_std_m = 0.0  # a detector that alters its kit ...
+    k1._memo["x"] = 1
+    k2 = tasks.worker_kit(src, SUITE)
+    assert src.built == 1
+    assert k2 is not k1 and k2.noise_std_m == 1e-7  # ... alters no other fit's kit
+    assert k2._memo is k1._memo  # the recordings memo is shared (it hands out copies)
+    other = _Source("b")
+    tasks.worker_kit(other, SUITE)
+    assert other.built == 1
+    tasks.worker_kit(src, SUITE)  # one kit kept per process: "a" was dropped for "b"
+    assert src.built == 2
+    tasks.worker_kit(src, SimpleNamespace(n_calibration_episodes=5, calibration_seed=0))
+    assert src.built == 3  # another calibration set: another kit
+
+
+def test_scoring_releases_the_worker_kit():
+    src = _Source("a")
+    tasks.worker_kit(src, SUITE)
+    assert tasks._WORKER_KIT[0] is not None
+    assert tasks.score_task(src, {}, [], 0.0, frozenset()) == []
+    assert tasks._WORKER_KIT[0] is None
+
+
+def test_worker_kit_of_a_source_without_kit_key_is_never_memoised():
+    src = _Source(None)
+    tasks.worker_kit(src, SUITE)
+    tasks.worker_kit(src, SUITE)
+    assert src.built == 2
+
+
+def test_next_task_follows_the_affinity_of_the_worker_that_finished():
+    todo = [((k, r), ()) for r in (0, 1, 2) for k in ("a", "b")]
+    rig = lambda tag: tag[1]  # noqa: E731
+    running = {object(): (("a", 0), (), 0.0, False)}
+    assert _next_task(todo, running, [], None) == 0
+    assert todo[_next_task(todo, running, [], rig)][0][1] == 1  # a rig nobody works on
+    assert todo[_next_task(todo, running, [2], rig)][0][1] == 2  # the freed worker's rig
+    freed = [5]  # a rig without tasks left: the first rig nobody works on
+    assert todo[_next_task(todo, running, freed, rig)][0][1] == 1 and freed == []
+    busy = {object(): (("a", r), (), 0.0, False) for r in (0, 1, 2)}
+    assert _next_task(todo, busy, [], rig) == 0  # all rigs busy: the first task
+
+
+def test_shared_blob_round_trip_tamper_check_and_cleanup(tmp_path):
+    ex = PoolExecutor(1)
+    try:
+        blob = pickle.dumps({"threshold": 1.5})
+        handle = ex.share({"det": blob})["det"]
+        assert isinstance(handle, SharedBlob) and handle.read() == blob
+        det = tasks._load_detector("det", handle, tasks._blob_digest(handle))
+        assert det == {"threshold": 1.5}
+        assert tasks._load_detector("det", handle) is det  # memoised by the digest
+        Path(handle.path).write_bytes(pickle.dumps({"threshold": 0.0}))
+        with pytest.raises(ValueError, match="does not hold the bytes"):
+            handle.read()
+        blob_dir = Path(handle.path).parent
+    finally:
+        ex.close()
+    assert not blob_dir.exists()
+
+
+def _started_at(_):
+    import time
+
+    return time.time()
+
+
+def test_pool_submits_the_next_task_before_the_caller_handles_a_result():
+    import time
+
+    ex = PoolExecutor(1)
+    try:
+        handled = {}
+        started = {}
+        for tag, t_start in ex.map_unordered(_started_at, [(i, (i,)) for i in range(3)]):
+            started[tag] = t_start
+            time.sleep(0.5)  # the caller stores the result (fsync ...)
+            handled[tag] = time.time()
+    finally:
+        ex.close()
+    # task 1 ran while the caller was still handling task 0's result
+    assert started[1] < handled[0] and started[2] < handled[1]
+
+
+def test_unpickled_detectors_are_memoised_per_thread():
+    """Threads of one process (dask with processes=False) never score with the same
+    detector object: score() resets and advances the detector's own state and work
+    memory. The clean-clone CI at ab0652c caught a shared one: the dask run of the
+    thread-limit test had a false alarm that the serial and pool runs had not."""
+    import threading
+
+    blob = pickle.dumps({"state": 0})
+    first = tasks._load_detector("k", blob)
+    assert tasks._load_detector("k", blob) is first  # same thread: memoised
+    other = []
+    t = threading.Thread(target=lambda: other.append(tasks._load_detector("k", blob)))
+    t.start()
+    t.join()
+    assert other[0] == first and other[0] is not first
