@@ -11,8 +11,8 @@ from rotorfdi_bench.detectors.mmp.central import (
     CentralPointError,
     ConicData,
     _logdet_hessian,
-    _newton_direction,
     _mat,
+    _newton_direction,
     _svec,
     central_point,
 )
