@@ -12,12 +12,20 @@ Measured in one run:
 * ``vector_64``: ``gymnasium.make_vec(..., num_envs=64, vectorization_mode=
   "vector_entry_point")``; ``reset_ms`` of the whole batch, ``step_ms`` per batched step,
   ``env_steps_per_s`` = 64 x batched random-policy steps per second (autoresets included).
-* ``ppo_steps_per_s``: stable-baselines3 PPO (``MlpPolicy``, ``n_steps`` 256) learning
-  ``--ppo-steps`` steps on the single environment with the RL-ready observation options
-  (``flat_observation=True, dtype="float32", normalize=True``; defaults otherwise), torch
-  on one thread, when the optional extra ``rl`` is installed (``pip install
-  rotorfdi-bench[rl]``); else null with the reason. ``ppo_cpu_steps_per_s`` is the same
-  rate in process CPU time (one core's worth, independent of other load).
+* ``ppo_steps_per_s``: stable-baselines3 PPO (``MlpPolicy``, ``n_steps`` 256, batch 64)
+  training from scratch for ``--ppo-steps`` steps on the single environment with the
+  RL-ready observation options (``flat_observation=True, dtype="float32",
+  normalize=True``; defaults otherwise), torch on one thread (intra- and inter-op), when
+  the optional extra ``rl`` is installed (``pip install rotorfdi-bench[rl]``); else null
+  with the reason. The run is repeated ``--ppo-repeats`` times (3), each with a new
+  environment and model seeded 0 - the same episodes, actions and updates, so the runs
+  differ only in what the machine did meanwhile - after one untimed warm-up run of one
+  rollout and one update (torch's first-call set-up and the process's lazily built
+  caches, which a long training pays once). Reported: the median run's rate
+  (``ppo_steps_per_s``), every run's (``ppo_steps_per_s_runs``), the same in process CPU
+  time (``ppo_cpu_steps_per_s``: one core's worth, independent of other load) and
+  ``ppo_wall_over_cpu`` (about 1 on a quiet machine; more when the runs waited for a
+  core). Each rate is steps over the whole ``learn()`` call, updates included.
 * ``exact_reset_ms`` / ``exact_reset_cpu_ms``: the reset medians with ``fast_truth=False``
   (the benchmark's exact truth model, bit for bit ``make_episode``), the reference of the
   default fast truth model measured in the same run.
@@ -38,6 +46,7 @@ import os  # noqa: E402
 import time  # noqa: E402
 
 import _timing  # noqa: F401,I001  (pins BLAS to one thread before numpy loads)
+import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 RESET_TARGET_MS = 5.0
@@ -45,6 +54,8 @@ STEP_TARGET_MS = 0.2
 PPO_TARGET_STEPS_PER_S = 300.0
 #: Observation options of the PPO run (what an RL user should pass).
 PPO_ENV_KWARGS = {"flat_observation": True, "dtype": "float32", "normalize": True}
+#: Rollout length of the PPO runs (steps between updates).
+PPO_N_STEPS = 256
 
 
 def _timed(fn):
@@ -61,8 +72,6 @@ def _reset_medians(env, n_resets: int) -> np.ndarray:
 
 
 def _single(n_resets: int, n_steps: int) -> dict:
-    import gymnasium as gym
-
     import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
 
     exact = _reset_medians(gym.make("RotorFDI-v0", fast_truth=False), n_resets)
@@ -100,8 +109,6 @@ def _single(n_resets: int, n_steps: int) -> dict:
 
 
 def _vector(num_envs: int, n_steps: int) -> dict:
-    import gymnasium as gym
-
     import rotorfdi_bench.envs  # noqa: F401
 
     env = gym.make_vec("RotorFDI-v0", num_envs=num_envs, vectorization_mode="vector_entry_point")
@@ -123,7 +130,49 @@ def _vector(num_envs: int, n_steps: int) -> dict:
     }
 
 
-def _ppo(total_steps: int) -> dict:
+def _ppo_run(PPO, total_steps: int) -> tuple[float, float, int]:
+    """(wall s, cpu s, resets) of one PPO training run from scratch: a new environment and
+    a new model, both seeded 0, so every run does the same work (same episodes, same
+    actions, same updates)."""
+    env = _CountResets(gym.make("RotorFDI-v0", **PPO_ENV_KWARGS))
+    model = PPO("MlpPolicy", env, n_steps=PPO_N_STEPS, batch_size=64, seed=0, verbose=0,
+                device="cpu")
+    wall, cpu, _ = _timed(lambda: model.learn(total_timesteps=total_steps))
+    env.close()
+    return wall, cpu, env.resets
+
+
+class _CountResets(gym.Wrapper):
+    """Counts the resets of the environment it wraps."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.resets = 0
+
+    def reset(self, **kwargs):
+        self.resets += 1
+        return self.env.reset(**kwargs)
+
+
+def ppo_summary(walls, cpus, total_steps: int) -> dict:
+    """Rates of repeated PPO runs: the median run's steps per wall second (the headline:
+    robust to one run slowed by other processes, no faster than a typical run), the
+    best and worst, and the same in process CPU seconds."""
+    walls, cpus = np.asarray(walls, dtype=float), np.asarray(cpus, dtype=float)
+    if walls.size == 0 or walls.shape != cpus.shape or np.any(walls <= 0) or np.any(cpus <= 0):
+        raise ValueError("walls and cpus must be equally long non-empty lists of times > 0 s")
+    rates, cpu_rates = total_steps / walls, total_steps / cpus
+    return {
+        "ppo_steps_per_s": float(np.median(rates)),
+        "ppo_steps_per_s_runs": [round(float(r), 1) for r in rates],
+        "ppo_cpu_steps_per_s": float(np.median(cpu_rates)),
+        "ppo_cpu_steps_per_s_runs": [round(float(r), 1) for r in cpu_rates],
+        # > 1: the runs waited for a core (other processes); ~1 on a quiet machine
+        "ppo_wall_over_cpu": float(np.median(walls / cpus)),
+    }
+
+
+def _ppo(total_steps: int, repeats: int) -> dict:
     try:
         from stable_baselines3 import PPO
     except ImportError:
@@ -131,27 +180,39 @@ def _ppo(total_steps: int) -> dict:
             "ppo_steps_per_s": None,
             "ppo_note": "stable-baselines3 not installed (pip install rotorfdi-bench[rl])",
         }
-    import gymnasium as gym
     import torch
 
     import rotorfdi_bench.envs  # noqa: F401
 
     torch.set_num_threads(1)  # "one core": the target is per core
-    env = gym.make("RotorFDI-v0", **PPO_ENV_KWARGS)
-    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, seed=0, verbose=0, device="cpu")
-    wall, cpu, _ = _timed(lambda: model.learn(total_timesteps=total_steps))
-    env.close()
-    return {
-        "ppo_steps_per_s": total_steps / wall,
-        "ppo_cpu_steps_per_s": total_steps / cpu,
+    try:
+        torch.set_num_interop_threads(1)  # only possible before torch's first parallel work
+    except RuntimeError:
+        pass
+    # warm-up, not timed: one rollout and one update (torch's first-call set-up, the rig
+    # family and the lazily built caches of the process; none of it recurs in a run)
+    _ppo_run(PPO, PPO_N_STEPS)
+    walls, cpus, resets = [], [], []
+    for _ in range(repeats):
+        wall, cpu, n_resets = _ppo_run(PPO, total_steps)
+        walls.append(wall)
+        cpus.append(cpu)
+        resets.append(n_resets)
+    out = ppo_summary(walls, cpus, total_steps)
+    out.update({
         "ppo_total_steps": total_steps,
+        "ppo_repeats": repeats,
+        "ppo_resets": resets[0],  # the same in every run (same seeds)
+        "ppo_torch_threads": [torch.get_num_threads(), torch.get_num_interop_threads()],
         "ppo_env_kwargs": PPO_ENV_KWARGS,
-    }
+    })
+    return out
 
 
-def run(n_resets: int = 30, n_steps: int = 300, num_envs: int = 64, ppo_steps: int = 2048):
+def run(n_resets: int = 30, n_steps: int = 300, num_envs: int = 64, ppo_steps: int = 2048,
+        ppo_repeats: int = 3):
     out = {"single": _single(n_resets, n_steps), f"vector_{num_envs}": _vector(num_envs, 20)}
-    out.update(_ppo(ppo_steps))
+    out.update(_ppo(ppo_steps, ppo_repeats))
     from rotorfdi_bench.utils.memory import retain_freed_memory
 
     out["retain_freed_memory"] = retain_freed_memory()  # set by the environments (utils/memory)
@@ -170,12 +231,14 @@ def main(argv=None) -> int:
     ap.add_argument("--resets", type=int, default=30, help="timed resets (median counts)")
     ap.add_argument("--steps", type=int, default=300, help="timed steps (median counts)")
     ap.add_argument("--num-envs", type=int, default=64, help="vector environment size")
-    ap.add_argument("--ppo-steps", type=int, default=2048, help="PPO learning steps")
+    ap.add_argument("--ppo-steps", type=int, default=2048, help="PPO learning steps per run")
+    ap.add_argument("--ppo-repeats", type=int, default=3,
+                    help="PPO runs (the median run's rate is reported)")
     args = ap.parse_args(argv)
-    for name in ("resets", "steps", "num_envs", "ppo_steps"):
+    for name in ("resets", "steps", "num_envs", "ppo_steps", "ppo_repeats"):
         if getattr(args, name) < 1:
             ap.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
-    res = run(args.resets, args.steps, args.num_envs, args.ppo_steps)
+    res = run(args.resets, args.steps, args.num_envs, args.ppo_steps, args.ppo_repeats)
     if args.json:
         print(json.dumps(res, indent=2))
     else:
