@@ -251,11 +251,9 @@ class EpisodeBatch:
         self._last_frame = cfg.n_frames - 1  # a property of the config: read once
 
     # -- episodes -------------------------------------------------------------------
-    def load(self, indices, seeds, options: dict | None = None) -> None:
-        """Simulate episodes for ``seeds`` (one batched call) into slots ``indices``."""
-        indices = list(indices)
-        if not indices:
-            return
+    def make(self, seeds, options: dict | None = None) -> list[tuple]:
+        """The episodes of ``seeds`` (one batched call), to :meth:`load` now or later:
+        ``(Recording, DisplacementNoise or None, PendingRows or None)`` per seed."""
         fixed = sorted(set(options or {}) & _SHAPE_KEYS)
         if fixed:
             raise ValueError(
@@ -269,12 +267,20 @@ class EpisodeBatch:
         if self.cfg.fast_truth:
             # and the signal simulated as far as it is played (make_episodes_lazy): the
             # first frames now, the rest when the episode reaches it
-            triples = make_episodes_lazy(self.cfg.scenario, seeds_int,
-                                         LAZY_FRAMES * self.cfg.frame_samples,
-                                         overrides=options)
-        else:  # the benchmark's episode bit for bit: simulated whole
-            triples = [(*pair, None) for pair in make_episodes_deferred_noise(
-                self.cfg.scenario, seeds_int, overrides=options, fast_truth=False)]
+            return make_episodes_lazy(self.cfg.scenario, seeds_int,
+                                      LAZY_FRAMES * self.cfg.frame_samples, overrides=options)
+        # the benchmark's episode bit for bit: simulated whole
+        return [(*pair, None) for pair in make_episodes_deferred_noise(
+            self.cfg.scenario, seeds_int, overrides=options, fast_truth=False)]
+
+    def load(self, indices, seeds, options: dict | None = None,
+             made: list[tuple] | None = None) -> None:
+        """Start the episodes ``seeds`` in slots ``indices``: simulated now (one batched
+        call, :meth:`make`), or ``made`` by an earlier :meth:`make` call for these seeds."""
+        indices = list(indices)
+        if not indices:
+            return
+        triples = self.make(seeds, options) if made is None else made
         classes = self.cfg.fault_classes
         for i, s, (rec, noise, pending) in zip(indices, seeds, triples, strict=True):
             rows = None if pending is None else pending.start

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import copy
+from collections import deque
 from typing import Any
 
 import numpy as np
@@ -12,6 +14,9 @@ from ._core import env_parts
 __all__ = ["RotorFDIEnv"]
 
 _SEED_LIMIT = 2**63 - 1
+
+#: Most episodes made ahead at once for resets without a seed (see ``RotorFDIEnv.reset``).
+PREFETCH = 16
 
 
 def check_seed(seed, name: str = "seed") -> int:
@@ -176,7 +181,9 @@ class RotorFDIEnv(Env):
     :func:`~rotorfdi_bench.utils.memory.retain_freed_memory`: glibc keeps freed heap
     memory of this process for reuse (``mallopt``), since every reset allocates a few
     MB of arrays whose fresh pages cost page faults. Process-wide; results do not
-    depend on it; ``ROTORFDI_BENCH_KEEP_FREED_MEMORY=0`` turns it off.
+    depend on it; ``ROTORFDI_BENCH_KEEP_FREED_MEMORY=0`` turns it off. Resets without a
+    seed keep up to :data:`~rotorfdi_bench.envs.rotor_fdi.PREFETCH` - 1 episodes made
+    ahead (see :meth:`reset`; about 1 MB each with the defaults).
 
     ## Version History
 
@@ -202,6 +209,8 @@ class RotorFDIEnv(Env):
         self._renderer = None
         self._started = False
         self._ended = False  # terminated or truncated: step() raises until reset()
+        self._ahead: deque = deque()  # (seed, episode) made ahead for seedless resets
+        self._ahead_batch = 1  # episodes the next batch made ahead holds
 
     @property
     def scenario(self):
@@ -213,17 +222,53 @@ class RotorFDIEnv(Env):
         return self.config.n_frames
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        """Start episode ``make_episode(scenario, seed)``; return ``(observation, info)``."""
+        """Start episode ``make_episode(scenario, seed)``; return ``(observation, info)``.
+
+        Without ``seed`` the episode seed is the next draw of the environment's generator.
+        Such resets are served from episodes made ahead: the draws that the next resets
+        will make are read from a copy of the generator, and those episodes are made
+        together with this one (one batched call, whose simulation costs less per episode
+        than one call per episode). Each is the same episode as when made alone, bit for
+        bit; the generator itself draws one seed per reset as always, and an episode made
+        ahead is used only when its seed is the one drawn (a reseeded or otherwise used
+        generator discards them). The batch grows 1, 2, 4, ... up to :data:`PREFETCH`
+        over consecutive seedless resets, so at most about as many episodes are made in
+        vain as were played. A reset with ``seed`` or ``options`` makes its episode alone.
+        """
         if seed is not None:
             seed = check_seed(seed)
         super().reset(seed=seed)
-        episode_seed = (
-            seed if seed is not None else int(self.np_random.integers(0, _SEED_LIMIT))
-        )
-        self._batch.load([0], [episode_seed], options)
+        made = None
+        if seed is not None:
+            episode_seed = seed
+            self._ahead.clear()
+            self._ahead_batch = 1
+        else:
+            episode_seed = int(self.np_random.integers(0, _SEED_LIMIT))
+            made = self._made_ahead(episode_seed, options)
+        self._batch.load([0], [episode_seed], options, made)
         self._started = True
         self._ended = False
         return self._batch.observation()[0].copy(), self._batch.info(0)
+
+    def _made_ahead(self, episode_seed: int, options: dict | None) -> list | None:
+        """``[episode]`` for a seedless reset that drew ``episode_seed``, from the episodes
+        made ahead (making the next batch if none is left); None: make it with ``options``."""
+        if self._ahead and self._ahead[0][0] != episode_seed:
+            self._ahead.clear()  # the generator was reseeded or drawn from elsewhere
+            self._ahead_batch = 1
+        head = self._ahead.popleft() if self._ahead else None
+        if options:
+            return None  # this episode alone, with its overrides (the next ones stay valid)
+        if head is not None:
+            return [head[1]]
+        peek = copy.deepcopy(self.np_random)  # the draws of the next seedless resets
+        seeds = [episode_seed] + [int(peek.integers(0, _SEED_LIMIT))
+                                  for _ in range(self._ahead_batch - 1)]
+        self._ahead_batch = min(2 * self._ahead_batch, PREFETCH)
+        made = self._batch.make(seeds)
+        self._ahead.extend(zip(seeds[1:], made[1:], strict=True))
+        return made[:1]
 
     def step(self, action):
         """Apply ``action``; return ``(observation, reward, terminated, truncated, info)``."""

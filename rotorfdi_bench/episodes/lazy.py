@@ -80,22 +80,28 @@ def _lazy_start(spec: EpisodeSpec, first_samples: int, chain) -> int | None:
     return k0 if k0 < n else None
 
 
-def _lazy_episode(spec: EpisodeSpec, k0: int, chain):
-    """``(Recording, DisplacementNoise, PendingRows)`` with ``y``'s first k0 rows simulated."""
-    sc = spec.scenario
+def _lazy_episodes(specs: list[EpisodeSpec], k0: int, chains) -> list:
+    """``(Recording, DisplacementNoise, PendingRows)`` per spec with ``y``'s first k0 rows
+    simulated: one :func:`simulate_batch` call for all (identical to one call per episode;
+    the PendingRows share its memo of discretised matrices, keyed by system)."""
+    sc = specs[0].scenario
     fs, n = sc.sample_rate_hz, sc.n_samples
     cache: dict = {}
-    sim = simulate_batch([spec.system], [spec.profile], k0, fs, timings=[spec.timing],
-                         grid_step_rad_s=sc.grid_step_rad_s,
-                         bearing_ramp_stages=sc.bearing_ramp_stages, cache=cache)[0]
-    y = np.empty((n, spec.system.n_outputs))
-    y[:k0] = sim.y
-    # speed and angle of the whole episode, as simulate_batch samples them
-    t = np.arange(n) * (1.0 / float(fs))
-    angle, speed, _ = spec.profile.evaluate(t)
-    noise = DisplacementNoise(spec.noise_rng, chain.noise_std_m, y.shape)
-    rec = _recording(spec, y, np.array(speed, dtype=float), np.array(angle, dtype=float))
-    return rec, noise, PendingRows(spec, y, k0, sim.x_final, cache)
+    sims = simulate_batch([sp.system for sp in specs], [sp.profile for sp in specs], k0, fs,
+                          timings=[sp.timing for sp in specs],
+                          grid_step_rad_s=sc.grid_step_rad_s,
+                          bearing_ramp_stages=sc.bearing_ramp_stages, cache=cache)
+    t = np.arange(n) * (1.0 / float(fs))  # the sample times of the whole episode
+    out = []
+    for spec, sim, chain in zip(specs, sims, chains, strict=True):
+        y = np.empty((n, spec.system.n_outputs))
+        y[:k0] = sim.y
+        # speed and angle of the whole episode, as simulate_batch samples them
+        angle, speed, _ = spec.profile.evaluate(t)
+        noise = DisplacementNoise(spec.noise_rng, chain.noise_std_m, y.shape)
+        rec = _recording(spec, y, np.array(speed, dtype=float), np.array(angle, dtype=float))
+        out.append((rec, noise, PendingRows(spec, y, k0, sim.x_final.copy(), cache)))
+    return out
 
 
 def make_episodes_lazy(
@@ -133,6 +139,15 @@ def make_episodes_lazy(
                   for sp, ch in zip(specs, chains, strict=True)]
         whole = [sp for sp, k0 in zip(specs, starts, strict=True) if k0 is None]
         done = iter(_simulate_specs(whole, defer_noise=True))
-        for sp, k0, ch in zip(specs, starts, chains, strict=True):
-            out.append((*next(done), None) if k0 is None else _lazy_episode(sp, k0, ch))
+        # the lazy ones with the same first part simulated together
+        by_start: dict[int, list[int]] = {}
+        for i, k0 in enumerate(starts):
+            if k0 is not None:
+                by_start.setdefault(k0, []).append(i)
+        lazy: dict[int, tuple] = {}
+        for k0, idx in by_start.items():
+            triples = _lazy_episodes([specs[i] for i in idx], k0, [chains[i] for i in idx])
+            lazy.update(zip(idx, triples, strict=True))
+        for i, k0 in enumerate(starts):
+            out.append((*next(done), None) if k0 is None else lazy[i])
     return out
