@@ -198,6 +198,10 @@ def design_cache_root(request, tmp_path_factory):
     root.mkdir(parents=True, exist_ok=True)
     mp = pytest.MonkeyPatch()
     mp.setenv("ROTORFDI_BENCH_CACHE", str(root))
+    # no fit cache (harness/fit_cache.py) unless a test asks for it: the tests of fitting,
+    # resuming and determinism fit every detector they run (tests/test_fit_cache.py
+    # checks that cached fits give the same leaderboard as fresh ones)
+    mp.setenv("ROTORFDI_BENCH_FIT_CACHE", "0")
     try:
         yield root
     finally:

@@ -86,6 +86,9 @@ def register(subparsers) -> None:
     p.add_argument("--no-progress", action="store_true",
                    help="no progress display (by default: bars on a terminal, a status line "
                         "every few seconds otherwise, on stderr)")
+    p.add_argument("--no-fit-cache", action="store_true",
+                   help="fit every detector, neither loading nor storing fitted detectors in "
+                        "the fit cache (<cache root>/fits; also ROTORFDI_BENCH_FIT_CACHE=0)")
     add_format_option(p)
 
     p = add_command(
@@ -179,7 +182,8 @@ def _cmd_run(args) -> int:
         with _sigterm_as_interrupt():
             res = run_suite(suite, specs, out, workers=args.workers, dask=args.dask,
                             progress=not args.no_progress, episode_cache=args.episode_cache,
-                            log=_log, task_timeout_s=args.task_timeout)
+                            log=_log, task_timeout_s=args.task_timeout,
+                            fit_cache=not args.no_fit_cache)
     except KeyboardInterrupt:
         print(f"\ninterrupted: completed episodes are kept in {out}; run the same command "
               "again to resume", file=sys.stderr)

@@ -18,7 +18,10 @@ Work flow of :func:`run_suite`:
    to ``OUT/designs/<key>.rig<R>.pkl`` (with its ``.json`` holding the pickle's HMAC
    tag under this machine's key), so a resumed run reuses the very same design; a
    pickle without this machine's tag (a received run directory) is never unpickled but
-   refitted.
+   refitted. A fit task first looks its fit up in the fit cache (:mod:`.fit_cache`:
+   plain data keyed by the detector's class, code and parameters and the kit's
+   identity) and prepares no kit on a hit; a later run of the same suite in a new
+   directory fits nothing again.
 2. The test episodes of each rig (``make_episode(rig scenario, test_start + k)``) are
    split into tasks of a few episodes; a task simulates its episodes (batched) and
    scores them with every detector (fitted on that rig) still missing a result. A
@@ -58,6 +61,7 @@ from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
 from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
+from .fit_cache import fit_cache_dir, fit_cache_enabled
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
 from .progress import RunProgress
 from .rigs import (
@@ -173,11 +177,14 @@ def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable
 
 def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
                  factory: Callable, sources: dict, suite: Suite, log,
-                 timeout_s: float | None = None, progress: RunProgress | None = None
+                 timeout_s: float | None = None, progress: RunProgress | None = None,
+                 fit_cache: str | None = None
                  ) -> tuple[dict[tuple[str, int], bytes], int]:
     """Fit the (detector key, rig index) pairs ``to_fit``; store designs or fit errors.
 
-    Returns the pickled designs by (key, rig index) and the number of fits run.
+    ``fit_cache``: directory of the fit cache (:mod:`.fit_cache`) or None.
+    Returns the pickled designs by (key, rig index) and the number of fit tasks run
+    (fits loaded from the fit cache included).
     """
     blobs: dict[tuple[str, int], bytes] = {}
     if not to_fit:
@@ -187,7 +194,8 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
         + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
     # rig by rig: each worker then prepares about one kit per rig it works on
     order = sorted(range(len(to_fit)), key=lambda i: (to_fit[i][1], i))
-    tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r)))
+    tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r),
+                         fit_cache))
              for key, r in (to_fit[i] for i in order)]
     n_fits = 0
 
@@ -220,7 +228,11 @@ def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, l
         if err_path.exists():
             err_path.unlink()
         blobs[key, r] = res["blob"]
-        log(f"  {name}: designed in {res['design_time_s']:.2f} s")
+        if res.get("fit_cache") == "hit":
+            log(f"  {name}: loaded from the fit cache in {res['load_time_s']:.2f} s "
+                f"(designed in {res['design_time_s']:.2f} s)")
+        else:
+            log(f"  {name}: designed in {res['design_time_s']:.2f} s")
     else:
         write_json(err_path, {**res, "rig": rig.rig_seed})
         log(f"  {name}: fit FAILED: {res['error']}")
@@ -350,7 +362,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
               detector_factory: Callable = default_detector_factory, source=None,
               episode_cache: str | os.PathLike | None = None,
               episodes_per_task: int | None = None, log=None,
-              task_timeout_s: float | None = DEFAULT_TASK_TIMEOUT_S) -> RunResult:
+              task_timeout_s: float | None = DEFAULT_TASK_TIMEOUT_S,
+              fit_cache: bool = True) -> RunResult:
     """Run (or resume) ``detectors`` on ``suite``, writing everything under ``out_dir``.
 
     Parameters
@@ -385,6 +398,11 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         default :data:`~.executors.DEFAULT_TASK_TIMEOUT_S`, None: no limit). A task over
         it gives fit errors or error rows (not stored: retried by the next run); its
         worker is stopped and the pool rebuilt.
+    fit_cache : bool
+        Look fitted detectors up in the fit cache and store new fits there
+        (:mod:`.fit_cache`, ``<cache root>/fits``; default True). Only with the default
+        ``detector_factory`` (a custom factory may build detectors that their
+        parameters do not describe) and unless ``$ROTORFDI_BENCH_FIT_CACHE`` is ``0``.
 
     Returns
     -------
@@ -405,12 +423,14 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     with rd.lock("run"):  # one process per run directory; stale temp files are its own
         rd.remove_stale_tmp()
         return _run_locked(rd, suite, specs, workers, dask, detector_factory, sources,
-                           episodes_per_task, progress, log, task_timeout_s, t_start)
+                           episodes_per_task, progress, log, task_timeout_s, t_start,
+                           fit_cache_dir() if fit_cache and fit_cache_enabled()
+                           and detector_factory is default_detector_factory else None)
 
 
 def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detector_factory,
                 sources, episodes_per_task, progress: bool, log, task_timeout_s,
-                t_start: float) -> RunResult:
+                t_start: float, fit_cache: str | None = None) -> RunResult:
     """The body of :func:`run_suite` under the directory lock: fit, score, write tables."""
     from . import leaderboard as lb
 
@@ -431,7 +451,7 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     try:
         fitted, n_fits = _fit_designs(rd, executor, [u for u in fit_specs if u not in blobs],
                                       fit_specs, detector_factory, sources, suite, log,
-                                      task_timeout_s, display)
+                                      task_timeout_s, display, fit_cache)
         blobs.update(fitted)
         keys = [e["key"] for e in entries if e["label"] not in build_errors]
         items, n_reused = _pending_items(rd, keys, blobs, suite)

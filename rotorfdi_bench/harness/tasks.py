@@ -37,6 +37,7 @@ from ..detectors.evaluation import ResidualEvaluator
 from ..sim.faults import isolation_class
 from ..utils.jsonio import json_safe
 from .executors import SharedBlob, TaskTimeout, task_thread_limits
+from .fit_cache import fit_cache_key, load_fit, store_fit
 from .isolation import checked_output, detector_input
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
@@ -128,12 +129,15 @@ def worker_kit(source, suite: Suite):
     return copy.copy(kit)
 
 
-def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None = None
-             ) -> dict:
+def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None = None,
+             fit_cache: str | None = None) -> dict:
     """Build ``factory(spec)`` and fit it on the kit (or on ``source.design_kit()``).
 
     With ``suite`` (the rig's one-rig suite) ``kit_or_source`` is a source and the fit
     uses :func:`worker_kit` of it; a failure to prepare the kit is a fit error.
+    With ``suite`` and ``fit_cache`` (a directory, :mod:`.fit_cache`) a fitted detector
+    cached there under the fit's key is loaded instead (and the kit not prepared);
+    otherwise the fitted detector is stored there when it has a plain-data form.
 
     Returns
     -------
@@ -141,17 +145,61 @@ def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite 
         ``ok=True`` with the pickled detector ``blob``, ``design_time_s`` (wall time of
         the fit, s, without ``kit_time_s``: the wall time of preparing the kit when this
         task had to, else about 0), ``design_info_time_s``, ``threshold`` and
-        ``design_info`` (JSON-safe); or ``ok=False`` with ``error`` and ``traceback``.
+        ``design_info`` (JSON-safe), ``fit_cache`` (``"hit"``: loaded from the cache,
+        ``design_time_s`` then that of the fit that stored it and ``load_time_s`` the
+        load's; ``"stored"``, ``"not cached"``, or ``"off"``); or ``ok=False`` with
+        ``error`` and ``traceback``.
     """
     with task_thread_limits():
-        return _fit(factory, spec, kit_or_source, suite)
+        return _fit(factory, spec, kit_or_source, suite, fit_cache)
 
 
-def _fit(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None) -> dict:
+def _fit_result(det, wall: float, kit_time: float, **extra) -> dict:
+    info = getattr(det, "design_info_", None) or {}
+    info = dict(info) if isinstance(info, dict) else {"info": repr(info)}
+    thr = getattr(det, "threshold_", None)
+    return {
+        "ok": True,
+        "blob": _dumps(det),
+        "design_time_s": wall,
+        "kit_time_s": kit_time,
+        "design_info_time_s": float(info["design_time_s"])
+        if isinstance(info.get("design_time_s"), (int, float)) else None,
+        "threshold": json_safe(thr),
+        "design_info": json_safe(info),
+        **extra,
+    }
+
+
+def _cached_fit(det, source, suite: Suite, fit_cache: str) -> tuple[str | None, dict | None]:
+    """The fit's cache key (None: not cacheable) and, on a hit, the fit task's result."""
+    t0 = time.perf_counter()
+    try:
+        key = fit_cache_key(det, source, suite)
+        hit = None if key is None else load_fit(fit_cache, key, type(det))
+    except Exception:  # a cache that cannot be read is a miss, never a fit error
+        return None, None
+    if hit is None:
+        return key, None
+    fitted, meta = hit
+    wall = meta.get("design_time_s")
+    wall = float(wall) if isinstance(wall, (int, float)) else math.nan
+    return key, _fit_result(fitted, wall, 0.0, fit_cache="hit",
+                            load_time_s=time.perf_counter() - t0)
+
+
+def _fit(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None,
+         fit_cache: str | None = None) -> dict:
     t0 = time.perf_counter()
     kit_time = 0.0
     try:
         det = factory(spec)
+        cache_key = None
+        if suite is not None and fit_cache is not None:
+            cache_key, hit = _cached_fit(det, kit_or_source, suite, fit_cache)
+            if hit is not None:
+                return hit
+            t0 = time.perf_counter()  # the lookup is not part of the design time
         if suite is not None:
             try:
                 kit = worker_kit(kit_or_source, suite)
@@ -168,19 +216,14 @@ def _fit(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | No
         if fitted is not None:
             det = fitted
         wall = time.perf_counter() - t0
-        info = getattr(det, "design_info_", None) or {}
-        info = dict(info) if isinstance(info, dict) else {"info": repr(info)}
-        thr = getattr(det, "threshold_", None)
-        return {
-            "ok": True,
-            "blob": _dumps(det),
-            "design_time_s": wall,
-            "kit_time_s": kit_time,
-            "design_info_time_s": float(info["design_time_s"])
-            if isinstance(info.get("design_time_s"), (int, float)) else None,
-            "threshold": json_safe(thr),
-            "design_info": json_safe(info),
-        }
+        if fit_cache is None or suite is None:
+            cached = "off"
+        elif cache_key is not None and store_fit(fit_cache, cache_key, det,
+                                                 {"design_time_s": wall}):
+            cached = "stored"
+        else:
+            cached = "not cached"
+        return _fit_result(det, wall, kit_time, fit_cache=cached)
     except DETECTOR_FAILURES as exc:  # SystemExit in a fit, the time limit: fit errors
         return {"ok": False, "error": error_text(exc),
                 "traceback": traceback.format_exc(limit=8),
