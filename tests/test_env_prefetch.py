@@ -33,8 +33,8 @@ def _play(env, first_obs, actions):
             return np.array(frames), rewards, (te, tr)
 
 
-def _alone(seed, actions, options=None):
-    env = gym.make("RotorFDI-v0", **KW)
+def _alone(seed, actions, options=None, **kwargs):
+    env = gym.make("RotorFDI-v0", **{**KW, **kwargs})
     obs, info = env.reset(seed=seed, options=options)
     return _play(env, obs, actions), info
 
@@ -52,8 +52,9 @@ def test_lazy_batch_equals_one_by_one_bit_for_bit():
         assert np.array_equal(rec.angle_rad, ref.angle_rad)
 
 
-def test_seedless_resets_play_the_episodes_of_their_drawn_seeds_bit_for_bit():
-    env = gym.make("RotorFDI-v0", **KW)
+@pytest.mark.parametrize("kwargs", [{}, {"fast_truth": False}])
+def test_seedless_resets_play_the_episodes_of_their_drawn_seeds_bit_for_bit(kwargs):
+    env = gym.make("RotorFDI-v0", **KW, **kwargs)
     env.reset(seed=1)
     expected_draws = copy.deepcopy(env.unwrapped.np_random)  # the seeds resets must draw
     rng = np.random.default_rng(0)
@@ -63,7 +64,7 @@ def test_seedless_resets_play_the_episodes_of_their_drawn_seeds_bit_for_bit():
         # random alarms: some episodes end at once, some run past the lazily simulated part
         actions = [int(a) for a in (rng.random(12) < 0.15)]
         got = _play(env, obs, actions)
-        (ref, ref_info) = _alone(info["episode_seed"], actions)
+        (ref, ref_info) = _alone(info["episode_seed"], actions, **kwargs)
         assert info == ref_info
         assert np.array_equal(got[0], ref[0])
         assert got[1:] == ref[1:]
