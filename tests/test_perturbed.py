@@ -169,9 +169,9 @@ def test_episodes_are_simulated_with_single_threaded_blas(monkeypatch):
 @pytest.mark.parametrize("name", ["paper-8sensor", "quick"])
 def test_plane_solve_by_low_rank_update_equals_dense_inverse(name):
     """The bearings vary K on one DOF each: Woodbury on K_p(0)^-1 gives K_p(w)^-1 M_p(w)."""
-    from rotorfdi_bench.episodes.perturbed import _family, _family_key
+    from rotorfdi_bench.episodes.rig_family import family_key, rig_family
 
-    fam = _family(_family_key(get_scenario(name)))
+    fam = rig_family(family_key(get_scenario(name)))
     assert fam.Z is not None and fam.Z.shape[-1] == 2  # rank 2 per plane: two bearings
     for e in DRAWS:
         mats = fam.plane_matrices(e[:4])

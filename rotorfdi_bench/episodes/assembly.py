@@ -50,7 +50,7 @@ from ..sim.nonlinear import simulate_deviation
 from ..sim.physics_faults import physics_fault_force, physics_fault_params
 from ..sim.profiles import SpeedProfile
 from ..sim.system import FaultTiming, TruthSystem
-from .perturbed import VariedRotorModel, fast_truth_state_space, fast_truth_supported
+from .perturbed import VariedRotorModel, fast_truth_state_spaces, fast_truth_supported
 from .recording import GroundTruth, Recording
 from .sampling import (
     component_generators,
@@ -67,6 +67,7 @@ __all__ = [
     "truth_state_space",
     "EpisodeSpec",
     "build_episode_spec",
+    "build_episode_specs",
     "make_episode",
     "make_episodes",
     "make_episodes_deferred_noise",
@@ -122,21 +123,73 @@ def build_episode_spec(
     :func:`~rotorfdi_bench.episodes.perturbed.fast_truth_state_space` where the rig
     family has a fast form (the exact one otherwise).
     """
+    return build_episode_specs(scenario, [(seed_seq, seed_label, overrides)], fast_truth)[0]
+
+
+@dataclass
+class _Draws:
+    """The random components of one episode before its truth model is built."""
+
+    scenario: Scenario
+    rngs: list
+    variation: np.ndarray
+    speed_kind: str
+    profile: SpeedProfile
+    fault: Fault
+
+
+def build_episode_specs(scenario: Scenario, items, fast_truth: bool = False
+                        ) -> list[EpisodeSpec]:
+    """:func:`build_episode_spec` of many ``(seed_seq, seed_label, overrides)`` items.
+
+    Each episode draws from its own generators, in the same order as alone; the fast
+    truth models of the episodes of one scenario are computed as one stack
+    (:func:`~rotorfdi_bench.episodes.perturbed.fast_truth_state_spaces`: each model the
+    same bits as alone), so every spec equals :func:`build_episode_spec` of its item.
+    """
+    scenarios: dict[str, Scenario] = {}  # one overridden Scenario per distinct override
+    drawn = [_draw(scenario, seq, overrides, scenarios) for seq, _, overrides in items]
+    models: list = [None] * len(drawn)
+    stacks: dict[int, list[int]] = {}  # episodes with a fast truth model, per scenario
+    for j, d in enumerate(drawn):
+        # the fault-physics models need the FE rotor of the exact truth model
+        if (fast_truth and d.fault.fault_type not in PHYSICS_FAULTS
+                and fast_truth_supported(d.scenario)):
+            stacks.setdefault(id(d.scenario), []).append(j)
+        else:
+            models[j] = truth_state_space(varied_rig_config(d.scenario, d.variation),
+                                          d.scenario.truth_model)
+    for js in stacks.values():
+        sc = drawn[js[0]].scenario
+        for j, model in zip(js, fast_truth_state_spaces(sc, [drawn[j].variation for j in js]),
+                            strict=True):
+            models[j] = model
+    return [_episode_spec(d, model, label)
+            for d, model, (_, label, _) in zip(drawn, models, items, strict=True)]
+
+
+def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict | None,
+          scenarios: dict) -> _Draws:
+    """Rig variation, speed profile and fault of one episode (its generators in order)."""
     overrides = dict(overrides or {})
     episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
     if overrides:
-        scenario = Scenario.from_dict({**scenario.to_dict(), **overrides})
+        key = repr(sorted(overrides.items()))
+        if key not in scenarios:
+            scenarios[key] = Scenario.from_dict({**scenario.to_dict(), **overrides})
+        scenario = scenarios[key]
     rngs = component_generators(seed_seq)
-    var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng = rngs
+    var_rng, speed_rng, _, fault_rng, _ = rngs
     variation = draw_rig_variation(var_rng)
     speed_kind, profile = draw_speed(scenario, speed_rng)
     fault = draw_fault(scenario, fault_rng, episode_keys)
+    return _Draws(scenario, rngs, variation, speed_kind, profile, fault)
+
+
+def _episode_spec(d: _Draws, model: RotorStateSpace, seed_label: Any) -> EpisodeSpec:
+    """The spec of drawn episode ``d`` on its truth model: inputs, timing and metadata."""
+    scenario, fault, profile = d.scenario, d.fault, d.profile
     physics = fault.fault_type in PHYSICS_FAULTS
-    # the fault-physics models need the FE rotor of the exact truth model
-    if fast_truth and not physics and fast_truth_supported(scenario):
-        model = fast_truth_state_space(scenario, variation)
-    else:
-        model = truth_state_space(varied_rig_config(scenario, variation), scenario.truth_model)
     unbalances = rig_unbalances(scenario)
     if isinstance(model.rotor, VariedRotorModel):  # one model per episode: nothing to share
         E_D = model.unbalance_input(unbalances)
@@ -164,11 +217,12 @@ def build_episode_spec(
         "rig_seed": scenario.rig_seed,
         "n_sensors": scenario.n_sensors,
         "truth_model": scenario.truth_model,
-        "speed_profile": speed_kind,  # the kind drawn (the scenario's, if it has one)
+        "speed_profile": d.speed_kind,  # the kind drawn (the scenario's, if it has one)
         "speed_profile_params": profile.to_dict(),
         "noise_std_m": scenario.noise_std_m,
         "lowpass_hz": scenario.lowpass_hz,
     }
+    _, _, noise_rng, _, fault_noise_rng = d.rngs
     return EpisodeSpec(
         scenario,
         seed_label,
@@ -389,10 +443,8 @@ def make_episodes(
     """
     scenario = get_scenario(scenario)
     with _single_threaded_blas():
-        specs = [
-            build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
-            for s in seeds
-        ]
+        specs = build_episode_specs(
+            scenario, [(episode_seed_sequence(s), int(s), overrides) for s in seeds], fast_truth)
         return _simulate_specs(specs)
 
 
@@ -415,10 +467,8 @@ def make_episodes_deferred_noise(
     """
     scenario = get_scenario(scenario)
     with _single_threaded_blas():
-        specs = [
-            build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
-            for s in seeds
-        ]
+        specs = build_episode_specs(
+            scenario, [(episode_seed_sequence(s), int(s), overrides) for s in seeds], fast_truth)
         return _simulate_specs(specs, defer_noise=True)
 
 
@@ -437,11 +487,10 @@ def make_design_episodes(scenario: Scenario, branch: int, items, fast_truth: boo
     """Episodes of design-kit branch ``items`` ``(seed, index, overrides)``, simulated
     together (each identical to :func:`make_branch_episodes` of its own item)."""
     with _single_threaded_blas():
-        specs = [
-            build_episode_spec(
-                scenario, episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}",
-                overrides, fast_truth,
-            )
-            for seed, i, overrides in items
-        ]
+        specs = build_episode_specs(
+            scenario,
+            [(episode_seed_sequence(seed, branch, i), f"{branch:x}:{seed}:{i}", overrides)
+             for seed, i, overrides in items],
+            fast_truth,
+        )
         return _simulate_specs(specs)

@@ -23,7 +23,7 @@ from .assembly import (
     _recording,
     _simulate_specs,
     _single_threaded_blas,
-    build_episode_spec,
+    build_episode_specs,
 )
 from .recording import Recording
 from .sampling import episode_seed_sequence
@@ -130,10 +130,8 @@ def make_episodes_lazy(
     scenario = get_scenario(scenario)
     out: list = []
     with _single_threaded_blas():
-        specs = [
-            build_episode_spec(scenario, episode_seed_sequence(s), int(s), overrides, fast_truth)
-            for s in seeds
-        ]
+        specs = build_episode_specs(
+            scenario, [(episode_seed_sequence(s), int(s), overrides) for s in seeds], fast_truth)
         chains = [sp.scenario.measurement_chain for sp in specs]  # built on every access
         starts = [_lazy_start(sp, first_samples, ch) if fast_truth else None
                   for sp, ch in zip(specs, chains, strict=True)]
