@@ -2,9 +2,23 @@
 
 Workload: one fault-free recording of the ``paper-8sensor`` design kit, 1 s at 10 kHz
 (10 000 samples of 8 sensors) at a constant speed (``--speed-hz``, default 64 Hz).
-Every built-in detector is fitted on the kit (MMP from the design cache when present),
-then ``score(recording)`` is timed (best of ``--repeat``), and so is the reference:
-both rates take the best of the same number of runs (a best of 3 for dlsim against a
+Every built-in detector is fitted on the kit (MMP from the design cache when present)
+before any timing, then warmed up (``--warmup`` untimed calls of ``score()`` and of the
+reference each), then timed in interleaved rounds: every round times a block of
+``--block`` back-to-back calls of ``score(recording)`` of every detector and of dlsim of
+every reference in turn, ``--repeat`` calls of each in all, and every rate is the best
+call. Before, each detector was timed in one block of 20 calls right after its own fit:
+in one sitting the first detectors of a run came out up to 1.8 times slower with alike
+CPU times, which one block of 20 ms exposed to whatever else the machine (a VM with 2
+shared cores) did then; measured again (load 3.5, each detector's 20 calls right after
+its fit vs. two later rounds) the best times agreed to 4 % with no page faults, while
+the first call after a fit takes 1.5-3 times longer (lifted matrices built on first
+use, cold caches) - which a best-of excludes. Rounds spread such bursts over all
+detectors and the reference alike; ``first_score_time_s`` keeps the cold first call.
+The calls of a block run back to back (warm caches) for both rates: a ``score()`` right
+after a 70 ms dlsim run takes 1.5 times its warm time (its 1.3 MB of data evicted from
+the 1 MB L2 cache), while dlsim, bound by Python's per-sample overhead, hardly notices.
+Both rates take the best of the same number of runs (a best of 3 for dlsim against a
 best of 20 for ``score()`` favoured the detectors on a loaded machine).
 
 Reference, measured in the same run: :func:`scipy.signal.dlsim` of the same
@@ -19,7 +33,8 @@ signal detector has no state-space generator of its own size (demodulation and a
 ``evaluation_time_s`` split ``score_time_s`` into the residual generator and the
 evaluation (normalisation, windowed RMS, threshold); the rest is the contract's overhead.
 ``score_cpu_time_s`` is the best process CPU time of ``score()`` and
-``minor_page_faults_per_score`` the fresh memory pages it touched per call (on this
+``minor_page_faults_per_score`` the fresh memory pages touched per timed call (all
+detectors' calls and the references together; on this
 kind of virtual machine a page fault costs microseconds: 650 of them once doubled the
 oracle's time); ``load_average_1min_start`` / ``_end`` record the machine's load.
 
@@ -37,6 +52,7 @@ from __future__ import annotations
 import argparse  # noqa: E402
 import json  # noqa: E402
 import os  # noqa: E402
+import time  # noqa: E402
 
 import _timing  # noqa: I001  (pins BLAS to one thread before numpy loads)
 import numpy as np  # noqa: E402
@@ -115,7 +131,8 @@ def _shares(det, rec, repeat: int) -> dict:
     return out
 
 
-def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = None) -> dict:
+def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = None,
+        warmup: int = 3, block: int = 5) -> dict:
     dlsim_repeat = repeat if dlsim_repeat is None else dlsim_repeat
     from rotorfdi_bench.detectors import BUILTIN_DETECTORS, get_detector
     from rotorfdi_bench.episodes.designkit import DesignKit
@@ -129,32 +146,65 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
         "n_sensors": rec.n_sensors,
         "sample_rate_hz": rec.sample_rate_hz,
         "speed_hz": speed_hz,
+        "warmup_calls": int(warmup),
+        "calls": int(repeat),
+        "block": int(block),
         "detectors": {},
     }
-    for name in sorted(BUILTIN_DETECTORS):
+    names = sorted(BUILTIN_DETECTORS)
+    dets, problems, entries = {}, {}, {}
+    for name in names:  # every fit before any timing
         det = get_detector(name)
         if "evaluator__n_calibration" in det.get_params():  # scoring speed does not depend on it
             det.set_params(evaluator__n_calibration=2)
         det.fit(kit)
-        faults0 = _minor_faults()
-        t_score, cpu_score = _timing.best_times(lambda det=det: det.score(rec), repeat)
+        t0 = time.perf_counter()
+        det.score(rec)
+        entries[name] = {"first_score_time_s": time.perf_counter() - t0}
+        dets[name] = det
+        problems[name] = _dlsim_problem(det, rec)
+    for _ in range(max(0, int(warmup))):
+        for name in names:
+            dets[name].score(rec)
+            if problems[name] is not None:
+                system, v, x0, _ = problems[name]
+                ss.dlsim(system, v, x0=x0)
+    best = {name: [np.inf, np.inf] for name in names}
+    best_dlsim = {name: np.inf for name in names}
+    faults0 = _minor_faults()
+    block = max(1, int(block))
+    for r0 in range(0, max(repeat, dlsim_repeat), block):
+        for name in names:
+            calls = min(block, repeat - r0)
+            if calls > 0:
+                wall, cpu = _timing.best_times(lambda d=dets[name]: d.score(rec), calls)
+                best[name] = [min(best[name][0], wall), min(best[name][1], cpu)]
+            calls = min(block, dlsim_repeat - r0)
+            if problems[name] is not None and calls > 0:
+                system, v, x0, _ = problems[name]
+                best_dlsim[name] = min(best_dlsim[name], _timing.best_time(
+                    lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), calls))
+    faults = (_minor_faults() - faults0) / (repeat * len(names))
+    for name in names:
+        det = dets[name]
+        t_score, cpu_score = best[name]
         entry = {
             "samples_per_s": rec.n_samples / t_score,
             "score_time_s": t_score,
             "score_cpu_time_s": cpu_score,
-            "minor_page_faults_per_score": (_minor_faults() - faults0) / repeat,
+            "first_score_time_s": entries[name]["first_score_time_s"],
+            # all detectors' score() and the references together, per score() call
+            "minor_page_faults_per_score": faults,
         }
         entry.update(_shares(det, rec, repeat))
         gen = getattr(det, "generator_", None)
         if gen is not None and hasattr(gen, "filter"):
             entry["method"] = gen.filter.method_
             entry["n_states"] = gen.filter.n_states
-        problem = _dlsim_problem(det, rec)
+        problem = problems[name]
         if problem is not None:
             system, v, x0, r_own = problem
-            t_dlsim = _timing.best_time(
-                lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), dlsim_repeat
-            )
+            t_dlsim = best_dlsim[name]
             entry["dlsim_samples_per_s"] = rec.n_samples / t_dlsim
             entry["speedup_vs_dlsim"] = t_dlsim / t_score
             if r_own is not None:
@@ -178,13 +228,22 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--speed-hz", type=float, default=64.0, help="recording speed (Hz)")
-    ap.add_argument("--repeat", type=int, default=20, help="score() repetitions (best counts)")
+    ap.add_argument("--repeat", type=int, default=20,
+                    help="timed rounds (one score() per detector each; the best counts)")
+    ap.add_argument("--warmup", type=int, default=3,
+                    help="untimed rounds before the timing (>= 0)")
+    ap.add_argument("--block", type=int, default=5,
+                    help="back-to-back calls per detector and round (>= 1)")
     args = ap.parse_args(argv)
     if not args.speed_hz > 0:
         ap.error(f"--speed-hz must be > 0 Hz, got {args.speed_hz}")
     if args.repeat < 1:
         ap.error(f"--repeat must be >= 1, got {args.repeat}")
-    res = run(args.speed_hz, args.repeat)
+    if args.warmup < 0:
+        ap.error(f"--warmup must be >= 0, got {args.warmup}")
+    if args.block < 1:
+        ap.error(f"--block must be >= 1, got {args.block}")
+    res = run(args.speed_hz, args.repeat, warmup=args.warmup, block=args.block)
     if args.json:
         print(json.dumps(res, indent=2))
     else:

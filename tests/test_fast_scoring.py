@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from rotorfdi_bench.detectors.evaluation import ResidualEvaluator
-from rotorfdi_bench.utils.lifted import LiftedFilterBank, LiftedStateSpace
+from rotorfdi_bench.utils.lifted import LiftedStateSpace
+from rotorfdi_bench.utils.lifted_bank import LiftedFilterBank
 from rotorfdi_bench.utils.scratch import divide_by_row
 from rotorfdi_bench.utils.windows import dyadic_window_sums
 
@@ -164,3 +165,88 @@ def test_oracle_inputs_in_work_memory_give_new_residuals_equal_to_dlsim():
     _, ref, _ = dlsim(system, v, x0=x_first - Gb @ v[0])
     # 2e-12 measured (w from numpy's cos/sin here, from the exact table in the oracle)
     assert np.max(np.abs(raw - ref)) <= 1e-11 * np.max(np.abs(ref))
+
+
+def test_copy_rows_copies_the_same_bytes_for_any_row_layout():
+    from rotorfdi_bench.utils.lifted import copy_rows
+
+    rng = np.random.default_rng(11)
+    src = rng.standard_normal((50, 8))
+    src[3, 2] = np.nan
+    src[4, 1] = -0.0
+    dst = np.full((50, 10), 7.0)
+    copy_rows(dst[:, 1:9], src)  # strided rows of 8 contiguous doubles
+    assert dst[:, 1:9].tobytes() == src.tobytes()
+    assert (dst[:, 0] == 7.0).all() and (dst[:, 9] == 7.0).all()
+    H = rng.standard_normal((4, 6, 16))
+    X = np.empty((6, 4, 16))
+    copy_rows(X, H.transpose(1, 0, 2))  # a transposition of rows
+    assert np.array_equal(X, H.transpose(1, 0, 2))
+    cols = np.empty((5, 3))
+    copy_rows(cols.T, rng.standard_normal((3, 5)))  # last axis not contiguous: the fallback
+    odd = rng.standard_normal((9, 4))[:, ::2]
+    out = np.empty((9, 2))
+    copy_rows(out, odd)
+    np.testing.assert_array_equal(out, odd)
+
+
+def test_is_constant():
+    from rotorfdi_bench.detectors.evaluation import is_constant
+
+    assert is_constant(np.full(5, 3.0)) and is_constant(np.array([1.0]))
+    assert not is_constant(np.empty(0))
+    assert not is_constant(np.array([1.0, 2.0, 1.0]))
+    assert not is_constant(np.array([np.nan, np.nan]))
+    assert not is_constant(np.array([1.0, np.nan, 1.0]))
+
+
+def test_scheduled_filter_with_one_index_equals_the_index_array_bit_for_bit():
+    from rotorfdi_bench.detectors.lti import foh_discretize
+    from rotorfdi_bench.detectors.scheduled import ScheduledDiscreteFilter
+
+    rng = np.random.default_rng(2)
+    n, m, p = 6, 4, 3
+    mats = []
+    for om in (0.0, 50.0, 100.0):
+        A = rng.standard_normal((n, n)) - 3.0 * np.eye(n) + om * 0.01 * np.eye(n)
+        mats.append(foh_discretize(A, rng.standard_normal((n, m)), 1e-3))
+    Phi, Ga, Gb = (np.array(M) for M in zip(*mats, strict=True))
+    C, D = rng.standard_normal((p, n)), rng.standard_normal((p, m))
+    v = rng.standard_normal((700, m))
+    x0 = rng.standard_normal(n)
+    for first in (0, 1):
+        a = ScheduledDiscreteFilter(Phi, Ga, Gb, C, D)
+        b = ScheduledDiscreteFilter(Phi, Ga, Gb, C, D)
+        for lo, hi in ((0, 333), (333, 334), (334, 700)):  # streamed, as a detector does
+            ra = a.process(v[lo:hi, first:], np.full(hi - lo, 1), x0, first_input=first)
+            rb = b.process(v[lo:hi, first:], 1, x0, first_input=first)
+            np.testing.assert_array_equal(ra, rb)
+    with pytest.raises(ValueError, match="idx must lie in"):
+        ScheduledDiscreteFilter(Phi, Ga, Gb, C, D).process(v[:5], 3)
+
+
+def test_oracle_periodic_start_state_kept_for_the_speed_equals_a_fresh_solve():
+    from rotorfdi_bench.detectors import get_detector
+    from rotorfdi_bench.episodes.designkit import DesignKit
+
+    det = get_detector("oracle").set_params(evaluator__n_calibration=2).fit(DesignKit("quick"))
+
+    def fresh(om, phi):
+        n = det.n_states_
+        X = np.linalg.solve(1j * om * np.eye(n) - (det.A0_ + om * det.Ag_),
+                            det.E_u_ @ np.array([1.0, -1.0j])) * om**2
+        return (X * np.exp(1j * phi)).real
+
+    for om, phi in ((300.0, 0.1), (300.0, 2.0), (410.5, 0.3), (300.0, -1.0)):
+        np.testing.assert_array_equal(det._periodic_state(om, phi), fresh(om, phi))
+
+
+def test_filter_bank_is_still_found_under_its_old_module():
+    """Pickles of fitted detectors (the runner's resumable run directories) name
+    rotorfdi_bench.utils.lifted.LiftedFilterBank."""
+    from rotorfdi_bench.utils import lifted
+    from rotorfdi_bench.utils.lifted_bank import LiftedFilterBank as bank
+
+    assert lifted.LiftedFilterBank is bank
+    with pytest.raises(AttributeError):
+        lifted.NoSuchThing  # noqa: B018

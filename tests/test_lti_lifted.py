@@ -352,3 +352,39 @@ def test_interp_columns_is_np_interp_bit_for_bit():
     x = np.concatenate([rng.uniform(-100.0, 1100.0, 5000), xp])
     ref = np.column_stack([np.interp(x, xp, table[:, c]) for c in range(5)])
     np.testing.assert_array_equal(interp_columns(x, xp, table), ref)
+
+
+def _time_major_simulate(sys_, x0, U):
+    """:meth:`LiftedStateSpace.simulate` written time-major with separate products and
+    additions: T u_b of every block, the block starts by the time-major recursion, then
+    O s_b added (the reference of the position-major, in-place evaluation)."""
+    K, p = sys_.output_block, sys_.n_outputs
+    blk = sys_._block_matrices(0)
+    N = U.shape[0]
+    nf = N // K
+    Ub = U[: nf * K].reshape(nf, -1)
+    Ym = Ub @ blk["TT"]
+    G = Ub @ blk["WT"]
+    S = np.vstack([x0[None, :], _time_major_state_recursion(sys_, x0, G, 1)])
+    Ym = S[:-1] @ blk["OT"] + Ym
+    return Ym.reshape(nf * K, p), S[-1]
+
+
+@pytest.mark.parametrize("N", [64, 333, 2500, 10001])
+@pytest.mark.parametrize(("K", "L"), [(4, 8), (1, 2), (5, 3), (2, 16)])
+def test_simulate_equals_time_major_products_bit_for_bit(N, K, L):
+    """The whole lifted evaluation (products into position-major work memory, rows moved
+    between the layouts as single items, products added in place) gives the bits of the
+    time-major reference: a change of layout must not change a residual, a threshold or
+    an MMP design computed from them."""
+    rng = np.random.default_rng(N + 7 * K + L)
+    F, B, C, D = _stable_system(rng, n=16, m=8, p=8)
+    sys_ = LiftedStateSpace(F, B, C, D, block_length=L, output_block=K)
+    x0 = rng.standard_normal(16)
+    U = rng.standard_normal((N, 8))
+    Y, x_end = sys_.simulate(x0, U)
+    nf = N // K
+    Y_ref, s_ref = _time_major_simulate(sys_, x0, U)
+    np.testing.assert_array_equal(Y[: nf * K], Y_ref)
+    if nf * K == N:  # the carried state: a few ulps (the last block's own grouping)
+        assert np.max(np.abs(x_end - s_ref)) <= 1e-14 * np.max(np.abs(s_ref))

@@ -1,7 +1,7 @@
 """Residual evaluation shared by all detectors: one component, :class:`ResidualEvaluator`.
 
-A residual generator turns measurements into residual channels r_c(k). The
-evaluation maps them to one score per sample and an alarm flag:
+A residual generator gives residual channels r_c(k); the evaluation maps them to one
+score per sample and an alarm flag:
 
 1. normalisation by fault-free statistics, ``q(k) = mean_c (r_c(k) / s_c(k))^2``, so that
    a healthy score is about 1 whatever the residual units, with s_c(k) given by
@@ -57,14 +57,12 @@ otherwise a Gumbel law is fitted to the m_i by moments
 (beta = s sqrt(6) / pi, mu = mean - 0.5772 beta) and its (1 - p) quantile
 ``mu - beta ln(-ln(1 - p))`` is used, never below the largest observed m_i.
 
-Block-wise processing gives the scores of processing a whole episode at once to a few
-ulps, not bit for bit: the per-sample mean square q is one matrix-vector product (BLAS),
-whose kernel may group a row's sum differently at different positions of a block. The
-window sums are exact functions of q: every window sum is the same expression of its own
-W samples whatever the block boundaries (dyadic partial sums q(i) + ... + q(i + 2^j - 1)
-by pairwise doubling, one per binary digit of W, added in a fixed order): O(log W) passes
-over a block, sums of non-negative terms (relative rounding error <= (log2 W + 1) eps,
-no cancellation).
+Block-wise processing gives the scores of a whole episode at once to a few ulps, not
+bit for bit: the per-sample mean square q is one matrix-vector product (BLAS), whose
+kernel may group a row's sum differently at different positions of a block. Every window
+sum is the same expression of its own W samples of q whatever the block boundaries
+(dyadic partial sums by pairwise doubling, one per binary digit of W, in a fixed order):
+O(log W) passes, relative rounding error <= (log2 W + 1) eps, no cancellation.
 
 Parameters follow scikit-learn: ``get_params`` / ``set_params``; a detector holds its
 evaluator as the parameter ``evaluator`` (nested names ``evaluator__window_s``, ...).
@@ -91,6 +89,11 @@ NORMALISATIONS = ("auto", "global", "speed")
 
 #: Design-branch seed of draw d of the speed-table recordings: ``SPEED_SEED_BASE + d``.
 SPEED_SEED_BASE = 5000
+
+
+def is_constant(values: np.ndarray) -> bool:
+    """Whether a non-empty 1-D array is constant (False with a NaN); one pass."""
+    return bool(values.size) and values[0] == values[-1] and bool((values == values[0]).all())
 
 
 def _check_int(name: str, value: object, lo: int) -> None:
@@ -246,8 +249,7 @@ class ResidualEvaluator:
         """(bin centre rad/s, fault-free kit recording) pairs of the speed table.
 
         Empty when the normalisation for this kit is ``"global"``. The kit memoises its
-        recordings, so calling this beforehand (the runner does, once per suite) lets
-        every detector fitted from that kit share one simulation.
+        recordings: called beforehand (the runner does) every detector shares them.
         """
         if self.resolve_normalisation(kit.speed_range_rad_s) != "speed":
             return []
@@ -395,7 +397,7 @@ class ResidualEvaluator:
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
             return tab[0], None
-        if k > 1 and om[0] == om[-1] and om.min() == om.max():
+        if k > 1 and is_constant(om):
             # constant speed: one interpolation (the same bits), kept for the next block
             cached = getattr(self, "_constant_scale", None)
             if cached is None or cached[0] != om[0] or cached[1] is not tab:

@@ -22,10 +22,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..utils.interp import interp_columns
+from ..utils.lifted import copy_rows
 from ..utils.scratch import divide_by_row, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
+from .evaluation import is_constant
 from .lti import foh_discretize
 from .observer import kalman_gain
 from .scheduled import ScheduledDiscreteFilter
@@ -200,7 +202,7 @@ class OracleDetector(BaseDetector):
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
-        if om.size > 1 and om[0] == om[-1] and om.min() == om.max():
+        if om.size > 1 and is_constant(om):
             # constant speed: every row is the same interpolation (the same bits), kept
             # for the next block at that speed
             cached = getattr(self, "_constant_scale", None)
@@ -213,6 +215,8 @@ class OracleDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self._started = False
         scratch_of(self)  # the work memory of the inputs v (kept from episode to episode)
+        # the start state's amplitude at the last first speed (kept from episode to episode)
+        self.__dict__.setdefault("_periodic_amplitude", None)
         if hasattr(self, "filter_"):
             self.filter_.reset()
 
@@ -225,6 +229,22 @@ class OracleDetector(BaseDetector):
         if scale.strides[0] == 0:  # one row (constant speed): numpy's loop over long rows
             return divide_by_row(r, scale[0])
         return np.divide(r, scale, out=r)
+
+    def _periodic_state(self, om: float, phi: float) -> np.ndarray:
+        """The modelled healthy periodic steady state at speed ``om`` (rad/s) and angle
+        ``phi`` (rad): Re(X e^{i phi}), X = om^2 (i om I - A_G(om))^-1 E_u [1, -i]^T.
+        X is kept for the last speed (episodes of a constant-speed suite share it)."""
+        cached = self.__dict__.get("_periodic_amplitude")
+        if cached is None or cached[0] != om or cached[1] is not self.E_u_:
+            X = (
+                np.linalg.solve(
+                    1j * om * np.eye(self.n_states_) - (self.A0_ + om * self.Ag_),
+                    self.E_u_ @ np.array([1.0, -1.0j]),
+                )
+                * om**2
+            )
+            cached = self._periodic_amplitude = (om, self.E_u_, X)
+        return (cached[2] * np.exp(1j * phi)).real
 
     def _raw_residual(self, frame: Frame) -> np.ndarray:
         y = np.asarray(frame.y, dtype=float)
@@ -242,26 +262,27 @@ class OracleDetector(BaseDetector):
         v = scratch_of(self).get(k * cols).reshape(k, cols)
         if first == 0:
             v[:, : self.n_inputs_] = u
-        v[:, -p - 2 : -2] = y
-        om2 = om**2  # w = Omega^2 [cos phi, sin phi]
+        copy_rows(v[:, -p - 2 : -2], y)  # rows as single items: half numpy's time
+        constant = k > 1 and is_constant(om)
+        # w = Omega^2 [cos phi, sin phi] (at constant speed Omega^2 once: the same values)
+        om2 = om[0] ** 2 if constant else om**2
         cos_phi, sin_phi = cos_sin(phi)  # numpy's cos and sin to a few 1e-16, faster
-        np.multiply(om2, cos_phi, out=v[:, -2])
-        np.multiply(om2, sin_phi, out=v[:, -1])
-        idx = np.divide(om, self.speed_step_rad_s)  # the nearest table speed (in place)
-        np.rint(idx, out=idx)
-        idx = idx.astype(np.int64)
-        np.clip(idx, 0, len(self.speed_grid_rad_s_) - 1, out=idx)
+        # products on the contiguous arrays, then copied into the strided columns (a
+        # product into a strided column costs twice the product and the copy)
+        v[:, -2] = np.multiply(om2, cos_phi, out=cos_phi)
+        v[:, -1] = np.multiply(om2, sin_phi, out=sin_phi)
+        # the nearest table speed
+        n_table = len(self.speed_grid_rad_s_)
+        if constant:  # one index for the block (the filter's single-run path)
+            idx = int(np.clip(np.rint(om[0] / self.speed_step_rad_s), 0, n_table - 1))
+        else:
+            idx = np.divide(om, self.speed_step_rad_s)  # in place
+            np.rint(idx, out=idx)
+            idx = idx.astype(np.int64)
+            np.clip(idx, 0, n_table - 1, out=idx)
         x0 = None
         if not self._started:
-            # periodic healthy steady state at the first speed and angle (model based)
-            X = (
-                np.linalg.solve(
-                    1j * om[0] * np.eye(self.n_states_) - (self.A0_ + om[0] * self.Ag_),
-                    self.E_u_ @ np.array([1.0, -1.0j]),
-                )
-                * om[0] ** 2
-            )
-            x0 = (X * np.exp(1j * phi[0])).real
+            x0 = self._periodic_state(float(om[0]), float(phi[0]))
             self._started = True
         # the matrices of the interval [t_{j-1}, t_j] are those of its starting speed
         # (block-lifted per run of equal speed index: equal to the sample recursion and

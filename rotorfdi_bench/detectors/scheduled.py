@@ -73,11 +73,13 @@ class ScheduledDiscreteFilter:
     def process(
         self,
         v: np.ndarray,
-        idx: np.ndarray,
+        idx: np.ndarray | int,
         x0: np.ndarray | None = None,
         first_input: int = 0,
     ) -> np.ndarray:
-        """Outputs (k, p) for inputs v (k, m) and table indices idx (k,).
+        """Outputs (k, p) for inputs v (k, m) and table indices idx (k,), or one index
+        (an int) for every sample of the block (e.g. a constant speed: no per-sample
+        checks and run search; the same results as the array of that index).
 
         ``x0`` is the state at the first sample of an episode (zeros if None); it is
         ignored once the filter runs (after the first non-empty block since a reset).
@@ -85,7 +87,6 @@ class ScheduledDiscreteFilter:
         the first j inputs are zero in this block (no zero columns to copy, fewer flops).
         """
         v = np.asarray(v, dtype=float)
-        idx = np.asarray(idx, dtype=np.int64).reshape(-1)  # no copy of int64 indices
         k = v.shape[0]
         m = self.Ga.shape[2]
         first = int(first_input)
@@ -93,10 +94,16 @@ class ScheduledDiscreteFilter:
             raise ValueError(f"first_input must lie in [0, {m}], got {first_input!r}")
         if v.ndim != 2 or v.shape[1] != m - first:
             raise ValueError(f"v must have shape (k, {m - first}), got {v.shape}")
-        if idx.size != k:
-            raise ValueError(f"idx must have one entry per sample ({k}), got {idx.size}")
-        if k and (idx.min() < 0 or idx.max() >= self.Phi.shape[0]):
-            raise ValueError(f"idx must lie in [0, {self.Phi.shape[0] - 1}]")
+        single = isinstance(idx, (int, np.integer))  # one entry for the whole block
+        if single:
+            if not 0 <= idx < self.Phi.shape[0]:
+                raise ValueError(f"idx must lie in [0, {self.Phi.shape[0] - 1}], got {idx!r}")
+        else:
+            idx = np.asarray(idx, dtype=np.int64).reshape(-1)  # no copy of int64 indices
+            if idx.size != k:
+                raise ValueError(f"idx must have one entry per sample ({k}), got {idx.size}")
+            if k and (idx.min() < 0 or idx.max() >= self.Phi.shape[0]):
+                raise ValueError(f"idx must lie in [0, {self.Phi.shape[0] - 1}]")
         out = np.empty((k, self.C.shape[0]))
         if k == 0:
             return out
@@ -109,12 +116,16 @@ class ScheduledDiscreteFilter:
         # x is the state at v[0]; interval j -> j + 1 uses idx[j]: runs of equal indices
         # over idx[:k-1], each lifted on a view of v (no copies of the block)
         work = scratch_of(self)  # one work memory for all runs (reused by every call)
-        changes = np.flatnonzero(idx[1 : k - 1] != idx[: k - 2]) if k > 2 else np.empty(0, int)
-        bounds = np.concatenate([[0], changes + 1, [k - 1]])
+        if single:
+            bounds = [0, k - 1]
+        else:
+            changes = (np.flatnonzero(idx[1 : k - 1] != idx[: k - 2]) if k > 2
+                       else np.empty(0, int))
+            bounds = np.concatenate([[0], changes + 1, [k - 1]])
         for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
             if p1 == p0:
                 continue
-            i = int(idx[p0])
+            i = int(idx if single else idx[p0])
             system, T, T_inv, loop = self._entry(i)
             z = x - Gb[i] @ v[p0]
             if T_inv is not None:
@@ -126,7 +137,7 @@ class ScheduledDiscreteFilter:
                 z = T @ z
             x = z + Gb[i] @ v[p1]
         out[k - 1] = self.C @ x + self.D[:, first:] @ v[k - 1]
-        self._x, self._i = x, int(idx[k - 1])
+        self._x, self._i = x, int(idx if single else idx[k - 1])
         self._v = np.zeros(m)  # the full input vector of the last sample
         self._v[first:] = v[k - 1]
         return out

@@ -23,10 +23,11 @@ import scipy.linalg as sla
 from scipy.signal import butter, lfilter, lfilter_zi
 
 from ..utils.interp import interp_columns
-from ..utils.lifted import LiftedFilterBank
+from ..utils.lifted_bank import LiftedFilterBank
 from ..utils.scratch import ScratchBuffer, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
+from .evaluation import is_constant
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame
@@ -198,7 +199,7 @@ class SignalDetector(BaseDetector):
         table = np.hstack([ref.real, ref.imag, self.reference_spread_])
         if sp.size == 1:
             return np.broadcast_to(table[0], (omega.size, table.shape[1]))
-        if omega.size > 1 and omega.min() == omega.max():  # constant speed: one row, repeated
+        if omega.size > 1 and is_constant(omega):  # constant speed: one row, repeated
             cached = getattr(self, "_constant_tables", None)  # kept for the next block
             if cached is None or cached[0] != omega[0] or cached[1] is not ref:
                 cached = (float(omega[0]), ref, interp_columns(omega[:1], sp, table))

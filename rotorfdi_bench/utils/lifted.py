@@ -50,7 +50,12 @@ from scipy.linalg.blas import dgemm as _dgemm
 from .modal import real_modal_basis
 from .scratch import check_out_array
 
-__all__ = ["LiftedStateSpace", "LiftedFilterBank", "real_modal_basis", "lifted_realization"]
+__all__ = [
+    "LiftedStateSpace",
+    "real_modal_basis",
+    "lifted_realization",
+    "copy_rows",
+]
 
 #: Entries of the powers of F below this are set to 0: their products with states
 #: underflow into subnormal numbers, whose arithmetic is up to 100 times slower, and they
@@ -62,6 +67,35 @@ _FLUSH_BELOW = 1e-150
 def _flush(M: np.ndarray) -> np.ndarray:
     M[np.abs(M) < _FLUSH_BELOW] = 0.0
     return M
+
+
+class _Bump:
+    """Consecutive views of one flat float64 work array (the levels of a recursion)."""
+
+    __slots__ = ("buf", "pos")
+
+    def __init__(self, buf: np.ndarray) -> None:
+        self.buf, self.pos = buf, 0
+
+    def take(self, size: int) -> np.ndarray:
+        view = self.buf[self.pos : self.pos + size]
+        if view.size != size:
+            raise RuntimeError("lifted work memory too small (internal error)")
+        self.pos += size
+        return view
+
+
+def copy_rows(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[...] = src`` for float64 arrays whose last axis is contiguous, the rows of
+    that axis copied as single items (void items of its byte length): the same bytes,
+    in half the time of numpy's loop over short rows of doubles (n = 8 or 16)."""
+    item = np.dtype((np.void, src.shape[-1] * src.itemsize))
+    try:
+        d, s = dst.view(item), src.view(item)
+    except ValueError:  # a layout the view does not cover
+        np.copyto(dst, src)
+        return
+    np.copyto(d, s)
 
 
 class LiftedStateSpace:
@@ -195,43 +229,63 @@ class LiftedStateSpace:
         return best
 
     # ---- evaluation --------------------------------------------------------------------
+    def _work_size(self, N: int) -> int:
+        """Float64 elements of work memory for the block-start recursion of N steps
+        (:meth:`_recursion`: at each level the position-major local responses and the
+        states, the block ends one level up)."""
+        L, n = self.block_length, self.n_states
+        size = 0
+        while N > 2 * L:
+            nb = -(-N // L)
+            size += L * nb * n + (nb * L + 1) * n
+            N = nb
+        return size + (N + 1) * n
+
     def _state_recursion(self, x0: np.ndarray, G: np.ndarray, level: int) -> np.ndarray:
-        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``.
+        """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``
+        (a new array; see :meth:`_recursion`)."""
+        N = G.shape[0]
+        mem = _Bump(np.empty(self._work_size(N)))
+        return self._recursion(np.asarray(x0, dtype=float), G, level, mem)[1:].copy()
+
+    def _recursion(self, x0: np.ndarray, G: np.ndarray, level: int, mem: _Bump) -> np.ndarray:
+        """``[x_0; x_1; ...; x_N]`` (N + 1, n), a view of ``mem``, of x_j = F_l x_{j-1} + g_j
+        (rows of G), F_l of ``level``.
 
         Blocks of L: the local responses of all blocks advance together, position by
         position (the data stored position-major, so that every step is one in-place
         BLAS product-and-add, ``dgemm`` with beta = 1, on contiguous memory), the block
         ends form the same problem one level up, and the states follow from the block
-        starts by one product. Every operation and its operands' shapes are those of the
-        time-major evaluation with separate products and additions (the same sums in the
-        same order: with the same BLAS the results are the same bits; tested).
+        starts by one more product-and-add. Every operation and its operands' shapes are
+        those of the time-major evaluation with separate products and additions (the
+        same sums in the same order: with the same BLAS the results are the same bits;
+        tested); the data movements between the two layouts copy rows of n doubles as
+        single items (:func:`copy_rows`).
         """
         L, n = self.block_length, self.n_states
         N = G.shape[0]
-        lev = self._level(level)
         if N <= 2 * L:
-            FT = lev["FT"]
-            X = np.empty((N, n))
-            x = x0
+            FT = self._level(level)["FT"]
+            S = mem.take((N + 1) * n).reshape(N + 1, n)
+            S[0] = x = x0
             for j in range(N):
-                x = X[j] = x @ FT + G[j]
-            return X
+                x = S[j + 1] = x @ FT + G[j]
+            return S
         nb = -(-N // L)
         full = N // L
-        # position-major local responses Hp[i, b] (block b, position i), zero padded
-        Hp = np.empty((L, nb, n))
-        Hp.transpose(1, 0, 2)[:full] = G[: full * L].reshape(full, L, n)
+        Hp = mem.take(L * nb * n).reshape(L, nb, n)  # Hp[i, b]: block b, position i
+        S = mem.take((nb * L + 1) * n).reshape(nb * L + 1, n)
+        copy_rows(Hp.transpose(1, 0, 2)[:full], G[: full * L].reshape(full, L, n))
         if full < nb:
             rest = N - full * L
             Hp[:rest, full] = G[full * L :]
             Hp[rest:, full] = 0.0
-        X = np.empty((nb, L * n))
-        self._advance_blocks(x0, Hp, level, X)
-        return X.reshape(nb * L, n)[:N]
+        self._advance_blocks(x0, Hp, level, S, mem)
+        return S[: N + 1]
 
-    def _advance_blocks(self, x0: np.ndarray, Hp: np.ndarray, level: int, X: np.ndarray
-                        ) -> None:
-        """The states of all blocks into ``X`` (nb, L n), sample-major, from the local
+    def _advance_blocks(self, x0: np.ndarray, Hp: np.ndarray, level: int, S: np.ndarray,
+                        mem: _Bump) -> None:
+        """``S`` (nb L + 1, n) = [x0; the states of all blocks, sample-major] from the local
         responses ``Hp`` (L, nb, n) position-major at ``level``: Hp advanced position by
         position in place, the block ends one level up, then F_l^(i+1) s_b + Hp."""
         L, (_, nb, n) = self.block_length, Hp.shape
@@ -239,47 +293,39 @@ class LiftedStateSpace:
         Fl = lev["F"]  # F_l, Fortran order: Hp[i] <- Hp[i - 1] F_l^T + Hp[i] in place
         for i in range(1, L):
             _dgemm(1.0, Fl, Hp[i - 1].T, beta=1.0, c=Hp[i].T, overwrite_c=1)
-        ends = self._state_recursion(x0, Hp[L - 1], level + 1)
-        starts = np.empty((nb, n))
-        starts[0] = x0
-        starts[1:] = ends[:-1]
-        np.matmul(starts, lev["PT"], out=X)  # F_l^(i+1) s_b side by side, sample-major
-        X.reshape(nb, L, n).__iadd__(Hp.transpose(1, 0, 2))
+        E = self._recursion(x0, Hp[L - 1], level + 1, mem)  # [x0; block ends]
+        S[0] = x0
+        X = S[1:].reshape(nb, L * n)
+        copy_rows(X.reshape(nb, L, n), Hp.transpose(1, 0, 2))
+        # X <- starts PT + Hp (F_l^(i+1) s_b side by side), the product added in place
+        _dgemm(1.0, lev["PT"].T, E[:-1].T, beta=1.0, c=X.T, overwrite_c=1)
 
     def _block_ends(self, x0: np.ndarray, Ub: np.ndarray, WT: np.ndarray, work) -> np.ndarray:
         """``[x0; s_1; ...; s_nf]`` (nf + 1, n): the output-block starts of
         s_{b+1} = F^K s_b + W u_b, from the stacked inputs ``Ub`` (nf, K m') and W^T.
 
-        Level 1 of :meth:`_state_recursion` in (reused) work memory, the local responses
+        Level 1 of :meth:`_recursion` in (reused) work memory, the local responses
         G = U_b W^T written straight into their position-major places (one product per
         block position, no copy of G); the result starts with x0 (the outputs O s_b of
         all blocks are one product). A view of ``work`` (a ScratchBuffer) when given.
         """
         L, n = self.block_length, self.n_states
         N, Km = Ub.shape
-        lev = self._level(1)
+        size = self._work_size(N)
+        mem = _Bump(np.empty(size) if work is None else work.get(size))
         if N <= 2 * L:
-            S = np.empty((N + 1, n)) if work is None else work.get((N + 1) * n).reshape(N + 1, n)
-            S[0] = x0
-            G = S[1:]
-            np.matmul(Ub, WT, out=G)
-            FT, x = lev["FT"], x0
-            for j in range(N):
-                x = G[j] = x @ FT + G[j]
-            return S
+            G = np.matmul(Ub, WT)
+            return self._recursion(x0, G, 1, mem)
         nb = -(-N // L)
         full = N // L
         rest = N - full * L
-        size = L * nb * n + (nb * L + 1) * n
-        buf = np.empty(size) if work is None else work.get(size)
-        Hp = buf[: L * nb * n].reshape(L, nb, n)  # Hp[i, b]: block b, position i
-        S = buf[L * nb * n :].reshape(nb * L + 1, n)
+        Hp = mem.take(L * nb * n).reshape(L, nb, n)  # Hp[i, b]: block b, position i
+        S = mem.take((nb * L + 1) * n).reshape(nb * L + 1, n)
         np.matmul(Ub[: full * L].reshape(full, L, Km).transpose(1, 0, 2), WT, out=Hp[:, :full])
         if rest:
             np.matmul(Ub[full * L :], WT, out=Hp[:rest, full])
             Hp[rest:, full] = 0.0
-        S[0] = x0
-        self._advance_blocks(x0, Hp, 1, S[1:].reshape(nb, L * n))
+        self._advance_blocks(x0, Hp, 1, S, mem)
         return S[: N + 1]
 
     def simulate(
@@ -355,111 +401,6 @@ class LiftedStateSpace:
         return Y, x
 
 
-class LiftedFilterBank:
-    r"""One SISO filter x_{j+1} = F x_j + B u_j, y_j = C x_j + D u_j applied to many
-    channels at once, each with its own state, evaluated by lifting.
-
-    Channel-major data (c, N). With output blocks of K samples (module docstring) every
-    channel's block outputs are :math:`y_b = O s_b + T u_b` with the K x K Toeplitz
-    matrix T of the impulse response, so the filter costs one product of (c N / K, K) by
-    (K, K) plus the block-start recursion, which runs for all channels together with the
-    block-diagonal transition :math:`I_c \otimes F^K` (about 2 K + 4 n (1 + n c / K)
-    flops per channel sample). Equal to the sample recursion to rounding (not bit for
-    bit); use a realisation whose F is normal (e.g. :func:`real_modal_basis`).
-
-    Parameters
-    ----------
-    F : (n, n) array_like
-        Float64 or extended precision (numpy.longdouble; the lifted matrices are then
-        computed in it and rounded once).
-    B : (n,) array_like
-    C : (n,) array_like
-    D : float
-    output_block : int
-        K (>= 1).
-    """
-
-    def __init__(self, F, B, C, D, output_block: int = 16):
-        # the lifted matrices are computed in the precision of the arguments (e.g.
-        # numpy.longdouble: rounded once to float64, for poles close to 1 whose powers
-        # and Markov parameters are sensitive to the rounding of F), then used in float64
-        F = np.asarray(F)
-        dtype = np.result_type(F, np.float64)
-        F = F.astype(dtype)
-        n = F.shape[0]
-        if F.shape != (n, n):
-            raise ValueError(f"F must be square, got {F.shape}")
-        B = np.asarray(B).astype(dtype).reshape(n)
-        C = np.asarray(C).astype(dtype).reshape(n)
-        D = np.asarray(D).astype(dtype).reshape(())
-        if int(output_block) != output_block or int(output_block) < 1:
-            raise ValueError(f"output_block must be an integer >= 1, got {output_block!r}")
-        K = self.output_block = int(output_block)
-        self.n_states = n
-        P = np.empty((K + 1, n, n), dtype=dtype)
-        P[0] = np.eye(n)
-        for i in range(1, K + 1):
-            P[i] = _flush(P[i - 1] @ F)
-        h = np.array([C @ P[i] @ B for i in range(K)])  # Markov parameters
-        T = np.zeros((K, K), dtype=dtype)  # y_i = sum_j T[i, j] u_j within a block
-        for i in range(K):
-            T[i, i] = D
-            T[i, :i] = h[:i][::-1]
-        self._TT = np.ascontiguousarray(T.T, dtype=float)
-        self._WT = np.ascontiguousarray(np.stack([P[K - 1 - j] @ B for j in range(K)]), float)
-        self._OT = np.ascontiguousarray(np.stack([C @ P[i] for i in range(K)]).T, float)
-        self._FK = P[K].astype(float)
-        self.F, self.B, self.C, self.D = F.astype(float), B.astype(float), C.astype(float), float(D)
-        self._recursions: dict[int, LiftedStateSpace] = {}
-
-    def _recursion(self, c: int) -> LiftedStateSpace:
-        """Block-start recursion of c channels: states side by side, c n wide."""
-        if c not in self._recursions:
-            Fc = np.kron(np.eye(c), self._FK)
-            z = np.zeros((Fc.shape[0], 1))
-            self._recursions[c] = LiftedStateSpace(Fc, z, z.T, np.zeros((1, 1)), output_block=1)
-        return self._recursions[c]
-
-    def process(
-        self, U: np.ndarray, x0: np.ndarray, out: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """Outputs (c, N) and final states (c, n) for inputs U (c, N) from states x0 (c, n).
-
-        ``out``: an optional C-contiguous float64 (c, N) array written with the outputs
-        and returned (a reused work array: no new memory per call).
-        """
-        U = np.asarray(U, dtype=float)
-        c, N = U.shape
-        n, K = self.n_states, self.output_block
-        x = np.array(x0, dtype=float).reshape(c, n)
-        Y = np.empty((c, N)) if out is None else check_out_array(out, (c, N))
-        nf = N // K if N >= 4 * K else 0
-        if nf:
-            # every channel's blocks as rows of one 2-D array (c nf, K): one product each
-            Ub = U[:, : nf * K].reshape(c * nf, K)  # a view when U holds whole blocks
-            whole = nf * K == N
-            Yb = Y.reshape(c * nf, K) if whole else np.empty((c * nf, K))
-            np.matmul(Ub, self._TT, out=Yb)
-            # W u_b by block: (c, nf, n) -> (nf, c n)
-            G = (Ub @ self._WT).reshape(c, nf, n).transpose(1, 0, 2).reshape(nf, c * n)
-            ends = self._recursion(c)._state_recursion(x.reshape(c * n), G, 1)
-            starts = np.empty((c, nf, n))  # channel-major block starts
-            starts[:, 0] = x
-            starts[:, 1:] = ends[:-1].reshape(nf - 1, c, n).transpose(1, 0, 2)
-            # Yb += starts O^T in place (Fortran views of the row-major arrays)
-            _dgemm(1.0, self._OT.T, starts.reshape(c * nf, n).T, beta=1.0, c=Yb.T,
-                   overwrite_c=1)
-            if not whole:
-                Y[:, : nf * K] = Yb.reshape(c, nf * K)
-            x = ends[-1].reshape(c, n)
-        FT = self.F.T
-        for j in range(nf * K, N):  # the rest, sample by sample (all channels at once)
-            u = U[:, j]
-            Y[:, j] = x @ self.C + self.D * u
-            x = x @ FT + u[:, None] * self.B[None, :]
-        return Y, x
-
-
 def lifted_realization(
     F,
     B,
@@ -498,3 +439,13 @@ def lifted_realization(
         return LiftedStateSpace(Fm, T_inv @ B, C @ T, D), T, T_inv, "lifted_modal", growth
     method = "lifted" if growth <= max_growth_fallback else "loop"
     return system, None, None, method, growth
+
+
+def __getattr__(name: str):
+    # LiftedFilterBank moved to lifted_bank (it builds on LiftedStateSpace): still found
+    # here, e.g. by pickles of fitted detectors that name this module
+    if name == "LiftedFilterBank":
+        from .lifted_bank import LiftedFilterBank
+
+        return LiftedFilterBank
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
