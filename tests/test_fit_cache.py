@@ -255,6 +255,18 @@ def test_runner_loads_cached_fits_with_the_same_leaderboard_and_refits_a_tampere
     assert len(entries) == 2
     res, states = run("second")
     assert states == ["hit", "hit"] and res.n_fits == 2 and res.n_computed == 8
+    assert res.n_fits_cached == 2 and set(res.phase_times_s) == {"setup", "fits", "scoring",
+                                                                  "tables"}
+    # the tables the run built from the rows it wrote equal those rebuilt from the files
+    from rotorfdi_bench.harness.leaderboard import write_outputs
+
+    written = {n: (tmp_path / "second" / n).read_bytes() for n in ("leaderboard.csv",
+                                                                    "episodes.csv")}
+    write_outputs(tmp_path / "second")
+    for n, data in written.items():
+        text, again = data.decode(), (tmp_path / "second" / n).read_text()
+        # the timing columns come from the same files: everything is equal
+        assert text == again, n
     reference = _tables(tmp_path / "fresh")
     for name in ("first", "second"):
         for table, df in _tables(tmp_path / name).items():

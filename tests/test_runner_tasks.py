@@ -139,3 +139,56 @@ def test_unpickled_detectors_are_memoised_per_thread():
     t.start()
     t.join()
     assert other[0] == first and other[0] is not first
+
+
+def test_write_files_atomically_writes_every_file_and_leaves_nothing_on_failure(tmp_path):
+    from rotorfdi_bench.harness.rundir import write_files_atomically
+
+    files = [(tmp_path / "a" / f"{i:06d}.json", f"row {i}\n".encode() * (i + 1))
+             for i in range(20)]
+    files.append((tmp_path / "big.bin", bytes(range(256)) * 40000))  # several os.write calls
+    write_files_atomically(files)
+    for path, data in files:
+        assert path.read_bytes() == data
+    write_files_atomically([])
+    (tmp_path / "a" / "000003.json").write_bytes(b"old")
+    blocked = tmp_path / "blocked"
+    blocked.mkdir()
+    (blocked / "x").mkdir()  # a directory where a file is to go: its rename fails
+    with pytest.raises(OSError):
+        write_files_atomically([(tmp_path / "a" / "000003.json", b"new"),
+                                (blocked / "x", b"data"), (tmp_path / "a" / "z.json", b"z")])
+    assert (tmp_path / "a" / "000003.json").read_bytes() == b"new"  # renamed before the failure
+    assert not (tmp_path / "a" / "z.json").exists()
+    assert not list(tmp_path.rglob("*.tmp"))  # the batch's temporary files are removed
+
+
+def test_detectors_share_an_episodes_arrays_that_nobody_can_make_writeable():
+    import numpy as np
+
+    from rotorfdi_bench.episodes.recording import Recording
+    from rotorfdi_bench.harness.isolation import detector_view, frozen_input
+
+    n = 50
+    y = np.asfortranarray(np.arange(2.0 * n).reshape(n, 2))
+    y[3, 1] = np.nan
+    rec = Recording(sample_rate_hz=100.0, y=y, speed_rad_s=np.ones(n), angle_rad=np.zeros(n),
+                    u=np.zeros((n, 1)), sensor_names=("a", "b"), meta={"k": [1]})
+    frozen, n_bad = frozen_input(rec)
+    assert n_bad == 1 and frozen.y[3, 1] == frozen.y[2, 1] and np.isnan(y[3, 1])
+    assert frozen.y.flags.f_contiguous  # the memory order of the episode's arrays is kept
+    one, two = detector_view(frozen), detector_view(frozen)
+    assert one.y is two.y  # shared, not copied per detector ...
+    for arr in (one.y, one.speed_rad_s, one.angle_rad, one.u,
+                one.meta["nonfinite_sample_mask"]):
+        with pytest.raises(ValueError):
+            arr.flags.writeable = True  # ... and immutable for good
+        with pytest.raises(ValueError):
+            arr[(0,) * arr.ndim] = 1.0
+    base = one.y
+    while getattr(base, "base", None) is not None and isinstance(base.base, np.ndarray):
+        base = base.base
+    with pytest.raises(ValueError):
+        base.flags.writeable = True
+    one.meta["k"].append(2)  # meta is each detector's own
+    assert two.meta["k"] == [1] and rec.meta["k"] == [1]

@@ -4,7 +4,12 @@ Input (:func:`detector_input`)
     Every detector gets its **own read-only copy** of the truth-less recording, so a
     detector that writes into its input (by mistake or not) fails on its own
     (``ValueError: assignment destination is read-only``, an error row) and can never
-    change what another detector sees.
+    change what another detector sees. The runner makes the finite arrays of an episode
+    once (:func:`frozen_input`) and gives each detector its own recording object over
+    them (:func:`detector_view`, with its own copy of ``meta``): those arrays live in
+    immutable ``bytes``, so no detector can make them writeable again (numpy refuses
+    ``flags.writeable = True`` on a read-only buffer), and sharing them is as safe as a
+    copy each.
 
     **Non-finite sample policy** (NaN or +-inf, e.g. a sensor dropout): each channel of
     ``y``, ``speed_rad_s``, ``angle_rad`` and ``u`` holds its last finite value (a
@@ -28,7 +33,8 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["detector_input", "hold_last_finite", "checked_output"]
+__all__ = ["detector_input", "frozen_input", "detector_view", "hold_last_finite",
+           "checked_output"]
 
 
 def hold_last_finite(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -61,27 +67,45 @@ def hold_last_finite(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return a, bad_rows
 
 
-def _read_only(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)
-    a.flags.writeable = False
-    return a
+def _immutable(a: np.ndarray) -> np.ndarray:
+    """A copy of ``a`` (same dtype, shape and memory order) over an immutable ``bytes``
+    buffer: read-only for good."""
+    order = "F" if a.flags.f_contiguous and not a.flags.c_contiguous else "C"
+    return np.frombuffer(a.tobytes(order=order), dtype=a.dtype).reshape(a.shape, order=order)
+
+
+def frozen_input(rec) -> tuple[object, int]:
+    """The truth-less ``rec`` with finite arrays that nobody can write (see the module
+    docstring), and the count of flagged (non-finite) samples; give each detector its
+    own :func:`detector_view` of it."""
+    arrays, mask = {}, np.zeros(rec.n_samples, dtype=bool)
+    for name in ("y", "speed_rad_s", "angle_rad", "u"):
+        held, bad = hold_last_finite(getattr(rec, name))
+        arrays[name] = _immutable(held)
+        mask |= bad
+    meta = copy.deepcopy(rec.meta)
+    n_bad = int(mask.sum())
+    if n_bad:
+        meta["nonfinite_sample_mask"] = _immutable(mask)
+        meta["n_nonfinite_samples"] = n_bad
+    return dataclasses.replace(rec, truth=None, meta=meta, **arrays), n_bad
+
+
+def detector_view(frozen):
+    """A detector's own recording object over the arrays of :func:`frozen_input`'s
+    recording, with its own copy of ``meta``."""
+    mask = frozen.meta.get("nonfinite_sample_mask")  # immutable: shared like the arrays
+    meta = copy.deepcopy({k: v for k, v in frozen.meta.items() if k != "nonfinite_sample_mask"})
+    if mask is not None:
+        meta["nonfinite_sample_mask"] = mask
+    return dataclasses.replace(frozen, meta=meta)
 
 
 def detector_input(rec) -> tuple[object, int]:
     """A detector's own read-only, finite copy of the truth-less ``rec``; and the count
     of flagged (non-finite) samples (see the module docstring)."""
-    arrays, mask = {}, np.zeros(rec.n_samples, dtype=bool)
-    for name in ("y", "speed_rad_s", "angle_rad", "u"):
-        held, bad = hold_last_finite(getattr(rec, name))
-        arrays[name] = _read_only(held)
-        mask |= bad
-    meta = copy.deepcopy(rec.meta)
-    n_bad = int(mask.sum())
-    if n_bad:
-        mask.flags.writeable = False
-        meta["nonfinite_sample_mask"] = mask
-        meta["n_nonfinite_samples"] = n_bad
-    return dataclasses.replace(rec, truth=None, meta=meta, **arrays), n_bad
+    frozen, n_bad = frozen_input(rec)
+    return detector_view(frozen), n_bad
 
 
 def checked_output(res, n: int) -> tuple[np.ndarray, np.ndarray]:

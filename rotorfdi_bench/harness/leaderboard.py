@@ -259,11 +259,14 @@ def _csv_bytes(df: pd.DataFrame) -> bytes:
 
 
 def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None = None,
-                  fit_errors: dict | None = None, extra_rows: Sequence[dict] = (), log=None):
+                  fit_errors: dict | None = None, extra_rows: Sequence[dict] = (), log=None,
+                  known_results: dict | None = None):
     """(Re)build ``episodes.csv``, ``leaderboard.csv`` and the breakdowns from the results.
 
     Only intact result files are read (:meth:`RunDir.valid_results`); damaged or foreign
     ones are named through ``log`` (default: stderr) and moved to ``quarantine/``.
+    ``known_results``: ``{key: {episode: row}}`` the caller holds exactly as the files
+    read back (:meth:`RunDir.results`): those keys are not read again.
 
     Returns
     -------
@@ -275,7 +278,7 @@ def write_outputs(out_dir, *, manifest: dict | None = None, suite: Suite | None 
     if suite is None:
         suite = Suite.from_dict(manifest["suite_data"], path=manifest.get("suite_path", ""))
     keys = [d["key"] for d in manifest["detectors"]]
-    rows = rd.results(keys) + list(extra_rows)
+    rows = rd.results(keys, known=known_results) + list(extra_rows)
     tables = compute_tables(rd, manifest, suite, rows, fit_errors)
     for name, df in tables.items():
         atomic_write_bytes(rd.table_path(name), table_csv_bytes(name, df))

@@ -29,10 +29,12 @@ Work flow of :func:`run_suite`:
    message) and the run goes on.
 3. The main process writes one small JSON file per (detector, episode),
    ``OUT/results/<key>/<episode>.json`` (with the episode's ``rig``), atomically as
-   results arrive. After a crash or ``kill -9`` a re-run with the same arguments finds
-   them and computes only the rest (a stored result counts only for the same rig).
-   Finally ``episodes.csv``, ``leaderboard.csv`` and the breakdown tables are (re)built
-   from these files (:mod:`rotorfdi_bench.harness.leaderboard`).
+   results arrive (a task's files fsynced together,
+   :func:`~.rundir.write_files_atomically`). After a crash or ``kill -9`` a re-run with
+   the same arguments finds them and computes only the rest (a stored result counts
+   only for the same rig). Finally ``episodes.csv``, ``leaderboard.csv`` and the
+   breakdown tables are (re)built from these files and the rows just written
+   (:mod:`rotorfdi_bench.harness.leaderboard`).
 
 Executors (:mod:`rotorfdi_bench.harness.executors`): in-process (``workers=1``), a
 local process pool (``workers=N``, the default) or dask.distributed (``dask="local"``
@@ -49,12 +51,13 @@ the worker tasks (:mod:`.tasks`) and the executors (:mod:`.executors`).
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 import os
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
@@ -70,7 +73,7 @@ from .rigs import (
     rig_sources,
     rig_specs,
 )
-from .rundir import RESULT_VERSION, RunDir, seal_result
+from .rundir import RESULT_VERSION, RunDir, seal_result, write_files_atomically
 from .specs import (
     DetectorSpec,
     default_detector_factory,
@@ -110,6 +113,24 @@ class RunResult:
     n_reused: int
     n_fits: int
     wall_time_s: float
+    #: fits loaded from the fit cache (:mod:`.fit_cache`; counted in ``n_fits`` too)
+    n_fits_cached: int = 0
+    #: per phase of the main process (``setup``, ``fits``, ``scoring``, ``tables``):
+    #: ``{"wall_s": ..., "cpu_s": ...}`` (CPU of the main process only)
+    phase_times_s: dict = field(default_factory=dict)
+
+
+class _PhaseClock:
+    """Wall and main-process CPU time of consecutive phases of a run."""
+
+    def __init__(self, t_start: float, c_start: float):
+        self.times: dict[str, dict[str, float]] = {}
+        self._t, self._c = t_start, c_start
+
+    def mark(self, name: str) -> None:
+        t, c = time.perf_counter(), time.process_time()
+        self.times[name] = {"wall_s": t - self._t, "cpu_s": c - self._c}
+        self._t, self._c = t, c
 
 
 def _check_run_args(workers: int | None, detectors: Sequence[DetectorSpec]
@@ -183,12 +204,12 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
     """Fit the (detector key, rig index) pairs ``to_fit``; store designs or fit errors.
 
     ``fit_cache``: directory of the fit cache (:mod:`.fit_cache`) or None.
-    Returns the pickled designs by (key, rig index) and the number of fit tasks run
-    (fits loaded from the fit cache included).
+    Returns the pickled designs by (key, rig index), the number of fit tasks run (fits
+    loaded from the fit cache included) and the number of those loaded.
     """
     blobs: dict[tuple[str, int], bytes] = {}
     if not to_fit:
-        return blobs, 0
+        return blobs, 0, 0
     rigs = suite.rigs()
     log(f"fitting {len(to_fit)} detector design(s) on the {suite.name} design kit"
         + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
@@ -197,7 +218,7 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
     tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r),
                          fit_cache))
              for key, r in (to_fit[i] for i in order)]
-    n_fits = 0
+    n_fits = n_cached = 0
 
     def name(key, r):
         where = f" (rig {rigs[r].rig_seed})" if suite.n_rigs > 1 else ""
@@ -208,10 +229,11 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
         for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s,
                                                     affinity=lambda tag: tag[1]):
             n_fits += 1
+            n_cached += isinstance(res, dict) and res.get("fit_cache") == "hit"
             _store_fit(rd, res, key, rigs[r], name(key, r), blobs, r, log, timeout_s)
             phase.done(name(key, r), error=not blobs.get((key, r)))
     release_worker_kit()  # in-process fits (workers=1) kept the last kit here
-    return blobs, n_fits
+    return blobs, n_fits, n_cached
 
 
 def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, log,
@@ -238,7 +260,8 @@ def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, l
         log(f"  {name}: fit FAILED: {res['error']}")
 
 
-def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite
+def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite,
+                   stored: dict[str, dict[int, dict]]
                    ) -> tuple[dict[int, list[tuple[int, int, list[str]]]], int]:
     """Per rig index, ``(episode index, seed, [keys without a result on that rig])``;
     and the number of reused results. A stored result counts only if its ``rig`` is the
@@ -248,7 +271,7 @@ def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite
     pending: dict[int, list[str]] = {}
     n_reused = 0
     for key in keys:
-        have = rd.stored_result_rigs(key)
+        have = rd.stored_result_rigs(key, stored[key])
         for k in range(len(seeds)):
             if have.get(k) == rig_seeds[k]:
                 n_reused += 1
@@ -282,9 +305,10 @@ def _score_tasks(executor, items: dict[int, list], blobs: dict, sources: dict, s
     return tasks
 
 
-def _store_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> bool:
-    """Write one result row (and its example trace), with the episode's ``rig``; False if
-    it is not to be persisted."""
+def _seal_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> tuple[bool, list]:
+    """Seal one result row in place, with the episode's ``rig`` (``row`` is then the
+    result file's content); write its example trace. Returns whether it is to be
+    persisted and the ``(path, bytes)`` of its result file (none if not)."""
     key = row.pop("detector_key")
     persist = row.pop("persist", True)
     example = row.pop("_example", None)
@@ -293,9 +317,11 @@ def _store_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> bool:
     row.update(seal_result(row))  # result_version and content_sha256, checked on reading
     if example is not None:
         atomic_write_bytes(rd.example_path(key, row["episode"]), npz_bytes(example))
-    if persist:
-        write_json(rd.result_path(key, row["episode"]), row)
-    return persist
+    if not persist:
+        return False, []
+    # the bytes write_json writes (indented, sorted keys, newline)
+    text = json.dumps(row, indent=1, sort_keys=True, default=json_safe) + "\n"
+    return True, [(rd.result_path(key, row["episode"]), text.encode())]
 
 
 def _failure_rows(chunk: list, message: str) -> list[dict]:
@@ -306,12 +332,15 @@ def _failure_rows(chunk: list, message: str) -> list[dict]:
 
 
 def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suite: Suite,
-                 progress: RunProgress, timeout_s: float | None = None
+                 progress: RunProgress, timeout_s: float | None = None,
+                 stored: dict[str, dict[int, dict]] | None = None
                  ) -> tuple[int, list[dict]]:
     """Run the scoring tasks, store rows as they arrive; returns (count, transient rows).
 
     A task that times out or whose worker dies gives error rows for its episodes; they
-    are not stored (the next run computes them again).
+    are not stored (the next run computes them again). ``stored``: ``{key: {episode:
+    row}}`` of the intact result files, updated with every file written here (as it
+    reads back: keys sorted).
     """
     rig_seeds = episode_rig_seeds(suite)
     chunk_by_tag = {tag: args[2] for tag, args in tasks}
@@ -326,13 +355,20 @@ def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suit
         for tag, rows in executor.map_unordered(score_task, tasks, timeout_s):
             if isinstance(rows, TaskFailure):
                 rows = _failure_rows(chunk_by_tag[tag], rows.message)
+            files, done = [], []
             for row in rows:
-                error = row.get("status") != "ok"
                 key = row["detector_key"]
-                if not _store_row(rd, row, rig_seeds):  # simulation failure: retried next run
+                persist, row_files = _seal_row(rd, row, rig_seeds)
+                if not persist:  # simulation failure: retried next run
                     transient_rows.append(row)
+                elif stored is not None:
+                    stored.setdefault(key, {})[int(row["episode"])] = dict(sorted(row.items()))
+                files += row_files
+                done.append((labels[key], row.get("status") != "ok"))
+            write_files_atomically(files)  # a task's result files, fsynced together
+            for label, error in done:
                 n_computed += 1
-                phase.done(labels[key], error=error)
+                phase.done(label, error=error)
     return n_computed, transient_rows
 
 
@@ -410,7 +446,7 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         The run directory, the leaderboard and per-episode DataFrames, and counts of
         computed and reused pairs and of fits, with the wall time in s.
     """
-    t_start = time.perf_counter()
+    t_start, c_start = time.perf_counter(), time.process_time()
     retain_freed_memory()  # episodes allocate MB of arrays each (utils.memory); forks inherit it
     log = log or _stderr_log(progress)
     workers, specs = _check_run_args(workers, detectors)
@@ -422,15 +458,17 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
     rd = RunDir(out_dir, log=log)
     with rd.lock("run"):  # one process per run directory; stale temp files are its own
         rd.remove_stale_tmp()
+        use_fit_cache = (fit_cache and fit_cache_enabled()
+                         and detector_factory is default_detector_factory)
         return _run_locked(rd, suite, specs, workers, dask, detector_factory, sources,
-                           episodes_per_task, progress, log, task_timeout_s, t_start,
-                           fit_cache_dir() if fit_cache and fit_cache_enabled()
-                           and detector_factory is default_detector_factory else None)
+                           episodes_per_task, progress, log, task_timeout_s,
+                           _PhaseClock(t_start, c_start),
+                           fit_cache_dir() if use_fit_cache else None)
 
 
 def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detector_factory,
                 sources, episodes_per_task, progress: bool, log, task_timeout_s,
-                t_start: float, fit_cache: str | None = None) -> RunResult:
+                clock: _PhaseClock, fit_cache: str | None = None) -> RunResult:
     """The body of :func:`run_suite` under the directory lock: fit, score, write tables."""
     from . import leaderboard as lb
 
@@ -448,28 +486,36 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
              if (blob := rd.stored_design(unit[0], log, rig=rig_seed_of[unit[1]])) is not None}
 
     executor = make_executor(workers, dask)
+    clock.mark("setup")
     try:
-        fitted, n_fits = _fit_designs(rd, executor, [u for u in fit_specs if u not in blobs],
-                                      fit_specs, detector_factory, sources, suite, log,
-                                      task_timeout_s, display, fit_cache)
+        fitted, n_fits, n_cached = _fit_designs(
+            rd, executor, [u for u in fit_specs if u not in blobs], fit_specs,
+            detector_factory, sources, suite, log, task_timeout_s, display, fit_cache)
         blobs.update(fitted)
+        clock.mark("fits")
         keys = [e["key"] for e in entries if e["label"] not in build_errors]
-        items, n_reused = _pending_items(rd, keys, blobs, suite)
+        # the intact result files, read once: for the pending pairs and for the tables
+        stored = {key: rd.valid_results(key) for key in keys}
+        items, n_reused = _pending_items(rd, keys, blobs, suite, stored)
         n_pairs = sum(len(ks) for rig_items in items.values() for _, _, ks in rig_items)
         if n_reused:
             log(f"resuming: {n_reused} result(s) already in {rd.root}, {n_pairs} to compute")
         tasks = _score_tasks(executor, items, blobs, sources, suite, episodes_per_task)
         labels = {e["key"]: e["label"] for e in entries}
         n_computed, transient_rows = _run_scoring(rd, executor, tasks, labels, suite,
-                                                  display, task_timeout_s)
+                                                  display, task_timeout_s, stored)
     except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
         executor.close(abort=True)
         raise
     executor.close()
+    clock.mark("scoring")
 
     board, episodes = lb.write_outputs(rd.root, manifest=manifest, suite=suite,
                                        fit_errors=_fit_errors(rd, entries, blobs, suite,
                                                               build_errors),
-                                       extra_rows=transient_rows, log=log)
-    return RunResult(rd.root, board, episodes, n_computed, n_reused, n_fits,
-                     time.perf_counter() - t_start)
+                                       extra_rows=transient_rows, log=log,
+                                       known_results=stored)
+    clock.mark("tables")
+    wall = sum(p["wall_s"] for p in clock.times.values())
+    return RunResult(rd.root, board, episodes, n_computed, n_reused, n_fits, wall,
+                     n_cached, clock.times)

@@ -38,7 +38,7 @@ from ..sim.faults import isolation_class
 from ..utils.jsonio import json_safe
 from .executors import SharedBlob, TaskTimeout, task_thread_limits
 from .fit_cache import fit_cache_key, load_fit, store_fit
-from .isolation import checked_output, detector_input
+from .isolation import checked_output, detector_view, frozen_input
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
 from .specs import DetectorSpec
@@ -310,14 +310,15 @@ def _example_trace(rec, res, scores: np.ndarray, alarms: np.ndarray) -> dict:
     return ex
 
 
-def _score_one(det, rec, rec_in, base: dict, warmup_s: float, keep_example: bool) -> dict:
+def _score_one(det, rec, frozen, n_nonfinite: int, base: dict, warmup_s: float,
+               keep_example: bool) -> dict:
     """Score one episode with one detector: the episode row (and its example trace).
 
-    The detector gets its own read-only, finite copy of ``rec_in``
-    (:func:`~.isolation.detector_input`); its output is checked
-    (:func:`~.isolation.checked_output`).
+    The detector gets its own recording over the episode's read-only, finite arrays
+    ``frozen`` (:func:`~.isolation.frozen_input`, :func:`~.isolation.detector_view`);
+    its output is checked (:func:`~.isolation.checked_output`).
     """
-    det_in, n_nonfinite = detector_input(rec_in)
+    det_in = detector_view(frozen)
     t0 = time.perf_counter()
     res = det.score(det_in)
     dt = time.perf_counter() - t0
@@ -397,19 +398,21 @@ def _score_items(source, detectors: dict, items: list, warmup_s: float,
             continue
         try:
             base = {"episode": int(index), "seed": int(seed), **_truth_fields(rec)}
+            # the detectors' input, once for all of them (each gets its own view)
+            frozen, n_nonfinite = frozen_input(rec.without_truth())
         except Exception as exc:
             for key in keys:
                 rows.append({**base_err, "detector_key": key, "status": "error",
                              "error": error_text(exc), "persist": False})
             continue
-        rec_in = rec.without_truth()
         for key in keys:
             try:
                 digest = digests.get(key)
                 if digest is None:  # once per task, not per episode
                     digest = digests[key] = _blob_digest(detectors[key])
                 det = _load_detector(key, detectors[key], digest)
-                row = _score_one(det, rec, rec_in, base, warmup_s, index in example_episodes)
+                row = _score_one(det, rec, frozen, n_nonfinite, base, warmup_s,
+                                 index in example_episodes)
             except DETECTOR_FAILURES as exc:  # SystemExit too: never a silent end of the run
                 row = {**base, "status": "error", "error": error_text(exc),
                        "traceback": traceback.format_exc(limit=6)}
