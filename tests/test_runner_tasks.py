@@ -142,7 +142,7 @@ def test_unpickled_detectors_are_memoised_per_thread():
 
 
 def test_write_files_atomically_writes_every_file_and_leaves_nothing_on_failure(tmp_path):
-    from rotorfdi_bench.harness.rundir import write_files_atomically
+    from rotorfdi_bench.harness.resultio import write_files_atomically
 
     files = [(tmp_path / "a" / f"{i:06d}.json", f"row {i}\n".encode() * (i + 1))
              for i in range(20)]

@@ -41,8 +41,7 @@ from .identity import source_hash
 from .suites import Suite
 
 __all__ = ["RunDir", "RESULT_VERSION", "TABLE_FILES", "RESULT_REQUIRED_KEYS",
-           "load_manifest", "load_results", "result_content_hash", "seal_result",
-           "write_files_atomically"]
+           "load_manifest", "load_results", "result_content_hash", "seal_result"]
 
 #: Format version of the per-episode result files (bump on incompatible change).
 RESULT_VERSION = 1
@@ -100,55 +99,6 @@ def _result_problem(path: Path, key: str) -> tuple[dict | None, str]:
     if row["content_sha256"] != result_content_hash(row):
         return None, "content hash mismatch (edited or damaged)"
     return row, ""
-
-
-#: Threads that fsync one batch of files (:func:`write_files_atomically`).
-FSYNC_THREADS = 8
-
-
-def write_files_atomically(files: list[tuple[Path, bytes]]) -> None:
-    """Write each ``(path, data)`` as :func:`~rotorfdi_bench.utils.jsonio.atomic_write_bytes`
-    does (a temporary file ``.<name>.<random>.tmp`` in the target directory, fsynced,
-    then renamed over ``path``), with the fsyncs of the batch in parallel threads.
-
-    One fsync after the other costs a journal commit each (measured on this machine's
-    ext4: 3.8 ms per result file, 6.8 s of the main thread for the 1800 files of
-    paper-8sensor); fsyncs in flight together share a commit (0.25 ms per file). Every
-    file is still complete on disk before its rename, and a failure removes the batch's
-    temporary files. The threads end before this returns (nothing is left running when
-    the process pool forks new workers).
-    """
-    import secrets
-    from concurrent.futures import ThreadPoolExecutor
-
-    opened: list[tuple[int, Path, Path]] = []
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
-    try:
-        for path, data in files:
-            path = Path(path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-            fd = os.open(tmp, flags, 0o666)
-            opened.append((fd, tmp, path))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
-        if len(opened) > 1:
-            with ThreadPoolExecutor(min(FSYNC_THREADS, len(opened))) as pool:
-                list(pool.map(os.fsync, [fd for fd, _, _ in opened]))
-        elif opened:
-            os.fsync(opened[0][0])
-        for i, (fd, tmp, path) in enumerate(opened):
-            os.close(fd)
-            opened[i] = (-1, tmp, path)
-            os.replace(tmp, path)
-    except BaseException:
-        for fd, tmp, _ in opened:
-            if fd >= 0:
-                with contextlib.suppress(OSError):
-                    os.close(fd)
-            _unlink_quietly(tmp)  # gone already if it was renamed
-        raise
 
 
 #: Run-directory locks held by this process: lock path -> who holds it.

@@ -51,7 +51,6 @@ the worker tasks (:mod:`.tasks`) and the executors (:mod:`.executors`).
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import os
 import sys
@@ -60,20 +59,21 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..utils.jsonio import atomic_write_bytes, json_safe, write_json
+from ..utils.jsonio import json_safe, write_json
 from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
 from .fit_cache import fit_cache_dir, fit_cache_enabled
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
 from .progress import RunProgress
+from .resultio import PhaseClock, seal_row, write_files_atomically
 from .rigs import (
     episode_rig_seeds,
     fit_error_messages,
     rig_sources,
     rig_specs,
 )
-from .rundir import RESULT_VERSION, RunDir, seal_result, write_files_atomically
+from .rundir import RESULT_VERSION, RunDir
 from .specs import (
     DetectorSpec,
     default_detector_factory,
@@ -85,7 +85,6 @@ from .tasks import (
     EXAMPLE_POINTS,
     error_text,
     fit_task,
-    npz_bytes,
     release_worker_kit,
     score_task,
 )
@@ -118,19 +117,6 @@ class RunResult:
     #: per phase of the main process (``setup``, ``fits``, ``scoring``, ``tables``):
     #: ``{"wall_s": ..., "cpu_s": ...}`` (CPU of the main process only)
     phase_times_s: dict = field(default_factory=dict)
-
-
-class _PhaseClock:
-    """Wall and main-process CPU time of consecutive phases of a run."""
-
-    def __init__(self, t_start: float, c_start: float):
-        self.times: dict[str, dict[str, float]] = {}
-        self._t, self._c = t_start, c_start
-
-    def mark(self, name: str) -> None:
-        t, c = time.perf_counter(), time.process_time()
-        self.times[name] = {"wall_s": t - self._t, "cpu_s": c - self._c}
-        self._t, self._c = t, c
 
 
 def _check_run_args(workers: int | None, detectors: Sequence[DetectorSpec]
@@ -305,25 +291,6 @@ def _score_tasks(executor, items: dict[int, list], blobs: dict, sources: dict, s
     return tasks
 
 
-def _seal_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> tuple[bool, list]:
-    """Seal one result row in place, with the episode's ``rig`` (``row`` is then the
-    result file's content); write its example trace. Returns whether it is to be
-    persisted and the ``(path, bytes)`` of its result file (none if not)."""
-    key = row.pop("detector_key")
-    persist = row.pop("persist", True)
-    example = row.pop("_example", None)
-    row["rig"] = rig_seeds[int(row["episode"])]
-    row["detector_key"] = key
-    row.update(seal_result(row))  # result_version and content_sha256, checked on reading
-    if example is not None:
-        atomic_write_bytes(rd.example_path(key, row["episode"]), npz_bytes(example))
-    if not persist:
-        return False, []
-    # the bytes write_json writes (indented, sorted keys, newline)
-    text = json.dumps(row, indent=1, sort_keys=True, default=json_safe) + "\n"
-    return True, [(rd.result_path(key, row["episode"]), text.encode())]
-
-
 def _failure_rows(chunk: list, message: str) -> list[dict]:
     """Error rows of every (episode, detector) of a task that did not return (retried)."""
     return [{"episode": int(index), "seed": int(seed), "detector_key": key,
@@ -358,7 +325,7 @@ def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suit
             files, done = [], []
             for row in rows:
                 key = row["detector_key"]
-                persist, row_files = _seal_row(rd, row, rig_seeds)
+                persist, row_files = seal_row(rd, row, rig_seeds)
                 if not persist:  # simulation failure: retried next run
                     transient_rows.append(row)
                 elif stored is not None:
@@ -462,13 +429,13 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
                          and detector_factory is default_detector_factory)
         return _run_locked(rd, suite, specs, workers, dask, detector_factory, sources,
                            episodes_per_task, progress, log, task_timeout_s,
-                           _PhaseClock(t_start, c_start),
+                           PhaseClock(t_start, c_start),
                            fit_cache_dir() if use_fit_cache else None)
 
 
 def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detector_factory,
                 sources, episodes_per_task, progress: bool, log, task_timeout_s,
-                clock: _PhaseClock, fit_cache: str | None = None) -> RunResult:
+                clock: PhaseClock, fit_cache: str | None = None) -> RunResult:
     """The body of :func:`run_suite` under the directory lock: fit, score, write tables."""
     from . import leaderboard as lb
 
