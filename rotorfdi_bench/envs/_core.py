@@ -249,6 +249,7 @@ class EpisodeBatch:
         self._scales = column_scales(cfg.scenario.n_sensors, cfg.include_angle, True)
         self._low, self._high = column_bounds(cfg.scenario.n_sensors, cfg.include_angle)
         self._last_frame = cfg.n_frames - 1  # a property of the config: read once
+        self._classes = cfg.fault_classes  # alike (derived from the scenario on every read)
 
     # -- episodes -------------------------------------------------------------------
     def make(self, seeds, options: dict | None = None) -> list[tuple]:
@@ -281,7 +282,7 @@ class EpisodeBatch:
         if not indices:
             return
         triples = self.make(seeds, options) if made is None else made
-        classes = self.cfg.fault_classes
+        classes = self._classes
         for i, s, (rec, noise, pending) in zip(indices, seeds, triples, strict=True):
             rows = None if pending is None else pending.start
             episode_observations(rec, self.cfg, out=self.obs[i], sensor_rows=rows)
