@@ -9,6 +9,10 @@ Measured in one run:
   machine is shared). ``env_steps_per_s``: steps per second of a uniformly random policy
   (seeded) including the resets its alarms cause (with ``terminate_on_alarm`` an episode
   lasts about 2 steps), i.e. what an RL library sees.
+  ``seedless_reset_mean_ms`` / ``..._cpu_ms``: the mean cost of ``reset()`` without a
+  seed (what an RL library calls), over the first 79 such resets after a seeded one; they
+  are served from episodes made ahead in batches (``RotorFDIEnv.reset``), so the cost
+  comes in bursts and the mean is the figure (the median would hide the bursts).
 * ``vector_64``: ``gymnasium.make_vec(..., num_envs=64, vectorization_mode=
   "vector_entry_point")``; ``reset_ms`` of the whole batch, ``step_ms`` per batched step,
   ``env_steps_per_s`` = 64 x batched random-policy steps per second (autoresets included).
@@ -54,6 +58,9 @@ STEP_TARGET_MS = 0.2
 PPO_TARGET_STEPS_PER_S = 300.0
 #: Observation options of the PPO run (what an RL user should pass).
 PPO_ENV_KWARGS = {"flat_observation": True, "dtype": "float32", "normalize": True}
+#: Seedless resets timed together (after the batches made ahead reached full size:
+#: 1 + 2 + 4 + 8 = 15 of them, then 16 per batch).
+SEEDLESS_RESETS = 15 + 4 * 16
 #: Rollout length of the PPO runs (steps between updates).
 PPO_N_STEPS = 256
 
@@ -84,6 +91,11 @@ def _single(n_resets: int, n_steps: int) -> dict:
         steps.append((wall, cpu))
         if term or trunc:
             env.reset()
+    # resets without a seed (an RL library's): served from episodes made ahead in batches,
+    # so their cost comes in bursts; the mean over SEEDLESS_RESETS (whole batches) counts
+    env.reset(seed=30_000)
+    seedless_wall, seedless_cpu, _ = _timed(
+        lambda: [env.reset() for _ in range(SEEDLESS_RESETS)])
     rng = np.random.default_rng(0)
     env.reset(seed=20_000)
     t0 = time.perf_counter()
@@ -97,6 +109,8 @@ def _single(n_resets: int, n_steps: int) -> dict:
     return {
         "reset_ms": float(reset_wall * 1e3),
         "reset_cpu_ms": float(reset_cpu * 1e3),
+        "seedless_reset_mean_ms": seedless_wall / SEEDLESS_RESETS * 1e3,
+        "seedless_reset_mean_cpu_ms": seedless_cpu / SEEDLESS_RESETS * 1e3,
         "exact_reset_ms": float(exact[0] * 1e3),
         "exact_reset_cpu_ms": float(exact[1] * 1e3),
         "step_ms": float(np.median(s[:, 0]) * 1e3),
