@@ -209,6 +209,68 @@ def test_lifted_with_one_output_matrix_per_system_equals_one_by_one():
     assert np.array_equal(Y, Y0) and np.array_equal(zL, zL0)
 
 
+@pytest.mark.parametrize("lengths", [
+    [3_000, 3_500, 4_000, 3_100, 2_900],  # block length 16, rows of different counts
+    [4_200, 6_911, 5_000, 7_000],  # 32
+    [9_000, 10_000, 8_191],  # 32, the first's z_L of another remainder
+])
+def test_lifted_with_a_length_per_system_equals_each_alone(lengths):
+    """A stack whose systems have pieces of different lengths (faults with different
+    onsets, one block length): each system's samples and end state are the bits it gets
+    alone, with the output array or a list of per-system outputs, and so is the next piece
+    (the same matrices: the doubling and the powers of the first piece reused)."""
+    rng = np.random.default_rng(len(lengths))
+    N, m, ny = len(lengths), 36, 8
+    Phi, Cz = _stable_stack(rng, N, m), rng.standard_normal((N, ny, m))
+    z0, z1 = rng.standard_normal((N, m)), rng.standard_normal((N, m))
+    second = [10_000 - v for v in lengths]
+    work: dict = {}
+    R = max(exact._padded_length(v, ny) for v in lengths)
+    out = np.full((N, R, ny), np.nan)
+    Y, zL = exact._lifted(Phi, Cz, z0, lengths, out=out, work=work)
+    outs = [np.full((exact._padded_length(v, ny), ny), np.nan) for v in second]
+    same = len({exact._block_length(v, ny) for v in second}) == 1
+    if same:
+        Y2, zL2 = exact._lifted(Phi, Cz, z1, second, out=outs, work=work, same_as_last=True)
+    for i, v in enumerate(lengths):
+        Yi, zLi = exact._lifted(Phi[i : i + 1], Cz[i : i + 1], z0[i : i + 1], v)
+        assert np.shares_memory(Y[i], out)
+        assert np.array_equal(Y[i], Yi[0]) and np.array_equal(zL[i], zLi[0]), (i, v)
+        if same:
+            Yi, zLi = exact._lifted(Phi[i : i + 1], Cz[i : i + 1], z1[i : i + 1], second[i])
+            assert np.shares_memory(Y2[i], outs[i])
+            assert np.array_equal(Y2[i], Yi[0]) and np.array_equal(zL2[i], zLi[0]), (i, v)
+    with pytest.raises(ValueError, match="same block length"):
+        exact._lifted(Phi[:2], Cz[:2], z0[:2], [100, 10_000])
+
+
+def test_faults_with_different_onsets_simulated_together_equal_each_alone():
+    """simulate_batch stacks the episodes whose pieces have the same block lengths, also
+    when their fault onsets (and so the pieces' bounds) differ: each gets its own bits."""
+    from rotorfdi_bench.sim.integrators import simulate, simulate_batch
+    from rotorfdi_bench.sim.profiles import ConstantSpeed
+    from rotorfdi_bench.sim.system import FaultTiming, TruthSystem
+
+    sc = Scenario(n_sensors=8)
+    rng = np.random.default_rng(4)
+    systems, profiles, timings = [], [], []
+    for j, onset in enumerate([3_000, 3_500, 4_100, 5_000, 5_900, 6_500, 3_000, 7_000]):
+        cfg = varied_rig_config(sc, rng.standard_normal(5))
+        model = assembly.truth_state_space(cfg, sc.truth_model)
+        E = model.unbalance_input(rig_unbalances(sc))
+        systems.append(TruthSystem(model.A0, model.Ag, model.B, model.C, E, 0.3 * E[:, ::-1]))
+        profiles.append(ConstantSpeed(float(rng.uniform(30, 940)), float(rng.uniform(0, 6))))
+        timings.append(FaultTiming(onset, 0 if j % 3 else 400))
+    sigs = [exact.exact_signature(s, 10_000, t, 20) for s, t in zip(systems, timings,
+                                                                     strict=True)]
+    assert len(set(sigs)) < len({t.onset_index for t in timings})  # onsets share stacks
+    batch = simulate_batch(systems, profiles, 10_000, 1e4, timings=timings)
+    for res, s, p, t in zip(batch, systems, profiles, timings, strict=True):
+        alone = simulate(s, p, 10_000, 1e4, timing=t)
+        assert res.y.tobytes() == alone.y.tobytes()
+        assert res.x_final.tobytes() == alone.x_final.tobytes()
+
+
 def test_row_block_probe_rejects_odd_output_counts():
     # ny not a multiple of the tile: the observability blocks stay separate products
     assert exact._row_blocks_exact(34, 3)[0] is False

@@ -60,11 +60,11 @@ def _lifted(
     Phi: np.ndarray,
     Cz: np.ndarray,
     z0: np.ndarray,
-    L: int,
-    out: np.ndarray | None = None,
+    L,
+    out=None,
     work: dict | None = None,
     same_as_last: bool = False,
-) -> tuple[np.ndarray, np.ndarray]:
+):
     """Outputs y_l = Cz Phi^l z0 (l < L) and z_L = Phi^L z0 for a stack of N systems.
 
     ``Phi`` (N, m, m), ``Cz`` (ny, m) or one per system (N, ny, m), ``z0`` (N, m) -> ``Y``
@@ -74,17 +74,27 @@ def _lifted(
     is one matrix product per system. A single system is a stack of one, so
     batched and one-by-one results are identical.
 
+    ``L`` may also be one length per system (N,), all with the same block length K
+    (:func:`_block_length`): the doubling then runs for the longest, and each system's
+    rows are those it computes alone (whole tiles of rows, :func:`_row_blocks_exact`),
+    its output product and z_L its own; ``Y`` is then a list of the systems' outputs.
+
     ``out`` ((N, R, ny) with R >= ceil(L / K) K, see :func:`_padded_length`; each system's
-    rows contiguous) receives the products in its first rows (``Y`` is then a view of it);
+    rows contiguous; or a list of N such (R_i, ny) arrays) receives the products in its
+    first rows (``Y`` is then a view of it);
     ``work`` is a dict of doubling buffers reused between calls (fewer fresh pages).
     ``same_as_last``: ``Phi`` and ``Cz`` hold the values of the previous call with this
     ``work`` (the next constant-matrix piece of the same episodes): its ``Obs[l]`` and
-    powers of Phi are reused (a prefix, or the doubling continued where it stopped: the
-    same products). None of these changes the arithmetic.
+    powers of Phi (those of the ``Z`` doubling included) are reused (a prefix, or the
+    doubling continued where it stopped: the same products). None of these changes the
+    arithmetic.
     """
     N, m, _ = Phi.shape
     ny = Cz.shape[-2]
-    K = _block_length(L, ny)
+    Ls = [int(L)] * N if np.ndim(L) == 0 else [int(v) for v in L]
+    K = _block_length(Ls[0], ny)
+    if any(_block_length(v, ny) != K for v in Ls):
+        raise ValueError("_lifted: the lengths of one call must have the same block length")
     flat, trim = _row_blocks_exact(m, ny)
     # the doubling fills preallocated buffers (no regrown concatenations); every product
     # has the shape it always had, or one that gives the same bits (_row_blocks_exact),
@@ -102,44 +112,75 @@ def _lifted(
             powers = list(last[2])
         else:
             Obs[:, 0] = Cz
-            powers = [Phi]  # Phi^(2^i), reused for z_L below
+            powers = [Phi]  # Phi^(2^i), reused for the Z doubling and z_L below
             s = 1
     while s < K:  # Obs[:, l] = Cz Phi^l, P = Phi^s
-        P = powers[s.bit_length() - 1]
+        P = _square_to(powers, s.bit_length() - 1)
         if flat:  # the s blocks as one (s ny, m) x (m, m) product per system
             Of = Obs.reshape(N, K * ny, m)
             np.matmul(Of[:, : s * ny], P, out=Of[:, s * ny : 2 * s * ny])
         else:
             np.matmul(Obs[:, :s], P[:, None], out=Obs[:, s : 2 * s])
-        powers.append(P @ P)
         s *= 2
+    log_K = K.bit_length() - 1
+    _square_to(powers, log_K)  # Phi^K (z_L's powers below it are there already)
     if work is not None and (last is None or last[0] < K):
         work["last"] = (K, Obs, powers)
-    P = powers[K.bit_length() - 1]  # Phi^K
-    nb = -(-L // K)
+    nbs = [-(-v // K) for v in Ls]
+    nb = max(nbs)
     Z = _buffer(work, "z", (N, 1 << max(0, (nb - 1).bit_length()), m))
     Z[:, 0] = z0
-    Q = P
-    s = 1
-    while s < nb:  # Z[:, j] = (Phi^K)^j z0
+    s, j = 1, 0
+    while s < nb:  # Z[:, j] = (Phi^K)^j z0, with Q = Phi^(K s) = powers[log_K + log2 s]
+        Q = _square_to(powers, log_K + j)
         # the last step needs nb - s of its s rows: a multiple of _TILE rows of them
         k = min(s, -(-(nb - s) // _TILE) * _TILE) if trim else s
         np.matmul(Z[:, :k], np.swapaxes(Q, 1, 2), out=Z[:, s : s + k])
         s *= 2
-        if s < nb:
-            Q = Q @ Q
-    Z = Z[:, :nb]
+        j += 1
+    return _lifted_outputs(Z, Obs, powers, Ls, nbs, out)
+
+
+def _lifted_outputs(Z, Obs, powers, Ls, nbs, out):
+    """:func:`_lifted`'s outputs ``y[jK + l] = Obs[l] Z[j]`` (into ``out``) and z_L, from its
+    doublings (``Obs`` (N, K, ny, m), ``Z`` (N, >= max nbs, m), ``powers`` up to Phi^K)."""
+    N, K, ny, m = Obs.shape
+    log_K = K.bit_length() - 1
+    nb = max(nbs)
     Ot = np.swapaxes(Obs.reshape(N, K * ny, m), 1, 2)  # (N, m, K ny)
     if out is None:
         out = _buffer(None, "y", (N, nb * K, ny))
-    prod = out[:, : nb * K]
-    blocks = prod.view()
-    blocks.shape = (N, nb, K * ny)  # raises unless a view (the products land in out)
-    np.matmul(Z, Ot, out=blocks)
-    Y = prod[:, :L]
-    rem = L - (nb - 1) * K
-    zL = (_power(powers, rem) @ Z[:, -1, :, None])[..., 0]
+    if isinstance(out, np.ndarray) and len(set(nbs)) == 1:
+        prod = out[:, : nb * K]
+        blocks = prod.view()
+        blocks.shape = (N, nb, K * ny)  # raises unless a view (the products land in out)
+        np.matmul(Z[:, :nb], Ot, out=blocks)
+        Y = prod[:, : Ls[0]]
+    else:  # one product per system, of its own rows (the same as alone)
+        Y = []
+        for i in range(N):
+            prod = out[i][: nbs[i] * K]
+            blocks = prod.view()
+            blocks.shape = (nbs[i], K * ny)
+            np.matmul(Z[i, : nbs[i]], Ot[i], out=blocks)
+            Y.append(prod[: Ls[i]])
+    rems = [v - (b - 1) * K for v, b in zip(Ls, nbs, strict=True)]
+    if len(set(rems)) == 1 and len(set(nbs)) == 1:
+        zL = (_power(powers, rems[0]) @ Z[:, nb - 1, :, None])[..., 0]
+    else:  # each system's power of its own remainder (stacks of one: the same products)
+        zL = np.empty((N, m))
+        for i in range(N):
+            own = [P[i : i + 1] for P in powers[: log_K + 1]]
+            zL[i] = (_power(own, rems[i]) @ Z[i : i + 1, nbs[i] - 1, :, None])[0, :, 0]
     return Y, zL
+
+
+def _square_to(powers: list[np.ndarray], i: int) -> np.ndarray:
+    """``powers[i]`` of the squarings ``powers[j + 1] = powers[j] @ powers[j]``, computed
+    (and kept in the list) where missing."""
+    while len(powers) <= i:
+        powers.append(powers[-1] @ powers[-1])
+    return powers[i]
 
 
 #: Rows of the tiles of the BLAS matrix products (OpenBLAS's Haswell/Zen dgemm: 8 columns
@@ -254,12 +295,16 @@ def _piece_params(system: TruthSystem, timing: FaultTiming, kind, h: float) -> t
 
 def exact_signature(system: TruthSystem, n_samples: int, timing: FaultTiming, stages: int) -> tuple:
     """Episodes with equal signatures are simulated as one stack (each system with its own
-    matrices, C included: a stack only shares the loop over its systems)."""
+    matrices, C included: a stack only shares the loop over its systems): the block
+    length of :func:`_lifted` per constant-matrix piece (the pieces themselves may start
+    and end at other samples, e.g. faults with other onsets) and the state and output
+    sizes."""
+    ny = system.n_outputs
     pieces = _pieces(n_samples, timing, system.dA_fault is not None, stages)
     return (
-        tuple((a, b) for a, b, _ in pieces),
+        tuple(_block_length(b - a, ny) for a, b, _ in pieces),
         system.n_states,
-        system.n_outputs,
+        ny,
         system.E_fault is not None,
     )
 
@@ -275,9 +320,11 @@ def simulate_exact_group(
     """Exact path for episodes ``(system, profile, timing, x0)`` with one signature.
 
     The episodes are propagated in stacks of at most ``stack`` (the working set stays
-    cache-sized); the outputs of all episodes are views of one array and the doubling
-    buffers are reused from stack to stack (one allocation instead of one per stack and
-    piece: fewer first-touch page faults). Returns ``(y, x_final)`` per episode.
+    cache-sized), piece by piece (one :func:`_lifted` call per piece of a stack, whose
+    episodes' pieces may start at different samples); the outputs of all episodes are
+    views of one array and the doubling buffers are reused from stack to stack (one
+    allocation instead of one per stack and piece: fewer first-touch page faults). Each
+    episode's samples are those it gets alone. Returns ``(y, x_final)`` per episode.
     """
     N = len(items)
     sys0 = items[0][0]
@@ -297,10 +344,9 @@ def simulate_exact_group(
     piece_lists = [
         _pieces(n_samples, it[2], it[0].dA_fault is not None, bearing_ramp_stages) for it in items
     ]
-    bounds = [b[:2] for b in piece_lists[0]]
     # every piece's products land in the outputs directly (no copy): a piece's padding rows
     # fall on the next piece's rows (computed afterwards) or on rows past n_samples
-    end = max(a + _padded_length(b - a, ny) for a, b in bounds)
+    end = max(a + _padded_length(b - a, ny) for pieces in piece_lists for a, b, _ in pieces)
     ys = np.empty((N, end, ny))[:, :n_samples]
     x_final = np.empty((N, n))
     # constant speed: Omega is read once per episode
@@ -312,14 +358,19 @@ def simulate_exact_group(
         if not shared_C:
             Cz = Cz_all[c : c + len(chunk)]
         keys = None
-        for p, (start, stop) in enumerate(bounds):
+        for p in range(len(piece_lists[c])):
             Phis, Z0, new_keys = _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m,
                                                  cache)
             # the same matrices as the last piece (e.g. before and after an abrupt fault)
             same = p > 0 and new_keys == keys
             keys = new_keys
-            _, ZL = _lifted(Phis, Cz, Z0, stop - start, out=ys.base[c : c + len(chunk), start:],
-                            work=work, same_as_last=same)
+            spans = [piece_lists[i][p][:2] for i in chunk]
+            if len(set(spans)) == 1:
+                out = ys.base[c : c + len(chunk), spans[0][0]:]
+            else:  # each episode's rows from its own piece start
+                out = [ys.base[i, a:] for i, (a, _) in zip(chunk, spans, strict=True)]
+            _, ZL = _lifted(Phis, Cz, Z0, [b - a for a, b in spans], out=out, work=work,
+                            same_as_last=same)
             X = ZL[:, :n]
         x_final[c : c + len(chunk)] = X
     return [(ys[i], x_final[i]) for i in range(N)]
@@ -344,7 +395,6 @@ def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
     """Transition matrices (len(chunk), m, m), start states and the matrices' cache keys
     of piece ``p`` of a stack."""
     n = X.shape[1]
-    t_start = piece_lists[chunk[0]][p][0] * h
     Phis = np.empty((len(chunk), m, m))
     Z0 = np.zeros((len(chunk), m))
     missing: dict[tuple, list[int]] = {}  # discretisations to compute, by cache key
@@ -352,6 +402,7 @@ def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
     system_keys: dict[int, tuple] = {}  # system.key() once per system object of the stack
     for k, i in enumerate(chunk):
         system, profile, timing, _ = items[i]
+        t_start = piece_lists[i][p][0] * h
         rho, b_level = _piece_params(system, timing, piece_lists[i][p][2], h)
         skey = system_keys.get(id(system))
         if skey is None:
