@@ -2,10 +2,12 @@
 
 Measured in one run on the same episodes of a suite:
 
-* ``simulation``: ``make_episodes`` (batched) of the test episodes, after one untimed
-  episode that warms the per-scenario caches; ``samples_per_s`` (time samples per
-  second of wall time; target 5 M, issue 14) and ``samples_per_s_cpu`` (per second of
-  process CPU time, what a quiet machine would show);
+* ``simulation``: ``make_episodes`` (batched) of the test episodes, after an untimed
+  batch of as many other episodes (seeds after the suite's test seeds) that warms the
+  per-scenario caches and the process heap to the batch's size, as in a runner worker
+  after its first batch; ``samples_per_s`` (time samples per second of wall time; target
+  5 M, issue 14) and ``samples_per_s_cpu`` (per second of process CPU time, what a quiet
+  machine would show);
 * per detector: ``fit(kit)`` wall time, then ``score(recording)`` over the episodes
   (one process), as episodes/s and samples/s;
 * ``io``: writing every episode once (``Recording.save_npz``, what the episode cache
@@ -82,9 +84,12 @@ def main(argv=None) -> int:
     scenario = suite.build_scenario()
     seeds = suite.test_seeds()
 
-    # warm the per-scenario caches (imports, nominal rig, sample-rate check) with an
-    # episode that is not timed: the timed ones then cost what every further episode costs
-    make_episodes(scenario, [int(max(seeds)) + 1], fast_truth=True)
+    # warm the per-scenario caches (imports, nominal rig, sample-rate check) and the heap
+    # (utils/memory.py: freed blocks are reused, no first-touch page faults) with a batch
+    # of the same size that is not timed: the timed one then costs what every further
+    # batch costs
+    make_episodes(scenario, [int(max(seeds)) + 1 + i for i in range(len(seeds))],
+                  fast_truth=True)
     t0, c0 = time.perf_counter(), time.process_time()
     recs = make_episodes(scenario, seeds, fast_truth=True)
     t_sim, c_sim = time.perf_counter() - t0, time.process_time() - c0
