@@ -388,3 +388,27 @@ def test_simulate_equals_time_major_products_bit_for_bit(N, K, L):
     np.testing.assert_array_equal(Y[: nf * K], Y_ref)
     if nf * K == N:  # the carried state: a few ulps (the last block's own grouping)
         assert np.max(np.abs(x_end - s_ref)) <= 1e-14 * np.max(np.abs(s_ref))
+
+
+@pytest.mark.parametrize("N", [1, 3, 15, 40])
+def test_sample_recursion_equals_the_matmul_loop_bit_for_bit(N):
+    """The sample recursion (np.dot per sample, written into ``out``) gives the bits of
+    the loop of ``@`` products it replaced: short runs of the scheduled oracle, the rest
+    after the last whole block and the reference all depend on it."""
+    rng = np.random.default_rng(N)
+    F, B, C, D = _stable_system(rng, n=16, m=10, p=8)
+    sys_ = LiftedStateSpace(F, B, C, D)
+    x0 = rng.standard_normal(16)
+    U = rng.standard_normal((N, 10))
+    for first in (0, 2):
+        Ui = U[:, first:]
+        Y_ref = Ui @ sys_._DT[first:]
+        x = x0
+        for j in range(N):
+            Y_ref[j] += x @ sys_._CT
+            x = x @ sys_._FT + Ui[j] @ sys_._BT[first:]
+        out = np.full((N, 8), np.nan)
+        Y, x_end = sys_.simulate(x0, Ui, samplewise=True, first_input=first, out=out)
+        assert Y is out
+        np.testing.assert_array_equal(Y, Y_ref)
+        np.testing.assert_array_equal(x_end, x)

@@ -372,11 +372,7 @@ class LiftedStateSpace:
         if out is not None:
             check_out_array(out, (N, p))
         if samplewise or N < 4 * K:
-            Y, x_end = self._simulate_samplewise(x0, U, first)
-            if out is None:
-                return Y, x_end
-            out[...] = Y
-            return out, x_end
+            return self._simulate_samplewise(x0, U, first, out=out)
         blk = self._block_matrices(first)
         nf = N // K  # whole output blocks
         Ub = U[: nf * K].reshape(nf, K * m)  # u_b of every block (a view)
@@ -388,16 +384,24 @@ class LiftedStateSpace:
         _dgemm(1.0, blk["OT"].T, S[:-1].T, beta=1.0, c=Ym.T, overwrite_c=1)
         x_end = S[-1].copy()
         if nf * K < N:
-            Y[nf * K :], x_end = self._simulate_samplewise(x_end, U[nf * K :], first)
+            _, x_end = self._simulate_samplewise(x_end, U[nf * K :], first, out=Y[nf * K :])
         return Y, x_end
 
-    def _simulate_samplewise(self, x0: np.ndarray, U: np.ndarray, first_input: int = 0):
-        Y = U @ self._DT[first_input:]
+    def _simulate_samplewise(self, x0: np.ndarray, U: np.ndarray, first_input: int = 0,
+                             out: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The sample recursion (short signals, the rest after the last whole block, and
+        the reference), written into ``out`` when given. ``np.dot`` of a vector and a
+        matrix is the BLAS product of ``@`` (the same bits; tested) at less overhead per
+        call, which is what a loop over samples pays for: the speed-scheduled oracle runs
+        here on a run-up, where the table entry changes every ~12 samples."""
+        Y = np.matmul(U, self._DT[first_input:], out=out)
         FT, BT, CT = self._FT, self._BT[first_input:], self._CT
+        dot, add = np.dot, np.add
         x = x0
-        for j in range(U.shape[0]):
-            Y[j] += x @ CT
-            x = x @ FT + U[j] @ BT
+        for j, u in enumerate(U):
+            row = Y[j]
+            add(row, dot(x, CT), out=row)
+            x = dot(x, FT) + dot(u, BT)
         return Y, x
 
 
