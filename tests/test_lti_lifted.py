@@ -412,3 +412,47 @@ def test_sample_recursion_equals_the_matmul_loop_bit_for_bit(N):
         assert Y is out
         np.testing.assert_array_equal(Y, Y_ref)
         np.testing.assert_array_equal(x_end, x)
+
+
+def test_growth_bounds_bracket_the_growth_and_give_the_same_realization():
+    """lifted_realization(exact_growth=False) (the scheduled oracle's table entries)
+    chooses the coordinates of the exact growth: normal, near-normal, strongly
+    non-normal and defective transitions, growth near the threshold included."""
+    rng = np.random.default_rng(17)
+    cases = []
+    for scale in (0.3, 0.9, 0.99):
+        Q, _ = np.linalg.qr(rng.standard_normal((8, 8)))
+        cases.append(scale * Q)  # normal: growth = scale
+    for _ in range(20):
+        F, *_ = _stable_system(rng, n=8, radius=float(rng.uniform(0.5, 0.99)))
+        cases.append(F)
+    J = 0.95 * np.eye(6) + np.diag(np.full(5, 1.0), 1)  # defective: no modal basis
+    cases.append(J)
+    # growth close to 2: a 2x2 non-normal block scaled so that max ||F^i|| ~ 2
+    for target in (1.999999, 2.0000001):
+        N = np.array([[0.5, 1.0], [0.0, 0.5]])
+        g = LiftedStateSpace(N, np.ones((2, 1)), np.ones((1, 2)), np.zeros((1, 1))).growth()
+        cases.append(np.array([[0.5, target / g], [0.0, 0.5]]))
+    from rotorfdi_bench.utils.lifted import lifted_realization
+
+    methods = set()
+    for F in cases:
+        n = F.shape[0]
+        B, C, D = rng.standard_normal((n, 2)), rng.standard_normal((1, n)), np.zeros((1, 2))
+        s = LiftedStateSpace(F, B, C, D)
+        lo, hi = s.growth_bounds()
+        g = s.growth()
+        assert lo <= g * (1 + 1e-12) and g <= hi * (1 + 1e-12)
+        a = lifted_realization(F, B, C, D)
+        b = lifted_realization(F, B, C, D, exact_growth=False)
+        assert a[3] == b[3]
+        methods.add(a[3])
+        np.testing.assert_array_equal(a[0].F, b[0].F)
+        np.testing.assert_array_equal(a[0].B, b[0].B)
+        for Ta, Tb in ((a[1], b[1]), (a[2], b[2])):
+            assert (Ta is None) == (Tb is None)
+            if Ta is not None:
+                np.testing.assert_array_equal(Ta, Tb)
+        if a[3] == "lifted_modal" or b[4] != a[4]:  # a bound: on the decided side
+            assert (b[4] > 2.0) == (a[4] > 2.0)
+    assert methods == {"lifted", "lifted_modal", "loop"}

@@ -66,7 +66,9 @@ class ScheduledDiscreteFilter:
         if i not in self._entries:
             B_std = self.Phi[i] @ self.Gb[i] + self.Ga[i]
             D_std = self.D + self.C @ self.Gb[i]
-            system, T, T_inv, method, _ = lifted_realization(self.Phi[i], B_std, self.C, D_std)
+            # the same choice as with the exact growth, from its bounds when they decide
+            system, T, T_inv, method, _ = lifted_realization(
+                self.Phi[i], B_std, self.C, D_std, exact_growth=False)
             self._entries[i] = (system, T, T_inv, method == "loop")
         return self._entries[i]
 

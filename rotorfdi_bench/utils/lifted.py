@@ -228,6 +228,24 @@ class LiftedStateSpace:
             base = P[-1]
         return best
 
+    def growth_bounds(self, levels: int = 2, block: int = 16) -> tuple[float, float]:
+        """Bounds ``(lower, upper)`` of :meth:`growth` without its singular value
+        decompositions (the same powers): the largest column norm and the largest
+        Frobenius norm of the powers (||P e_j|| <= ||P||_2 <= ||P||_F)."""
+        n = self.n_states
+        lower = upper = 0.0
+        base = self.F
+        for _ in range(levels):
+            P = np.empty((block, n, n))
+            P[0] = base
+            for i in range(1, block):
+                P[i] = P[i - 1] @ base
+            col2 = np.einsum("kij,kij->kj", P, P)  # squared column norms of every power
+            lower = max(lower, float(np.sqrt(col2.max())))
+            upper = max(upper, float(np.sqrt(col2.sum(axis=1).max())))
+            base = P[-1]
+        return lower, upper
+
     # ---- evaluation --------------------------------------------------------------------
     def _work_size(self, N: int) -> int:
         """Float64 elements of work memory for the block-start recursion of N steps
@@ -413,6 +431,7 @@ def lifted_realization(
     max_growth: float = 2.0,
     max_modal_condition: float = 1e8,
     max_growth_fallback: float = 100.0,
+    exact_growth: bool = True,
 ):
     """Coordinates in which to lift x_{j+1} = F x_j + B u_j, y_j = C x_j + D u_j.
 
@@ -420,6 +439,14 @@ def lifted_realization(
     else real modal coordinates (:func:`real_modal_basis`, F normal there) when their
     basis has a condition number <= ``max_modal_condition``; else the given coordinates
     when the growth is <= ``max_growth_fallback``; else the plain sample recursion.
+
+    With ``exact_growth=False`` the comparisons with ``max_growth`` use the bounds of
+    :meth:`LiftedStateSpace.growth_bounds` when they decide with a relative margin of
+    1e-9 (the growth's singular value decompositions are most of the cost of a new
+    realisation: 0.8 of 1.2 ms for the oracle's 16 states), else the growth itself: the
+    same choice, always; ``growth`` is then the deciding bound (the lower one when the
+    growth is above ``max_growth``, the upper one when below) unless the fallback needs
+    the value itself.
 
     Returns
     -------
@@ -429,10 +456,20 @@ def lifted_realization(
         Modal basis and its inverse (None: the given coordinates).
     method : {"lifted", "lifted_modal", "loop"}
     growth : float
-        max_i ||F^i|| in the given coordinates.
+        max_i ||F^i|| in the given coordinates (or a bound, see ``exact_growth``).
     """
     system = LiftedStateSpace(F, B, C, D)
-    growth = system.growth()
+    exact = True
+    if exact_growth:
+        growth = system.growth()
+    else:
+        lower, upper = system.growth_bounds()
+        if upper <= max_growth * (1.0 - 1e-9):
+            growth, exact = upper, False
+        elif lower > max_growth * (1.0 + 1e-9):
+            growth, exact = lower, False
+        else:
+            growth = system.growth()
     if growth <= max_growth:
         return system, None, None, "lifted", growth
     modal = real_modal_basis(F)
@@ -441,6 +478,8 @@ def lifted_realization(
         T, Fm = modal
         T_inv = np.linalg.inv(T)
         return LiftedStateSpace(Fm, T_inv @ B, C @ T, D), T, T_inv, "lifted_modal", growth
+    if not exact:  # a lower bound above max_growth: the fallback needs the value
+        growth = system.growth()
     method = "lifted" if growth <= max_growth_fallback else "loop"
     return system, None, None, method, growth
 
