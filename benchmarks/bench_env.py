@@ -148,6 +148,8 @@ def _ppo_run(PPO, total_steps: int) -> tuple[float, float, int]:
     """(wall s, cpu s, resets) of one PPO training run from scratch: a new environment and
     a new model, both seeded 0, so every run does the same work (same episodes, same
     actions, same updates)."""
+    import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
+
     env = _CountResets(gym.make("RotorFDI-v0", **PPO_ENV_KWARGS))
     model = PPO("MlpPolicy", env, n_steps=PPO_N_STEPS, batch_size=64, seed=0, verbose=0,
                 device="cpu")
