@@ -19,11 +19,15 @@ Measured in one run on the same episodes of a suite:
 * optionally (``--runner``) the whole :func:`rotorfdi_bench.harness.runner.run_suite` with
   1 and with ``--workers`` processes (designs included), and the speed-up ratio;
 * optionally (``--full-run``) ``run_suite`` of the *whole* suite (every test episode, not
-  ``--episodes``) with ``--workers`` processes, twice in fresh run directories: the
-  first run warms the design caches (``$ROTORFDI_BENCH_CACHE``: the MMP designs), the
-  second is the issue-14 figure "with a warm design cache" (target 20 s for
-  ``paper-8sensor`` on 2 cores); wall time and CPU time of this process and its
-  workers (``os.times``), with the 1-minute load average before each run.
+  ``--episodes``) with ``--workers`` processes, three times in fresh run directories:
+  ``first`` warms the design caches (``$ROTORFDI_BENCH_CACHE``: the MMP designs and the
+  fit cache of fitted detectors, ``harness/fit_cache.py``), ``warm`` is the issue-14
+  figure "with a warm design cache" (target 20 s for ``paper-8sensor`` on 2 cores;
+  every fit loaded from the fit cache), ``warm_refit`` the same with
+  ``fit_cache=False`` (every detector fitted again, the MMP designs from their
+  cache); wall time and CPU time of this process and its workers (``os.times``), the
+  main process's phases (``RunResult.phase_times_s``: setup, fits, scoring, tables;
+  wall and main-process CPU) and the 1-minute load average before each run.
 
 Episodes and design kits use the fast perturbation truth model of the varied rig
 (``fast_truth=True``), as the runner does
@@ -189,19 +193,24 @@ def main(argv=None) -> int:
 
 
 def _full_runs(suite_name: str, specs, workers: int, run_suite, load_suite) -> dict:
-    """``run_suite`` of the whole suite twice (the first warms the design caches): wall
-    and CPU time (s) of each, CPU of this process plus its finished workers."""
+    """``run_suite`` of the whole suite three times (see the module docstring): wall and
+    CPU time (s) of each, CPU of this process plus its finished workers."""
     out = {"workers": workers}
-    for name in ("first", "warm"):
+    for name, fit_cache in (("first", True), ("warm", True), ("warm_refit", False)):
         load = os.getloadavg()[0]
         with tempfile.TemporaryDirectory() as d:
             t0, c0 = time.perf_counter(), os.times()
-            res = run_suite(load_suite(suite_name), specs, d, workers=workers, progress=False)
+            res = run_suite(load_suite(suite_name), specs, d, workers=workers, progress=False,
+                            fit_cache=fit_cache)
             wall, c1 = time.perf_counter() - t0, os.times()
-        cpu = (c1.user + c1.system + c1.children_user + c1.children_system
-               - c0.user - c0.system - c0.children_user - c0.children_system)
-        out[name] = {"wall_time_s": wall, "cpu_time_s": cpu, "n_fits": res.n_fits,
-                     "n_computed": res.n_computed, "load_average_1min": load}
+        main_cpu = c1.user + c1.system - c0.user - c0.system
+        workers_cpu = (c1.children_user + c1.children_system
+                       - c0.children_user - c0.children_system)
+        out[name] = {"wall_time_s": wall, "cpu_time_s": main_cpu + workers_cpu,
+                     "main_cpu_time_s": main_cpu, "workers_cpu_time_s": workers_cpu,
+                     "n_fits": res.n_fits, "n_fits_cached": res.n_fits_cached,
+                     "n_computed": res.n_computed, "phases": res.phase_times_s,
+                     "load_average_1min": load}
     return out
 
 

@@ -192,3 +192,38 @@ def test_detectors_share_an_episodes_arrays_that_nobody_can_make_writeable():
         base.flags.writeable = True
     one.meta["k"].append(2)  # meta is each detector's own
     assert two.meta["k"] == [1] and rec.meta["k"] == [1]
+
+
+def test_a_changed_design_file_gives_rows_that_are_not_stored(tmp_path):
+    """A design file (a fit task wrote it in the run directory) whose bytes changed after
+    its digest was taken: error rows with ``persist=False`` (the next run scores the
+    pair again), never a stored error of the detector; the pool passes it on as it is."""
+    import hashlib
+
+    import numpy as np
+
+    from rotorfdi_bench.episodes.recording import GroundTruth, Recording
+
+    path = tmp_path / "det.pkl"
+    blob = pickle.dumps({"threshold": 1.5})
+    path.write_bytes(blob)
+    handle = SharedBlob(str(path), hashlib.sha256(blob).hexdigest())
+    ex = PoolExecutor(1)
+    try:
+        assert ex.share({"d": handle})["d"] is handle
+    finally:
+        ex.close()
+    path.write_bytes(pickle.dumps({"threshold": 0.0}))
+
+    class _Src:
+        def episodes(self, seeds):
+            n = 20
+            truth = GroundTruth(fault_active=np.zeros(n, dtype=bool))
+            return [Recording(sample_rate_hz=100.0, y=np.zeros((n, 2)), speed_rad_s=np.ones(n),
+                              angle_rad=np.zeros(n), u=np.zeros((n, 1)),
+                              sensor_names=("a", "b"), truth=truth) for _ in seeds]
+
+    tasks._WORKER_DETECTORS.__dict__.clear()
+    rows = tasks.score_task(_Src(), {"k": handle}, [(0, 7, ["k"])], 0.0, frozenset())
+    assert len(rows) == 1 and rows[0]["status"] == "error" and rows[0]["persist"] is False
+    assert "does not hold the bytes" in rows[0]["error"]

@@ -16,10 +16,9 @@ All three have the same small interface:
     :class:`TaskFailure` instead (the pool executor is rebuilt and goes on). On dask
     the limit is not enforced (the scheduler's own worker management applies).
     ``affinity(tag)`` (optional) names what a task would like to find in its worker
-    (the fits: their rig, whose design kit a worker keeps); the pool executor then
-    gives a worker that just finished a task of some affinity the next task of the
-    same affinity, and a new affinity to a worker only when none is left. A hint for
-    speed only: results never depend on where a task runs.
+    (a rig: its design kit, its unpickled detectors); the pool executor gives a worker
+    that finished a task the next one of the same affinity, a new affinity only when
+    none is left. A hint for speed only: results never depend on where a task runs.
 ``close(abort=False)``
     Release the workers; ``abort=True`` stops them at once (interrupts).
 
@@ -99,18 +98,14 @@ def task_thread_limits() -> Iterator[None]:
         yield
 
 
-class SharedBlob:
-    """Handle of bytes that the pool's main process wrote to a private file.
+class SharedBlobMismatch(ValueError):
+    """A :class:`SharedBlob`'s file holds other bytes than its digest says."""
 
-    Parameters
-    ----------
-    path : str
-        The file (in a directory only the main process's user can read, removed when
-        the executor closes).
-    digest : str
-        SHA-256 hex digest of the bytes: :meth:`read` refuses a file with other bytes,
-        and workers memoise what they load from it by this digest.
-    """
+
+class SharedBlob:
+    """Handle of bytes in a file: ``path`` (a private file of the pool's main process,
+    or a design file a fit task wrote) and ``digest``, their SHA-256 hex digest, which
+    :meth:`read` checks and workers memoise what they load by."""
 
     __slots__ = ("path", "digest")
 
@@ -119,12 +114,12 @@ class SharedBlob:
         self.digest = digest
 
     def read(self) -> bytes:
-        """The bytes, checked against :attr:`digest` (ValueError if they differ)."""
+        """The bytes, checked against :attr:`digest` (:class:`SharedBlobMismatch`)."""
         with open(self.path, "rb") as f:
             data = f.read()
         if hashlib.sha256(data).hexdigest() != self.digest:
-            raise ValueError(f"shared blob {self.path} does not hold the bytes it was "
-                             "written with")
+            raise SharedBlobMismatch(f"shared blob {self.path} does not hold the bytes it "
+                                     "was written with")
         return data
 
     def __repr__(self) -> str:
@@ -250,6 +245,9 @@ class PoolExecutor:
     identified and gets a :class:`TaskFailure`; the others complete.
     """
 
+    #: workers on this machine (its files, its machine key): fit tasks write design files
+    local_files = True
+
     def __init__(self, workers: int):
         self.n_parallel = workers
         self.pool = self._new_pool()
@@ -299,11 +297,15 @@ class PoolExecutor:
 
     def share(self, blobs: dict) -> dict:
         """A :class:`SharedBlob` per value, written once to this executor's private
-        directory (``mkdtemp``: readable by this user only; removed by :meth:`close`)."""
+        directory (``mkdtemp``: readable by this user only; removed by :meth:`close`);
+        a :class:`SharedBlob` value (a design file a worker wrote) is passed on."""
         if self._blob_dir is None:
             self._blob_dir = tempfile.mkdtemp(prefix="rotorfdi-bench-blobs-")
         out = {}
         for k, data in blobs.items():
+            if isinstance(data, SharedBlob):
+                out[k] = data
+                continue
             self._n_blobs += 1
             path = os.path.join(self._blob_dir, f"{self._n_blobs}.bin")
             with open(path, "wb") as f:

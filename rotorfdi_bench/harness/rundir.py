@@ -204,6 +204,16 @@ class RunDir:
         write_json(self.design_meta_path(key, rig),
                    {**meta, "pickle_hmac": sign(blob, f"design:{name}")})
 
+    def design_purpose(self, key: str, rig: int | None = None) -> str:
+        """What a design pickle's tag is made for (:func:`~rotorfdi_bench.utils.integrity.sign`)."""
+        return f"design:{self.design_name(key, rig)}"
+
+    def store_design_meta(self, key: str, meta: dict, tag: str, rig: int | None = None
+                          ) -> None:
+        """Write the metadata of a design pickle already written (by a fit task, see
+        :func:`~.tasks.fit_task`) with ``tag``, its tag for :meth:`design_purpose`."""
+        write_json(self.design_meta_path(key, rig), {**meta, "pickle_hmac": tag})
+
     def stored_design(self, key: str, log: Callable[[str], None] | None = None,
                       rig: int | None = None) -> bytes | None:
         """Bytes of a stored fitted detector, or None (the detector is then fitted again).

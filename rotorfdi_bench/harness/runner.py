@@ -62,7 +62,7 @@ from pathlib import Path
 from ..utils.jsonio import json_safe, write_json
 from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
-from .executors import DEFAULT_TASK_TIMEOUT_S, TaskFailure, make_executor
+from .executors import DEFAULT_TASK_TIMEOUT_S, SharedBlob, TaskFailure, make_executor
 from .fit_cache import fit_cache_dir, fit_cache_enabled
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
 from .progress import RunProgress
@@ -201,8 +201,11 @@ def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs:
         + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
     # rig by rig: each worker then prepares about one kit per rig it works on
     order = sorted(range(len(to_fit)), key=lambda i: (to_fit[i][1], i))
+    local = getattr(executor, "local_files", False)
     tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r),
-                         fit_cache))
+                         fit_cache,
+                         (str(rd.design_pickle(key, rigs[r].rig_seed)),
+                          rd.design_purpose(key, rigs[r].rig_seed)) if local else None))
              for key, r in (to_fit[i] for i in order)]
     n_fits = n_cached = 0
 
@@ -229,13 +232,18 @@ def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, l
         res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
     err_path = rd.fit_error_path(key, rig.rig_seed)
     if res["ok"]:
-        meta = {k: v for k, v in res.items() if k not in ("blob", "ok")}
+        meta = {k: v for k, v in res.items()
+                if k not in ("blob", "ok", "blob_file", "blob_sha256", "pickle_hmac")}
         meta.update(rig=rig.rig_seed, rig_index=rig.index,
                     calibration_seed=rig.calibration_seed)
-        rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
+        if "blob_file" in res:  # the worker wrote the pickle (PoolExecutor.local_files)
+            rd.store_design_meta(key, meta, res["pickle_hmac"], rig=rig.rig_seed)
+            blobs[key, r] = SharedBlob(res["blob_file"], res["blob_sha256"])
+        else:
+            rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
+            blobs[key, r] = res["blob"]
         if err_path.exists():
             err_path.unlink()
-        blobs[key, r] = res["blob"]
         if res.get("fit_cache") == "hit":
             log(f"  {name}: loaded from the fit cache in {res['load_time_s']:.2f} s "
                 f"(designed in {res['design_time_s']:.2f} s)")
@@ -319,7 +327,10 @@ def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suit
     n_computed = 0
     transient_rows = []
     with progress.scoring(totals) as phase:
-        for tag, rows in executor.map_unordered(score_task, tasks, timeout_s):
+        # a rig's tasks to the worker that scored that rig last: each worker then loads
+        # (reads, checks, unpickles) the detectors of fewer rigs (oracle: 52 MB a rig)
+        for tag, rows in executor.map_unordered(score_task, tasks, timeout_s,
+                                                affinity=suite.rig_of_episode):
             if isinstance(rows, TaskFailure):
                 rows = _failure_rows(chunk_by_tag[tag], rows.message)
             files, done = [], []

@@ -35,8 +35,9 @@ import numpy as np
 
 from ..detectors.evaluation import ResidualEvaluator
 from ..sim.faults import isolation_class
-from ..utils.jsonio import json_safe
-from .executors import SharedBlob, TaskTimeout, task_thread_limits
+from ..utils.integrity import sign
+from ..utils.jsonio import atomic_write_bytes, json_safe
+from .executors import SharedBlob, SharedBlobMismatch, TaskTimeout, task_thread_limits
 from .fit_cache import fit_cache_key, load_fit, store_fit
 from .isolation import checked_output, detector_view, frozen_input
 from .scoring import score_episode
@@ -130,7 +131,8 @@ def worker_kit(source, suite: Suite):
 
 
 def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None = None,
-             fit_cache: str | None = None) -> dict:
+             fit_cache: str | None = None, design_file: tuple[str, str] | None = None
+             ) -> dict:
     """Build ``factory(spec)`` and fit it on the kit (or on ``source.design_kit()``).
 
     With ``suite`` (the rig's one-rig suite) ``kit_or_source`` is a source and the fit
@@ -138,6 +140,12 @@ def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite 
     With ``suite`` and ``fit_cache`` (a directory, :mod:`.fit_cache`) a fitted detector
     cached there under the fit's key is loaded instead (and the kit not prepared);
     otherwise the fitted detector is stored there when it has a plain-data form.
+    With ``design_file = (path, purpose)`` the task writes the pickled detector to
+    ``path`` itself (atomically) and returns, instead of the bytes, ``blob_file`` (the
+    path), ``blob_sha256`` and ``pickle_hmac`` (its tag for ``purpose`` under the
+    machine key, :func:`~rotorfdi_bench.utils.integrity.sign`): only for workers on the
+    machine of the run directory (:attr:`~.executors.PoolExecutor.local_files`); a
+    52 MB design then never goes through the pipe, nor is it written twice.
 
     Returns
     -------
@@ -151,7 +159,22 @@ def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite 
         ``error`` and ``traceback``.
     """
     with task_thread_limits():
-        return _fit(factory, spec, kit_or_source, suite, fit_cache)
+        res = _fit(factory, spec, kit_or_source, suite, fit_cache)
+        if design_file is not None and res["ok"]:
+            res = _write_design(res, *design_file)
+        return res
+
+
+def _write_design(res: dict, path: str, purpose: str) -> dict:
+    """``res`` with its ``blob`` written to ``path`` (see :func:`fit_task`)."""
+    blob = res.pop("blob")
+    try:
+        atomic_write_bytes(path, blob)
+    except OSError as exc:
+        return {"ok": False, "error": "writing the design file failed: " + error_text(exc),
+                "design_time_s": res.get("design_time_s")}
+    return {**res, "blob_file": path, "blob_sha256": hashlib.sha256(blob).hexdigest(),
+            "pickle_hmac": sign(blob, purpose)}
 
 
 def _fit_result(det, wall: float, kit_time: float, **extra) -> dict:
@@ -413,11 +436,13 @@ def _score_items(source, detectors: dict, items: list, warmup_s: float,
                 det = _load_detector(key, detectors[key], digest)
                 row = _score_one(det, rec, frozen, n_nonfinite, base, warmup_s,
                                  index in example_episodes)
+            except SharedBlobMismatch as exc:  # the design file changed: not the detector's
+                row = {**base, "status": "error", "error": error_text(exc), "persist": False}
             except DETECTOR_FAILURES as exc:  # SystemExit too: never a silent end of the run
                 row = {**base, "status": "error", "error": error_text(exc),
                        "traceback": traceback.format_exc(limit=6)}
             row["detector_key"] = key
-            row["persist"] = True
+            row.setdefault("persist", True)
             rows.append(row)
     return rows
 
