@@ -27,7 +27,7 @@ from rotorfdi_bench.sim import exact
 from rotorfdi_bench.sim import system as system_mod
 from rotorfdi_bench.sim.faults import SENSOR_FAULTS, Fault, apply_sensor_fault
 from rotorfdi_bench.sim.measurement import MeasurementChain
-from rotorfdi_bench.sim.system import expm_balanced
+from rotorfdi_bench.sim.system import FaultTiming, expm_balanced
 
 
 # -- previous implementations (references) --------------------------------------------
@@ -269,6 +269,62 @@ def test_faults_with_different_onsets_simulated_together_equal_each_alone():
         alone = simulate(s, p, 10_000, 1e4, timing=t)
         assert res.y.tobytes() == alone.y.tobytes()
         assert res.x_final.tobytes() == alone.x_final.tobytes()
+
+
+@pytest.mark.parametrize("timing", [FaultTiming(), FaultTiming(3_000, 0), FaultTiming(0, 0),
+                                    FaultTiming(2_500, 400), FaultTiming(7, 1)])
+def test_fault_level_at_one_time_equals_the_array_level(timing):
+    h = 1e-4
+    ts = [0.0, h, 0.25, 0.3, 0.3 - 1e-13, 0.2499999, 0.2540, 0.25 + 399 * h, 0.29, 0.99,
+          timing.onset_index * h if timing.onset_index < 2**40 else 0.5]
+    ts += list(np.random.default_rng(0).uniform(0.0, 1.0, 50))
+    for t in ts:
+        ref = timing.level(np.array([t]), h)[0]
+        got = timing.level_at(t, h)
+        assert isinstance(got, float)
+        assert np.float64(got).tobytes() == ref.tobytes(), (timing, t)
+
+
+def test_augmented_stack_of_several_systems_equals_each_alone():
+    from rotorfdi_bench.sim.system import TruthSystem
+
+    rng = np.random.default_rng(3)
+    h = 1e-4
+    for with_fault in (False, True):
+        systems = []
+        for _ in range(4):
+            A0, Ag = rng.standard_normal((2, 12, 12))
+            E = rng.standard_normal((12, 2))
+            systems.append(TruthSystem(A0, Ag, np.zeros((12, 1)), np.eye(3, 12), E,
+                                       rng.standard_normal((12, 2)) if with_fault else None))
+        params = [(float(rng.uniform(30, 940)), float(rng.uniform(0, 50))) for _ in systems]
+        picks = [systems[i] for i in (0, 1, 1, 3)]
+        M = exact._augmented_stack(picks, params, h)
+        for Mi, s, (omega, rho) in zip(M, picks, params, strict=True):
+            ref = h * exact._augmented(s.A0 + omega * s.Ag, omega, s.E_unbalance, s.E_fault,
+                                       rho)
+            assert Mi.tobytes() == ref.tobytes()
+        one = exact._augmented_stack(systems[2], params, h)  # one system for all entries
+        for Mi, (omega, rho) in zip(one, params, strict=True):
+            s = systems[2]
+            ref = h * exact._augmented(s.A0 + omega * s.Ag, omega, s.E_unbalance, s.E_fault,
+                                       rho)
+            assert Mi.tobytes() == ref.tobytes()
+
+
+def test_varied_model_point_forces_memoised_equal_the_meshs():
+    from rotorfdi_bench.episodes.perturbed import fast_truth_state_space
+    from rotorfdi_bench.physics.rotor import RotorModel
+
+    sc = Scenario(n_sensors=8)
+    rotor = fast_truth_state_space(sc, np.array([1.0, -1.0, 2.0, 0.5, 0.3])).rotor
+    for z in (0.0, 0.123, rotor.disc("left").position_m, rotor.config.length_m):
+        P = rotor.point_force_matrix(z)
+        assert P.tobytes() == RotorModel.point_force_matrix(rotor, z).tobytes()
+        assert rotor.point_force_matrix(z) is P and not P.flags.writeable
+    ub = rig_unbalances(sc)[:1]
+    assert (rotor.unbalance_distribution(ub).tobytes()
+            == RotorModel.unbalance_distribution(rotor, ub).tobytes())
 
 
 def test_row_block_probe_rejects_odd_output_counts():

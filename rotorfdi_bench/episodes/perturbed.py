@@ -159,6 +159,19 @@ class VariedRotorModel(RotorModel):
             self._memo[key] = E
         return E
 
+    def point_force_matrix(self, position_m: float) -> np.ndarray:
+        """As :meth:`RotorModel.point_force_matrix` (mesh only, shared by the family):
+        memoised per position, read-only (e.g. every fault unbalance on a disc)."""
+        key = ("point_force", float(position_m))
+        P = self._memo.get(key)
+        if P is None:
+            if len(self._memo) > 256:
+                self._memo.clear()
+            P = super().point_force_matrix(position_m)
+            P.flags.writeable = False
+            self._memo[key] = P
+        return P
+
     @property
     def config(self) -> RotorConfig:
         """The varied rig's :class:`RotorConfig` (built on first access)."""

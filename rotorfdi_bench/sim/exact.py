@@ -418,26 +418,26 @@ def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
         Z0[k, :n] = X[k]
         Z0[k, n : n + 2] = (math.cos(phi), math.sin(phi))
         if system.E_fault is not None:
-            r_start = float(timing.level(np.array([t_start]), h)[0])
+            r_start = timing.level_at(t_start, h)
             Z0[k, n + 2 : n + 4] = r_start * Z0[k, n : n + 2]
     if missing:
         # one expm call for all new discretisations of the piece (each balanced alone)
         Ms = np.empty((len(missing), m, m))
-        plain: dict[int, list[int]] = {}  # the new matrices without a bearing fault, by system
+        plain: list[int] = []  # the new matrices without a bearing fault
         for j, (key, ks) in enumerate(missing.items()):
             system, _, timing, _ = items[chunk[ks[0]]]
             omega, rho, b_level = key[1], key[2], key[3]
             if not b_level:
-                plain.setdefault(id(system), []).append(j)
+                plain.append(j)
                 continue
             A = system.A0 + omega * system.Ag
             A = A + b_level * system.dA_fault
             Ms[j] = h * _augmented(A, omega, system.E_unbalance, system.E_fault, rho)
-        new_keys = list(missing)  # not ``keys``: that is the per-episode list returned
-        for js in plain.values():
-            system = items[chunk[missing[new_keys[js[0]]][0]]][0]
-            params = [(new_keys[j][1], new_keys[j][2]) for j in js]
-            Ms[js] = _augmented_stack(system, params, h)
+        if plain:
+            new_keys = list(missing)  # not ``keys``: that is the per-episode list returned
+            systems = [items[chunk[missing[new_keys[j]][0]]][0] for j in plain]
+            params = [(new_keys[j][1], new_keys[j][2]) for j in plain]
+            Ms[plain] = _augmented_stack(systems, params, h)
         for (key, ks), Phi in zip(missing.items(), expm_balanced_each(Ms), strict=True):
             Phis[ks] = Phi
             if cache is not None:
@@ -445,18 +445,25 @@ def _piece_matrices(items, chunk, piece_lists, p, omegas, X, h, m, cache):
     return Phis, Z0, keys
 
 
-def _augmented_stack(system: TruthSystem, params: list[tuple[float, float]], h: float):
+def _augmented_stack(systems, params: list[tuple[float, float]], h: float):
     """``h _augmented(A0 + omega Ag, omega, E_D, E_F, rho)`` for each ``(omega, rho)`` of
-    ``params``, as one stack: the same elementwise operations, so the same bits."""
-    A0, E_D, E_F = system.A0, system.E_unbalance, system.E_fault
-    n = A0.shape[0]
+    ``params`` and its system (``systems``: one per entry, or one for all), as one stack:
+    the same elementwise operations, so the same bits."""
+    if isinstance(systems, TruthSystem) or all(x is systems[0] for x in systems):
+        system = systems if isinstance(systems, TruthSystem) else systems[0]
+        A0, Ag, E_D, E_F = system.A0, system.Ag, system.E_unbalance, system.E_fault
+    else:  # the systems' matrices as stacks (E_F of all or none: one stack signature)
+        A0, Ag, E_D = (np.stack([getattr(x, a) for x in systems])
+                       for a in ("A0", "Ag", "E_unbalance"))
+        E_F = None if systems[0].E_fault is None else np.stack([x.E_fault for x in systems])
+    n = A0.shape[-1]
     m = n + (4 if E_F is not None else 2)
     k = len(params)
     omegas = np.array([p[0] for p in params], dtype=float)
     w2 = np.array([p[0] ** 2 for p in params], dtype=float)[:, None, None]
     w = omegas[:, None, None]
     M = np.zeros((k, m, m))
-    M[:, :n, :n] = A0 + w * system.Ag
+    M[:, :n, :n] = A0 + w * Ag
     M[:, :n, n : n + 2] = w2 * E_D
     M[:, n : n + 2, n : n + 2] = w * _J
     if E_F is not None:

@@ -104,7 +104,7 @@ def _prepare(
     if isinstance(x0, str):
         if x0 != "steady":
             raise ValueError(f"x0 must be an array or 'steady', got {x0!r}")
-        r0 = float(timing.level(np.array([0.0]), h)[0])
+        r0 = timing.level_at(0.0, h)
         x0 = _SteadyStart((system, om0, phi0, al0, r0, r0))
     else:
         x0 = np.asarray(x0, dtype=float)

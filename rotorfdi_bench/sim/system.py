@@ -181,6 +181,14 @@ class FaultTiming:
             return (t >= t_on - 1e-12 * h).astype(float)
         return np.clip((t - t_on) / (self.ramp_samples * h), 0.0, 1.0)
 
+    def level_at(self, t_s: float, h: float) -> float:
+        """:meth:`level` at one time: the same float64 operations on a scalar."""
+        t_on = self.onset_index * h
+        if self.ramp_samples == 0:
+            return 1.0 if t_s >= t_on - 1e-12 * h else 0.0
+        x = (t_s - t_on) / (self.ramp_samples * h)
+        return 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
+
 
 @dataclass
 class SimulationResult:
