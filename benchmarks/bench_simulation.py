@@ -27,8 +27,12 @@ Episode generation (the simulator as the runner and the environments use it):
 episode (1 s, 10 kHz, 8 sensors: truth model of the varied rig, simulation, noise,
 labels) of :func:`~rotorfdi_bench.episodes.assembly.make_episodes` on ``--episodes``
 seeds with the exact and the fast (perturbation-form) truth model, best of ``--repeat``
-(new seeds each time, so no model is reused); ``episode_samples_per_s_exact`` /
-``_fast`` are the sensor samples per CPU second they give. ``--episodes 0`` skips them.
+(new seeds each time, so no model is reused), after an untimed batch of the same size,
+with the memory policy of the runner and the environments
+(:func:`~rotorfdi_bench.utils.memory.retain_freed_memory`, reported as
+``retain_freed_memory``: freed heap blocks reused, no first-touch page faults);
+``episode_samples_per_s_exact`` / ``_fast`` are the sensor samples per CPU second they
+give. ``--episodes 0`` skips them.
 """
 
 from __future__ import annotations
@@ -56,11 +60,13 @@ def episode_times(n_episodes: int, repeat: int) -> dict:
 
     from rotorfdi_bench.episodes.assembly import make_episodes
     from rotorfdi_bench.harness.suites import load_suite
+    from rotorfdi_bench.utils.memory import retain_freed_memory
 
     sc = load_suite("paper-8sensor").build_scenario()
-    out = {}
+    out = {"retain_freed_memory": retain_freed_memory()}  # as run_suite and the envs do
     for tag, fast in (("exact", False), ("fast", True)):
-        make_episodes(sc, range(4), fast_truth=fast)  # families, caches, imports
+        # families, caches, imports, and the heap warm for a batch of this size
+        make_episodes(sc, range(max(4, n_episodes)), fast_truth=fast)
         best = float("inf")
         for r in range(max(1, int(repeat))):
             seeds = range(10_000 + 1000 * r, 10_000 + 1000 * r + n_episodes)
