@@ -32,7 +32,11 @@ signal detector has no state-space generator of its own size (demodulation and a
 2nd-order low-pass per channel): no dlsim ratio. ``generator_time_s`` and
 ``evaluation_time_s`` split ``score_time_s`` into the residual generator and the
 evaluation (normalisation, windowed RMS, threshold); the rest is the contract's overhead.
-``score_cpu_time_s`` is the best process CPU time of ``score()`` and
+``score_cpu_time_s`` is the best process CPU time of ``score()``, ``dlsim_cpu_time_s``
+that of dlsim and ``speedup_vs_dlsim_cpu`` their ratio: on a loaded machine a 70 ms
+dlsim run is preempted on every call (its best wall time doubled from one run to the
+next at load 4-6 while the 1 ms ``score()`` calls found unpreempted slots), which the
+CPU times do not see (on a quiet machine both ratios agree);
 ``minor_page_faults_per_score`` the fresh memory pages touched per timed call (all
 detectors' calls and the references together; on this
 kind of virtual machine a page fault costs microseconds: 650 of them once doubled the
@@ -170,7 +174,7 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
                 system, v, x0, _ = problems[name]
                 ss.dlsim(system, v, x0=x0)
     best = {name: [np.inf, np.inf] for name in names}
-    best_dlsim = {name: np.inf for name in names}
+    best_dlsim = {name: [np.inf, np.inf] for name in names}
     faults0 = _minor_faults()
     block = max(1, int(block))
     for r0 in range(0, max(repeat, dlsim_repeat), block):
@@ -182,8 +186,10 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
             calls = min(block, dlsim_repeat - r0)
             if problems[name] is not None and calls > 0:
                 system, v, x0, _ = problems[name]
-                best_dlsim[name] = min(best_dlsim[name], _timing.best_time(
-                    lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), calls))
+                wall, cpu = _timing.best_times(
+                    lambda s=system, v=v, x=x0: ss.dlsim(s, v, x0=x), calls)
+                best_dlsim[name] = [min(best_dlsim[name][0], wall),
+                                    min(best_dlsim[name][1], cpu)]
     faults = (_minor_faults() - faults0) / (repeat * len(names))
     for name in names:
         det = dets[name]
@@ -204,9 +210,11 @@ def run(speed_hz: float = 64.0, repeat: int = 20, dlsim_repeat: int | None = Non
         problem = problems[name]
         if problem is not None:
             system, v, x0, r_own = problem
-            t_dlsim = best_dlsim[name]
+            t_dlsim, cpu_dlsim = best_dlsim[name]
             entry["dlsim_samples_per_s"] = rec.n_samples / t_dlsim
             entry["speedup_vs_dlsim"] = t_dlsim / t_score
+            entry["dlsim_cpu_time_s"] = cpu_dlsim
+            entry["speedup_vs_dlsim_cpu"] = cpu_dlsim / cpu_score
             if r_own is not None:
                 _, r_ref, _ = ss.dlsim(system, v, x0=x0)
                 entry["max_rel_diff_vs_dlsim"] = float(
