@@ -250,3 +250,37 @@ def test_filter_bank_is_still_found_under_its_old_module():
     assert lifted.LiftedFilterBank is bank
     with pytest.raises(AttributeError):
         lifted.NoSuchThing  # noqa: B018
+
+
+def test_scheduled_filter_short_runs_equal_the_simulate_calls_bit_for_bit():
+    """Runs shorter than the lifting (a run-up) go to the sample recursion directly: the
+    bits of the per-run simulate() calls written out here."""
+    from rotorfdi_bench.detectors.lti import foh_discretize
+    from rotorfdi_bench.detectors.scheduled import ScheduledDiscreteFilter
+
+    rng = np.random.default_rng(4)
+    n, m, p = 6, 4, 3
+    mats = [foh_discretize(rng.standard_normal((n, n)) - 4.0 * np.eye(n),
+                           rng.standard_normal((n, m)), 1e-3) for _ in range(4)]
+    Phi, Ga, Gb = (np.array(M) for M in zip(*mats, strict=True))
+    C, D = rng.standard_normal((p, n)), rng.standard_normal((p, m))
+    k = 300
+    idx = np.repeat(rng.integers(0, 4, 40), rng.integers(1, 30, 40))[:k]
+    v, x0 = rng.standard_normal((k, m)), rng.standard_normal(n)
+    filt = ScheduledDiscreteFilter(Phi, Ga, Gb, C, D)
+    got = filt.process(v, idx, x0)
+    ref = np.empty((k, p))
+    x = x0
+    bounds = np.concatenate([[0], np.flatnonzero(idx[1 : k - 1] != idx[: k - 2]) + 1, [k - 1]])
+    for p0, p1 in zip(bounds[:-1], bounds[1:], strict=True):
+        if p1 == p0:
+            continue
+        system, T, T_inv, loop = filt._entry(int(idx[p0]))
+        z = x - Gb[idx[p0]] @ v[p0]
+        z = z if T_inv is None else T_inv @ z
+        _, z = system.simulate(z, v[p0:p1], samplewise=loop, out=ref[p0:p1])
+        z = z if T is None else T @ z
+        x = z + Gb[idx[p0]] @ v[p1]
+    ref[k - 1] = C @ x + D @ v[k - 1]
+    np.testing.assert_array_equal(got, ref)
+    assert (np.diff(bounds) < 16).any() and (np.diff(bounds) >= 16).any()  # both paths
