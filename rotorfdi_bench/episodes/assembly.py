@@ -8,7 +8,10 @@
    (:mod:`rotorfdi_bench.episodes.sampling`), builds the episode's perturbed
    truth model (:func:`truth_state_space`, cached per rig config) and the
    :class:`~rotorfdi_bench.sim.system.TruthSystem` with the unbalance and
-   fault inputs;
+   fault inputs; :func:`build_episode_specs` does so for a batch, with the fast truth
+   models of its episodes computed as one stack
+   (:func:`~rotorfdi_bench.episodes.perturbed.fast_truth_state_spaces`; every spec the
+   same bits as alone);
 2. the specs are simulated together (:func:`~rotorfdi_bench.sim.integrators.simulate_batch`,
    identical to one by one) and passed through the scenario's measurement chain.
 
@@ -223,20 +226,8 @@ def _episode_spec(d: _Draws, model: RotorStateSpace, seed_label: Any) -> Episode
         "lowpass_hz": scenario.lowpass_hz,
     }
     _, _, noise_rng, _, fault_noise_rng = d.rngs
-    return EpisodeSpec(
-        scenario,
-        seed_label,
-        system,
-        model,
-        profile,
-        fault,
-        timing,
-        noise_rng,
-        fault_noise_rng,
-        unbalances,
-        meta,
-        physics_force,
-    )
+    return EpisodeSpec(scenario, seed_label, system, model, profile, fault, timing, noise_rng,
+                       fault_noise_rng, unbalances, meta, physics_force)
 
 
 _E_CACHE: dict = {}
@@ -296,13 +287,18 @@ def _unbalance_distribution(rotor, unbalances: tuple) -> np.ndarray:
     return hit
 
 
-def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False):
+def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False, chains: dict | None = None):
     """Measured Recording of a simulated spec; with ``defer_noise`` (where the chain allows
     it) ``(Recording of the noise-free signals, DisplacementNoise)``, else ``(Recording,
-    None)``."""
+    None)``. ``chains`` memoises the measurement chain per scenario object (a batch's
+    episodes share one; ``Scenario.measurement_chain`` builds and checks a new one)."""
     sc = spec.scenario
     fs = sc.sample_rate_hz
-    chain = sc.measurement_chain
+    chain = None if chains is None else chains.get(id(sc))
+    if chain is None:
+        chain = sc.measurement_chain
+        if chains is not None:
+            chains[id(sc)] = chain
     fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
     args = (sim.y, sim.speed_rad_s, sim.angle_rad, fs, spec.noise_rng)
     noise = None
@@ -361,6 +357,7 @@ def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list
         groups.setdefault(
             (sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s, sc.bearing_ramp_stages), []
         ).append(i)
+    chains: dict = {}  # measurement chain per scenario object (the specs keep them alive)
     for (n, fs, gs, st), idx in groups.items():
         sims = simulate_batch(
             [specs[i].system for i in idx],
@@ -374,7 +371,7 @@ def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list
         for i, sim in zip(idx, sims, strict=True):
             if specs[i].physics_force is not None:
                 sim.y = sim.y + _physics_deviation(specs[i], n, fs, gs, st)
-            out[i] = _finish(specs[i], sim, defer_noise)
+            out[i] = _finish(specs[i], sim, defer_noise, chains)
     return out
 
 

@@ -271,6 +271,16 @@ def _physics_params(scenario: Scenario, ftype: str, u: np.ndarray) -> dict[str, 
             "stator_offset_x_m": off * math.cos(angle), "stator_offset_y_m": off * math.sin(angle)}
 
 
+@functools.lru_cache(maxsize=64)
+def _cumulative_weights(weights: tuple, n_types: int) -> np.ndarray:
+    """Cumulative fault-type probabilities (equal weights when ``weights`` is empty);
+    read-only, shared by the episodes of a scenario."""
+    w = np.asarray(weights or [1.0] * n_types, dtype=float)
+    w = np.cumsum(w / w.sum())
+    w.flags.writeable = False
+    return w
+
+
 def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) -> Fault:
     """Fault of one episode (16 uniform draws whatever the outcome).
 
@@ -279,8 +289,7 @@ def draw_fault(scenario: Scenario, rng: np.random.Generator, overrides: dict) ->
     """
     u = rng.random(16)  # fixed number of draws
     types = scenario.fault_types
-    w = np.asarray(scenario.fault_weights or [1.0] * len(types), dtype=float)
-    w = np.cumsum(w / w.sum())
+    w = _cumulative_weights(tuple(scenario.fault_weights or ()), len(types))
     ftype = types[int(min(np.searchsorted(w, u[1], side="right"), len(types) - 1))]
     faulty = u[0] >= scenario.fault_free_probability
     if "fault_type" in overrides:

@@ -60,7 +60,7 @@ def validate_state_space(A0, Ag, B, C) -> tuple[np.ndarray, ...]:
     if C.ndim != 2 or C.shape[1] != n:
         raise ValueError(f"C must have shape (n_outputs, {n}), got {C.shape}")
     for name, mat in (("A0", A0), ("Ag", Ag), ("B", B), ("C", C)):
-        if not np.all(np.isfinite(mat)):
+        if not np.isfinite(mat).all():
             raise ValueError(f"{name} contains non-finite entries")
     return A0, Ag, B, C
 

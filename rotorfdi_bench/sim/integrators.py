@@ -78,9 +78,11 @@ def _prepare(
     and the returned angle and speed are then None.
     """
     timing = timing or FaultTiming()
-    u = _check_common(system, n_samples, sample_rate_hz, u)
     if rows is None:
+        u = _check_common(system, n_samples, sample_rate_hz, u)
         _check_options(method, grid_step_rad_s, bearing_ramp_stages)
+    elif u is not None:  # a batch (_prepare_all): sizes and options checked there
+        u = _check_common(system, n_samples, sample_rate_hz, u)
     exact = method == "exact" or (method == "auto" and profile.is_constant and u is None)
     if exact and not profile.is_constant:
         raise ValueError("method='exact' needs a constant speed profile")
