@@ -227,3 +227,45 @@ def test_a_changed_design_file_gives_rows_that_are_not_stored(tmp_path):
     rows = tasks.score_task(_Src(), {"k": handle}, [(0, 7, ["k"])], 0.0, frozenset())
     assert len(rows) == 1 and rows[0]["status"] == "error" and rows[0]["persist"] is False
     assert "does not hold the bytes" in rows[0]["error"]
+
+
+def _double(x):
+    return 2 * x
+
+
+class _Stages:
+    """``more`` of map_unordered: task ``10 + i`` once result ``i`` has been handled."""
+
+    def __init__(self, n):
+        self.handled, self.given, self.n = [], set(), n
+
+    @property
+    def exhausted(self):
+        return len(self.given) == self.n
+
+    def __call__(self):
+        new = [i for i in self.handled if i < self.n and i not in self.given]
+        self.given.update(new)
+        return [(10 + i, (10 + i,)) for i in new]
+
+
+def test_pool_takes_further_tasks_from_more_as_results_are_handled():
+    ex = PoolExecutor(2)
+    try:
+        stages = _Stages(3)
+        got = {}
+        for tag, res in ex.map_unordered(_double, [(i, (i,)) for i in range(3)], more=stages):
+            got[tag] = res
+            stages.handled.append(tag)
+        assert got == {0: 0, 1: 2, 2: 4, 10: 20, 11: 22, 12: 24}
+
+        class Stuck:  # never exhausted, never a task: a bug of the caller, not a hang
+            exhausted = False
+
+            def __call__(self):
+                return []
+
+        with pytest.raises(RuntimeError, match="more"):
+            list(ex.map_unordered(_double, [], more=Stuck()))
+    finally:
+        ex.close()

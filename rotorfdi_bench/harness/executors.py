@@ -44,9 +44,13 @@ import signal
 import tempfile
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
+from concurrent.futures import FIRST_COMPLETED, wait
+from concurrent.futures.process import BrokenProcessPool
 
 from ..utils.memory import retain_freed_memory
+from .sharedblob import SharedBlob, SharedBlobMismatch  # noqa: F401 (re-exported)
 
 __all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "SharedBlob", "make_executor",
            "task_thread_limits", "TASK_THREADS", "TaskFailure", "TaskTimeout",
@@ -96,34 +100,6 @@ def task_thread_limits() -> Iterator[None]:
                 f"(still {over}): another thread of the process holds a threadpoolctl "
                 "limit; run dask workers as processes, or release that limit")
         yield
-
-
-class SharedBlobMismatch(ValueError):
-    """A :class:`SharedBlob`'s file holds other bytes than its digest says."""
-
-
-class SharedBlob:
-    """Handle of bytes in a file: ``path`` (a private file of the pool's main process,
-    or a design file a fit task wrote) and ``digest``, their SHA-256 hex digest, which
-    :meth:`read` checks and workers memoise what they load by."""
-
-    __slots__ = ("path", "digest")
-
-    def __init__(self, path: str, digest: str):
-        self.path = path
-        self.digest = digest
-
-    def read(self) -> bytes:
-        """The bytes, checked against :attr:`digest` (:class:`SharedBlobMismatch`)."""
-        with open(self.path, "rb") as f:
-            data = f.read()
-        if hashlib.sha256(data).hexdigest() != self.digest:
-            raise SharedBlobMismatch(f"shared blob {self.path} does not hold the bytes it "
-                                     "was written with")
-        return data
-
-    def __repr__(self) -> str:
-        return f"SharedBlob({self.path!r}, {self.digest[:12]}...)"
 
 
 class TaskTimeout(BaseException):
@@ -279,9 +255,12 @@ class PoolExecutor:
         self._kill_pool()
         self.pool = self._new_pool()
 
-    def _fill(self, fn, todo, suspects, running: dict, freed: list, affinity) -> None:
+    def _fill(self, fn, todo, suspects, running: dict, freed: list, affinity, more=None
+              ) -> None:
         """Submit tasks up to ``n_parallel`` running (raises BrokenProcessPool); a worker
-        death's suspects run alone, one at a time."""
+        death's suspects run alone, one at a time; ``more``: see :meth:`map_unordered`."""
+        if more is not None and not todo and not more.exhausted:
+            todo.extend(more())
         if suspects:
             if not running:
                 tag, args = suspects[0]
@@ -313,35 +292,40 @@ class PoolExecutor:
             out[k] = SharedBlob(path, hashlib.sha256(data).hexdigest())
         return out
 
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
-        from collections import deque
-        from concurrent.futures import FIRST_COMPLETED, wait
-        from concurrent.futures.process import BrokenProcessPool
+    #: :meth:`map_unordered` takes ``more``
+    supports_more = True
 
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None,
+                      more=None):
+        """As the module docstring says; ``more`` (optional): a callable returning further
+        ``(tag, args)`` tasks, asked whenever every task given so far is submitted (it
+        may return none yet, e.g. until the fits of a rig are done), with an attribute
+        ``exhausted`` that is True once it will return no more."""
         todo = deque(arg_list)
         freed: list = []  # affinities of the tasks that finished since the last submission
         suspects: deque = deque()  # tasks that were running when a worker died
         running: dict = {}  # future -> (tag, args, start time, alone)
 
         def fill() -> None:
-            self._fill(fn, todo, suspects, running, freed, affinity)
+            self._fill(fn, todo, suspects, running, freed, affinity, more)
 
         try:
-            while todo or suspects or running:
+            while todo or suspects or running or not getattr(more, "exhausted", True):
                 try:
                     fill()
                 except BrokenProcessPool:  # broke since the last wait: its futures tell
                     if not running:
                         self._restart()
                         continue
-                wait_s = None
-                if timeout_s is not None:
-                    first = min(t0 for _, _, t0, _ in running.values())
-                    wait_s = max(0.0, first + timeout_s - time.monotonic())
-                # wake up at least every SIGNAL_POLL_S: a Ctrl-C or SIGTERM that the kernel
-                # delivers to one of the pool's threads only sets Python's flag, and the
-                # main thread, blocked in a lock, would run the handler only when a task
-                # ends (measured: a run that did not stop in 30 s, its main thread here)
+                if not running:  # every result was handled: more() had the last word
+                    if getattr(more, "exhausted", True):
+                        continue
+                    raise RuntimeError("map_unordered: more() gives no task, not exhausted")
+                wait_s = None if timeout_s is None else max(0.0, min(
+                    t0 for _, _, t0, _ in running.values()) + timeout_s - time.monotonic())
+                # wake up at least every SIGNAL_POLL_S: a Ctrl-C or SIGTERM delivered to one
+                # of the pool's threads only sets Python's flag; the main thread, blocked in
+                # a lock, would run the handler when a task ends (a run did not stop in 30 s)
                 poll_s = SIGNAL_POLL_S if wait_s is None else min(wait_s, SIGNAL_POLL_S)
                 done, _ = wait(list(running), timeout=poll_s, return_when=FIRST_COMPLETED)
                 if not done and (wait_s is None or poll_s < wait_s):
@@ -360,9 +344,8 @@ class PoolExecutor:
                         result = TaskFailure(f"task raised {type(exc).__name__}: {exc}")
                     ready.append((tag, result))
                 if not broken:
-                    # the next tasks first: the caller stores each result (1800 atomic,
-                    # fsynced files of paper-8sensor: 8.8 s of the main thread), and the
-                    # workers would otherwise wait for it
+                    # the next tasks first: workers would wait while the caller stores
+                    # these results (files of 96 rows a scoring task)
                     try:
                         fill()
                     except BrokenProcessPool:  # the next round's fill handles it

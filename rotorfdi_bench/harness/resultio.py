@@ -30,8 +30,9 @@ def seal_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> tuple[bool, list]:
     row["rig"] = rig_seeds[int(row["episode"])]
     row["detector_key"] = key
     row.update(seal_result(row))  # result_version and content_sha256, checked on reading
-    if example is not None:
-        atomic_write_bytes(rd.example_path(key, row["episode"]), npz_bytes(example))
+    if example is not None:  # npz bytes (a dict of arrays from an older task: packed here)
+        data = example if isinstance(example, bytes) else npz_bytes(example)
+        atomic_write_bytes(rd.example_path(key, row["episode"]), data)
     if not persist:
         return False, []
     # the bytes write_json writes (indented, sorted keys, newline)

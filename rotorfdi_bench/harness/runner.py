@@ -59,16 +59,16 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..utils.jsonio import json_safe, write_json
+from ..utils.jsonio import json_safe
 from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
-from .executors import DEFAULT_TASK_TIMEOUT_S, SharedBlob, TaskFailure, make_executor
+from .executors import DEFAULT_TASK_TIMEOUT_S, make_executor
 from .fit_cache import fit_cache_dir, fit_cache_enabled
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
+from .pipeline import fit_and_score
 from .progress import RunProgress
-from .resultio import PhaseClock, seal_row, write_files_atomically
+from .resultio import PhaseClock
 from .rigs import (
-    episode_rig_seeds,
     fit_error_messages,
     rig_sources,
     rig_specs,
@@ -84,9 +84,6 @@ from .suites import Suite
 from .tasks import (
     EXAMPLE_POINTS,
     error_text,
-    fit_task,
-    release_worker_kit,
-    score_task,
 )
 
 __all__ = [
@@ -180,174 +177,6 @@ def _detector_entries(specs: list[DetectorSpec], suite: Suite, factory: Callable
             entry["episode_truth"] = truth
         entries.append(entry)
     return entries, final_specs, build_errors
-
-
-def _fit_designs(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
-                 factory: Callable, sources: dict, suite: Suite, log,
-                 timeout_s: float | None = None, progress: RunProgress | None = None,
-                 fit_cache: str | None = None
-                 ) -> tuple[dict[tuple[str, int], bytes], int]:
-    """Fit the (detector key, rig index) pairs ``to_fit``; store designs or fit errors.
-
-    ``fit_cache``: directory of the fit cache (:mod:`.fit_cache`) or None.
-    Returns the pickled designs by (key, rig index), the number of fit tasks run (fits
-    loaded from the fit cache included) and the number of those loaded.
-    """
-    blobs: dict[tuple[str, int], bytes] = {}
-    if not to_fit:
-        return blobs, 0, 0
-    rigs = suite.rigs()
-    log(f"fitting {len(to_fit)} detector design(s) on the {suite.name} design kit"
-        + (f"s of {len({r for _, r in to_fit})} rig(s)" if suite.n_rigs > 1 else "") + " ...")
-    # rig by rig: each worker then prepares about one kit per rig it works on
-    order = sorted(range(len(to_fit)), key=lambda i: (to_fit[i][1], i))
-    local = getattr(executor, "local_files", False)
-    tasks = [((key, r), (factory, fit_specs[key, r], sources[r], suite.rig_suite(r),
-                         fit_cache,
-                         (str(rd.design_pickle(key, rigs[r].rig_seed)),
-                          rd.design_purpose(key, rigs[r].rig_seed)) if local else None))
-             for key, r in (to_fit[i] for i in order)]
-    n_fits = n_cached = 0
-
-    def name(key, r):
-        where = f" (rig {rigs[r].rig_seed})" if suite.n_rigs > 1 else ""
-        return fit_specs[key, r].label + where
-
-    progress = progress or RunProgress(enabled=False)
-    with progress.design([name(key, r) for key, r in to_fit]) as phase:
-        for (key, r), res in executor.map_unordered(fit_task, tasks, timeout_s,
-                                                    affinity=lambda tag: tag[1]):
-            n_fits += 1
-            n_cached += isinstance(res, dict) and res.get("fit_cache") == "hit"
-            _store_fit(rd, res, key, rigs[r], name(key, r), blobs, r, log, timeout_s)
-            phase.done(name(key, r), error=not blobs.get((key, r)))
-    release_worker_kit()  # in-process fits (workers=1) kept the last kit here
-    return blobs, n_fits, n_cached
-
-
-def _store_fit(rd: RunDir, res, key: str, rig, name: str, blobs: dict, r: int, log,
-               timeout_s) -> None:
-    """Store one fit's design (into ``blobs`` too) or its fit error."""
-    if isinstance(res, TaskFailure):
-        res = {"ok": False, "error": res.message, "design_time_s": timeout_s}
-    err_path = rd.fit_error_path(key, rig.rig_seed)
-    if res["ok"]:
-        meta = {k: v for k, v in res.items()
-                if k not in ("blob", "ok", "blob_file", "blob_sha256", "pickle_hmac")}
-        meta.update(rig=rig.rig_seed, rig_index=rig.index,
-                    calibration_seed=rig.calibration_seed)
-        if "blob_file" in res:  # the worker wrote the pickle (PoolExecutor.local_files)
-            rd.store_design_meta(key, meta, res["pickle_hmac"], rig=rig.rig_seed)
-            blobs[key, r] = SharedBlob(res["blob_file"], res["blob_sha256"])
-        else:
-            rd.store_design(key, res["blob"], meta, rig=rig.rig_seed)
-            blobs[key, r] = res["blob"]
-        if err_path.exists():
-            err_path.unlink()
-        if res.get("fit_cache") == "hit":
-            log(f"  {name}: loaded from the fit cache in {res['load_time_s']:.2f} s "
-                f"(designed in {res['design_time_s']:.2f} s)")
-        else:
-            log(f"  {name}: designed in {res['design_time_s']:.2f} s")
-    else:
-        write_json(err_path, {**res, "rig": rig.rig_seed})
-        log(f"  {name}: fit FAILED: {res['error']}")
-
-
-def _pending_items(rd: RunDir, keys: list[str], blobs: dict, suite: Suite,
-                   stored: dict[str, dict[int, dict]]
-                   ) -> tuple[dict[int, list[tuple[int, int, list[str]]]], int]:
-    """Per rig index, ``(episode index, seed, [keys without a result on that rig])``;
-    and the number of reused results. A stored result counts only if its ``rig`` is the
-    episode's rig; a detector without a design on a rig scores none of its episodes."""
-    seeds = suite.test_seeds()
-    rig_seeds = episode_rig_seeds(suite)
-    pending: dict[int, list[str]] = {}
-    n_reused = 0
-    for key in keys:
-        have = rd.stored_result_rigs(key, stored[key])
-        for k in range(len(seeds)):
-            if have.get(k) == rig_seeds[k]:
-                n_reused += 1
-            elif (key, suite.rig_of_episode(k)) in blobs:
-                pending.setdefault(k, []).append(key)
-    items: dict[int, list] = {}
-    for k in sorted(pending):
-        items.setdefault(suite.rig_of_episode(k), []).append((k, seeds[k], sorted(pending[k])))
-    return items, n_reused
-
-
-def _score_tasks(executor, items: dict[int, list], blobs: dict, sources: dict, suite: Suite,
-                 episodes_per_task: int | None) -> list:
-    """Tasks of a few episodes of one rig each (default size: about 4 tasks per parallel
-    worker over all rigs)."""
-    n_items = sum(len(v) for v in items.values())
-    per_task = episodes_per_task or suite.episodes_per_task
-    if not per_task:
-        per_task = int(min(16, max(1, math.ceil(n_items / (4 * executor.n_parallel)))))
-    examples = frozenset(range(suite.n_examples))
-    tasks = []
-    for r in sorted(items):
-        rig_items = items[r]
-        keys = sorted({k for _, _, ks in rig_items for k in ks})
-        shared = executor.share({k: blobs[k, r] for k in keys})
-        for i in range(0, len(rig_items), per_task):
-            chunk = rig_items[i:i + per_task]
-            task_blobs = {k: shared[k] for _, _, ks in chunk for k in ks}
-            tasks.append((chunk[0][0], (sources[r], task_blobs, chunk, suite.warmup_s,
-                                        examples)))
-    return tasks
-
-
-def _failure_rows(chunk: list, message: str) -> list[dict]:
-    """Error rows of every (episode, detector) of a task that did not return (retried)."""
-    return [{"episode": int(index), "seed": int(seed), "detector_key": key,
-             "status": "error", "error": message, "persist": False}
-            for index, seed, keys in chunk for key in keys]
-
-
-def _run_scoring(rd: RunDir, executor, tasks: list, labels: dict[str, str], suite: Suite,
-                 progress: RunProgress, timeout_s: float | None = None,
-                 stored: dict[str, dict[int, dict]] | None = None
-                 ) -> tuple[int, list[dict]]:
-    """Run the scoring tasks, store rows as they arrive; returns (count, transient rows).
-
-    A task that times out or whose worker dies gives error rows for its episodes; they
-    are not stored (the next run computes them again). ``stored``: ``{key: {episode:
-    row}}`` of the intact result files, updated with every file written here (as it
-    reads back: keys sorted).
-    """
-    rig_seeds = episode_rig_seeds(suite)
-    chunk_by_tag = {tag: args[2] for tag, args in tasks}
-    totals = {label: 0 for label in labels.values()}  # episodes per detector, manifest order
-    for _, (_, _, chunk, _, _) in tasks:
-        for _, _, keys in chunk:
-            for key in keys:
-                totals[labels[key]] += 1
-    n_computed = 0
-    transient_rows = []
-    with progress.scoring(totals) as phase:
-        # a rig's tasks to the worker that scored that rig last: each worker then loads
-        # (reads, checks, unpickles) the detectors of fewer rigs (oracle: 52 MB a rig)
-        for tag, rows in executor.map_unordered(score_task, tasks, timeout_s,
-                                                affinity=suite.rig_of_episode):
-            if isinstance(rows, TaskFailure):
-                rows = _failure_rows(chunk_by_tag[tag], rows.message)
-            files, done = [], []
-            for row in rows:
-                key = row["detector_key"]
-                persist, row_files = seal_row(rd, row, rig_seeds)
-                if not persist:  # simulation failure: retried next run
-                    transient_rows.append(row)
-                elif stored is not None:
-                    stored.setdefault(key, {})[int(row["episode"])] = dict(sorted(row.items()))
-                files += row_files
-                done.append((labels[key], row.get("status") != "ok"))
-            write_files_atomically(files)  # a task's result files, fsynced together
-            for label, error in done:
-                n_computed += 1
-                phase.done(label, error=error)
-    return n_computed, transient_rows
 
 
 def _fit_errors(rd: RunDir, entries: list[dict], blobs: dict, suite: Suite,
@@ -465,23 +294,14 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
 
     executor = make_executor(workers, dask)
     clock.mark("setup")
+    keys = [e["key"] for e in entries if e["label"] not in build_errors]
+    # the intact result files, read once: for the pending pairs and for the tables
+    stored = {key: rd.valid_results(key) for key in keys}
     try:
-        fitted, n_fits, n_cached = _fit_designs(
-            rd, executor, [u for u in fit_specs if u not in blobs], fit_specs,
-            detector_factory, sources, suite, log, task_timeout_s, display, fit_cache)
-        blobs.update(fitted)
-        clock.mark("fits")
-        keys = [e["key"] for e in entries if e["label"] not in build_errors]
-        # the intact result files, read once: for the pending pairs and for the tables
-        stored = {key: rd.valid_results(key) for key in keys}
-        items, n_reused = _pending_items(rd, keys, blobs, suite, stored)
-        n_pairs = sum(len(ks) for rig_items in items.values() for _, _, ks in rig_items)
-        if n_reused:
-            log(f"resuming: {n_reused} result(s) already in {rd.root}, {n_pairs} to compute")
-        tasks = _score_tasks(executor, items, blobs, sources, suite, episodes_per_task)
-        labels = {e["key"]: e["label"] for e in entries}
-        n_computed, transient_rows = _run_scoring(rd, executor, tasks, labels, suite,
-                                                  display, task_timeout_s, stored)
+        done = fit_and_score(rd, executor, [u for u in fit_specs if u not in blobs], fit_specs,
+                             detector_factory, sources, suite, log, task_timeout_s, display,
+                             fit_cache, blobs, keys, {e["key"]: e["label"] for e in entries},
+                             stored, episodes_per_task, on_fits_done=lambda: clock.mark("fits"))
     except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
         executor.close(abort=True)
         raise
@@ -491,9 +311,9 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     board, episodes = lb.write_outputs(rd.root, manifest=manifest, suite=suite,
                                        fit_errors=_fit_errors(rd, entries, blobs, suite,
                                                               build_errors),
-                                       extra_rows=transient_rows, log=log,
+                                       extra_rows=done["transient_rows"], log=log,
                                        known_results=stored)
     clock.mark("tables")
     wall = sum(p["wall_s"] for p in clock.times.values())
-    return RunResult(rd.root, board, episodes, n_computed, n_reused, n_fits, wall,
-                     n_cached, clock.times)
+    return RunResult(rd.root, board, episodes, done["n_computed"], done["n_reused"],
+                     done["n_fits"], wall, done["n_fits_cached"], clock.times)

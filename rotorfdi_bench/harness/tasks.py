@@ -45,7 +45,7 @@ from .scoring.isolation import score_isolation
 from .specs import DetectorSpec
 from .suites import Suite
 
-__all__ = ["fit_task", "score_task", "prepared_kit", "worker_kit", "release_worker_kit",
+__all__ = ["run_task", "fit_task", "score_task", "prepared_kit", "worker_kit", "release_worker_kit",
            "error_text", "npz_bytes", "EXAMPLE_POINTS"]
 
 #: What a detector may raise and get an error row for (not KeyboardInterrupt: the user).
@@ -128,6 +128,16 @@ def worker_kit(source, suite: Suite):
         if key is not None:
             _WORKER_KIT[0] = (key, kit)
     return copy.copy(kit)
+
+
+def run_task(kind: str, *args):
+    """:func:`fit_task` (``kind="fit"``) or :func:`score_task` (``"score"``) of ``args``:
+    one task function for a stream of both (:mod:`.pipeline`)."""
+    if kind == "fit":
+        return fit_task(*args)
+    if kind == "score":
+        return score_task(*args)
+    raise ValueError(f"task kind must be 'fit' or 'score', got {kind!r}")
 
 
 def fit_task(factory: Callable, spec: DetectorSpec, kit_or_source, suite: Suite | None = None,
@@ -359,7 +369,8 @@ def _score_one(det, rec, frozen, n_nonfinite: int, base: dict, warmup_s: float,
     if classes is not None:  # an isolating detector (detection-only rows stay without)
         row.update(_isolation_fields(classes, alarms, rec, base, warmup_s))
     if keep_example:
-        row["_example"] = _example_trace(rec, res, scores, alarms)
+        # compressed here, in parallel, not in the main process that writes it
+        row["_example"] = npz_bytes(_example_trace(rec, res, scores, alarms))
     return row
 
 
