@@ -9,7 +9,9 @@ text, so a batched path must give the *same bits* as one episode at a time did:
   when the rigs' modes come in different orders (several stacks);
 * :func:`rotorfdi_bench.episodes.assembly.build_episode_specs` against
   :func:`~rotorfdi_bench.episodes.assembly.build_episode_spec` one by one (scenario
-  overrides, fast and exact truth models, physics faults).
+  overrides, fast and exact truth models, physics faults);
+* :func:`rotorfdi_bench.episodes.sampling.component_generator` (one generator of an
+  episode alone) against ``component_generators`` (all five spawned).
 """
 
 from __future__ import annotations
@@ -28,12 +30,16 @@ from rotorfdi_bench.episodes.perturbed import (
 )
 from rotorfdi_bench.episodes.rig_family import family_key, rig_family
 from rotorfdi_bench.episodes.sampling import (
+    BRANCH_DESIGN,
+    component_generator,
+    component_generators,
     draw_rig_variation,
     episode_seed_sequence,
     varied_rig_config,
 )
 from rotorfdi_bench.episodes.scenario import get_scenario
 from rotorfdi_bench.physics.statespace import RotorStateSpace
+from rotorfdi_bench.sim.faults import SENSOR_FAULTS
 
 MODEL_ARRAYS = ("A0", "Ag", "B", "C", "force_map", "position_basis")
 #: variation draws: random ones and the clipping corners (+-3 sigma)
@@ -181,6 +187,33 @@ def test_episode_specs_in_a_batch_equal_one_by_one(name, overrides, fast_truth):
         assert spec.scenario.to_dict() == alone.scenario.to_dict()
         # the generators are handed over untouched: the same states as alone
         assert spec.noise_rng.bit_generator.state == alone.noise_rng.bit_generator.state
-        assert spec.fault_rng.bit_generator.state == alone.fault_rng.bit_generator.state
+        assert (spec.fault_rng is None) == (alone.fault_rng is None)
+        if spec.fault_rng is not None:
+            assert spec.fault_rng.bit_generator.state == alone.fault_rng.bit_generator.state
     if overrides and "noise_std_m" in overrides:
         assert len({id(sp.scenario) for sp in batch}) == 1  # one overridden scenario
+
+
+@pytest.mark.parametrize("branch", [None, BRANCH_DESIGN])
+def test_component_generators_made_one_by_one_are_the_spawned_ones(branch):
+    """The episode's generators made alone (only those it draws from) have the states of
+    ``component_generators`` (SeedSequence.spawn); the fault-noise one exists for sensor
+    faults only, with the spawned one's state."""
+    sc = get_scenario("mixed")
+    kinds = set()
+    for seed in range(30):
+        seq = episode_seed_sequence(seed, branch, 3)
+        spawned = component_generators(episode_seed_sequence(seed, branch, 3))
+        for i, rng in enumerate(spawned):
+            assert component_generator(seq, i).bit_generator.state == rng.bit_generator.state
+        spec = build_episode_spec(sc, episode_seed_sequence(seed, branch, 3), seed)
+        kinds.add(spec.fault.fault_type in SENSOR_FAULTS)
+        if spec.fault.fault_type in SENSOR_FAULTS:
+            assert spec.fault_rng.bit_generator.state == spawned[4].bit_generator.state
+        else:
+            assert spec.fault_rng is None
+        assert spec.noise_rng.bit_generator.state == spawned[2].bit_generator.state
+    assert kinds == {True, False}
+    seq.spawn(1)
+    with pytest.raises(ValueError, match="not spawned"):
+        component_generator(seq, 0)

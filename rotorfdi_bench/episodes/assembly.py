@@ -56,7 +56,7 @@ from ..sim.system import FaultTiming, TruthSystem
 from .perturbed import VariedRotorModel, fast_truth_state_spaces, fast_truth_supported
 from .recording import GroundTruth, Recording
 from .sampling import (
-    component_generators,
+    component_generator,
     draw_fault,
     draw_rig_variation,
     draw_speed,
@@ -101,7 +101,8 @@ class EpisodeSpec:
     fault: Fault
     timing: FaultTiming
     noise_rng: np.random.Generator
-    fault_rng: np.random.Generator
+    #: the fault-noise generator (sensor faults only, None for every other episode)
+    fault_rng: np.random.Generator | None
     unbalances: list
     meta: dict
     #: state-space force of a physics fault (None for every other episode)
@@ -181,11 +182,15 @@ def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict 
         if key not in scenarios:
             scenarios[key] = Scenario.from_dict({**scenario.to_dict(), **overrides})
         scenario = scenarios[key]
-    rngs = component_generators(seed_seq)
-    var_rng, speed_rng, _, fault_rng, _ = rngs
+    var_rng, speed_rng, noise_rng, fault_rng = (component_generator(seed_seq, i)
+                                                for i in range(4))
     variation = draw_rig_variation(var_rng)
     speed_kind, profile = draw_speed(scenario, speed_rng)
     fault = draw_fault(scenario, fault_rng, episode_keys)
+    # the fault-noise generator draws for sensor faults only: made only for them
+    fault_noise_rng = (component_generator(seed_seq, 4)
+                       if fault.fault_type in SENSOR_FAULTS else None)
+    rngs = [var_rng, speed_rng, noise_rng, fault_rng, fault_noise_rng]
     return _Draws(scenario, rngs, variation, speed_kind, profile, fault)
 
 

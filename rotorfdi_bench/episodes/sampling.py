@@ -49,6 +49,7 @@ __all__ = [
     "N_COMPONENTS",
     "episode_seed_sequence",
     "component_generators",
+    "component_generator",
     "rig_unbalances",
     "perturbed_rig_config",
     "draw_rig_variation",
@@ -80,6 +81,18 @@ def component_generators(seed_seq: np.random.SeedSequence) -> list[np.random.Gen
     """The :data:`N_COMPONENTS` generators of an episode, spawned from its root ``seed_seq``:
     ``[rig variation, speed profile, measurement noise, fault draw, fault noise]``."""
     return [np.random.default_rng(s) for s in seed_seq.spawn(N_COMPONENTS)]
+
+
+def component_generator(seed_seq: np.random.SeedSequence, index: int) -> np.random.Generator:
+    """Generator ``index`` of :func:`component_generators` alone, the same stream: the child
+    ``SeedSequence(entropy, spawn_key + (index,), pool_size)`` that ``seed_seq.spawn``
+    makes (``seed_seq`` must not have spawned children yet, as an episode's root)."""
+    if seed_seq.n_children_spawned:
+        raise ValueError("component_generator needs a root SeedSequence that has not spawned")
+    check_int("index", index, 0, N_COMPONENTS - 1)
+    child = np.random.SeedSequence(seed_seq.entropy, spawn_key=(*seed_seq.spawn_key, index),
+                                   pool_size=seed_seq.pool_size)
+    return np.random.default_rng(child)
 
 
 @functools.lru_cache(maxsize=64)
