@@ -284,3 +284,30 @@ def test_runner_loads_cached_fits_with_the_same_leaderboard_and_refits_a_tampere
     monkeypatch.setenv("ROTORFDI_BENCH_FIT_CACHE", "0")
     _, states = run("fourth")
     assert states == ["off", "off"]
+
+
+def test_cache_is_bounded_least_recently_used_first(tmp_path, monkeypatch):
+    import os
+    import time
+
+    ev = _fitted_evaluator()
+    keys = [c * 64 for c in "abcd"]
+    for i, key in enumerate(keys[:3]):
+        assert fc.store_fit(tmp_path, key, ev, {})
+        t = time.time() - 100 + i  # a before b before c
+        os.utime(fc.entry_path(tmp_path, key), (t, t))
+    size = sum(p.stat().st_size for p in tmp_path.rglob("*") if p.is_file())
+    assert fc.load_fit(tmp_path, keys[0], type(ev)) is not None  # a used last now
+    # room for about three entries: the fourth pushes out the least recently used (b)
+    monkeypatch.setenv("ROTORFDI_BENCH_FIT_CACHE_MAX_MB", str(size / 3 * 3.5 / 2**20))
+    assert fc.store_fit(tmp_path, keys[3], ev, {})
+    left = {key for key in keys if fc.entry_path(tmp_path, key).is_file()}
+    assert left == {keys[0], keys[3]} or left == {keys[0], keys[2], keys[3]}
+    assert keys[1] not in left and not fc.entry_path(tmp_path, keys[1]).with_name(
+        keys[1] + ".npz.hmac").exists()
+    for bad in ("0", "-1", "x", "nan"):
+        monkeypatch.setenv("ROTORFDI_BENCH_FIT_CACHE_MAX_MB", bad)
+        with pytest.raises(ValueError, match="ROTORFDI_BENCH_FIT_CACHE_MAX_MB"):
+            fc.fit_cache_max_bytes()
+    monkeypatch.delenv("ROTORFDI_BENCH_FIT_CACHE_MAX_MB")
+    assert fc.fit_cache_max_bytes() == fc.DEFAULT_MAX_BYTES

@@ -38,13 +38,18 @@ tag after the data, so a crash in between leaves an untagged entry, i.e. a miss)
 
 ``ROTORFDI_BENCH_FIT_CACHE=0`` (or ``off`` / ``no`` / ``false``) disables the cache;
 :func:`~.runner.run_suite` takes ``fit_cache=False`` (CLI ``--no-fit-cache``).
+
+Size: every change of the package sources changes every key (the fits of
+``paper-8sensor`` take 271 MB, the oracle's 52 MB a rig), so the cache is bounded: after
+a store, the least recently used entries (a hit touches its entry) are deleted until
+the cache holds at most 80 % of :func:`fit_cache_max_bytes` (default 1 GiB,
+``$ROTORFDI_BENCH_FIT_CACHE_MAX_MB``).
 """
 
 from __future__ import annotations
 
-import copyreg
+import contextlib
 import hashlib
-import importlib
 import io
 import json
 import math
@@ -58,22 +63,24 @@ import numpy as np
 from ..utils.integrity import cache_root, sign, verify
 from ..utils.jsonio import atomic_write_bytes, canonical_json
 from .identity import code_hash
+from .plaindata import (
+    _PACKAGE_PREFIX,
+    NotCacheable,
+    _class_ref,
+    _pack,
+    _unpack,
+    decode_state,
+    encode_state,
+)
 
 __all__ = ["FORMAT", "NotCacheable", "encode_state", "decode_state", "fit_cache_key",
-           "fit_cache_dir", "fit_cache_enabled", "load_fit", "store_fit", "entry_path"]
+           "fit_cache_dir", "fit_cache_enabled", "fit_cache_max_bytes", "prune", "load_fit",
+           "store_fit", "entry_path", "DEFAULT_MAX_BYTES"]
 
 #: Format of the cache entries (part of every key: a new format never reads an old one).
 FORMAT = 1
-#: Module prefix of the classes an entry may name.
-_PACKAGE_PREFIX = "rotorfdi_bench."
-#: numpy dtype kinds an entry may hold (numbers, booleans, strings; never objects).
-_ARRAY_KINDS = frozenset("biufcSU")
 #: ``ROTORFDI_BENCH_FIT_CACHE`` values that disable the cache.
 _OFF = frozenset({"0", "off", "no", "false"})
-
-
-class NotCacheable(Exception):
-    """The object (a detector, its parameters or its state) has no plain-data form."""
 
 
 def fit_cache_enabled() -> bool:
@@ -81,278 +88,58 @@ def fit_cache_enabled() -> bool:
     return os.environ.get("ROTORFDI_BENCH_FIT_CACHE", "").strip().lower() not in _OFF
 
 
+#: Default bound of the cache's size, bytes (:func:`fit_cache_max_bytes`).
+DEFAULT_MAX_BYTES = 1 << 30
+
+
+def fit_cache_max_bytes() -> int:
+    """``$ROTORFDI_BENCH_FIT_CACHE_MAX_MB`` (MiB, a number > 0) in bytes, else
+    :data:`DEFAULT_MAX_BYTES`; ValueError naming the variable if it is not valid."""
+    text = os.environ.get("ROTORFDI_BENCH_FIT_CACHE_MAX_MB", "").strip()
+    if not text:
+        return DEFAULT_MAX_BYTES
+    try:
+        mb = float(text)
+    except ValueError:
+        mb = math.nan
+    if not (mb > 0 and math.isfinite(mb)):
+        raise ValueError(f"ROTORFDI_BENCH_FIT_CACHE_MAX_MB must be a number of MiB > 0, "
+                         f"got {text!r}")
+    return int(mb * (1 << 20))
+
+
+def prune(cache_dir: str | os.PathLike, max_bytes: int, keep: str | None = None) -> int:
+    """Delete the least recently used entries (and their tags) of ``cache_dir`` while it
+    holds more than ``max_bytes``, down to 80 % of it, never the entry of ``keep``;
+    returns the number deleted. Entries that vanish meanwhile (another process) are
+    skipped."""
+    entries, total = [], 0
+    for p in Path(cache_dir).glob("*/*.npz"):
+        try:
+            st = p.stat()
+            size = st.st_size + p.with_name(p.name + ".hmac").stat().st_size
+        except OSError:
+            continue
+        total += size
+        if p.stem != keep:
+            entries.append((st.st_mtime, size, p))
+    if total <= max_bytes:
+        return 0
+    n = 0
+    for _, size, p in sorted(entries, key=lambda e: e[0]):
+        if total <= 0.8 * max_bytes:
+            break
+        for f in (p, p.with_name(p.name + ".hmac")):
+            with contextlib.suppress(OSError):
+                f.unlink()
+        total -= size
+        n += 1
+    return n
+
+
 def fit_cache_dir() -> str:
     """``<cache root>/fits`` (:func:`rotorfdi_bench.utils.integrity.cache_root`)."""
     return str(cache_root() / "fits")
-
-
-# -- plain-data encoding of an object graph ------------------------------------------------
-def _class_ref(cls: type) -> str:
-    qual = cls.__qualname__
-    if "<" in qual:  # a class defined inside a function cannot be found again by name
-        raise NotCacheable(f"local class {cls.__module__}.{qual}")
-    return f"{cls.__module__}:{qual}"
-
-
-class _Encoder:
-    """One encoding: JSON nodes, the arrays, and a memo that keeps shared objects shared."""
-
-    def __init__(self, extra_class: type | None):
-        self.arrays: list[np.ndarray] = []
-        self.memo: dict[int, tuple[int, object]] = {}  # id -> (node number, the object)
-        self.extra_ref = None if extra_class is None else _class_ref(extra_class)
-
-    def _allowed(self, cls: type) -> str:
-        ref = _class_ref(cls)
-        if not (cls.__module__.startswith(_PACKAGE_PREFIX) or ref == self.extra_ref):
-            raise NotCacheable(f"an instance of {cls.__module__}.{cls.__qualname__} "
-                               "(not a class of the package)")
-        return ref
-
-    def _number(self, obj) -> int:
-        n = len(self.memo)
-        self.memo[id(obj)] = (n, obj)  # the object is kept alive: its id stays unique
-        return n
-
-    def _array(self, arr: np.ndarray) -> int:
-        if arr.dtype.kind not in _ARRAY_KINDS or arr.dtype.fields is not None:
-            raise NotCacheable(f"an array of dtype {arr.dtype}")
-        self.arrays.append(arr)
-        return len(self.arrays) - 1
-
-    def encode(self, obj, depth: int = 0):
-        if depth > 200:
-            raise NotCacheable("object graph nested more than 200 levels")
-        t = type(obj)
-        if obj is None or t is bool or t is str:
-            return obj
-        if t is int:
-            return obj
-        if t is float:
-            return obj if math.isfinite(obj) else {"F": repr(obj)}
-        if t is complex:
-            return {"C": [self.encode(obj.real), self.encode(obj.imag)]}
-        if isinstance(obj, np.generic) and t.__module__ == "numpy":
-            return {"S": self._array(np.asarray(obj))}
-        held = self.memo.get(id(obj))
-        if held is not None:
-            return {"R": held[0]}
-        if t is np.ndarray:
-            return {"A": self._array(obj), "n": self._number(obj)}
-        if t is list:
-            n = self._number(obj)
-            return {"L": [self.encode(v, depth + 1) for v in obj], "n": n}
-        if t is tuple:
-            n = self._number(obj)
-            return {"T": [self.encode(v, depth + 1) for v in obj], "n": n}
-        if t is dict:
-            n = self._number(obj)
-            return {"D": [[self.encode(k, depth + 1), self.encode(v, depth + 1)]
-                          for k, v in obj.items()], "n": n}
-        return self._instance(obj, t, depth)  # functions, classes, modules: not allowed
-
-    def _instance(self, obj, t: type, depth: int):
-        ref = self._allowed(t)
-        try:
-            rv = obj.__reduce_ex__(4)
-        except Exception as exc:
-            raise NotCacheable(f"{ref}: {exc}") from exc
-        if not isinstance(rv, tuple) or len(rv) < 2:
-            raise NotCacheable(f"{ref} reduces to {type(rv).__name__}")
-        rv = rv + (None,) * (5 - len(rv))
-        func, args, state, list_items, dict_items = rv[:5]
-        if list_items is not None or dict_items is not None:
-            raise NotCacheable(f"{ref} is a container subclass")
-        n = self._number(obj)
-        if func is copyreg.__newobj__ and isinstance(args, tuple) and args[:1] == (t,):
-            node = {"O": ref, "n": n}
-            if len(args) > 1:  # arguments of __new__ (e.g. the fields of a NamedTuple)
-                node["a"] = self.encode(tuple(args[1:]), depth + 1)
-        elif func is t:  # the class called with arguments (e.g. a stateless work buffer)
-            node = {"N": ref, "n": n, "a": self.encode(tuple(args), depth + 1)}
-        else:
-            raise NotCacheable(f"{ref} reduces through {func!r:.80}")
-        if state is not None:
-            node["s"] = self.encode(state, depth + 1)
-        return node
-
-
-def encode_state(obj, extra_class: type | None = None) -> tuple[object, list[np.ndarray]]:
-    """The plain-data form of ``obj``: a JSON-compatible node tree and its arrays.
-
-    Parameters
-    ----------
-    obj : object
-        What to encode (see the module docstring for what an object graph may hold).
-    extra_class : type, optional
-        One class outside the package whose instances may be encoded too (a detector
-        class that declares ``fit_state_cacheable = True``).
-
-    Returns
-    -------
-    tree : JSON-compatible object
-        Nodes: plain JSON scalars; ``{"F": "nan"}`` non-finite floats; ``{"C": [re, im]}``;
-        ``{"S": i}`` numpy scalars and ``{"A": i, "n": k}`` arrays (``i``: index into
-        ``arrays``); ``{"L"|"T"|"D": items, "n": k}`` lists, tuples, dicts (items as
-        ``[key, value]`` pairs); ``{"O": "module:Class", "n": k, "s": state}``
-        (``"a"``: arguments of ``__new__``, if any) and ``{"N": ..., "a": args}`` (the
-        class called) instances; ``{"R": k}`` a second reference to node ``k`` (shared
-        objects stay shared, cycles are kept).
-    arrays : list of numpy.ndarray
-        The arrays, in the order of their indices.
-
-    Raises
-    ------
-    NotCacheable
-        If the graph holds anything else.
-    """
-    enc = _Encoder(extra_class)
-    return enc.encode(obj), enc.arrays
-
-
-class _Decoder:
-    def __init__(self, arrays: list[np.ndarray], extra_class: type | None):
-        self.arrays = arrays
-        self.nodes: dict[int, object] = {}
-        self.extra = extra_class
-        self.extra_ref = None if extra_class is None else _class_ref(extra_class)
-
-    def _class(self, ref) -> type:
-        if not isinstance(ref, str) or ref.count(":") != 1:
-            raise ValueError(f"bad class reference {ref!r:.80}")
-        if self.extra is not None and ref == self.extra_ref:
-            return self.extra
-        module, qual = ref.split(":")
-        if not module.startswith(_PACKAGE_PREFIX):
-            raise ValueError(f"class {ref!r} is not one of the package's")
-        cls = importlib.import_module(module)
-        for part in qual.split("."):
-            cls = getattr(cls, part)
-        if not isinstance(cls, type) or _class_ref(cls) != ref:
-            raise ValueError(f"{ref!r} does not name a class")
-        return cls
-
-    def _register(self, node: dict, obj):
-        n = node.get("n")
-        if not isinstance(n, int) or n in self.nodes:
-            raise ValueError(f"bad node number {n!r}")
-        self.nodes[n] = obj
-        return obj
-
-    def decode(self, node, depth: int = 0):
-        if depth > 200:
-            raise ValueError("entry nested more than 200 levels")
-        if node is None or isinstance(node, (bool, int, float, str)):
-            return node
-        if not isinstance(node, dict):
-            raise ValueError(f"bad node of type {type(node).__name__}")
-        if "R" in node:
-            return self.nodes[node["R"]]
-        if "F" in node:
-            if node["F"] not in ("nan", "inf", "-inf"):
-                raise ValueError(f"bad float {node['F']!r:.20}")
-            return float(node["F"])
-        if "C" in node:
-            re, im = node["C"]
-            return complex(self.decode(re), self.decode(im))
-        if "S" in node:
-            arr = self.arrays[node["S"]]
-            if arr.ndim != 0:
-                raise ValueError("a numpy scalar must be a 0-d array")
-            return arr[()]
-        if "A" in node:
-            return self._register(node, self.arrays[node["A"]])
-        if "L" in node:
-            out: list = self._register(node, [])
-            out.extend(self.decode(v, depth + 1) for v in node["L"])
-            return out
-        if "T" in node:
-            return self._register(node, tuple(self.decode(v, depth + 1) for v in node["T"]))
-        if "D" in node:
-            d: dict = self._register(node, {})
-            for k, v in node["D"]:
-                d[self.decode(k, depth + 1)] = self.decode(v, depth + 1)
-            return d
-        if "O" in node or "N" in node:
-            return self._instance(node, depth)
-        raise ValueError(f"unknown node {sorted(node)[:4]}")
-
-    def _instance(self, node: dict, depth: int):
-        if "O" in node:
-            cls = self._class(node["O"])
-            args = self.decode(node["a"], depth + 1) if "a" in node else ()
-            if not isinstance(args, tuple):
-                raise ValueError("arguments of __new__ must be a tuple")
-            obj = self._register(node, cls.__new__(cls, *args))
-        else:
-            cls = self._class(node["N"])
-            args = self.decode(node["a"], depth + 1) if "a" in node else ()
-            if not isinstance(args, tuple):
-                raise ValueError("constructor arguments must be a tuple")
-            obj = self._register(node, cls(*args))
-        if "s" in node:
-            _set_state(obj, self.decode(node["s"], depth + 1))
-        return obj
-
-
-def _set_state(obj, state) -> None:
-    """Apply a reduced state as unpickling does (``__setstate__``, else ``__dict__`` and
-    slots)."""
-    setstate = getattr(obj, "__setstate__", None)
-    if setstate is not None:
-        setstate(state)
-        return
-    slots = None
-    if isinstance(state, tuple) and len(state) == 2:
-        state, slots = state
-    if state:
-        if not isinstance(state, dict):
-            raise ValueError(f"state of {type(obj).__name__} is not a dict")
-        obj.__dict__.update(state)
-    if slots:
-        for k, v in slots.items():
-            setattr(obj, k, v)
-
-
-def decode_state(tree, arrays: list[np.ndarray], extra_class: type | None = None):
-    """The object of :func:`encode_state`'s ``(tree, arrays)`` (ValueError if malformed)."""
-    try:
-        return _Decoder(arrays, extra_class).decode(tree)
-    except (KeyError, IndexError, TypeError, AttributeError, ImportError) as exc:
-        raise ValueError(f"malformed fit-cache entry: {type(exc).__name__}: {exc}") from exc
-
-
-# -- arrays packed into one buffer ---------------------------------------------------------
-def _pack(arrays: list[np.ndarray]) -> tuple[list[dict], bytes]:
-    specs, chunks, offset = [], [], 0
-    for a in arrays:
-        order = "F" if a.flags.f_contiguous and not a.flags.c_contiguous else "C"
-        raw = a.tobytes(order=order)
-        specs.append({"dtype": a.dtype.str, "shape": list(a.shape), "order": order,
-                      "offset": offset, "nbytes": len(raw),
-                      "writeable": bool(a.flags.writeable)})
-        chunks.append(raw)
-        offset += len(raw)
-    return specs, b"".join(chunks)
-
-
-def _unpack(specs: list[dict], data: np.ndarray) -> list[np.ndarray]:
-    out = []
-    buf = data.tobytes() if not data.flags.c_contiguous else data
-    for s in specs:
-        dtype = np.dtype(s["dtype"])
-        if dtype.kind not in _ARRAY_KINDS or dtype.fields is not None:
-            raise ValueError(f"array dtype {dtype} not allowed")
-        shape = tuple(int(v) for v in s["shape"])
-        count = math.prod(shape)
-        if count * dtype.itemsize != s["nbytes"]:
-            raise ValueError("array size does not match its shape")
-        flat = np.frombuffer(buf, dtype=dtype, count=count, offset=int(s["offset"]))
-        a = flat.reshape(shape, order=s["order"]).copy(order=s["order"])  # own memory
-        if not s["writeable"]:
-            a.flags.writeable = False
-        out.append(a)
-    return out
 
 
 # -- keys and entries ----------------------------------------------------------------------
@@ -443,6 +230,7 @@ def store_fit(cache_dir: str | os.PathLike, key: str, det, meta: dict) -> bool:
         atomic_write_bytes(path, blob)
         atomic_write_bytes(path.with_name(path.name + ".hmac"),
                            sign(blob, _purpose(key)).encode())
+        prune(cache_dir, fit_cache_max_bytes(), keep=key)
         return True
     except (NotCacheable, ValueError, OSError, TypeError):
         return False
@@ -477,5 +265,7 @@ def load_fit(cache_dir: str | os.PathLike, key: str, cls: type) -> tuple[object,
         return None
     if type(det) is not cls:
         return None
+    with contextlib.suppress(OSError):
+        os.utime(path)  # recently used: pruned last
     meta = header.get("meta")
     return det, (meta if isinstance(meta, dict) else {})

@@ -63,7 +63,7 @@ from ..utils.jsonio import json_safe
 from ..utils.memory import retain_freed_memory
 from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, make_executor
-from .fit_cache import fit_cache_dir, fit_cache_enabled
+from .fit_cache import fit_cache_dir, fit_cache_enabled, fit_cache_max_bytes
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
 from .pipeline import fit_and_score
 from .progress import RunProgress
@@ -267,6 +267,8 @@ def run_suite(suite: Suite, detectors: Sequence[DetectorSpec], out_dir: str | os
         rd.remove_stale_tmp()
         use_fit_cache = (fit_cache and fit_cache_enabled()
                          and detector_factory is default_detector_factory)
+        if use_fit_cache:
+            fit_cache_max_bytes()  # a bad $ROTORFDI_BENCH_FIT_CACHE_MAX_MB fails here
         return _run_locked(rd, suite, specs, workers, dask, detector_factory, sources,
                            episodes_per_task, progress, log, task_timeout_s,
                            PhaseClock(t_start, c_start),
