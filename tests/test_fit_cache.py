@@ -147,7 +147,7 @@ def test_store_then_load_and_every_tampering_is_a_miss(tmp_path):
     assert fc.load_fit(tmp_path, key, ScratchBuffer) is None
 
 
-def test_key_depends_on_what_determines_the_fit():
+def test_key_depends_on_what_determines_the_fit(monkeypatch):
     from types import SimpleNamespace
 
     from rotorfdi_bench.detectors.observer import ObserverDetector
@@ -164,7 +164,11 @@ def test_key_depends_on_what_determines_the_fit():
                                                                   calibration_seed=3)),
         fc.fit_cache_key(ObserverDetector().set_params(evaluator__window_s=0.031), src, suite),
     ]
-    assert None not in others and len({key, *others}) == 5
+    # an edited data file of the package (e.g. the ROSS rotor table) is another fit too
+    monkeypatch.setattr(fc, "_package_data_hash", lambda: "edited")
+    others.append(fc.fit_cache_key(ObserverDetector(), src, suite))
+    monkeypatch.undo()
+    assert None not in others and len({key, *others}) == 6
     assert fc.fit_cache_key(ObserverDetector(), SimpleNamespace(kit_key=None), suite) is None
 
 
