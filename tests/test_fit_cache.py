@@ -92,13 +92,26 @@ def test_codec_refuses_what_has_no_plain_data_form(bad):
 
 @pytest.mark.parametrize("ref", ["os:system", "builtins:eval", "subprocess:Popen",
                                  "rotorfdi_bench.harness.fit_cache:_class_ref",
-                                 "rotorfdi_bench.nonexistent:X"])
+                                 "rotorfdi_bench.nonexistent:X",
+                                 "rotorfdi_bench.detectors.nonexistent:X",
+                                 "rotorfdi_bench.harness.runner:RunResult",
+                                 "rotorfdi_bench.cli.__main__:X",
+                                 "rotorfdi_bench.detectors.__main__:X",
+                                 "rotorfdi_bench..detectors:X",
+                                 "rotorfdi_bench:DesignKit"])
 def test_decoder_builds_only_package_classes(ref):
+    # a class outside the library layers is refused before its module is imported
+    # (rotorfdi_bench.cli.__main__ would run the command line on import)
+    import sys
+
+    module = ref.split(":")[0]
+    was_imported = module in sys.modules
     tree = {"O": ref, "n": 0, "s": {"D": [], "n": 1}}
     with pytest.raises(ValueError):
         fc.decode_state(tree, [])
     with pytest.raises(ValueError):
         fc.decode_state({"N": ref, "n": 0, "a": {"T": ["echo"], "n": 1}}, [])
+    assert (module in sys.modules) == was_imported
 
 
 # -- entries --------------------------------------------------------------------------------

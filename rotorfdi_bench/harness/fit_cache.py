@@ -20,11 +20,12 @@ determine it to the bit. A detector is cached only when every one of them is kno
   own class body (a user's detector without that declaration is never cached);
 * its parameters and its fitted state consist of ``None``, ``bool``, ``int``,
   ``float``, ``complex``, ``str``, lists, tuples, dicts, numpy arrays of numbers or
-  strings, numpy scalars and instances of the package's classes (reduced as pickle
-  protocol 4 reduces them: ``__newobj__`` with a state, or the class called with
-  arguments); anything else (a function, a random generator, an object of another
-  library) makes :func:`encode_state` raise :class:`NotCacheable`, and the detector is
-  simply fitted every time;
+  strings, numpy scalars and instances of the classes of the package's library layers
+  (utils, physics, sim, episodes, detectors; reduced as pickle protocol 4 reduces
+  them: ``__newobj__`` with a state, or the class called with arguments); anything
+  else (a function, a random generator, an object of another library) makes
+  :func:`encode_state` raise :class:`NotCacheable`, and the detector is simply fitted
+  every time;
 * the source has a string ``kit_key``.
 
 Entry: ``<cache root>/fits/<key[:2]>/<key>.npz`` (``numpy.savez``: ``state``, the UTF-8
@@ -32,9 +33,11 @@ JSON of the encoded object graph with the key, format and fit metadata; ``data``
 bytes of every array, one after the other) and ``<key>.npz.hmac``, the file's HMAC-SHA256
 tag under this machine's key (:mod:`rotorfdi_bench.utils.integrity`). A read checks the
 tag, then the key and format inside, and loads with ``allow_pickle=False``; decoding
-creates only package classes named in the entry (or the one declared class asked
-for), so no data runs code. Anything that does not check out is a miss: the detector
-is fitted and the entry rewritten. Writes are atomic (temporary file and rename; the
+creates only classes of those layers named in the entry (the module name is checked
+before anything is imported; ``cli``, ``harness``, ``paper``, ``envs`` and any
+``__main__`` never are) or the one declared class asked for, so no data runs code.
+Anything that does not check out is a miss: the detector is fitted and the entry
+rewritten. Writes are atomic (temporary file and rename; the
 tag after the data, so a crash in between leaves an untagged entry, i.e. a miss).
 
 ``ROTORFDI_BENCH_FIT_CACHE=0`` (or ``off`` / ``no`` / ``false``) disables the cache;

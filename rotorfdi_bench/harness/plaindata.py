@@ -11,6 +11,7 @@ from __future__ import annotations
 import copyreg
 import importlib
 import math
+import re
 
 import numpy as np
 
@@ -18,6 +19,12 @@ __all__ = ["NotCacheable", "encode_state", "decode_state"]
 
 #: Module prefix of the classes an entry may name.
 _PACKAGE_PREFIX = "rotorfdi_bench."
+#: The layers whose classes an entry may name: the library below the harness. Importing
+#: one of their modules only defines things; ``cli`` (its ``__main__`` runs the command),
+#: ``harness``, ``paper`` and ``envs`` are never imported on an entry's word.
+_DECODABLE_LAYERS = ("utils", "physics", "sim", "episodes", "detectors")
+#: A module path: identifiers separated by dots (no relative or odd names).
+_MODULE_RE = re.compile(r"[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*")
 #: numpy dtype kinds an entry may hold (numbers, booleans, strings; never objects).
 _ARRAY_KINDS = frozenset("biufcSU")
 
@@ -43,9 +50,9 @@ class _Encoder:
 
     def _allowed(self, cls: type) -> str:
         ref = _class_ref(cls)
-        if not (cls.__module__.startswith(_PACKAGE_PREFIX) or ref == self.extra_ref):
+        if not (_decodable_module(cls.__module__) or ref == self.extra_ref):
             raise NotCacheable(f"an instance of {cls.__module__}.{cls.__qualname__} "
-                               "(not a class of the package)")
+                               "(not a class of the package's library layers)")
         return ref
 
     def _number(self, obj) -> int:
@@ -149,6 +156,15 @@ def encode_state(obj, extra_class: type | None = None) -> tuple[object, list[np.
     return enc.encode(obj), enc.arrays
 
 
+def _decodable_module(module: str) -> bool:
+    """True for a module of :data:`_DECODABLE_LAYERS` (checked before anything is imported)."""
+    if not _MODULE_RE.fullmatch(module):
+        return False
+    parts = module.split(".")
+    return (len(parts) >= 3 and parts[0] == _PACKAGE_PREFIX.rstrip(".")
+            and parts[1] in _DECODABLE_LAYERS and "__main__" not in parts)
+
+
 class _Decoder:
     def __init__(self, arrays: list[np.ndarray], extra_class: type | None):
         self.arrays = arrays
@@ -162,8 +178,9 @@ class _Decoder:
         if self.extra is not None and ref == self.extra_ref:
             return self.extra
         module, qual = ref.split(":")
-        if not module.startswith(_PACKAGE_PREFIX):
-            raise ValueError(f"class {ref!r} is not one of the package's")
+        if not _decodable_module(module):
+            raise ValueError(f"class {ref!r:.120} is not one of the package's library layers "
+                             f"({', '.join(_DECODABLE_LAYERS)})")
         cls = importlib.import_module(module)
         for part in qual.split("."):
             cls = getattr(cls, part)
