@@ -139,3 +139,27 @@ def test_simulated_episode_round_trips_through_pandas():
     df = rec.to_pandas()
     assert df.index[df["fault_active"].to_numpy()][0] == pytest.approx(0.3)
     _assert_same_recording(Recording.from_pandas(df), rec)
+
+
+@pytest.mark.parametrize("fs", [10_000.0, 3_000.0, 44_100.0, 7.0])
+def test_frame_sample_times_cached_equal_fresh_arange(fs):
+    """frame's t_s (a view of the times cached per recording) equals the sample times
+    computed afresh as arange(start, stop) / fs bit for bit, for any slice, also after
+    the rate or the signals are replaced (the cache is rebuilt)."""
+    import pickle
+
+    rec = _recording(n=1237)
+    rec.sample_rate_hz = fs
+    for start, stop in [(0, 1237), (5, 17), (1200, 5000), (-10, None), (3, 3), (None, 40)]:
+        sl = slice(start, stop)
+        t = rec.frame(start, stop).t_s
+        ref = np.arange(*sl.indices(rec.n_samples)) / fs
+        assert t.dtype == ref.dtype and t.shape == ref.shape
+        assert t.tobytes() == ref.tobytes()
+        assert not t.flags.writeable  # a view of the shared cache
+    assert rec.t_s.tobytes() == (np.arange(1237) / fs).tobytes() and rec.t_s.flags.writeable
+    rec.sample_rate_hz = 2 * fs
+    assert rec.frame(0, 9).t_s.tobytes() == (np.arange(9) / (2 * fs)).tobytes()
+    rec.y = rec.y[:100]
+    assert rec.frame(0, 1000).t_s.shape == (100,)
+    assert "_times_cache" not in pickle.loads(pickle.dumps(rec)).__dict__

@@ -285,6 +285,20 @@ def test_fault_level_at_one_time_equals_the_array_level(timing):
         assert np.float64(got).tobytes() == ref.tobytes(), (timing, t)
 
 
+@pytest.mark.parametrize("timing", [FaultTiming(), FaultTiming(3_000, 0), FaultTiming(0, 0),
+                                    FaultTiming(2_500, 400), FaultTiming(7, 1),
+                                    FaultTiming(9_999, 20_000)])
+@pytest.mark.parametrize("h", [1e-4, 1 / 3000.0])
+def test_fault_level_into_a_row_equals_the_returned_array(timing, h):
+    """level(out=row) (what simulate_batch writes into its levels array) equals the
+    array level returns, bit for bit, whatever the row held before."""
+    t = np.arange(10_000) * h
+    ref = timing.level(t, h)
+    out = np.full(t.shape, -3.5)
+    assert timing.level(t, h, out=out) is out
+    assert out.dtype == ref.dtype and out.tobytes() == ref.tobytes()
+
+
 def test_augmented_stack_of_several_systems_equals_each_alone():
     from rotorfdi_bench.sim.system import TruthSystem
 

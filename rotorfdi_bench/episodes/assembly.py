@@ -65,6 +65,8 @@ from .sampling import (
     varied_rig_config,
 )
 from .scenario import Scenario, build_truth_model, get_scenario
+from .seeding import component_generators_of
+from .threads import single_threaded_blas as _single_threaded_blas
 
 __all__ = [
     "truth_state_space",
@@ -152,7 +154,10 @@ def build_episode_specs(scenario: Scenario, items, fast_truth: bool = False
     same bits as alone), so every spec equals :func:`build_episode_spec` of its item.
     """
     scenarios: dict[str, Scenario] = {}  # one overridden Scenario per distinct override
-    drawn = [_draw(scenario, seq, overrides, scenarios) for seq, _, overrides in items]
+    # generators 0-3 of all episodes at once (the same states as component_generator)
+    gens = component_generators_of([seq for seq, _, _ in items], range(4))
+    drawn = [_draw(scenario, seq, overrides, scenarios, g)
+             for (seq, _, overrides), g in zip(items, gens, strict=True)]
     models: list = [None] * len(drawn)
     stacks: dict[int, list[int]] = {}  # episodes with a fast truth model, per scenario
     for j, d in enumerate(drawn):
@@ -168,13 +173,17 @@ def build_episode_specs(scenario: Scenario, items, fast_truth: bool = False
         for j, model in zip(js, fast_truth_state_spaces(sc, [drawn[j].variation for j in js]),
                             strict=True):
             models[j] = model
-    return [_episode_spec(d, model, label)
+    # rig_unbalances once per scenario (its cache key hashes the nominal RotorConfig)
+    layouts = {id(d.scenario): d.scenario for d in drawn}
+    layouts = {k: rig_unbalances(sc) for k, sc in layouts.items()}
+    return [_episode_spec(d, model, label, list(layouts[id(d.scenario)]))
             for d, model, (_, label, _) in zip(drawn, models, items, strict=True)]
 
 
 def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict | None,
-          scenarios: dict) -> _Draws:
-    """Rig variation, speed profile and fault of one episode (its generators in order)."""
+          scenarios: dict, generators: list | None = None) -> _Draws:
+    """Rig variation, speed profile and fault of one episode (its generators in order;
+    ``generators``: ``component_generator(seed_seq, i)`` for i < 4 if already made)."""
     overrides = dict(overrides or {})
     episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
     if overrides:
@@ -182,8 +191,9 @@ def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict 
         if key not in scenarios:
             scenarios[key] = Scenario.from_dict({**scenario.to_dict(), **overrides})
         scenario = scenarios[key]
-    var_rng, speed_rng, noise_rng, fault_rng = (component_generator(seed_seq, i)
-                                                for i in range(4))
+    if generators is None:
+        generators = [component_generator(seed_seq, i) for i in range(4)]
+    var_rng, speed_rng, noise_rng, fault_rng = generators
     variation = draw_rig_variation(var_rng)
     speed_kind, profile = draw_speed(scenario, speed_rng)
     fault = draw_fault(scenario, fault_rng, episode_keys)
@@ -194,11 +204,12 @@ def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict 
     return _Draws(scenario, rngs, variation, speed_kind, profile, fault)
 
 
-def _episode_spec(d: _Draws, model: RotorStateSpace, seed_label: Any) -> EpisodeSpec:
-    """The spec of drawn episode ``d`` on its truth model: inputs, timing and metadata."""
+def _episode_spec(d: _Draws, model: RotorStateSpace, seed_label: Any, unbalances: list
+                  ) -> EpisodeSpec:
+    """The spec of drawn episode ``d`` on its truth model (``unbalances``: a list of its own
+    of ``rig_unbalances(d.scenario)``): inputs, timing and metadata."""
     scenario, fault, profile = d.scenario, d.fault, d.profile
     physics = fault.fault_type in PHYSICS_FAULTS
-    unbalances = rig_unbalances(scenario)
     if isinstance(model.rotor, VariedRotorModel):  # one model per episode: nothing to share
         E_D = model.unbalance_input(unbalances)
     else:
@@ -236,24 +247,6 @@ def _episode_spec(d: _Draws, model: RotorStateSpace, seed_label: Any) -> Episode
 
 
 _E_CACHE: dict = {}
-
-
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    from threadpoolctl import ThreadpoolController  # created once: the lookup costs ~1 ms
-
-    return ThreadpoolController()
-
-
-def _single_threaded_blas():
-    """Context: BLAS on one thread while episodes are built and simulated.
-
-    Their matrices are small (tens of states, stacks of 16): a multi-threaded BLAS only
-    adds synchronisation, which on a loaded 2-core machine made episode generation 12x
-    slower (51 vs 4.1 ms per ``paper-8sensor`` episode, measured). The results do not
-    depend on the thread count (``tests/test_determinism.py``). About 10 us per call.
-    """
-    return _blas_controller().limit(limits=1, user_api="blas")
 
 
 def _unbalance_input_cached(model: RotorStateSpace, unbalances: tuple) -> np.ndarray:

@@ -122,7 +122,25 @@ class Recording:
 
     @property
     def t_s(self) -> np.ndarray:
-        return np.arange(self.n_samples) / self.sample_rate_hz
+        return self._sample_times().copy()
+
+    def __getstate__(self) -> dict:
+        # pickles and copies carry the fields only, not the cached sample times
+        state = dict(self.__dict__)
+        state.pop("_times_cache", None)
+        return state
+
+    def _sample_times(self) -> np.ndarray:
+        """``arange(n_samples) / sample_rate_hz``, read-only, computed once per recording
+        (again if ``y`` or the rate is replaced): :meth:`frame` slices it (a detector's
+        score reads a whole-recording frame; the division cost ~20 us per call)."""
+        n, fs = self.n_samples, self.sample_rate_hz
+        cached = self.__dict__.get("_times_cache")
+        if cached is None or cached[0] != n or cached[1] != fs:
+            t = np.arange(n) / fs
+            t.flags.writeable = False
+            self.__dict__["_times_cache"] = cached = (n, fs, t)
+        return cached[2]
 
     @property
     def duration_s(self) -> float:
@@ -151,7 +169,9 @@ class Recording:
     def frame(self, start: int, stop: int) -> Frame:
         """Samples ``start:stop`` as a :class:`Frame`."""
         sl = slice(start, stop)
-        t_s = np.arange(*sl.indices(self.n_samples)) / self.sample_rate_hz  # = t_s[sl]
+        # a read-only view of the cached sample times (the same numbers as
+        # arange(*sl.indices(n)) / fs: each element is float(k) / fs either way)
+        t_s = self._sample_times()[sl]
         return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], t_s)
 
     # -- pandas -----------------------------------------------------------------------

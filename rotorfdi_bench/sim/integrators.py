@@ -72,10 +72,11 @@ def _prepare(
 ):
     """Checks and set-up of one episode; ``t`` = the sample times (shared by a batch).
 
-    The fault level is None when the fault never acts (all zero). ``rows`` = (angle, speed)
-    rows of the batch's arrays (:func:`_prepare_all`): a constant-speed profile writes its
-    samples there (the same numbers as ``profile.evaluate(t)``, without three temporaries),
-    and the returned angle and speed are then None.
+    The fault level is None when the fault never acts (all zero). ``rows`` = (angle, speed,
+    level) rows of the batch's arrays (:func:`_prepare_all`): a constant-speed profile
+    writes its samples there (the same numbers as ``profile.evaluate(t)``, without three
+    temporaries), and the returned angle and speed are then None; an acting fault's level
+    is written to its row (zeros otherwise) and returned as None.
     """
     timing = timing or FaultTiming()
     if rows is None:
@@ -93,7 +94,7 @@ def _prepare(
     h = 1.0 / float(sample_rate_hz)
     if rows is not None and type(profile) is ConstantSpeed:
         # phase + Omega t, Omega (ConstantSpeed.evaluate, written in place: the same bits)
-        phi, om = rows
+        phi, om = rows[:2]
         np.multiply(profile.omega_rad_s, t, out=phi)
         phi += profile.phase_rad
         om.fill(profile.omega_rad_s)
@@ -112,7 +113,12 @@ def _prepare(
         x0 = np.asarray(x0, dtype=float)
         if x0.shape != (system.n_states,):
             raise ValueError(f"x0 must have shape ({system.n_states},), got {x0.shape}")
-    level = timing.level(t, h) if timing.onset_index < n_samples else None
+    level = None
+    if timing.onset_index < n_samples:
+        if rows is None:
+            level = timing.level(t, h)
+        else:
+            timing.level(t, h, out=rows[2])
     return exact, timing, u, x0, (*samples, level)
 
 
@@ -137,7 +143,7 @@ def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s,
             _check_options(*options)
             checked = True
         *head, (phi, om, level) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options,
-                                           t, (angles[i], speeds[i]))
+                                           t, (angles[i], speeds[i], levels[i]))
         if phi is not None:
             angles[i], speeds[i] = phi, om
         if level is not None:

@@ -173,13 +173,20 @@ class FaultTiming:
     onset_index: int = 2**62
     ramp_samples: int = 0
 
-    def level(self, t_s: np.ndarray, h: float) -> np.ndarray:
-        """Fault level r(t) in [0, 1] at times t_s (abrupt: right-continuous step)."""
+    def level(self, t_s: np.ndarray, h: float, out: np.ndarray | None = None) -> np.ndarray:
+        """Fault level r(t) in [0, 1] at times t_s (abrupt: right-continuous step); ``out``
+        (float64, the shape of ``t_s``) receives it (the same operations, no temporaries)."""
         t = np.asarray(t_s, dtype=float)
         t_on = self.onset_index * h
+        if out is None:
+            if self.ramp_samples == 0:
+                return (t >= t_on - 1e-12 * h).astype(float)
+            return np.clip((t - t_on) / (self.ramp_samples * h), 0.0, 1.0)
         if self.ramp_samples == 0:
-            return (t >= t_on - 1e-12 * h).astype(float)
-        return np.clip((t - t_on) / (self.ramp_samples * h), 0.0, 1.0)
+            return np.greater_equal(t, t_on - 1e-12 * h, out=out)  # 1.0 / 0.0, as astype
+        np.subtract(t, t_on, out=out)
+        out /= self.ramp_samples * h
+        return np.clip(out, 0.0, 1.0, out=out)
 
     def level_at(self, t_s: float, h: float) -> float:
         """:meth:`level` at one time: the same float64 operations on a scalar."""

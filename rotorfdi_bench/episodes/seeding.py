@@ -1,0 +1,170 @@
+"""Component generators of many episodes at once, the same streams as ``SeedSequence``.
+
+An episode's generators are ``PCG64(SeedSequence(entropy, spawn_key + (i,)))``
+(:func:`~rotorfdi_bench.episodes.sampling.component_generator`). Building each
+SeedSequence and its PCG64 state one by one costs about 13 us per generator
+(four or five per episode), mostly wrapper overhead around a few dozen 32-bit
+hash steps. :func:`component_generators_of` computes the same hash (numpy's
+``SeedSequence``: the pool mixing of its entropy words and ``generate_state(4,
+uint64)``) for all children of a batch as uint32 array operations, one column
+per child (the hash constants do not depend on the data, so every child of one
+entropy length runs the same sequence of steps), and hands each PCG64 its
+precomputed state through :class:`PrecomputedSeedSequence`. Every generator's
+state equals the one numpy builds (``tests/test_episode_seeding.py``); anything
+outside the hashed form (non-integer entropy, another pool size) takes numpy's
+own path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.random.bit_generator import ISpawnableSeedSequence
+
+__all__ = ["PrecomputedSeedSequence", "component_generators_of"]
+
+# numpy's SeedSequence constants (numpy/random/bit_generator.pyx)
+_INIT_A = 0x43B0D7E5
+_MULT_A = 0x931E8875
+_INIT_B = 0x8B51F9DD
+_MULT_B = 0x58F38DED
+_MIX_MULT_L = np.uint32(0xCA01F9DD)
+_MIX_MULT_R = np.uint32(0x4973F715)
+_MASK32 = 0xFFFFFFFF
+_POOL_SIZE = 4
+_SHIFT = np.uint32(16)
+
+
+class PrecomputedSeedSequence(ISpawnableSeedSequence):
+    """``SeedSequence(entropy, spawn_key=spawn_key)`` whose PCG64 state is already known.
+
+    ``generate_state(4, np.uint64)`` (what PCG64 asks for) returns ``state``; any other
+    request, and :meth:`spawn`, go to the real SeedSequence, built on first use.
+    """
+
+    def __init__(self, entropy: int, spawn_key: tuple, state: np.ndarray):
+        self.entropy = entropy
+        self.spawn_key = tuple(spawn_key)
+        self.pool_size = _POOL_SIZE
+        self._state = state
+        self._real = None
+
+    def _sequence(self) -> np.random.SeedSequence:
+        if self._real is None:
+            self._real = np.random.SeedSequence(self.entropy, spawn_key=self.spawn_key,
+                                                pool_size=self.pool_size)
+        return self._real
+
+    @property
+    def n_children_spawned(self) -> int:
+        return 0 if self._real is None else self._real.n_children_spawned
+
+    def generate_state(self, n_words, dtype=np.uint32):
+        if int(n_words) == 4 and np.dtype(dtype) == np.dtype(np.uint64):
+            return self._state.copy()
+        return self._sequence().generate_state(n_words, dtype)
+
+    def spawn(self, n_children):
+        return self._sequence().spawn(n_children)
+
+    def __repr__(self) -> str:
+        return f"PrecomputedSeedSequence(entropy={self.entropy!r}, spawn_key={self.spawn_key!r})"
+
+
+def _words(value: int) -> list[int]:
+    """numpy's uint32 words of a non-negative int (least significant first; 0 -> [0])."""
+    out = [value & _MASK32]
+    value >>= 32
+    while value:
+        out.append(value & _MASK32)
+        value >>= 32
+    return out
+
+
+def _hashable(seq) -> bool:
+    """Whether ``seq`` is a SeedSequence this module hashes (int entropy and key, pool 4)."""
+    return (
+        isinstance(seq, np.random.SeedSequence)
+        and seq.pool_size == _POOL_SIZE
+        and not seq.n_children_spawned
+        and isinstance(seq.entropy, int) and seq.entropy >= 0
+        and all(isinstance(k, int) and k >= 0 for k in seq.spawn_key)
+    )
+
+
+def _states(entropy_words: np.ndarray) -> np.ndarray:
+    """PCG64 seeds ``generate_state(4, uint64)`` (C, 4) of the SeedSequences whose
+    assembled entropy words (run entropy padded to the pool, then the spawn key) are the
+    rows of ``entropy_words`` (C, L) uint32."""
+    E = entropy_words.T  # (L, C): one row per word, one column per child
+    L, C = E.shape
+    hc = _INIT_A
+
+    def hashmix(v):
+        nonlocal hc
+        v = v ^ np.uint32(hc)
+        hc = (hc * _MULT_A) & _MASK32
+        v *= np.uint32(hc)
+        v ^= v >> _SHIFT
+        return v
+
+    def mix(x, y):
+        r = _MIX_MULT_L * x
+        r -= _MIX_MULT_R * y
+        r ^= r >> _SHIFT
+        return r
+
+    zero = np.zeros(C, dtype=np.uint32)
+    pool = [hashmix(E[i] if i < L else zero) for i in range(_POOL_SIZE)]
+    for src in range(_POOL_SIZE):
+        for dst in range(_POOL_SIZE):
+            if src != dst:
+                pool[dst] = mix(pool[dst], hashmix(pool[src]))
+    for src in range(_POOL_SIZE, L):
+        for dst in range(_POOL_SIZE):
+            pool[dst] = mix(pool[dst], hashmix(E[src]))
+    out = np.empty((C, 8), dtype=np.uint32)
+    hb = _INIT_B
+    for i in range(8):
+        d = pool[i % _POOL_SIZE] ^ np.uint32(hb)
+        hb = (hb * _MULT_B) & _MASK32
+        d *= np.uint32(hb)
+        d ^= d >> _SHIFT
+        out[:, i] = d
+    # little-endian word pairs, as generate_state's view('<u8')
+    return out.astype("<u4").view("<u8").astype(np.uint64)
+
+
+def component_generators_of(seed_seqs, indices) -> list[list[np.random.Generator | None]]:
+    """Generators ``component_generator(seq, i)`` for each root ``seq`` of ``seed_seqs`` and
+    each ``i`` of ``indices``, as ``[[gen(seq, i) for i in indices] for seq in seed_seqs]``.
+
+    The same states as numpy's SeedSequence (module docstring); a root outside the
+    hashed form gets numpy's own children.
+    """
+    from .sampling import component_generator  # sampling imports nothing from here
+
+    indices = [int(i) for i in indices]
+    out: list[list] = [[None] * len(indices) for _ in seed_seqs]
+    groups: dict[int, list[tuple[int, list[int]]]] = {}  # by entropy length
+    for r, seq in enumerate(seed_seqs):
+        if not _hashable(seq):
+            out[r] = [component_generator(seq, i) for i in indices]
+            continue
+        run = _words(seq.entropy)
+        run += [0] * (_POOL_SIZE - len(run))  # padded: a child has a spawn key
+        words = run + [w for k in seq.spawn_key for w in _words(k)]
+        groups.setdefault(len(words) + 1, []).append((r, words))
+    for members in groups.values():
+        rows = [words + _words(i) for _, words in members for i in indices]
+        if any(len(w) != len(rows[0]) for w in rows):  # an index of two words: one by one
+            for r, _ in members:
+                out[r] = [component_generator(seed_seqs[r], i) for i in indices]
+            continue
+        states = _states(np.array(rows, dtype=np.uint32))
+        for j, (r, _) in enumerate(members):
+            seq = seed_seqs[r]
+            for c, i in enumerate(indices):
+                child = PrecomputedSeedSequence(seq.entropy, (*seq.spawn_key, i),
+                                                states[j * len(indices) + c])
+                out[r][c] = np.random.Generator(np.random.PCG64(child))
+    return out
