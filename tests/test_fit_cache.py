@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 import pytest
+from suite_files import real_suite_text
 
 from rotorfdi_bench.harness import fit_cache as fc
 from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS
@@ -209,35 +210,7 @@ def test_user_detector_is_cached_only_when_it_declares_its_state():
 
 
 # -- the runner -------------------------------------------------------------------------------
-SUITE = """
-[suite]
-name = "fit-cache-small"
-version = "test"
-n_test_episodes = 4
-n_calibration_episodes = 3
-episodes_per_task = 2
 
-[seeds]
-test_start = 5000
-calibration = 1
-
-[scoring]
-warmup_s = 0.2
-n_examples = 1
-speed_bands_hz = [0, 50, 100, 150]
-
-[scenario]
-name = "fit-cache-small"
-n_sensors = 8
-duration_s = 0.5
-speed_profile = "constant"
-speed_min_rad_s = 200.0
-speed_max_rad_s = 200.0
-fault_types = ["disc_unbalance"]
-fault_free_probability = 0.4
-onset_min_s = 0.25
-onset_max_s = 0.35
-"""
 
 
 def _tables(out):
@@ -255,7 +228,7 @@ def test_runner_loads_cached_fits_with_the_same_leaderboard_and_refits_a_tampere
     monkeypatch.setenv("ROTORFDI_BENCH_CACHE", str(tmp_path / "cache"))
     monkeypatch.delenv("ROTORFDI_BENCH_FIT_CACHE", raising=False)
     path = tmp_path / "suite.toml"
-    path.write_text(SUITE)
+    path.write_text(real_suite_text("fit-cache-small", 4, 200.0, n_examples=1))
     suite = load_suite(path)
     specs = parse_detector_list("observer,signal", (), suite)
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from suite_files import real_suite_text
 
 from rotorfdi_bench.episodes.recording import GroundTruth, Recording
 from rotorfdi_bench.harness.leaderboard import LEADERBOARD_COLUMNS, TIMING_COLUMNS
@@ -370,35 +371,7 @@ def test_resume_after_kill_9_gives_same_leaderboard(tmp_path, workers):
 # ----------------------------------------------------------------------------------------
 # real scenarios and detectors through the command line
 # ----------------------------------------------------------------------------------------
-REAL_SUITE = """
-[suite]
-name = "{name}"
-version = "test"
-n_test_episodes = {n}
-n_calibration_episodes = 3
-episodes_per_task = 2
 
-[seeds]
-test_start = 5000
-calibration = 1
-
-[scoring]
-warmup_s = 0.2
-n_examples = 2
-speed_bands_hz = [0, 50, 100, 150]
-
-[scenario]
-name = "{name}"
-n_sensors = 8
-duration_s = 0.5
-speed_profile = "constant"
-speed_min_rad_s = 200.0
-speed_max_rad_s = {speed_max}
-fault_types = ["disc_unbalance"]
-fault_free_probability = 0.4
-onset_min_s = 0.25
-onset_max_s = 0.35
-"""
 
 
 #: speed_max_rad_s of a real suite whose episodes all run at speed_min_rad_s = 200 rad/s
@@ -415,7 +388,7 @@ def _real_suite(tmp_path, n, name="real-small", speed_max_rad_s=800.0):
     pytest.importorskip("rotorfdi_bench.episodes.scenario")
     pytest.importorskip("rotorfdi_bench.detectors.uio")
     p = tmp_path / f"{name}.toml"
-    p.write_text(REAL_SUITE.format(name=name, n=n, speed_max=float(speed_max_rad_s)))
+    p.write_text(real_suite_text(name, n, speed_max_rad_s))
     return p
 
 
