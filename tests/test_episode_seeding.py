@@ -24,7 +24,7 @@ from rotorfdi_bench.episodes.sampling import (
 from rotorfdi_bench.episodes.seeding import PrecomputedSeedSequence, component_generators_of
 
 SEEDS = [0, 1, 2, 7, 1000, 123456789, 2**31, 2**32 - 1, 2**32, 2**63 + 11, 2**64 + 5,
-         2**96 + 1, 2**128 - 1, 2**130 + 3]
+         2**96 + 1, 2**128 - 1, 2**130 + 3, 2**479 + 9, 2**480 + 1, 2**700 + 5]
 
 
 def _roots():

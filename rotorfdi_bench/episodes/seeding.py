@@ -91,19 +91,33 @@ def _hashable(seq) -> bool:
     )
 
 
+def _hash_constants(n: int, init: int, mult: int) -> tuple:
+    """The first ``n`` hash constants of a SeedSequence step: ``(c_i, c_{i+1})`` pairs as
+    uint32 scalars (``c_0 = init``, ``c_{i+1} = c_i mult mod 2^32``)."""
+    out, c = [], init
+    for _ in range(n):
+        nxt = (c * mult) & _MASK32
+        out.append((np.uint32(c), np.uint32(nxt)))
+        c = nxt
+    return tuple(out)
+
+
+_HASH_A = _hash_constants(64, _INIT_A, _MULT_A)  # 4 L steps: entropy of up to 16 words
+_HASH_B = _hash_constants(8, _INIT_B, _MULT_B)
+
+
 def _states(entropy_words: np.ndarray) -> np.ndarray:
     """PCG64 seeds ``generate_state(4, uint64)`` (C, 4) of the SeedSequences whose
     assembled entropy words (run entropy padded to the pool, then the spawn key) are the
     rows of ``entropy_words`` (C, L) uint32."""
-    E = entropy_words.T  # (L, C): one row per word, one column per child
+    E = np.ascontiguousarray(entropy_words.T)  # (L, C): one row per word, one column per child
     L, C = E.shape
-    hc = _INIT_A
+    steps = iter(_HASH_A)
 
-    def hashmix(v):
-        nonlocal hc
-        v = v ^ np.uint32(hc)
-        hc = (hc * _MULT_A) & _MASK32
-        v *= np.uint32(hc)
+    def hashmix(v):  # v ^ c, times the next constant, then the xor-shift
+        c, nxt = next(steps)
+        v = v ^ c
+        v *= nxt
         v ^= v >> _SHIFT
         return v
 
@@ -123,11 +137,9 @@ def _states(entropy_words: np.ndarray) -> np.ndarray:
         for dst in range(_POOL_SIZE):
             pool[dst] = mix(pool[dst], hashmix(E[src]))
     out = np.empty((C, 8), dtype=np.uint32)
-    hb = _INIT_B
-    for i in range(8):
-        d = pool[i % _POOL_SIZE] ^ np.uint32(hb)
-        hb = (hb * _MULT_B) & _MASK32
-        d *= np.uint32(hb)
+    for i, (c, nxt) in enumerate(_HASH_B):
+        d = pool[i % _POOL_SIZE] ^ c
+        d *= nxt
         d ^= d >> _SHIFT
         out[:, i] = d
     # little-endian word pairs, as generate_state's view('<u8')
@@ -153,6 +165,9 @@ def component_generators_of(seed_seqs, indices) -> list[list[np.random.Generator
         run = _words(seq.entropy)
         run += [0] * (_POOL_SIZE - len(run))  # padded: a child has a spawn key
         words = run + [w for k in seq.spawn_key for w in _words(k)]
+        if len(words) + 1 > len(_HASH_A) // _POOL_SIZE:  # longer than the table: numpy's
+            out[r] = [component_generator(seq, i) for i in indices]
+            continue
         groups.setdefault(len(words) + 1, []).append((r, words))
     for members in groups.values():
         rows = [words + _words(i) for _, words in members for i in indices]

@@ -265,25 +265,28 @@ def steady_states(requests: list[tuple]) -> list[np.ndarray]:
     by_size: dict[int, list[int]] = {}
     for k, req in enumerate(requests):
         by_size.setdefault(req[0].n_states, []).append(k)
-    for ks in by_size.values():
-        problems = [_steady_problem(*requests[k][:2], *requests[k][3:]) for k in ks]
+    for n, ks in by_size.items():
         if len(ks) == 1:
-            X = np.linalg.solve(*problems[0])[None]
-        else:
-            M = np.stack([p[0] for p in problems])
-            X = np.linalg.solve(M, np.stack([p[1] for p in problems])[..., None])[..., 0]
+            X = np.linalg.solve(*_steady_problem(*requests[ks[0]][:2], *requests[ks[0]][3:]))[None]
+        else:  # the problems written into one stack (the same entries, no per-problem arrays)
+            M = np.zeros((len(ks), n, n), dtype=complex)
+            rhs = np.empty((len(ks), n), dtype=complex)
+            for j, k in enumerate(ks):
+                _steady_problem(*requests[k][:2], *requests[k][3:], out=(M[j], rhs[j]))
+            X = np.linalg.solve(M, rhs[..., None])[..., 0]
         for j, k in enumerate(ks):
             out[k] = np.real(X[j] * np.exp(1j * requests[k][2]))
     return out
 
 
-def _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_level):
+def _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_level, out=None):
     """Matrix ``i Omega I - A`` and right-hand side of :func:`steady_state`.
 
     The matrix is written in place: real part ``0 - A``, imaginary part ``Omega`` on the
     diagonal and 0 elsewhere, exactly the entries of ``1j Omega I - A`` (every operation
     there is exact: products with 0 and 1, ``0 - a``, ``Omega - 0``), without its complex
-    identity, product and difference temporaries.
+    identity, product and difference temporaries. ``out``: ``(M, rhs)`` to write them
+    into, M complex (n, n) zeros and rhs complex (n,) (e.g. slices of a batch's stacks).
     """
     A = system.A0 + omega_rad_s * system.Ag
     if system.dA_fault is not None and bearing_level:
@@ -293,7 +296,12 @@ def _steady_problem(system, omega_rad_s, alpha_rad_s2, fault_level, bearing_leve
         E = E + fault_level * system.E_fault
     rhs = E @ _ONE_MINUS_I * (omega_rad_s**2 - 1j * alpha_rad_s2)
     n = A.shape[0]
-    M = np.zeros((n, n), dtype=complex)
+    if out is None:
+        M = np.zeros((n, n), dtype=complex)
+    else:
+        M, rhs_out = out
+        rhs_out[...] = rhs
+        rhs = rhs_out
     np.subtract(0.0, A, out=M.real)
     M.imag.flat[:: n + 1] = float(omega_rad_s) - 0.0
     return M, rhs
