@@ -92,3 +92,29 @@ def test_precomputed_sequence_behaves_as_the_seed_sequence():
     # generators copy and pickle as numpy's (state and seed sequence)
     for clone in (copy.deepcopy(g), pickle.loads(pickle.dumps(g))):
         assert np.array_equal(clone.random(4), copy.deepcopy(g).random(4))
+
+
+def test_self_check_holds_and_a_wrong_hash_falls_back_to_numpy(monkeypatch):
+    # the re-stated hash agrees with the installed numpy; were it wrong (a future numpy
+    # with another SeedSequence), every generator must come from numpy's own path
+    from rotorfdi_bench.episodes import seeding
+
+    assert seeding.hash_agrees_with_numpy()
+    roots = _roots()[:6]
+    want = [[_state(component_generator(r, i)) for i in (0, 1, 2)] for r in roots]
+
+    def wrong_states(words):
+        return np.zeros((words.shape[0], 4), dtype=np.uint64)
+
+    monkeypatch.setattr(seeding, "_states", wrong_states)
+    seeding.hash_agrees_with_numpy.cache_clear()
+    try:
+        assert not seeding.hash_agrees_with_numpy()
+        got = seeding.component_generators_of(roots, (0, 1, 2))
+        assert [[_state(g) for g in row] for row in got] == want
+        assert not any(isinstance(g.bit_generator.seed_seq, PrecomputedSeedSequence)
+                       for row in got for g in row)
+    finally:
+        monkeypatch.undo()
+        seeding.hash_agrees_with_numpy.cache_clear()
+    assert seeding.hash_agrees_with_numpy()

@@ -12,15 +12,20 @@ entropy length runs the same sequence of steps), and hands each PCG64 its
 precomputed state through :class:`PrecomputedSeedSequence`. Every generator's
 state equals the one numpy builds (``tests/test_episode_seeding.py``); anything
 outside the hashed form (non-integer entropy, another pool size) takes numpy's
-own path.
+own path. Because this re-states numpy's algorithm, each process checks it once
+against the installed numpy (:func:`hash_agrees_with_numpy`: roots of 1, 2 and 5
+entropy words with spawn keys) and uses numpy's own path for every generator if
+they ever differ (e.g. a future numpy with another SeedSequence).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numpy.random.bit_generator import ISpawnableSeedSequence
 
-__all__ = ["PrecomputedSeedSequence", "component_generators_of"]
+__all__ = ["PrecomputedSeedSequence", "component_generators_of", "hash_agrees_with_numpy"]
 
 # numpy's SeedSequence constants (numpy/random/bit_generator.pyx)
 _INIT_A = 0x43B0D7E5
@@ -146,6 +151,30 @@ def _states(entropy_words: np.ndarray) -> np.ndarray:
     return out.astype("<u4").view("<u8").astype(np.uint64)
 
 
+#: Roots of the self-check: entropy of 1, 2 and 5 words, spawn keys of 1-3 entries.
+_PROBE_ROOTS = ((12345, (7,)), (2**40 + 3, (1, 0)), (2**150 + 2**97 + 11, (3, 2**33, 5)))
+
+
+@functools.cache
+def hash_agrees_with_numpy() -> bool:
+    """Whether :func:`_states` gives the installed numpy's PCG64 seeds for the probe roots
+    and children 0-4 (computed once per process, about 0.1 ms)."""
+    try:
+        for entropy, key in _PROBE_ROOTS:
+            run = _words(entropy)
+            run += [0] * (_POOL_SIZE - len(run))
+            words = run + [w for k in key for w in _words(k)]
+            got = _states(np.array([words + _words(i) for i in range(5)], dtype=np.uint32))
+            for i in range(5):
+                ref = np.random.SeedSequence(entropy, spawn_key=(*key, i)).generate_state(
+                    4, np.uint64)
+                if not np.array_equal(got[i], ref):
+                    return False
+    except Exception:  # any failure of the re-stated hash: numpy's own path
+        return False
+    return True
+
+
 def component_generators_of(seed_seqs, indices) -> list[list[np.random.Generator | None]]:
     """Generators ``component_generator(seq, i)`` for each root ``seq`` of ``seed_seqs`` and
     each ``i`` of ``indices``, as ``[[gen(seq, i) for i in indices] for seq in seed_seqs]``.
@@ -158,8 +187,9 @@ def component_generators_of(seed_seqs, indices) -> list[list[np.random.Generator
     indices = [int(i) for i in indices]
     out: list[list] = [[None] * len(indices) for _ in seed_seqs]
     groups: dict[int, list[tuple[int, list[int]]]] = {}  # by entropy length
+    fast = hash_agrees_with_numpy()
     for r, seq in enumerate(seed_seqs):
-        if not _hashable(seq):
+        if not (fast and _hashable(seq)):
             out[r] = [component_generator(seq, i) for i in indices]
             continue
         run = _words(seq.entropy)
