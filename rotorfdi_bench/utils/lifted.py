@@ -27,10 +27,11 @@ all blocks advance together (L - 1 products with the whole set of blocks at once
 block starts of that level form the same problem with :math:`F^{K L}`, and so on, so a
 signal of N samples needs about :math:`L \log_L (N / K)` Python-level steps instead of
 N. About :math:`2 (m n + n p + K m p) + 4 n^2 / K` flops per sample (n = 16, m = p = 8,
-K = 4: 1280; at the 25-39 Gflop/s of single-threaded dgemm for these shapes a 0.4 ms
-floor for 10 000 samples, 0.6 ms measured: the small products of the levels and numpy's
-per-call cost). ``simulate(..., work=...)`` takes reused work memory (page faults of
-fresh memory once doubled the oracle's time).
+K = 4: 1280; 1152 with T's zero blocks left out, :mod:`~rotorfdi_bench.utils.toeplitz`;
+at the 25-39 Gflop/s of single-threaded dgemm for these shapes a 0.4 ms floor for
+10 000 samples, 0.6 ms measured: the small products of the levels, numpy's per-call
+cost). ``simulate(..., work=...)`` takes reused work memory (page faults of fresh
+memory once doubled the oracle's time).
 
 Rounding: every term is a sum of the same products as in the sample recursion, but
 grouped differently, so results agree with it to a few ulps times the transient
@@ -49,6 +50,7 @@ from scipy.linalg.blas import dgemm as _dgemm
 
 from .modal import real_modal_basis
 from .scratch import check_out_array
+from .toeplitz import toeplitz_groups, toeplitz_product
 
 __all__ = [
     "LiftedStateSpace",
@@ -177,10 +179,12 @@ class LiftedStateSpace:
                         self.C @ PB[i - 1 - j]
                     ).T
             OT = np.concatenate([(self.C @ P[i]).T for i in range(K)], axis=1)
+            TT = np.ascontiguousarray(WTT[:, n:])
             self._block[first_input] = {
                 "WTT": WTT,
                 "WT": np.ascontiguousarray(WTT[:, :n]),
-                "TT": np.ascontiguousarray(WTT[:, n:]),
+                "TT": TT,
+                "TTg": toeplitz_groups(TT, K, m, p),  # without its zero blocks
                 "OT": np.ascontiguousarray(OT),
             }
         return self._block[first_input]
@@ -396,7 +400,7 @@ class LiftedStateSpace:
         Ub = U[: nf * K].reshape(nf, K * m)  # u_b of every block (a view)
         Y = np.empty((N, p)) if out is None else out
         Ym = Y[: nf * K].reshape(nf, K * p)
-        np.matmul(Ub, blk["TT"], out=Ym)  # T u_b of every block
+        toeplitz_product(Ub, blk["TT"], blk.get("TTg"), K, Ym)  # T u_b of every block
         S = self._block_ends(x0, Ub, blk["WT"], work)  # s_0 = x0, s_1 .. s_nf
         # + O s_b in place (Fortran views of the row-major arrays)
         _dgemm(1.0, blk["OT"].T, S[:-1].T, beta=1.0, c=Ym.T, overwrite_c=1)
