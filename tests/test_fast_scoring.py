@@ -53,13 +53,41 @@ def test_filter_bank_into_out_equals_a_fresh_result():
 def test_window_sums_with_scratch_equal_the_allocating_version():
     rng = np.random.default_rng(5)
     ext = rng.random(1300)
-    for window_n in (1, 2, 3, 500, 1000):
+    for window_n in (1, 2, 3, 4, 5, 7, 8, 500, 512, 1000, 1023):
         k = ext.size - (window_n - 1)
         ref = dyadic_window_sums(ext, window_n, k)
-        scratch = np.full(2 * ext.size + 7, np.nan)
+        scratch = np.full(3 * ext.size + 7, np.nan)
         got = dyadic_window_sums(ext, window_n, k, scratch=scratch)
         np.testing.assert_array_equal(got, ref)
         assert not np.shares_memory(got, scratch)  # the result is always a new array
+
+
+def _window_sums_copying_the_first_piece(ext, window_n, k):
+    """The dyadic window sums as computed before (the first piece copied, then added to)."""
+    sums, level, offset, j = None, ext, 0, 0
+    while True:
+        if (window_n >> j) & 1:
+            piece = level[offset : offset + k]
+            sums = piece.copy() if sums is None else np.add(sums, piece, out=sums)
+            offset += 1 << j
+        if (window_n >> (j + 1)) == 0:
+            return sums
+        span = 1 << j
+        level = level[:-span] + level[span:]
+        j += 1
+
+
+@pytest.mark.parametrize("window_n", [2, 3, 4, 5, 6, 7, 8, 9, 31, 64, 100, 500, 511, 1000])
+def test_window_sums_have_the_bits_of_the_copying_form(window_n):
+    """The first piece is not copied any more: the same additions, the same bits, and the
+    scratch buffers never overwrite the kept piece before it is used."""
+    rng = np.random.default_rng(window_n)
+    ext = rng.random(2100) ** 3
+    for k in (1, 7, ext.size - (window_n - 1)):
+        e = ext[-(k + window_n - 1):]
+        ref = _window_sums_copying_the_first_piece(e, window_n, k)
+        got = dyadic_window_sums(e, window_n, k, scratch=np.full(3 * e.size, np.nan))
+        assert got.tobytes() == ref.tobytes()
 
 
 def test_evaluator_scratch_is_not_pickled_and_results_are_new_arrays():

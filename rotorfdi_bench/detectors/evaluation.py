@@ -421,20 +421,21 @@ class ResidualEvaluator:
         """q = mean_c (r_c / s_c)^2 per sample (written to ``out`` (k,) when given).
 
         One scale row (``"global"``, or a constant speed): q = (r * r) w with
-        w_c = 1 / (n s_c^2), one matrix-vector product; a scale per sample: the squared
-        ratios times 1/n. Equal to the defining mean to a few ulps (the product may group
-        a row's sum differently for rows at different positions of a block); squares in
-        reused memory (:func:`~rotorfdi_bench.utils.scratch.scratch_of`)."""
+        w_c = 1 / (n s_c^2) (kept for the row), one matrix-vector product; a scale per
+        sample: the squared ratios times 1/n. Equal to the defining mean to a few ulps
+        (the product may group a row's sum differently for rows at different positions of a
+        block); squares in reused memory (:func:`~rotorfdi_bench.utils.scratch.scratch_of`)."""
         k, n_ch = r.shape
         sq = scratch_of(self).get(k * n_ch)  # in r's memory order (fast elementwise loops)
         sq = sq.reshape(n_ch, k).T if r.flags.f_contiguous else sq.reshape(k, n_ch)
         scale, rows = self._scales(speed_rad_s, k)
         if rows is not None:  # a scale per sample
-            np.divide(r, rows, out=sq)
-            np.square(sq, out=sq)
+            np.square(np.divide(r, rows, out=sq), out=sq)
             return np.matmul(sq, np.full(n_ch, 1.0 / n_ch), out=out)
-        np.square(r, out=sq)
-        return np.matmul(sq, 1.0 / (np.square(scale) * n_ch), out=out)
+        w = self.__dict__.get("_weights")  # (row, weights): the same bits as computed anew
+        if w is None or w[0] is not scale:
+            w = self._weights = (scale, 1.0 / (np.square(scale) * n_ch))
+        return np.matmul(np.square(r, out=sq), w[1], out=out)
 
     def _window_sums(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
         """Sums of q (:meth:`_mean_square` of r, behind the W - 1 previous values) over the
@@ -448,7 +449,7 @@ class ResidualEvaluator:
         self._history = ext[k:].copy()
         if wn == 1:
             return ext
-        return dyadic_window_sums(ext, wn, k, scratch=scratch_of(self).get(2 * (h + k)))
+        return dyadic_window_sums(ext, wn, k, scratch=scratch_of(self).get(3 * (h + k)))
 
     def process(
         self, residuals: np.ndarray, speed_rad_s: np.ndarray | None = None
@@ -460,8 +461,7 @@ class ResidualEvaluator:
         k = r.shape[0]
         if k:
             rms = self._window_sums(r, speed_rad_s)  # a new array: scaled in place
-            rms /= self.window_n_
-            np.sqrt(rms, out=rms)
+            np.sqrt(np.divide(rms, self.window_n_, out=rms), out=rms)
         else:
             rms = np.empty(0)
         if self.method == "cusum":

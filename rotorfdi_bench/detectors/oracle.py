@@ -198,11 +198,13 @@ class OracleDetector(BaseDetector):
         self.residual_scale_ = np.maximum(np.array(table), noise)
         self._generator_reset()
 
-    def _scale_at(self, om: np.ndarray) -> np.ndarray:
+    def _scale_at(self, om: np.ndarray, constant: bool | None = None) -> np.ndarray:
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
-        if om.size > 1 and is_constant(om):
+        if constant is None:
+            constant = om.size > 1 and is_constant(om)
+        if constant:
             # constant speed: every row is the same interpolation (the same bits), kept
             # for the next block at that speed
             cached = getattr(self, "_constant_scale", None)
@@ -221,11 +223,13 @@ class OracleDetector(BaseDetector):
             self.filter_.reset()
 
     def _generator_process(self, frame: Frame) -> np.ndarray:
-        r = self._raw_residual(frame)
+        om = np.asarray(frame.speed_rad_s, dtype=float)
+        constant = om.size > 1 and is_constant(om)  # once for the block
+        r = self._raw_residual(frame, constant)
         if r.shape[0] == 0:
             return r
         # r is the filter's own new array: divided in place
-        scale = self._scale_at(np.asarray(frame.speed_rad_s, dtype=float))
+        scale = self._scale_at(om, constant)
         if scale.strides[0] == 0:  # one row (constant speed): numpy's loop over long rows
             return divide_by_row(r, scale[0])
         return np.divide(r, scale, out=r)
@@ -246,7 +250,9 @@ class OracleDetector(BaseDetector):
             cached = self._periodic_amplitude = (om, self.E_u_, X)
         return (cached[2] * np.exp(1j * phi)).real
 
-    def _raw_residual(self, frame: Frame) -> np.ndarray:
+    def _raw_residual(self, frame: Frame, constant: bool | None = None) -> np.ndarray:
+        """Residuals before the scaling; ``constant``: whether the block's speed is
+        constant, when known (None: found here)."""
         y = np.asarray(frame.y, dtype=float)
         k = y.shape[0]
         if k == 0:
@@ -263,7 +269,8 @@ class OracleDetector(BaseDetector):
         if first == 0:
             v[:, : self.n_inputs_] = u
         copy_rows(v[:, -p - 2 : -2], y)  # rows as single items: half numpy's time
-        constant = k > 1 and is_constant(om)
+        if constant is None:
+            constant = k > 1 and is_constant(om)
         # w = Omega^2 [cos phi, sin phi] (at constant speed Omega^2 once: the same values)
         om2 = om[0] ** 2 if constant else om**2
         cos_phi, sin_phi = cos_sin(phi)  # numpy's cos and sin to a few 1e-16, faster

@@ -313,14 +313,16 @@ class LiftedStateSpace:
         L, (_, nb, n) = self.block_length, Hp.shape
         lev = self._level(level)
         Fl = lev["F"]  # F_l, Fortran order: Hp[i] <- Hp[i - 1] F_l^T + Hp[i] in place
-        for i in range(1, L):
-            _dgemm(1.0, Fl, Hp[i - 1].T, beta=1.0, c=Hp[i].T, overwrite_c=1)
+        prev, *rest = Hp.transpose(0, 2, 1)  # the Hp[i].T
+        for cur in rest:  # (beta, c, trans_a, trans_b, overwrite_c) by position: faster
+            _dgemm(1.0, Fl, prev, 1.0, cur, 0, 0, 1)
+            prev = cur
         E = self._recursion(x0, Hp[L - 1], level + 1, mem)  # [x0; block ends]
         S[0] = x0
         X = S[1:].reshape(nb, L * n)
         copy_rows(X.reshape(nb, L, n), Hp.transpose(1, 0, 2))
         # X <- starts PT + Hp (F_l^(i+1) s_b side by side), the product added in place
-        _dgemm(1.0, lev["PT"].T, E[:-1].T, beta=1.0, c=X.T, overwrite_c=1)
+        _dgemm(1.0, lev["PT"].T, E[:-1].T, 1.0, X.T, 0, 0, 1)
 
     def _block_ends(self, x0: np.ndarray, Ub: np.ndarray, WT: np.ndarray, work) -> np.ndarray:
         """``[x0; s_1; ...; s_nf]`` (nf + 1, n): the output-block starts of
@@ -403,7 +405,7 @@ class LiftedStateSpace:
         toeplitz_product(Ub, blk["TT"], blk.get("TTg"), K, Ym)  # T u_b of every block
         S = self._block_ends(x0, Ub, blk["WT"], work)  # s_0 = x0, s_1 .. s_nf
         # + O s_b in place (Fortran views of the row-major arrays)
-        _dgemm(1.0, blk["OT"].T, S[:-1].T, beta=1.0, c=Ym.T, overwrite_c=1)
+        _dgemm(1.0, blk["OT"].T, S[:-1].T, 1.0, Ym.T, 0, 0, 1)
         x_end = S[-1].copy()
         if nf * K < N:
             _, x_end = self._simulate_samplewise(x_end, U[nf * K :], first, out=Y[nf * K :])
