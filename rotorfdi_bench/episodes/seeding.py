@@ -61,14 +61,19 @@ class PrecomputedSeedSequence(ISpawnableSeedSequence):
 
     @property
     def n_children_spawned(self) -> int:
+        """Children spawned so far (0 until :meth:`spawn` builds the real SeedSequence)."""
         return 0 if self._real is None else self._real.n_children_spawned
 
     def generate_state(self, n_words, dtype=np.uint32):
+        """The SeedSequence's state words: the precomputed ones for ``(4, np.uint64)``
+        (a copy), else those of the real SeedSequence."""
         if int(n_words) == 4 and np.dtype(dtype) == np.dtype(np.uint64):
             return self._state.copy()
         return self._sequence().generate_state(n_words, dtype)
 
     def spawn(self, n_children):
+        """``n_children`` child SeedSequences, spawned by the real SeedSequence (so that
+        their keys and the spawn counter are numpy's own)."""
         return self._sequence().spawn(n_children)
 
     def __repr__(self) -> str:

@@ -300,7 +300,14 @@ class PoolExecutor:
         """As the module docstring says; ``more`` (optional): a callable returning further
         ``(tag, args)`` tasks, asked whenever every task given so far is submitted (it
         may return none yet, e.g. until the fits of a rig are done), with an attribute
-        ``exhausted`` that is True once it will return no more."""
+        ``exhausted`` that is True once it will return no more.
+
+        Yields
+        ------
+        tuple
+            ``(tag, result)`` per task as the tasks finish, in any order; ``result`` is
+            a :class:`TaskFailure` where the task ran past ``timeout_s`` or its worker died.
+        """
         todo = deque(arg_list)
         freed: list = []  # affinities of the tasks that finished since the last submission
         suspects: deque = deque()  # tasks that were running when a worker died
