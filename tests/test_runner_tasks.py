@@ -269,3 +269,25 @@ def test_pool_takes_further_tasks_from_more_as_results_are_handled():
             list(ex.map_unordered(_double, [], more=Stuck()))
     finally:
         ex.close()
+
+
+def _sleep_s(seconds):
+    import time
+
+    time.sleep(seconds)
+    return seconds
+
+
+def test_abort_leaves_no_pool_manager_thread_to_race_with_the_interpreter_exit():
+    # An aborted pool's manager thread closes its wake-up pipe while the interpreter's exit
+    # hook may write to it (CPython gh-125451: an OSError traceback after "interrupted" in
+    # the SIGTERM test of the clean-clone CI at 4b84d2d): close(abort=True) joins it.
+    ex = PoolExecutor(2)
+    ex.pool.submit(_sleep_s, 60)
+    ex.pool.submit(_sleep_s, 60)
+    manager = ex.pool._executor_manager_thread
+    assert manager is not None and manager.is_alive()
+    procs = list(ex.pool._processes.values())
+    ex.close(abort=True)
+    assert not manager.is_alive()
+    assert all(not p.is_alive() for p in procs)

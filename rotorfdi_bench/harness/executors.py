@@ -249,7 +249,15 @@ class PoolExecutor:
             if p.is_alive():
                 p.kill()
                 p.join(timeout=5)
+        manager = getattr(self.pool, "_executor_manager_thread", None)
         self.pool.shutdown(wait=False, cancel_futures=True)
+        # The pool's manager thread notices the dead workers, fails their futures and
+        # closes its wake-up pipe. Left running, it races with the interpreter's exit
+        # hook, which writes to that pipe (CPython 3.11 and others without the fix of
+        # gh-125451: an "OSError" traceback after the run's "interrupted"); joined, it is
+        # done first.
+        if manager is not None and manager is not threading.current_thread():
+            manager.join(timeout=5)
 
     def _restart(self) -> None:
         self._kill_pool()
