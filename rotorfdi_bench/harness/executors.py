@@ -314,7 +314,8 @@ class PoolExecutor:
         ------
         tuple
             ``(tag, result)`` per task as the tasks finish, in any order; ``result`` is
-            a :class:`TaskFailure` where the task ran past ``timeout_s`` or its worker died.
+            a :class:`TaskFailure` where the task raised, ran past ``timeout_s`` or lost
+            its worker.
         """
         todo = deque(arg_list)
         freed: list = []  # affinities of the tasks that finished since the last submission
