@@ -80,9 +80,9 @@ def test_a_failing_probe_gives_the_whole_product(monkeypatch):
 
 def test_the_probe_is_repeated_for_other_blas_thread_counts(monkeypatch):
     monkeypatch.setattr(toeplitz, "_PLANS", {})
-    monkeypatch.setattr(toeplitz, "_blas_threads", lambda: (1,))
+    monkeypatch.setattr(toeplitz, "blas_thread_counts", lambda: (1,))
     one = grouping_rows(4, 8, 8)
-    monkeypatch.setattr(toeplitz, "_blas_threads", lambda: (7,))
+    monkeypatch.setattr(toeplitz, "blas_thread_counts", lambda: (7,))
     monkeypatch.setattr(toeplitz, "_exact", lambda *a: False)
     assert grouping_rows(4, 8, 8) is None
     assert set(toeplitz._PLANS) == {(4, 8, 8, (1,)), (4, 8, 8, (7,))}
@@ -90,7 +90,7 @@ def test_the_probe_is_repeated_for_other_blas_thread_counts(monkeypatch):
 
 
 def test_blas_thread_counts_are_read_from_the_loaded_blas():
-    counts = toeplitz._blas_threads()
+    counts = toeplitz.blas_thread_counts()
     assert isinstance(counts, tuple) and all(c is None or c >= 1 for c in counts)
 
 

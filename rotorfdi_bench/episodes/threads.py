@@ -2,16 +2,9 @@
 
 from __future__ import annotations
 
-import functools
+from ..utils.blas import blas_controller
 
 __all__ = ["single_threaded_blas"]
-
-
-@functools.lru_cache(maxsize=1)
-def _blas_controller():
-    from threadpoolctl import ThreadpoolController  # created once: the lookup costs ~1 ms
-
-    return ThreadpoolController()
 
 
 def single_threaded_blas():
@@ -22,4 +15,4 @@ def single_threaded_blas():
     slower (51 vs 4.1 ms per ``paper-8sensor`` episode, measured). The results do not
     depend on the thread count (``tests/test_determinism.py``). About 10 us per call.
     """
-    return _blas_controller().limit(limits=1, user_api="blas")
+    return blas_controller().limit(limits=1, user_api="blas")

@@ -26,26 +26,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from .blas import blas_thread_counts
+
 __all__ = ["toeplitz_groups", "toeplitz_product", "grouping_rows"]
 
 #: Output row counts (output blocks nf) of the probes: every remainder of the BLAS's
 #: row tiles, and sizes past its blocking (prefixes of one random input).
 _PROBE_ROWS = (*range(1, 41), 257, 2500, 5003)
 _PLANS: dict[tuple, tuple | None] = {}
-_THREADS: list = []  # the BLAS libraries' thread-count getters (found once)
-
-
-def _blas_threads() -> tuple:
-    """Thread counts of the loaded BLAS libraries (threadpoolctl; about 1.5 us each)."""
-    if not _THREADS:
-        try:
-            from threadpoolctl import ThreadpoolController
-
-            libs = [c for c in ThreadpoolController().lib_controllers if c.user_api == "blas"]
-        except Exception:  # no threadpoolctl: the thread count stays unknown (None)
-            libs = []
-        _THREADS.append(tuple(c.get_num_threads for c in libs))
-    return tuple(get() for get in _THREADS[0])
 
 
 def toeplitz_groups(TT: np.ndarray, K: int, m: int, p: int) -> tuple | None:
@@ -90,7 +78,7 @@ def grouping_rows(K: int, m: int, p: int) -> tuple | None:
     product's bytes on this BLAS at its present thread counts, or None (probed once per
     shape and thread counts: the smallest multiple of 8 at or above the rows a group
     needs that passes every probe, else all rows)."""
-    key = (int(K), int(m), int(p), _blas_threads())
+    key = (int(K), int(m), int(p), blas_thread_counts())
     if key not in _PLANS:
         rng = np.random.default_rng(0)
         TT = _probe_matrix(K, m, p, rng)
