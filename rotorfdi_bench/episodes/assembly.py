@@ -181,9 +181,9 @@ def build_episode_specs(scenario: Scenario, items, fast_truth: bool = False
 
 
 def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict | None,
-          scenarios: dict, generators: list | None = None) -> _Draws:
+          scenarios: dict, generators: list) -> _Draws:
     """Rig variation, speed profile and fault of one episode (its generators in order;
-    ``generators``: ``component_generator(seed_seq, i)`` for i < 4 if already made)."""
+    ``generators``: ``component_generator(seed_seq, i)`` for i < 4, made for the batch)."""
     overrides = dict(overrides or {})
     episode_keys = {k: overrides.pop(k) for k in list(overrides) if k in _OVERRIDE_KEYS}
     if overrides:
@@ -191,8 +191,6 @@ def _draw(scenario: Scenario, seed_seq: np.random.SeedSequence, overrides: dict 
         if key not in scenarios:
             scenarios[key] = Scenario.from_dict({**scenario.to_dict(), **overrides})
         scenario = scenarios[key]
-    if generators is None:
-        generators = [component_generator(seed_seq, i) for i in range(4)]
     var_rng, speed_rng, noise_rng, fault_rng = generators
     variation = draw_rig_variation(var_rng)
     speed_kind, profile = draw_speed(scenario, speed_rng)

@@ -150,27 +150,26 @@ class VariedRotorModel(RotorModel):
         """As :meth:`RotorModel.unbalance_distribution` (it depends on the mesh only, which
         every rig of the family shares): memoised per layout, read-only."""
         key = tuple(unbalances)
-        E = self._memo.get(key)
-        if E is None:
-            if len(self._memo) > 256:
-                self._memo.clear()
-            E = super().unbalance_distribution(key)
-            E.flags.writeable = False
-            self._memo[key] = E
-        return E
+        return self._memoised(
+            key, lambda: super(VariedRotorModel, self).unbalance_distribution(key))
 
     def point_force_matrix(self, position_m: float) -> np.ndarray:
         """As :meth:`RotorModel.point_force_matrix` (mesh only, shared by the family):
         memoised per position, read-only (e.g. every fault unbalance on a disc)."""
-        key = ("point_force", float(position_m))
-        P = self._memo.get(key)
-        if P is None:
+        return self._memoised(("point_force", float(position_m)),
+                              lambda: super(VariedRotorModel, self).point_force_matrix(position_m))
+
+    def _memoised(self, key, compute) -> np.ndarray:
+        """``self._memo[key]``, computed by ``compute()`` and made read-only on a miss
+        (the memo is cleared past 256 entries)."""
+        value = self._memo.get(key)
+        if value is None:
             if len(self._memo) > 256:
                 self._memo.clear()
-            P = super().point_force_matrix(position_m)
-            P.flags.writeable = False
-            self._memo[key] = P
-        return P
+            value = compute()
+            value.flags.writeable = False
+            self._memo[key] = value
+        return value
 
     @property
     def config(self) -> RotorConfig:

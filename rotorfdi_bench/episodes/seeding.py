@@ -160,15 +160,22 @@ def _states(entropy_words: np.ndarray) -> np.ndarray:
 _PROBE_ROOTS = ((12345, (7,)), (2**40 + 3, (1, 0)), (2**150 + 2**97 + 11, (3, 2**33, 5)))
 
 
+def _root_words(entropy: int, spawn_key) -> list[int]:
+    """The uint32 words numpy mixes for a child of ``SeedSequence(entropy, spawn_key)``,
+    without the child's own index: the entropy's words padded to the pool size (a
+    child has a spawn key), then the words of each key entry."""
+    run = _words(entropy)
+    run += [0] * (_POOL_SIZE - len(run))
+    return run + [w for k in spawn_key for w in _words(k)]
+
+
 @functools.cache
 def hash_agrees_with_numpy() -> bool:
     """Whether :func:`_states` gives the installed numpy's PCG64 seeds for the probe roots
     and children 0-4 (computed once per process, about 0.1 ms)."""
     try:
         for entropy, key in _PROBE_ROOTS:
-            run = _words(entropy)
-            run += [0] * (_POOL_SIZE - len(run))
-            words = run + [w for k in key for w in _words(k)]
+            words = _root_words(entropy, key)
             got = _states(np.array([words + _words(i) for i in range(5)], dtype=np.uint32))
             for i in range(5):
                 ref = np.random.SeedSequence(entropy, spawn_key=(*key, i)).generate_state(
@@ -197,9 +204,7 @@ def component_generators_of(seed_seqs, indices) -> list[list[np.random.Generator
         if not (fast and _hashable(seq)):
             out[r] = [component_generator(seq, i) for i in indices]
             continue
-        run = _words(seq.entropy)
-        run += [0] * (_POOL_SIZE - len(run))  # padded: a child has a spawn key
-        words = run + [w for k in seq.spawn_key for w in _words(k)]
+        words = _root_words(seq.entropy, seq.spawn_key)
         if len(words) + 1 > len(_HASH_A) // _POOL_SIZE:  # longer than the table: numpy's
             out[r] = [component_generator(seq, i) for i in indices]
             continue

@@ -142,12 +142,11 @@ def _prepare_all(systems, profiles, n_samples, sample_rate_hz, timings, us, x0s,
             _check_common(s, n_samples, sample_rate_hz, u)
             _check_options(*options)
             checked = True
-        *head, (phi, om, level) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options,
-                                           t, (angles[i], speeds[i], levels[i]))
+        # an acting fault's level is written into levels[i] (the rows): none is returned
+        *head, (phi, om, _) = _prepare(s, p, n_samples, sample_rate_hz, tm, u, x0, *options,
+                                       t, (angles[i], speeds[i], levels[i]))
         if phi is not None:
             angles[i], speeds[i] = phi, om
-        if level is not None:
-            levels[i] = level
         prepared.append(tuple(head))
     # the steady starts of all episodes in one stacked solve (same bits as one by one)
     starts = [i for i, head in enumerate(prepared) if isinstance(head[3], _SteadyStart)]
