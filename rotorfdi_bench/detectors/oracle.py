@@ -198,12 +198,12 @@ class OracleDetector(BaseDetector):
         self.residual_scale_ = np.maximum(np.array(table), noise)
         self._generator_reset()
 
-    def _scale_at(self, om: np.ndarray, constant: bool | None = None) -> np.ndarray:
+    def _scale_at(self, om: np.ndarray, constant: bool) -> np.ndarray:
+        """The residual scales at speeds ``om``; ``constant``: ``om`` is one speed (found
+        once per block by the caller)."""
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
-        if constant is None:
-            constant = om.size > 1 and is_constant(om)
         if constant:
             # constant speed: every row is the same interpolation (the same bits), kept
             # for the next block at that speed
@@ -217,8 +217,8 @@ class OracleDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self._started = False
         scratch_of(self)  # the work memory of the inputs v (kept from episode to episode)
-        # the start state's amplitude at the last first speed (kept from episode to episode)
-        self.__dict__.setdefault("_periodic_amplitude", None)
+        # the start state's amplitude at the last first speed is kept from episode to
+        # episode too (_periodic_state)
         if hasattr(self, "filter_"):
             self.filter_.reset()
 

@@ -265,10 +265,10 @@ class LiftedStateSpace:
 
     def _state_recursion(self, x0: np.ndarray, G: np.ndarray, level: int) -> np.ndarray:
         """All states x_1..x_N of x_j = F_l x_{j-1} + g_j (rows of G), F_l of ``level``
-        (a new array; see :meth:`_recursion`)."""
+        (a view of a work array of its own; see :meth:`_recursion`)."""
         N = G.shape[0]
         mem = _Bump(np.empty(self._work_size(N)))
-        return self._recursion(np.asarray(x0, dtype=float), G, level, mem)[1:].copy()
+        return self._recursion(np.asarray(x0, dtype=float), G, level, mem)[1:]
 
     def _recursion(self, x0: np.ndarray, G: np.ndarray, level: int, mem: _Bump) -> np.ndarray:
         """``[x_0; x_1; ...; x_N]`` (N + 1, n), a view of ``mem``, of x_j = F_l x_{j-1} + g_j
