@@ -373,7 +373,6 @@ def test_resume_after_kill_9_gives_same_leaderboard(tmp_path, workers):
 # ----------------------------------------------------------------------------------------
 
 
-
 #: speed_max_rad_s of a real suite whose episodes all run at speed_min_rad_s = 200 rad/s
 ONE_SPEED = 200.0
 

@@ -18,11 +18,12 @@ from collections import Counter
 from collections.abc import Callable
 
 from ..utils.jsonio import write_json
-from .executors import SharedBlob, TaskFailure
+from .executors import TaskFailure
 from .progress import RunProgress
 from .resultio import seal_row, write_files_atomically
 from .rigs import episode_rig_seeds
 from .rundir import RunDir
+from .sharedblob import SharedBlob
 from .suites import Suite
 from .tasks import release_worker_kit, run_task
 

@@ -15,7 +15,6 @@ from pathlib import Path
 
 from ..utils.jsonio import atomic_write_bytes, json_safe
 from .rundir import RunDir, seal_result
-from .tasks import npz_bytes
 
 __all__ = ["seal_row", "write_files_atomically", "PhaseClock", "FSYNC_THREADS"]
 
@@ -30,9 +29,8 @@ def seal_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> tuple[bool, list]:
     row["rig"] = rig_seeds[int(row["episode"])]
     row["detector_key"] = key
     row.update(seal_result(row))  # result_version and content_sha256, checked on reading
-    if example is not None:  # npz bytes (a dict of arrays from an older task: packed here)
-        data = example if isinstance(example, bytes) else npz_bytes(example)
-        atomic_write_bytes(rd.example_path(key, row["episode"]), data)
+    if example is not None:  # npz bytes (tasks.npz_bytes in the scoring task)
+        atomic_write_bytes(rd.example_path(key, row["episode"]), example)
     if not persist:
         return False, []
     # the bytes write_json writes (indented, sorted keys, newline)

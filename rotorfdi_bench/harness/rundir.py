@@ -199,10 +199,8 @@ class RunDir:
         (:func:`rotorfdi_bench.utils.integrity.sign`); the pickle is written first, so a
         crash in between leaves an unsigned pickle, which is never loaded.
         """
-        name = self.design_name(key, rig)
         atomic_write_bytes(self.design_pickle(key, rig), blob)
-        write_json(self.design_meta_path(key, rig),
-                   {**meta, "pickle_hmac": sign(blob, f"design:{name}")})
+        self.store_design_meta(key, meta, sign(blob, self.design_purpose(key, rig)), rig)
 
     def design_purpose(self, key: str, rig: int | None = None) -> str:
         """What a design pickle's tag is made for (:func:`~rotorfdi_bench.utils.integrity.sign`)."""
@@ -232,7 +230,7 @@ class RunDir:
             tag = self.design_meta(key, rig).get("pickle_hmac")
         except (OSError, ValueError, AttributeError):
             tag = None
-        if not verify(blob, f"design:{self.design_name(key, rig)}", tag):
+        if not verify(blob, self.design_purpose(key, rig), tag):
             if log is not None:
                 log(f"  {pkl}: not signed by this machine (received from elsewhere, written "
                     "by an older version or edited); not unpickled, the design will be "

@@ -30,7 +30,7 @@ Work flow of :func:`run_suite`:
 3. The main process writes one small JSON file per (detector, episode),
    ``OUT/results/<key>/<episode>.json`` (with the episode's ``rig``), atomically as
    results arrive (a task's files fsynced together,
-   :func:`~.rundir.write_files_atomically`). After a crash or ``kill -9`` a re-run with
+   :func:`~.resultio.write_files_atomically`). After a crash or ``kill -9`` a re-run with
    the same arguments finds them and computes only the rest (a stored result counts
    only for the same rig). Finally ``episodes.csv``, ``leaderboard.csv`` and the
    breakdown tables are (re)built from these files and the rows just written

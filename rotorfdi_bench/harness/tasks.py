@@ -37,11 +37,12 @@ from ..detectors.evaluation import ResidualEvaluator
 from ..sim.faults import isolation_class
 from ..utils.integrity import sign
 from ..utils.jsonio import atomic_write_bytes, json_safe
-from .executors import SharedBlob, SharedBlobMismatch, TaskTimeout, task_thread_limits
+from .executors import TaskTimeout, task_thread_limits
 from .fit_cache import fit_cache_key, load_fit, store_fit
 from .isolation import checked_output, detector_view, frozen_input
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
+from .sharedblob import SharedBlob, SharedBlobMismatch
 from .specs import DetectorSpec
 from .suites import Suite
 
