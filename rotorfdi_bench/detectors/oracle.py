@@ -217,8 +217,10 @@ class OracleDetector(BaseDetector):
     def _generator_reset(self) -> None:
         self._started = False
         scratch_of(self)  # the work memory of the inputs v (kept from episode to episode)
-        # the start state's amplitude at the last first speed is kept from episode to
-        # episode too (_periodic_state)
+        # the start state's amplitude at the last first speed (kept from episode to episode):
+        # created here, so that reset() makes every streaming attribute (the detector
+        # contract, tests/test_detector_contract.py), and kept where it exists
+        self.__dict__.setdefault("_periodic_amplitude", None)
         if hasattr(self, "filter_"):
             self.filter_.reset()
 
