@@ -84,6 +84,50 @@ def test_barrier_gradient_and_hessian_match_finite_differences():
     np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
 
 
+def _two_symmetric_problem(seed: int = 2) -> tuple[StructuredProblem, np.ndarray]:
+    """Two symmetric variables coupled in one LMI, a full one, and a scalar: every kind of
+    Hessian block (symmetric x symmetric off the diagonal included)."""
+    rng = np.random.default_rng(seed)
+    m = 8
+    shapes = [(3, 3, True), (2, 4, False), (4, 4, True)]
+    terms = [MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
+             MatrixTerm(2, rng.standard_normal((m, 4)), rng.standard_normal((4, m))),
+             MatrixTerm(1, rng.standard_normal((m, 2)), rng.standard_normal((4, m))),
+             MatrixTerm(2, rng.standard_normal((m, 4)), rng.standard_normal((4, m)))]
+    lmis = [LMI(60.0 * np.eye(m), terms, [(0, _sym(rng, m))]),
+            LMI(np.eye(4), [MatrixTerm(2, np.eye(4), 0.5 * np.eye(4))])]
+    prob = StructuredProblem(shapes, 1, lmis, np.zeros(6 + 8 + 10 + 1), np.zeros((25, 25)))
+    z = 0.05 * rng.standard_normal(prob.n)
+    assert prob.is_interior(z)
+    return prob, z
+
+
+@pytest.mark.parametrize("make", [_random_problem, _two_symmetric_problem])
+def test_barrier_hessian_equals_the_dense_trace_formula(make):
+    """The blockwise Kronecker assembly against the textbook formula in z directly:
+    H_kl = sum_c tr(S_c^-1 A_k S_c^-1 A_l), A_k = S_c(z + e_k) - S_c(z) (S_c is affine),
+    and the gradient g_k = -sum_c tr(S_c^-1 A_k); ``out`` gets the same Hessian."""
+    prob, z = make()
+    S0 = prob.slacks(z)
+    Si = [np.linalg.inv(S) for S in S0]
+    A = [[Sk - S for Sk, S in zip(prob.slacks(z + e), S0, strict=True)]
+         for e in np.eye(prob.n)]
+    H_ref = np.array([[sum(np.trace(Sc @ Ak[c] @ Sc @ Al[c]) for c, Sc in enumerate(Si))
+                       for Al in A] for Ak in A])
+    g_ref = np.array([-sum(np.trace(Sc @ Ak[c]) for c, Sc in enumerate(Si)) for Ak in A])
+    g, H = prob.barrier_derivatives(z)
+    scale = np.abs(H_ref).max()
+    np.testing.assert_allclose(H, H_ref, rtol=0, atol=1e-11 * scale)
+    np.testing.assert_allclose(g, g_ref, rtol=0, atol=1e-11 * np.abs(g_ref).max())
+    out = np.full((prob.n, prob.n), np.nan)
+    g2, H2 = prob.barrier_derivatives(z, out=out)
+    assert H2 is out
+    np.testing.assert_array_equal(H2, H)
+    np.testing.assert_array_equal(g2, g)
+    with pytest.raises(ValueError, match="out must be a float64 array of shape"):
+        prob.barrier_derivatives(z, out=np.empty((prob.n, prob.n + 1)))
+
+
 def test_pack_unpack_round_trip():
     prob, z = _random_problem()
     mats, scal = prob.unpack(z)

@@ -196,7 +196,8 @@ def _newton_direction(H: np.ndarray, g: np.ndarray, it: int) -> tuple[np.ndarray
         raise CentralPointError(f"Hessian not positive definite at iteration {it}: "
                                 f"diagonal min {np.min(d):.3g} or not finite")
     dj = np.sqrt(d)
-    Hs = H / dj[:, None] / dj[None, :]
+    Hs = H / dj[:, None]
+    Hs /= dj[None, :]
     Hc = None
     for shift in _HESSIAN_SHIFTS:
         # the barrier Hessian is positive definite; where round-off makes the scaled

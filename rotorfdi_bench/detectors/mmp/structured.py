@@ -114,7 +114,16 @@ class StructuredProblem:
         self.c = np.asarray(c, dtype=float)
         self.Q = np.asarray(Q, dtype=float)
         self.barrier_degree = int(sum(lmi.order for lmi in self.lmis))
-        self._hessian_work = None  # (n_full, n_full), allocated by the first Hessian
+        # the Newton steps' Hessian (n, n), allocated by the first one: a fresh 6 MB array
+        # every step costs its page faults
+        self._hessian_work = None
+        #: per symmetric variable: the full (row-major) entries (a, b) and (b, a) of its
+        #: coordinates a <= b, and which coordinates are diagonal
+        self._symmetric_index = {}
+        for var, (r, _, sym) in enumerate(self.shapes):
+            if sym:
+                iu, ju = np.triu_indices(r)
+                self._symmetric_index[var] = (iu * r + ju, ju * r + iu, iu == ju)
 
     # ------------------------------------------------------------------ variables
     def unpack(self, z: np.ndarray) -> tuple[list, np.ndarray]:
@@ -151,51 +160,80 @@ class StructuredProblem:
     def is_interior(self, z: np.ndarray) -> bool:
         return bool(np.all(np.isfinite(z))) and np.isfinite(self.barrier_value(z))
 
-    def barrier_derivatives(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Gradient and Hessian of -sum log det S_c in z (module docstring).
+    def barrier_derivatives(self, z: np.ndarray, out: np.ndarray | None = None,
+                            ) -> tuple[np.ndarray, np.ndarray]:
+        """Gradient and Hessian of -sum log det S_c in z (module docstring); the Hessian
+        is written into ``out`` (an (n, n) float64 array) when given.
 
         The Kronecker factors of every variable pair are collected over all LMIs and each
-        Hessian block is written once, by one matrix product (the factors stacked along
-        its inner dimension): memory traffic, not flops, is the cost here.
+        block of the Hessian in the full entries is formed once, by one matrix product
+        (the factors stacked along its inner dimension), and reduced to z's coordinates
+        right away (:meth:`_reduce`): the Hessian of all full entries, 2.5 times the size
+        of z's, is never stored. Memory traffic, not flops, is the cost here. The result
+        is, bit for bit, T^T (T^T H)^T of that full Hessian H (the reductions sum the same
+        entries in the same order).
         """
         g = np.zeros(self.n_full)
-        # one work array per problem: a fresh 10-20 MB array every step costs its page faults
-        if self._hessian_work is None:
-            self._hessian_work = np.empty((self.n_full, self.n_full))
-        H = self._hessian_work
-        H.fill(0.0)
+        ns, nzm = self.n_scalars, self.n_z_matrix
+        # the scalars' columns of the full Hessian, H[:n_full_matrix, base + k] (equal
+        # to their rows: the same terms are added to both), and the scalar block
+        h_scalar = np.zeros((self.n_full_matrix, ns))
+        h_scalars = np.zeros((ns, ns))
         factors: dict = {}
         for S, lmi in zip(self.slacks(z), self.lmis, strict=True):
-            self._collect_lmi(lmi, slack_inverse(S), g, H, factors)
+            self._collect_lmi(lmi, slack_inverse(S), g, h_scalar, h_scalars, factors)
+        if out is None:
+            Hz = np.zeros((self.n, self.n))
+        else:
+            if out.shape != (self.n, self.n) or out.dtype != np.float64:
+                raise ValueError(f"out must be a float64 array of shape {(self.n, self.n)}, "
+                                 f"got {out.dtype} {out.shape}")
+            Hz = out
+            Hz.fill(0.0)
         for (v, w), (ac, ad) in factors.items():
-            self._write_block(H, v, w, ac, ad)
-        Hz = self._reduce_rows(self._reduce_rows(H).T)
+            B = self._full_block(v, w, ac, ad)
+            zv, zw = self._z_block(v), self._z_block(w)
+            # T_w^T (T_v^T B)^T: rows of B reduced first, then its columns
+            Hz[zw, zv] = self._reduce(w, self._reduce(v, B), axis=1).T
+            if v != w:  # the block (w, v) of the full Hessian is B^T: columns first
+                Hz[zv, zw] = self._reduce(v, self._reduce(w, B, axis=1))
+        for v in range(len(self.shapes)):
+            red = self._reduce(v, h_scalar[self._block(v)])
+            Hz[self._z_block(v), nzm:] = red
+            Hz[nzm:, self._z_block(v)] = red.T
+        Hz[nzm:, nzm:] = h_scalars.T
         return self.T.T @ g, Hz
 
-    def _reduce_rows(self, M: np.ndarray) -> np.ndarray:
-        """T^T M: the rows (a, b) and (b, a) of a symmetric variable summed into its
-        coordinate a <= b (the diagonal once); other rows as they are."""
-        parts = []
-        for (r, k, sym), off in zip(self.shapes, self.offsets, strict=True):
-            blk = M[off:off + r * k]
-            if sym:
-                iu, ju = np.triu_indices(r)
-                M3 = blk.reshape(r, r, -1)
-                red = M3[iu, ju] + M3[ju, iu]
-                red[iu == ju] *= 0.5
-                parts.append(red)
-            else:
-                parts.append(blk)
-        parts.append(M[self.n_full_matrix:])
-        return np.concatenate(parts)
+    def _reduce(self, var: int, M: np.ndarray, axis: int = 0) -> np.ndarray:
+        """T_var^T M (``axis`` 0; M T_var for ``axis`` 1) for the r k full entries of
+        variable ``var`` along ``axis`` of the 2-D M: the entries (a, b) and (b, a) of a
+        symmetric variable summed into its coordinate a <= b (the diagonal once); a
+        general variable's entries as they are."""
+        if not self.shapes[var][2]:
+            return M
+        upper, lower, diag = self._symmetric_index[var]
+        red = np.take(M, upper, axis=axis)
+        red += np.take(M, lower, axis=axis)
+        if axis == 0:
+            red[diag] *= 0.5
+        else:
+            red[:, diag] *= 0.5
+        return red
 
     def _block(self, var: int) -> slice:
         r, k, _ = self.shapes[var]
         return slice(self.offsets[var], self.offsets[var] + r * k)
 
-    def _collect_lmi(self, lmi: LMI, Si, g, H, factors: dict) -> None:
-        """One LMI's gradient (into g), scalar rows of the Hessian (into H) and the
-        Kronecker factors of its matrix blocks (into ``factors``).
+    def _z_block(self, var: int) -> slice:
+        """The coordinates of variable ``var`` in z."""
+        r, k, sym = self.shapes[var]
+        size = r * (r + 1) // 2 if sym else r * k
+        return slice(self.z_offsets[var], self.z_offsets[var] + size)
+
+    def _collect_lmi(self, lmi: LMI, Si, g, h_scalar, h_scalars, factors: dict) -> None:
+        """One LMI's gradient (into g), the scalars' Hessian columns (into ``h_scalar``,
+        the scalar block into ``h_scalars``) and the Kronecker factors of its matrix
+        blocks (into ``factors``).
 
         Term pair (t, u), variables v <= w: block[(a, b), (c, d)] = 2 G1[d, a] G2[b, c] +
         2 G3[c, a] G4[b, d] (module docstring), i.e. factor pairs (2 G3^T, G4) in the
@@ -228,19 +266,17 @@ class StructuredProblem:
         for k, SD in SiD:
             g[base + k] -= np.trace(SD)
             for k2, SD2 in SiD:
-                H[base + k, base + k2] += np.sum(SD * SD2.T)
+                h_scalars[k, k2] += np.sum(SD * SD2.T)
             for i, t in enumerate(terms):
-                bi = self._block(t.var)
-                vec = 2.0 * (SiL[i].T @ SD.T @ t.R.T).ravel()  # L^T Si D Si R^T
-                H[bi, base + k] += vec
-                H[base + k, bi] += vec
+                h_scalar[self._block(t.var), k] += 2.0 * (SiL[i].T @ SD.T @ t.R.T).ravel()
 
-    def _write_block(self, H, v: int, w: int, ac: list, ad: list) -> None:
-        """H[v, w] (and its transpose) = sum of kron-type products of the factor pairs."""
+    def _full_block(self, v: int, w: int, ac: list, ad: list) -> np.ndarray:
+        """The block (v, w) of the Hessian in the full entries: the sum of the kron-type
+        products of the factor pairs."""
         r_v, c_v, _ = self.shapes[v]
         r_w, c_w, _ = self.shapes[w]
-        bv, bw = self._block(v), self._block(w)
-        view = H[bv, bw].reshape(r_v, c_v, r_w, c_w)
+        B = np.zeros((r_v * c_v, r_w * c_w))
+        view = B.reshape(r_v, c_v, r_w, c_w)
         if ac:
             X = np.stack([f[0] for f in ac]).reshape(len(ac), -1)
             Y = np.stack([f[1] for f in ac]).reshape(len(ac), -1)
@@ -249,8 +285,7 @@ class StructuredProblem:
             X = np.stack([f[0] for f in ad]).reshape(len(ad), -1)
             Y = np.stack([f[1] for f in ad]).reshape(len(ad), -1)
             view += (X.T @ Y).reshape(r_v, c_w, c_v, r_w).transpose(0, 2, 3, 1)
-        if v != w:
-            H[bw, bv] += H[bv, bw].T
+        return B
 
     # ------------------------------------------------------------------ objective
     def objective(self, z: np.ndarray) -> float:
@@ -266,8 +301,11 @@ class StructuredProblem:
             return t * (c @ z + 0.5 * z @ (Q @ z)) + self.barrier_value(z)
 
         def derivatives(z):
-            gb, Hb = self.barrier_derivatives(z)
-            return t * (c + Q @ z) + gb, Hb + t * Q
+            if self._hessian_work is None:
+                self._hessian_work = np.empty((self.n, self.n))
+            gb, Hb = self.barrier_derivatives(z, out=self._hessian_work)
+            Hb += t * Q
+            return t * (c + Q @ z) + gb, Hb
 
         return newton_centre(value, derivatives, z0, max_iter=max_iter,
                              decrement_tol=decrement_tol, stop=stop)
