@@ -296,6 +296,7 @@ class StructuredProblem:
         """x*(t) from the interior point z0 (``decrement_tol`` None: to round-off;
         ``stop``: see :func:`.central.newton_centre`)."""
         c, Q = self.c, self.Q
+        tQ = t * Q  # the objective's Hessian, once per centring (not per Newton step)
 
         def value(z):
             return t * (c @ z + 0.5 * z @ (Q @ z)) + self.barrier_value(z)
@@ -304,7 +305,7 @@ class StructuredProblem:
             if self._hessian_work is None:
                 self._hessian_work = np.empty((self.n, self.n))
             gb, Hb = self.barrier_derivatives(z, out=self._hessian_work)
-            Hb += t * Q
+            Hb += tQ
             return t * (c + Q @ z) + gb, Hb
 
         return newton_centre(value, derivatives, z0, max_iter=max_iter,
