@@ -13,6 +13,7 @@ import pytest
 from suite_files import real_suite_text
 
 from rotorfdi_bench.harness import fit_cache as fc
+from rotorfdi_bench.harness import identity
 from rotorfdi_bench.harness.leaderboard import TIMING_COLUMNS
 from rotorfdi_bench.utils.scratch import ScratchBuffer
 
@@ -178,12 +179,57 @@ def test_key_depends_on_what_determines_the_fit(monkeypatch):
                                                                   calibration_seed=3)),
         fc.fit_cache_key(ObserverDetector().set_params(evaluator__window_s=0.031), src, suite),
     ]
-    # an edited data file of the package (e.g. the ROSS rotor table) is another fit too
-    monkeypatch.setattr(fc, "_package_data_hash", lambda: "edited")
+    # edited package files (code or data, identity.source_hash) are another fit too
+    monkeypatch.setattr(identity, "source_hash", lambda: "edited")
     others.append(fc.fit_cache_key(ObserverDetector(), src, suite))
     monkeypatch.undo()
     assert None not in others and len({key, *others}) == 6
     assert fc.fit_cache_key(ObserverDetector(), SimpleNamespace(kit_key=None), suite) is None
+
+
+def test_every_package_data_file_is_in_the_result_and_fit_keys(tmp_path, monkeypatch):
+    """identity.source_hash is the one hash of the package's code *and* data files: one
+    changed byte of any data file (a suite table, the ROSS rotor's table) changes the
+    code hash (so every run-directory key: stored results are not reused) and every fit
+    cache key; bytecode does not count."""
+    import shutil
+    from pathlib import Path
+    from types import SimpleNamespace
+
+    from rotorfdi_bench.detectors.observer import ObserverDetector
+
+    copy = tmp_path / "rotorfdi_bench"
+    shutil.copytree(identity.PACKAGE_ROOT, copy,
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    data = sorted(p.relative_to(copy) for p in copy.rglob("*")
+                  if p.is_file() and p.suffix != ".py")
+    assert {Path("harness/suites/quick.toml"), Path("harness/suites/sensor-faults.toml"),
+            Path("physics/data/ross_rotor_example.toml")} <= set(data)
+    src = SimpleNamespace(kit_key="k1")
+    suite = SimpleNamespace(n_calibration_episodes=10, calibration_seed=2)
+    monkeypatch.setattr(identity, "PACKAGE_ROOT", copy)
+
+    def keys() -> tuple:
+        identity.source_hash.cache_clear()
+        return (identity.source_hash(), identity.code_hash(ObserverDetector),
+                fc.fit_cache_key(ObserverDetector(), src, suite))
+
+    try:
+        base = keys()
+        assert base[0] == identity.files_hash(copy)
+        (copy / "harness" / "__pycache__").mkdir()
+        (copy / "harness" / "__pycache__" / "identity.cpython-311.pyc").write_bytes(b"x")
+        assert keys() == base
+        for rel in data:
+            path = copy / rel
+            text = path.read_bytes()
+            path.write_bytes(text.replace(b"=", b"= ", 1) if b"=" in text else text + b" ")
+            changed = keys()
+            path.write_bytes(text)
+            assert all(a != b for a, b in zip(base, changed, strict=True)), rel
+        assert keys() == base
+    finally:
+        identity.source_hash.cache_clear()  # the real package's hash again
 
 
 def test_user_detector_is_cached_only_when_it_declares_its_state():

@@ -43,8 +43,9 @@ class ScenarioSource:
     cache_dir : path, optional
         If given, simulated episodes are cached as ``cache_dir/<cache_key>/<seed>.npz``
         and reused. :attr:`cache_key` hashes the resolved scenario (defaults included),
-        the truth model form and the package sources, so a changed scenario or simulator
-        never reads stale episodes. Each file has a tag ``<seed>.npz.hmac`` (HMAC-SHA256 under this
+        the truth model form and the package's code and data files
+        (:func:`~.identity.source_hash`), so a changed scenario or simulator never reads
+        stale episodes. Each file has a tag ``<seed>.npz.hmac`` (HMAC-SHA256 under this
         machine's key, :mod:`rotorfdi_bench.utils.integrity`): an episode (and so its
         labels) is read only if the tag matches its bytes; an edited, damaged, untagged
         or foreign one is simulated again and rewritten.
@@ -104,7 +105,7 @@ class ScenarioSource:
 
     @property
     def cache_key(self) -> str:
-        """Hash of the resolved scenario and of the package sources (episode cache key)."""
+        """Hash of the resolved scenario and of the package files (episode cache key)."""
         if self._cache_key is None:
             text = canonical_json({"scenario": self.scenario.to_dict(), "code": source_hash(),
                                    "truth": self.truth_identity})

@@ -7,8 +7,8 @@ same suite fits exactly the same detectors on exactly the same kits. The fit tas
 prepares the kit, and stores what it fitted.
 
 Key (:func:`fit_cache_key`): SHA-256 of the canonical JSON of the detector's class,
-its code (:func:`~.identity.code_hash`: the package sources and a plugin's file; and
-the package's data files, e.g. the ROSS example rotor's table), its
+its code (:func:`~.identity.code_hash`: the package's code and data files, e.g. the
+suite tables and the ROSS example rotor's table, and a plugin's file), its
 constructor parameters (encoded exactly as below, arrays by their bytes), the design
 kit's identity (the episode source's class and ``kit_key``: the resolved scenario and
 truth model form; the suite's calibration count and seed), the numpy / scipy / Python
@@ -43,7 +43,7 @@ tag after the data, so a crash in between leaves an untagged entry, i.e. a miss)
 ``ROTORFDI_BENCH_FIT_CACHE=0`` (or ``off`` / ``no`` / ``false``) disables the cache;
 :func:`~.runner.run_suite` takes ``fit_cache=False`` (CLI ``--no-fit-cache``).
 
-Size: every change of the package sources changes every key (the fits of
+Size: every change of the package's files changes every key (the fits of
 ``paper-8sensor`` take 271 MB, the oracle's 52 MB a rig), so the cache is bounded: after
 a store, the least recently used entries (a hit touches its entry) are deleted until
 the cache holds at most 80 % of :func:`fit_cache_max_bytes` (default 1 GiB,
@@ -53,7 +53,6 @@ the cache holds at most 80 % of :func:`fit_cache_max_bytes` (default 1 GiB,
 from __future__ import annotations
 
 import contextlib
-import functools
 import hashlib
 import io
 import json
@@ -67,7 +66,7 @@ import numpy as np
 
 from ..utils.integrity import cache_root, sign, verify
 from ..utils.jsonio import atomic_write_bytes, canonical_json
-from .identity import PACKAGE_ROOT, code_hash
+from .identity import code_hash
 from .plaindata import (
     _PACKAGE_PREFIX,
     NotCacheable,
@@ -162,20 +161,6 @@ def _extra(cls: type) -> type | None:
     return None if cls.__module__.startswith(_PACKAGE_PREFIX) else cls
 
 
-@functools.lru_cache(maxsize=1)
-def _package_data_hash() -> str:
-    """Hash of the package's data files (every file below the package root that is not
-    Python source or bytecode: suite tables, rig data such as the ROSS example rotor),
-    which :func:`~.identity.source_hash` does not cover."""
-    h = hashlib.sha256()
-    for p in sorted(PACKAGE_ROOT.rglob("*")):
-        if p.is_file() and p.suffix not in (".py", ".pyc") and "__pycache__" not in p.parts:
-            h.update(str(p.relative_to(PACKAGE_ROOT)).encode() + b"\0")
-            with contextlib.suppress(OSError):
-                h.update(p.read_bytes())
-    return h.hexdigest()[:16]
-
-
 def fit_cache_key(det, source, suite) -> str | None:
     """Key of fitting the unfitted detector ``det`` on ``source``'s design kit for
     ``suite`` (its calibration count and seed); None if the fit cannot be cached (see
@@ -198,7 +183,6 @@ def fit_cache_key(det, source, suite) -> str | None:
         "format": FORMAT,
         "class": ref,
         "code": code_hash(cls),
-        "package_data": _package_data_hash(),
         "params": tree,
         "param_arrays": array_hashes,
         "source": _class_ref(type(source)),

@@ -4,8 +4,12 @@ A result file is reused only for the same detector class, parameters *and* code,
 detector's run-directory key (:func:`detector_key`) combines
 
 * :func:`params_hash` - class and ``get_params()`` (``canonical_json`` of them),
-* :func:`code_hash` - the package sources (:func:`source_hash`), plus the file that
-  defines the class when it lives outside the package (a user's plugin).
+* :func:`code_hash` - the package's code and data files (:func:`source_hash`), plus the
+  file that defines the class when it lives outside the package (a user's plugin).
+
+:func:`source_hash` is the one hash of the package's files: the fit cache's keys
+(:func:`~.fit_cache.fit_cache_key`, through :func:`code_hash`), the episode cache's key
+and the manifest's ``source_hash`` use it too.
 """
 
 from __future__ import annotations
@@ -19,23 +23,21 @@ from pathlib import Path
 from ..utils.jsonio import canonical_json, json_safe
 from .specs import DetectorSpec
 
-__all__ = ["source_hash", "code_hash", "params_hash", "spec_params_hash", "detector_key",
-           "safe_label"]
+__all__ = ["files_hash", "source_hash", "code_hash", "params_hash", "spec_params_hash",
+           "detector_key", "safe_label"]
 
-#: Root of the installed package: every ``*.py`` below it is hashed by :func:`source_hash`.
+#: Root of the installed package: every file below it is hashed by :func:`source_hash`.
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
 
 
-@functools.lru_cache(maxsize=1)
-def source_hash() -> str:
-    """Hash of the package's Python sources (detects code changes between resumed runs).
-
-    Every ``*.py`` file below the package root (path and bytes, in sorted order).
-    Computed once per process: the imported code cannot change while it runs.
-    """
+def files_hash(root: Path) -> str:
+    """Hash of every file below ``root`` (relative path and bytes, in sorted order), except
+    bytecode (``__pycache__``, ``*.pyc``): Python sources and data files alike."""
     h = hashlib.sha256()
-    for p in sorted(PACKAGE_ROOT.rglob("*.py")):
-        h.update(str(p.relative_to(PACKAGE_ROOT)).encode())
+    for p in sorted(root.rglob("*")):
+        if p.suffix == ".pyc" or "__pycache__" in p.parts or not p.is_file():
+            continue
+        h.update(str(p.relative_to(root)).encode() + b"\0")
         try:
             h.update(p.read_bytes())
         except OSError:
@@ -43,12 +45,24 @@ def source_hash() -> str:
     return h.hexdigest()[:16]
 
 
+@functools.lru_cache(maxsize=1)
+def source_hash() -> str:
+    """Hash of the package's code and data files (:func:`files_hash` of
+    :data:`PACKAGE_ROOT`): detects changes between resumed runs and cached fits.
+
+    The data files count as much as the sources: a suite table or a rig's data (e.g. the
+    ROSS example rotor) changes what a detector is fitted on and scored with. Computed
+    once per process: the imported package cannot change while it runs.
+    """
+    return files_hash(PACKAGE_ROOT)
+
+
 def code_hash(cls: type) -> str:
     """Hash of the code a detector class runs.
 
-    The package sources, plus the file defining the class when it lives outside the
-    package (a user's plugin), so an edited plugin is never scored with results of its
-    previous version.
+    The package's code and data files (:func:`source_hash`), plus the file defining the
+    class when it lives outside the package (a user's plugin), so an edited plugin is
+    never scored with results of its previous version.
     """
     h = hashlib.sha256(source_hash().encode())
     if not cls.__module__.startswith("rotorfdi_bench"):

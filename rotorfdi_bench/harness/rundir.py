@@ -395,7 +395,8 @@ class RunDir:
         Raises ValueError if the directory holds a run of another suite (other
         ``suite_hash``). One entry per label: a label run again with other parameters or
         other code supersedes its earlier entry (whose files stay on disk but leave the
-        tables). A change of the package sources since the run was started is logged.
+        tables). A change of the package's code or data files (:func:`~.identity.source_hash`)
+        since the run was started is logged.
         """
         from ..utils.version import __version__
 
@@ -403,9 +404,10 @@ class RunDir:
         if self.manifest_path.is_file():
             old = self.manifest()
             if old.get("source_hash") not in (None, code) and log is not None:
-                log(f"warning: the rotorfdi_bench sources changed since {self.root} was "
-                    f"started (source hash {old.get('source_hash')} -> {code}); stored designs "
-                    "and results are kept, delete the directory for a clean run")
+                log(f"warning: the rotorfdi_bench code or data files changed since "
+                    f"{self.root} was started (source hash {old.get('source_hash')} -> "
+                    f"{code}); stored designs and results are kept, delete the directory "
+                    "for a clean run")
             if old.get("suite_hash") != suite.suite_hash:
                 raise ValueError(
                     f"--out {self.root} holds a run of suite {old.get('suite')!r} version "
