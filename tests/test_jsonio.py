@@ -64,3 +64,31 @@ def test_write_json_round_trip(tmp_path):
     assert back["k"] == [0, 1] and back["o"].startswith("<class")
     assert p.read_text().endswith("\n")
     assert not list(p.parent.glob(".*.tmp"))
+
+
+def test_atomic_writes_fill_one_temporary_file_and_leave_nothing_on_failure(tmp_path):
+    """write_temporary (used by atomic_write_bytes and resultio.write_files_atomically):
+    the temporary file sits next to the target, holds all the data (several os.write
+    calls), gets the umask's mode, and is removed when the write or the rename fails."""
+    import os
+
+    from rotorfdi_bench.utils.jsonio import atomic_write_bytes, write_temporary
+
+    data = bytes(range(256)) * 40000
+    target = tmp_path / "sub" / "x.bin"
+    fd, tmp = write_temporary(target, data)
+    os.close(fd)
+    assert tmp.parent == target.parent and tmp.name.startswith(".x.bin.")
+    assert tmp.name.endswith(".tmp") and tmp.read_bytes() == data
+    umask = os.umask(0)
+    os.umask(umask)
+    assert tmp.stat().st_mode & 0o777 == 0o666 & ~umask
+    tmp.unlink()
+    with pytest.raises(TypeError):
+        write_temporary(target, object())  # not bytes: nothing written, nothing left
+    atomic_write_bytes(target, data)
+    assert target.read_bytes() == data
+    (tmp_path / "sub" / "d").mkdir()  # a directory where the file is to go: rename fails
+    with pytest.raises(OSError):
+        atomic_write_bytes(tmp_path / "sub" / "d", b"x")
+    assert sorted(p.name for p in (tmp_path / "sub").iterdir()) == ["d", "x.bin"]

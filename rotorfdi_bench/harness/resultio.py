@@ -13,7 +13,7 @@ import os
 import time
 from pathlib import Path
 
-from ..utils.jsonio import atomic_write_bytes, json_safe
+from ..utils.jsonio import atomic_write_bytes, json_safe, write_temporary
 from .rundir import RunDir, seal_result
 
 __all__ = ["seal_row", "write_files_atomically", "PhaseClock", "FSYNC_THREADS"]
@@ -44,8 +44,8 @@ FSYNC_THREADS = 8
 
 def write_files_atomically(files: list[tuple[Path, bytes]]) -> None:
     """Write each ``(path, data)`` as :func:`~rotorfdi_bench.utils.jsonio.atomic_write_bytes`
-    does (a temporary file ``.<name>.<random>.tmp`` in the target directory, fsynced,
-    then renamed over ``path``), with the fsyncs of the batch in parallel threads.
+    does (its temporary file, :func:`~rotorfdi_bench.utils.jsonio.write_temporary`,
+    fsynced, then renamed over ``path``), with the fsyncs of the batch in parallel threads.
 
     One fsync after the other costs a journal commit each (measured on this machine's
     ext4: 3.8 ms per result file, 6.8 s of the main thread for the 1800 files of
@@ -54,21 +54,13 @@ def write_files_atomically(files: list[tuple[Path, bytes]]) -> None:
     temporary files. The threads end before this returns (nothing is left running when
     the process pool forks new workers).
     """
-    import secrets
     from concurrent.futures import ThreadPoolExecutor
 
     opened: list[tuple[int, Path, Path]] = []
-    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
     try:
         for path, data in files:
-            path = Path(path)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-            fd = os.open(tmp, flags, 0o666)
-            opened.append((fd, tmp, path))
-            view = memoryview(data)
-            while view:
-                view = view[os.write(fd, view):]
+            fd, tmp = write_temporary(path, data)
+            opened.append((fd, tmp, Path(path)))
         if len(opened) > 1:
             with ThreadPoolExecutor(min(FSYNC_THREADS, len(opened))) as pool:
                 list(pool.map(os.fsync, [fd for fd, _, _ in opened]))

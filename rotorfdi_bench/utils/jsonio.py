@@ -1,7 +1,9 @@
 """JSON and atomic file I/O shared by every layer.
 
 * :func:`atomic_write_bytes` writes a file via a temporary file and :func:`os.replace`,
-  so a reader (or a run resumed after ``kill -9``) never sees a half-written file.
+  so a reader (or a run resumed after ``kill -9``) never sees a half-written file;
+  :func:`write_temporary` creates and fills that temporary file (also for writers of
+  many files at once, :func:`rotorfdi_bench.harness.resultio.write_files_atomically`).
 * :func:`json_default` is the one ``default=`` hook of :func:`json.dumps` in the
   package: numpy scalars and arrays, complex numbers (``[real, imag]``), sets (sorted)
   and paths become JSON; anything else is a :class:`TypeError` (data that cannot be
@@ -27,6 +29,7 @@ from pathlib import Path, PurePath
 import numpy as np
 
 __all__ = [
+    "write_temporary",
     "atomic_write_bytes",
     "json_default",
     "json_safe",
@@ -41,14 +44,22 @@ MAX_INLINE_ARRAY_SIZE = 4096
 _MAX_DEPTH = 6
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file and ``os.replace`` (never half-written).
+def write_temporary(path: str | os.PathLike, data: bytes) -> tuple[int, Path]:
+    """Create the temporary file of an atomic write of ``path`` and write ``data`` to it.
 
-    The temporary file ``.<name>.<random>.tmp`` lives in the target directory (created
-    if missing), is flushed and fsynced before the rename, and is removed if anything
-    fails. It is created with mode ``0o666`` so that the kernel applies the process
-    umask, exactly as for a plain ``open()``; the umask itself is never read or changed
-    (changing it would affect every other thread's files).
+    The file ``.<name>.<random>.tmp`` lives in the target directory (created if missing)
+    and is created with mode ``0o666`` so that the kernel applies the process umask,
+    exactly as for a plain ``open()``; the umask itself is never read or changed
+    (changing it would affect every other thread's files). If writing fails the file is
+    closed and removed.
+
+    Returns
+    -------
+    fd : int
+        The temporary file's descriptor, open, not yet fsynced: the caller fsyncs and
+        closes it, then renames the file over ``path`` (:func:`atomic_write_bytes`).
+    tmp : Path
+        The temporary file.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -61,10 +72,29 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         except FileExistsError:  # pragma: no cover - 48 random bits collided
             continue
     try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
+        view = memoryview(data)
+        while view:
+            view = view[os.write(fd, view):]
+    except BaseException:
+        os.close(fd)
+        os.unlink(tmp)
+        raise
+    return fd, tmp
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` via a temporary file and ``os.replace`` (never half-written).
+
+    The temporary file (:func:`write_temporary`: ``.<name>.<random>.tmp`` in the target
+    directory, mode ``0o666`` under the umask) is fsynced before the rename, and is
+    removed if anything fails.
+    """
+    fd, tmp = write_temporary(path, data)
+    try:
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
