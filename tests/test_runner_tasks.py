@@ -291,3 +291,46 @@ def test_abort_leaves_no_pool_manager_thread_to_race_with_the_interpreter_exit()
     ex.close(abort=True)
     assert not manager.is_alive()
     assert all(not p.is_alive() for p in procs)
+
+
+def test_seal_row_serialises_once_into_the_bytes_write_json_writes(tmp_path):
+    """The result file of a sealed row is the text write_json writes of the row as it
+    reads back (numpy scalars as numbers, NaN, nested dicts, keys on both sides of
+    content_sha256); the row in memory is that row, and the reader accepts the file."""
+    import json
+
+    import numpy as np
+
+    from rotorfdi_bench.harness.resultio import seal_row
+    from rotorfdi_bench.harness.rundir import RunDir, result_content_hash, sealed_result
+    from rotorfdi_bench.utils.jsonio import json_text
+
+    rd = RunDir(tmp_path)
+    rows = [
+        {"episode": 1, "seed": np.int64(7), "detector_key": "det-1", "status": "ok",
+         "error": "x\": \"y", "max_score_fault": np.float32(0.1), "onset_s": float("nan"),
+         "detected": np.bool_(True), "fault_params": {"sensor": np.int64(3), "b": [1, 2],
+                                                     "a": {"z": 1, "y": None}},
+         "score_records": [(0.5, 1.0)], "_example": None, "persist": True},
+        {"episode": 0, "seed": 3, "detector_key": "det-1", "status": "error",
+         "error": "episode simulation failed", "persist": False},
+    ]
+    for row in rows:
+        persist, files = seal_row(rd, row, [4, 5])
+        assert persist == bool(files)
+        back = json.loads(json.dumps(row))  # the row as a reader sees it
+        assert row == back and row["result_version"] == 1
+        assert list(row)[-2:] == ["result_version", "content_sha256"]
+        assert row["content_sha256"] == result_content_hash(row)
+        for path, data in files:
+            assert data == (json_text(row) + "\n").encode()
+            path.parent.mkdir(parents=True)
+            path.write_bytes(data)
+    assert rd.valid_results("det-1") == {1: json.loads(data)}
+    # keys of several types in one dict (they cannot be sorted as they are)
+    sealed, data = sealed_result({"episode": 0, "p": {1: "a", "b": 2}})
+    assert sealed["p"] == {"1": "a", "b": 2} and data == (json_text(sealed) + "\n").encode()
+    # only result_version after content_sha256; a stale version or hash is replaced
+    sealed, data = sealed_result({"a": 1, "result_version": 0, "content_sha256": "old"})
+    assert list(json.loads(data)) == ["a", "content_sha256", "result_version"]
+    assert sealed["result_version"] == 1 and data == (json_text(sealed) + "\n").encode()

@@ -8,13 +8,12 @@ arrive (:mod:`.runner`); this module turns a result row into its file's bytes
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import time
 from pathlib import Path
 
-from ..utils.jsonio import atomic_write_bytes, json_safe, write_temporary
-from .rundir import RunDir, seal_result
+from ..utils.jsonio import atomic_write_bytes, write_temporary
+from .rundir import RunDir, sealed_result
 
 __all__ = ["seal_row", "write_files_atomically", "PhaseClock", "FSYNC_THREADS"]
 
@@ -22,20 +21,22 @@ __all__ = ["seal_row", "write_files_atomically", "PhaseClock", "FSYNC_THREADS"]
 def seal_row(rd: RunDir, row: dict, rig_seeds: list[int]) -> tuple[bool, list]:
     """Seal one result row in place, with the episode's ``rig`` (``row`` is then the
     result file's content); write its example trace. Returns whether it is to be
-    persisted and the ``(path, bytes)`` of its result file (none if not)."""
+    persisted and the ``(path, bytes)`` of its result file (none if not); the row is
+    serialised once for both (:func:`~.rundir.sealed_result`)."""
     key = row.pop("detector_key")
     persist = row.pop("persist", True)
     example = row.pop("_example", None)
     row["rig"] = rig_seeds[int(row["episode"])]
     row["detector_key"] = key
-    row.update(seal_result(row))  # result_version and content_sha256, checked on reading
+    sealed, data = sealed_result(row)
+    content_sha256 = sealed.pop("content_sha256")
+    row.update(sealed)  # result_version and content_sha256 (last), checked on reading
+    row["content_sha256"] = content_sha256
     if example is not None:  # npz bytes (tasks.npz_bytes in the scoring task)
         atomic_write_bytes(rd.example_path(key, row["episode"]), example)
     if not persist:
         return False, []
-    # the bytes write_json writes (indented, sorted keys, newline)
-    text = json.dumps(row, indent=1, sort_keys=True, default=json_safe) + "\n"
-    return True, [(rd.result_path(key, row["episode"]), text.encode())]
+    return True, [(rd.result_path(key, row["episode"]), data)]
 
 
 #: Threads that fsync one batch of files (:func:`write_files_atomically`).

@@ -36,12 +36,12 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from ..utils.integrity import sha256_hex, sign, verify
-from ..utils.jsonio import atomic_write_bytes, canonical_json, json_safe, write_json
+from ..utils.jsonio import atomic_write_bytes, canonical_json, json_safe, json_text, write_json
 from .identity import source_hash
 from .suites import Suite
 
 __all__ = ["RunDir", "RESULT_VERSION", "TABLE_FILES", "RESULT_REQUIRED_KEYS",
-           "load_manifest", "load_results", "result_content_hash", "seal_result"]
+           "load_manifest", "load_results", "result_content_hash", "seal_result", "sealed_result"]
 
 #: Format version of the per-episode result files (bump on incompatible change).
 RESULT_VERSION = 1
@@ -66,17 +66,38 @@ def result_content_hash(row: dict) -> str:
     return sha256_hex(canonical_json(body).encode())
 
 
-def seal_result(row: dict) -> dict:
-    """``row`` as it reads back from JSON, with ``result_version`` and ``content_sha256``.
+def sealed_result(row: dict) -> tuple[dict, bytes]:
+    """``row`` as it reads back from its result file, with ``result_version`` and
+    ``content_sha256``; and that file's bytes.
 
-    The hash is taken of the JSON round trip (numpy scalars become Python numbers), so
-    that the reader recomputes exactly the same text.
+    The row is serialised once, as the file's text (:func:`~rotorfdi_bench.utils.jsonio.json_text`,
+    the text :func:`~rotorfdi_bench.utils.jsonio.write_json` writes); the sealed row is
+    that text read back (numpy scalars become Python numbers), so the hash is taken of
+    exactly what the reader reads, and the file is the text with the ``content_sha256``
+    entry inserted at its sorted place.
     """
-    sealed = json.loads(json.dumps({**row, "result_version": RESULT_VERSION},
-                                   default=json_safe))
-    sealed.pop("content_sha256", None)
-    sealed["content_sha256"] = result_content_hash(sealed)
-    return sealed
+    body = {k: v for k, v in row.items() if k != "content_sha256"}
+    body["result_version"] = RESULT_VERSION
+    try:
+        text = json_text(body)
+    except TypeError:  # a dict with keys of several types (they do not sort): as read back
+        body = json.loads(json.dumps(body, default=json_safe))
+        text = json_text(body)
+    sealed = json.loads(text)
+    digest = result_content_hash(sealed)
+    # before the first top-level key after it (there is one: result_version); a top-level
+    # entry starts a line with exactly one space (indent=1), nested ones with more
+    after = next(k for k in sealed if k > "content_sha256")
+    at = text.index(f"\n {json.dumps(after)}: ")
+    text = f'{text[:at]}\n "content_sha256": "{digest}",{text[at:]}'
+    sealed["content_sha256"] = digest
+    return sealed, (text + "\n").encode()
+
+
+def seal_result(row: dict) -> dict:
+    """``row`` as it reads back from JSON, with ``result_version`` and ``content_sha256``
+    (:func:`sealed_result` without the file's bytes)."""
+    return sealed_result(row)[0]
 
 
 def _result_problem(path: Path, key: str) -> tuple[dict | None, str]:

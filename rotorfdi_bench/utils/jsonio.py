@@ -13,7 +13,7 @@
   :func:`json_default`, and a ``repr`` string where no conversion exists, for
   non-finite floats (strict JSON has none) and for arrays too large to store inline.
 * :func:`canonical_json` is the deterministic text that hashes are computed from;
-  :func:`write_json` writes a readable JSON file atomically.
+  :func:`write_json` writes a readable JSON file (:func:`json_text`) atomically.
 
 This module imports nothing from the rest of the package (it is the bottom layer).
 """
@@ -34,6 +34,7 @@ __all__ = [
     "json_default",
     "json_safe",
     "canonical_json",
+    "json_text",
     "write_json",
     "MAX_INLINE_ARRAY_SIZE",
 ]
@@ -168,10 +169,13 @@ def canonical_json(obj) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=json_default)
 
 
-def write_json(path: str | os.PathLike, obj) -> None:
-    """Write ``obj`` as indented JSON (sorted keys, trailing newline) atomically.
+def json_text(obj) -> str:
+    """The indented JSON text (sorted keys, no trailing newline) that :func:`write_json`
+    writes of ``obj``; values :func:`json.dumps` cannot represent go through
+    :func:`json_safe`."""
+    return json.dumps(obj, indent=1, sort_keys=True, default=json_safe)
 
-    Values :func:`json.dumps` cannot represent go through :func:`json_safe`.
-    """
-    text = json.dumps(obj, indent=1, sort_keys=True, default=json_safe)
-    atomic_write_bytes(path, (text + "\n").encode())
+
+def write_json(path: str | os.PathLike, obj) -> None:
+    """Write ``obj`` as indented JSON (:func:`json_text`, trailing newline) atomically."""
+    atomic_write_bytes(path, (json_text(obj) + "\n").encode())
