@@ -30,6 +30,10 @@ class _Source:
         return _Kit()
 
 
+class _Other(_Source):  # another source class (same kit_key: another kit)
+    pass
+
+
 @pytest.fixture(autouse=True)
 def _no_worker_kit():
     tasks._WORKER_KIT[0] = None
@@ -68,6 +72,29 @@ def test_worker_kit_of_a_source_without_kit_key_is_never_memoised():
     tasks.worker_kit(src, SUITE)
     tasks.worker_kit(src, SUITE)
     assert src.built == 2
+
+
+def test_a_worker_kit_is_reused_exactly_when_the_fit_cache_key_is_the_same():
+    """One kit identity (identity.kit_identity) decides both: the worker's memoised kit
+    and the kit part of the fit cache key (source class, kit_key, calibration set)."""
+    from rotorfdi_bench.detectors.observer import ObserverDetector
+    from rotorfdi_bench.harness.fit_cache import fit_cache_key
+
+    class Local(_Source):  # a class defined here cannot be named again in a later process
+        pass
+
+    base = (_Source("a"), SUITE)
+    cases = [((_Source("a"), SUITE), True), ((_Source("b"), SUITE), False),
+             ((_Other("a"), SUITE), False),
+             ((_Source("a"), SimpleNamespace(n_calibration_episodes=5, calibration_seed=0)),
+              False)]
+    for (src, suite), same in cases:
+        tasks.worker_kit(*base)
+        tasks.worker_kit(src, suite)
+        assert (src.built == 0) == same
+        keys = {fit_cache_key(ObserverDetector(), s, u) for s, u in (base, (src, suite))}
+        assert None not in keys and (len(keys) == 1) == same
+    assert fit_cache_key(ObserverDetector(), Local("a"), SUITE) is None  # never cached
 
 
 def test_next_task_follows_the_affinity_of_the_worker_that_finished():

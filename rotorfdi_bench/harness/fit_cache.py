@@ -10,8 +10,9 @@ Key (:func:`fit_cache_key`): SHA-256 of the canonical JSON of the detector's cla
 its code (:func:`~.identity.code_hash`: the package's code and data files, e.g. the
 suite tables and the ROSS example rotor's table, and a plugin's file), its
 constructor parameters (encoded exactly as below, arrays by their bytes), the design
-kit's identity (the episode source's class and ``kit_key``: the resolved scenario and
-truth model form; the suite's calibration count and seed), the numpy / scipy / Python
+kit's identity (:func:`~.identity.kit_identity`: the episode source's class and
+``kit_key``, i.e. the resolved scenario and truth model form; the suite's calibration
+count and seed; the same key as a worker's memoised kit), the numpy / scipy / Python
 versions and the machine architecture, and :data:`FORMAT`. The fit itself always
 runs with one BLAS thread (:func:`~.executors.task_thread_limits`), so these inputs
 determine it to the bit. A detector is cached only when every one of them is known:
@@ -66,7 +67,7 @@ import numpy as np
 
 from ..utils.integrity import cache_root, sign, verify
 from ..utils.jsonio import atomic_write_bytes, canonical_json
-from .identity import code_hash
+from .identity import code_hash, kit_identity
 from .plaindata import (
     _PACKAGE_PREFIX,
     NotCacheable,
@@ -166,8 +167,8 @@ def fit_cache_key(det, source, suite) -> str | None:
     ``suite`` (its calibration count and seed); None if the fit cannot be cached (see
     the module docstring)."""
     cls = _declared_class(det)
-    kit_key = getattr(source, "kit_key", None)
-    if cls is None or not isinstance(kit_key, str):
+    kit = kit_identity(source, suite)
+    if cls is None or kit is None or "<" in kit[1]:  # a local class cannot be named again
         return None
     try:
         ref = _class_ref(cls)
@@ -185,10 +186,7 @@ def fit_cache_key(det, source, suite) -> str | None:
         "code": code_hash(cls),
         "params": tree,
         "param_arrays": array_hashes,
-        "source": _class_ref(type(source)),
-        "kit_key": kit_key,
-        "n_calibration_episodes": int(suite.n_calibration_episodes),
-        "calibration_seed": int(suite.calibration_seed),
+        "kit": list(kit),
         "numpy": np.__version__,
         "scipy": scipy.__version__,
         "python": list(sys.version_info[:2]),

@@ -24,7 +24,7 @@ from ..utils.jsonio import canonical_json, json_safe
 from .specs import DetectorSpec
 
 __all__ = ["files_hash", "source_hash", "code_hash", "params_hash", "spec_params_hash",
-           "detector_key", "safe_label"]
+           "kit_identity", "detector_key", "safe_label"]
 
 #: Root of the installed package: every file below it is hashed by :func:`source_hash`.
 PACKAGE_ROOT = Path(__file__).resolve().parents[1]
@@ -92,6 +92,22 @@ def spec_params_hash(spec: DetectorSpec) -> str:
     """Hash of a spec's name and parameters (a detector that could not be built)."""
     text = canonical_json({"name": spec.name, "params": json_safe(spec.params)})
     return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def kit_identity(source, suite) -> tuple[str, str, str, int, int] | None:
+    """What determines the design kit of a fit on ``source`` for ``suite``
+    (:func:`~.tasks.prepared_kit`): the source's class (module, qualified name), its
+    ``kit_key`` (e.g. the resolved scenario and truth model form) and the suite's
+    calibration count and seed; None for a source without a string ``kit_key`` (nothing
+    tells two such sources apart). The key of a worker's memoised kit
+    (:func:`~.tasks.worker_kit`) and part of every fit cache key
+    (:func:`~.fit_cache.fit_cache_key`)."""
+    key = getattr(source, "kit_key", None)
+    if not isinstance(key, str):
+        return None
+    cls = type(source)
+    return (cls.__module__, cls.__qualname__, key, int(suite.n_calibration_episodes),
+            int(suite.calibration_seed))
 
 
 def safe_label(label: str) -> str:

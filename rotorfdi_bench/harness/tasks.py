@@ -39,6 +39,7 @@ from ..utils.integrity import sign
 from ..utils.jsonio import atomic_write_bytes, json_safe
 from .executors import TaskTimeout, task_thread_limits
 from .fit_cache import fit_cache_key, load_fit, store_fit
+from .identity import kit_identity
 from .isolation import checked_output, detector_view, frozen_input
 from .scoring import score_episode
 from .scoring.isolation import score_isolation
@@ -97,16 +98,6 @@ def prepared_kit(source, suite: Suite):
 _WORKER_KIT: list = [None]
 
 
-def _kit_memo_key(source, suite: Suite):
-    """Memo key of ``prepared_kit(source, suite)``, or None (a source without ``kit_key``:
-    nothing tells two such sources apart, so their kits are never memoised)."""
-    key = getattr(source, "kit_key", None)
-    if not isinstance(key, str):
-        return None
-    return (type(source).__module__, type(source).__qualname__, key,
-            int(suite.n_calibration_episodes), int(suite.calibration_seed))
-
-
 def release_worker_kit() -> None:
     """Drop this process's memoised design kit (:func:`worker_kit`)."""
     _WORKER_KIT[0] = None
@@ -119,7 +110,7 @@ def worker_kit(source, suite: Suite):
     kit changes no other fit's kit; the recordings memo is shared (the kit hands out
     new recordings over read-only arrays, so no fit can alter another's data).
     """
-    key = _kit_memo_key(source, suite)
+    key = kit_identity(source, suite)  # None: never memoised
     held = _WORKER_KIT[0]
     if key is not None and held is not None and held[0] == key:
         kit = held[1]
