@@ -1,6 +1,6 @@
 """What a detector receives and what the runner accepts back from it.
 
-Input (:func:`detector_input`)
+Input (:func:`frozen_input`, :func:`detector_view`)
     Every detector gets its **own read-only copy** of the truth-less recording, so a
     detector that writes into its input (by mistake or not) fails on its own
     (``ValueError: assignment destination is read-only``, an error row) and can never
@@ -33,8 +33,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["detector_input", "frozen_input", "detector_view", "hold_last_finite",
-           "checked_output"]
+__all__ = ["frozen_input", "detector_view", "hold_last_finite", "checked_output"]
 
 
 def hold_last_finite(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,13 +98,6 @@ def detector_view(frozen):
     if mask is not None:
         meta["nonfinite_sample_mask"] = mask
     return dataclasses.replace(frozen, meta=meta)
-
-
-def detector_input(rec) -> tuple[object, int]:
-    """A detector's own read-only, finite copy of the truth-less ``rec``; and the count
-    of flagged (non-finite) samples (see the module docstring)."""
-    frozen, n_bad = frozen_input(rec)
-    return detector_view(frozen), n_bad
 
 
 def checked_output(res, n: int) -> tuple[np.ndarray, np.ndarray]:
