@@ -276,6 +276,48 @@ class _Stages:
         return [(10 + i, (10 + i,)) for i in new]
 
 
+def test_serial_executor_takes_the_tasks_of_more_after_every_result_before():
+    """In-process: the given tasks in order, then more()'s, asked for only once every
+    earlier result was handled (so the run's fits all come before its scoring)."""
+    from rotorfdi_bench.harness.executors import SerialExecutor, in_stages
+
+    stages, order, asked = _Stages(3), [], []
+    real_call = stages.__call__
+
+    class Asking:  # records how many results were handled when more() is asked
+        exhausted = property(lambda self: stages.exhausted)
+
+        def __call__(self):
+            asked.append(len(order))
+            return real_call()
+
+    for tag, res in SerialExecutor().map_unordered(_double, [(i, (i,)) for i in range(3)],
+                                                   more=Asking()):
+        order.append((tag, res))
+        stages.handled.append(tag)
+    assert order == [(0, 0), (1, 2), (2, 4), (10, 20), (11, 22), (12, 24)]
+    assert asked == [3]
+    assert [list(s) for s in in_stages([(1, ())], None)] == [[(1, ())]]
+
+    class Done:  # exhausted by its last (empty) answer: no error
+        exhausted = False
+
+        def __call__(self):
+            self.exhausted = True
+            return []
+
+    assert list(SerialExecutor().map_unordered(_double, [(0, (1,))], more=Done())) == [(0, 2)]
+
+    class Stuck:  # never exhausted, never a task: a bug of the caller, not a hang
+        exhausted = False
+
+        def __call__(self):
+            return []
+
+    with pytest.raises(RuntimeError, match="more"):
+        list(SerialExecutor().map_unordered(_double, [], more=Stuck()))
+
+
 def test_pool_takes_further_tasks_from_more_as_results_are_handled():
     ex = PoolExecutor(2)
     try:

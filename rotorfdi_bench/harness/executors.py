@@ -1,4 +1,5 @@
-"""Executors of the runner's tasks: in-process, a local process pool, dask.distributed.
+"""Executors of the runner's tasks: in-process, a local process pool, dask.distributed
+(:class:`~.dask_executor.DaskExecutor`, in its own module).
 
 All three have the same small interface:
 
@@ -10,7 +11,7 @@ All three have the same small interface:
     private file, read by a worker only when it does not hold that detector yet: a
     fitted oracle pickles to 52 MB, which every scoring task sent through the pipe
     before); on dask scattered once to every worker.
-``map_unordered(fn, [(tag, args), ...], timeout_s=None, affinity=None)``
+``map_unordered(fn, [(tag, args), ...], timeout_s=None, affinity=None, more=None)``
     Yields ``(tag, fn(*args))`` as the tasks finish, in any order; a task that runs
     longer than ``timeout_s`` or whose worker process dies yields a
     :class:`TaskFailure` instead (the pool executor is rebuilt and goes on). On dask
@@ -19,6 +20,8 @@ All three have the same small interface:
     (a rig: its design kit, its unpickled detectors); the pool executor gives a worker
     that finished a task the next one of the same affinity, a new affinity only when
     none is left. A hint for speed only: results never depend on where a task runs.
+    ``more``: further tasks, see :func:`in_stages` (the pool asks for them as soon as every
+    task given so far is submitted).
 ``close(abort=False)``
     Release the workers; ``abort=True`` stops them at once (interrupts).
 
@@ -37,6 +40,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import itertools
 import multiprocessing as mp
 import os
 import shutil
@@ -52,7 +56,7 @@ from concurrent.futures.process import BrokenProcessPool
 from ..utils.memory import retain_freed_memory
 from .sharedblob import SharedBlob, SharedBlobMismatch  # noqa: F401 (re-exported)
 
-__all__ = ["SerialExecutor", "PoolExecutor", "DaskExecutor", "SharedBlob", "make_executor",
+__all__ = ["SerialExecutor", "PoolExecutor", "SharedBlob", "make_executor", "in_stages",
            "task_thread_limits", "TASK_THREADS", "TaskFailure", "TaskTimeout",
            "DEFAULT_TASK_TIMEOUT_S"]
 
@@ -123,6 +127,32 @@ class TaskFailure:
         return f"TaskFailure({self.message!r})"
 
 
+def in_stages(arg_list, more) -> Iterator[list]:
+    """The tasks of ``map_unordered``: ``arg_list``, then what ``more`` gives.
+
+    Parameters
+    ----------
+    arg_list : iterable of (tag, args)
+        The first tasks.
+    more : callable or None
+        Returns further ``(tag, args)`` tasks (maybe none yet, e.g. until a rig's fits
+        are done); its attribute ``exhausted`` is True once it will return no more.
+
+    Yields
+    ------
+    list of (tag, args)
+        ``arg_list``, then each list ``more()`` returns, asked for when the caller wants
+        the next list (the in-process and dask executors: once every task before was
+        handled), until ``more.exhausted``.
+    """
+    yield list(arg_list)
+    while more is not None and not more.exhausted:
+        tasks = more()
+        if not tasks and not more.exhausted:  # nothing left to wait for: a caller's bug
+            raise RuntimeError("map_unordered: more() gives no task, not exhausted")
+        yield tasks
+
+
 def _timeout_message(timeout_s: float) -> str:
     return (f"task exceeded the time limit of {timeout_s:g} s (--task-timeout); its "
             "worker was stopped")
@@ -142,10 +172,11 @@ class SerialExecutor:
         """Handles of large task inputs (identity here; scattered once on dask)."""
         return blobs
 
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
+    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None,
+                      more=None):
         use_alarm = (timeout_s is not None and hasattr(signal, "setitimer")
                      and threading.current_thread() is threading.main_thread())
-        for tag, args in arg_list:
+        for tag, args in itertools.chain.from_iterable(in_stages(arg_list, more)):
             if not use_alarm:
                 yield tag, fn(*args)
                 continue
@@ -300,15 +331,10 @@ class PoolExecutor:
             out[k] = SharedBlob(path, hashlib.sha256(data).hexdigest())
         return out
 
-    #: :meth:`map_unordered` takes ``more``
-    supports_more = True
-
     def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None,
                       more=None):
-        """As the module docstring says; ``more`` (optional): a callable returning further
-        ``(tag, args)`` tasks, asked whenever every task given so far is submitted (it
-        may return none yet, e.g. until the fits of a rig are done), with an attribute
-        ``exhausted`` that is True once it will return no more.
+        """As the module docstring says; ``more()`` (:func:`in_stages`) is asked whenever
+        every task given so far is submitted.
 
         Yields
         ------
@@ -404,92 +430,11 @@ class PoolExecutor:
             self._blob_dir = None
 
 
-def _import_distributed():
-    try:
-        import distributed  # noqa: F401
-        from distributed import Client, LocalCluster, as_completed
-    except ImportError as exc:
-        raise ValueError(
-            "--dask needs dask.distributed, which is not installed; install the optional "
-            "extra: pip install 'rotorfdi-bench[dask]' (or pip install 'dask[distributed]')"
-        ) from exc
-    return Client, LocalCluster, as_completed
-
-
-class DaskExecutor:
-    """dask.distributed: ``"local"`` (a LocalCluster), a scheduler address, or a Client.
-
-    Parameters
-    ----------
-    dask : str or distributed.Client
-        ``"local"`` starts a LocalCluster of ``workers`` single-threaded worker
-        processes; any other string is a scheduler address (``"tcp://host:8786"``);
-        a client is used as given (and not closed).
-    workers : int
-        LocalCluster size.
-    """
-
-    def __init__(self, dask, workers: int):
-        Client, LocalCluster, as_completed = _import_distributed()
-        self._as_completed = as_completed
-        self._own_cluster = None
-        self._own_client = False
-        if isinstance(dask, str):
-            if dask == "local":
-                import logging
-
-                self._own_cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1,
-                                                 processes=True, dashboard_address=None,
-                                                 silence_logs=logging.WARNING)
-                self.client = Client(self._own_cluster)
-            else:
-                try:
-                    self.client = Client(dask, timeout="20s")
-                except OSError as exc:
-                    raise ValueError(
-                        f"--dask: cannot connect to scheduler {dask!r}: {exc}") from exc
-            self._own_client = True
-        else:
-            self.client = dask  # a distributed.Client given by the caller
-        try:
-            n = sum(self.client.nthreads().values())
-        except Exception:
-            n = max(1, workers)
-        self.n_parallel = max(1, n)
-
-    def share(self, blobs: dict) -> dict:
-        """Scatter the fitted detectors once to every worker (not into each task graph)."""
-        keys = list(blobs)
-        if not keys:
-            return {}
-        futures = self.client.scatter([blobs[k] for k in keys], broadcast=True)
-        return dict(zip(keys, futures, strict=True))
-
-    def map_unordered(self, fn, arg_list, timeout_s: float | None = None, affinity=None):
-        tags = {}
-        futures = []
-        for tag, args in arg_list:
-            f = self.client.submit(fn, *args, pure=False)
-            tags[f.key] = tag
-            futures.append(f)
-        try:
-            for f in self._as_completed(futures):
-                yield tags[f.key], f.result()
-        finally:
-            for f in futures:
-                if not f.done():
-                    f.cancel()
-
-    def close(self, abort: bool = False) -> None:
-        if self._own_client:
-            self.client.close()
-        if self._own_cluster is not None:
-            self._own_cluster.close()
-
-
 def make_executor(workers: int, dask=None):
     """The executor for ``workers`` and ``dask`` (as in :func:`.runner.run_suite`)."""
     if dask is not None and dask != "":
+        from .dask_executor import DaskExecutor
+
         return DaskExecutor(dask, workers)
     if workers <= 1:
         return SerialExecutor()

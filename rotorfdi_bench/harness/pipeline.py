@@ -1,8 +1,9 @@
 """The fits and the scoring of a run, as one stream of tasks where the executor allows.
 
 :func:`fit_and_score` runs the fit tasks (rig by rig, the longest first within a rig)
-and the scoring tasks (a few episodes of one rig each) of :func:`.runner.run_suite`. On
-the process pool (``supports_more``) the scoring tasks of a rig are handed to the
+and the scoring tasks (a few episodes of one rig each) of :func:`.runner.run_suite`, as one
+call of the executor's ``map_unordered`` with the scoring tasks as its ``more``
+(:mod:`.executors`). On the process pool the scoring tasks of a rig are handed to the
 executor as soon as that rig's fits are done, so a worker that has no fit left scores
 episodes instead of waiting for the other worker's last fit (measured on paper-8sensor
 with 2 workers: a worker idled 2.4 s at the end of the fits). Other executors run every
@@ -257,18 +258,11 @@ class _Pipeline:
                 self.progress.design([self.name(key, r) for key, r in to_fit]))
             if not to_fit:
                 self.fits_done()
-            fit_tasks = self.fit_tasks()
-            if getattr(ex, "supports_more", False):  # scoring starts with the first rig
-                for tag, res in ex.map_unordered(run_task, fit_tasks, self.timeout_s,
-                                                 self.affinity, more=self.scoring):
-                    self.handle(tag, res)
-            else:
-                for tag, res in ex.map_unordered(run_task, fit_tasks, self.timeout_s,
-                                                 self.affinity):
-                    self.handle(tag, res)
-                for tag, res in ex.map_unordered(run_task, self.scoring(), self.timeout_s,
-                                                 self.affinity):
-                    self.handle(tag, res)
+            # the scoring tasks as ``more``: on the pool a rig's start once its fits are
+            # done, elsewhere all of them after every fit (executors.in_stages)
+            for tag, res in ex.map_unordered(run_task, self.fit_tasks(), self.timeout_s,
+                                             self.affinity, more=self.scoring):
+                self.handle(tag, res)
         return self.out
 
 
