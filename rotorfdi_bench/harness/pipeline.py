@@ -17,6 +17,7 @@ import contextlib
 import math
 from collections import Counter
 from collections.abc import Callable
+from dataclasses import dataclass
 
 from ..utils.jsonio import write_json
 from .executors import TaskFailure
@@ -28,7 +29,7 @@ from .sharedblob import SharedBlob
 from .suites import Suite
 from .tasks import release_worker_kit, run_task
 
-__all__ = ["fit_and_score"]
+__all__ = ["RunSetup", "fit_and_score"]
 
 #: Typical fit cost order of the built-in detectors (longest first within a rig, so that
 #: the short fits fill the end of the fit phase); unknown names come last.
@@ -143,15 +144,55 @@ class _ScoringTasks:
         return tasks
 
 
+@dataclass(frozen=True)
+class RunSetup:
+    """What the fits and the scoring of a run work with, fixed for the run.
+
+    Attributes
+    ----------
+    rd : RunDir
+        The run directory.
+    executor : object
+        Where the tasks run (:mod:`.executors`).
+    suite : Suite
+        The suite.
+    sources : dict
+        Episode source of each rig index.
+    factory : callable(DetectorSpec) -> detector
+        Builds the unfitted detectors (in the workers).
+    log : callable(str)
+        Status messages.
+    progress : RunProgress
+        The progress display.
+    timeout_s : float or None
+        Time limit of one task, s.
+    fit_cache : str or None
+        Fit cache directory (None: off).
+    episodes_per_task : int or None
+        Episodes per scoring task (None: the suite's, else automatic).
+    """
+
+    rd: RunDir
+    executor: object
+    suite: Suite
+    sources: dict
+    factory: Callable
+    log: Callable[[str], None]
+    progress: RunProgress
+    timeout_s: float | None
+    fit_cache: str | None
+    episodes_per_task: int | None
+
+
 class _Pipeline:
     """State of :func:`fit_and_score` (its parameters, the counts, the progress phases)."""
 
-    def __init__(self, rd, executor, to_fit, fit_specs, factory, sources, suite, log,
-                 timeout_s, progress, fit_cache, blobs, keys, labels, stored,
-                 episodes_per_task, on_fits_done):
-        self.rd, self.executor, self.to_fit, self.fit_specs = rd, executor, to_fit, fit_specs
-        self.factory, self.sources, self.suite, self.log = factory, sources, suite, log
-        self.timeout_s, self.progress, self.fit_cache = timeout_s, progress, fit_cache
+    def __init__(self, setup: RunSetup, to_fit, fit_specs, blobs, keys, labels, stored,
+                 on_fits_done):
+        self.setup = setup
+        rd, executor, suite, log = setup.rd, setup.executor, setup.suite, setup.log
+        self.rd, self.executor, self.suite, self.log = rd, executor, suite, log
+        self.to_fit, self.fit_specs = to_fit, fit_specs
         self.blobs, self.labels, self.stored = blobs, labels, stored
         self.on_fits_done = on_fits_done
         self.rigs = suite.rigs()
@@ -163,9 +204,10 @@ class _Pipeline:
             log(f"resuming: {n_reused} result(s) already in {rd.root}, "
                 f"{sum(len(ks) for v in self.items.values() for _, _, ks in v)} to compute")
         n_items = sum(len(v) for v in self.items.values())
-        per_task = episodes_per_task or suite.episodes_per_task or int(
+        per_task = setup.episodes_per_task or suite.episodes_per_task or int(
             min(16, max(1, math.ceil(n_items / (4 * executor.n_parallel)))))
-        self.scoring = _ScoringTasks(executor, self.items, blobs, sources, suite, per_task)
+        self.scoring = _ScoringTasks(executor, self.items, blobs, setup.sources, suite,
+                                     per_task)
         self.open_fits = Counter(r for _, r in to_fit)
         for r in range(suite.n_rigs):
             if not self.open_fits[r]:
@@ -188,8 +230,8 @@ class _Pipeline:
                                               to_fit.index(u)))
         local = getattr(self.executor, "local_files", False)
         return [(("fit", key, r),
-                 ("fit", self.factory, self.fit_specs[key, r], self.sources[r],
-                  self.suite.rig_suite(r), self.fit_cache,
+                 ("fit", self.setup.factory, self.fit_specs[key, r], self.setup.sources[r],
+                  self.suite.rig_suite(r), self.setup.fit_cache,
                   (str(rd.design_pickle(key, rigs[r].rig_seed)),
                    rd.design_purpose(key, rigs[r].rig_seed)) if local else None))
                 for key, r in order]
@@ -204,7 +246,7 @@ class _Pipeline:
             self.out["n_fits"] += 1
             self.out["n_fits_cached"] += isinstance(res, dict) and res.get("fit_cache") == "hit"
             _store_fit(self.rd, res, key, self.rigs[r], self.name(key, r), self.blobs, r,
-                       self.log, self.timeout_s)
+                       self.log, self.setup.timeout_s)
             self.design_phase.done(self.name(key, r), error=not self.blobs.get((key, r)))
             self.open_fits[r] -= 1
             if not self.open_fits[r]:
@@ -244,7 +286,7 @@ class _Pipeline:
             for _, _, ks in rig_items:
                 for key in ks:
                     totals[self.labels[key]] += (key, r) in self.blobs
-        self.score_phase = self.stack.enter_context(self.progress.scoring(totals))
+        self.score_phase = self.stack.enter_context(self.setup.progress.scoring(totals))
         self.show()
 
     def run(self) -> dict:
@@ -255,23 +297,22 @@ class _Pipeline:
                                      if self.suite.n_rigs > 1 else "") + " ...")
         with self.stack:
             self.design_phase = self.stack.enter_context(
-                self.progress.design([self.name(key, r) for key, r in to_fit]))
+                self.setup.progress.design([self.name(key, r) for key, r in to_fit]))
             if not to_fit:
                 self.fits_done()
             # the scoring tasks as ``more``: on the pool a rig's start once its fits are
             # done, elsewhere all of them after every fit (executors.in_stages)
-            for tag, res in ex.map_unordered(run_task, self.fit_tasks(), self.timeout_s,
+            for tag, res in ex.map_unordered(run_task, self.fit_tasks(), self.setup.timeout_s,
                                              self.affinity, more=self.scoring):
                 self.handle(tag, res)
         return self.out
 
 
-def fit_and_score(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs: dict,
-                  factory: Callable, sources: dict, suite: Suite, log, timeout_s,
-                  progress: RunProgress, fit_cache: str | None, blobs: dict, keys: list[str],
-                  labels: dict[str, str], stored: dict, episodes_per_task: int | None,
+def fit_and_score(setup: RunSetup, to_fit: list[tuple[str, int]], fit_specs: dict,
+                  blobs: dict, keys: list[str], labels: dict[str, str], stored: dict,
                   on_fits_done: Callable[[], None] = lambda: None) -> dict:
-    """Fit ``to_fit`` (``(key, rig index)`` pairs) and score every pending pair.
+    """Fit ``to_fit`` (``(key, rig index)`` pairs; ``fit_specs``: the spec of each) and
+    score every pending pair of the detectors ``keys`` (``labels``: their labels).
 
     ``blobs`` (designs by ``(key, rig index)``, the stored ones) gets the new designs;
     ``stored`` (``{key: {episode: row}}`` of the intact result files) every result file
@@ -279,6 +320,5 @@ def fit_and_score(rd: RunDir, executor, to_fit: list[tuple[str, int]], fit_specs
     is stored. Returns ``n_fits``, ``n_fits_cached``, ``n_computed``, ``n_reused`` and
     ``transient_rows`` (rows not stored: retried by the next run).
     """
-    return _Pipeline(rd, executor, to_fit, fit_specs, factory, sources, suite, log,
-                     timeout_s, progress, fit_cache, blobs, keys, labels, stored,
-                     episodes_per_task, on_fits_done).run()
+    return _Pipeline(setup, to_fit, fit_specs, blobs, keys, labels, stored,
+                     on_fits_done).run()

@@ -65,7 +65,7 @@ from .episode_cache import ScenarioSource
 from .executors import DEFAULT_TASK_TIMEOUT_S, make_executor
 from .fit_cache import fit_cache_dir, fit_cache_enabled, fit_cache_max_bytes
 from .identity import code_hash, detector_key, params_hash, spec_params_hash
-from .pipeline import fit_and_score
+from .pipeline import RunSetup, fit_and_score
 from .progress import RunProgress
 from .resultio import PhaseClock
 from .rigs import (
@@ -300,10 +300,13 @@ def _run_locked(rd: RunDir, suite: Suite, specs: list, workers: int, dask, detec
     # the intact result files, read once: for the pending pairs and for the tables
     stored = {key: rd.valid_results(key) for key in keys}
     try:
-        done = fit_and_score(rd, executor, [u for u in fit_specs if u not in blobs], fit_specs,
-                             detector_factory, sources, suite, log, task_timeout_s, display,
-                             fit_cache, blobs, keys, {e["key"]: e["label"] for e in entries},
-                             stored, episodes_per_task, on_fits_done=lambda: clock.mark("fits"))
+        setup = RunSetup(rd=rd, executor=executor, suite=suite, sources=sources,
+                         factory=detector_factory, log=log, progress=display,
+                         timeout_s=task_timeout_s, fit_cache=fit_cache,
+                         episodes_per_task=episodes_per_task)
+        done = fit_and_score(setup, [u for u in fit_specs if u not in blobs], fit_specs, blobs,
+                             keys, {e["key"]: e["label"] for e in entries}, stored,
+                             on_fits_done=lambda: clock.mark("fits"))
     except BaseException:  # interrupt, SIGTERM, error: stop the workers now, no orphans
         executor.close(abort=True)
         raise
