@@ -120,6 +120,7 @@ class StructuredProblem:
         #: per symmetric variable: the full (row-major) entries (a, b) and (b, a) of its
         #: coordinates a <= b, and which coordinates are diagonal
         self._symmetric_index = {}
+        self._block_work: dict = {}  # (v, w) -> work arrays of :meth:`_full_block`
         for var, (r, _, sym) in enumerate(self.shapes):
             if sym:
                 iu, ju = np.triu_indices(r)
@@ -272,19 +273,30 @@ class StructuredProblem:
 
     def _full_block(self, v: int, w: int, ac: list, ad: list) -> np.ndarray:
         """The block (v, w) of the Hessian in the full entries: the sum of the kron-type
-        products of the factor pairs."""
+        products of the factor pairs (``ac`` is never empty).
+
+        Written into work memory kept from step to step (the block and the factors'
+        product are up to 8 MB each: fresh arrays cost their page faults every step);
+        valid until the next call for the same (v, w).
+        """
         r_v, c_v, _ = self.shapes[v]
         r_w, c_w, _ = self.shapes[w]
-        B = np.zeros((r_v * c_v, r_w * c_w))
+        work = self._block_work.get((v, w))
+        if work is None:
+            work = self._block_work[(v, w)] = (np.empty((r_v * c_v, r_w * c_w)),
+                                                np.empty((r_v * c_v, r_w * c_w)))
+        B, P = work
         view = B.reshape(r_v, c_v, r_w, c_w)
-        if ac:
-            X = np.stack([f[0] for f in ac]).reshape(len(ac), -1)
-            Y = np.stack([f[1] for f in ac]).reshape(len(ac), -1)
-            view += (X.T @ Y).reshape(r_v, r_w, c_v, c_w).transpose(0, 2, 1, 3)
+        X = np.stack([f[0] for f in ac]).reshape(len(ac), -1)
+        Y = np.stack([f[1] for f in ac]).reshape(len(ac), -1)
+        np.matmul(X.T, Y, out=P.reshape(r_v * r_w, c_v * c_w))
+        # P + 0.0: the bits of 0.0 + P, the sum into a zero block it replaces
+        np.add(P.reshape(r_v, r_w, c_v, c_w).transpose(0, 2, 1, 3), 0.0, out=view)
         if ad:
             X = np.stack([f[0] for f in ad]).reshape(len(ad), -1)
             Y = np.stack([f[1] for f in ad]).reshape(len(ad), -1)
-            view += (X.T @ Y).reshape(r_v, c_w, c_v, r_w).transpose(0, 2, 3, 1)
+            np.matmul(X.T, Y, out=P.reshape(r_v * c_w, c_v * r_w))
+            view += P.reshape(r_v, c_w, c_v, r_w).transpose(0, 2, 3, 1)
         return B
 
     # ------------------------------------------------------------------ objective
