@@ -26,6 +26,31 @@ def test_builtin_round_trip(name):
     assert S.Scenario.from_dict({"base": name}) == sc
 
 
+def test_measurement_chain_built_once_and_not_part_of_the_scenario():
+    """Scenario.measurement_chain is memoised on the (frozen) scenario: one object per
+    scenario, equal to the chain of its fields; equality, to_dict, copies and pickles are
+    those of the fields whether or not it was read."""
+    import copy
+    import pickle
+
+    from rotorfdi_bench.sim.measurement import MeasurementChain
+
+    sc = S.Scenario.from_dict({"base": "testrig-4sensor"})
+    pickled, as_dict = pickle.dumps(sc), sc.to_dict()
+    chain = sc.measurement_chain
+    assert chain is sc.measurement_chain
+    assert chain == MeasurementChain(sc.noise_std_m, sc.lowpass_hz, sc.lowpass_order,
+                                     sc.tach_speed_noise_std_rad_s, sc.tach_angle_noise_std_rad)
+    assert pickle.dumps(sc) == pickled and sc.to_dict() == as_dict
+    for other in (pickle.loads(pickled), copy.copy(sc), copy.deepcopy(sc)):
+        assert other == sc and "measurement_chain" not in vars(other)
+        assert other.measurement_chain == chain
+    louder = sc.replace(noise_std_m=2 * sc.noise_std_m)
+    assert louder != sc and louder.measurement_chain.noise_std_m == 2 * chain.noise_std_m
+    specs = A.build_episode_specs(sc, [(R.episode_seed_sequence(s), s, None) for s in (1, 2)])
+    assert specs[0].scenario.measurement_chain is specs[1].scenario.measurement_chain
+
+
 def test_from_dict_base_and_unknown_keys():
     sc = S.Scenario.from_dict({"base": "quick", "n_sensors": 8, "fault_types": "sensor_bias"})
     assert sc.n_sensors == 8 and sc.fault_types == ("sensor_bias",) and sc.duration_s == 0.6

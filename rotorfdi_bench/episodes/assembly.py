@@ -283,18 +283,13 @@ def _unbalance_distribution(rotor, unbalances: tuple) -> np.ndarray:
     return hit
 
 
-def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False, chains: dict | None = None):
+def _finish(spec: EpisodeSpec, sim, defer_noise: bool = False):
     """Measured Recording of a simulated spec; with ``defer_noise`` (where the chain allows
     it) ``(Recording of the noise-free signals, DisplacementNoise)``, else ``(Recording,
-    None)``. ``chains`` memoises the measurement chain per scenario object (a batch's
-    episodes share one; ``Scenario.measurement_chain`` builds and checks a new one)."""
+    None)``."""
     sc = spec.scenario
     fs = sc.sample_rate_hz
-    chain = None if chains is None else chains.get(id(sc))
-    if chain is None:
-        chain = sc.measurement_chain
-        if chains is not None:
-            chains[id(sc)] = chain
+    chain = sc.measurement_chain  # built once per scenario object (a batch's episodes share it)
     fault = spec.fault if spec.fault.fault_type in SENSOR_FAULTS else None
     args = (sim.y, sim.speed_rad_s, sim.angle_rad, fs, spec.noise_rng)
     noise = None
@@ -353,7 +348,6 @@ def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list
         groups.setdefault(
             (sc.n_samples, sc.sample_rate_hz, sc.grid_step_rad_s, sc.bearing_ramp_stages), []
         ).append(i)
-    chains: dict = {}  # measurement chain per scenario object (the specs keep them alive)
     for (n, fs, gs, st), idx in groups.items():
         sims = simulate_batch(
             [specs[i].system for i in idx],
@@ -367,7 +361,7 @@ def _simulate_specs(specs: list[EpisodeSpec], defer_noise: bool = False) -> list
         for i, sim in zip(idx, sims, strict=True):
             if specs[i].physics_force is not None:
                 sim.y = sim.y + _physics_deviation(specs[i], n, fs, gs, st)
-            out[i] = _finish(specs[i], sim, defer_noise, chains)
+            out[i] = _finish(specs[i], sim, defer_noise)
     return out
 
 

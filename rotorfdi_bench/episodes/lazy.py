@@ -63,7 +63,7 @@ class PendingRows:
         self.start = sc.n_samples
 
 
-def _lazy_start(spec: EpisodeSpec, first_samples: int, chain) -> int | None:
+def _lazy_start(spec: EpisodeSpec, first_samples: int) -> int | None:
     """Samples to simulate first for a lazy episode, or None if it is simulated whole:
     a linear constant-speed episode whose noise can be deferred and that has no sensor
     fault (which acts on the whole signal). The split never falls inside a fault ramp."""
@@ -71,7 +71,7 @@ def _lazy_start(spec: EpisodeSpec, first_samples: int, chain) -> int | None:
     n = sc.n_samples
     if not (isinstance(spec.profile, ConstantSpeed) and spec.physics_force is None
             and spec.fault.fault_type not in SENSOR_FAULTS
-            and chain.can_defer_noise(None)):
+            and sc.measurement_chain.can_defer_noise(None)):
         return None
     k0 = max(1, int(first_samples))
     on, ramp = spec.timing.onset_index, spec.timing.ramp_samples
@@ -80,7 +80,7 @@ def _lazy_start(spec: EpisodeSpec, first_samples: int, chain) -> int | None:
     return k0 if k0 < n else None
 
 
-def _lazy_episodes(specs: list[EpisodeSpec], k0: int, chains) -> list:
+def _lazy_episodes(specs: list[EpisodeSpec], k0: int) -> list:
     """``(Recording, DisplacementNoise, PendingRows)`` per spec with ``y``'s first k0 rows
     simulated: one :func:`simulate_batch` call for all (identical to one call per episode;
     the PendingRows share its memo of discretised matrices, keyed by system)."""
@@ -93,12 +93,13 @@ def _lazy_episodes(specs: list[EpisodeSpec], k0: int, chains) -> list:
                           bearing_ramp_stages=sc.bearing_ramp_stages, cache=cache)
     t = np.arange(n) * (1.0 / float(fs))  # the sample times of the whole episode
     out = []
-    for spec, sim, chain in zip(specs, sims, chains, strict=True):
+    for spec, sim in zip(specs, sims, strict=True):
         y = np.empty((n, spec.system.n_outputs))
         y[:k0] = sim.y
         # speed and angle of the whole episode, as simulate_batch samples them
         angle, speed, _ = spec.profile.evaluate(t)
-        noise = DisplacementNoise(spec.noise_rng, chain.noise_std_m, y.shape)
+        noise = DisplacementNoise(spec.noise_rng, spec.scenario.measurement_chain.noise_std_m,
+                                  y.shape)
         rec = _recording(spec, y, np.array(speed, dtype=float), np.array(angle, dtype=float))
         out.append((rec, noise, PendingRows(spec, y, k0, sim.x_final.copy(), cache)))
     return out
@@ -132,9 +133,7 @@ def make_episodes_lazy(
     with _single_threaded_blas():
         specs = build_episode_specs(
             scenario, [(episode_seed_sequence(s), int(s), overrides) for s in seeds], fast_truth)
-        chains = [sp.scenario.measurement_chain for sp in specs]  # built on every access
-        starts = [_lazy_start(sp, first_samples, ch) if fast_truth else None
-                  for sp, ch in zip(specs, chains, strict=True)]
+        starts = [_lazy_start(sp, first_samples) if fast_truth else None for sp in specs]
         whole = [sp for sp, k0 in zip(specs, starts, strict=True) if k0 is None]
         done = iter(_simulate_specs(whole, defer_noise=True))
         # the lazy ones with the same first part simulated together
@@ -144,7 +143,7 @@ def make_episodes_lazy(
                 by_start.setdefault(k0, []).append(i)
         lazy: dict[int, tuple] = {}
         for k0, idx in by_start.items():
-            triples = _lazy_episodes([specs[i] for i in idx], k0, [chains[i] for i in idx])
+            triples = _lazy_episodes([specs[i] for i in idx], k0)
             lazy.update(zip(idx, triples, strict=True))
         for i, k0 in enumerate(starts):
             out.append((*next(done), None) if k0 is None else lazy[i])

@@ -366,15 +366,15 @@ class Scenario:
     def n_samples(self) -> int:
         return int(round(self.duration_s * self.sample_rate_hz))
 
-    @property
+    @functools.cached_property
     def measurement_chain(self) -> MeasurementChain:
-        return MeasurementChain(
-            self.noise_std_m,
-            self.lowpass_hz,
-            self.lowpass_order,
-            self.tach_speed_noise_std_rad_s,
-            self.tach_angle_noise_std_rad,
-        )
+        """Built and checked once per (frozen) Scenario, not a field: equality, hashing,
+        :meth:`to_dict`, copies and pickles (:meth:`__getstate__`) are the fields'."""
+        return MeasurementChain(self.noise_std_m, self.lowpass_hz, self.lowpass_order,
+                                self.tach_speed_noise_std_rad_s, self.tach_angle_noise_std_rad)
+
+    def __getstate__(self) -> dict:  # the fields only, not the memoised chain
+        return {k: v for k, v in self.__dict__.items() if k != "measurement_chain"}
 
     def nominal_config(self) -> RotorConfig:
         """RotorConfig of the nominal (unperturbed) rig."""
