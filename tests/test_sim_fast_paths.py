@@ -290,10 +290,17 @@ def test_fault_level_at_one_time_equals_the_array_level(timing):
                                     FaultTiming(9_999, 20_000)])
 @pytest.mark.parametrize("h", [1e-4, 1 / 3000.0])
 def test_fault_level_into_a_row_equals_the_returned_array(timing, h):
-    """level(out=row) (what simulate_batch writes into its levels array) equals the
-    array level returns, bit for bit, whatever the row held before."""
+    """level(out=row) (what simulate_batch writes into its levels array) and the array
+    level returns equal the defining step / clipped ramp bit for bit, whatever the row
+    held before."""
     t = np.arange(10_000) * h
-    ref = timing.level(t, h)
+    t_on = timing.onset_index * h
+    if timing.ramp_samples == 0:
+        ref = (t >= t_on - 1e-12 * h).astype(float)
+    else:
+        ref = np.clip((t - t_on) / (timing.ramp_samples * h), 0.0, 1.0)
+    got = timing.level(t, h)
+    assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes()
     out = np.full(t.shape, -3.5)
     assert timing.level(t, h, out=out) is out
     assert out.dtype == ref.dtype and out.tobytes() == ref.tobytes()

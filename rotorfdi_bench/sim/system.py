@@ -174,14 +174,14 @@ class FaultTiming:
     ramp_samples: int = 0
 
     def level(self, t_s: np.ndarray, h: float, out: np.ndarray | None = None) -> np.ndarray:
-        """Fault level r(t) in [0, 1] at times t_s (abrupt: right-continuous step); ``out``
-        (float64, the shape of ``t_s``) receives it (the same operations, no temporaries)."""
+        """Fault level r(t) in [0, 1] at times t_s (abrupt: right-continuous step), written
+        into ``out`` (float64, the shape of ``t_s``; a new array when None) without
+        temporaries: ``t >= t_on - 1e-12 h`` as 1.0 / 0.0, or
+        ``clip((t - t_on) / (ramp_samples h), 0, 1)``."""
         t = np.asarray(t_s, dtype=float)
         t_on = self.onset_index * h
         if out is None:
-            if self.ramp_samples == 0:
-                return (t >= t_on - 1e-12 * h).astype(float)
-            return np.clip((t - t_on) / (self.ramp_samples * h), 0.0, 1.0)
+            out = np.empty(t.shape)
         if self.ramp_samples == 0:
             return np.greater_equal(t, t_on - 1e-12 * h, out=out)  # 1.0 / 0.0, as astype
         np.subtract(t, t_on, out=out)
