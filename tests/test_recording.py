@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import stat
 
@@ -143,9 +144,10 @@ def test_simulated_episode_round_trips_through_pandas():
 
 @pytest.mark.parametrize("fs", [10_000.0, 3_000.0, 44_100.0, 7.0])
 def test_frame_sample_times_cached_equal_fresh_arange(fs):
-    """frame's t_s (a view of the times cached per recording) equals the sample times
-    computed afresh as arange(start, stop) / fs bit for bit, for any slice, also after
-    the rate or the signals are replaced (the cache is rebuilt)."""
+    """frame's t_s (a view of the times shared per length and rate) equals the sample
+    times computed afresh as arange(start, stop) / fs bit for bit, for any slice, also
+    after the rate or the signals are replaced; recordings and their copies share the
+    times, which are no part of a recording's state (pickles hold the fields only)."""
     import pickle
 
     rec = _recording(n=1237)
@@ -162,4 +164,9 @@ def test_frame_sample_times_cached_equal_fresh_arange(fs):
     assert rec.frame(0, 9).t_s.tobytes() == (np.arange(9) / (2 * fs)).tobytes()
     rec.y = rec.y[:100]
     assert rec.frame(0, 1000).t_s.shape == (100,)
-    assert "_times_cache" not in pickle.loads(pickle.dumps(rec)).__dict__
+    one, other = _recording(n=321), _recording(n=321, with_truth=False)
+    one.sample_rate_hz = other.sample_rate_hz = fs
+    assert one.frame(0, 10).t_s.base is one.without_truth().frame(5, 50).t_s.base
+    assert one.frame(0, 10).t_s.base is other.frame(0, 1).t_s.base
+    fields = {f.name for f in dataclasses.fields(Recording)}
+    assert set(vars(one)) == fields == set(vars(pickle.loads(pickle.dumps(one))))

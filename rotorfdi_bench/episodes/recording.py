@@ -8,6 +8,7 @@ kept in a separate attribute for scoring; detectors must never read it
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from dataclasses import dataclass, field
@@ -17,7 +18,19 @@ import numpy as np
 from ..utils.jsonio import atomic_write_bytes, json_default
 from ..utils.shapes import axis_length
 
-__all__ = ["GroundTruth", "Recording", "Frame"]
+__all__ = ["GroundTruth", "Recording", "Frame", "sample_times"]
+
+
+@functools.lru_cache(maxsize=8)
+def sample_times(n_samples: int, sample_rate_hz: float) -> np.ndarray:
+    """``arange(n_samples) / sample_rate_hz`` (s), read-only, computed once per
+    ``(n_samples, sample_rate_hz)`` and shared by every recording of that length and rate
+    (a suite's episodes and their :meth:`Recording.without_truth` copies):
+    :meth:`Recording.frame` slices it, and a detector's score reads a whole-recording frame
+    (the division costs ~20 us per call). The last 8 pairs are kept."""
+    t = np.arange(n_samples) / sample_rate_hz
+    t.flags.writeable = False
+    return t
 
 
 @dataclass
@@ -122,25 +135,8 @@ class Recording:
 
     @property
     def t_s(self) -> np.ndarray:
-        return self._sample_times().copy()
-
-    def __getstate__(self) -> dict:
-        # pickles and copies carry the fields only, not the cached sample times
-        state = dict(self.__dict__)
-        state.pop("_times_cache", None)
-        return state
-
-    def _sample_times(self) -> np.ndarray:
-        """``arange(n_samples) / sample_rate_hz``, read-only, computed once per recording
-        (again if ``y`` or the rate is replaced): :meth:`frame` slices it (a detector's
-        score reads a whole-recording frame; the division cost ~20 us per call)."""
-        n, fs = self.n_samples, self.sample_rate_hz
-        cached = self.__dict__.get("_times_cache")
-        if cached is None or cached[0] != n or cached[1] != fs:
-            t = np.arange(n) / fs
-            t.flags.writeable = False
-            self.__dict__["_times_cache"] = cached = (n, fs, t)
-        return cached[2]
+        """Sample times ``arange(n_samples) / sample_rate_hz`` in s (a writeable copy)."""
+        return sample_times(self.n_samples, self.sample_rate_hz).copy()
 
     @property
     def duration_s(self) -> float:
@@ -169,9 +165,9 @@ class Recording:
     def frame(self, start: int, stop: int) -> Frame:
         """Samples ``start:stop`` as a :class:`Frame`."""
         sl = slice(start, stop)
-        # a read-only view of the cached sample times (the same numbers as
+        # a read-only view of the shared sample times (the same numbers as
         # arange(*sl.indices(n)) / fs: each element is float(k) / fs either way)
-        t_s = self._sample_times()[sl]
+        t_s = sample_times(self.n_samples, self.sample_rate_hz)[sl]
         return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], t_s)
 
     # -- pandas -----------------------------------------------------------------------
