@@ -196,7 +196,7 @@ def test_oracle_inputs_in_work_memory_give_new_residuals_equal_to_dlsim():
 
 
 def test_copy_rows_copies_the_same_bytes_for_any_row_layout():
-    from rotorfdi_bench.utils.lifted import copy_rows
+    from rotorfdi_bench.utils.scratch import copy_rows
 
     rng = np.random.default_rng(11)
     src = rng.standard_normal((50, 8))
@@ -219,7 +219,7 @@ def test_copy_rows_copies_the_same_bytes_for_any_row_layout():
 
 
 def test_is_constant():
-    from rotorfdi_bench.detectors.evaluation import is_constant
+    from rotorfdi_bench.utils.interp import is_constant
 
     assert is_constant(np.full(5, 3.0)) and is_constant(np.array([1.0]))
     assert not is_constant(np.empty(0))

@@ -76,7 +76,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..episodes.recording import Recording
-from ..utils.interp import interp_columns
+from ..utils.interp import interp_columns, is_constant
 from ..utils.scratch import scratch_of
 from ..utils.windows import dyadic_window_sums
 from .kit import DesignKit
@@ -89,11 +89,6 @@ NORMALISATIONS = ("auto", "global", "speed")
 
 #: Design-branch seed of draw d of the speed-table recordings: ``SPEED_SEED_BASE + d``.
 SPEED_SEED_BASE = 5000
-
-
-def is_constant(values: np.ndarray) -> bool:
-    """Whether a non-empty 1-D array is constant (False with a NaN); one pass."""
-    return bool(values.size) and values[0] == values[-1] and bool((values == values[0]).all())
 
 
 def _check_int(name: str, value: object, lo: int) -> None:

@@ -21,13 +21,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..utils.interp import interp_columns
-from ..utils.lifted import copy_rows
-from ..utils.scratch import divide_by_row, scratch_of
+from ..utils.interp import interp_columns, is_constant
+from ..utils.scratch import copy_rows, divide_by_row, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
-from .evaluation import is_constant
 from .lti import foh_discretize
 from .observer import kalman_gain
 from .scheduled import ScheduledDiscreteFilter

@@ -22,12 +22,11 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import butter, lfilter, lfilter_zi
 
-from ..utils.interp import interp_columns
+from ..utils.interp import interp_columns, is_constant
 from ..utils.lifted_bank import LiftedFilterBank
 from ..utils.scratch import ScratchBuffer, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
-from .evaluation import is_constant
 
 if TYPE_CHECKING:  # annotations only
     from ..episodes.recording import Frame

@@ -1,10 +1,11 @@
-"""Piecewise-linear interpolation of a table with several columns at once."""
+"""Piecewise-linear interpolation of a table with several columns at once, and the test
+for a constant-speed block (whose rows all interpolate at one point)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["interp_columns"]
+__all__ = ["interp_columns", "is_constant"]
 
 
 def interp_columns(x, xp, table) -> np.ndarray:
@@ -26,3 +27,8 @@ def interp_columns(x, xp, table) -> np.ndarray:
     j = np.clip(np.searchsorted(xp, xc, side="right") - 1, 0, xp.size - 2)
     slope = np.diff(table, axis=0) / np.diff(xp)[:, None]
     return slope[j] * (xc - xp[j])[:, None] + table[j]
+
+
+def is_constant(values: np.ndarray) -> bool:
+    """Whether a non-empty 1-D array is constant (False with a NaN); one pass."""
+    return bool(values.size) and values[0] == values[-1] and bool((values == values[0]).all())

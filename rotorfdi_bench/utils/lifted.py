@@ -49,14 +49,13 @@ import numpy as np
 from scipy.linalg.blas import dgemm as _dgemm
 
 from .modal import real_modal_basis
-from .scratch import check_out_array
+from .scratch import check_out_array, copy_rows
 from .toeplitz import toeplitz_groups, toeplitz_product
 
 __all__ = [
     "LiftedStateSpace",
     "real_modal_basis",
     "lifted_realization",
-    "copy_rows",
 ]
 
 #: Entries of the powers of F below this are set to 0: their products with states
@@ -85,19 +84,6 @@ class _Bump:
             raise RuntimeError("lifted work memory too small (internal error)")
         self.pos += size
         return view
-
-
-def copy_rows(dst: np.ndarray, src: np.ndarray) -> None:
-    """``dst[...] = src`` for float64 arrays whose last axis is contiguous, the rows of
-    that axis copied as single items (void items of its byte length): the same bytes,
-    in half the time of numpy's loop over short rows of doubles (n = 8 or 16)."""
-    item = np.dtype((np.void, src.shape[-1] * src.itemsize))
-    try:
-        d, s = dst.view(item), src.view(item)
-    except ValueError:  # a layout the view does not cover
-        np.copyto(dst, src)
-        return
-    np.copyto(d, s)
 
 
 class LiftedStateSpace:
@@ -282,7 +268,7 @@ class LiftedStateSpace:
         those of the time-major evaluation with separate products and additions (the
         same sums in the same order: with the same BLAS the results are the same bits;
         tested); the data movements between the two layouts copy rows of n doubles as
-        single items (:func:`copy_rows`).
+        single items (:func:`~rotorfdi_bench.utils.scratch.copy_rows`).
         """
         L, n = self.block_length, self.n_states
         N = G.shape[0]

@@ -1,10 +1,11 @@
-"""Reused work memory, output-array checks and a row division of the scoring fast paths."""
+"""Reused work memory, output-array checks, and a row copy and a row division of the
+scoring fast paths."""
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ScratchBuffer", "check_out_array", "scratch_of", "divide_by_row"]
+__all__ = ["ScratchBuffer", "check_out_array", "scratch_of", "copy_rows", "divide_by_row"]
 
 
 class ScratchBuffer:
@@ -56,6 +57,19 @@ def check_out_array(out, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"out must be a C-contiguous float64 array of shape {tuple(shape)}, "
                          f"got {got}")
     return out
+
+
+def copy_rows(dst: np.ndarray, src: np.ndarray) -> None:
+    """``dst[...] = src`` for float64 arrays whose last axis is contiguous, the rows of
+    that axis copied as single items (void items of its byte length): the same bytes,
+    in half the time of numpy's loop over short rows of doubles (n = 8 or 16)."""
+    item = np.dtype((np.void, src.shape[-1] * src.itemsize))
+    try:
+        d, s = dst.view(item), src.view(item)
+    except ValueError:  # a layout the view does not cover
+        np.copyto(dst, src)
+        return
+    np.copyto(d, s)
 
 
 def divide_by_row(a: np.ndarray, row: np.ndarray, tile: int = 64) -> np.ndarray:
