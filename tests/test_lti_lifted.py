@@ -456,3 +456,34 @@ def test_growth_bounds_bracket_the_growth_and_give_the_same_realization():
         if a[3] == "lifted_modal" or b[4] != a[4]:  # a bound: on the decided side
             assert (b[4] > 2.0) == (a[4] > 2.0)
     assert methods == {"lifted", "lifted_modal", "loop"}
+
+
+def test_growth_and_its_bounds_share_one_set_of_powers(monkeypatch):
+    """growth() and growth_bounds() read the powers of transient_powers(): given them,
+    the same numbers bit for bit as computing them anew; lifted_realization computes
+    them once, also when the bounds do not decide (growth near the threshold)."""
+    from rotorfdi_bench.utils import lifted
+
+    rng = np.random.default_rng(5)
+    F, B, C, D = _stable_system(rng, n=6, radius=0.9)
+    s = LiftedStateSpace(F, B, C, D)
+    powers = s.transient_powers(levels=3, block=4)
+    assert [P.shape for P in powers] == [(4, 6, 6)] * 3
+    np.testing.assert_array_equal(powers[0][0], F)  # F^1 .. F^4, then (F^4)^1 .. (F^4)^4
+    np.testing.assert_array_equal(powers[0][3], powers[0][2] @ F)
+    np.testing.assert_array_equal(powers[1][0], powers[0][3])
+    np.testing.assert_array_equal(powers[2][1], powers[1][3] @ powers[1][3])
+    assert s.growth(3, 4, powers=powers) == s.growth(3, 4)
+    assert s.growth_bounds(3, 4, powers=powers) == s.growth_bounds(3, 4)
+    calls = []
+    real = lifted.LiftedStateSpace.transient_powers
+    monkeypatch.setattr(lifted.LiftedStateSpace, "transient_powers",
+                        lambda self, *a: calls.append(1) or real(self, *a))
+    # defective (no modal basis): a lower bound decides, and the fallback needs the growth
+    J = 0.95 * np.eye(6) + np.diag(np.full(5, 1.0), 1)
+    args = (J, np.ones((6, 1)), np.ones((1, 6)), np.zeros((1, 1)))
+    for exact in (True, False):
+        calls.clear()
+        out = lifted.lifted_realization(*args, exact_growth=exact)
+        assert calls == [1] and out[3] == "loop"
+        assert out[4] == LiftedStateSpace(*args).growth()

@@ -199,41 +199,45 @@ class LiftedStateSpace:
             )
         return self._levels[level - 1]
 
-    def growth(self, levels: int = 2, block: int = 16) -> float:
+    def transient_powers(self, levels: int = 2, block: int = 16) -> list[np.ndarray]:
+        """The powers F^1 .. F^(``block`` ** ``levels``) that :meth:`growth` and
+        :meth:`growth_bounds` measure: per level l a (``block``, n, n) stack of
+        B_l^1 .. B_l^block, B_1 = F and B_(l+1) = B_l^block."""
+        n = self.n_states
+        stacks, base = [], self.F
+        for _ in range(levels):
+            P = np.empty((block, n, n))
+            P[0] = base
+            for i in range(1, block):
+                P[i] = P[i - 1] @ base
+            stacks.append(P)
+            base = P[-1]
+        return stacks
+
+    def growth(self, levels: int = 2, block: int = 16, powers=None) -> float:
         """Largest spectral norm of the powers F^i, i = 1 .. ``block`` ** ``levels``
-        (by default up to F^256).
+        (by default up to F^256); ``powers``: those of :meth:`transient_powers` (same
+        ``levels`` and ``block``) when already computed.
 
         The extra rounding error of lifting, relative to the sample recursion, is of the
         order of this number times the machine epsilon: the lifted matrices are built
         from powers in this range (and, for a stable F, smaller powers beyond it).
         """
-        n = self.n_states
-        best, base = 0.0, self.F
-        for _ in range(levels):
-            P = np.empty((block, n, n))
-            P[0] = base
-            for i in range(1, block):
-                P[i] = P[i - 1] @ base
+        best = 0.0
+        for P in self.transient_powers(levels, block) if powers is None else powers:
             best = max(best, float(np.linalg.norm(P, ord=2, axis=(1, 2)).max()))
-            base = P[-1]
         return best
 
-    def growth_bounds(self, levels: int = 2, block: int = 16) -> tuple[float, float]:
+    def growth_bounds(self, levels: int = 2, block: int = 16,
+                      powers=None) -> tuple[float, float]:
         """Bounds ``(lower, upper)`` of :meth:`growth` without its singular value
-        decompositions (the same powers): the largest column norm and the largest
-        Frobenius norm of the powers (||P e_j|| <= ||P||_2 <= ||P||_F)."""
-        n = self.n_states
+        decompositions (the same powers, ``powers`` as there): the largest column norm
+        and the largest Frobenius norm of the powers (||P e_j|| <= ||P||_2 <= ||P||_F)."""
         lower = upper = 0.0
-        base = self.F
-        for _ in range(levels):
-            P = np.empty((block, n, n))
-            P[0] = base
-            for i in range(1, block):
-                P[i] = P[i - 1] @ base
+        for P in self.transient_powers(levels, block) if powers is None else powers:
             col2 = np.einsum("kij,kij->kj", P, P)  # squared column norms of every power
             lower = max(lower, float(np.sqrt(col2.max())))
             upper = max(upper, float(np.sqrt(col2.sum(axis=1).max())))
-            base = P[-1]
         return lower, upper
 
     # ---- evaluation --------------------------------------------------------------------
@@ -451,17 +455,18 @@ def lifted_realization(
         max_i ||F^i|| in the given coordinates (or a bound, see ``exact_growth``).
     """
     system = LiftedStateSpace(F, B, C, D)
+    powers = system.transient_powers()  # for the bounds and the growth alike
     exact = True
     if exact_growth:
-        growth = system.growth()
+        growth = system.growth(powers=powers)
     else:
-        lower, upper = system.growth_bounds()
+        lower, upper = system.growth_bounds(powers=powers)
         if upper <= max_growth * (1.0 - 1e-9):
             growth, exact = upper, False
         elif lower > max_growth * (1.0 + 1e-9):
             growth, exact = lower, False
         else:
-            growth = system.growth()
+            growth = system.growth(powers=powers)
     if growth <= max_growth:
         return system, None, None, "lifted", growth
     modal = real_modal_basis(F)
@@ -471,7 +476,7 @@ def lifted_realization(
         T_inv = np.linalg.inv(T)
         return LiftedStateSpace(Fm, T_inv @ B, C @ T, D), T, T_inv, "lifted_modal", growth
     if not exact:  # a lower bound above max_growth: the fallback needs the value
-        growth = system.growth()
+        growth = system.growth(powers=powers)
     method = "lifted" if growth <= max_growth_fallback else "loop"
     return system, None, None, method, growth
 
