@@ -487,3 +487,28 @@ def test_growth_and_its_bounds_share_one_set_of_powers(monkeypatch):
         out = lifted.lifted_realization(*args, exact_growth=exact)
         assert calls == [1] and out[3] == "loop"
         assert out[4] == LiftedStateSpace(*args).growth()
+
+
+def test_simulate_unchecked_is_simulate_and_owns_the_samplewise_rule():
+    """simulate_unchecked (the scheduled filter's entry point) gives simulate's bits; below
+    4 K samples, or with samplewise, those of the sample recursion, above them not."""
+    rng = np.random.default_rng(9)
+    F, B, C, D = _stable_system(rng, n=6, m=3, p=2)
+    s = LiftedStateSpace(F, B, C, D, output_block=4)
+    x0 = rng.standard_normal(6)
+    for N in (0, 3, 15, 16, 17, 403):
+        for first in (0, 1):
+            U = rng.standard_normal((N, 3 - first))
+            ref = s.simulate(x0, U, first_input=first)
+            loop = s.simulate(x0, U, samplewise=True, first_input=first)
+            out = np.full((N, 2), np.nan)
+            got = s.simulate_unchecked(x0, U, False, first, out)
+            assert got[0] is out
+            for a, b in zip(got, ref, strict=True):
+                assert a.tobytes() == b.tobytes()
+            for a, b in zip(s.simulate_unchecked(x0, U, True, first), loop, strict=True):
+                assert a.tobytes() == b.tobytes()
+            if N < 16:
+                assert ref[0].tobytes() == loop[0].tobytes()
+    assert ref[0].tobytes() != loop[0].tobytes()  # 403 samples: lifted (other rounding)
+    np.testing.assert_allclose(ref[0], loop[0], rtol=1e-12, atol=1e-12)

@@ -132,13 +132,9 @@ class ScheduledDiscreteFilter:
             z = x - Gb[i] @ v[p0]
             if T_inv is not None:
                 z = T_inv @ z
-            if loop or p1 - p0 < 4 * system.output_block:
-                # a short run (a run-up changes the entry every ~12 samples): the sample
-                # recursion simulate() would choose, without its argument checks
-                _, z = system._simulate_samplewise(z, v[p0:p1], first, out=out[p0:p1])
-            else:
-                _, z = system.simulate(z, v[p0:p1], first_input=first, out=out[p0:p1],
-                                       work=work)
+            # the arguments are checked above (a run-up changes the entry every ~12
+            # samples); a short run goes by the sample recursion, as simulate() chooses
+            _, z = system.simulate_unchecked(z, v[p0:p1], loop, first, out[p0:p1], work)
             if T is not None:
                 z = T @ z
             x = z + Gb[i] @ v[p1]

@@ -382,9 +382,17 @@ class LiftedStateSpace:
         m = self.n_inputs - first
         if U.ndim != 2 or U.shape[1] != m:
             raise ValueError(f"U must have shape (N, {m}), got {U.shape}")
-        N, K, p = U.shape[0], self.output_block, self.n_outputs
         if out is not None:
-            check_out_array(out, (N, p))
+            check_out_array(out, (U.shape[0], self.n_outputs))
+        return self.simulate_unchecked(x0, U, samplewise, first, out, work)
+
+    def simulate_unchecked(self, x0: np.ndarray, U: np.ndarray, samplewise: bool = False,
+                           first_input: int = 0, out=None, work=None) -> tuple:
+        """:meth:`simulate` (the same results; signals shorter than 4 K samples, or
+        ``samplewise``, by the sample recursion) without the argument checks, for a caller
+        that made them (the scheduled filter: a run per ~12 samples on a run-up)."""
+        N, K, p, first = U.shape[0], self.output_block, self.n_outputs, first_input
+        m = self.n_inputs - first
         if samplewise or N < 4 * K:
             return self._simulate_samplewise(x0, U, first, out=out)
         blk = self._block_matrices(first)
