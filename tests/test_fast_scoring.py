@@ -312,3 +312,50 @@ def test_scheduled_filter_short_runs_equal_the_simulate_calls_bit_for_bit():
     ref[k - 1] = C @ x + D @ v[k - 1]
     np.testing.assert_array_equal(got, ref)
     assert (np.diff(bounds) < 16).any() and (np.diff(bounds) >= 16).any()  # both paths
+
+
+def test_constant_speed_row_is_one_interpolation_kept_for_the_next_block():
+    """interp_row_cached (the evaluator's, the oracle's and the signal detector's row at
+    a constant speed): the bits of interp_columns at that point, the same object while
+    point, grid and table stay, a new row when one of them changes."""
+    from types import SimpleNamespace
+
+    from rotorfdi_bench.utils.interp import interp_columns, interp_row_cached
+
+    rng = np.random.default_rng(2)
+    xp, table = np.array([0.0, 100.0, 250.0, 900.0]), rng.standard_normal((4, 6))
+    owner = SimpleNamespace()
+    row = interp_row_cached(owner, "_row", np.float64(321.5), xp, table)
+    assert row.tobytes() == interp_columns([321.5], xp, table)[0].tobytes()
+    assert interp_row_cached(owner, "_row", 321.5, xp, table) is row
+    for x, grid, tab in ((321.0, xp, table), (321.5, xp.copy(), table),
+                         (321.5, xp, table.copy())):
+        new = interp_row_cached(owner, "_row", x, grid, tab)
+        assert new is not row and new.tobytes() == interp_columns([x], grid, tab)[0].tobytes()
+
+
+def test_signal_tables_stack_the_reference_once_and_equal_a_fresh_interpolation():
+    from rotorfdi_bench.detectors.signal import SignalDetector
+    from rotorfdi_bench.utils.interp import interp_columns
+
+    rng = np.random.default_rng(3)
+    det = SignalDetector()
+    det.reference_speeds_rad_s_ = np.array([100.0, 300.0, 600.0])
+    det.reference_phasors_ = rng.standard_normal((3, 4)) + 1j * rng.standard_normal((3, 4))
+    det.reference_spread_ = rng.uniform(1.0, 2.0, (3, 4))
+    det._generator_reset()
+
+    def fresh(om):
+        ref = det.reference_phasors_
+        return interp_columns(om, det.reference_speeds_rad_s_,
+                              np.hstack([ref.real, ref.imag, det.reference_spread_]))
+
+    varying, constant = np.linspace(150.0, 500.0, 7), np.full(9, 222.0)
+    assert det._tables(varying).tobytes() == fresh(varying).tobytes()
+    stacked = det._table[2]
+    got = det._tables(constant)
+    assert got.strides[0] == 0 and np.array_equal(got, fresh(constant))
+    assert det._tables(constant[:3]).base is got.base and det._table[2] is stacked
+    det.reference_phasors_ = det.reference_phasors_ * 2.0  # a refit: new arrays
+    assert np.array_equal(det._tables(constant), fresh(constant))
+    assert det._table[2] is not stacked

@@ -76,7 +76,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from ..episodes.recording import Recording
-from ..utils.interp import interp_columns, is_constant
+from ..utils.interp import interp_columns, interp_row_cached, is_constant
 from ..utils.scratch import scratch_of
 from ..utils.windows import dyadic_window_sums
 from .kit import DesignKit
@@ -392,13 +392,8 @@ class ResidualEvaluator:
         bins, tab = self.speed_bins_rad_s_, self.speed_scale_
         if bins.size == 1:
             return tab[0], None
-        if k > 1 and is_constant(om):
-            # constant speed: one interpolation (the same bits), kept for the next block
-            cached = getattr(self, "_constant_scale", None)
-            if cached is None or cached[0] != om[0] or cached[1] is not tab:
-                cached = (float(om[0]), tab, interp_columns(om[:1], bins, tab)[0])
-                self._constant_scale = cached
-            return cached[2], None
+        if k > 1 and is_constant(om):  # constant speed: one interpolation, kept
+            return interp_row_cached(self, "_constant_scale", om[0], bins, tab), None
         rows = interp_columns(om, bins, tab)  # np.interp per channel (clamped), one search
         return (rows[0], None) if k == 1 else (None, rows)
 

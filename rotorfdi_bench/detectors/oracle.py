@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..utils.interp import interp_columns, is_constant
+from ..utils.interp import interp_columns, interp_row_cached, is_constant
 from ..utils.scratch import copy_rows, divide_by_row, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
@@ -202,14 +202,9 @@ class OracleDetector(BaseDetector):
         sp, tab = self.scale_speeds_rad_s_, self.residual_scale_
         if sp.size == 1:
             return np.broadcast_to(tab[0], (om.size, tab.shape[1]))
-        if constant:
-            # constant speed: every row is the same interpolation (the same bits), kept
-            # for the next block at that speed
-            cached = getattr(self, "_constant_scale", None)
-            if cached is None or cached[0] != om[0] or cached[1] is not tab:
-                cached = (float(om[0]), tab, interp_columns(om[:1], sp, tab)[0])
-                self._constant_scale = cached
-            return np.broadcast_to(cached[2], (om.size, tab.shape[1]))
+        if constant:  # every row the same interpolation, kept for the next block
+            row = interp_row_cached(self, "_constant_scale", om[0], sp, tab)
+            return np.broadcast_to(row, (om.size, tab.shape[1]))
         return interp_columns(om, sp, tab)
 
     def _generator_reset(self) -> None:

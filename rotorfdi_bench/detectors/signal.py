@@ -22,7 +22,7 @@ import numpy as np
 import scipy.linalg as sla
 from scipy.signal import butter, lfilter, lfilter_zi
 
-from ..utils.interp import interp_columns, is_constant
+from ..utils.interp import interp_columns, interp_row_cached, is_constant
 from ..utils.lifted_bank import LiftedFilterBank
 from ..utils.scratch import ScratchBuffer, scratch_of
 from ..utils.trig import cos_sin
@@ -186,6 +186,9 @@ class SignalDetector(BaseDetector):
 
     def _generator_reset(self) -> None:
         self._lp_state = None
+        # the stacked reference table (kept from episode to episode, rebuilt by _tables
+        # after a refit): created here, so that reset() makes every streaming attribute
+        self.__dict__.setdefault("_table", None)
         if "_scratch" not in self.__dict__:
             # reused work memory of the demodulated signal: no fresh pages (page
             # faults) for residual-sized temporaries on every call
@@ -194,16 +197,16 @@ class SignalDetector(BaseDetector):
     def _tables(self, omega: np.ndarray) -> np.ndarray:
         """(len(omega), 3 p) [Re P_ref, Im P_ref, sigma_P] at the speeds ``omega`` (rad/s)."""
         sp = self.reference_speeds_rad_s_
-        ref = self.reference_phasors_
-        table = np.hstack([ref.real, ref.imag, self.reference_spread_])
+        ref, spread = self.reference_phasors_, self.reference_spread_
+        stacked = self.__dict__.get("_table")  # [Re P_ref, Im P_ref, sigma_P], once per fit
+        if stacked is None or stacked[0] is not ref or stacked[1] is not spread:
+            stacked = self._table = (ref, spread, np.hstack([ref.real, ref.imag, spread]))
+        table = stacked[2]
         if sp.size == 1:
             return np.broadcast_to(table[0], (omega.size, table.shape[1]))
         if omega.size > 1 and is_constant(omega):  # constant speed: one row, repeated
-            cached = getattr(self, "_constant_tables", None)  # kept for the next block
-            if cached is None or cached[0] != omega[0] or cached[1] is not ref:
-                cached = (float(omega[0]), ref, interp_columns(omega[:1], sp, table))
-                self._constant_tables = cached
-            return np.broadcast_to(cached[2], (omega.size, table.shape[1]))
+            row = interp_row_cached(self, "_constant_tables", omega[0], sp, table)
+            return np.broadcast_to(row, (omega.size, table.shape[1]))
         # np.interp of every column with one bin search (bit for bit np.interp)
         return interp_columns(omega, sp, table)
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["interp_columns", "is_constant"]
+__all__ = ["interp_columns", "interp_row_cached", "is_constant"]
 
 
 def interp_columns(x, xp, table) -> np.ndarray:
@@ -27,6 +27,19 @@ def interp_columns(x, xp, table) -> np.ndarray:
     j = np.clip(np.searchsorted(xp, xc, side="right") - 1, 0, xp.size - 2)
     slope = np.diff(table, axis=0) / np.diff(xp)[:, None]
     return slope[j] * (xc - xp[j])[:, None] + table[j]
+
+
+def interp_row_cached(owner: object, name: str, x: float, xp, table) -> np.ndarray:
+    """``interp_columns([x], xp, table)[0]``, the same bits, kept in ``owner``'s attribute
+    ``name`` for the next call at the same ``x`` with the same ``xp`` and ``table`` objects:
+    the one row of a constant-speed block (:func:`is_constant`), interpolated once for
+    every block at that speed. A hit returns the same array object (callers key their
+    own derived values on it)."""
+    cached = owner.__dict__.get(name)
+    if cached is None or cached[0] != x or cached[1] is not xp or cached[2] is not table:
+        cached = (float(x), xp, table, interp_columns(np.array([x]), xp, table)[0])
+        setattr(owner, name, cached)
+    return cached[3]
 
 
 def is_constant(values: np.ndarray) -> bool:
