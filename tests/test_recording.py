@@ -169,4 +169,8 @@ def test_frame_sample_times_cached_equal_fresh_arange(fs):
     assert one.frame(0, 10).t_s.base is one.without_truth().frame(5, 50).t_s.base
     assert one.frame(0, 10).t_s.base is other.frame(0, 1).t_s.base
     fields = {f.name for f in dataclasses.fields(Recording)}
+    for rate in (np.array(fs), np.float32(fs), int(fs) if fs == int(fs) else fs):
+        one.sample_rate_hz = rate  # any real scalar, as the division takes it
+        assert one.frame(2, 9).t_s.tobytes() == (np.arange(2, 9) / rate).tobytes()
+        assert one.t_s.tobytes() == (np.arange(321) / rate).tobytes()
     assert set(vars(one)) == fields == set(vars(pickle.loads(pickle.dumps(one))))

@@ -136,7 +136,7 @@ class Recording:
     @property
     def t_s(self) -> np.ndarray:
         """Sample times ``arange(n_samples) / sample_rate_hz`` in s (a writeable copy)."""
-        return sample_times(self.n_samples, self.sample_rate_hz).copy()
+        return sample_times(self.n_samples, float(self.sample_rate_hz)).copy()
 
     @property
     def duration_s(self) -> float:
@@ -167,7 +167,7 @@ class Recording:
         sl = slice(start, stop)
         # a read-only view of the shared sample times (the same numbers as
         # arange(*sl.indices(n)) / fs: each element is float(k) / fs either way)
-        t_s = sample_times(self.n_samples, self.sample_rate_hz)[sl]
+        t_s = sample_times(self.n_samples, float(self.sample_rate_hz))[sl]  # a hashable key
         return Frame(self.y[sl], self.speed_rad_s[sl], self.angle_rad[sl], self.u[sl], t_s)
 
     # -- pandas -----------------------------------------------------------------------
