@@ -72,23 +72,63 @@ def test_init_stores_parameters_only(name):
         det.reset()
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_learned_state_ends_in_underscore(name, fitted):
-    """After fit every attribute is a parameter, learned state (``name_``) or per-episode
-    streaming state (``_name``) that ``reset()`` rebuilds (so nothing fit learns hides
-    under a private name)."""
+def _private_state_missing_after_reset(det) -> list:
+    """The private attributes (``_name``) of ``det`` and of its evaluator that ``reset()``
+    does not create again once deleted, and any public attribute that is neither a
+    parameter nor learned state (``name_``)."""
     import copy
 
-    det = fitted[name]
     params = set(det.get_params(deep=False))
     others = [a for a in vars(det) if a not in params]
-    assert [a for a in others if not (a.endswith("_") or a.startswith("_"))] == []
+    bad = [a for a in others if not (a.endswith("_") or a.startswith("_"))]
     streaming = [a for a in others if a.startswith("_") and not a.endswith("_")]
+    ev = getattr(det, "evaluator_", None)
+    ev_private = [] if ev is None else [a for a in vars(ev)
+                                        if a.startswith("_") and not a.endswith("_")]
     fresh = copy.deepcopy(det)
     for a in streaming:
         delattr(fresh, a)
+    for a in ev_private:
+        delattr(fresh.evaluator_, a)
     fresh.reset()
-    assert [a for a in streaming if not hasattr(fresh, a)] == []
+    bad += [a for a in streaming if not hasattr(fresh, a)]
+    bad += [f"evaluator_.{a}" for a in ev_private if not hasattr(fresh.evaluator_, a)]
+    return bad
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_learned_state_ends_in_underscore(name, fitted, episodes):
+    """After fit and scoring, every attribute is a parameter, learned state (``name_``) or
+    private state (``_name``: per-episode streaming state, or caches kept from episode to
+    episode) that ``reset()`` creates again, for the detector and its evaluator (so nothing
+    fit learns hides under a private name, and a fresh copy behaves like a used one)."""
+    import copy
+
+    det = copy.deepcopy(fitted[name])
+    for ep in episodes:  # caches made on first use appear with scoring
+        det.score(ep.without_truth())
+    assert _private_state_missing_after_reset(det) == []
+
+
+@pytest.fixture(scope="module")
+def speed_kit():
+    """A kit over a speed range (paper-8sensor): speed-dependent scales and tables, whose
+    constant-speed rows are cached when scoring."""
+    return DesignKit("paper-8sensor")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["oracle", "signal", "uio"])
+def test_private_state_rebuilt_by_reset_over_a_speed_range(name, speed_kit):
+    """The same rule where the fit has several speeds: the oracle's residual scales, the
+    signal detector's reference tables and the evaluator's speed normalisation (``auto``
+    on this kit) keep the
+    row of a constant speed (``interp_row_cached``); reset() must create those too."""
+    det = get_detector(name, **dict(FAST[name], evaluator__n_calibration=2)).fit(speed_kit)
+    sc = get_scenario("paper-8sensor")
+    for seed in (21, 22):  # constant-speed episodes: the cached rows
+        det.score(make_episode(sc, seed, {"fault_type": "none"}).without_truth())
+    assert _private_state_missing_after_reset(det) == []
 
 
 @pytest.mark.parametrize("name", NAMES)

@@ -405,6 +405,12 @@ class ResidualEvaluator:
         self._history = np.zeros(self.window_n_ - 1) if fitted else None
         self._count = 0
         self._cusum = 0.0
+        # caches kept from episode to episode (work memory, the weights of the last scale
+        # row, the row of the last constant speed): created here, so that reset() makes
+        # every private attribute (tests/test_detector_contract.py), and kept where they exist
+        scratch_of(self)
+        self.__dict__.setdefault("_weights", None)
+        self.__dict__.setdefault("_constant_scale", None)
 
     def _mean_square(self, r: np.ndarray, speed_rad_s: np.ndarray | None,
                      out: np.ndarray | None = None) -> np.ndarray:

@@ -214,6 +214,7 @@ class OracleDetector(BaseDetector):
         # created here, so that reset() makes every streaming attribute (the detector
         # contract, tests/test_detector_contract.py), and kept where it exists
         self.__dict__.setdefault("_periodic_amplitude", None)
+        self.__dict__.setdefault("_constant_scale", None)  # the same for the scale row
         if hasattr(self, "filter_"):
             self.filter_.reset()
 

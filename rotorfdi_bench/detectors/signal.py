@@ -189,6 +189,7 @@ class SignalDetector(BaseDetector):
         # the stacked reference table (kept from episode to episode, rebuilt by _tables
         # after a refit): created here, so that reset() makes every streaming attribute
         self.__dict__.setdefault("_table", None)
+        self.__dict__.setdefault("_constant_tables", None)  # the row of the last constant speed
         if "_scratch" not in self.__dict__:
             # reused work memory of the demodulated signal: no fresh pages (page
             # faults) for residual-sized temporaries on every call
