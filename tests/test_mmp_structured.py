@@ -52,22 +52,35 @@ def test_slacks_equal_cvxpy_lmis(model):
     assert offset == pytest.approx(first, rel=1e-12)
 
 
-def _random_problem(seed: int = 1) -> tuple[StructuredProblem, np.ndarray]:
-    """Symmetric and full variables, two terms on one variable, scalar terms."""
+def _problem_of(shapes, term_vars, n_scalars: int, cap_var: int, seed: int,
+                ) -> tuple[StructuredProblem, np.ndarray]:
+    """A random structured problem near a random interior point z: one LMI of order 8 with
+    a random term He(L X R) per entry of ``term_vars`` and the scalars (the first with a
+    random symmetric D, the second with I), and X_cap_var > -I."""
     rng = np.random.default_rng(seed)
-    m = 7
-    shapes = [(3, 3, True), (3, 2, False), (2, 2, False)]
-    terms = [MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
-             MatrixTerm(1, rng.standard_normal((m, 3)), rng.standard_normal((2, m))),
-             MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
-             MatrixTerm(2, rng.standard_normal((m, 2)), rng.standard_normal((2, m)))]
-    D = _sym(rng, m)
-    lmis = [LMI(50.0 * np.eye(m), terms, [(0, D), (1, np.eye(m))]),
-            LMI(np.eye(3), [MatrixTerm(0, np.eye(3), 0.5 * np.eye(3))])]
-    prob = StructuredProblem(shapes, 2, lmis, np.zeros(9 + 6 + 4 + 2), np.zeros((21, 21)))
+    m = 8
+    terms = [MatrixTerm(v, rng.standard_normal((m, shapes[v][0])),
+                        rng.standard_normal((shapes[v][1], m))) for v in term_vars]
+    scalars = [(0, _sym(rng, m)), (1, np.eye(m))][:n_scalars]
+    r = shapes[cap_var][0]
+    lmis = [LMI(60.0 * np.eye(m), terms, scalars),
+            LMI(np.eye(r), [MatrixTerm(cap_var, np.eye(r), 0.5 * np.eye(r))])]
+    n = sum(r * (r + 1) // 2 if sym else r * k for r, k, sym in shapes) + n_scalars
+    prob = StructuredProblem(shapes, n_scalars, lmis, np.zeros(n), np.zeros((n, n)))
     z = 0.05 * rng.standard_normal(prob.n)
     assert prob.is_interior(z)
     return prob, z
+
+
+def _random_problem(seed: int = 1) -> tuple[StructuredProblem, np.ndarray]:
+    """Symmetric and full variables, two terms on one variable, scalar terms."""
+    return _problem_of([(3, 3, True), (3, 2, False), (2, 2, False)], [0, 1, 0, 2], 2, 0, seed)
+
+
+def _two_symmetric_problem(seed: int = 2) -> tuple[StructuredProblem, np.ndarray]:
+    """Two symmetric variables coupled in one LMI, a full one, and a scalar: every kind of
+    Hessian block (symmetric x symmetric off the diagonal included)."""
+    return _problem_of([(3, 3, True), (2, 4, False), (4, 4, True)], [0, 2, 1, 2], 1, 2, seed)
 
 
 def test_barrier_gradient_and_hessian_match_finite_differences():
@@ -82,24 +95,6 @@ def test_barrier_gradient_and_hessian_match_finite_differences():
                              - prob.barrier_derivatives(z - h * e)[0]) / (2 * h) for e in E])
     np.testing.assert_allclose(H, fd_H, rtol=1e-5, atol=1e-7 * np.abs(H).max())
     np.testing.assert_allclose(H, H.T, rtol=0, atol=1e-12 * np.abs(H).max())
-
-
-def _two_symmetric_problem(seed: int = 2) -> tuple[StructuredProblem, np.ndarray]:
-    """Two symmetric variables coupled in one LMI, a full one, and a scalar: every kind of
-    Hessian block (symmetric x symmetric off the diagonal included)."""
-    rng = np.random.default_rng(seed)
-    m = 8
-    shapes = [(3, 3, True), (2, 4, False), (4, 4, True)]
-    terms = [MatrixTerm(0, rng.standard_normal((m, 3)), rng.standard_normal((3, m))),
-             MatrixTerm(2, rng.standard_normal((m, 4)), rng.standard_normal((4, m))),
-             MatrixTerm(1, rng.standard_normal((m, 2)), rng.standard_normal((4, m))),
-             MatrixTerm(2, rng.standard_normal((m, 4)), rng.standard_normal((4, m)))]
-    lmis = [LMI(60.0 * np.eye(m), terms, [(0, _sym(rng, m))]),
-            LMI(np.eye(4), [MatrixTerm(2, np.eye(4), 0.5 * np.eye(4))])]
-    prob = StructuredProblem(shapes, 1, lmis, np.zeros(6 + 8 + 10 + 1), np.zeros((25, 25)))
-    z = 0.05 * rng.standard_normal(prob.n)
-    assert prob.is_interior(z)
-    return prob, z
 
 
 @pytest.mark.parametrize("make", [_random_problem, _two_symmetric_problem])
