@@ -334,6 +334,28 @@ def test_constant_speed_row_is_one_interpolation_kept_for_the_next_block():
         assert new is not row and new.tobytes() == interp_columns([x], grid, tab)[0].tobytes()
 
 
+def test_kept_value_is_reused_for_the_same_key_only():
+    """utils.scratch.kept (the detectors' per-speed and per-fit caches): the same object
+    for the same objects and an equal float; computed anew for another object, another
+    float, a NaN or a key of another length."""
+    from types import SimpleNamespace
+
+    from rotorfdi_bench.utils.scratch import kept
+
+    owner, a, b = SimpleNamespace(), np.ones(3), np.ones(3)
+    calls = []
+
+    def compute():
+        calls.append(1)
+        return np.zeros(2)
+
+    v = kept(owner, "_v", (a, 2.5), compute)
+    assert kept(owner, "_v", (a, 2.5), compute) is v and len(calls) == 1
+    for key in ((b, 2.5), (a, 2.0), (a,), (a, float("nan")), (a, float("nan"))):
+        assert kept(owner, "_v", key, compute) is not v
+    assert len(calls) == 6  # one per key above: a NaN matches not even itself
+
+
 def test_signal_tables_stack_the_reference_once_and_equal_a_fresh_interpolation():
     from rotorfdi_bench.detectors.signal import SignalDetector
     from rotorfdi_bench.utils.interp import interp_columns
@@ -352,10 +374,10 @@ def test_signal_tables_stack_the_reference_once_and_equal_a_fresh_interpolation(
 
     varying, constant = np.linspace(150.0, 500.0, 7), np.full(9, 222.0)
     assert det._tables(varying).tobytes() == fresh(varying).tobytes()
-    stacked = det._table[2]
+    stacked = det._table[1]
     got = det._tables(constant)
     assert got.strides[0] == 0 and np.array_equal(got, fresh(constant))
-    assert det._tables(constant[:3]).base is got.base and det._table[2] is stacked
+    assert det._tables(constant[:3]).base is got.base and det._table[1] is stacked
     det.reference_phasors_ = det.reference_phasors_ * 2.0  # a refit: new arrays
     assert np.array_equal(det._tables(constant), fresh(constant))
-    assert det._table[2] is not stacked
+    assert det._table[1] is not stacked

@@ -77,7 +77,7 @@ import numpy as np
 
 from ..episodes.recording import Recording
 from ..utils.interp import interp_columns, interp_row_cached, is_constant
-from ..utils.scratch import scratch_of
+from ..utils.scratch import kept, scratch_of
 from ..utils.windows import dyadic_window_sums
 from .kit import DesignKit
 from .threshold import calibrate_threshold
@@ -428,10 +428,9 @@ class ResidualEvaluator:
         if rows is not None:  # a scale per sample
             np.square(np.divide(r, rows, out=sq), out=sq)
             return np.matmul(sq, np.full(n_ch, 1.0 / n_ch), out=out)
-        w = self.__dict__.get("_weights")  # (row, weights): the same bits as computed anew
-        if w is None or w[0] is not scale:
-            w = self._weights = (scale, 1.0 / (np.square(scale) * n_ch))
-        return np.matmul(np.square(r, out=sq), w[1], out=out)
+        # the weights of the row, kept for it: the same bits as computed anew
+        w = kept(self, "_weights", (scale,), lambda: 1.0 / (np.square(scale) * n_ch))
+        return np.matmul(np.square(r, out=sq), w, out=out)
 
     def _window_sums(self, r: np.ndarray, speed_rad_s: np.ndarray | None) -> np.ndarray:
         """Sums of q (:meth:`_mean_square` of r, behind the W - 1 previous values) over the

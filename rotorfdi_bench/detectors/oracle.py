@@ -22,7 +22,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..utils.interp import interp_columns, interp_row_cached, is_constant
-from ..utils.scratch import copy_rows, divide_by_row, scratch_of
+from ..utils.scratch import copy_rows, divide_by_row, kept, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 from .estimation import input_basis
@@ -234,17 +234,10 @@ class OracleDetector(BaseDetector):
         """The modelled healthy periodic steady state at speed ``om`` (rad/s) and angle
         ``phi`` (rad): Re(X e^{i phi}), X = om^2 (i om I - A_G(om))^-1 E_u [1, -i]^T.
         X is kept for the last speed (episodes of a constant-speed suite share it)."""
-        cached = self.__dict__.get("_periodic_amplitude")
-        if cached is None or cached[0] != om or cached[1] is not self.E_u_:
-            X = (
-                np.linalg.solve(
-                    1j * om * np.eye(self.n_states_) - (self.A0_ + om * self.Ag_),
-                    self.E_u_ @ np.array([1.0, -1.0j]),
-                )
-                * om**2
-            )
-            cached = self._periodic_amplitude = (om, self.E_u_, X)
-        return (cached[2] * np.exp(1j * phi)).real
+        X = kept(self, "_periodic_amplitude", (float(om), self.E_u_), lambda: np.linalg.solve(
+            1j * om * np.eye(self.n_states_) - (self.A0_ + om * self.Ag_),
+            self.E_u_ @ np.array([1.0, -1.0j])) * om**2)
+        return (X * np.exp(1j * phi)).real
 
     def _raw_residual(self, frame: Frame, constant: bool | None = None) -> np.ndarray:
         """Residuals before the scaling; ``constant``: whether the block's speed is

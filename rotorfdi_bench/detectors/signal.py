@@ -24,7 +24,7 @@ from scipy.signal import butter, lfilter, lfilter_zi
 
 from ..utils.interp import interp_columns, interp_row_cached, is_constant
 from ..utils.lifted_bank import LiftedFilterBank
-from ..utils.scratch import ScratchBuffer, scratch_of
+from ..utils.scratch import ScratchBuffer, kept, scratch_of
 from ..utils.trig import cos_sin
 from .base import BaseDetector
 
@@ -199,10 +199,9 @@ class SignalDetector(BaseDetector):
         """(len(omega), 3 p) [Re P_ref, Im P_ref, sigma_P] at the speeds ``omega`` (rad/s)."""
         sp = self.reference_speeds_rad_s_
         ref, spread = self.reference_phasors_, self.reference_spread_
-        stacked = self.__dict__.get("_table")  # [Re P_ref, Im P_ref, sigma_P], once per fit
-        if stacked is None or stacked[0] is not ref or stacked[1] is not spread:
-            stacked = self._table = (ref, spread, np.hstack([ref.real, ref.imag, spread]))
-        table = stacked[2]
+        # [Re P_ref, Im P_ref, sigma_P], stacked once per fit
+        table = kept(self, "_table", (ref, spread),
+                     lambda: np.hstack([ref.real, ref.imag, spread]))
         if sp.size == 1:
             return np.broadcast_to(table[0], (omega.size, table.shape[1]))
         if omega.size > 1 and is_constant(omega):  # constant speed: one row, repeated

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .scratch import kept
+
 __all__ = ["interp_columns", "interp_row_cached", "is_constant"]
 
 
@@ -35,11 +37,8 @@ def interp_row_cached(owner: object, name: str, x: float, xp, table) -> np.ndarr
     the one row of a constant-speed block (:func:`is_constant`), interpolated once for
     every block at that speed. A hit returns the same array object (callers key their
     own derived values on it)."""
-    cached = owner.__dict__.get(name)
-    if cached is None or cached[0] != x or cached[1] is not xp or cached[2] is not table:
-        cached = (float(x), xp, table, interp_columns(np.array([x]), xp, table)[0])
-        setattr(owner, name, cached)
-    return cached[3]
+    return kept(owner, name, (float(x), xp, table),
+                lambda: interp_columns(np.array([x]), xp, table)[0])
 
 
 def is_constant(values: np.ndarray) -> bool:

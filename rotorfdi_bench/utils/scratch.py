@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ScratchBuffer", "check_out_array", "scratch_of", "copy_rows", "divide_by_row"]
+__all__ = ["ScratchBuffer", "check_out_array", "scratch_of", "kept", "copy_rows",
+           "divide_by_row"]
 
 
 class ScratchBuffer:
@@ -57,6 +58,21 @@ def check_out_array(out, shape: tuple[int, ...]) -> np.ndarray:
         raise ValueError(f"out must be a C-contiguous float64 array of shape {tuple(shape)}, "
                          f"got {got}")
     return out
+
+
+def kept(owner: object, name: str, key: tuple, compute):
+    """``compute()``, kept in ``owner``'s attribute ``name`` (as ``(key, value)``) and
+    returned again, the same object, while the next call's ``key`` matches: entry by entry
+    the same object, or an equal Python float (a speed). For values derived from fitted
+    arrays at one speed, kept from block to block and episode to episode; a refit gives
+    new arrays, so a new value. A NaN never matches (computed anew)."""
+    held = owner.__dict__.get(name)
+    if held is not None and len(held[0]) == len(key) and all(
+            a is b or (type(a) is float and a == b) for a, b in zip(held[0], key, strict=True)):
+        return held[1]
+    value = compute()
+    setattr(owner, name, (key, value))
+    return value
 
 
 def copy_rows(dst: np.ndarray, src: np.ndarray) -> None:
