@@ -151,7 +151,53 @@ def _fill_api_page(app, docname: str, source: list[str]) -> None:
         source[0] = source[0].replace(found.group(0), body + "\n", 1)
 
 
+# -- numpydoc: its docstring template compiled once per build --------------------------
+# numpydoc's ``get_doc_object`` (1.11) builds a new Jinja environment and compiles its
+# template for every docstring (1465 times here: 13 % of the build). ``numpydoc.setup``
+# takes the function as a parameter (``get_doc_object_``) and keeps it in a module
+# global; the one set below differs only in keeping the compiled template per builder.
+# The rendered pages are byte-identical with and without it (checked when it was added).
+_NUMPYDOC_TEMPLATES: dict = {}
+
+
+def _get_doc_object_one_template(obj, what=None, doc=None, config=None, builder=None):
+    import numpydoc.docscrape as docscrape
+    import numpydoc.docscrape_sphinx as docscrape_sphinx
+    from jinja2 import FileSystemLoader
+    from jinja2.sandbox import SandboxedEnvironment
+    from sphinx.jinja2glue import BuiltinTemplateLoader
+
+    key = id(builder)
+    if key not in _NUMPYDOC_TEMPLATES:
+        dirs = [str(Path(docscrape_sphinx.__file__).parent / "templates")]
+        if builder is not None:
+            loader = BuiltinTemplateLoader()
+            loader.init(builder, dirs=dirs)
+        else:
+            loader = FileSystemLoader(dirs)
+        env = SandboxedEnvironment(loader=loader)
+        _NUMPYDOC_TEMPLATES[key] = (builder, env.get_template("numpydoc_docstring.rst"))
+    config = {} if config is None else config
+    config["template"] = _NUMPYDOC_TEMPLATES[key][1]
+    return docscrape.get_doc_object(
+        obj, what=what, doc=doc, config=config, class_doc=docscrape_sphinx.SphinxClassDoc,
+        func_doc=docscrape_sphinx.SphinxFunctionDoc, obj_doc=docscrape_sphinx.SphinxObjDoc)
+
+
+def _keep_numpydoc_template() -> None:
+    """Install :func:`_get_doc_object_one_template` where numpydoc's setup keeps its
+    function, for the numpydoc version it was checked against only (another version
+    builds with its own, uncached one)."""
+    import numpydoc
+    import numpydoc.numpydoc as numpydoc_ext
+
+    if getattr(numpydoc, "__version__", "").startswith("1.11.") and hasattr(
+            numpydoc_ext, "get_doc_object"):
+        numpydoc_ext.get_doc_object = _get_doc_object_one_template
+
+
 def setup(app):
+    _keep_numpydoc_template()
     app.connect("source-read", _fill_readme_section)
     app.connect("source-read", _fill_api_page)
     # before numpydoc (priority 500) parses the docstring

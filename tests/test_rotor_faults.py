@@ -221,15 +221,31 @@ def test_misalignment_force_at_2x_running_speed():
     assert np.all(_harmonic(y, angle, 3) < 0.01 * _harmonic(y, angle, 2))
 
 
-def _rub_vs_solve_ivp(substeps):
-    sc = Scenario(**{**BASE, "duration_s": 0.12, "onset_min_s": 0.02, "onset_max_s": 0.02,
-                     "rub_stator_offset_m": 1e-6, "rub_friction_coefficient": 0.2,
-                     "nonlinear_substeps": substeps})
-    healthy = A.make_episode(sc, 6, overrides={"fault_type": "none"})
-    # clearance 80 % of the healthy orbit radius at the rub station (sensors 7/8)
-    over = {"fault_type": "rub", "magnitude": 0.8 * np.hypot(*healthy.y[:, 6:8].T).max()}
+def _rub_vs_solve_ivp(substeps_list):
+    """Errors of the rub episode at each number of RK4 steps per sample against one
+    DOP853 solution (the reference does not depend on the steps: solved once)."""
+    errors, y_ref = [], None
+    for substeps in substeps_list:
+        sc = Scenario(**{**BASE, "duration_s": 0.12, "onset_min_s": 0.02, "onset_max_s": 0.02,
+                         "rub_stator_offset_m": 1e-6, "rub_friction_coefficient": 0.2,
+                         "nonlinear_substeps": substeps})
+        healthy = A.make_episode(sc, 6, overrides={"fault_type": "none"})
+        # clearance 80 % of the healthy orbit radius at the rub station (sensors 7/8)
+        over = {"fault_type": "rub", "magnitude": 0.8 * np.hypot(*healthy.y[:, 6:8].T).max()}
+        rec = A.make_episode(sc, 6, overrides=over)
+        if y_ref is None:
+            y_ref = _rub_reference(sc, over, rec.n_samples)
+        scale = np.abs(y_ref).max()
+        assert np.abs(rec.y - healthy.y).max() > 0.5 * scale  # the rub changed the orbit
+        errors.append(np.abs(rec.y - y_ref).max() / scale)
+    return errors
+
+
+def _rub_reference(sc, over, n_samples):
+    """DOP853 (rtol 1e-11, atol 1e-14: 1.2e-9 of the largest state from rtol 1e-10,
+    atol 1e-16, measured, in two thirds of the time) of the full nonlinear state equations
+    from the episode's initial state."""
     spec = A.build_episode_spec(sc, episode_seed_sequence(6), 6, over)
-    rec = A.make_episode(sc, 6, overrides=over)
     sysm, model, force = spec.system, spec.truth_model, spec.physics_force
     phi0 = float(spec.profile.evaluate(np.zeros(1))[0][0])
     x0 = steady_state(sysm, SPEED, phi0)
@@ -240,13 +256,10 @@ def _rub_vs_solve_ivp(substeps):
         w = SPEED**2 * np.array([math.cos(phi), math.sin(phi)])
         return A_om @ x + sysm.E_unbalance @ w + force(t, phi, SPEED, x)
 
-    t = np.arange(rec.n_samples) / FS
-    sol = solve_ivp(rhs, (0.0, t[-1]), x0, method="DOP853", rtol=1e-10, atol=1e-16, t_eval=t)
+    t = np.arange(n_samples) / FS
+    sol = solve_ivp(rhs, (0.0, t[-1]), x0, method="DOP853", rtol=1e-11, atol=1e-14, t_eval=t)
     assert sol.status == 0
-    y_ref = sol.y.T @ model.C.T
-    scale = np.abs(y_ref).max()
-    assert np.abs(rec.y - healthy.y).max() > 0.5 * scale  # the rub changed the orbit
-    return np.abs(rec.y - y_ref).max() / scale
+    return sol.y.T @ model.C.T
 
 
 def test_rub_episode_matches_solve_ivp():
@@ -254,7 +267,7 @@ def test_rub_episode_matches_solve_ivp():
     by DOP853 from the episode's initial state agree with the episode's signals (RK4 in
     deviation form) and RK4 converges at its order: measured 2.2e-3, 2.0e-4, 1.4e-5 of the
     largest signal at 4, 8, 16 steps per sample."""
-    err8, err16 = _rub_vs_solve_ivp(8), _rub_vs_solve_ivp(16)
+    err8, err16 = _rub_vs_solve_ivp((8, 16))
     assert err16 < 3e-5
     assert err8 / err16 > 8  # fourth order: 16 ideally
 

@@ -37,7 +37,14 @@ def truth():
 
 
 def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None, motion=None):
-    """solve_ivp (DOP853, rtol 1e-10) of the same ODE, sampled at the simulator's times.
+    """solve_ivp (DOP853, rtol 1e-11, atol 1e-14) of the same ODE, sampled at the
+    simulator's times.
+
+    The absolute tolerance is far below every output (1e-5 to 1e-4 m) but not at the
+    round-off floor: with atol 1e-18, zero crossings of the small modal states forced
+    steps 3-4 times shorter for nothing. Against that tighter reference (rtol 1e-10,
+    atol 1e-18) the outputs of every test here agree to 3e-12 - 6e-11 of their peak
+    (measured), four orders below the strictest assertion (1e-6).
 
     ``motion(t) -> (phi, omega, alpha)`` may replace ``profile.evaluate`` (faster).
     """
@@ -80,8 +87,8 @@ def reference(ss, E, profile, n, x0, EF=None, level=None, dA=None, b_level=None,
             (a, b),
             x,
             t_eval=np.append(t[sel], b) if t[sel][-1] < b else t[sel],
-            rtol=1e-10,
-            atol=1e-18,
+            rtol=1e-11,
+            atol=1e-14,
             method="DOP853",
         )
         out[:, sel] = s.y[:, : sel.sum()]
