@@ -87,23 +87,31 @@ def ross():
 
 
 def _ross_lateral_eigenvalues(rotor, speed):
-    """ROSS's eigenvalues (its own sort: Im > 0 first, by Im) of the lateral modes.
+    """ROSS's eigenvalues of the lateral modes with Im > 0, by Im.
 
-    ROSS nodes also carry axial and torsional DOF; a mode counts as lateral when its
-    x, y, alpha, beta components carry most of the displacement norm.
+    The eigenvalues ``rotor.run_modal(speed, sparse=False)`` reports: ``scipy.linalg.eig``
+    of ROSS's state matrix ``rotor.A(speed)`` without its rigid-body modes (|lambda| <= 0.1),
+    computed here without run_modal's mode-shape post-processing (orbits at every node
+    of every mode, 35 of the 38 s the compressor's three speeds took, plus a first-call
+    numba compilation). ROSS nodes also carry axial and torsional DOF; a mode counts as
+    lateral when its x, y, alpha, beta components carry most of the displacement norm.
     """
+    import scipy.linalg as sla
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # extrapolated bearing tables at 0 and 500 rad/s
-        modal = rotor.run_modal(speed, num_modes=2 * rotor.ndof, sparse=False)
+        evalues, evectors = sla.eig(rotor.A(speed=speed))
+    keep = np.abs(evalues) > 1e-1  # run_modal's filter of rigid-body modes
+    evalues, evectors = evalues[keep], evectors[:, keep]
     ndof = rotor.ndof
     lateral = np.zeros(ndof, bool)
     n_nodes = ndof // rotor.number_dof
     idx, _ = lateral_dof_map(n_nodes, rotor.number_dof)
     lateral[idx] = True
-    vec = np.abs(modal.evectors[:ndof]) ** 2
+    vec = np.abs(evectors[:ndof]) ** 2
     share = vec[lateral].sum(axis=0) / vec.sum(axis=0)
-    ev = modal.evalues[(share > 0.5) & (modal.evalues.imag > 0)]
-    return ev
+    ev = evalues[(share > 0.5) & (evalues.imag > 0)]
+    return ev[np.argsort(ev.imag)]
 
 
 def _our_eigenvalues(model, speed):
