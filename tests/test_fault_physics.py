@@ -209,19 +209,26 @@ def test_rub_matches_solve_ivp():
     assert np.hypot(*d.T).max() > RUB.clearance_m  # the contact was active
 
 
-def test_rub_penetration_bounded_by_contact_force():
-    """Penetration r - c stays within F_n,max / k_c + epsilon ln 2 and shrinks with k_c."""
+def test_rub_penetration_follows_the_impact_law_of_a_linear_contact_spring():
+    """The orbit strikes the stator: for an impact on a linear contact spring k_c the
+    peak penetration scales as k_c^-1/2 and the peak contact force as k_c^1/2 (the
+    rotor's kinetic energy at contact goes into k_c pen^2 / 2). Ten times the stiffness:
+    penetration x 0.316 and force x 3.16 (measured 0.318 and 3.19), and the penetration
+    stays small against the clearance. (Replaces a bound pen <= F_n,max / k_c, which the
+    softplus law satisfies identically: it could not fail.)"""
     ss = _model()
-    pens = []
+    pens, forces = [], []
     for k_c in (2e6, 2e7):
         rub = dataclasses.replace(RUB, contact_stiffness_n_m=k_c)
         res, _, rf = _rub_run(ss, rub, 16, n=1000)
         d = np.array([rf.relative_motion(x)[0] for x in res.x])
         r = np.hypot(*d.T)
+        assert (r > rub.clearance_m).sum() > 50  # in contact for a while
         fn = np.array([np.hypot(*rub.contact_force(di, np.zeros(2), 0.0)) for di in d])
-        assert (r - rub.clearance_m).max() <= fn.max() / k_c + rub.epsilon_m * math.log(2)
         pens.append((r - rub.clearance_m).max())
-    assert pens[1] < 0.35 * pens[0]
+        forces.append(fn.max())
+    assert pens[1] / pens[0] == pytest.approx(10**-0.5, rel=0.05)
+    assert forces[1] / forces[0] == pytest.approx(10**0.5, rel=0.05)
     assert pens[1] < 0.1 * RUB.clearance_m
 
 
