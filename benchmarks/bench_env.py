@@ -30,6 +30,15 @@ Measured in one run:
   time (``ppo_cpu_steps_per_s``: one core's worth, independent of other load) and
   ``ppo_wall_over_cpu`` (about 1 on a quiet machine; more when the runs waited for a
   core). Each rate is steps over the whole ``learn()`` call, updates included.
+* ``ppo_free_env_steps_per_s``: the same PPO runs (configuration, seeds, repeats, median)
+  on :class:`FreeEnv`, an environment with the same spaces and the same termination rule
+  (an alarm ends the episode, the last frame truncates it) whose reset and step cost
+  nothing (a constant observation): what stable-baselines3 and torch reach on this
+  machine by themselves, the ceiling of ``ppo_steps_per_s``, measured in the same run.
+  ``ppo_share_of_free_env`` = ``ppo_steps_per_s`` / ``ppo_free_env_steps_per_s``;
+  ``ppo_env_ms_per_step`` = 1000 (1 / ``ppo_steps_per_s`` - 1 / the free rate), the
+  environment's own cost per training step (its resets included: with a random early
+  policy about one every two steps).
 * ``exact_reset_ms`` / ``exact_reset_cpu_ms``: the reset medians with ``fast_truth=False``
   (the benchmark's exact truth model, bit for bit ``make_episode``), the reference of the
   default fast truth model measured in the same run.
@@ -144,13 +153,42 @@ def _vector(num_envs: int, n_steps: int) -> dict:
     }
 
 
-def _ppo_run(PPO, total_steps: int) -> tuple[float, float, int]:
+class FreeEnv(gym.Env):
+    """The spaces and the termination rule of ``RotorFDI-v0`` with ``PPO_ENV_KWARGS``
+    (an alarm, action != 0, terminates; the last of ``n_frames`` frames truncates) at no
+    cost: a constant observation, reward 0. The reference of the PPO rate."""
+
+    def __init__(self):
+        import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
+
+        real = gym.make("RotorFDI-v0", **PPO_ENV_KWARGS)
+        self.observation_space = real.observation_space
+        self.action_space = real.action_space
+        self.n_frames = int(real.unwrapped.n_frames)
+        real.close()
+        space = self.observation_space  # zeros, clipped into the space's bounds
+        self._obs = np.clip(np.zeros(space.shape, space.dtype), space.low, space.high)
+        self._frame = 0
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self._frame = 0
+        return self._obs, {}
+
+    def step(self, action):
+        self._frame += 1
+        terminated = int(action) != 0
+        truncated = not terminated and self._frame >= self.n_frames
+        return self._obs, 0.0, terminated, truncated, {}
+
+
+def _ppo_run(PPO, total_steps: int, free: bool = False) -> tuple[float, float, int]:
     """(wall s, cpu s, resets) of one PPO training run from scratch: a new environment and
     a new model, both seeded 0, so every run does the same work (same episodes, same
-    actions, same updates)."""
+    actions, same updates); ``free``: on :class:`FreeEnv`."""
     import rotorfdi_bench.envs  # noqa: F401  (registers the environments)
 
-    env = _CountResets(gym.make("RotorFDI-v0", **PPO_ENV_KWARGS))
+    env = _CountResets(FreeEnv() if free else gym.make("RotorFDI-v0", **PPO_ENV_KWARGS))
     model = PPO("MlpPolicy", env, n_steps=PPO_N_STEPS, batch_size=64, seed=0, verbose=0,
                 device="cpu")
     wall, cpu, _ = _timed(lambda: model.learn(total_timesteps=total_steps))
@@ -188,6 +226,18 @@ def ppo_summary(walls, cpus, total_steps: int) -> dict:
     }
 
 
+def free_env_reference(real: dict, free: dict) -> dict:
+    """The free-environment figures from two :func:`ppo_summary` results (real, free)."""
+    rate, free_rate = real["ppo_steps_per_s"], free["ppo_steps_per_s"]
+    return {
+        "ppo_free_env_steps_per_s": free_rate,
+        "ppo_free_env_steps_per_s_runs": free["ppo_steps_per_s_runs"],
+        "ppo_free_env_cpu_steps_per_s": free["ppo_cpu_steps_per_s"],
+        "ppo_share_of_free_env": rate / free_rate,
+        "ppo_env_ms_per_step": 1e3 * (1.0 / rate - 1.0 / free_rate),
+    }
+
+
 def _ppo(total_steps: int, repeats: int) -> dict:
     try:
         from stable_baselines3 import PPO
@@ -208,13 +258,22 @@ def _ppo(total_steps: int, repeats: int) -> dict:
     # warm-up, not timed: one rollout and one update (torch's first-call set-up, the rig
     # family and the lazily built caches of the process; none of it recurs in a run)
     _ppo_run(PPO, PPO_N_STEPS)
+    _ppo_run(PPO, PPO_N_STEPS, free=True)
     walls, cpus, resets = [], [], []
-    for _ in range(repeats):
+    free_walls, free_cpus, free_resets = [], [], []
+    for _ in range(repeats):  # alternating, so that both see the same machine
         wall, cpu, n_resets = _ppo_run(PPO, total_steps)
         walls.append(wall)
         cpus.append(cpu)
         resets.append(n_resets)
+        wall, cpu, n_resets = _ppo_run(PPO, total_steps, free=True)
+        free_walls.append(wall)
+        free_cpus.append(cpu)
+        free_resets.append(n_resets)
     out = ppo_summary(walls, cpus, total_steps)
+    free = ppo_summary(free_walls, free_cpus, total_steps)
+    out.update(free_env_reference(out, free))
+    out["ppo_free_env_resets"] = free_resets[0]
     out.update({
         "ppo_total_steps": total_steps,
         "ppo_repeats": repeats,

@@ -47,3 +47,34 @@ def test_ppo_summary_median_run_and_cpu_rates(bench_env):
 def test_ppo_summary_rejects_bad_times(bench_env, walls, cpus):
     with pytest.raises(ValueError, match="walls and cpus"):
         bench_env.ppo_summary(walls, cpus, 2048)
+
+
+def test_free_env_reference_share_and_env_cost(bench_env):
+    real = bench_env.ppo_summary([8.0], [8.0], 2048)  # 256 steps/s
+    free = bench_env.ppo_summary([4.0], [4.0], 2048)  # 512 steps/s
+    out = bench_env.free_env_reference(real, free)
+    assert out["ppo_free_env_steps_per_s"] == pytest.approx(512.0)
+    assert out["ppo_share_of_free_env"] == pytest.approx(0.5)
+    assert out["ppo_env_ms_per_step"] == pytest.approx(1e3 * (1 / 256 - 1 / 512))
+
+
+def test_free_env_has_the_spaces_and_the_termination_rule_of_the_real_one(bench_env):
+    import gymnasium as gym
+
+    free = bench_env.FreeEnv()
+    real = gym.make("RotorFDI-v0", **bench_env.PPO_ENV_KWARGS)
+    assert free.observation_space == real.observation_space
+    assert free.action_space == real.action_space
+    obs, _ = free.reset(seed=0)
+    assert free.observation_space.contains(obs)
+    real.reset(seed=0)
+    _, _, term_free, trunc_free, _ = free.step(1)
+    _, _, term_real, trunc_real, _ = real.step(1)
+    assert (term_free, trunc_free) == (term_real, trunc_real) == (True, False)
+    free.reset()
+    real.reset(seed=1)
+    ends_free = [free.step(0)[2:4] for _ in range(free.n_frames)]
+    ends_real = [real.step(0)[2:4] for _ in range(free.n_frames)]
+    assert ends_free == ends_real
+    assert ends_free[-1] == (False, True) and not any(any(e) for e in ends_free[:-1])
+    real.close()
