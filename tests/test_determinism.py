@@ -12,7 +12,10 @@ depended on the executor or on the thread count would differ there.
 Speed: the runs share an episode cache and the MMP design cache (both keyed by the
 exact inputs, so a run whose inputs differed in one bit would simulate / solve again
 and still be compared), so only the first run pays for simulation and for the two rigs'
-MMP designs; the design cache is the session's shared one (conftest.py). These designs
+MMP designs; the design cache is the session's shared one (conftest.py). The fit cache
+is off (``--no-fit-cache``): it would hand the later runs the first run's fitted
+detectors (its key holds no executor or thread count: fits run on one BLAS thread by
+design), and the fits are part of what must not depend on the executor. These designs
 are not the one tests/test_detector_contract.py fits in process on the same rig-0 kit:
 the runner fits with one BLAS thread, and the last bits of the nominal model, and so
 the design's cache key, depend on the BLAS thread count it was built with (measured:
@@ -55,7 +58,8 @@ def _run_cli(out, extra, env_changes, caches, design_cache_root):
     cmd = [
         sys.executable, "-m", "rotorfdi_bench.cli", "run", "--suite", "quick",
         "--detectors", ",".join(sorted(BUILTIN_DETECTORS)), "--out", str(out),
-        "--episode-cache", str(caches / "episodes"), "--no-progress", *extra,
+        "--episode-cache", str(caches / "episodes"), "--no-progress", "--no-fit-cache",
+        *extra,
     ]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=1500, env=env)
 
@@ -70,6 +74,7 @@ def test_quick_leaderboard_identical_across_executors_and_blas_threads(tmp_path,
         out = tmp_path / label
         r = _run_cli(out, extra, env_changes, caches, design_cache_root)
         assert r.returncode == 0, f"{label}: {r.stderr[-3000:]}"
+        assert "fitting" in r.stderr and "from the fit cache" not in r.stderr, label
         board = pd.read_csv(out / "leaderboard.csv", dtype=str, keep_default_na=False)
         boards[label] = board.drop(columns=[c for c in TIMING_COLUMNS if c in board.columns])
     reference = boards["workers1"]
