@@ -398,13 +398,17 @@ def _cli(*args, **kw):
 
 @pytest.mark.slow
 def test_real_cli_run_workers_1_and_2_identical_and_truth_mapped(tmp_path):
+    """The same run with 1 and 2 workers, fits included: the fit cache off, or the second
+    run would load the first one's fit (its key holds no worker count)."""
     suite_file = _real_suite(tmp_path, 8)
     outs = {}
     for w in (1, 2):
         out = tmp_path / f"w{w}"
         r = _cli("run", "--suite", str(suite_file), "--detectors", "uio", "--out", str(out),
-                 "--workers", str(w), "--no-progress", "--format", "markdown")
+                 "--workers", str(w), "--no-progress", "--format", "markdown",
+                 "--no-fit-cache")
         assert r.returncode == 0, r.stderr[-3000:]
+        assert "from the fit cache" not in r.stderr
         assert r.stdout.startswith("| suite | detector |")
         outs[w] = out
     b1, b2 = (pd.read_csv(outs[w] / "leaderboard.csv") for w in (1, 2))
