@@ -195,10 +195,17 @@ def simulate_variable(
     # state part: one (2n x n) product per step with the stacked [Phi_i; Phi_{i+1} - Phi_i]
     Phi = table[:, :, :n]
     stacked = np.concatenate([Phi[:-1], Phi[1:] - Phi[:-1]], axis=1)
-    X = np.empty((n_samples, n))
-    x = x0.copy()
-    for step in range(n_samples):
-        X[step] = x
-        r = stacked[index[step]] @ x
-        x = r[:n] + weight[step] * r[n:] + q[step]
-    return X @ system.C.T, x
+    # x_{k+1} = (r[:n] + w r[n:]) + q_k, r = stacked_i x_k: the operations of the
+    # expression, in its order, written in place (no temporaries; the same bits)
+    X = np.empty((n_samples + 1, n))
+    X[0] = x0
+    r = np.empty(2 * n)
+    r_top, r_bottom = r[:n], r[n:]
+    dot, multiply, add = np.dot, np.multiply, np.add
+    for step, (i, w) in enumerate(zip(index.tolist(), weight.tolist(), strict=True)):
+        x_next = X[step + 1]
+        dot(stacked[i], X[step], out=r)
+        multiply(w, r_bottom, out=x_next)
+        add(r_top, x_next, out=x_next)
+        add(x_next, q[step], out=x_next)
+    return X[:-1] @ system.C.T, X[-1].copy()
