@@ -160,14 +160,18 @@ def _fill_api_page(app, docname: str, source: list[str]) -> None:
 _NUMPYDOC_TEMPLATES: dict = {}
 
 
-def _get_doc_object_one_template(obj, what=None, doc=None, config=None, builder=None):
+def _get_doc_object_one_template(obj, what=None, doc=None, config=None, builder=None,
+                                 **kwargs):
     import numpydoc.docscrape as docscrape
     import numpydoc.docscrape_sphinx as docscrape_sphinx
     from jinja2 import FileSystemLoader
     from jinja2.sandbox import SandboxedEnvironment
     from sphinx.jinja2glue import BuiltinTemplateLoader
 
-    key = id(builder)
+    if kwargs:  # a numpydoc that passes more than 1.11 does: its own function
+        return docscrape_sphinx.get_doc_object(obj, what=what, doc=doc, config=config,
+                                               builder=builder, **kwargs)
+    key = id(builder)  # the builder is kept with its template: the id stays its own
     if key not in _NUMPYDOC_TEMPLATES:
         dirs = [str(Path(docscrape_sphinx.__file__).parent / "templates")]
         if builder is not None:
