@@ -70,35 +70,40 @@ OWN_UNIT = (
     "tests/hostile/test_isolation.py::test_signal_stops_the_run_without_orphaned_workers[SIGTERM]",
 )
 
-#: Work units sent to the workers first, longest first (wall times of the units in a full
-#: run with 2 workers, cold caches, load 4-5, at 9060b81: sphinx build 72 s, determinism
-#: 58 s, the 8-sensor MMP group 58 s, ROSS 55 s, then 29 s and less; the units of one
-#: test are 6-13 s each now). The other units follow in collection order (each <= 12 s).
+#: Work units sent to the workers first, longest first (their test durations in a full run
+#: with 2 workers and a cold design cache at session 10's 1dfc1a3: the docs build 39 s,
+#: determinism 35 s, the 8-sensor MMP group 33 s, the threshold sensitivity 26 s (its MMP
+#: test 14 s of its own), then 20 s and less). The other units follow in collection order
+#: (each <= 5 s).
 HEAVY_FIRST = (
     "test_docs_build.py",
     "test_determinism.py",
     "mmp-8sensor",
-    "test_ross_interop.py",
-    "test_simulation.py",
     "test_threshold_sensitivity.py",
-    "test_rotor_faults.py",
-    "test_runner.py",
-    "test_rotor_faults_spectra.py",
-    "test_isolation_directional.py",
     "test_fault_physics.py",
-    "hostile/test_integrity.py",
-    "test_fast_residuals.py",
-    "test_examples.py",
+    "test_rotor_faults.py",
+    "test_simulation.py",
+    "test_runner.py",
+    "test_ross_interop.py",
     OWN_UNIT[0],
-    "test_rotor_faults_isolation.py",
-    "hostile/test_rundirs.py",
-    "hostile/test_isolation.py",
+    "test_rotor_faults_spectra.py",
+    "test_detector_contract.py",
     OWN_UNIT[4],
+    "test_scenarios.py",
     OWN_UNIT[2],
-    OWN_UNIT[6],
+    "test_isolation_directional.py",
+    "hostile/test_integrity.py",
     OWN_UNIT[3],
-    OWN_UNIT[7],
+    "hostile/test_isolation.py",
+    "hostile/test_rundirs.py",
+    "test_fast_residuals.py",
+    "test_report.py",
+    "test_rotor_faults_isolation.py",
     OWN_UNIT[1],
+    "test_html_leaderboard.py",
+    OWN_UNIT[6],
+    "test_examples.py",
+    OWN_UNIT[7],
     OWN_UNIT[5],
 )
 
