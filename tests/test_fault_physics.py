@@ -325,3 +325,17 @@ def test_incipient_physics_faults_follow_their_level():
         physics_fault_force(ss, "crack", 1.2, {"position_m": 0.1})
     with pytest.raises(ValueError, match="fault_type"):
         physics_fault_force(ss, "spall", 1.0, {"position_m": 0.1})
+
+
+def test_rub_softplus_is_numpys_logaddexp_bit_for_bit():
+    """The contact force's scalar softplus gives the bits of numpy.logaddexp(0, p), the
+    function the published rotor-faults episodes were made with."""
+    from rotorfdi_bench.sim.rub import _softplus
+
+    rng = np.random.default_rng(0)
+    ps = np.concatenate([rng.uniform(-40.0, 40.0, 20000), rng.uniform(-1e-3, 1e-3, 2000),
+                         [0.0, -0.0, 5e-324, -5e-324, -40.0, 40.0, 700.0, 1e300]])
+    ours = np.array([_softplus(float(p)) for p in ps])
+    theirs = np.array([float(np.logaddexp(0.0, float(p))) for p in ps])
+    assert np.array_equal(ours.view(np.int64), theirs.view(np.int64))
+    assert math.isnan(_softplus(math.nan))

@@ -105,7 +105,10 @@ class MisalignmentForce:
         """Nodal load ``[F_x, F_y, Q_phix, Q_phiy]`` (N, N m) at rotation angle ``angle_rad``."""
         out = self.vectors[0].real.copy()
         for n in (1, 2):
-            out += (self.vectors[n] * np.exp(1j * n * angle_rad)).real
+            # e^{i n phi} from libm's cos and sin: the value numpy's complex exp gives for
+            # a purely imaginary argument (the same bits), without a numpy scalar call
+            y = n * angle_rad
+            out += (self.vectors[n] * complex(math.cos(y), math.sin(y))).real
         return out
 
     def __call__(self, t, angle_rad, speed_rad_s, x):

@@ -129,11 +129,15 @@ def simulate_deviation(
     # at constant speed one matrix A_G(Omega) serves every step
     A_const = A0 + speed_rad_s[0] * Ag if np.all(speed_rad_s == speed_rad_s[0]) else None
 
+    # the times, angles and speeds as Python floats: the forces' scalar arithmetic on
+    # them is that of numpy's float64 scalars (the same bits) at a fraction of the cost
+    t_l, angle_l, speed_l = t_f.tolist(), angle_rad.tolist(), speed_rad_s.tolist()
+
     def rhs(j: int, e: np.ndarray) -> np.ndarray:
         x = x_lin[j] + e
-        d = A_const @ e if A_const is not None else A0 @ e + speed_rad_s[j] * (Ag @ e)
+        d = A_const @ e if A_const is not None else A0 @ e + speed_l[j] * (Ag @ e)
         for f in forces:
-            d += f(t_f[j], angle_rad[j], speed_rad_s[j], x)
+            d += f(t_l[j], angle_l[j], speed_l[j], x)
         return d
 
     e = np.zeros(model.n_states)

@@ -40,6 +40,18 @@ from ..utils.validation import check_fields, checked_field, nonnegative_field, p
 
 __all__ = ["RotorStatorRub", "RubForce"]
 
+_LN2 = math.log(2.0)
+
+
+def _softplus(p: float) -> float:
+    """ln(1 + e^p) as ``numpy.logaddexp(0, p)`` computes it (the same libm calls, so the
+    same bits) on a Python float."""
+    if p == 0.0:
+        return _LN2
+    if p < 0.0:
+        return math.log1p(math.exp(p))
+    return p + math.log1p(math.exp(-p))
+
 
 @dataclass(frozen=True)
 class RotorStatorRub:
@@ -66,18 +78,20 @@ class RotorStatorRub:
     def contact_force(self, d: np.ndarray, d_dot: np.ndarray, speed_rad_s: float,
                       clearance_m: float | None = None) -> np.ndarray:
         """Force (N, x and y) on the rotor for the relative position ``d`` and velocity (m, m/s)."""
+        # scalar arithmetic on Python floats (the RK4 of a rub episode calls this 4 times
+        # per step): the same IEEE operations, in the same order, as on numpy arrays
         c = self.clearance_m if clearance_m is None else clearance_m
-        r = math.hypot(d[0], d[1])
+        dx, dy = float(d[0]), float(d[1])
+        r = math.hypot(dx, dy)
         eps = self.epsilon_m
         p = (r - c) / eps
         if p < -40.0 or r == 0.0:
             return np.zeros(2)
-        fn = self.contact_stiffness_n_m * eps * float(np.logaddexp(0.0, p))
-        n = d / r
-        t = np.array([-n[1], n[0]])
-        v_s = speed_rad_s * self.rotor_radius_m + (d[0] * d_dot[1] - d[1] * d_dot[0]) / r
+        fn = self.contact_stiffness_n_m * eps * _softplus(p)
+        nx, ny = dx / r, dy / r  # n = d / r, t = (-n_y, n_x)
+        v_s = speed_rad_s * self.rotor_radius_m + (dx * float(d_dot[1]) - dy * float(d_dot[0])) / r
         friction = self.friction_coefficient * fn * math.tanh(v_s / self.slip_velocity_m_s)
-        return -fn * n - friction * t
+        return np.array([-fn * nx - friction * -ny, -fn * ny - friction * nx])
 
 
 class RubForce:
