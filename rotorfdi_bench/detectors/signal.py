@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 import scipy.linalg as sla
-from scipy.signal import butter, lfilter, lfilter_zi
 
 from ..utils.interp import interp_columns, interp_row_cached, is_constant
 from ..utils.lifted_bank import LiftedFilterBank
@@ -145,6 +144,10 @@ class SignalDetector(BaseDetector):
             np.linspace(max(float(lo), 1.0), float(hi), int(self.n_reference_speeds))
         )
         n_draws = max(int(self.n_reference_draws), int(self.n_reference_speeds) // speeds.size)
+        # scipy.signal where it is used: importing it costs about 1 s (it imports
+        # scipy.stats), which every process of a run would pay at start-up
+        from scipy.signal import butter, lfilter, lfilter_zi
+
         self.b_, self.a_ = butter(2, float(self.demod_cutoff_hz) / (0.5 * fs))
         self.zi0_ = lfilter_zi(self.b_, self.a_)
         self.lowpass_ = lowpass_bank(self.b_, self.a_)  # the same filter, lifted (scoring)

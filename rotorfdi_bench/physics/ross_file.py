@@ -30,7 +30,6 @@ from types import SimpleNamespace
 
 import numpy as np
 import tomllib
-from scipy import interpolate
 
 from ..utils.validation import check_nonnegative, check_positive
 from .components import ActiveBearing, Sensor
@@ -67,6 +66,8 @@ def _interpolant(frequency, values):
     if freq.shape != (len(values),):
         raise ValueError(f"a coefficient table has {len(values)} values for {freq.size} "
                          "frequencies")
+    from scipy import interpolate  # here: importing it costs 0.4 s (speed tables only)
+
     if len(values) > 3:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")

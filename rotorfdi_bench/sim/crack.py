@@ -46,7 +46,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import integrate
 
 from ..physics.fe import DOF_PER_NODE, timoshenko_plane_matrices
 from ..physics.statespace import RotorStateSpace
@@ -91,6 +90,8 @@ def crack_stiffness_loss(depth_ratio: float) -> tuple[float, float]:
     mu = check_range("depth_ratio", depth_ratio, 0.0, 0.9)
     if mu == 0.0:
         return 0.0, 0.0
+    from scipy import integrate  # here: importing it (scipy.optimize, .special) costs 0.7 s
+
     h = 1.0 - 2.0 * mu
     chord = lambda xi: 2.0 * math.sqrt(max(1.0 - xi * xi, 0.0))  # noqa: E731
     # removed segment xi in [h, 1]: area, first and second moments

@@ -22,7 +22,6 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.signal as ss
 
 from ..utils.validation import check_int, check_nonnegative
 from .faults import SENSOR_FAULTS, Fault, apply_sensor_fault
@@ -79,6 +78,8 @@ class MeasurementChain:
         if not self.lowpass_hz:
             return y
         self.check(sample_rate_hz)
+        import scipy.signal as ss  # here: importing scipy.signal costs about 1 s (scipy.stats)
+
         sos = ss.butter(int(self.lowpass_order), self.lowpass_hz, fs=sample_rate_hz, output="sos")
         zi = ss.sosfilt_zi(sos)  # (n_sections, 2), unit-step steady state
         zi = zi[:, :, None] * y[0][None, None, :]

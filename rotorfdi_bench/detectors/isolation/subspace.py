@@ -27,7 +27,6 @@ Matching (:func:`subspace_mismatch`)
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import butter, lfilter
 
 from ...sim.faults import ISOLATION_CLASSES
 
@@ -85,6 +84,14 @@ def kit_hypotheses(kit, requested) -> tuple[int, tuple[str, ...], object, dict[s
     return p, classes, model, force_planes(model)
 
 
+def _lfilter(*args, **kwargs):
+    """``scipy.signal.lfilter``, imported on first use (importing scipy.signal costs about
+    1 s: every process of a run would pay it at start-up)."""
+    from scipy.signal import lfilter
+
+    return lfilter(*args, **kwargs)
+
+
 class LowPass:
     """Streaming 2nd-order Butterworth low-pass of real multichannel signals (block exact)."""
 
@@ -92,6 +99,8 @@ class LowPass:
         if not 0 < float(cutoff_hz) < 0.5 * float(sample_rate_hz):
             raise ValueError(f"cutoff must lie in (0, {0.5 * sample_rate_hz}) Hz, got "
                              f"{cutoff_hz!r}")
+        from scipy.signal import butter  # here: importing scipy.signal costs about 1 s
+
         self.b, self.a = butter(2, float(cutoff_hz) / (0.5 * float(sample_rate_hz)))
         self.zi = None
 
@@ -102,7 +111,7 @@ class LowPass:
         x = np.asarray(x, dtype=float)
         if self.zi is None:
             self.zi = np.zeros((max(len(self.a), len(self.b)) - 1, x.shape[1]))
-        out, self.zi = lfilter(self.b, self.a, x, axis=0, zi=self.zi)
+        out, self.zi = _lfilter(self.b, self.a, x, axis=0, zi=self.zi)
         return out
 
 
@@ -123,7 +132,7 @@ class ExponentialSmoother:
             return x.copy()
         if self.zi is None:
             self.zi = (self.a * x[0])[None, :]
-        out, self.zi = lfilter([1.0 - self.a], [1.0, -self.a], x, axis=0, zi=self.zi)
+        out, self.zi = _lfilter([1.0 - self.a], [1.0, -self.a], x, axis=0, zi=self.zi)
         return out
 
 
