@@ -55,6 +55,13 @@ SHARED_DESIGN_GROUPS = {
     "test_reproduce.py": "mmp-8sensor",
 }
 
+#: Test modules that share an expensive import, by xdist group: ROSS (about 9 s to import,
+#: with its numba functions) is then imported by one worker, once.
+SHARED_IMPORT_GROUPS = {
+    "test_ross_interop.py": "ross",
+    "test_ross_rig.py": "ross",
+}
+
 #: Long tests that share nothing with their module's other tests: each is a work unit of
 #: its own, so that the rest of the module can run on the other worker meanwhile. (The
 #: test_runner tests share no fixture: each runs the CLI on its own suite file; as one
@@ -84,7 +91,7 @@ HEAVY_FIRST = (
     "test_rotor_faults.py",
     "test_simulation.py",
     "test_runner.py",
-    "test_ross_interop.py",
+    "ross",
     OWN_UNIT[0],
     "test_rotor_faults_spectra.py",
     "test_detector_contract.py",
@@ -110,12 +117,12 @@ HEAVY_FIRST = (
 
 def xdist_group_of(item: pytest.Item) -> str:
     """xdist group (work unit) of a test: itself (:data:`OWN_UNIT`), else its module's
-    shared-design group, else its module (path below tests/)."""
+    shared-design or shared-import group, else its module (path below tests/)."""
     if item.nodeid in OWN_UNIT:
         return item.nodeid
     path = Path(str(item.path))
     module = path.name if path.parent.name == "tests" else f"{path.parent.name}/{path.name}"
-    return SHARED_DESIGN_GROUPS.get(module, module)
+    return SHARED_DESIGN_GROUPS.get(module) or SHARED_IMPORT_GROUPS.get(module, module)
 
 
 def pytest_collection_modifyitems(config, items):
