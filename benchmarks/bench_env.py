@@ -259,20 +259,14 @@ def _ppo(total_steps: int, repeats: int) -> dict:
     # family and the lazily built caches of the process; none of it recurs in a run)
     _ppo_run(PPO, PPO_N_STEPS)
     _ppo_run(PPO, PPO_N_STEPS, free=True)
-    walls, cpus, resets = [], [], []
-    free_walls, free_cpus, free_resets = [], [], []
+    runs = {False: [], True: []}  # (wall, cpu, resets) of the real and the free runs
     for _ in range(repeats):  # alternating, so that both see the same machine
-        wall, cpu, n_resets = _ppo_run(PPO, total_steps)
-        walls.append(wall)
-        cpus.append(cpu)
-        resets.append(n_resets)
-        wall, cpu, n_resets = _ppo_run(PPO, total_steps, free=True)
-        free_walls.append(wall)
-        free_cpus.append(cpu)
-        free_resets.append(n_resets)
+        for free in runs:
+            runs[free].append(_ppo_run(PPO, total_steps, free=free))
+    (walls, cpus, resets), (free_walls, free_cpus, free_resets) = (
+        zip(*runs[free], strict=True) for free in (False, True))
     out = ppo_summary(walls, cpus, total_steps)
-    free = ppo_summary(free_walls, free_cpus, total_steps)
-    out.update(free_env_reference(out, free))
+    out.update(free_env_reference(out, ppo_summary(free_walls, free_cpus, total_steps)))
     out["ppo_free_env_resets"] = free_resets[0]
     out.update({
         "ppo_total_steps": total_steps,
