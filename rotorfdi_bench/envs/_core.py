@@ -321,6 +321,17 @@ class EpisodeBatch:
         out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already
         return out.reshape(idx.size, *_observation_shape(cfg))
 
+    def observation_one(self, i: int) -> np.ndarray:
+        """:meth:`observation` of episode ``i`` alone, ``observation([i])[0]``: the same
+        values (the same operations on the same frame) without the index arrays."""
+        frame = int(self.frame[i])
+        self._add_noise(i, frame)
+        out = np.minimum(self.obs[i, frame], self._high)  # a new array
+        np.maximum(out, self._low, out=out)
+        if self.cfg.normalize:
+            np.divide(out, self._scales, out=out)
+        return out.astype(self.cfg.dtype, copy=False).reshape(_observation_shape(self.cfg))
+
     def _add_noise(self, i: int, frame: int) -> None:
         """Add the deferred displacement noise of episode i up to frame ``frame``, in order."""
         k, n_s = self.cfg.frame_samples, self.cfg.scenario.n_sensors
@@ -388,6 +399,46 @@ class EpisodeBatch:
         reward -= cfg.fn_weight * missed
         self.frame[idx] = np.where(last, self.frame[idx], self.frame[idx] + 1)
         return reward, terminated, truncated
+
+    def step_one(self, i: int, action: int) -> tuple[float, bool, bool]:
+        """:meth:`step` of episode ``i`` alone on Python scalars: ``(reward, terminated,
+        truncated)``. The same IEEE operations in the same order as :meth:`step` (booleans
+        enter the reward as 0.0 / 1.0 factors, the decay is numpy's ``exp2``), so the
+        same reward bits (``tests/test_env_step_one.py``); numpy's calls on arrays of one
+        element cost the single environment's step about ten times as much."""
+        cfg = self.cfg
+        frame = int(self.frame[i])
+        t = ((frame + 1) * cfg.frame_samples - 1) / cfg.scenario.sample_rate_hz
+        alarm = action != 0 and t >= cfg.warmup_s
+        faulty, onset = bool(self.faulty[i]), float(self.onset_s[i])
+        in_fault = faulty and t >= onset
+        reward = 0.0
+        false_alarm = alarm and not in_fault and not self.prev_alarm[i]
+        reward -= cfg.fp_weight * float(false_alarm)
+        self.n_false_alarms[i] += false_alarm
+        true_alarm = alarm and in_fault and not self.detected[i]
+        if true_alarm:
+            delay = t - onset
+            decay = float(np.exp2(-delay / cfg.delay_half_life_s))
+            if cfg.isolation:
+                factor = 1.0 if action - 1 == self.fault_class[i] else cfg.wrong_class_factor
+                gain = cfg.tp_weight * factor * decay
+            else:
+                gain = cfg.tp_weight * decay
+            reward += gain
+            self.detected[i] = True
+            self.delay_s[i] = delay
+        else:
+            reward += 0.0
+        self.prev_alarm[i] = alarm
+        terminated = alarm and cfg.terminate_on_alarm
+        last = frame >= self._last_frame
+        truncated = last and not terminated
+        missed = (terminated or truncated) and faulty and not self.detected[i]
+        reward -= cfg.fn_weight * float(missed)
+        if not last:
+            self.frame[i] = frame + 1
+        return reward, bool(terminated), bool(truncated)
 
     def info(self, i: int) -> dict:
         """Ground truth of episode i; "never" is +inf (not NaN, so infos compare equal)."""

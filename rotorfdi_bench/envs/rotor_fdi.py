@@ -250,7 +250,7 @@ class RotorFDIEnv(Env):
         self._batch.load([0], [episode_seed], options, made)
         self._started = True
         self._ended = False
-        return self._batch.observation()[0].copy(), self._batch.info(0)
+        return self._batch.observation_one(0), self._batch.info(0)
 
     def _made_ahead(self, episode_seed: int, options: dict | None) -> list | None:
         """``[episode]`` for a seedless reset that drew ``episode_seed``, from the episodes
@@ -282,10 +282,9 @@ class RotorFDIEnv(Env):
         if not (0 <= action < self.action_space.n if type(action) is int
                 else self.action_space.contains(action)):
             raise ValueError(f"action must be in {self.action_space}, got {action!r}")
-        reward, terminated, truncated = self._batch.step(np.array([0]), np.array([int(action)]))
-        self._ended = bool(terminated[0] or truncated[0])
-        obs = self._batch.observation()[0].copy()
-        return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), self._batch.info(0)
+        reward, terminated, truncated = self._batch.step_one(0, int(action))
+        self._ended = terminated or truncated
+        return self._batch.observation_one(0), reward, terminated, truncated, self._batch.info(0)
 
     def render(self):
         """``ansi``: one status line; ``rgb_array``: (360, 800, 3) uint8 picture of the sensor
