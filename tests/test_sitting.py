@@ -96,7 +96,7 @@ def _run_sitting(out: Path, *args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=600)
 
 
-def test_a_real_benchmark_and_a_failing_one(tmp_path):
+def test_a_real_benchmark_and_a_failing_one(tmp_path, sitting):
     small = "--samples 2000 --batch 64 --repeat 1 --episodes 0"
     proc = _run_sitting(tmp_path / "ok", "--args", f"bench_simulation={small}", "--json")
     assert proc.returncode == 0, proc.stderr
@@ -114,16 +114,16 @@ def test_a_real_benchmark_and_a_failing_one(tmp_path):
     assert _row(record["targets"], "MMP design, 8 sensors, cold")["note"] == (
         "bench_design not run in this sitting")
     # a benchmark that fails (an argument it refuses) is recorded, its targets not met
-    bad = _run_sitting(tmp_path / "bad", "--args", "bench_simulation=--batch 3")
-    assert bad.returncode == 0, bad.stderr
-    record = json.loads((tmp_path / "bad" / "sitting.json").read_text())
-    entry = record["benchmarks"]["bench_simulation"]
-    assert entry["returncode"] == 2 and "--batch must be >= 64" in entry["error"]
-    assert not (tmp_path / "bad" / "bench_simulation.json").exists()
-    assert "--batch must be >= 64" in (tmp_path / "bad" / "bench_simulation.err").read_text()
-    assert "failed" in _row(record["targets"], "batch simulation vs lsim")["note"]
-    leftovers = [p.name for p in (tmp_path / "bad").iterdir() if p.name.endswith(".tmp")]
-    assert leftovers == []
+    out = tmp_path / "bad"
+    out.mkdir()
+    entry, data = sitting.run_benchmark("bench_simulation", ["--batch", "3"], out)
+    assert data is None and entry["returncode"] == 2
+    assert "--batch must be >= 64" in entry["error"]
+    assert not (out / "bench_simulation.json").exists()
+    assert "--batch must be >= 64" in (out / "bench_simulation.err").read_text()
+    judged = sitting.evaluate_targets({"bench_simulation": data}, sitting.target_table())
+    assert "failed" in _row(judged, "batch simulation vs lsim")["note"]
+    assert [p.name for p in out.iterdir()] == ["bench_simulation.err"]  # no temporary left
 
 
 def test_bad_options_are_refused(tmp_path):
