@@ -29,7 +29,7 @@ own ``meets_target`` flags and this table cannot disagree.
 
 Usage::
 
-    python benchmarks/sitting.py --out sitting/              # about 5 minutes
+    python benchmarks/sitting.py --out sitting/              # 3-4 minutes on 2 cores
     python benchmarks/sitting.py --out sitting/ --tests      # plus the test suite
     python benchmarks/sitting.py --out s/ --only bench_design,bench_env \\
         --args bench_env="--ppo-repeats 1"
@@ -240,17 +240,26 @@ def run_tests(out_dir: Path, timeout_s: float = 5400.0) -> tuple[dict, dict | No
     from rotorfdi_bench.utils.jsonio import atomic_write_bytes
 
     atomic_write_bytes(out_dir / "tests.out", stdout)
-    summary = _SUMMARY.search(text)
-    slowest = [{"seconds": float(s), "phase": phase, "test": test}
-               for s, phase, test in _DURATION.findall(text)]
-    slowest.sort(key=lambda d: -d["seconds"])
-    if entry["returncode"] != 0 or summary is None:
+    parsed = parse_pytest_output(text)
+    if entry["returncode"] != 0 or parsed is None:
         entry["error"] = (f"exit status {entry['returncode']}: "
                           f"{(text.strip() or tail.strip())[-500:]}")
         return entry, None
     entry["error"] = None
-    return entry, {"wall_time_s": entry["wall_time_s"], "pytest_time_s": float(summary.group(2)),
-                   "summary": summary.group(1), "slowest": slowest[:3]}
+    return entry, {"wall_time_s": entry["wall_time_s"], **parsed}
+
+
+def parse_pytest_output(text: str) -> dict | None:
+    """``{"pytest_time_s", "summary", "slowest"}`` (the three longest of ``--durations``)
+    from the output of a passing pytest run, or None without its final summary line."""
+    summary = _SUMMARY.search(text)
+    if summary is None:
+        return None
+    slowest = [{"seconds": float(s), "phase": phase, "test": test}
+               for s, phase, test in _DURATION.findall(text)]
+    slowest.sort(key=lambda d: -d["seconds"])
+    return {"pytest_time_s": float(summary.group(2)), "summary": summary.group(1),
+            "slowest": slowest[:3]}
 
 
 def _host() -> dict:
@@ -307,6 +316,7 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
     """Run the sitting into ``out_dir`` and return (and write) ``sitting.json``."""
     from rotorfdi_bench.utils.jsonio import write_json
 
+    rows = target_table()  # first: a missing dependency fails before an hour of benchmarks
     out_dir.mkdir(parents=True, exist_ok=True)
     extra_args = extra_args or {}
     names = list(BENCHMARKS) if only is None else list(only)
@@ -327,7 +337,7 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
         print(f"tests: {'ok' if data is not None else entry['error']} "
               f"({entry['wall_time_s']:.0f} s)", file=sys.stderr, flush=True)
     record["references"] = _references(results)
-    record["targets"] = evaluate_targets(results, target_table())
+    record["targets"] = evaluate_targets(results, rows)
     record["all_met"] = all(row["met"] for row in record["targets"])
     record["finished_utc"] = _now()
     write_json(out_dir / "sitting.json", record)

@@ -90,6 +90,31 @@ def test_targets_met_missed_missing_failed_and_not_run(sitting):
         sitting.markdown(judged))
 
 
+def test_pytest_output_parsed_for_the_tests_target(sitting):
+    text = """........ [100%]
+============================= slowest 10 durations =============================
+40.79s call     tests/test_docs_build.py::test_sphinx_build_has_no_warnings
+0.50s setup    tests/test_a.py::test_x
+37.72s call     tests/test_determinism.py::test_quick
+15.37s teardown tests/test_mmp.py::test_cli
+=========================== short test summary info ============================
+SKIPPED [1] tests/test_env_spaces.py:125: could not import 'moviepy'
+1213 passed, 3 skipped, 3 warnings in 257.03s (0:04:17)
+"""
+    parsed = sitting.parse_pytest_output(text)
+    assert parsed["pytest_time_s"] == 257.03
+    assert parsed["summary"] == "1213 passed, 3 skipped, 3 warnings"
+    assert [d["test"] for d in parsed["slowest"]] == [
+        "tests/test_docs_build.py::test_sphinx_build_has_no_warnings",
+        "tests/test_determinism.py::test_quick", "tests/test_mmp.py::test_cli"]
+    assert parsed["slowest"][2] == {"seconds": 15.37, "phase": "teardown",
+                                    "test": "tests/test_mmp.py::test_cli"}
+    assert sitting.parse_pytest_output("2 failed, 1211 passed in 250.0s") is None
+    judged = sitting.evaluate_targets({"tests": {"wall_time_s": 239.0, **parsed}},
+                                      sitting.target_table())
+    assert _row(judged, "test suite, slow tests included")["met"] is True
+
+
 def _run_sitting(out: Path, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, str(BENCH / "sitting.py"), "--out", str(out),
                            "--only", "bench_simulation", *args],
