@@ -186,6 +186,17 @@ def simulate_forced(
         RK4 steps per sample (>= 1).
     max_speed_rad_s : float, optional
         Highest speed of the run, for the stability check (default: the speed at t = 0).
+
+    Notes
+    -----
+    The state products are BLAS matrix-vector products, which a multi-threaded BLAS
+    splits by its thread count: the last bits of the result can then depend on it
+    (measured: a breathing-crack run of 1200 samples, 4 substeps each, on the 16-state
+    model gives outputs 8e-13 of their peak apart with 1 and 2 OpenBLAS threads: rounding
+    differences, grown by the integration). The suites' episodes do not use this function
+    (the nonlinear faults run :func:`simulate_deviation`, whose episodes are the same bits
+    with 1 and 2 threads); for bit-reproducible results here, pin the BLAS to one thread
+    (``OPENBLAS_NUM_THREADS=1``), as the runner's workers do.
     """
     fs = check_positive("sample_rate_hz", sample_rate_hz, "Hz")
     n_samples = check_int("n_samples", n_samples, 1)
