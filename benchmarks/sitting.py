@@ -21,7 +21,10 @@ rates: they say which class of host this was) and one row per target:
 A target whose benchmark failed, was skipped (``--only``) or did not report the key is
 ``met: false`` with ``measured: null`` and a note: a sitting meets the targets only if
 ``all_met`` is true. Every file is written atomically; a failing benchmark is recorded
-(return code, the end of its stderr) and the sitting goes on with the next one.
+(return code, the end of its stderr) and the sitting goes on with the next one. An earlier
+sitting's ``sitting.json`` and the files of the benchmarks about to run are removed first
+from ``OUT``, so that none of them passes for this sitting's (an interrupted sitting
+leaves no ``sitting.json``).
 
 The limits are the issue's; the detector and environment limits are read from the
 benchmark scripts themselves (``bench_detectors``, ``bench_env``), so that the scripts'
@@ -320,6 +323,13 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
     out_dir.mkdir(parents=True, exist_ok=True)
     extra_args = extra_args or {}
     names = list(BENCHMARKS) if only is None else list(only)
+    # an earlier sitting's files in the same directory must not pass for this one's: its
+    # verdict goes first (an interrupted sitting leaves none), then every file this one writes
+    stale = ["sitting.json", *(f"{n}{ext}" for n in names for ext in (".json", ".err"))]
+    if tests:
+        stale += ["tests.out", "tests.err"]
+    for name in stale:
+        (out_dir / name).unlink(missing_ok=True)
     record = {"started_utc": _now(), "commit": _commit(), "host": _host(),
               "benchmarks": {}, "tests": None}
     results: dict[str, dict | None] = {}

@@ -123,6 +123,11 @@ def _run_sitting(out: Path, *args: str) -> subprocess.CompletedProcess:
 
 def test_a_real_benchmark_and_a_failing_one(tmp_path, sitting):
     small = "--samples 2000 --batch 64 --repeat 1 --episodes 0"
+    # an earlier sitting's files: the benchmark's and the verdict are replaced, another
+    # benchmark's (not run now) is left alone
+    (tmp_path / "ok").mkdir()
+    for name in ("sitting.json", "bench_simulation.json", "bench_design.json"):
+        (tmp_path / "ok" / name).write_text('{"stale": true}\n')
     proc = _run_sitting(tmp_path / "ok", "--args", f"bench_simulation={small}", "--json")
     assert proc.returncode == 0, proc.stderr
     record = json.loads(proc.stdout)
@@ -138,17 +143,22 @@ def test_a_real_benchmark_and_a_failing_one(tmp_path, sitting):
     assert record["all_met"] is False  # the other benchmarks did not run
     assert _row(record["targets"], "MMP design, 8 sensors, cold")["note"] == (
         "bench_design not run in this sitting")
-    # a benchmark that fails (an argument it refuses) is recorded, its targets not met
+    assert "stale" not in bench
+    assert json.loads((tmp_path / "ok" / "bench_design.json").read_text()) == {"stale": True}
+    # a benchmark that fails (an argument it refuses) is recorded, its targets not met, and
+    # an earlier sitting's JSON of it is gone
     out = tmp_path / "bad"
     out.mkdir()
-    entry, data = sitting.run_benchmark("bench_simulation", ["--batch", "3"], out)
-    assert data is None and entry["returncode"] == 2
-    assert "--batch must be >= 64" in entry["error"]
-    assert not (out / "bench_simulation.json").exists()
+    (out / "bench_simulation.json").write_text('{"stale": true}\n')
+    rec = sitting.sitting(out, only=["bench_simulation"],
+                          extra_args={"bench_simulation": ["--batch", "3"]})
+    assert json.loads((out / "sitting.json").read_text()) == rec
+    entry = rec["benchmarks"]["bench_simulation"]
+    assert entry["returncode"] == 2 and "--batch must be >= 64" in entry["error"]
+    assert "json_file" not in entry and not (out / "bench_simulation.json").exists()
     assert "--batch must be >= 64" in (out / "bench_simulation.err").read_text()
-    judged = sitting.evaluate_targets({"bench_simulation": data}, sitting.target_table())
-    assert "failed" in _row(judged, "batch simulation vs lsim")["note"]
-    assert [p.name for p in out.iterdir()] == ["bench_simulation.err"]  # no temporary left
+    assert "failed" in _row(rec["targets"], "batch simulation vs lsim")["note"]
+    assert sorted(p.name for p in out.iterdir()) == ["bench_simulation.err", "sitting.json"]
 
 
 def test_bad_options_are_refused(tmp_path):
