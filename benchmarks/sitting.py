@@ -16,7 +16,10 @@ Each benchmark's JSON goes to ``OUT/<benchmark>.json`` and its stderr to
 ``OUT/<benchmark>.err``; ``OUT/sitting.json`` holds the commit, the host, the start
 and end times, the 1-minute load average before and after every benchmark, the
 references the benchmarks measured in the same run (scipy ``dlsim`` and ``lsim``
-rates: they say which class of host this was) and one row per target:
+rates: they say which class of host this was), host-speed probes at the start and the
+end (``host_probes``: dgemm, memory copy, small products, a Python loop; a shared host
+has slow phases that the references hardly show, so compare the probes of two sittings
+before their figures) and one row per target:
 ``{"target", "benchmark", "key", "measured", "limit", "op", "unit", "met", "note"}``.
 A target whose benchmark failed, was skipped (``--only``) or did not report the key is
 ``met: false`` with ``measured: null`` and a note: a sitting meets the targets only if
@@ -265,6 +268,51 @@ def parse_pytest_output(text: str) -> dict | None:
             "slowest": slowest[:3]}
 
 
+#: Host-speed probes, run in a fresh process with one BLAS thread at the start and at the end
+#: of a sitting: the benchmarks' own references (``dlsim``, ``lsim``) are bound by Python's
+#: per-sample cost, which a slow phase of a shared host barely moves, while a slow phase can
+#: halve torch's and the memory-heavy steps' speed (measured: reset 3.6 -> 7.4 ms of CPU
+#: time 45 minutes apart, ``dlsim`` 66 -> 60 k samples/s).
+PROBE_CODE = r"""
+import json, time
+import numpy as np
+def best(f, r):
+    b = float("inf")
+    for _ in range(r):
+        t = time.perf_counter(); f(); b = min(b, time.perf_counter() - t)
+    return b
+rng = np.random.default_rng(0)
+a, b = rng.random((1000, 1000)), rng.random((1000, 1000))
+x = rng.random(8_000_000); y = np.empty_like(x)
+small = rng.random((64, 64)); v = rng.random(64)
+def small_products():
+    for _ in range(10_000):
+        small @ v
+out = {
+    "dgemm_1000_gflop_per_s": 2e9 / best(lambda: a @ b, 3) / 1e9,
+    "copy_64mb_gb_per_s": 2 * x.nbytes / best(lambda: np.copyto(y, x), 5) / 1e9,
+    "small_matvec_k_per_s": 10_000 / best(small_products, 3) / 1e3,
+    "python_loop_m_per_s": 5e5 / best(lambda: sum(1 for _ in range(500_000)), 3) / 1e6,
+}
+print(json.dumps(out))
+"""
+
+
+def host_probes(timeout_s: float = 300.0) -> dict | None:
+    """The :data:`PROBE_CODE` rates (single-threaded dgemm Gflop/s, 64 MB copy GB/s, 64 x 64
+    matrix-vector products and a Python loop per second), or None if the probe failed."""
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1",
+           "MKL_NUM_THREADS": "1"}
+    try:
+        proc = subprocess.run([sys.executable, "-c", PROBE_CODE], capture_output=True,
+                              text=True, timeout=timeout_s, env=env)
+        data = json.loads(proc.stdout) if proc.returncode == 0 else None
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+    ok = isinstance(data, dict) and all(isinstance(v, float) for v in data.values())
+    return data if ok else None
+
+
 def _host() -> dict:
     cpu = None
     try:
@@ -315,8 +363,9 @@ def markdown(judged: list[dict]) -> str:
 
 
 def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
-            extra_args: dict[str, list[str]] | None = None) -> dict:
-    """Run the sitting into ``out_dir`` and return (and write) ``sitting.json``."""
+            extra_args: dict[str, list[str]] | None = None, probes: bool = True) -> dict:
+    """Run the sitting into ``out_dir`` and return (and write) ``sitting.json``
+    (``probes=False``: no host probes, ``host_probes`` null)."""
     from rotorfdi_bench.utils.jsonio import write_json
 
     rows = target_table()  # first: a missing dependency fails before an hour of benchmarks
@@ -331,6 +380,7 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
     for name in stale:
         (out_dir / name).unlink(missing_ok=True)
     record = {"started_utc": _now(), "commit": _commit(), "host": _host(),
+              "host_probes": {"start": host_probes()} if probes else None,
               "benchmarks": {}, "tests": None}
     results: dict[str, dict | None] = {}
     for name in names:
@@ -346,6 +396,8 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
         results["tests"] = data
         print(f"tests: {'ok' if data is not None else entry['error']} "
               f"({entry['wall_time_s']:.0f} s)", file=sys.stderr, flush=True)
+    if probes:
+        record["host_probes"]["end"] = host_probes()
     record["references"] = _references(results)
     record["targets"] = evaluate_targets(results, rows)
     record["all_met"] = all(row["met"] for row in record["targets"])
@@ -373,6 +425,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tests", action="store_true", help="also run the README's test command")
     ap.add_argument("--args", action="append", default=[], metavar='NAME="ARGS"',
                     help="extra arguments of one benchmark (repeatable)")
+    ap.add_argument("--no-probes", action="store_true",
+                    help="skip the host-speed probes at the start and the end")
     ap.add_argument("--json", action="store_true", help="print sitting.json instead of a table")
     args = ap.parse_args(argv)
     only = None
@@ -385,11 +439,15 @@ def main(argv=None) -> int:
         extra = _parse_args_option(args.args, list(BENCHMARKS))
     except ValueError as exc:
         ap.error(str(exc))
-    record = sitting(args.out, only, args.tests, extra)
+    record = sitting(args.out, only, args.tests, extra, probes=not args.no_probes)
     if args.json:
         print(json.dumps(record, indent=1, sort_keys=True))
     else:
         print(markdown(record["targets"]))
+        probes = record["host_probes"]
+        if probes and probes["start"] and probes["end"]:
+            print("\nhost probes, start / end of the sitting: " + ", ".join(
+                f"{k} {probes['start'][k]:.3g} / {probes['end'][k]:.3g}" for k in probes["start"]))
         print(f"\nall targets met: {'yes' if record['all_met'] else 'no'}; "
               f"details in {args.out / 'sitting.json'}")
     return 0

@@ -141,6 +141,11 @@ def test_a_real_benchmark_and_a_failing_one(tmp_path, sitting):
     assert single["met"] == (bench["single_speedup"] >= 60.0)
     assert record["references"]["lsim_samples_per_s"] == bench["lsim_samples_per_s"]
     assert record["all_met"] is False  # the other benchmarks did not run
+    for when in ("start", "end"):  # host-speed probes, all positive rates
+        probes = record["host_probes"][when]
+        assert set(probes) == {"dgemm_1000_gflop_per_s", "copy_64mb_gb_per_s",
+                               "small_matvec_k_per_s", "python_loop_m_per_s"}
+        assert all(v > 0 for v in probes.values())
     assert _row(record["targets"], "MMP design, 8 sensors, cold")["note"] == (
         "bench_design not run in this sitting")
     assert "stale" not in bench
@@ -151,7 +156,8 @@ def test_a_real_benchmark_and_a_failing_one(tmp_path, sitting):
     out.mkdir()
     (out / "bench_simulation.json").write_text('{"stale": true}\n')
     rec = sitting.sitting(out, only=["bench_simulation"],
-                          extra_args={"bench_simulation": ["--batch", "3"]})
+                          extra_args={"bench_simulation": ["--batch", "3"]}, probes=False)
+    assert rec["host_probes"] is None
     assert json.loads((out / "sitting.json").read_text()) == rec
     entry = rec["benchmarks"]["bench_simulation"]
     assert entry["returncode"] == 2 and "--batch must be >= 64" in entry["error"]
