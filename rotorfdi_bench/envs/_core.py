@@ -310,27 +310,26 @@ class EpisodeBatch:
         idx = np.arange(self.num) if indices is None else np.asarray(indices)
         for i in idx.tolist():
             self._add_noise(i, int(self.frame[i]))
-        frames = self.obs[idx, self.frame[idx]]
-        cfg = self.cfg
-        # never active; keeps obs in the space (the ufuncs: np.clip's wrapper costs more
-        # than the two comparisons on one frame)
-        np.minimum(frames, self._high, out=frames)
-        np.maximum(frames, self._low, out=frames)
-        if cfg.normalize:
-            frames = frames / self._scales
-        out = frames.astype(cfg.dtype, copy=False)  # fancy indexing made a copy already
-        return out.reshape(idx.size, *_observation_shape(cfg))
+        frames = self.obs[idx, self.frame[idx]]  # fancy indexing: a new array
+        return self._as_seen(frames).reshape(idx.size, *_observation_shape(self.cfg))
 
     def observation_one(self, i: int) -> np.ndarray:
         """:meth:`observation` of episode ``i`` alone, ``observation([i])[0]``: the same
         values (the same operations on the same frame) without the index arrays."""
         frame = int(self.frame[i])
         self._add_noise(i, frame)
-        out = np.minimum(self.obs[i, frame], self._high)  # a new array
-        np.maximum(out, self._low, out=out)
+        return self._as_seen(self.obs[i, frame].copy()).reshape(_observation_shape(self.cfg))
+
+    def _as_seen(self, frames: np.ndarray) -> np.ndarray:
+        """Physical frames (a new float64 array, changed in place) as the agent sees them:
+        kept in the space's bounds, normalised if asked, in the configured dtype."""
+        # never active; keeps obs in the space (the ufuncs: np.clip's wrapper costs more
+        # than the two comparisons on one frame)
+        np.minimum(frames, self._high, out=frames)
+        np.maximum(frames, self._low, out=frames)
         if self.cfg.normalize:
-            np.divide(out, self._scales, out=out)
-        return out.astype(self.cfg.dtype, copy=False).reshape(_observation_shape(self.cfg))
+            np.divide(frames, self._scales, out=frames)
+        return frames.astype(self.cfg.dtype, copy=False)
 
     def _add_noise(self, i: int, frame: int) -> None:
         """Add the deferred displacement noise of episode i up to frame ``frame``, in order."""
@@ -428,8 +427,6 @@ class EpisodeBatch:
             reward += gain
             self.detected[i] = True
             self.delay_s[i] = delay
-        else:
-            reward += 0.0
         self.prev_alarm[i] = alarm
         terminated = alarm and cfg.terminate_on_alarm
         last = frame >= self._last_frame
