@@ -55,6 +55,8 @@ import sys
 import time
 from pathlib import Path
 
+from rotorfdi_bench.utils.jsonio import atomic_write_bytes, write_json
+
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
@@ -190,10 +192,9 @@ def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
-def _run(command: list[str], err_path: Path, timeout_s: float) -> dict:
-    """Run ``command`` in the repository; its stderr to ``err_path`` (atomically)."""
-    from rotorfdi_bench.utils.jsonio import atomic_write_bytes
-
+def _run(command: list[str], err_path: Path, timeout_s: float) -> tuple[dict, bytes, str]:
+    """Run ``command`` in the repository, its stderr to ``err_path`` (atomically):
+    ``(record, stdout, the end of stderr)``."""
     entry = {"command": command, "started_utc": _now(), "load_average_before": _load()}
     t0 = time.perf_counter()
     try:
@@ -205,9 +206,7 @@ def _run(command: list[str], err_path: Path, timeout_s: float) -> dict:
     entry.update(returncode=rc, wall_time_s=time.perf_counter() - t0,
                  load_average_after=_load(), stderr_file=err_path.name)
     atomic_write_bytes(err_path, err)
-    entry["_stdout"] = out
-    entry["_stderr_tail"] = err.decode(errors="replace")[-2000:]
-    return entry
+    return entry, out, err.decode(errors="replace")[-2000:]
 
 
 def run_benchmark(name: str, args: list[str], out_dir: Path,
@@ -215,11 +214,8 @@ def run_benchmark(name: str, args: list[str], out_dir: Path,
     """Run one benchmark script with ``--json``; returns (its record, its JSON object or
     None). The JSON is written to ``out_dir/<name>.json`` only when the script succeeded
     and printed one JSON object."""
-    from rotorfdi_bench.utils.jsonio import write_json
-
-    entry = _run([sys.executable, str(HERE / f"{name}.py"), "--json", *args],
-                 out_dir / f"{name}.err", timeout_s)
-    stdout, tail = entry.pop("_stdout"), entry.pop("_stderr_tail")
+    entry, stdout, tail = _run([sys.executable, str(HERE / f"{name}.py"), "--json", *args],
+                               out_dir / f"{name}.err", timeout_s)
     data, error = None, None
     if entry["returncode"] != 0:
         error = f"exit status {entry['returncode']}: {tail.strip()[-500:]}"
@@ -240,12 +236,10 @@ def run_benchmark(name: str, args: list[str], out_dir: Path,
 
 def run_tests(out_dir: Path, timeout_s: float = 5400.0) -> tuple[dict, dict | None]:
     """The README's test command; (record, {"wall_time_s", "summary", "slowest"} or None)."""
-    entry = _run([sys.executable, *TEST_COMMAND], out_dir / "tests.err", timeout_s)
-    stdout, tail = entry.pop("_stdout"), entry.pop("_stderr_tail")
-    text = stdout.decode(errors="replace")
-    from rotorfdi_bench.utils.jsonio import atomic_write_bytes
-
+    entry, stdout, tail = _run([sys.executable, *TEST_COMMAND], out_dir / "tests.err",
+                               timeout_s)
     atomic_write_bytes(out_dir / "tests.out", stdout)
+    text = stdout.decode(errors="replace")
     parsed = parse_pytest_output(text)
     if entry["returncode"] != 0 or parsed is None:
         entry["error"] = (f"exit status {entry['returncode']}: "
@@ -366,8 +360,6 @@ def sitting(out_dir: Path, only: list[str] | None = None, tests: bool = False,
             extra_args: dict[str, list[str]] | None = None, probes: bool = True) -> dict:
     """Run the sitting into ``out_dir`` and return (and write) ``sitting.json``
     (``probes=False``: no host probes, ``host_probes`` null)."""
-    from rotorfdi_bench.utils.jsonio import write_json
-
     rows = target_table()  # first: a missing dependency fails before an hour of benchmarks
     out_dir.mkdir(parents=True, exist_ok=True)
     extra_args = extra_args or {}
